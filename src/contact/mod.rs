@@ -1,0 +1,524 @@
+//! Tool-tissue contact: rigid tools (parry shapes) against the deforming surface,
+//! resolved as position constraints inside the step, and the force of the tissue on
+//! each tool.
+//!
+//! ## Detection (once per substep, after the predicted positions)
+//! 1. Each tool's box (parry's `compute_aabb` at its pose, loosened by `margin` and
+//!    `max_push`) is tested against the box of the surface nodes. A tool far from
+//!    the organ stops here: cost O(surface nodes) for the shared box, O(1) per tool.
+//! 2. Otherwise the surface [`bvh::Bvh`] is refit (rebuilt when refitting has
+//!    loosened it by 50 %) and queried: the candidate triangles, and their corners as
+//!    candidate nodes.
+//!
+//! ## Response (every constraint iteration; MODEL.md section 3 style)
+//! - **Node contacts**: a candidate node inside the tool is moved to its projection
+//!   on the tool surface (`PointQuery::project_point`). With compliance `a` this is
+//!   an XPBD constraint `C = -depth`, `dlambda = (depth - a~ lambda) / (w + a~)`,
+//!   `a~ = a / h^2`, `dx = w dlambda n`; `a = 0` is a hard contact.
+//! - **Triangle contacts**: a candidate triangle none of whose corners is inside,
+//!   but which the tool still penetrates (a needle tip or a box edge between nodes),
+//!   is found with parry's `contact` query. Its deepest point `p = sum b_k x_k` is
+//!   pushed out by the depth along the tool normal, the correction shared by the
+//!   barycentric weights: `dx_k = w_k b_k dlambda n`,
+//!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
+//!   exactly the depth for `a = 0`.
+//! - **Friction** (optional, node contacts): the node's displacement relative to
+//!   the tool's surface point over the substep, tangential part `t`: if
+//!   `|t| < mu_s d` (`d` the normal correction) it is cancelled (stick), otherwise
+//!   reduced by `mu_k d` (slip).
+//! - Each correction is limited to `max_push` per iteration, so a tool teleported
+//!   deep into the organ pushes the tissue out over several steps instead of in one
+//!   explosive jump; such a step is counted in `deep_penetration_steps`.
+//!
+//! ## Tool force
+//! A correction `dx` of a node of mass `m` in a substep of length `h` is the effect
+//! of the force `m dx / h^2` of the tool on the tissue; the tissue pushes back on the
+//! tool with the opposite force. The tool's force and torque (about the tool frame's
+//! origin) are the sums over its corrections, averaged over the substeps of a step.
+//! At rest the tool force, the support reaction and gravity balance (tested).
+
+pub mod bvh;
+pub mod pose;
+pub mod tool;
+
+use crate::mesh::Vec3;
+use bvh::{Aabb, Bvh};
+use nalgebra::{Isometry3, Point3};
+use parry3d_f64::shape::{SharedShape, Triangle};
+use serde::Serialize;
+pub use tool::{ContactParams, Friction, ShapeSpec};
+
+/// What a tool reports after a step.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct ToolOutput {
+    /// Force of the tissue on the tool (N), averaged over the step's substeps.
+    pub force: [f64; 3],
+    /// Torque of that force about the tool frame's origin (N m).
+    pub torque: [f64; 3],
+    /// Low-passed force (equals `force` without a filter).
+    pub filtered_force: [f64; 3],
+    /// Low-passed torque.
+    pub filtered_torque: [f64; 3],
+    /// Contact points active in the last substep (nodes and triangles).
+    pub contact_points: usize,
+    /// Deepest penetration of the tool into the undeformed surface (m).
+    pub depth: f64,
+}
+
+/// Counters of a tool over a run.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct ToolCounters {
+    /// Largest force magnitude seen (N).
+    pub max_force: f64,
+    /// Steps in which a node was deeper than the deep-penetration threshold.
+    pub deep_penetration_steps: u64,
+    /// Steps in which a correction was limited by `max_push`.
+    pub limited_steps: u64,
+}
+
+/// A tool in the contact world.
+#[derive(Debug, Clone)]
+pub struct Tool {
+    /// Name (scene and topics).
+    pub name: String,
+    /// Parry shape in the tool frame.
+    pub shape: SharedShape,
+    /// Whether the shape is a triangle mesh (node contacts only).
+    pub is_mesh: bool,
+    /// Contact parameters.
+    pub params: ContactParams,
+    /// Whether the tool takes part in contact (false: retracted).
+    pub active: bool,
+    pose: Isometry3<f64>,
+    pose_start: Isometry3<f64>,
+    sub_pose: Isometry3<f64>,
+    sub_prev: Isometry3<f64>,
+    cand_nodes: Vec<u32>,
+    node_lambda: Vec<f64>,
+    cand_tris: Vec<u32>,
+    tri_lambda: Vec<f64>,
+    impulse: Vec3,
+    angular: Vec3,
+    step_force: Vec3,
+    step_torque: Vec3,
+    contact_points: usize,
+    deep: bool,
+    limited: bool,
+    /// The last step's output.
+    pub output: ToolOutput,
+    /// Counters over the run.
+    pub counters: ToolCounters,
+}
+
+impl Tool {
+    /// A tool at `pose`.
+    pub fn new(
+        name: impl Into<String>,
+        shape: SharedShape,
+        is_mesh: bool,
+        params: ContactParams,
+        pose: Isometry3<f64>,
+    ) -> Tool {
+        Tool {
+            name: name.into(),
+            shape,
+            is_mesh,
+            params,
+            active: true,
+            pose,
+            pose_start: pose,
+            sub_pose: pose,
+            sub_prev: pose,
+            cand_nodes: Vec::new(),
+            node_lambda: Vec::new(),
+            cand_tris: Vec::new(),
+            tri_lambda: Vec::new(),
+            impulse: Vec3::zeros(),
+            angular: Vec3::zeros(),
+            step_force: Vec3::zeros(),
+            step_torque: Vec3::zeros(),
+            contact_points: 0,
+            deep: false,
+            limited: false,
+            output: ToolOutput::default(),
+            counters: ToolCounters::default(),
+        }
+    }
+
+    /// The pose the tool reaches at the end of the current step.
+    pub fn pose(&self) -> &Isometry3<f64> {
+        &self.pose
+    }
+
+    /// Sets the target pose for the next step (already validated by
+    /// [`pose::validate_pose`]); within the step the tool moves there linearly
+    /// (slerp in rotation) over the substeps.
+    pub fn set_pose(&mut self, pose: Isometry3<f64>) {
+        self.pose = pose;
+    }
+
+    /// Puts the tool at `pose` with no motion in the next step.
+    pub fn teleport(&mut self, pose: Isometry3<f64>) {
+        self.pose = pose;
+        self.pose_start = pose;
+    }
+
+    fn aabb(&self, pose: &Isometry3<f64>, extra: f64) -> Aabb {
+        let a = self.shape.compute_aabb(pose);
+        Aabb {
+            min: a.mins.coords,
+            max: a.maxs.coords,
+        }
+        .loosened(self.params.margin + extra)
+    }
+}
+
+/// The tools and the surface acceleration structure.
+#[derive(Debug, Clone)]
+pub struct ContactWorld {
+    /// The tools.
+    pub tools: Vec<Tool>,
+    tris: Vec<[u32; 3]>,
+    surface_nodes: Vec<u32>,
+    bvh: Bvh,
+    stamp: Vec<u32>,
+    stamp_id: u32,
+    inside: Vec<u32>,
+    inside_id: u32,
+    default_max_push: f64,
+    deep_threshold: f64,
+    /// BVH rebuilds so far.
+    pub rebuilds: u64,
+    /// Substeps in which no tool was near the organ (contact skipped).
+    pub skipped_substeps: u64,
+}
+
+impl ContactWorld {
+    /// A contact world over `surface` triangles with rest positions `x0`.
+    /// `mean_edge` sets the default `max_push` (half of it) and the deep-penetration
+    /// threshold (twice it).
+    pub fn new(
+        tools: Vec<Tool>,
+        surface: &[[u32; 3]],
+        surface_nodes: &[u32],
+        x0: &[Vec3],
+        mean_edge: f64,
+    ) -> ContactWorld {
+        ContactWorld {
+            tools,
+            tris: surface.to_vec(),
+            surface_nodes: surface_nodes.to_vec(),
+            bvh: Bvh::build(surface, x0),
+            stamp: vec![0; x0.len()],
+            stamp_id: 0,
+            inside: vec![0; x0.len()],
+            inside_id: 0,
+            default_max_push: 0.5 * mean_edge,
+            deep_threshold: 2.0 * mean_edge,
+            rebuilds: 0,
+            skipped_substeps: 0,
+        }
+    }
+
+    /// Whether any active tool's box overlaps the box of the nodes `x` (loosened by
+    /// the tool's margin): the test the sleeping body uses to wake.
+    pub fn any_tool_near(&self, x: &[Vec3]) -> bool {
+        if !self.tools.iter().any(|t| t.active) {
+            return false;
+        }
+        let b = self.surface_box(x);
+        self.tools.iter().filter(|t| t.active).any(|t| {
+            t.aabb(&t.pose, self.max_push(t)).intersects(&b)
+                || t.aabb(&t.pose_start, self.max_push(t)).intersects(&b)
+        })
+    }
+
+    fn max_push(&self, t: &Tool) -> f64 {
+        t.params.max_push.unwrap_or(self.default_max_push)
+    }
+
+    fn surface_box(&self, x: &[Vec3]) -> Aabb {
+        let mut b = Aabb::empty();
+        for &v in &self.surface_nodes {
+            b.grow(&x[v as usize]);
+        }
+        b
+    }
+
+    /// Starts a step: clears the per-step accumulators.
+    pub fn begin_step(&mut self) {
+        for t in &mut self.tools {
+            t.step_force = Vec3::zeros();
+            t.step_torque = Vec3::zeros();
+            t.deep = false;
+            t.limited = false;
+            t.contact_points = 0;
+        }
+    }
+
+    /// Broad phase for substep `s` of `n`: interpolates each tool's pose and collects
+    /// candidate nodes and triangles from the predicted positions `x`.
+    pub fn prepare(&mut self, x: &[Vec3], inv_mass: &[f64], s: u32, n: u32) {
+        for t in &mut self.tools {
+            t.sub_prev = t.pose_start.lerp_slerp(&t.pose, s as f64 / n as f64);
+            t.sub_pose = t.pose_start.lerp_slerp(&t.pose, (s + 1) as f64 / n as f64);
+            t.cand_nodes.clear();
+            t.cand_tris.clear();
+            t.impulse = Vec3::zeros();
+            t.angular = Vec3::zeros();
+        }
+        if !self.tools.iter().any(|t| t.active) {
+            self.skipped_substeps += 1;
+            return;
+        }
+        let body = self.surface_box(x);
+        let boxes: Vec<Option<Aabb>> = self
+            .tools
+            .iter()
+            .map(|t| {
+                let b = t.aabb(&t.sub_pose, self.max_push(t));
+                (t.active && b.intersects(&body)).then_some(b)
+            })
+            .collect();
+        if boxes.iter().all(Option::is_none) {
+            self.skipped_substeps += 1;
+            return;
+        }
+        if self.bvh.is_loose(1.5) {
+            self.bvh = Bvh::build(&self.tris, x);
+            self.rebuilds += 1;
+        } else {
+            self.bvh.refit(&self.tris, x);
+        }
+        for (t, b) in self.tools.iter_mut().zip(boxes) {
+            let Some(b) = b else { continue };
+            self.stamp_id = self.stamp_id.wrapping_add(1);
+            if self.stamp_id == 0 {
+                self.stamp.iter_mut().for_each(|s| *s = 0);
+                self.stamp_id = 1;
+            }
+            let (tris, stamp, id) = (&self.tris, &mut self.stamp, self.stamp_id);
+            let (cn, ct) = (&mut t.cand_nodes, &mut t.cand_tris);
+            self.bvh.query(&b, tris, x, |tri| {
+                ct.push(tri);
+                for &v in &tris[tri as usize] {
+                    if stamp[v as usize] != id && inv_mass[v as usize] > 0.0 {
+                        stamp[v as usize] = id;
+                        cn.push(v);
+                    }
+                }
+            });
+            t.node_lambda.clear();
+            t.node_lambda.resize(t.cand_nodes.len(), 0.0);
+            t.tri_lambda.clear();
+            t.tri_lambda.resize(t.cand_tris.len(), 0.0);
+        }
+    }
+
+    /// One contact sweep; returns the number of contacts found violated.
+    /// `x_before` are the positions at the start of the substep (for friction).
+    pub fn project(
+        &mut self,
+        x: &mut [Vec3],
+        x_before: &[Vec3],
+        inv_mass: &[f64],
+        mass: &[f64],
+        h: f64,
+    ) -> u32 {
+        let mut violated = 0;
+        for ti in 0..self.tools.len() {
+            if self.tools[ti].cand_tris.is_empty() {
+                continue;
+            }
+            self.inside_id = self.inside_id.wrapping_add(1);
+            if self.inside_id == 0 {
+                self.inside.iter_mut().for_each(|s| *s = 0);
+                self.inside_id = 1;
+            }
+            let max_push = self.max_push(&self.tools[ti]);
+            let deep_threshold = self.deep_threshold;
+            let t = &mut self.tools[ti];
+            let alpha = t.params.compliance / (h * h);
+            let origin = t.sub_pose.translation.vector;
+            let inv_sub = t.sub_pose.inverse();
+            let mut points = 0;
+            for (slot, &v) in t.cand_nodes.iter().enumerate() {
+                let vi = v as usize;
+                let p = Point3::from(x[vi]);
+                let proj = t.shape.project_point(&t.sub_pose, &p, false);
+                if !proj.is_inside {
+                    continue;
+                }
+                self.inside[vi] = self.inside_id;
+                let delta = proj.point - p;
+                let depth = delta.norm();
+                if depth <= 0.0 {
+                    continue;
+                }
+                violated += 1;
+                points += 1;
+                if depth > deep_threshold {
+                    t.deep = true;
+                }
+                let n = delta / depth;
+                let w = inv_mass[vi];
+                let dl = (depth - alpha * t.node_lambda[slot]) / (w + alpha);
+                t.node_lambda[slot] += dl;
+                let mut dx = n * (w * dl);
+                if let Some(fr) = t.params.friction {
+                    let d = dx.norm();
+                    let q = proj.point.coords;
+                    let tool_disp = q - t
+                        .sub_prev
+                        .transform_point(&inv_sub.transform_point(&proj.point))
+                        .coords;
+                    let rel = (x[vi] + dx - x_before[vi]) - tool_disp;
+                    let tang = rel - n * rel.dot(&n);
+                    let tl = tang.norm();
+                    if tl > 0.0 {
+                        if tl < fr.static_coefficient * d {
+                            dx -= tang;
+                        } else {
+                            dx -= tang * (fr.kinetic_coefficient * d / tl).min(1.0);
+                        }
+                    }
+                }
+                let dn = dx.norm();
+                if dn > max_push {
+                    dx *= max_push / dn;
+                    t.limited = true;
+                }
+                x[vi] += dx;
+                let imp = dx * mass[vi];
+                t.impulse += imp;
+                t.angular += (x[vi] - origin).cross(&imp);
+            }
+            if !t.is_mesh {
+                for (slot, &tri) in t.cand_tris.iter().enumerate() {
+                    let f = self.tris[tri as usize];
+                    if f.iter().any(|&v| self.inside[v as usize] == self.inside_id) {
+                        continue;
+                    }
+                    let [a, b, c] = f.map(|v| x[v as usize]);
+                    let shape_tri =
+                        Triangle::new(Point3::from(a), Point3::from(b), Point3::from(c));
+                    let Ok(Some(ct)) = parry3d_f64::query::contact(
+                        &t.sub_pose,
+                        &*t.shape,
+                        &Isometry3::identity(),
+                        &shape_tri,
+                        0.0,
+                    ) else {
+                        continue;
+                    };
+                    if ct.dist >= 0.0 {
+                        continue;
+                    }
+                    let depth = -ct.dist;
+                    let n = ct.normal1.into_inner();
+                    let bary = barycentric(&a, &b, &c, &ct.point2.coords);
+                    let ws: f64 = (0..3)
+                        .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
+                        .sum();
+                    if ws <= 0.0 {
+                        continue;
+                    }
+                    violated += 1;
+                    points += 1;
+                    if depth > deep_threshold {
+                        t.deep = true;
+                    }
+                    let dl = (depth - alpha * t.tri_lambda[slot]) / (ws + alpha);
+                    t.tri_lambda[slot] += dl;
+                    for k in 0..3 {
+                        let vi = f[k] as usize;
+                        let mut dx = n * (inv_mass[vi] * bary[k] * dl);
+                        let dn = dx.norm();
+                        if dn > max_push {
+                            dx *= max_push / dn;
+                            t.limited = true;
+                        }
+                        x[vi] += dx;
+                        let imp = dx * mass[vi];
+                        t.impulse += imp;
+                        t.angular += (x[vi] - origin).cross(&imp);
+                    }
+                }
+            }
+            t.contact_points = t.contact_points.max(points);
+        }
+        violated
+    }
+
+    /// Ends a substep of length `h`: turns the corrections into tool forces.
+    pub fn finish_substep(&mut self, h: f64) {
+        for t in &mut self.tools {
+            // The tissue pushes back on the tool: minus the force the tool applied.
+            t.step_force -= t.impulse / (h * h);
+            t.step_torque -= t.angular / (h * h);
+        }
+    }
+
+    /// Ends a step of `substeps` substeps lasting `dt`: averages, filters and reports.
+    /// `rest` are the rest positions (for the depth into the undeformed surface).
+    pub fn finish_step(&mut self, substeps: u32, dt: f64, rest: &[Vec3]) {
+        for t in &mut self.tools {
+            let f = t.step_force / substeps as f64;
+            let tq = t.step_torque / substeps as f64;
+            let mut depth = 0.0f64;
+            for &v in &t.cand_nodes {
+                let p = Point3::from(rest[v as usize]);
+                let proj = t.shape.project_point(&t.pose, &p, false);
+                if proj.is_inside {
+                    depth = depth.max((proj.point - p).norm());
+                }
+            }
+            let (ff, ft) = match t.params.filter_hz {
+                Some(fc) if fc > 0.0 => {
+                    let a = dt / (dt + 1.0 / (2.0 * std::f64::consts::PI * fc));
+                    let pf = Vec3::from(t.output.filtered_force);
+                    let pt = Vec3::from(t.output.filtered_torque);
+                    (pf + (f - pf) * a, pt + (tq - pt) * a)
+                }
+                _ => (f, tq),
+            };
+            t.output = ToolOutput {
+                force: f.into(),
+                torque: tq.into(),
+                filtered_force: ff.into(),
+                filtered_torque: ft.into(),
+                contact_points: t.contact_points,
+                depth,
+            };
+            t.counters.max_force = t.counters.max_force.max(f.norm());
+            t.counters.deep_penetration_steps += t.deep as u64;
+            t.counters.limited_steps += t.limited as u64;
+            t.pose_start = t.pose;
+        }
+    }
+
+    /// Sum of the forces of the tissue on every tool (N).
+    pub fn total_tool_force(&self) -> Vec3 {
+        self.tools.iter().map(|t| Vec3::from(t.output.force)).sum()
+    }
+}
+
+/// Barycentric coordinates of `p` (assumed on the triangle's plane) in `(a, b, c)`,
+/// clamped to the triangle.
+fn barycentric(a: &Vec3, b: &Vec3, c: &Vec3, p: &Vec3) -> [f64; 3] {
+    let (v0, v1, v2) = (b - a, c - a, p - a);
+    let (d00, d01, d11, d20, d21) = (
+        v0.dot(&v0),
+        v0.dot(&v1),
+        v1.dot(&v1),
+        v2.dot(&v0),
+        v2.dot(&v1),
+    );
+    let den = d00 * d11 - d01 * d01;
+    if den.abs() < 1e-300 {
+        return [1.0 / 3.0; 3];
+    }
+    let v = ((d11 * d20 - d01 * d21) / den).clamp(0.0, 1.0);
+    let w = ((d00 * d21 - d01 * d20) / den).clamp(0.0, 1.0 - v);
+    [1.0 - v - w, v, w]
+}

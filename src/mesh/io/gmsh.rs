@@ -1,0 +1,449 @@
+//! Gmsh MSH 4.1, ASCII and binary.
+//!
+//! Read: `$MeshFormat`, `$Nodes` and `$Elements`; every other section (`$Entities`,
+//! `$PhysicalNames`, ...) is skipped. Node tags may be sparse; they are renumbered
+//! densely in file order. Element type 4 (4-node tetrahedron) is kept, others are
+//! skipped. Binary files must use 8-byte `size_t` (Gmsh's default); byte order is
+//! detected from the file's endianness marker.
+
+use super::{io_err, parse_err};
+use crate::mesh::{MeshError, TetMesh, Vec3};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+
+struct Cursor<'a> {
+    data: &'a [u8],
+    pos: usize,
+    /// Lines consumed by `line()` so far (binary payloads do not advance it).
+    lines: usize,
+    path: &'a Path,
+    big_endian: bool,
+}
+
+impl<'a> Cursor<'a> {
+    fn line_no(&self) -> usize {
+        self.lines + 1
+    }
+    fn err(&self, msg: impl Into<String>) -> MeshError {
+        parse_err(self.path, self.line_no(), msg)
+    }
+    /// Next line without its end (CR LF or LF), or None at the end.
+    fn line(&mut self) -> Option<&'a str> {
+        if self.pos >= self.data.len() {
+            return None;
+        }
+        let rest = &self.data[self.pos..];
+        let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+        self.pos += (end + 1).min(rest.len());
+        self.lines += 1;
+        let l = &rest[..end];
+        let l = l.strip_suffix(b"\r").unwrap_or(l);
+        Some(std::str::from_utf8(l).unwrap_or("\u{fffd}"))
+    }
+    fn expect_line(&mut self, what: &str) -> Result<&'a str, MeshError> {
+        self.line()
+            .ok_or_else(|| self.err(format!("file ends where {what} was expected")))
+    }
+    fn bytes(&mut self, n: usize, what: &str) -> Result<&'a [u8], MeshError> {
+        if self.pos + n > self.data.len() {
+            return Err(self.err(format!(
+                "binary data ends inside {what} (byte {})",
+                self.pos
+            )));
+        }
+        let b = &self.data[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(b)
+    }
+    fn i32(&mut self, what: &str) -> Result<i32, MeshError> {
+        let b: [u8; 4] = self.bytes(4, what)?.try_into().unwrap();
+        Ok(if self.big_endian {
+            i32::from_be_bytes(b)
+        } else {
+            i32::from_le_bytes(b)
+        })
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, MeshError> {
+        let b: [u8; 8] = self.bytes(8, what)?.try_into().unwrap();
+        Ok(if self.big_endian {
+            u64::from_be_bytes(b)
+        } else {
+            u64::from_le_bytes(b)
+        })
+    }
+    fn f64(&mut self, what: &str) -> Result<f64, MeshError> {
+        Ok(f64::from_bits(self.u64(what)?))
+    }
+    fn skip_section(&mut self, name: &str) -> Result<(), MeshError> {
+        let end = format!("$End{name}");
+        let hay = &self.data[self.pos..];
+        let found = hay.windows(end.len()).position(|w| w == end.as_bytes());
+        match found {
+            Some(off) => {
+                self.lines += hay[..off].iter().filter(|&&b| b == b'\n').count();
+                self.pos += off;
+                self.line();
+                Ok(())
+            }
+            None => Err(self.err(format!("section ${name} has no {end}"))),
+        }
+    }
+}
+
+fn nums<T: std::str::FromStr>(
+    c: &Cursor,
+    line: &str,
+    n: usize,
+    what: &str,
+) -> Result<Vec<T>, MeshError> {
+    let v: Result<Vec<T>, _> = line.split_whitespace().map(|t| t.parse::<T>()).collect();
+    match v {
+        Ok(v) if v.len() >= n => Ok(v),
+        _ => Err(parse_err(
+            c.path,
+            c.line_no() - 1,
+            format!("expected {n} numbers ({what}), found '{line}'"),
+        )),
+    }
+}
+
+/// Reads a Gmsh 4.1 file (ASCII or binary).
+pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
+    let data = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    let mut c = Cursor {
+        data: &data,
+        pos: 0,
+        lines: 0,
+        path,
+        big_endian: false,
+    };
+    let mut binary = false;
+    let mut seen_format = false;
+    let mut nodes: Vec<Vec3> = Vec::new();
+    let mut tag_index: HashMap<u64, u32> = HashMap::new();
+    let mut raw_tets: Vec<([u64; 4], usize)> = Vec::new();
+    while let Some(l) = c.line() {
+        let l = l.trim();
+        if l.is_empty() {
+            continue;
+        }
+        let Some(section) = l.strip_prefix('$') else {
+            return Err(parse_err(
+                path,
+                c.line_no() - 1,
+                format!("expected a section header like $Nodes, found '{l}'"),
+            ));
+        };
+        match section {
+            "MeshFormat" => {
+                let h = c.expect_line("the format line")?;
+                let f: Vec<&str> = h.split_whitespace().collect();
+                if f.len() < 3 {
+                    return Err(c.err(format!("bad $MeshFormat line '{h}'")));
+                }
+                if !f[0].starts_with('4') {
+                    return Err(MeshError::Unsupported {
+                        path: path.display().to_string(),
+                        what: format!("MSH version {} (only 4.1 is read; re-export with Gmsh's -format msh41)", f[0]),
+                    });
+                }
+                binary = f[1] == "1";
+                if f[2] != "8" {
+                    return Err(c.err(format!("data size {} (only 8-byte size_t is read)", f[2])));
+                }
+                if binary {
+                    let one: [u8; 4] = c.bytes(4, "the endianness marker")?.try_into().unwrap();
+                    c.big_endian = u32::from_le_bytes(one) != 1;
+                    c.line();
+                }
+                seen_format = true;
+                let end = c.expect_line("$EndMeshFormat")?;
+                if end.trim() != "$EndMeshFormat" {
+                    return Err(c.err("expected $EndMeshFormat"));
+                }
+            }
+            "Nodes" => {
+                if !seen_format {
+                    return Err(c.err("$Nodes before $MeshFormat"));
+                }
+                if binary {
+                    read_nodes_binary(&mut c, &mut nodes, &mut tag_index)?;
+                } else {
+                    read_nodes_ascii(&mut c, &mut nodes, &mut tag_index)?;
+                }
+                let end = c.expect_line("$EndNodes")?;
+                if end.trim() != "$EndNodes" {
+                    return Err(c.err(format!("expected $EndNodes, found '{}'", end.trim())));
+                }
+            }
+            "Elements" => {
+                if binary {
+                    read_elements_binary(&mut c, &mut raw_tets)?;
+                } else {
+                    read_elements_ascii(&mut c, &mut raw_tets)?;
+                }
+                let end = c.expect_line("$EndElements")?;
+                if end.trim() != "$EndElements" {
+                    return Err(c.err(format!("expected $EndElements, found '{}'", end.trim())));
+                }
+            }
+            other => c.skip_section(other)?,
+        }
+    }
+    if !seen_format {
+        return Err(parse_err(
+            path,
+            1,
+            "no $MeshFormat section: not a Gmsh file",
+        ));
+    }
+    let mut tets = Vec::with_capacity(raw_tets.len());
+    for (t, line) in raw_tets {
+        let mut out = [0u32; 4];
+        for k in 0..4 {
+            out[k] = *tag_index.get(&t[k]).ok_or_else(|| {
+                parse_err(
+                    path,
+                    line,
+                    format!(
+                        "tetrahedron refers to node tag {} that $Nodes does not define",
+                        t[k]
+                    ),
+                )
+            })?;
+        }
+        tets.push(out);
+    }
+    TetMesh::new(nodes, tets, &path.display().to_string())
+}
+
+fn read_nodes_ascii(
+    c: &mut Cursor,
+    nodes: &mut Vec<Vec3>,
+    tags: &mut HashMap<u64, u32>,
+) -> Result<(), MeshError> {
+    let h = c.expect_line("the $Nodes header")?;
+    let h: Vec<u64> = nums(c, h, 4, "numEntityBlocks numNodes minNodeTag maxNodeTag")?;
+    nodes.reserve(h[1] as usize);
+    for _ in 0..h[0] {
+        let b = c.expect_line("a node block header")?;
+        let b: Vec<i64> = nums(c, b, 4, "entityDim entityTag parametric numNodesInBlock")?;
+        let (parametric, count) = (b[2] != 0, b[3].max(0) as usize);
+        let mut block_tags = Vec::with_capacity(count);
+        for _ in 0..count {
+            let t = c.expect_line("a node tag")?;
+            block_tags.push(nums::<u64>(c, t, 1, "node tag")?[0]);
+        }
+        for tag in block_tags {
+            let l = c.expect_line("node coordinates")?;
+            let v: Vec<f64> = nums(c, l, if parametric { 4 } else { 3 }, "x y z")?;
+            if tags.insert(tag, nodes.len() as u32).is_some() {
+                return Err(c.err(format!("node tag {tag} is defined twice")));
+            }
+            nodes.push(Vec3::new(v[0], v[1], v[2]));
+        }
+    }
+    Ok(())
+}
+
+fn read_nodes_binary(
+    c: &mut Cursor,
+    nodes: &mut Vec<Vec3>,
+    tags: &mut HashMap<u64, u32>,
+) -> Result<(), MeshError> {
+    let blocks = c.u64("numEntityBlocks")?;
+    let total = c.u64("numNodes")?;
+    c.u64("minNodeTag")?;
+    c.u64("maxNodeTag")?;
+    if total > (c.data.len() as u64) {
+        return Err(c.err(format!(
+            "$Nodes claims {total} nodes, more than the file can hold"
+        )));
+    }
+    nodes.reserve(total as usize);
+    for _ in 0..blocks {
+        let dim = c.i32("entityDim")?;
+        c.i32("entityTag")?;
+        let parametric = c.i32("parametric")? != 0;
+        let count = c.u64("numNodesInBlock")? as usize;
+        if count > c.data.len() {
+            return Err(c.err(format!(
+                "node block claims {count} nodes, more than the file can hold"
+            )));
+        }
+        let mut block_tags = Vec::with_capacity(count);
+        for _ in 0..count {
+            block_tags.push(c.u64("node tag")?);
+        }
+        let extra = if parametric { dim.max(0) as usize } else { 0 };
+        for tag in block_tags {
+            let p = Vec3::new(c.f64("x")?, c.f64("y")?, c.f64("z")?);
+            for _ in 0..extra {
+                c.f64("parametric coordinate")?;
+            }
+            if tags.insert(tag, nodes.len() as u32).is_some() {
+                return Err(c.err(format!("node tag {tag} is defined twice")));
+            }
+            nodes.push(p);
+        }
+    }
+    c.line();
+    Ok(())
+}
+
+/// Number of nodes of the Gmsh element types that may appear beside tetrahedra.
+fn nodes_per_element(ty: i32) -> Option<usize> {
+    Some(match ty {
+        1 => 2,   // line
+        2 => 3,   // triangle
+        3 => 4,   // quadrangle
+        4 => 4,   // tetrahedron
+        5 => 8,   // hexahedron
+        6 => 6,   // prism
+        7 => 5,   // pyramid
+        8 => 3,   // second-order line
+        9 => 6,   // second-order triangle
+        11 => 10, // second-order tetrahedron
+        15 => 1,  // point
+        _ => return None,
+    })
+}
+
+fn read_elements_ascii(c: &mut Cursor, tets: &mut Vec<([u64; 4], usize)>) -> Result<(), MeshError> {
+    let h = c.expect_line("the $Elements header")?;
+    let h: Vec<u64> = nums(
+        c,
+        h,
+        4,
+        "numEntityBlocks numElements minElementTag maxElementTag",
+    )?;
+    for _ in 0..h[0] {
+        let b = c.expect_line("an element block header")?;
+        let b: Vec<i64> = nums(
+            c,
+            b,
+            4,
+            "entityDim entityTag elementType numElementsInBlock",
+        )?;
+        let (ty, count) = (b[2] as i32, b[3].max(0) as usize);
+        for _ in 0..count {
+            let l = c.expect_line("an element")?;
+            if ty == 4 {
+                let v: Vec<u64> = nums(c, l, 5, "tag n1 n2 n3 n4")?;
+                tets.push(([v[1], v[2], v[3], v[4]], c.line_no() - 1));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn read_elements_binary(
+    c: &mut Cursor,
+    tets: &mut Vec<([u64; 4], usize)>,
+) -> Result<(), MeshError> {
+    let blocks = c.u64("numEntityBlocks")?;
+    c.u64("numElements")?;
+    c.u64("minElementTag")?;
+    c.u64("maxElementTag")?;
+    for _ in 0..blocks {
+        c.i32("entityDim")?;
+        c.i32("entityTag")?;
+        let ty = c.i32("elementType")?;
+        let count = c.u64("numElementsInBlock")? as usize;
+        let k = nodes_per_element(ty)
+            .ok_or_else(|| c.err(format!("element type {ty} in binary data is not supported")))?;
+        if count.saturating_mul((k + 1) * 8) > c.data.len() - c.pos {
+            return Err(c.err(format!(
+                "element block claims {count} elements, more than the file holds"
+            )));
+        }
+        let line = c.line_no();
+        for _ in 0..count {
+            c.u64("element tag")?;
+            let mut t = [0u64; 4];
+            for j in 0..k {
+                let v = c.u64("element node")?;
+                if j < 4 {
+                    t[j] = v;
+                }
+            }
+            if ty == 4 {
+                tets.push((t, line));
+            }
+        }
+    }
+    c.line();
+    Ok(())
+}
+
+/// Writes a Gmsh 4.1 file, ASCII or binary, with one volume entity holding the
+/// tetrahedra (node tags and element tags are 1-based).
+pub fn write(mesh: &TetMesh, path: &Path, binary: bool) -> Result<(), MeshError> {
+    let f = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+    let mut w = std::io::BufWriter::new(f);
+    let n = mesh.nodes.len() as u64;
+    let m = mesh.tets.len() as u64;
+    let r: std::io::Result<()> = (|| {
+        if binary {
+            w.write_all(b"$MeshFormat\n4.1 1 8\n")?;
+            w.write_all(&1i32.to_le_bytes())?;
+            w.write_all(b"\n$EndMeshFormat\n$Nodes\n")?;
+            for v in [1, n, 1, n] {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            for v in [3i32, 1, 0] {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            w.write_all(&n.to_le_bytes())?;
+            for i in 1..=n {
+                w.write_all(&i.to_le_bytes())?;
+            }
+            for p in &mesh.nodes {
+                for k in 0..3 {
+                    w.write_all(&p[k].to_le_bytes())?;
+                }
+            }
+            w.write_all(b"\n$EndNodes\n$Elements\n")?;
+            for v in [1, m, 1, m] {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            for v in [3i32, 1, 4] {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            w.write_all(&m.to_le_bytes())?;
+            for (i, t) in mesh.tets.iter().enumerate() {
+                w.write_all(&(i as u64 + 1).to_le_bytes())?;
+                for &v in t {
+                    w.write_all(&(v as u64 + 1).to_le_bytes())?;
+                }
+            }
+            w.write_all(b"\n$EndElements\n")?;
+        } else {
+            writeln!(w, "$MeshFormat\n4.1 0 8\n$EndMeshFormat")?;
+            writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
+            for i in 1..=n {
+                writeln!(w, "{i}")?;
+            }
+            for p in &mesh.nodes {
+                // `{:?}` prints the shortest string that reads back to the same f64.
+                writeln!(w, "{:?} {:?} {:?}", p.x, p.y, p.z)?;
+            }
+            writeln!(w, "$EndNodes\n$Elements\n1 {m} 1 {m}\n3 1 4 {m}")?;
+            for (i, t) in mesh.tets.iter().enumerate() {
+                writeln!(
+                    w,
+                    "{} {} {} {} {}",
+                    i + 1,
+                    t[0] + 1,
+                    t[1] + 1,
+                    t[2] + 1,
+                    t[3] + 1
+                )?;
+            }
+            writeln!(w, "$EndElements")?;
+        }
+        w.flush()
+    })();
+    r.map_err(|e| io_err(path, e))
+}

@@ -1,0 +1,157 @@
+//! TetGen `.node` / `.ele` pairs. Either path may be given; the other is found by
+//! changing the extension. Comments (`#`) and blank lines are ignored; the first
+//! index of the `.node` file sets the numbering base (0 or 1). Second-order `.ele`
+//! files (10 nodes per tetrahedron) keep their four corners.
+
+use super::{io_err, parse_err};
+use crate::mesh::{MeshError, TetMesh, Vec3};
+use std::io::Write;
+use std::path::Path;
+
+/// Non-comment, non-blank lines with their 1-based line numbers.
+fn lines(path: &Path) -> Result<Vec<(usize, Vec<String>)>, MeshError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    Ok(text
+        .lines()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            let l = l.split('#').next().unwrap_or("");
+            let toks: Vec<String> = l.split_whitespace().map(str::to_string).collect();
+            (!toks.is_empty()).then_some((i + 1, toks))
+        })
+        .collect())
+}
+
+fn num<T: std::str::FromStr>(
+    path: &Path,
+    line: usize,
+    tok: Option<&String>,
+    what: &str,
+) -> Result<T, MeshError> {
+    let tok = tok.ok_or_else(|| parse_err(path, line, format!("missing {what}")))?;
+    tok.parse().map_err(|_| {
+        parse_err(
+            path,
+            line,
+            format!("{what} '{tok}' is not a number of the expected kind"),
+        )
+    })
+}
+
+/// Reads a `.node` / `.ele` pair.
+pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
+    let node_path = path.with_extension("node");
+    let ele_path = path.with_extension("ele");
+    let nl = lines(&node_path)?;
+    let (hl, h) = nl
+        .first()
+        .ok_or_else(|| parse_err(&node_path, 1, "empty .node file"))?;
+    let count: usize = num(&node_path, *hl, h.first(), "number of points")?;
+    let dim: usize = num(&node_path, *hl, h.get(1), "dimension")?;
+    if dim != 3 {
+        return Err(parse_err(
+            &node_path,
+            *hl,
+            format!("dimension {dim} (only 3 is supported)"),
+        ));
+    }
+    if nl.len() - 1 < count {
+        return Err(parse_err(
+            &node_path,
+            nl.last().map_or(1, |l| l.0),
+            format!("header says {count} points, file has {}", nl.len() - 1),
+        ));
+    }
+    let mut base = 0usize;
+    let mut nodes = Vec::with_capacity(count);
+    for (k, (ln, t)) in nl[1..=count].iter().enumerate() {
+        let idx: usize = num(&node_path, *ln, t.first(), "point index")?;
+        if k == 0 {
+            base = idx;
+            if base > 1 {
+                return Err(parse_err(
+                    &node_path,
+                    *ln,
+                    format!("first point index {idx} (expected 0 or 1)"),
+                ));
+            }
+        }
+        if idx != k + base {
+            return Err(parse_err(
+                &node_path,
+                *ln,
+                format!("point index {idx}, expected {}", k + base),
+            ));
+        }
+        nodes.push(Vec3::new(
+            num(&node_path, *ln, t.get(1), "x")?,
+            num(&node_path, *ln, t.get(2), "y")?,
+            num(&node_path, *ln, t.get(3), "z")?,
+        ));
+    }
+    let el = lines(&ele_path)?;
+    let (hl, h) = el
+        .first()
+        .ok_or_else(|| parse_err(&ele_path, 1, "empty .ele file"))?;
+    let count: usize = num(&ele_path, *hl, h.first(), "number of tetrahedra")?;
+    let per: usize = num(&ele_path, *hl, h.get(1), "nodes per tetrahedron")?;
+    if per != 4 && per != 10 {
+        return Err(parse_err(
+            &ele_path,
+            *hl,
+            format!("{per} nodes per tetrahedron (expected 4 or 10)"),
+        ));
+    }
+    if el.len() - 1 < count {
+        return Err(parse_err(
+            &ele_path,
+            el.last().map_or(1, |l| l.0),
+            format!("header says {count} tetrahedra, file has {}", el.len() - 1),
+        ));
+    }
+    let mut tets = Vec::with_capacity(count);
+    for (ln, t) in &el[1..=count] {
+        let mut tet = [0u32; 4];
+        for k in 0..4 {
+            let v: usize = num(&ele_path, *ln, t.get(k + 1), "node index")?;
+            if v < base {
+                return Err(parse_err(
+                    &ele_path,
+                    *ln,
+                    format!("node index {v} is below the numbering base {base}"),
+                ));
+            }
+            tet[k] = (v - base) as u32;
+        }
+        tets.push(tet);
+    }
+    TetMesh::new(nodes, tets, &ele_path.display().to_string())
+}
+
+/// Writes `stem.node` and `stem.ele` (0-based, no attributes or markers).
+pub fn write(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
+    let np = path.with_extension("node");
+    let ep = path.with_extension("ele");
+    let w =
+        |p: &Path, body: &dyn Fn(&mut dyn Write) -> std::io::Result<()>| -> Result<(), MeshError> {
+            let f = std::fs::File::create(p).map_err(|e| io_err(p, e))?;
+            let mut w = std::io::BufWriter::new(f);
+            body(&mut w)
+                .and_then(|_| w.flush())
+                .map_err(|e| io_err(p, e))
+        };
+    w(&np, &|w| {
+        writeln!(w, "{} 3 0 0", mesh.nodes.len())?;
+        for (i, p) in mesh.nodes.iter().enumerate() {
+            writeln!(w, "{i} {:?} {:?} {:?}", p.x, p.y, p.z)?;
+        }
+        Ok(())
+    })?;
+    w(&ep, &|w| {
+        writeln!(w, "{} 4 0", mesh.tets.len())?;
+        for (i, t) in mesh.tets.iter().enumerate() {
+            writeln!(w, "{i} {} {} {} {}", t[0], t[1], t[2], t[3])?;
+        }
+        Ok(())
+    })
+}

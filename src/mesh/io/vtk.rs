@@ -1,0 +1,190 @@
+//! VTK unstructured grids through `vtkio`: legacy `.vtk` (ASCII or binary) and XML
+//! `.vtu` (inline raw, base64 or zlib-compressed data; a parallel file's pieces are
+//! loaded too). Tetra cells (type 10) are kept; other cells are skipped.
+//!
+//! [`write_vtu`] also writes point data (displacement, velocity, ...) so that any
+//! simulated frame can be opened in ParaView.
+
+use super::io_err;
+use crate::mesh::{MeshError, TetMesh, Vec3};
+use std::path::Path;
+use vtkio::model::{
+    Attribute, Attributes, ByteOrder, CellType, Cells, DataSet, ElementType, IOBuffer, Piece,
+    UnstructuredGridPiece, Version, VertexNumbers, Vtk,
+};
+
+fn vtk_err(path: &Path, e: impl std::fmt::Display) -> MeshError {
+    MeshError::Parse {
+        path: path.display().to_string(),
+        line: 0,
+        msg: format!("VTK: {e}"),
+    }
+}
+
+/// Reads a `.vtk` or `.vtu` unstructured grid.
+pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
+    if !path.exists() {
+        return Err(io_err(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        ));
+    }
+    let mut vtk = Vtk::import(path).map_err(|e| vtk_err(path, e))?;
+    vtk.load_all_pieces().map_err(|e| vtk_err(path, e))?;
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        return Err(MeshError::Unsupported {
+            path: path.display().to_string(),
+            what: "VTK data set is not an unstructured grid".into(),
+        });
+    };
+    let mut nodes: Vec<Vec3> = Vec::new();
+    let mut tets: Vec<[u32; 4]> = Vec::new();
+    for piece in pieces {
+        let piece = piece
+            .into_loaded_piece_data(None)
+            .map_err(|e| vtk_err(path, e))?;
+        let base = nodes.len() as u64;
+        let pts: Vec<f64> = piece
+            .points
+            .cast_into()
+            .ok_or_else(|| vtk_err(path, "points are not numeric"))?;
+        if pts.len() % 3 != 0 {
+            return Err(vtk_err(
+                path,
+                format!("{} point components is not a multiple of 3", pts.len()),
+            ));
+        }
+        nodes.extend(pts.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])));
+        let types = &piece.cells.types;
+        let mut push = |ci: usize, verts: &[u64]| -> Result<(), MeshError> {
+            if types.get(ci) == Some(&CellType::Tetra) {
+                if verts.len() != 4 {
+                    return Err(vtk_err(
+                        path,
+                        format!("cell {ci} is a Tetra with {} vertices", verts.len()),
+                    ));
+                }
+                let mut t = [0u32; 4];
+                for k in 0..4 {
+                    t[k] = u32::try_from(verts[k] + base)
+                        .map_err(|_| vtk_err(path, format!("cell {ci}: index too large")))?;
+                }
+                tets.push(t);
+            }
+            Ok(())
+        };
+        match piece.cells.cell_verts {
+            VertexNumbers::Legacy { vertices, .. } => {
+                let mut i = 0usize;
+                let mut ci = 0usize;
+                while i < vertices.len() {
+                    let n = vertices[i] as usize;
+                    if i + 1 + n > vertices.len() {
+                        return Err(vtk_err(
+                            path,
+                            format!("cell {ci} runs past the end of the CELLS list"),
+                        ));
+                    }
+                    let v: Vec<u64> = vertices[i + 1..i + 1 + n]
+                        .iter()
+                        .map(|&x| x as u64)
+                        .collect();
+                    push(ci, &v)?;
+                    i += 1 + n;
+                    ci += 1;
+                }
+            }
+            VertexNumbers::XML {
+                connectivity,
+                offsets,
+            } => {
+                let mut start = 0u64;
+                let skip_zero = offsets.first() == Some(&0);
+                for (ci, &end) in offsets.iter().skip(skip_zero as usize).enumerate() {
+                    if end < start || end as usize > connectivity.len() {
+                        return Err(vtk_err(
+                            path,
+                            format!("cell {ci}: offset {end} out of range"),
+                        ));
+                    }
+                    push(ci, &connectivity[start as usize..end as usize])?;
+                    start = end;
+                }
+            }
+        }
+    }
+    TetMesh::new(nodes, tets, &path.display().to_string())
+}
+
+fn grid(mesh: &TetMesh, positions: &[Vec3], point_data: &[(&str, &[Vec3])], xml: bool) -> Vtk {
+    let points: Vec<f64> = positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+    let cell_verts = if xml {
+        VertexNumbers::XML {
+            connectivity: mesh.tets.iter().flatten().map(|&v| v as u64).collect(),
+            offsets: (1..=mesh.tets.len() as u64).map(|i| 4 * i).collect(),
+        }
+    } else {
+        VertexNumbers::Legacy {
+            num_cells: mesh.tets.len() as u32,
+            vertices: mesh
+                .tets
+                .iter()
+                .flat_map(|t| [4, t[0], t[1], t[2], t[3]])
+                .collect(),
+        }
+    };
+    let point = point_data
+        .iter()
+        .map(|(name, v)| {
+            Attribute::DataArray(vtkio::model::DataArray {
+                name: name.to_string(),
+                elem: ElementType::Vectors,
+                data: IOBuffer::F64(v.iter().flat_map(|p| [p.x, p.y, p.z]).collect()),
+            })
+        })
+        .collect();
+    Vtk {
+        version: if xml {
+            Version::new_xml(1, 0)
+        } else {
+            Version::new_legacy(4, 2)
+        },
+        title: "palpate".into(),
+        byte_order: ByteOrder::LittleEndian,
+        file_path: None,
+        data: DataSet::UnstructuredGrid {
+            meta: None,
+            pieces: vec![Piece::Inline(Box::new(UnstructuredGridPiece {
+                points: IOBuffer::F64(points),
+                cells: Cells {
+                    cell_verts,
+                    types: vec![CellType::Tetra; mesh.tets.len()],
+                },
+                data: Attributes {
+                    point,
+                    cell: vec![],
+                },
+            }))],
+        },
+    }
+}
+
+/// Writes a `.vtu` file of `mesh` with nodes at `positions`, plus named vector point
+/// data (each slice one vector per node).
+pub fn write_vtu(
+    mesh: &TetMesh,
+    positions: &[Vec3],
+    point_data: &[(&str, &[Vec3])],
+    path: &Path,
+) -> Result<(), MeshError> {
+    grid(mesh, positions, point_data, true)
+        .export(path)
+        .map_err(|e| vtk_err(path, e))
+}
+
+/// Writes a legacy ASCII `.vtk` file.
+pub fn write_legacy(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
+    grid(mesh, &mesh.nodes, &[], false)
+        .export_ascii(path)
+        .map_err(|e| vtk_err(path, e))
+}

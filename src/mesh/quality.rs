@@ -1,0 +1,157 @@
+//! Mesh statistics for `palpate mesh info`: counts, volume, edge lengths and element
+//! quality.
+//!
+//! - Dihedral angles: for each of a tetrahedron's six edges, the angle between the
+//!   two faces that meet there (`pi - angle between their outward normals`). A
+//!   regular tetrahedron has 70.53 degrees everywhere; slivers approach 0.
+//! - Aspect ratio: `l_max / (2 sqrt(6) r_in)` with `r_in = 3V / (sum of face
+//!   areas)`, 1 for a regular tetrahedron and growing without bound for bad ones.
+
+use super::{tet_volume, TetMesh};
+use serde::Serialize;
+
+/// Summary statistics of a mesh.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshStats {
+    /// Nodes.
+    pub nodes: usize,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Unique edges (springs).
+    pub edges: usize,
+    /// Surface triangles.
+    pub surface_triangles: usize,
+    /// Surface nodes.
+    pub surface_nodes: usize,
+    /// Total volume (m^3).
+    pub volume: f64,
+    /// Volume enclosed by the surface (m^3).
+    pub surface_volume: f64,
+    /// Euler characteristic of the surface.
+    pub euler_characteristic: i64,
+    /// Bounding box minimum.
+    pub bounds_min: [f64; 3],
+    /// Bounding box maximum.
+    pub bounds_max: [f64; 3],
+    /// Shortest edge (m).
+    pub edge_min: f64,
+    /// Mean edge (m).
+    pub edge_mean: f64,
+    /// Longest edge (m).
+    pub edge_max: f64,
+    /// Smallest dihedral angle (degrees).
+    pub min_dihedral_deg: f64,
+    /// Largest dihedral angle (degrees).
+    pub max_dihedral_deg: f64,
+    /// Largest aspect ratio (1 = regular).
+    pub max_aspect_ratio: f64,
+    /// Mean aspect ratio.
+    pub mean_aspect_ratio: f64,
+    /// Tetrahedra with non-positive volume (0 for any mesh that passed validation).
+    pub inverted: usize,
+    /// Whether the reader flipped every tetrahedron's orientation.
+    pub flipped_on_read: bool,
+}
+
+/// Computes [`MeshStats`].
+pub fn stats(m: &TetMesh) -> MeshStats {
+    let (mut emin, mut emax, mut esum) = (f64::INFINITY, 0.0f64, 0.0);
+    for [a, b] in &m.edges {
+        let l = (m.nodes[*a as usize] - m.nodes[*b as usize]).norm();
+        emin = emin.min(l);
+        emax = emax.max(l);
+        esum += l;
+    }
+    let (mut dmin, mut dmax, mut amax, mut asum, mut inverted) = (180.0f64, 0.0f64, 0.0f64, 0.0, 0);
+    for t in &m.tets {
+        let p = t.map(|v| m.nodes[v as usize]);
+        let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]);
+        if vol <= 0.0 {
+            inverted += 1;
+        }
+        // Outward face normals, face k opposite vertex k.
+        let faces = [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]];
+        let mut normals = [nalgebra::Vector3::zeros(); 4];
+        let mut area = 0.0;
+        for (k, f) in faces.iter().enumerate() {
+            let n = (p[f[1]] - p[f[0]]).cross(&(p[f[2]] - p[f[0]]));
+            area += n.norm() / 2.0;
+            normals[k] = n.normalize();
+        }
+        // The dihedral angle at the edge shared by faces i and j.
+        for i in 0..4 {
+            for j in i + 1..4 {
+                let c = (-normals[i].dot(&normals[j])).clamp(-1.0, 1.0);
+                let ang = c.acos().to_degrees();
+                dmin = dmin.min(ang);
+                dmax = dmax.max(ang);
+            }
+        }
+        let mut lmax = 0.0f64;
+        for i in 0..4 {
+            for j in i + 1..4 {
+                lmax = lmax.max((p[i] - p[j]).norm());
+            }
+        }
+        let r_in = 3.0 * vol.abs() / area;
+        let ar = lmax / (2.0 * 6f64.sqrt() * r_in);
+        amax = amax.max(ar);
+        asum += ar;
+    }
+    let (lo, hi) = m.bounds();
+    MeshStats {
+        nodes: m.nodes.len(),
+        tets: m.tets.len(),
+        edges: m.edges.len(),
+        surface_triangles: m.surface.len(),
+        surface_nodes: m.surface_nodes.len(),
+        volume: m.volume(),
+        surface_volume: m.surface_volume(),
+        euler_characteristic: m.surface_euler_characteristic(),
+        bounds_min: [lo.x, lo.y, lo.z],
+        bounds_max: [hi.x, hi.y, hi.z],
+        edge_min: emin,
+        edge_mean: esum / m.edges.len().max(1) as f64,
+        edge_max: emax,
+        min_dihedral_deg: dmin,
+        max_dihedral_deg: dmax,
+        max_aspect_ratio: amax,
+        mean_aspect_ratio: asum / m.tets.len().max(1) as f64,
+        inverted,
+        flipped_on_read: m.flipped_on_read,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::Vec3;
+
+    #[test]
+    fn regular_tet_quality() {
+        let s = 1.0 / 2f64.sqrt();
+        let nodes = vec![
+            Vec3::new(1., 0., -s),
+            Vec3::new(-1., 0., -s),
+            Vec3::new(0., 1., s),
+            Vec3::new(0., -1., s),
+        ];
+        let mut t = [0, 1, 2, 3];
+        let p = t.map(|v| nodes[v as usize]);
+        if tet_volume(&p[0], &p[1], &p[2], &p[3]) < 0.0 {
+            t.swap(2, 3);
+        }
+        let m = TetMesh::new(nodes, vec![t], "regular").unwrap();
+        let st = stats(&m);
+        assert!(
+            (st.min_dihedral_deg - 70.528779).abs() < 1e-4,
+            "{}",
+            st.min_dihedral_deg
+        );
+        assert!(
+            (st.max_aspect_ratio - 1.0).abs() < 1e-9,
+            "{}",
+            st.max_aspect_ratio
+        );
+    }
+}

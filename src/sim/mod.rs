@@ -1,0 +1,571 @@
+//! The step: forces, integration, position constraints and contact response, with
+//! no I/O and no async. Everything here is deterministic: the same model, parameters
+//! and inputs give the same state bit for bit.
+//!
+//! ## The stages of one step, in order
+//! A step advances `dt`, split into `substeps` substeps of `h = dt / substeps`. Each
+//! substep runs:
+//!
+//! 1. **Forces** ([`forces`]): `F = m g + loads` (external), then the spring pass
+//!    (law and damping chosen once, monomorphised), then the volume pass (gradient or
+//!    seed centroid form). Passes that the scene switches off are not run.
+//! 2. **Integration**, symplectic (semi-implicit) Euler as the seed:
+//!    `v += h F / m`, `x += h v`, for free nodes only (MODEL.md 2.4).
+//! 3. **Contact broad phase** ([`crate::contact`]): tool poses interpolated to the
+//!    substep, candidates collected from the predicted positions.
+//! 4. **Position constraints** ([`constraints`]), up to `iterations` sweeps, each
+//!    sweep length, then bending, then contact; a sweep that finds nothing violated
+//!    ends the loop early (MODEL.md 3.1 to 3.3).
+//! 5. **Velocity update**, when any constraint is on: `v = (x - x_before) / h`, the
+//!    seed's "correct the position and velocity of the node".
+//! 6. **Reactions**: tool forces and the support reaction from the corrections.
+//!
+//! After the substeps the step may put the body to **sleep** (every node slower than
+//! the threshold for a number of steps, no load changing); a sleeping body skips its
+//! steps until a tool comes near, a load changes or [`Simulation::wake`] is called.
+//!
+//! ## Support reaction
+//! The force the fixed nodes exert on the tissue: minus the internal and external
+//! force on each fixed node, plus the constraint corrections that a fixed end
+//! refused (`m dx / h^2` on its free partner). At rest,
+//! `support_reaction + (tool forces on the tissue) + M g = 0`.
+
+pub mod constraints;
+pub mod forces;
+
+use crate::contact::ContactWorld;
+use crate::mesh::Vec3;
+use crate::model::{Model, State};
+use constraints::BendingMode;
+use forces::{CubicLinearLaw, Damping, LinearLaw, SeedLiteralLaw, SpringLaw, VolumeForm};
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// A constant force on a set of nodes, optionally ramped in and limited in time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Load {
+    /// Nodes it acts on.
+    pub nodes: Vec<u32>,
+    /// Force on each node (N).
+    pub force: Vec3,
+    /// Time (s) over which it ramps linearly from 0 to full.
+    pub ramp: f64,
+    /// Time (s) after which it stops (infinity: never).
+    pub until: f64,
+}
+
+/// The volume (virtual body) spring.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VolumeSpring {
+    /// Which form.
+    pub form: VolumeForm,
+    /// Coefficient (N/m^5 for `gradient`, N/m^3 for `seed_centroid`).
+    pub k3: f64,
+}
+
+/// The time integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    /// `v += h F/m; x += h v` (the seed's).
+    SymplecticEuler,
+}
+
+/// Everything the step needs besides the model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    /// Step (s).
+    pub dt: f64,
+    /// Substeps per step.
+    pub substeps: u32,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// Spring law.
+    pub spring: SpringLaw,
+    /// Spring damping; none when off.
+    pub damping: Option<Damping>,
+    /// Volume spring; none when off.
+    pub volume: Option<VolumeSpring>,
+    /// Gravity (m/s^2).
+    pub gravity: Vec3,
+    /// User loads.
+    pub loads: Vec<Load>,
+    /// Length constraint threshold `tau0`; none when off.
+    pub tau0: Option<f64>,
+    /// Bending constraint threshold `delta0` (radians) and mode; none when off.
+    pub bending: Option<(f64, BendingMode)>,
+    /// Constraint sweeps per substep (at most; the loop stops when nothing is violated).
+    pub iterations: u32,
+    /// Sleep: speed threshold (m/s) and the number of quiet steps before sleeping.
+    pub sleep: Option<(f64, u32)>,
+}
+
+impl Params {
+    /// The seed's defaults in SI with no constraints off: used by tests and as a base.
+    pub fn new(dt: f64, spring: SpringLaw) -> Params {
+        Params {
+            dt,
+            substeps: 1,
+            integrator: Integrator::SymplecticEuler,
+            spring,
+            damping: None,
+            volume: None,
+            gravity: Vec3::zeros(),
+            loads: vec![],
+            tau0: None,
+            bending: None,
+            iterations: 1,
+            sleep: None,
+        }
+    }
+
+    /// Whether any position constraint (or contact) may move nodes.
+    fn constrained(&self, has_tools: bool) -> bool {
+        self.tau0.is_some() || self.bending.is_some() || has_tools
+    }
+}
+
+/// What a step measured.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StepInfo {
+    /// Constraints found violated in the first sweep of each substep (summed).
+    pub violated_before: u32,
+    /// Sweeps run (summed over substeps).
+    pub sweeps: u32,
+    /// Substeps whose sweeps ended with constraints still violated.
+    pub unconverged: u32,
+    /// Whether the step was skipped because the body sleeps.
+    pub slept: bool,
+}
+
+/// A model, its parameters, its state and its tools: the unit the step advances.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    /// The model.
+    pub model: Model,
+    /// The parameters.
+    pub params: Params,
+    /// The state.
+    pub state: State,
+    /// Tools and surface acceleration.
+    pub contact: ContactWorld,
+    force: Vec<Vec3>,
+    x_before: Vec<Vec3>,
+    rotation: Matrix3<f64>,
+    support: Vec3,
+    support_step: Vec3,
+    quiet_steps: u32,
+    asleep: bool,
+    /// The support reaction of the last step (N).
+    pub support_reaction: Vec3,
+}
+
+impl Simulation {
+    /// A simulation starting at rest in the rest configuration.
+    pub fn new(model: Model, params: Params, contact: ContactWorld) -> Simulation {
+        let n = model.node_count();
+        let state = model.rest_state();
+        Simulation {
+            model,
+            params,
+            state,
+            contact,
+            force: vec![Vec3::zeros(); n],
+            x_before: vec![Vec3::zeros(); n],
+            rotation: Matrix3::identity(),
+            support: Vec3::zeros(),
+            support_step: Vec3::zeros(),
+            quiet_steps: 0,
+            asleep: false,
+            support_reaction: Vec3::zeros(),
+        }
+    }
+
+    /// Back to rest at time 0 (tools keep their poses).
+    pub fn reset(&mut self) {
+        self.state = self.model.rest_state();
+        self.wake();
+    }
+
+    /// Wakes a sleeping body.
+    pub fn wake(&mut self) {
+        self.asleep = false;
+        self.quiet_steps = 0;
+    }
+
+    /// Whether the body sleeps.
+    pub fn is_asleep(&self) -> bool {
+        self.asleep
+    }
+
+    /// The best-fit rotation used by `corotated` bending in the last substep.
+    pub fn rotation(&self) -> &Matrix3<f64> {
+        &self.rotation
+    }
+
+    fn loads_changing(&self, t: f64) -> bool {
+        self.params
+            .loads
+            .iter()
+            .any(|l| t < l.ramp || (l.until.is_finite() && t < l.until + self.params.dt))
+    }
+
+    /// Advances one step of `dt`.
+    pub fn step(&mut self) -> StepInfo {
+        let mut info = StepInfo::default();
+        if self.asleep {
+            if self.contact.any_tool_near(&self.state.x) || self.loads_changing(self.state.time) {
+                self.wake();
+            } else {
+                self.state.time += self.params.dt;
+                self.state.steps += 1;
+                info.slept = true;
+                self.contact.begin_step();
+                self.contact.finish_step(
+                    self.params.substeps,
+                    self.params.dt,
+                    &self.model.mesh.nodes,
+                );
+                return info;
+            }
+        }
+        let n_sub = self.params.substeps.max(1);
+        let h = self.params.dt / n_sub as f64;
+        self.contact.begin_step();
+        self.support_step = Vec3::zeros();
+        for s in 0..n_sub {
+            self.substep(h, s, n_sub, &mut info);
+            self.state.time += h;
+        }
+        self.state.steps += 1;
+        self.contact
+            .finish_step(n_sub, self.params.dt, &self.model.mesh.nodes);
+        self.support_reaction = self.support_step / n_sub as f64;
+        if let Some((vmax, after)) = self.params.sleep {
+            let quiet = self.state.v.iter().all(|v| v.norm_squared() < vmax * vmax);
+            if quiet
+                && !self.loads_changing(self.state.time)
+                && !self.contact.any_tool_near(&self.state.x)
+            {
+                self.quiet_steps += 1;
+                if self.quiet_steps >= after {
+                    self.asleep = true;
+                    self.state.v.iter_mut().for_each(|v| *v = Vec3::zeros());
+                }
+            } else {
+                self.quiet_steps = 0;
+            }
+        }
+        info
+    }
+
+    /// Computes `F` (external plus internal) at the current state into the force
+    /// buffer, and returns the fixed nodes' share of the support reaction.
+    pub fn compute_forces(&mut self) -> Vec3 {
+        let p = &self.params;
+        let m = &self.model;
+        let (x, v) = (&self.state.x, &self.state.v);
+        let f = &mut self.force;
+        let g = p.gravity;
+        for (fi, mi) in f.iter_mut().zip(&m.mass) {
+            *fi = g * *mi;
+        }
+        let t = self.state.time;
+        for l in &p.loads {
+            if t >= l.until {
+                continue;
+            }
+            let s = if l.ramp > 0.0 {
+                (t / l.ramp).min(1.0)
+            } else {
+                1.0
+            };
+            for &i in &l.nodes {
+                f[i as usize] += l.force * s;
+            }
+        }
+        let d = p.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
+        macro_rules! springs {
+            ($law:expr) => {
+                if p.damping.is_some() {
+                    forces::spring_pass::<_, true>($law, d, &m.springs, x, v, f)
+                } else {
+                    forces::spring_pass::<_, false>($law, d, &m.springs, x, v, f)
+                }
+            };
+        }
+        match p.spring {
+            SpringLaw::Linear { k } => springs!(LinearLaw { k }),
+            SpringLaw::CubicLinear { k1, k2, dl_c } => springs!(CubicLinearLaw { k1, k2, dl_c }),
+            SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
+                springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
+            }
+        }
+        match p.volume {
+            Some(VolumeSpring {
+                form: VolumeForm::Gradient,
+                k3,
+            }) => forces::volume_gradient_pass(k3, &m.tets, x, f),
+            Some(VolumeSpring {
+                form: VolumeForm::SeedCentroid,
+                k3,
+            }) => forces::volume_centroid_pass(k3, &m.tets, x, f),
+            None => {}
+        }
+        let mut support = Vec3::zeros();
+        for (fi, &fixed) in f.iter().zip(&m.fixed) {
+            if fixed {
+                support -= fi;
+            }
+        }
+        support
+    }
+
+    /// The force buffer of the last force evaluation (N per node).
+    pub fn forces(&self) -> &[Vec3] {
+        &self.force
+    }
+
+    fn substep(&mut self, h: f64, s: u32, n_sub: u32, info: &mut StepInfo) {
+        let support_forces = self.compute_forces();
+        // 2. Symplectic Euler.
+        {
+            let (x, v) = (&mut self.state.x, &mut self.state.v);
+            for i in 0..x.len() {
+                self.x_before[i] = x[i];
+                let w = self.model.inv_mass[i];
+                if w > 0.0 {
+                    v[i] += self.force[i] * (h * w);
+                    x[i] += v[i] * h;
+                }
+            }
+        }
+        let has_tools = !self.contact.tools.is_empty();
+        if !self.params.constrained(has_tools) {
+            self.support_step += support_forces;
+            return;
+        }
+        // 3. Contact broad phase.
+        if has_tools {
+            self.contact
+                .prepare(&self.state.x, &self.model.inv_mass, s, n_sub);
+        }
+        // 4. Constraint sweeps.
+        if let Some((_, BendingMode::Corotated)) = self.params.bending {
+            self.rotation = constraints::best_fit_rotation(
+                &self.model.mass,
+                &self.model.mesh.nodes,
+                &self.state.x,
+            );
+        } else {
+            self.rotation = Matrix3::identity();
+        }
+        self.support = Vec3::zeros();
+        let iters = self.params.iterations.max(1);
+        let mut converged = false;
+        for it in 0..iters {
+            let mut violated = 0;
+            let m = &self.model;
+            if let Some(tau0) = self.params.tau0 {
+                violated += constraints::length_sweep(
+                    tau0,
+                    &m.springs,
+                    &m.inv_mass,
+                    &m.mass,
+                    &mut self.state.x,
+                    &mut self.support,
+                )
+                .violated;
+            }
+            if let Some((delta0, _)) = self.params.bending {
+                violated += constraints::bending_sweep(
+                    delta0,
+                    &self.rotation,
+                    &m.springs,
+                    &m.inv_mass,
+                    &m.mass,
+                    &mut self.state.x,
+                    &mut self.support,
+                )
+                .violated;
+            }
+            if has_tools {
+                violated += self.contact.project(
+                    &mut self.state.x,
+                    &self.x_before,
+                    &m.inv_mass,
+                    &m.mass,
+                    h,
+                );
+            }
+            info.sweeps += 1;
+            if it == 0 {
+                info.violated_before += violated;
+            }
+            if violated == 0 {
+                converged = true;
+                break;
+            }
+        }
+        if !converged {
+            info.unconverged += 1;
+        }
+        // 5. Velocity update.
+        let (x, v) = (&self.state.x, &mut self.state.v);
+        for i in 0..x.len() {
+            if self.model.inv_mass[i] > 0.0 {
+                v[i] = (x[i] - self.x_before[i]) / h;
+            }
+        }
+        // 6. Reactions.
+        if has_tools {
+            self.contact.finish_substep(h);
+        }
+        self.support_step += support_forces + self.support / (h * h);
+    }
+
+    /// Energies of the current state (J).
+    pub fn energy(&self) -> Energy {
+        let m = &self.model;
+        let (x, v) = (&self.state.x, &self.state.v);
+        let kinetic = v
+            .iter()
+            .zip(&m.mass)
+            .map(|(v, m)| 0.5 * m * v.norm_squared())
+            .sum();
+        let spring = m
+            .springs
+            .ends
+            .iter()
+            .zip(&m.springs.rest_length)
+            .zip(&m.springs.stiffness_scale)
+            .map(|((&[i, j], &l0), &ks)| {
+                ks * self
+                    .params
+                    .spring
+                    .energy((x[i as usize] - x[j as usize]).norm() - l0)
+            })
+            .sum();
+        let volume = match self.params.volume {
+            Some(vs) => m
+                .tets
+                .nodes
+                .iter()
+                .zip(&m.tets.rest_volume)
+                .zip(&m.tets.k3_scale)
+                .map(|((t, v0), ks)| {
+                    let p = t.map(|k| x[k as usize]);
+                    let dv = crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3]) - v0;
+                    0.5 * vs.k3 * ks * dv * dv
+                })
+                .sum(),
+            None => 0.0,
+        };
+        let gravity = -x
+            .iter()
+            .zip(&m.mass)
+            .map(|(p, mi)| mi * self.params.gravity.dot(p))
+            .sum::<f64>();
+        Energy {
+            kinetic,
+            spring,
+            volume,
+            gravity,
+        }
+    }
+
+    /// Measurements of the current state.
+    pub fn measure(&self) -> Measure {
+        let m = &self.model;
+        let x = &self.state.x;
+        let vol: f64 = m
+            .tets
+            .nodes
+            .iter()
+            .map(|t| {
+                let p = t.map(|k| x[k as usize]);
+                crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3])
+            })
+            .sum();
+        let rest: f64 = m.tets.rest_volume.iter().sum();
+        let inverted = m
+            .tets
+            .nodes
+            .iter()
+            .filter(|t| {
+                let p = t.map(|k| x[k as usize]);
+                crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3]) <= 0.0
+            })
+            .count();
+        let rot = match self.params.bending {
+            Some((_, BendingMode::Corotated)) => {
+                constraints::best_fit_rotation(&m.mass, &m.mesh.nodes, x)
+            }
+            _ => Matrix3::identity(),
+        };
+        Measure {
+            max_strain: constraints::max_strain(&m.springs, x),
+            max_bend_deg: constraints::max_bend(&rot, &m.springs, x).to_degrees(),
+            volume_change: vol / rest - 1.0,
+            inverted_tets: inverted,
+            finite: self.state.is_finite(),
+        }
+    }
+
+    /// Total linear momentum (kg m/s).
+    pub fn momentum(&self) -> Vec3 {
+        self.state
+            .v
+            .iter()
+            .zip(&self.model.mass)
+            .map(|(v, m)| v * *m)
+            .sum()
+    }
+
+    /// Total angular momentum about the origin (kg m^2/s).
+    pub fn angular_momentum(&self) -> Vec3 {
+        self.state
+            .x
+            .iter()
+            .zip(&self.state.v)
+            .zip(&self.model.mass)
+            .map(|((x, v), m)| x.cross(&(v * *m)))
+            .sum()
+    }
+}
+
+/// Energies (J).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Energy {
+    /// Kinetic.
+    pub kinetic: f64,
+    /// Spring potential.
+    pub spring: f64,
+    /// Volume potential `k3/2 dV^2` (nominal for the `seed_centroid` form, which has
+    /// no potential).
+    pub volume: f64,
+    /// Gravity potential `-m g . x`.
+    pub gravity: f64,
+}
+
+impl Energy {
+    /// Sum of all parts.
+    pub fn total(&self) -> f64 {
+        self.kinetic + self.spring + self.volume + self.gravity
+    }
+}
+
+/// Shape measurements of a state.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Measure {
+    /// Largest `|L - L0| / L0`.
+    pub max_strain: f64,
+    /// Largest bend angle (degrees), measured as the bending constraint does.
+    pub max_bend_deg: f64,
+    /// Total volume relative to rest, minus 1.
+    pub volume_change: f64,
+    /// Tetrahedra with non-positive volume.
+    pub inverted_tets: usize,
+    /// Every coordinate finite.
+    pub finite: bool,
+}

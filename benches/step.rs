@@ -1,1 +1,112 @@
-fn main() {}
+//! Criterion benches of the step and of each hot kernel, on the seed-size model
+//! (`seed_example`, 512 nodes, 2,058 tets) and on a box of about 20,000 tets
+//! (24 x 12 x 12 cells, Kuhn split: 20,736 tets; 1 ms steps of 4 substeps, no gravity),
+//! with a ball tool far away and pressed 2 mm into the top.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use palpate::mesh::Vec3;
+use palpate::scene;
+use palpate::sim::constraints::length_sweep;
+use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
+use std::hint::black_box;
+use std::path::Path;
+
+const BOX20K: &str = "name: box20k
+mesh:
+  box: { min: [0, 0, 0], max: [0.12, 0.06, 0.06], cells: [24, 12, 12] }
+mass: { density: 1000 }
+fixed:
+  - plane: { point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }
+material:
+  young_modulus: 5000
+  poisson_ratio: 0.45
+  spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }
+  damping: { b0: 0.002, b1: 0 }
+  drag: 20
+constraints:
+  length: { tau0: 0.2 }
+  bending: { delta0_deg: 30, mode: world }
+  iterations: 4
+solver: { dt: 0.001, substeps: 4 }
+tools:
+  - name: probe
+    shape: { ball: { radius: 0.01 } }
+    trajectory:
+      - { t: 0, position: [0.06, 0.03, POSZ] }
+";
+
+fn scenario(name: &str, contact: bool) -> scene::Scenario {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    match name {
+        "seed_example" => {
+            let mut sc = scene::load(root.join("launch_configs/scenes/seed_example.yaml")).unwrap();
+            // Settle the load a little so the constraints have work to do.
+            for _ in 0..50 {
+                sc.sim.step();
+            }
+            sc
+        }
+        _ => {
+            // In contact: the ball's bottom 2 mm below the top; far: 1 m above.
+            let z = if contact { "0.068" } else { "1.0" };
+            let mut sc = scene::from_str(&BOX20K.replace("POSZ", z), "box20k", root).unwrap();
+            for _ in 0..5 {
+                sc.sim.step();
+            }
+            sc
+        }
+    }
+}
+
+fn bench_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("step");
+    g.sample_size(30);
+    let mut sc = scenario("seed_example", false);
+    g.bench_function("seed_example", |b| b.iter(|| black_box(sc.sim.step())));
+    for contact in [false, true] {
+        let mut sc = scenario("box20k", contact);
+        let label = if contact {
+            "box20k_tool_in_contact"
+        } else {
+            "box20k_tool_far"
+        };
+        g.bench_function(label, |b| b.iter(|| black_box(sc.sim.step())));
+    }
+    g.finish();
+}
+
+fn bench_kernels(c: &mut Criterion) {
+    let mut g = c.benchmark_group("kernel");
+    g.sample_size(50);
+    for name in ["seed_example", "box20k"] {
+        let sc = scenario(name, false);
+        let m = &sc.sim.model;
+        let x = sc.sim.state.x.clone();
+        let v = sc.sim.state.v.clone();
+        let mut f = vec![Vec3::zeros(); x.len()];
+        let law = CubicLinearLaw {
+            k1: 1.0,
+            k2: 1e5,
+            dl_c: 1e-3,
+        };
+        let d = Damping { b0: 0.01, b1: 0.0 };
+        g.bench_with_input(BenchmarkId::new("springs", name), &(), |b, _| {
+            b.iter(|| spring_pass::<_, false>(law, d, 1e-3, &m.springs, &x, &v, &mut f))
+        });
+        g.bench_with_input(BenchmarkId::new("springs_damped", name), &(), |b, _| {
+            b.iter(|| spring_pass::<_, true>(law, d, 1e-3, &m.springs, &x, &v, &mut f))
+        });
+        g.bench_with_input(BenchmarkId::new("volume_gradient", name), &(), |b, _| {
+            b.iter(|| volume_gradient_pass(1.0, &m.tets, &x, &mut f))
+        });
+        let mut xs = x.clone();
+        let mut sup = Vec3::zeros();
+        g.bench_with_input(BenchmarkId::new("length_sweep", name), &(), |b, _| {
+            b.iter(|| length_sweep(0.2, &m.springs, &m.inv_mass, &m.mass, &mut xs, &mut sup))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_kernels);
+criterion_main!(benches);

@@ -58,6 +58,26 @@ enum MeshCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Generate a box grid or an organ-like blob and write it (SI metres).
+    Generate {
+        /// `box` or `blob`.
+        kind: String,
+        /// Box: size x y z (m); blob: semi-axes (m).
+        #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = [0.04, 0.03, 0.02])]
+        size: Vec<f64>,
+        /// Box: cells along x y z; blob: cells per axis (first value).
+        #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = [7])]
+        cells: Vec<usize>,
+        /// Blob bend.
+        #[arg(long, default_value_t = 0.2)]
+        bend: f64,
+        /// Tetrahedra per box cell (5 or 6).
+        #[arg(long, default_value_t = 6)]
+        split: u8,
+        /// Output file.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Convert between formats (by extension).
     Convert {
         /// Input mesh.
@@ -144,6 +164,48 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     println!("  note: every tetrahedron had negative orientation in the file and was flipped on read");
                 }
             }
+        }
+        Cmd::Mesh {
+            cmd:
+                MeshCmd::Generate {
+                    kind,
+                    size,
+                    cells,
+                    bend,
+                    split,
+                    out,
+                },
+        } => {
+            use palpate::mesh::generate::{blob, box_grid, CellSplit};
+            use palpate::mesh::Vec3;
+            if size.len() != 3 {
+                anyhow::bail!("--size takes 3 values x,y,z");
+            }
+            let sz = Vec3::new(size[0], size[1], size[2]);
+            let m = match kind.as_str() {
+                "box" => {
+                    let c = match cells.as_slice() {
+                        [n] => [*n; 3],
+                        [a, b, c] => [*a, *b, *c],
+                        _ => anyhow::bail!("--cells takes 1 or 3 values"),
+                    };
+                    let split = match split {
+                        5 => CellSplit::Five,
+                        6 => CellSplit::Six,
+                        s => anyhow::bail!("--split {s}: expected 5 or 6"),
+                    };
+                    box_grid(Vec3::zeros(), sz, c, split)?
+                }
+                "blob" => blob(cells[0], sz, bend)?,
+                k => anyhow::bail!("unknown generator '{k}' (expected box or blob)"),
+            };
+            io::write(&m, &out, None)?;
+            eprintln!(
+                "wrote {} ({} nodes, {} tetrahedra)",
+                out.display(),
+                m.nodes.len(),
+                m.tets.len()
+            );
         }
         Cmd::Mesh {
             cmd:

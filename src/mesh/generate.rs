@@ -102,7 +102,7 @@ pub fn box_grid(
     cells: [usize; 3],
     split: CellSplit,
 ) -> Result<TetMesh, MeshError> {
-    if cells.contains(&0) || (0..3).any(|a| !(hi[a] > lo[a])) {
+    if cells.contains(&0) || (0..3).any(|a| hi[a].is_nan() || lo[a].is_nan() || hi[a] <= lo[a]) {
         return Err(MeshError::Empty {
             source_name: format!("box_grid({lo:?}, {hi:?}, {cells:?})"),
         });
@@ -111,15 +111,26 @@ pub fn box_grid(
     TetMesh::new(nodes, tets, "box_grid")
 }
 
-/// A smooth organ-like blob centred at the origin: a grid of `cells^3` cubes on
-/// `[-1, 1]^3`, mapped onto the unit ball by the smooth cube-to-sphere map
-/// `x' = x sqrt(1 - y^2/2 - z^2/2 + y^2 z^2 / 3)` (and cyclically), then scaled to the
-/// semi-axes `radii` and bent: `z += bend * x^2 / radii.x`.
+/// How far each node moves from the cube towards the ball in [`blob`] (1 would be the
+/// ball itself).
+pub const BLOB_ROUNDING: f64 = 0.8;
+
+/// An organ-like blob centred at the origin: a grid of `cells^3` cubes on
+/// `[-1, 1]^3`, each node moved along its ray from the centre [`BLOB_ROUNDING`] of the
+/// way from the cube onto the unit ball (`q = p (0.2 + 0.8 |p|_inf / |p|_2)`), then
+/// scaled to the semi-axes `radii` and bent: `z += bend * x^2 / radii.x`.
 ///
-/// `cells = 7` with the six-tet split gives 512 nodes and 2,058 tetrahedra, the size
-/// of the seed's model (515 nodes, 2,032 tetrahedra).
+/// Mapping the cube all the way onto the ball flattens the tetrahedra of the eight
+/// corner cells (minimum dihedral angle 1.5 degrees at 7 cells, aspect ratio 48, and
+/// such slivers invert under load); at 0.8 the minimum dihedral angle is 16 degrees
+/// and the largest aspect ratio 4.2 for unit radii (9.6 degrees and 6.3 at the seed
+/// scene's 40 x 30 x 20 mm with bend 0.2), at the price of a slight rounding crease along the
+/// cube's edges.
+///
+/// `cells = 7` gives 512 nodes and 2,058 tetrahedra, the size of the seed's model
+/// (515 nodes, 2,032 tetrahedra).
 pub fn blob(cells: usize, radii: Vec3, bend: f64) -> Result<TetMesh, MeshError> {
-    if cells == 0 || radii.iter().any(|r| !(*r > 0.0)) || !bend.is_finite() {
+    if cells == 0 || radii.iter().any(|r| r.is_nan() || *r <= 0.0) || !bend.is_finite() {
         return Err(MeshError::Empty {
             source_name: format!("blob({cells}, {radii:?}, {bend})"),
         });
@@ -133,13 +144,13 @@ pub fn blob(cells: usize, radii: Vec3, bend: f64) -> Result<TetMesh, MeshError> 
     let nodes = nodes
         .into_iter()
         .map(|p| {
-            let (x2, y2, z2) = (p.x * p.x, p.y * p.y, p.z * p.z);
-            let s = Vec3::new(
-                p.x * (1.0 - y2 / 2.0 - z2 / 2.0 + y2 * z2 / 3.0).sqrt(),
-                p.y * (1.0 - z2 / 2.0 - x2 / 2.0 + z2 * x2 / 3.0).sqrt(),
-                p.z * (1.0 - x2 / 2.0 - y2 / 2.0 + x2 * y2 / 3.0).sqrt(),
-            );
-            let mut q = s.component_mul(&radii);
+            let l2 = p.norm();
+            let s = if l2 > 0.0 {
+                1.0 - BLOB_ROUNDING + BLOB_ROUNDING * p.amax() / l2
+            } else {
+                1.0
+            };
+            let mut q = (p * s).component_mul(&radii);
             q.z += bend * q.x * q.x / radii.x;
             q
         })
@@ -190,5 +201,10 @@ mod tests {
         assert_eq!(m.tets.len(), 2058);
         assert_eq!(m.surface_euler_characteristic(), 2);
         assert!((m.surface_volume() - m.volume()).abs() < 1e-12 * m.volume().abs().max(1.0));
+        let q = crate::mesh::quality::stats(&m);
+        assert!(
+            q.min_dihedral_deg > 8.0 && q.max_aspect_ratio < 7.0,
+            "{q:?}"
+        );
     }
 }

@@ -89,7 +89,7 @@ impl FixedSelector {
                 tolerance,
             } => {
                 let n = Vec3::from(*normal);
-                if !(n.norm() > 0.0) {
+                if n.norm().is_nan() || n.norm() <= 0.0 {
                     return Err("fixed plane has a zero normal".into());
                 }
                 let n = n.normalize();
@@ -118,6 +118,10 @@ pub struct Springs {
     /// Stiffness multiplier of this spring (1 for a uniform material; set by
     /// calibration from Young's modulus otherwise).
     pub stiffness_scale: Vec<f64>,
+    /// `1 / (w_i deg_i + w_j deg_j)` (kg), with `deg` the number of springs at a node:
+    /// divided by the substep it caps the damping coefficient so that the explicit
+    /// damping of every node stays stable (see [`crate::sim::forces`]).
+    pub damping_cap: Vec<f64>,
 }
 
 /// Per-tetrahedron data, struct-of-arrays.
@@ -160,6 +164,14 @@ pub enum ModelError {
     /// A fixed-node selector is invalid.
     #[error("fixed nodes: {0}")]
     BadFixed(String),
+}
+
+fn inv_mass_of(m: &[f64], fixed: &[bool], i: u32) -> f64 {
+    if fixed[i as usize] {
+        0.0
+    } else {
+        1.0 / m[i as usize]
+    }
 }
 
 impl Model {
@@ -213,6 +225,24 @@ impl Model {
             springs.rest_vector.push(d);
             springs.stiffness_scale.push(1.0);
         }
+        let mut degree = vec![0u32; n];
+        for &[i, j] in &springs.ends {
+            degree[i as usize] += 1;
+            degree[j as usize] += 1;
+        }
+        springs.damping_cap = springs
+            .ends
+            .iter()
+            .map(|&[i, j]| {
+                let d = inv_mass_of(&masses, &fixed, i) * degree[i as usize] as f64
+                    + inv_mass_of(&masses, &fixed, j) * degree[j as usize] as f64;
+                if d > 0.0 {
+                    1.0 / d
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
         let total_mass = masses.iter().sum();
         Ok(Model {
             mesh,

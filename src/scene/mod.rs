@@ -271,6 +271,9 @@ pub struct MaterialKey {
     /// Calibration method (default `lloyd`).
     #[serde(default)]
     pub calibration: Option<Calibration>,
+    /// Mass-proportional drag (1/time), off by default; not in the seed's model.
+    #[serde(default)]
+    pub drag: Option<f64>,
 }
 
 /// Volume spring keys.
@@ -290,7 +293,7 @@ fn gradient() -> VolumeForm {
 }
 
 /// Constraint keys.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConstraintsKey {
     /// Length constraint.
@@ -305,6 +308,16 @@ pub struct ConstraintsKey {
 }
 fn one_u32() -> u32 {
     1
+}
+
+impl Default for ConstraintsKey {
+    fn default() -> Self {
+        ConstraintsKey {
+            length: None,
+            bending: None,
+            iterations: 1,
+        }
+    }
 }
 
 /// Length constraint keys.
@@ -544,10 +557,15 @@ pub fn load(path: impl AsRef<Path>) -> Result<Scenario, SceneError> {
 /// Builds a scene from YAML text; `name` is quoted in errors and `base` resolves
 /// relative file paths.
 pub fn from_str(text: &str, name: &str, base: &Path) -> Result<Scenario, SceneError> {
-    let file: SceneFile = serde_yaml_ng::from_str(text).map_err(|e| SceneError::Parse {
-        path: name.into(),
-        msg: e.to_string(),
-    })?;
+    // Enums are written as single-key maps (`blob: {...}`), not YAML tags.
+    let de = serde_yaml_ng::Deserializer::from_str(text);
+    let file: SceneFile =
+        serde_yaml_ng::with::singleton_map_recursive::deserialize(de).map_err(|e| {
+            SceneError::Parse {
+                path: name.into(),
+                msg: e.to_string(),
+            }
+        })?;
     build(file, text, name, base)
 }
 
@@ -788,6 +806,9 @@ fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Scenari
     params.substeps = s.substeps;
     params.integrator = s.integrator;
     params.damping = damping;
+    if let Some(d) = mat.drag {
+        params.drag = Some(c.nonneg("material.drag", d)? / u.t);
+    }
     params.volume = volume;
     params.gravity = Vec3::from(c.finite3("gravity", file.gravity)?) * u.factor(0, 1, -2);
     let cons = &file.constraints;

@@ -219,6 +219,7 @@ mod tests {
             rest_length: vec![(rest[0] - rest[1]).norm()],
             rest_vector: vec![rest[0] - rest[1]],
             stiffness_scale: vec![1.0],
+            damping_cap: vec![f64::INFINITY],
         }
     }
 
@@ -287,7 +288,7 @@ mod tests {
             .iter()
             .map(|p| rot * p + Vec3::new(1., 2., 3.))
             .collect();
-        let r = best_fit_rotation(&vec![1.0; 10], &rest, &x);
+        let r = best_fit_rotation(&[1.0; 10], &rest, &x);
         assert!((r - rot.matrix()).norm() < 1e-10);
     }
 }

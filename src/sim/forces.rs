@@ -231,20 +231,27 @@ pub enum VolumeForm {
 /// The loop is written for the compiler: no bounds checks on the spring arrays
 /// (zipped iterators), one gather of two positions (and two velocities) and one
 /// scatter of two forces per spring.
+///
+/// With `DAMP`, the damping coefficient is capped at `springs.damping_cap / h` (see
+/// the module docs); `h` is the substep.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 pub fn spring_pass<L: Law, const DAMP: bool>(
     law: L,
     damping: Damping,
+    h: f64,
     springs: &Springs,
     x: &[Vec3],
     v: &[Vec3],
     f: &mut [Vec3],
 ) {
-    for ((&[i, j], &l0), &ks) in springs
+    let inv_h = 1.0 / h;
+    for (((&[i, j], &l0), &ks), &cap) in springs
         .ends
         .iter()
         .zip(&springs.rest_length)
         .zip(&springs.stiffness_scale)
+        .zip(&springs.damping_cap)
     {
         let (i, j) = (i as usize, j as usize);
         let d = x[i] - x[j];
@@ -256,7 +263,8 @@ pub fn spring_pass<L: Law, const DAMP: bool>(
         let mut fm = ks * law.force(len - l0);
         if DAMP {
             let s = (v[i] - v[j]).dot(&n);
-            fm += damping.force(s);
+            let c = (damping.b0 + damping.b1 * s.abs()).min(cap * inv_h);
+            fm += c * s;
         }
         let fv = n * fm;
         f[i] -= fv;

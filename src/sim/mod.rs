@@ -6,7 +6,8 @@
 //! A step advances `dt`, split into `substeps` substeps of `h = dt / substeps`. Each
 //! substep runs:
 //!
-//! 1. **Forces** ([`forces`]): `F = m g + loads` (external), then the spring pass
+//! 1. **Forces** ([`forces`]): `F = m g + loads` (external; `- drag m v` when the
+//!    scene asks for drag), then the spring pass
 //!    (law and damping chosen once, monomorphised), then the volume pass (gradient or
 //!    seed centroid form). Passes that the scene switches off are not run.
 //! 2. **Integration**, symplectic (semi-implicit) Euler as the seed:
@@ -88,6 +89,10 @@ pub struct Params {
     pub volume: Option<VolumeSpring>,
     /// Gravity (m/s^2).
     pub gravity: Vec3,
+    /// Mass-proportional drag `F = -drag m v` (1/s); none when off. Not part of the
+    /// seed's model: an option for quasi-static settling (the spring damping only damps
+    /// relative motion, so a body's slowest modes ring for a long time without it).
+    pub drag: Option<f64>,
     /// User loads.
     pub loads: Vec<Load>,
     /// Length constraint threshold `tau0`; none when off.
@@ -111,6 +116,7 @@ impl Params {
             damping: None,
             volume: None,
             gravity: Vec3::zeros(),
+            drag: None,
             loads: vec![],
             tau0: None,
             bending: None,
@@ -263,12 +269,22 @@ impl Simulation {
     /// buffer, and returns the fixed nodes' share of the support reaction.
     pub fn compute_forces(&mut self) -> Vec3 {
         let p = &self.params;
+        let h = p.dt / p.substeps.max(1) as f64;
         let m = &self.model;
         let (x, v) = (&self.state.x, &self.state.v);
         let f = &mut self.force;
         let g = p.gravity;
-        for (fi, mi) in f.iter_mut().zip(&m.mass) {
-            *fi = g * *mi;
+        match p.drag {
+            None => {
+                for (fi, mi) in f.iter_mut().zip(&m.mass) {
+                    *fi = g * *mi;
+                }
+            }
+            Some(c) => {
+                for ((fi, mi), vi) in f.iter_mut().zip(&m.mass).zip(v) {
+                    *fi = (g - vi * c) * *mi;
+                }
+            }
         }
         let t = self.state.time;
         for l in &p.loads {
@@ -288,9 +304,9 @@ impl Simulation {
         macro_rules! springs {
             ($law:expr) => {
                 if p.damping.is_some() {
-                    forces::spring_pass::<_, true>($law, d, &m.springs, x, v, f)
+                    forces::spring_pass::<_, true>($law, d, h, &m.springs, x, v, f)
                 } else {
-                    forces::spring_pass::<_, false>($law, d, &m.springs, x, v, f)
+                    forces::spring_pass::<_, false>($law, d, h, &m.springs, x, v, f)
                 }
             };
         }

@@ -362,11 +362,11 @@ fn read_elements_binary(
         for _ in 0..count {
             c.u64("element tag")?;
             let mut t = [0u64; 4];
-            for j in 0..k {
-                let v = c.u64("element node")?;
-                if j < 4 {
-                    t[j] = v;
-                }
+            for slot in t.iter_mut().take(k) {
+                *slot = c.u64("element node")?;
+            }
+            for _ in 4..k.max(4) {
+                c.u64("element node")?;
             }
             if ty == 4 {
                 tets.push((t, line));

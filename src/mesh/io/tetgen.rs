@@ -112,7 +112,7 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     let mut tets = Vec::with_capacity(count);
     for (ln, t) in &el[1..=count] {
         let mut tet = [0u32; 4];
-        for k in 0..4 {
+        for (k, slot) in tet.iter_mut().enumerate() {
             let v: usize = num(&ele_path, *ln, t.get(k + 1), "node index")?;
             if v < base {
                 return Err(parse_err(
@@ -121,7 +121,7 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
                     format!("node index {v} is below the numbering base {base}"),
                 ));
             }
-            tet[k] = (v - base) as u32;
+            *slot = (v - base) as u32;
         }
         tets.push(tet);
     }

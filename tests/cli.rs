@@ -1,0 +1,133 @@
+//! The binary as a user runs it.
+
+mod common;
+use common::*;
+use std::process::Command;
+
+fn palpate(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_palpate"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn seed_example_runs_1000_steps_within_the_strain_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("r.json");
+    let out = palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/seed_example.yaml",
+        "--steps",
+        "1000",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["finite"], true);
+    assert_eq!(r["steps"], 1000);
+    // The documented tolerance: tau0 + 1e-6 when every substep's sweeps converged.
+    assert_eq!(r["unconverged_substeps"], 0);
+    let s = r["max_strain"].as_f64().unwrap();
+    assert!(s <= 0.2 + 1e-6 && s > 0.19, "max_strain {s}");
+    assert!(r["max_bend_deg"].as_f64().unwrap() <= 30.0 + 1e-4);
+    for key in [
+        "nodes",
+        "tets",
+        "springs",
+        "surface_triangles",
+        "dt",
+        "step_time_us",
+        "volume_change",
+        "kinetic_energy",
+        "violated_before_projection",
+    ] {
+        assert!(!r[key].is_null(), "report lacks {key}");
+    }
+    assert!(r["step_time_us"]["median"].as_f64().unwrap() > 0.0);
+    assert!(
+        r["step_time_us"]["p99"].as_f64().unwrap() >= r["step_time_us"]["median"].as_f64().unwrap()
+    );
+}
+
+#[test]
+fn mesh_info_works_on_every_bundled_mesh() {
+    let dir = root().join("launch_configs/meshes");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let ext = p.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if !["msh", "vtu", "vtk", "node"].contains(&ext) {
+            continue;
+        }
+        let out = palpate(&["mesh", "info", p.to_str().unwrap(), "--json"]);
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            p.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(s["inverted"], 0);
+        assert_eq!(s["euler_characteristic"], 2);
+        n += 1;
+    }
+    assert!(n >= 3, "expected bundled meshes in {}", dir.display());
+}
+
+#[test]
+fn convert_and_vtu_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_msh = dir.path().join("seed.msh");
+    let o = palpate(&[
+        "mesh",
+        "convert",
+        "launch_configs/meshes/seed_blob.vtu",
+        out_msh.to_str().unwrap(),
+        "--binary",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&out_msh)
+        .unwrap()
+        .starts_with(b"$MeshFormat\n4.1 1 8"));
+    let frames = dir.path().join("frames");
+    let o = palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/cantilever.yaml",
+        "--steps",
+        "20",
+        "--vtu-every",
+        "10",
+        "--out",
+        frames.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let f = frames.join("frame_000020.vtu");
+    let text = std::fs::read_to_string(&f).unwrap();
+    assert!(text.contains("displacement") && text.contains("UnstructuredGrid"));
+    palpate::mesh::io::read(&f).unwrap();
+}
+
+#[test]
+fn a_bad_scene_fails_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.yaml");
+    std::fs::write(&p, "name: x\nmesh: { box: { min: [0,0,0], max: [1,1,1], cells: [1,1,1] } }\nmass: { density: -1 }\nmaterial: { spring: { law: linear, k: 1 } }\nsolver: { dt: 0.1 }\n").unwrap();
+    let o = palpate(&["simulate", "--scene", p.to_str().unwrap(), "--steps", "1"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("mass.density") && e.contains("bad.yaml:3"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
+}

@@ -131,3 +131,50 @@ fn a_bad_scene_fails_cleanly() {
     );
     assert!(!e.contains("panicked"), "{e}");
 }
+
+#[test]
+fn box_indent_reports_the_opposing_force_and_the_balance() {
+    let dir = tempfile::tempdir().unwrap();
+    let (report, csv) = (dir.path().join("r.json"), dir.path().join("f.csv"));
+    let out = palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/box_indent.yaml",
+        "--steps",
+        "3000",
+        "--report",
+        report.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let tool = &r["tools"][0];
+    assert_eq!(tool["name"], "probe");
+    // The ball presses down; the tissue's force on it points up.
+    assert!(tool["force"][2].as_f64().unwrap() > 0.05, "{tool}");
+    assert!(tool["max_force"].as_f64().unwrap() >= tool["force"][2].as_f64().unwrap());
+    assert!(tool["contact_points"].as_u64().unwrap() > 0);
+    assert!(!tool["torque"].is_null());
+    assert!(r["total_mass"].as_f64().unwrap() > 0.0);
+    assert!(r["support_reaction"][2].as_f64().unwrap() > 0.0);
+    assert!(
+        r["balance_relative"].as_f64().unwrap() <= 0.01,
+        "{}",
+        r["balance_relative"]
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next().unwrap(), "t,fx,fy,fz,tx,ty,tz,depth,tool");
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    assert_eq!(rows.len(), 3000);
+    let last_fz: f64 = rows.last().unwrap()[3].parse().unwrap();
+    assert!(last_fz > 0.05);
+}

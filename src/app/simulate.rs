@@ -106,6 +106,8 @@ pub struct Report {
     pub unconverged_substeps: u64,
     /// Steps skipped asleep.
     pub sleeping_steps: u64,
+    /// Node updates that came out non-finite and were contained (0 in a sound run).
+    pub quarantined_nodes: u64,
     /// Total force the fixed nodes exert on the tissue at the last step (N).
     pub support_reaction: [f64; 3],
     /// Total mass (kg).
@@ -124,7 +126,7 @@ pub struct Report {
 pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     let mut times = Vec::with_capacity(opt.steps as usize);
     let (mut max_strain, mut max_bend) = (0.0f64, 0.0f64);
-    let (mut violated, mut unconverged, mut slept) = (0u64, 0u64, 0u64);
+    let (mut violated, mut unconverged, mut slept, mut quarantined) = (0u64, 0u64, 0u64, 0u64);
     let mut csv = match &opt.csv {
         Some(p) => {
             let mut w = std::io::BufWriter::new(
@@ -159,6 +161,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         violated += info.violated_before as u64;
         unconverged += info.unconverged as u64;
         slept += info.slept as u64;
+        quarantined += info.quarantined as u64;
         let m = &sc.sim.model;
         max_strain = max_strain.max(crate::sim::constraints::max_strain(
             &m.springs,
@@ -267,6 +270,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         violated_before_projection: violated,
         unconverged_substeps: unconverged,
         sleeping_steps: slept,
+        quarantined_nodes: quarantined,
         support_reaction: sc.sim.support_reaction.into(),
         total_mass: m.total_mass,
         balance_residual: residual,

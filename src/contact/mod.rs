@@ -22,10 +22,11 @@
 //!   barycentric weights: `dx_k = w_k b_k dlambda n`,
 //!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
 //!   exactly the depth for `a = 0`.
-//! - **Friction** (optional, node contacts): the node's displacement relative to
-//!   the tool's surface point over the substep, tangential part `t`: if
-//!   `|t| < mu_s d` (`d` the normal correction) it is cancelled (stick), otherwise
-//!   reduced by `mu_k d` (slip).
+//! - **Friction** (optional, node and triangle contacts): the contact point's
+//!   displacement relative to the tool's surface point over the substep, tangential
+//!   part `t`: if `|t| < mu_s d` (`d` the normal correction) it is cancelled (stick),
+//!   otherwise reduced by `mu_k d` (slip). For a triangle contact the tangential
+//!   correction of the point is shared among the corners like the normal one.
 //! - Each correction is limited to `max_push` per iteration, so a tool teleported
 //!   deep into the organ pushes the tissue out over several steps instead of in one
 //!   explosive jump; such a step is counted in `deep_penetration_steps`.
@@ -196,7 +197,7 @@ pub struct ContactWorld {
 impl ContactWorld {
     /// A contact world over `surface` triangles with rest positions `x0`.
     /// `mean_edge` sets the default `max_push` (half of it) and the deep-penetration
-    /// threshold (twice it).
+    /// threshold (a node more than one mean edge length inside a tool).
     pub fn new(
         tools: Vec<Tool>,
         surface: &[[u32; 3]],
@@ -214,7 +215,7 @@ impl ContactWorld {
             inside: vec![0; x0.len()],
             inside_id: 0,
             default_max_push: 0.5 * mean_edge,
-            deep_threshold: 2.0 * mean_edge,
+            deep_threshold: mean_edge,
             rebuilds: 0,
             skipped_substeps: 0,
         }
@@ -372,16 +373,7 @@ impl ContactWorld {
                         .sub_prev
                         .transform_point(&inv_sub.transform_point(&proj.point))
                         .coords;
-                    let rel = (x[vi] + dx - x_before[vi]) - tool_disp;
-                    let tang = rel - n * rel.dot(&n);
-                    let tl = tang.norm();
-                    if tl > 0.0 {
-                        if tl < fr.static_coefficient * d {
-                            dx -= tang;
-                        } else {
-                            dx -= tang * (fr.kinetic_coefficient * d / tl).min(1.0);
-                        }
-                    }
+                    dx -= friction_correction(fr, (x[vi] + dx - x_before[vi]) - tool_disp, &n, d);
                 }
                 let dn = dx.norm();
                 if dn > max_push {
@@ -430,9 +422,25 @@ impl ContactWorld {
                     }
                     let dl = (depth - alpha * t.tri_lambda[slot]) / (ws + alpha);
                     t.tri_lambda[slot] += dl;
+                    // Displacement of the contact point p = sum b_k x_k, then shared
+                    // among the corners: dx_k = w_k b_k / ws * D, so p moves by D.
+                    let mut disp = n * (dl * ws);
+                    if let Some(fr) = t.params.friction {
+                        let d = disp.norm();
+                        let p_now: Vec3 = (0..3).map(|k| x[f[k] as usize] * bary[k]).sum();
+                        let p_before: Vec3 =
+                            (0..3).map(|k| x_before[f[k] as usize] * bary[k]).sum();
+                        let q = ct.point1;
+                        let tool_disp = q.coords
+                            - t.sub_prev
+                                .transform_point(&inv_sub.transform_point(&q))
+                                .coords;
+                        disp -=
+                            friction_correction(fr, (p_now + disp - p_before) - tool_disp, &n, d);
+                    }
                     for k in 0..3 {
                         let vi = f[k] as usize;
-                        let mut dx = n * (inv_mass[vi] * bary[k] * dl);
+                        let mut dx = disp * (inv_mass[vi] * bary[k] / ws);
                         let dn = dx.norm();
                         if dn > max_push {
                             dx *= max_push / dn;
@@ -503,8 +511,25 @@ impl ContactWorld {
     }
 }
 
+/// The tangential correction Coulomb friction asks for: `rel` is the contact point's
+/// displacement relative to the tool over the substep, `n` the contact normal and `d`
+/// the normal correction. Static (stick) when the slip is below `mu_s d`: the whole
+/// tangential slip is undone; otherwise (slip) it is reduced by `mu_k d`.
+fn friction_correction(fr: Friction, rel: Vec3, n: &Vec3, d: f64) -> Vec3 {
+    let tang = rel - n * rel.dot(n);
+    let tl = tang.norm();
+    if tl <= 0.0 {
+        Vec3::zeros()
+    } else if tl < fr.static_coefficient * d {
+        tang
+    } else {
+        tang * (fr.kinetic_coefficient * d / tl).min(1.0)
+    }
+}
+
 /// Barycentric coordinates of `p` (assumed on the triangle's plane) in `(a, b, c)`,
-/// clamped to the triangle.
+/// clamped to the triangle (NaN-safe: `max`/`min` never panic, unlike `clamp`).
+#[allow(clippy::manual_clamp)] // clamp panics on NaN; max/min pass it through safely
 fn barycentric(a: &Vec3, b: &Vec3, c: &Vec3, p: &Vec3) -> [f64; 3] {
     let (v0, v1, v2) = (b - a, c - a, p - a);
     let (d00, d01, d11, d20, d21) = (
@@ -518,7 +543,7 @@ fn barycentric(a: &Vec3, b: &Vec3, c: &Vec3, p: &Vec3) -> [f64; 3] {
     if den.abs() < 1e-300 {
         return [1.0 / 3.0; 3];
     }
-    let v = ((d11 * d20 - d01 * d21) / den).clamp(0.0, 1.0);
-    let w = ((d00 * d21 - d01 * d20) / den).clamp(0.0, 1.0 - v);
+    let v = ((d11 * d20 - d01 * d21) / den).max(0.0).min(1.0);
+    let w = ((d00 * d21 - d01 * d20) / den).max(0.0).min(1.0 - v);
     [1.0 - v - w, v, w]
 }

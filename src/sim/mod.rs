@@ -21,6 +21,11 @@
 //!    seed's "correct the position and velocity of the node".
 //! 6. **Reactions**: tool forces and the support reaction from the corrections.
 //!
+//! A node whose update came out NaN or infinite (a diverging setting, an extreme
+//! input) is contained, not propagated: it goes back to where the substep started,
+//! at rest, and the step reports it in [`StepInfo::quarantined`]; the state stays
+//! finite and the server keeps running.
+//!
 //! After the substeps the step may put the body to **sleep** (every node slower than
 //! the threshold for a number of steps, no load changing); a sleeping body skips its
 //! steps until a tool comes near, a load changes or [`Simulation::wake`] is called.
@@ -142,6 +147,9 @@ pub struct StepInfo {
     pub unconverged: u32,
     /// Whether the step was skipped because the body sleeps.
     pub slept: bool,
+    /// Node updates that produced a NaN or infinite position or velocity and were
+    /// contained: the node was put back where the substep started, at rest.
+    pub quarantined: u32,
 }
 
 /// A model, its parameters, its state and its tools: the unit the step advances.
@@ -358,6 +366,7 @@ impl Simulation {
         }
         let has_tools = !self.contact.tools.is_empty();
         if !self.params.constrained(has_tools) {
+            info.quarantined += self.quarantine();
             self.support_step += support_forces;
             return;
         }
@@ -433,11 +442,34 @@ impl Simulation {
                 v[i] = (x[i] - self.x_before[i]) / h;
             }
         }
+        info.quarantined += self.quarantine();
         // 6. Reactions.
         if has_tools {
             self.contact.finish_substep(h);
         }
         self.support_step += support_forces + self.support / (h * h);
+    }
+
+    /// Contains non-finite state: every node whose position or velocity is NaN or
+    /// infinite goes back to its position at the start of the substep, at rest.
+    /// Returns how many nodes it touched (0 in a healthy run).
+    fn quarantine(&mut self) -> u32 {
+        let mut n = 0;
+        let (x, v) = (&mut self.state.x, &mut self.state.v);
+        for i in 0..x.len() {
+            let ok = x[i].x.is_finite()
+                && x[i].y.is_finite()
+                && x[i].z.is_finite()
+                && v[i].x.is_finite()
+                && v[i].y.is_finite()
+                && v[i].z.is_finite();
+            if !ok {
+                x[i] = self.x_before[i];
+                v[i] = Vec3::zeros();
+                n += 1;
+            }
+        }
+        n
     }
 
     /// Energies of the current state (J).

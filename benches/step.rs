@@ -39,7 +39,15 @@ fn scenario(name: &str, contact: bool) -> scene::Scenario {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     match name {
         "seed_example" => {
-            let mut sc = scene::load(root.join("launch_configs/scenes/seed_example.yaml")).unwrap();
+            // The bundled scene (mm) plus a ball of radius 8 mm, 2 mm into the top or 1 m away.
+            let text =
+                std::fs::read_to_string(root.join("launch_configs/scenes/seed_example.yaml"))
+                    .unwrap();
+            let z = if contact { 26 } else { 1000 };
+            let text = format!("{text}tools:\n  - name: probe\n    shape: {{ ball: {{ radius: 8 }} }}\n    contact: {{ margin: 1 }}\n    trajectory:\n      - {{ t: 0, position: [0, 0, {z}] }}\n");
+            let mut sc =
+                scene::from_str(&text, "seed_example", &root.join("launch_configs/scenes"))
+                    .unwrap();
             // Settle the load a little so the constraints have work to do.
             for _ in 0..50 {
                 sc.sim.step();
@@ -61,8 +69,26 @@ fn scenario(name: &str, contact: bool) -> scene::Scenario {
 fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     g.sample_size(30);
-    let mut sc = scenario("seed_example", false);
-    g.bench_function("seed_example", |b| b.iter(|| black_box(sc.sim.step())));
+    for contact in [false, true] {
+        let mut sc = scenario("seed_example", contact);
+        let label = if contact {
+            "seed_example_tool_in_contact"
+        } else {
+            "seed_example_tool_far"
+        };
+        g.bench_function(label, |b| b.iter(|| black_box(sc.sim.step())));
+    }
+    {
+        // The same box with no tool at all: the baseline that a far tool must match.
+        let mut sc = scenario("box20k", false);
+        sc.sim.contact.tools.clear();
+        g.bench_function("box20k_no_tool", |b| b.iter(|| black_box(sc.sim.step())));
+        let mut sc = scenario("seed_example", false);
+        sc.sim.contact.tools.clear();
+        g.bench_function("seed_example_no_tool", |b| {
+            b.iter(|| black_box(sc.sim.step()))
+        });
+    }
     for contact in [false, true] {
         let mut sc = scenario("box20k", contact);
         let label = if contact {

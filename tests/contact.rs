@@ -320,3 +320,97 @@ tools:
         "{e}"
     );
 }
+
+#[test]
+fn several_tools_and_a_triangle_mesh_tool_from_obj() {
+    // A cube tool read from OBJ (1 cm, in mm with scale 0.001) and a ball, pressing
+    // at two places of the same block: both feel the tissue.
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("cube.obj");
+    let v = [
+        [-5., -5., -5.],
+        [5., -5., -5.],
+        [5., 5., -5.],
+        [-5., 5., -5.],
+        [-5., -5., 5.],
+        [5., -5., 5.],
+        [5., 5., 5.],
+        [-5., 5., 5.],
+    ];
+    let f = [
+        [1, 3, 2],
+        [1, 4, 3],
+        [5, 6, 7],
+        [5, 7, 8],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 4, 8],
+        [3, 8, 7],
+        [4, 1, 5],
+        [4, 5, 8],
+    ];
+    let mut text = String::new();
+    for p in v {
+        text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    for t in f {
+        text += &format!("f {} {} {}\n", t[0], t[1], t[2]);
+    }
+    std::fs::write(&obj, text).unwrap();
+    let tools = format!(
+        "  - name: cube
+    shape: {{ mesh: {{ path: {}, scale: 0.001 }} }}
+    trajectory:
+      - {{ t: 0.0, position: [0.01, 0.015, 0.0155] }}
+      - {{ t: 0.2, position: [0.01, 0.015, 0.0142] }}
+  - name: ball
+    shape: {{ ball: {{ radius: 0.004 }} }}
+    contact: {{ filter_hz: 5 }}
+    trajectory:
+      - {{ t: 0.0, position: [0.022, 0.015, 0.0141] }}
+      - {{ t: 0.2, position: [0.022, 0.015, 0.0131] }}",
+        obj.display()
+    );
+    let mut sc = block(
+        [12, 12, 4],
+        [0.03, 0.03, 0.01],
+        "  spring: { law: linear }\n  damping: { b0: 0.002, b1: 0 }\n  drag: 40",
+        &tools,
+        "{ dt: 0.001, substeps: 4 }",
+    );
+    assert!(sc.sim.contact.tools[0].is_mesh);
+    let mut filtered_lag = false;
+    for k in 0..400 {
+        sc.drive_tools();
+        sc.sim.step();
+        let b = &sc.sim.contact.tools[1].output;
+        if k == 150 && b.filtered_force[2] < 0.8 * b.force[2] {
+            filtered_lag = true;
+        }
+    }
+    let (c, b) = (
+        &sc.sim.contact.tools[0].output,
+        &sc.sim.contact.tools[1].output,
+    );
+    assert!(
+        c.force[2] > 1e-3 && b.force[2] > 1e-3,
+        "cube {:?} ball {:?}",
+        c.force,
+        b.force
+    );
+    // The 5 Hz low-pass lags the raw force while it rises, and has caught up after it
+    // has been constant for a while (time constant 32 ms).
+    assert!(filtered_lag, "the low-pass should lag the rising force");
+    assert!(
+        (b.filtered_force[2] - b.force[2]).abs() < 0.05 * b.force[2],
+        "{:?} vs {:?}",
+        b.filtered_force,
+        b.force
+    );
+    // Balance with two tools (no gravity): support + both tool reactions = 0.
+    let total: Vec3 = sc.sim.contact.total_tool_force();
+    let residual = (sc.sim.support_reaction - total).norm();
+    assert!(residual < 0.01 * total.norm(), "residual {residual}");
+}

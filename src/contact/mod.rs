@@ -45,6 +45,7 @@ pub mod tool;
 use crate::mesh::Vec3;
 use bvh::{Aabb, Bvh};
 use nalgebra::{Isometry3, Point3};
+use parry3d_f64::query::PointQuery;
 use parry3d_f64::shape::{SharedShape, Triangle};
 use serde::Serialize;
 pub use tool::{ContactParams, Friction, ShapeSpec};
@@ -164,6 +165,19 @@ impl Tool {
         self.pose_start = pose;
     }
 
+    /// If `p` is inside the tool at `pose`, its projection on the tool's surface.
+    /// (Parry reports `is_inside` for convex shapes from one non-solid projection; for
+    /// a triangle mesh it does not, so the inside test is `contains_point`.)
+    fn inside(&self, pose: &Isometry3<f64>, p: &Point3<f64>) -> Option<Point3<f64>> {
+        let proj = self.shape.project_point(pose, p, false);
+        let inside = if self.is_mesh {
+            self.shape.contains_point(pose, p)
+        } else {
+            proj.is_inside
+        };
+        inside.then_some(proj.point)
+    }
+
     fn aabb(&self, pose: &Isometry3<f64>, extra: f64) -> Aabb {
         let a = self.shape.compute_aabb(pose);
         Aabb {
@@ -188,6 +202,10 @@ pub struct ContactWorld {
     inside_id: u32,
     default_max_push: f64,
     deep_threshold: f64,
+    /// Penetration below which a contact counts as satisfied (1e-9 of the mean edge),
+    /// so that a node projected exactly onto the tool surface is not found violated
+    /// again by round-off and the sweeps can stop early.
+    slack: f64,
     /// BVH rebuilds so far.
     pub rebuilds: u64,
     /// Substeps in which no tool was near the organ (contact skipped).
@@ -216,6 +234,7 @@ impl ContactWorld {
             inside_id: 0,
             default_max_push: 0.5 * mean_edge,
             deep_threshold: mean_edge,
+            slack: 1e-9 * mean_edge,
             rebuilds: 0,
             skipped_substeps: 0,
         }
@@ -338,6 +357,7 @@ impl ContactWorld {
             }
             let max_push = self.max_push(&self.tools[ti]);
             let deep_threshold = self.deep_threshold;
+            let slack = self.slack;
             let t = &mut self.tools[ti];
             let alpha = t.params.compliance / (h * h);
             let origin = t.sub_pose.translation.vector;
@@ -346,14 +366,13 @@ impl ContactWorld {
             for (slot, &v) in t.cand_nodes.iter().enumerate() {
                 let vi = v as usize;
                 let p = Point3::from(x[vi]);
-                let proj = t.shape.project_point(&t.sub_pose, &p, false);
-                if !proj.is_inside {
+                let Some(proj_point) = t.inside(&t.sub_pose, &p) else {
                     continue;
-                }
+                };
                 self.inside[vi] = self.inside_id;
-                let delta = proj.point - p;
+                let delta = proj_point - p;
                 let depth = delta.norm();
-                if depth <= 0.0 {
+                if depth <= slack {
                     continue;
                 }
                 violated += 1;
@@ -368,10 +387,10 @@ impl ContactWorld {
                 let mut dx = n * (w * dl);
                 if let Some(fr) = t.params.friction {
                     let d = dx.norm();
-                    let q = proj.point.coords;
+                    let q = proj_point.coords;
                     let tool_disp = q - t
                         .sub_prev
-                        .transform_point(&inv_sub.transform_point(&proj.point))
+                        .transform_point(&inv_sub.transform_point(&proj_point))
                         .coords;
                     dx -= friction_correction(fr, (x[vi] + dx - x_before[vi]) - tool_disp, &n, d);
                 }
@@ -392,23 +411,13 @@ impl ContactWorld {
                         continue;
                     }
                     let [a, b, c] = f.map(|v| x[v as usize]);
-                    let shape_tri =
-                        Triangle::new(Point3::from(a), Point3::from(b), Point3::from(c));
-                    let Ok(Some(ct)) = parry3d_f64::query::contact(
-                        &t.sub_pose,
-                        &*t.shape,
-                        &Isometry3::identity(),
-                        &shape_tri,
-                        0.0,
-                    ) else {
+                    let Some((depth, n, on_tri, on_tool)) = tri_penetration(t, &a, &b, &c) else {
                         continue;
                     };
-                    if ct.dist >= 0.0 {
+                    if depth <= slack {
                         continue;
                     }
-                    let depth = -ct.dist;
-                    let n = ct.normal1.into_inner();
-                    let bary = barycentric(&a, &b, &c, &ct.point2.coords);
+                    let bary = barycentric(&a, &b, &c, &on_tri);
                     let ws: f64 = (0..3)
                         .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
                         .sum();
@@ -430,7 +439,7 @@ impl ContactWorld {
                         let p_now: Vec3 = (0..3).map(|k| x[f[k] as usize] * bary[k]).sum();
                         let p_before: Vec3 =
                             (0..3).map(|k| x_before[f[k] as usize] * bary[k]).sum();
-                        let q = ct.point1;
+                        let q = Point3::from(on_tool);
                         let tool_disp = q.coords
                             - t.sub_prev
                                 .transform_point(&inv_sub.transform_point(&q))
@@ -476,9 +485,8 @@ impl ContactWorld {
             let mut depth = 0.0f64;
             for &v in &t.cand_nodes {
                 let p = Point3::from(rest[v as usize]);
-                let proj = t.shape.project_point(&t.pose, &p, false);
-                if proj.is_inside {
-                    depth = depth.max((proj.point - p).norm());
+                if let Some(q) = t.inside(&t.pose, &p) {
+                    depth = depth.max((q - p).norm());
                 }
             }
             let (ff, ft) = match t.params.filter_hz {
@@ -509,6 +517,42 @@ impl ContactWorld {
     pub fn total_tool_force(&self) -> Vec3 {
         self.tools.iter().map(|t| Vec3::from(t.output.force)).sum()
     }
+}
+
+/// Penetration of the tool into the triangle `(a, b, c)`: depth, the tool's outward
+/// normal, the deepest point on the triangle and the matching point on the tool.
+/// A ball is handled exactly and cheaply (closest point of the triangle to its
+/// centre); other convex shapes go through parry's `contact` query (GJK/EPA).
+fn tri_penetration(t: &Tool, a: &Vec3, b: &Vec3, c: &Vec3) -> Option<(f64, Vec3, Vec3, Vec3)> {
+    let tri = Triangle::new(Point3::from(*a), Point3::from(*b), Point3::from(*c));
+    if let Some(ball) = t.shape.as_ball() {
+        let centre = Point3::from(t.sub_pose.translation.vector);
+        let q = tri
+            .project_point(&Isometry3::identity(), &centre, true)
+            .point;
+        let d = q - centre;
+        let dist = d.norm();
+        if dist >= ball.radius || dist <= 0.0 {
+            return None;
+        }
+        let n = d / dist;
+        return Some((
+            ball.radius - dist,
+            n,
+            q.coords,
+            centre.coords + n * ball.radius,
+        ));
+    }
+    let ct = parry3d_f64::query::contact(&t.sub_pose, &*t.shape, &Isometry3::identity(), &tri, 0.0)
+        .ok()??;
+    (ct.dist < 0.0).then(|| {
+        (
+            -ct.dist,
+            ct.normal1.into_inner(),
+            ct.point2.coords,
+            ct.point1.coords,
+        )
+    })
 }
 
 /// The tangential correction Coulomb friction asks for: `rel` is the contact point's

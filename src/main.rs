@@ -78,6 +78,33 @@ enum MeshCmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Turn one label of a segmented image (.nii, .nii.gz, .vti, .nrrd, .nhdr) into a
+    /// tetrahedral mesh, and print what was done and the mesh's quality.
+    FromImage {
+        /// The label map.
+        image: PathBuf,
+        /// The label to mesh.
+        #[arg(long)]
+        label: i64,
+        /// Target edge length in millimetres (resamples the image).
+        #[arg(long, value_name = "MM")]
+        target_edge: Option<f64>,
+        /// Keep only the largest connected component.
+        #[arg(long)]
+        largest_component: bool,
+        /// Taubin smoothing iterations of the boundary.
+        #[arg(long, default_value_t = 8)]
+        smooth: u32,
+        /// Length unit of the image when the file does not say (mm, m, um).
+        #[arg(long)]
+        units: Option<String>,
+        /// Output mesh (.msh, .vtu, .vtk, .node).
+        #[arg(long)]
+        out: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Convert between formats (by extension).
     Convert {
         /// Input mesh.
@@ -206,6 +233,58 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 m.nodes.len(),
                 m.tets.len()
             );
+        }
+        Cmd::Mesh {
+            cmd:
+                MeshCmd::FromImage {
+                    image,
+                    label,
+                    target_edge,
+                    largest_component,
+                    smooth,
+                    units,
+                    out,
+                    json,
+                },
+        } => {
+            use palpate::mesh::image::{self, mesher};
+            let units_m = match units.as_deref() {
+                Some(u) => Some(
+                    image::unit_factor(u)
+                        .ok_or_else(|| anyhow::anyhow!("--units {u}: expected mm, m, cm or um"))?,
+                ),
+                None => None,
+            };
+            let t0 = std::time::Instant::now();
+            let img = image::read(&image, units_m)?;
+            let t_read = t0.elapsed().as_secs_f64();
+            let opt = mesher::MeshOptions {
+                label,
+                target_edge: target_edge.map(|mm| mm * 1e-3),
+                largest_component,
+                smooth_iterations: smooth,
+            };
+            let (m, rep) = mesher::mesh_label(&img, &opt)?;
+            let t_mesh = t0.elapsed().as_secs_f64() - t_read;
+            io::write(&m, &out, None)?;
+            let q = quality::stats(&m);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(
+                        &serde_json::json!({ "image": image, "dims": img.dims, "meshing": rep, "quality": q, "read_s": t_read, "mesh_s": t_mesh, "out": out })
+                    )?
+                );
+            } else {
+                println!("{}: {} x {} x {} voxels, label {label}: {} voxels, {:.4e} m^3 in {} component(s)", image.display(), img.dims[0], img.dims[1], img.dims[2], rep.label_voxels, rep.label_volume, rep.components);
+                println!("  resampled by {}, {} voxels meshed ({} added by the manifold repair), {} smoothing moves rejected", rep.resample_factor, rep.meshed_voxels, rep.repaired_voxels, rep.rejected_moves);
+                println!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error);
+                println!("  quality: min dihedral {:.2} deg, max aspect ratio {:.2}, inverted {}, surface Euler characteristic {}", q.min_dihedral_deg, q.max_aspect_ratio, q.inverted, q.euler_characteristic);
+                println!(
+                    "  read {t_read:.2} s, meshed {t_mesh:.2} s; wrote {}",
+                    out.display()
+                );
+            }
         }
         Cmd::Mesh {
             cmd:

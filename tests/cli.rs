@@ -178,3 +178,85 @@ fn box_indent_reports_the_opposing_force_and_the_balance() {
     let last_fz: f64 = rows.last().unwrap()[3].parse().unwrap();
     assert!(last_fz > 0.05);
 }
+
+#[test]
+fn organ_probe_runs_stably_with_contact() {
+    let out = palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/organ_probe.yaml",
+        "--steps",
+        "2500",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["finite"], true);
+    assert_eq!(r["quarantined_nodes"], 0);
+    assert_eq!(r["inverted_tets"], 0);
+    assert_eq!(r["unconverged_substeps"], 0);
+    assert!(
+        r["kinetic_energy"].as_f64().unwrap() < 1e-9,
+        "{}",
+        r["kinetic_energy"]
+    );
+    let f = r["tools"][0]["max_force"].as_f64().unwrap();
+    assert!(
+        f > 0.005,
+        "the probe should have pressed the organ: max force {f}"
+    );
+    assert!(r["max_strain"].as_f64().unwrap() < 0.3);
+}
+
+#[test]
+fn mesh_from_image_cli() {
+    let dir = tempfile::tempdir().unwrap();
+    let n = 12usize;
+    let mut data = vec![0u8; n * n * n];
+    for k in 2..9 {
+        for j in 3..10 {
+            for i in 2..10 {
+                data[i + n * (j + n * k)] = 5;
+            }
+        }
+    }
+    let mut bytes = format!("NRRD0004\ntype: uint8\ndimension: 3\nsizes: {n} {n} {n}\nencoding: raw\nspacings: 2 2 2\n\n").into_bytes();
+    bytes.extend_from_slice(&data);
+    let img = dir.path().join("box.nrrd");
+    std::fs::write(&img, bytes).unwrap();
+    let mesh = dir.path().join("box.vtu");
+    let o = palpate(&[
+        "mesh",
+        "from-image",
+        img.to_str().unwrap(),
+        "--label",
+        "5",
+        "--json",
+        "--out",
+        mesh.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["meshing"]["label_voxels"], 8 * 7 * 7);
+    assert!(r["meshing"]["volume_error"].as_f64().unwrap().abs() < 0.05);
+    assert_eq!(r["quality"]["inverted"], 0);
+    palpate::mesh::io::read(&mesh).unwrap();
+    let o = palpate(&[
+        "mesh",
+        "from-image",
+        img.to_str().unwrap(),
+        "--label",
+        "4",
+        "--out",
+        mesh.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("label 4 is absent") && e.contains("5 (392 voxels)"),
+        "{e}"
+    );
+}

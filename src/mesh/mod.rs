@@ -25,6 +25,7 @@
 //! VTK readers and writers), [`quality`] (the statistics of `palpate mesh info`).
 
 pub mod generate;
+pub mod image;
 pub mod io;
 pub mod quality;
 

@@ -1,0 +1,572 @@
+//! From one label of a [`LabelImage`] to a conforming, simulation-ready tetrahedral
+//! mesh with a smoothed boundary.
+//!
+//! 1. **Select** the label's voxels (an absent label is an error that lists the labels
+//!    present); optionally keep only the largest 6-connected component.
+//! 2. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
+//!    target edge over the smallest voxel edge, rounded) become one voxel when at least
+//!    half of the block carries the label.
+//! 3. **Repair** configurations whose boundary would not be a 2-manifold: in every
+//!    2 x 2 x 2 block both the voxels and the background must be 6-connected within the
+//!    block (this excludes the edge-diagonal and vertex-diagonal configurations of
+//!    well-composed images); a block that is not is filled. Repeated until none is left.
+//! 4. **Split** every voxel into the six Kuhn tetrahedra of its main diagonal. Every
+//!    voxel uses the same diagonal, so neighbouring voxels' faces conform.
+//! 5. **Smooth** the boundary in physical space with Taubin's lambda/mu filter
+//!    (`lambda = 0.5`, `mu = -0.53`, which removes the staircase without the shrinkage
+//!    of plain Laplacian smoothing), moving only surface nodes along the surface
+//!    neighbourhood average. A move is taken only if every tetrahedron around the
+//!    node keeps a shape quality `q = 6 sqrt(2) V / l_rms^3` of at least 0.3 (1 for a
+//!    regular tetrahedron, 0.66 for a Kuhn tetrahedron, 0 when flat), so smoothing
+//!    never inverts or flattens an element. Smoothing a convex staircase still shrinks
+//!    it a little, so the surface is then moved along its area-weighted vertex normals
+//!    by `(V_voxels - V) / A` (same guard, a few rounds) until the volume is back to
+//!    that of the voxels.
+//! 6. **Validate** through [`TetMesh::new`] (orientation, manifold surface).
+
+use super::{ImageError, LabelImage};
+use crate::mesh::{tet_volume, TetMesh, Vec3};
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// Meshing options.
+#[derive(Debug, Clone)]
+pub struct MeshOptions {
+    /// The label to mesh.
+    pub label: i64,
+    /// Target edge length (m); `None` keeps the image's resolution.
+    pub target_edge: Option<f64>,
+    /// Keep only the largest connected component.
+    pub largest_component: bool,
+    /// Taubin iterations (each a lambda and a mu pass); 0 keeps the voxel boundary.
+    pub smooth_iterations: u32,
+}
+
+/// What the mesher did.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshingReport {
+    /// Voxels carrying the label in the input image.
+    pub label_voxels: usize,
+    /// Volume (m^3) of the label voxels kept (all, or the largest component's).
+    pub label_volume: f64,
+    /// Connected components of the label (6-connectivity).
+    pub components: usize,
+    /// Resampling factor per axis.
+    pub resample_factor: usize,
+    /// Voxels meshed (after resampling, component selection and repair).
+    pub meshed_voxels: usize,
+    /// Voxels added by the manifold repair.
+    pub repaired_voxels: usize,
+    /// Surface node moves rejected by the quality guard during smoothing.
+    pub rejected_moves: usize,
+    /// Volume of the final mesh (m^3).
+    pub mesh_volume: f64,
+    /// `mesh_volume / label_volume - 1`.
+    pub volume_error: f64,
+}
+
+const KUHN: [[usize; 4]; 6] = [
+    [0, 1, 3, 7],
+    [0, 1, 5, 7],
+    [0, 2, 3, 7],
+    [0, 2, 6, 7],
+    [0, 4, 5, 7],
+    [0, 4, 6, 7],
+];
+
+/// A padded boolean voxel grid.
+struct Grid {
+    n: [usize; 3],
+    v: Vec<bool>,
+}
+
+impl Grid {
+    fn idx(&self, i: usize, j: usize, k: usize) -> usize {
+        i + self.n[0] * (j + self.n[1] * k)
+    }
+}
+
+/// Whether a 2 x 2 x 2 configuration (bit `x + 2y + 4z`) has a disconnected
+/// foreground or background (6-connectivity within the block).
+fn critical_table() -> [bool; 256] {
+    let mut t = [false; 256];
+    let comps = |set: u8| -> usize {
+        let mut seen = 0u8;
+        let mut c = 0;
+        for s in 0..8 {
+            if set & (1 << s) == 0 || seen & (1 << s) != 0 {
+                continue;
+            }
+            c += 1;
+            let mut stack = vec![s];
+            seen |= 1 << s;
+            while let Some(a) = stack.pop() {
+                for bit in [1, 2, 4] {
+                    let b = a ^ bit;
+                    if set & (1 << b) != 0 && seen & (1 << b) == 0 {
+                        seen |= 1 << b;
+                        stack.push(b);
+                    }
+                }
+            }
+        }
+        c
+    };
+    for (cfg, slot) in t.iter_mut().enumerate() {
+        let c = cfg as u8;
+        *slot = comps(c) > 1 || comps(!c) > 1;
+    }
+    t
+}
+
+/// Meshes `opt.label` of `img`.
+pub fn mesh_label(
+    img: &LabelImage,
+    opt: &MeshOptions,
+) -> Result<(TetMesh, MeshingReport), ImageError> {
+    let [nx, ny, nz] = img.dims;
+    let count = img.labels.iter().filter(|&&l| l == opt.label).count();
+    if count == 0 {
+        let present: Vec<String> = img
+            .histogram()
+            .iter()
+            .filter(|(l, _)| *l != 0)
+            .take(40)
+            .map(|(l, c)| format!("{l} ({c} voxels)"))
+            .collect();
+        return Err(ImageError::LabelAbsent {
+            path: img.source.clone(),
+            label: opt.label,
+            present: if present.is_empty() {
+                "none but 0".into()
+            } else {
+                present.join(", ")
+            },
+        });
+    }
+    // 1b. Components, on the image's own grid (one empty layer of padding).
+    let mut fine = Grid {
+        n: [nx + 2, ny + 2, nz + 2],
+        v: vec![false; (nx + 2) * (ny + 2) * (nz + 2)],
+    };
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                if img.at(i, j, k) == opt.label {
+                    let id = fine.idx(i + 1, j + 1, k + 1);
+                    fine.v[id] = true;
+                }
+            }
+        }
+    }
+    let (components, largest) = components(&fine);
+    if opt.largest_component {
+        for (v, c) in fine.v.iter_mut().zip(&largest) {
+            *v = *v && *c;
+        }
+    }
+    drop(largest);
+    let kept = fine.v.iter().filter(|&&v| v).count();
+    let label_volume = kept as f64 * img.voxel_volume();
+    // 2. Resampling factor.
+    let min_edge = (0..3)
+        .map(|c| img.linear.column(c).norm())
+        .fold(f64::INFINITY, f64::min);
+    let f = match opt.target_edge {
+        Some(t) if t.is_finite() && t > 0.0 => ((t / min_edge).round() as usize).max(1),
+        _ => 1,
+    };
+    let cd = [nx.div_ceil(f), ny.div_ceil(f), nz.div_ceil(f)];
+    // Padded coarse grid (one empty layer all round).
+    let mut g = Grid {
+        n: [cd[0] + 2, cd[1] + 2, cd[2] + 2],
+        v: vec![false; (cd[0] + 2) * (cd[1] + 2) * (cd[2] + 2)],
+    };
+    for ck in 0..cd[2] {
+        for cj in 0..cd[1] {
+            for ci in 0..cd[0] {
+                let (mut inside, mut total) = (0usize, 0usize);
+                for k in ck * f..((ck + 1) * f).min(nz) {
+                    for j in cj * f..((cj + 1) * f).min(ny) {
+                        for i in ci * f..((ci + 1) * f).min(nx) {
+                            total += 1;
+                            inside += fine.v[fine.idx(i + 1, j + 1, k + 1)] as usize;
+                        }
+                    }
+                }
+                if 2 * inside >= total && inside > 0 {
+                    let id = g.idx(ci + 1, cj + 1, ck + 1);
+                    g.v[id] = true;
+                }
+            }
+        }
+    }
+    drop(fine);
+    if !g.v.iter().any(|&v| v) {
+        return Err(ImageError::LabelAbsent {
+            path: img.source.clone(),
+            label: opt.label,
+            present: format!(
+                "label {} vanishes at the target edge length (factor {f})",
+                opt.label
+            ),
+        });
+    }
+    // 3. Repair.
+    let table = critical_table();
+    let mut repaired = 0;
+    for _round in 0..64 {
+        let mut changed = 0;
+        for k in 0..g.n[2] - 1 {
+            for j in 0..g.n[1] - 1 {
+                for i in 0..g.n[0] - 1 {
+                    let mut cfg = 0usize;
+                    for b in 0..8 {
+                        if g.v[g.idx(i + (b & 1), j + ((b >> 1) & 1), k + ((b >> 2) & 1))] {
+                            cfg |= 1 << b;
+                        }
+                    }
+                    if cfg != 0 && table[cfg] {
+                        for b in 0..8 {
+                            let id = g.idx(i + (b & 1), j + ((b >> 1) & 1), k + ((b >> 2) & 1));
+                            if !g.v[id] {
+                                g.v[id] = true;
+                                changed += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        repaired += changed;
+        if changed == 0 {
+            break;
+        }
+    }
+    // The repair may have reached the padding; a filled padding voxel is still inside
+    // the padded grid (its corners exist), so nothing is lost.
+    // 4. Nodes at voxel corners, tetrahedra by the Kuhn split.
+    let cn = [g.n[0] + 1, g.n[1] + 1, g.n[2] + 1];
+    let corner = |i: usize, j: usize, k: usize| i + cn[0] * (j + cn[1] * k);
+    let mut node_of = vec![u32::MAX; cn[0] * cn[1] * cn[2]];
+    let mut nodes: Vec<Vec3> = Vec::new();
+    let mut index_pos: Vec<Vec3> = Vec::new();
+    let mut tets: Vec<[u32; 4]> = Vec::new();
+    let mut meshed = 0;
+    // Corner (I, J, K) of the padded coarse grid sits at fine index f (I - 1) - 1/2.
+    let world = |ci: usize, cj: usize, ck: usize| {
+        let fi = |c: usize| f as f64 * (c as f64 - 1.0) - 0.5;
+        img.world(fi(ci), fi(cj), fi(ck))
+    };
+    for k in 0..g.n[2] {
+        for j in 0..g.n[1] {
+            for i in 0..g.n[0] {
+                if !g.v[g.idx(i, j, k)] {
+                    continue;
+                }
+                meshed += 1;
+                let mut ids = [0u32; 8];
+                for (b, id) in ids.iter_mut().enumerate() {
+                    let (a, bb, c) = (i + (b & 1), j + ((b >> 1) & 1), k + ((b >> 2) & 1));
+                    let slot = &mut node_of[corner(a, bb, c)];
+                    if *slot == u32::MAX {
+                        *slot = nodes.len() as u32;
+                        nodes.push(world(a, bb, c));
+                        index_pos.push(Vec3::new(a as f64, bb as f64, c as f64));
+                    }
+                    *id = *slot;
+                }
+                for t in KUHN {
+                    let mut tet = t.map(|b| ids[b]);
+                    let p = tet.map(|v| index_pos[v as usize]);
+                    if tet_volume(&p[0], &p[1], &p[2], &p[3]) < 0.0 {
+                        tet.swap(2, 3);
+                    }
+                    tets.push(tet);
+                }
+            }
+        }
+    }
+    let mut mesh = TetMesh::new(nodes, tets, &format!("{} label {}", img.source, opt.label))?;
+    // 5. Taubin smoothing of the surface nodes.
+    let rejected = smooth(&mut mesh, opt.smooth_iterations);
+    let mesh = TetMesh::new(
+        mesh.nodes,
+        mesh.tets,
+        &format!("{} label {}", img.source, opt.label),
+    )?;
+    let mesh_volume = mesh.volume();
+    let report = MeshingReport {
+        label_voxels: count,
+        label_volume,
+        components,
+        resample_factor: f,
+        meshed_voxels: meshed,
+        repaired_voxels: repaired,
+        rejected_moves: rejected,
+        mesh_volume,
+        volume_error: mesh_volume / label_volume - 1.0,
+    };
+    Ok((mesh, report))
+}
+
+/// Number of 6-connected components and the mask of the largest.
+fn components(g: &Grid) -> (usize, Vec<bool>) {
+    let mut comp = vec![u32::MAX; g.v.len()];
+    let mut sizes = Vec::new();
+    let mut queue = VecDeque::new();
+    for start in 0..g.v.len() {
+        if !g.v[start] || comp[start] != u32::MAX {
+            continue;
+        }
+        let id = sizes.len() as u32;
+        let mut size = 0usize;
+        comp[start] = id;
+        queue.push_back(start);
+        while let Some(c) = queue.pop_front() {
+            size += 1;
+            let i = c % g.n[0];
+            let j = (c / g.n[0]) % g.n[1];
+            let k = c / (g.n[0] * g.n[1]);
+            let mut nb = |ii: usize, jj: usize, kk: usize| {
+                let d = g.idx(ii, jj, kk);
+                if g.v[d] && comp[d] == u32::MAX {
+                    comp[d] = id;
+                    queue.push_back(d);
+                }
+            };
+            if i > 0 {
+                nb(i - 1, j, k);
+            }
+            if i + 1 < g.n[0] {
+                nb(i + 1, j, k);
+            }
+            if j > 0 {
+                nb(i, j - 1, k);
+            }
+            if j + 1 < g.n[1] {
+                nb(i, j + 1, k);
+            }
+            if k > 0 {
+                nb(i, j, k - 1);
+            }
+            if k + 1 < g.n[2] {
+                nb(i, j, k + 1);
+            }
+        }
+        sizes.push(size);
+    }
+    let best = (0..sizes.len()).max_by_key(|&c| sizes[c]).unwrap_or(0) as u32;
+    (sizes.len(), comp.iter().map(|&c| c == best).collect())
+}
+
+/// Smallest shape quality smoothing may leave.
+const MIN_QUALITY: f64 = 0.3;
+
+/// `6 sqrt(2) V / l_rms^3`: 1 for a regular tetrahedron, negative when inverted.
+fn shape_quality(p: &[Vec3; 4]) -> f64 {
+    let v = tet_volume(&p[0], &p[1], &p[2], &p[3]);
+    let mut l2 = 0.0;
+    for a in 0..4 {
+        for b in a + 1..4 {
+            l2 += (p[a] - p[b]).norm_squared();
+        }
+    }
+    let l_rms = (l2 / 6.0).sqrt();
+    6.0 * 2f64.sqrt() * v / (l_rms * l_rms * l_rms)
+}
+
+/// Taubin smoothing of the surface nodes with the quality guard; returns the number
+/// of rejected moves.
+fn smooth(mesh: &mut TetMesh, iterations: u32) -> usize {
+    if iterations == 0 {
+        return 0;
+    }
+    let n = mesh.nodes.len();
+    let mut nbrs: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for f in &mesh.surface {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            nbrs[a as usize].push(b);
+            nbrs[b as usize].push(a);
+        }
+    }
+    for l in nbrs.iter_mut() {
+        l.sort_unstable();
+        l.dedup();
+    }
+    let mut node_tets: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (t, tet) in mesh.tets.iter().enumerate() {
+        for &v in tet {
+            node_tets[v as usize].push(t as u32);
+        }
+    }
+    let volume = |m: &TetMesh| m.volume();
+    let target = volume(mesh);
+    let mut rejected = 0;
+    let guarded_move = |mesh: &mut TetMesh, vi: usize, new: Vec3| -> bool {
+        let old = mesh.nodes[vi];
+        mesh.nodes[vi] = new;
+        let ok = node_tets[vi].iter().all(|&t| {
+            let p = mesh.tets[t as usize].map(|u| mesh.nodes[u as usize]);
+            shape_quality(&p) >= MIN_QUALITY
+        });
+        if !ok {
+            mesh.nodes[vi] = old;
+        }
+        ok
+    };
+    let surface_nodes = mesh.surface_nodes.clone();
+    for _ in 0..iterations {
+        for factor in [0.5, -0.53] {
+            for &v in &surface_nodes {
+                let vi = v as usize;
+                if nbrs[vi].is_empty() {
+                    continue;
+                }
+                let avg: Vec3 = nbrs[vi]
+                    .iter()
+                    .map(|&u| mesh.nodes[u as usize])
+                    .sum::<Vec3>()
+                    / nbrs[vi].len() as f64;
+                let old = mesh.nodes[vi];
+                if !guarded_move(mesh, vi, old + (avg - old) * factor) {
+                    rejected += 1;
+                }
+            }
+        }
+    }
+    // Restore the voxel volume along the vertex normals.
+    for _ in 0..6 {
+        let dv = target - volume(mesh);
+        if dv.abs() <= 1e-4 * target.abs() {
+            break;
+        }
+        let mut normal = vec![Vec3::zeros(); n];
+        let mut area = 0.0;
+        for f in &mesh.surface {
+            let [a, b, c] = f.map(|v| mesh.nodes[v as usize]);
+            let cr = (b - a).cross(&(c - a));
+            area += cr.norm() / 2.0;
+            for &v in f {
+                normal[v as usize] += cr / 6.0; // a third of the area vector each
+            }
+        }
+        if area <= 0.0 {
+            break;
+        }
+        let delta = dv / area;
+        for &v in &surface_nodes {
+            let vi = v as usize;
+            let nv = normal[vi];
+            let l = nv.norm();
+            if l > 0.0 && !guarded_move(mesh, vi, mesh.nodes[vi] + nv / l * delta) {
+                rejected += 1;
+            }
+        }
+    }
+    rejected
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    fn sphere(n: usize, r: f64, spacing: [f64; 3]) -> LabelImage {
+        let c = (n as f64 - 1.0) / 2.0;
+        let mut labels = vec![0i64; n * n * n];
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    let d = Vec3::new(
+                        (i as f64 - c) * spacing[0],
+                        (j as f64 - c) * spacing[1],
+                        (k as f64 - c) * spacing[2],
+                    );
+                    if d.norm() <= r {
+                        labels[i + n * (j + n * k)] = 3;
+                    }
+                }
+            }
+        }
+        LabelImage {
+            dims: [n; 3],
+            labels,
+            linear: Matrix3::from_diagonal(&Vec3::from(spacing)),
+            origin: Vec3::zeros(),
+            source: "sphere".into(),
+        }
+    }
+
+    #[test]
+    fn critical_configurations() {
+        let t = critical_table();
+        assert!(!t[0b0000_0001]); // one voxel
+        assert!(!t[0b0000_0011]); // two face neighbours
+        assert!(t[0b0000_1001]); // edge-diagonal in a face
+        assert!(t[0b1000_0001]); // vertex-diagonal
+        assert!(t[0b0111_1110]); // background vertex-diagonal
+        assert!(!t[0b1111_1111]);
+    }
+
+    #[test]
+    fn sphere_volume_and_validity() {
+        let img = sphere(24, 10.0, [1.0, 1.0, 1.0]);
+        let opt = MeshOptions {
+            label: 3,
+            target_edge: None,
+            largest_component: false,
+            smooth_iterations: 8,
+        };
+        let (m, rep) = mesh_label(&img, &opt).unwrap();
+        assert_eq!(m.surface_euler_characteristic(), 2);
+        assert!(rep.volume_error.abs() < 0.03, "{rep:?}");
+        let q = crate::mesh::quality::stats(&m);
+        assert_eq!(q.inverted, 0);
+        assert!(q.min_dihedral_deg > 10.0, "{q:?}");
+    }
+
+    #[test]
+    fn diagonal_voxels_are_repaired_into_a_manifold() {
+        let mut labels = vec![0i64; 27];
+        labels[0] = 1;
+        labels[1 + 3 + 9] = 1; // touches voxel 0 only at a vertex
+        let img = LabelImage {
+            dims: [3; 3],
+            labels,
+            linear: Matrix3::identity(),
+            origin: Vec3::zeros(),
+            source: "diag".into(),
+        };
+        let (m, rep) = mesh_label(
+            &img,
+            &MeshOptions {
+                label: 1,
+                target_edge: None,
+                largest_component: false,
+                smooth_iterations: 0,
+            },
+        )
+        .unwrap();
+        assert!(rep.repaired_voxels > 0);
+        assert_eq!(m.surface_euler_characteristic(), 2);
+    }
+
+    #[test]
+    fn absent_label_lists_the_present_ones() {
+        let img = sphere(8, 3.0, [1.0; 3]);
+        let e = mesh_label(
+            &img,
+            &MeshOptions {
+                label: 9,
+                target_edge: None,
+                largest_component: false,
+                smooth_iterations: 0,
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("label 9 is absent") && e.contains("3 ("), "{e}");
+    }
+}

@@ -1,0 +1,405 @@
+//! `palpate mesh from-image`: label maps in every supported format to meshes.
+//!
+//! Synthetic images are written here in each format with a known geometry (a ball of
+//! label 3, anisotropic voxels, a rotated or offset voxel-to-world map), so the tests
+//! check that the mesh lands in physical coordinates with the label's volume. The
+//! real-data tests (`--ignored`, run by `.ci/run` after it installs the data) mesh
+//! labels of the frog tissue map shipped in the PyPI package pyvista and of the AAL
+//! atlas in Debian's mricron-data.
+
+use nalgebra::{Matrix3, Rotation3};
+use palpate::mesh::image::{
+    self,
+    mesher::{mesh_label, MeshOptions},
+    ImageError,
+};
+use palpate::mesh::{quality, Vec3};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+const N: usize = 20;
+const R_VOX: f64 = 7.0;
+
+/// Ball of label 3 (radius R_VOX voxels in index space), label 1 elsewhere in a slab.
+fn labels() -> Vec<u8> {
+    let c = (N as f64 - 1.0) / 2.0;
+    let mut v = vec![0u8; N * N * N];
+    for k in 0..N {
+        for j in 0..N {
+            for i in 0..N {
+                let d = Vec3::new(i as f64 - c, j as f64 - c, k as f64 - c).norm();
+                v[i + N * (j + N * k)] = if d <= R_VOX {
+                    3
+                } else if k < 2 {
+                    1
+                } else {
+                    0
+                };
+            }
+        }
+    }
+    v
+}
+
+fn voxels(label: u8) -> usize {
+    labels().iter().filter(|&&l| l == label).count()
+}
+
+/// Meshes label 3 and checks validity, volume and placement (the ball's centre must
+/// land at `centre`, metres).
+fn check(path: &Path, voxel_volume: f64, centre: Vec3) {
+    let img = image::read(path, None).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        (img.voxel_volume() - voxel_volume).abs() < 1e-6 * voxel_volume,
+        "{}: voxel volume {}",
+        path.display(),
+        img.voxel_volume()
+    );
+    let (m, rep) = mesh_label(
+        &img,
+        &MeshOptions {
+            label: 3,
+            target_edge: None,
+            largest_component: true,
+            smooth_iterations: 8,
+        },
+    )
+    .unwrap();
+    let q = quality::stats(&m);
+    assert_eq!(q.inverted, 0);
+    assert_eq!(q.euler_characteristic, 2);
+    assert!(q.min_dihedral_deg > 10.0, "{q:?}");
+    assert_eq!(rep.label_voxels, voxels(3));
+    assert!(
+        rep.volume_error.abs() < 0.03,
+        "{}: volume error {}",
+        path.display(),
+        rep.volume_error
+    );
+    let c: Vec3 = m.nodes.iter().sum::<Vec3>() / m.nodes.len() as f64;
+    assert!(
+        (c - centre).norm() < 0.05 * (voxel_volume.cbrt() * N as f64),
+        "{}: centre {c:?}, expected {centre:?}",
+        path.display()
+    );
+}
+
+fn nifti_bytes(linear: &Matrix3<f64>, origin: Vec3, sform: bool, data: &[u8]) -> Vec<u8> {
+    let mut h = vec![0u8; 352];
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    let dims: [i16; 8] = [3, N as i16, N as i16, N as i16, 1, 1, 1, 1];
+    for (k, d) in dims.iter().enumerate() {
+        h[40 + 2 * k..42 + 2 * k].copy_from_slice(&d.to_le_bytes());
+    }
+    h[70..72].copy_from_slice(&2i16.to_le_bytes()); // uint8
+    h[72..74].copy_from_slice(&8i16.to_le_bytes());
+    let pix = [
+        1.0f32,
+        linear.column(0).norm() as f32,
+        linear.column(1).norm() as f32,
+        linear.column(2).norm() as f32,
+        0.,
+        0.,
+        0.,
+        0.,
+    ];
+    for (k, p) in pix.iter().enumerate() {
+        h[76 + 4 * k..80 + 4 * k].copy_from_slice(&p.to_le_bytes());
+    }
+    h[108..112].copy_from_slice(&352f32.to_le_bytes());
+    h[112..116].copy_from_slice(&1f32.to_le_bytes());
+    h[123] = 2; // millimetres
+    if sform {
+        h[254..256].copy_from_slice(&1i16.to_le_bytes());
+        for row in 0..3 {
+            for col in 0..4 {
+                let v = if col < 3 {
+                    linear[(row, col)]
+                } else {
+                    origin[row]
+                } as f32;
+                let at = 280 + 16 * row + 4 * col;
+                h[at..at + 4].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+    } else {
+        // qform: a rotation (quaternion b, c, d), spacing from pixdim, offset.
+        h[252..254].copy_from_slice(&1i16.to_le_bytes());
+        let rot = Rotation3::from_matrix(
+            &(linear
+                * Matrix3::from_diagonal(&Vec3::new(
+                    1.0 / pix[1] as f64,
+                    1.0 / pix[2] as f64,
+                    1.0 / pix[3] as f64,
+                ))),
+        );
+        let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
+        let q = if q.w < 0.0 {
+            -q.into_inner()
+        } else {
+            q.into_inner()
+        };
+        for (k, v) in [q.i, q.j, q.k, origin.x, origin.y, origin.z]
+            .iter()
+            .enumerate()
+        {
+            h[256 + 4 * k..260 + 4 * k].copy_from_slice(&(*v as f32).to_le_bytes());
+        }
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    h.extend_from_slice(data);
+    h
+}
+
+fn gz(data: &[u8]) -> Vec<u8> {
+    let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    e.write_all(data).unwrap();
+    e.finish().unwrap()
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+/// The world position of the ball's centre for a voxel-to-world map (mm in, m out).
+fn centre_of(linear: &Matrix3<f64>, origin: Vec3) -> Vec3 {
+    let c = (N as f64 - 1.0) / 2.0;
+    (origin + linear * Vec3::repeat(c)) * 1e-3
+}
+
+#[test]
+fn nifti_sform_qform_and_gzip() {
+    let d = tempfile::tempdir().unwrap();
+    let rot = Rotation3::from_euler_angles(0.3, -0.2, 0.9);
+    let linear = rot.matrix() * Matrix3::from_diagonal(&Vec3::new(0.8, 0.8, 1.5));
+    let origin = Vec3::new(-40.0, 12.0, 100.0);
+    let vv = 0.8 * 0.8 * 1.5 * 1e-9;
+    let sf = write(
+        d.path(),
+        "s.nii",
+        &nifti_bytes(&linear, origin, true, &labels()),
+    );
+    check(&sf, vv, centre_of(&linear, origin));
+    let qf = write(
+        d.path(),
+        "q.nii.gz",
+        &gz(&nifti_bytes(&linear, origin, false, &labels())),
+    );
+    check(&qf, vv, centre_of(&linear, origin));
+    // A left-handed sform (a flipped axis, as radiological images have) still gives
+    // positively oriented tetrahedra.
+    let flip = Matrix3::from_diagonal(&Vec3::new(-1.0, 1.0, 1.0));
+    let lf = write(
+        d.path(),
+        "l.nii",
+        &nifti_bytes(&flip, origin, true, &labels()),
+    );
+    check(&lf, 1e-9, centre_of(&flip, origin));
+}
+
+fn nrrd(header_extra: &str, encoding: &str, data: &[u8]) -> Vec<u8> {
+    let mut h = format!("NRRD0004\n# a comment\ntype: uint8\ndimension: 3\nsizes: {N} {N} {N}\nencoding: {encoding}\n{header_extra}\n\n").into_bytes();
+    h.extend_from_slice(data);
+    h
+}
+
+#[test]
+fn nrrd_raw_gzip_ascii_and_detached() {
+    let d = tempfile::tempdir().unwrap();
+    let hdr = "space: left-posterior-superior\nspace directions: (0.5,0,0) (0,0.5,0) (0,0,2)\nspace origin: (10,20,30)";
+    let linear = Matrix3::from_diagonal(&Vec3::new(0.5, 0.5, 2.0));
+    let origin = Vec3::new(10.0, 20.0, 30.0);
+    let vv = 0.5 * 0.5 * 2.0 * 1e-9;
+    check(
+        &write(d.path(), "raw.nrrd", &nrrd(hdr, "raw", &labels())),
+        vv,
+        centre_of(&linear, origin),
+    );
+    check(
+        &write(d.path(), "gz.nrrd", &nrrd(hdr, "gzip", &gz(&labels()))),
+        vv,
+        centre_of(&linear, origin),
+    );
+    let text: String = labels().iter().map(|l| format!("{l} ")).collect();
+    check(
+        &write(d.path(), "txt.nrrd", &nrrd(hdr, "ascii", text.as_bytes())),
+        vv,
+        centre_of(&linear, origin),
+    );
+    write(d.path(), "vol.raw", &labels());
+    check(
+        &write(
+            d.path(),
+            "det.nhdr",
+            &nrrd(&format!("{hdr}\ndata file: vol.raw"), "raw", &[]),
+        ),
+        vv,
+        centre_of(&linear, origin),
+    );
+}
+
+#[test]
+fn vti_image_data() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("img.vti");
+    let vtk = vtkio::Vtk {
+        version: vtkio::model::Version::new_xml(1, 0),
+        title: String::new(),
+        byte_order: vtkio::model::ByteOrder::LittleEndian,
+        file_path: None,
+        data: vtkio::model::DataSet::ImageData {
+            extent: vtkio::model::Extent::Ranges([
+                0..=(N as i32 - 1),
+                0..=(N as i32 - 1),
+                0..=(N as i32 - 1),
+            ]),
+            origin: [5.0, -5.0, 0.0],
+            spacing: [1.0, 1.0, 1.5],
+            meta: None,
+            pieces: vec![vtkio::model::Piece::Inline(Box::new(
+                vtkio::model::ImageDataPiece {
+                    extent: vtkio::model::Extent::Ranges([
+                        0..=(N as i32 - 1),
+                        0..=(N as i32 - 1),
+                        0..=(N as i32 - 1),
+                    ]),
+                    data: vtkio::model::Attributes {
+                        point: vec![
+                            vtkio::model::Attribute::scalars("labels", 1).with_data(labels())
+                        ],
+                        cell: vec![],
+                    },
+                },
+            ))],
+        },
+    };
+    vtk.try_into_xml_format(vtkio::xml::Compressor::ZLib, 6)
+        .unwrap()
+        .export(&p)
+        .unwrap();
+    let linear = Matrix3::from_diagonal(&Vec3::new(1.0, 1.0, 1.5));
+    check(&p, 1.5e-9, centre_of(&linear, Vec3::new(5.0, -5.0, 0.0)));
+}
+
+#[test]
+fn bad_images_give_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let dir = d.path();
+    let hdr = "spacings: 1 1 1";
+    // Absent label: the error lists what is there.
+    let ok = write(dir, "ok.nrrd", &nrrd(hdr, "raw", &labels()));
+    let img = image::read(&ok, None).unwrap();
+    let e = mesh_label(
+        &img,
+        &MeshOptions {
+            label: 7,
+            target_edge: None,
+            largest_component: false,
+            smooth_iterations: 0,
+        },
+    )
+    .unwrap_err();
+    assert!(matches!(e, ImageError::LabelAbsent { label: 7, .. }), "{e}");
+    assert!(
+        e.to_string().contains("1 (") && e.to_string().contains("3 ("),
+        "{e}"
+    );
+    // Truncated data.
+    let cut = write(dir, "cut.nrrd", &nrrd(hdr, "raw", &labels()[..1000]));
+    let e = image::read(&cut, None).unwrap_err().to_string();
+    assert!(e.contains("cut.nrrd") && e.contains("truncated"), "{e}");
+    // Inconsistent dimensions in ASCII data.
+    let e = image::read(write(dir, "dims.nrrd", &nrrd(hdr, "ascii", b"1 2 3")), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("need 8000 values"), "{e}");
+    // Empty and truncated NIfTI.
+    let e = image::read(write(dir, "empty.nii", b""), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("empty.nii"), "{e}");
+    let full = nifti_bytes(&Matrix3::identity(), Vec3::zeros(), true, &labels());
+    let e = image::read(write(dir, "trunc.nii", &full[..2000]), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("trunc.nii"), "{e}");
+    let e = image::read(write(dir, "trunc.nii.gz", &gz(&full)[..500]), None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("trunc.nii.gz"), "{e}");
+    // Not an image at all / unknown extension / missing.
+    assert!(image::read(write(dir, "x.nrrd", b"hello"), None)
+        .unwrap_err()
+        .to_string()
+        .contains("NRRD magic"));
+    assert!(image::read(dir.join("x.png"), None).is_err());
+    assert!(image::read(dir.join("missing.nii"), None)
+        .unwrap_err()
+        .to_string()
+        .contains("no such file"));
+}
+
+fn real(env: &str) -> PathBuf {
+    let p = PathBuf::from(
+        std::env::var(env)
+            .unwrap_or_else(|_| panic!("{env} must name the file (.ci/run installs it)")),
+    );
+    assert!(p.exists(), "{} does not exist", p.display());
+    p
+}
+
+fn check_real(
+    path: &Path,
+    label: i64,
+    target_edge: Option<f64>,
+    max_volume_error: f64,
+) -> palpate::mesh::quality::MeshStats {
+    let img = image::read(path, None).unwrap();
+    let t0 = std::time::Instant::now();
+    let (m, rep) = mesh_label(
+        &img,
+        &MeshOptions {
+            label,
+            target_edge,
+            largest_component: true,
+            smooth_iterations: 8,
+        },
+    )
+    .unwrap();
+    let q = quality::stats(&m);
+    eprintln!("{} label {label}: {} tets, volume error {:+.2} %, min dihedral {:.1} deg, max aspect {:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, q.min_dihedral_deg, q.max_aspect_ratio, t0.elapsed().as_secs_f64());
+    assert_eq!(q.inverted, 0);
+    assert!(q.min_dihedral_deg > 5.0);
+    assert!(
+        rep.volume_error.abs() < max_volume_error,
+        "volume error {}",
+        rep.volume_error
+    );
+    assert!(q.tets > 1000 && q.tets < 200_000, "{} tets", q.tets);
+    q
+}
+
+#[test]
+#[ignore = "needs the frog label map: run by .ci/run (PALPATE_FROG_VTI)"]
+fn real_frog_tissues_vti() {
+    let p = real("PALPATE_FROG_VTI");
+    let img = image::read(&p, None).unwrap();
+    assert_eq!(img.dims, [500, 470, 136]);
+    for label in [2, 6, 8, 10] {
+        check_real(&p, label, Some(3e-3), 0.05);
+    }
+}
+
+#[test]
+#[ignore = "needs the AAL atlas: run by .ci/run (PALPATE_AAL_NII)"]
+fn real_aal_atlas_nifti() {
+    let p = real("PALPATE_AAL_NII");
+    let img = image::read(&p, None).unwrap();
+    assert_eq!(img.dims, [181, 217, 181]);
+    // Left hippocampus (AAL 37) lies left of the midline (negative MNI x).
+    let q = check_real(&p, 37, None, 0.03);
+    assert!(q.bounds_max[0] < 0.0, "{:?}", q.bounds_max);
+    check_real(&p, 71, None, 0.03);
+}

@@ -23,6 +23,7 @@
 #![warn(missing_docs)]
 
 pub mod app;
+pub mod bench;
 pub mod contact;
 pub mod mesh;
 pub mod model;

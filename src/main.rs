@@ -41,6 +41,17 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The bench harness: accuracy against run time, stability map, speed sweep.
+    Bench {
+        /// accuracy, stability or speed
+        kind: String,
+        /// Output folder for CSV and plots.
+        #[arg(long, default_value = "bench-out")]
+        out: PathBuf,
+        /// One small point of each (checks the harness; seconds).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Mesh tools.
     Mesh {
         #[command(subcommand)]
@@ -155,6 +166,145 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if !r.finite {
                 anyhow::bail!("the simulation produced a non-finite state");
             }
+        }
+        Cmd::Bench { kind, out, quick } => {
+            use palpate::bench::{accuracy, speed, stability};
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+            let root = if root.join("launch_configs").exists() {
+                root.to_path_buf()
+            } else {
+                std::env::current_dir()?
+            };
+            let bar = |n: u64| {
+                let b = indicatif::ProgressBar::new(n);
+                b.set_style(
+                    indicatif::ProgressStyle::with_template(
+                        "{bar:30} {pos}/{len} {elapsed_precise} {msg}",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+                );
+                if !std::io::stderr().is_terminal() {
+                    b.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+                }
+                b
+            };
+            match kind.as_str() {
+                "accuracy" => {
+                    let plan = if quick {
+                        accuracy::Plan::quick()
+                    } else {
+                        accuracy::Plan::full()
+                    };
+                    let n: usize = plan.scenes.iter().map(|s| s.2.len() + 1).sum();
+                    let b = bar(n as u64);
+                    let rows = accuracy::run_plan(&root, &out, &plan, &b)?;
+                    b.finish_and_clear();
+                    println!(
+                        "{:<11} {:<24} {:>7} {:>12} {:>10} {:>10} {:>12} {:>12} {:>12}",
+                        "scene",
+                        "setting",
+                        "stable",
+                        "wall/sim s",
+                        "step ms",
+                        "disp err",
+                        "force err",
+                        "quantity",
+                        "analytic"
+                    );
+                    for r in &rows {
+                        println!("{:<11} {:<24} {:>7} {:>12.4} {:>10.4} {:>10.2e} {:>12.2e} {:>12.4e} {:>12.4e}", r.scene, r.setting, r.stable, r.wall_per_sim_s, r.step_ms, r.disp_err, r.force_err, r.quantity, r.analytic);
+                    }
+                    for scene in ["box_indent", "seed_probe"] {
+                        let best = rows
+                            .iter()
+                            .filter(|r| {
+                                r.scene == scene
+                                    && r.stable
+                                    && !r.setting.starts_with("reference")
+                                    && r.force_err <= 0.05
+                            })
+                            .min_by(|a, b| a.wall_per_sim_s.total_cmp(&b.wall_per_sim_s));
+                        match best {
+                            Some(r) => println!("fastest setting within 5 % tool-force error on {scene}: {} ({:.3} ms per step, force error {:.2} %)", r.setting, r.step_ms, 100.0 * r.force_err),
+                            None => println!("no setting of {scene} came within 5 % tool-force error"),
+                        }
+                    }
+                    let cal = accuracy::calibration(&root, &out, if quick { 0.05 } else { 0.6 })?;
+                    for (l, m, f, e) in cal {
+                        println!("cantilever tip deflection, {l} springs: {m:.4e} m; FEM {f:.4e} m ({:+.1} %); Euler-Bernoulli {e:.4e} m ({:+.1} %)", 100.0 * (m / f - 1.0), 100.0 * (m / e - 1.0));
+                    }
+                }
+                "stability" => {
+                    let g = if quick {
+                        stability::Grid::quick()
+                    } else {
+                        stability::Grid::full()
+                    };
+                    let b = bar(g.len() as u64);
+                    let cells = stability::run_grid(&out, &g, &b)?;
+                    b.finish_and_clear();
+                    for constraints in [false, true] {
+                        for &k in &g.stiffness {
+                            let stable: Vec<String> = g
+                                .dts
+                                .iter()
+                                .map(|&dt| {
+                                    format!(
+                                        "{}/{}",
+                                        cells
+                                            .iter()
+                                            .filter(|c| c.constraints == constraints
+                                                && c.stiffness == k
+                                                && c.dt == dt
+                                                && !c.blew_up)
+                                            .count(),
+                                        g.scenarios.len()
+                                    )
+                                })
+                                .collect();
+                            println!(
+                                "constraints {:<3} stiffness x{:<5} dt {:?}: stable {}",
+                                if constraints { "on" } else { "off" },
+                                k,
+                                g.dts,
+                                stable.join(" ")
+                            );
+                        }
+                    }
+                }
+                "speed" => {
+                    let sizes = if quick {
+                        vec![[4, 4, 5]]
+                    } else {
+                        speed::full_sizes()
+                    };
+                    let steps = if quick { 5 } else { 60 };
+                    let b = bar((sizes.len() * speed::VARIANTS.len()) as u64);
+                    let rows = speed::run_sizes(&out, &sizes, steps, &b)?;
+                    b.finish_and_clear();
+                    println!(
+                        "{:>7} {:<16} {:>9} {:>14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                        "tets",
+                        "variant",
+                        "ms/step",
+                        "tet-steps/s",
+                        "forces",
+                        "integr",
+                        "broad",
+                        "length",
+                        "bending",
+                        "contact",
+                        "veloc"
+                    );
+                    for r in &rows {
+                        let s = r.stages;
+                        println!("{:>7} {:<16} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
+                    }
+                }
+                k => anyhow::bail!("unknown bench '{k}' (expected accuracy, stability or speed)"),
+            }
+            eprintln!("wrote CSV and plots to {}", out.display());
         }
         Cmd::Mesh {
             cmd: MeshCmd::Info { file, json },

@@ -260,3 +260,60 @@ fn mesh_from_image_cli() {
         "{e}"
     );
 }
+
+#[test]
+fn quick_benches_write_their_csv_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path();
+    for (kind, files, header) in [
+        (
+            "accuracy",
+            vec![
+                "accuracy.csv",
+                "calibration.csv",
+                "pareto.svg",
+                "pareto.png",
+            ],
+            "scene,setting,dt,substeps,iterations,stable,wall_per_sim_s",
+        ),
+        (
+            "stability",
+            vec![
+                "stability.csv",
+                "stability_constraints_on.svg",
+                "stability_constraints_on.png",
+                "stability_constraints_off.png",
+            ],
+            "integrator,constraints,scenario,dt,stiffness,blew_up",
+        ),
+        (
+            "speed",
+            vec!["speed.csv", "speed.svg", "speed.png"],
+            "tets,variant,threads,step_ms",
+        ),
+    ] {
+        let o = palpate(&["bench", kind, "--quick", "--out", out.to_str().unwrap()]);
+        assert!(
+            o.status.success(),
+            "{kind}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        for f in &files {
+            let p = out.join(f);
+            assert!(
+                p.metadata().map(|m| m.len() > 100).unwrap_or(false),
+                "{kind} did not write {f}"
+            );
+        }
+        let csv = std::fs::read_to_string(out.join(files[0])).unwrap();
+        assert!(
+            csv.starts_with(header),
+            "{kind}: {}",
+            &csv[..80.min(csv.len())]
+        );
+        assert!(csv.lines().count() > 1);
+        let png =
+            std::fs::read(out.join(files.iter().find(|f| f.ends_with(".png")).unwrap())).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+    }
+}

@@ -152,6 +152,26 @@ pub struct StepInfo {
     pub quarantined: u32,
 }
 
+/// Wall time spent in each stage (seconds), accumulated while
+/// [`Simulation::profile`] is `Some`; the bench harness reads it.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StageTimes {
+    /// Force passes (external, springs, damping, volume).
+    pub forces: f64,
+    /// Symplectic Euler update.
+    pub integrate: f64,
+    /// Contact broad phase (BVH refit and query).
+    pub contact_broad: f64,
+    /// Length constraint sweeps.
+    pub length: f64,
+    /// Bending constraint sweeps (and the best-fit rotation).
+    pub bending: f64,
+    /// Contact projection sweeps.
+    pub contact: f64,
+    /// Velocity update and containment.
+    pub velocity: f64,
+}
+
 /// A model, its parameters, its state and its tools: the unit the step advances.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -172,6 +192,9 @@ pub struct Simulation {
     asleep: bool,
     /// The support reaction of the last step (N).
     pub support_reaction: Vec3,
+    /// Per-stage wall times, accumulated when `Some` (off by default: then the step
+    /// reads no clock).
+    pub profile: Option<StageTimes>,
 }
 
 impl Simulation {
@@ -192,6 +215,7 @@ impl Simulation {
             quiet_steps: 0,
             asleep: false,
             support_reaction: Vec3::zeros(),
+            profile: None,
         }
     }
 
@@ -351,7 +375,11 @@ impl Simulation {
     }
 
     fn substep(&mut self, h: f64, s: u32, n_sub: u32, info: &mut StepInfo) {
+        let clock = self.profile.is_some();
+        let tick = || clock.then(std::time::Instant::now);
+        let t0 = tick();
         let support_forces = self.compute_forces();
+        let t1 = tick();
         // 2. Symplectic Euler.
         {
             let (x, v) = (&mut self.state.x, &mut self.state.v);
@@ -364,6 +392,11 @@ impl Simulation {
                 }
             }
         }
+        let t2 = tick();
+        if let (Some(p), Some(a), Some(b), Some(c)) = (self.profile.as_mut(), t0, t1, t2) {
+            p.forces += (b - a).as_secs_f64();
+            p.integrate += (c - b).as_secs_f64();
+        }
         let has_tools = !self.contact.tools.is_empty();
         if !self.params.constrained(has_tools) {
             info.quarantined += self.quarantine();
@@ -371,11 +404,16 @@ impl Simulation {
             return;
         }
         // 3. Contact broad phase.
+        let t = tick();
         if has_tools {
             self.contact
                 .prepare(&self.state.x, &self.model.inv_mass, s, n_sub);
         }
+        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
+            p.contact_broad += t.elapsed().as_secs_f64();
+        }
         // 4. Constraint sweeps.
+        let t = tick();
         if let Some((_, BendingMode::Corotated)) = self.params.bending {
             self.rotation = constraints::best_fit_rotation(
                 &self.model.mass,
@@ -385,12 +423,16 @@ impl Simulation {
         } else {
             self.rotation = Matrix3::identity();
         }
+        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
+            p.bending += t.elapsed().as_secs_f64();
+        }
         self.support = Vec3::zeros();
         let iters = self.params.iterations.max(1);
         let mut converged = false;
         for it in 0..iters {
             let mut violated = 0;
             let m = &self.model;
+            let t = tick();
             if let Some(tau0) = self.params.tau0 {
                 violated += constraints::length_sweep(
                     tau0,
@@ -402,6 +444,7 @@ impl Simulation {
                 )
                 .violated;
             }
+            let t_len = tick();
             if let Some((delta0, _)) = self.params.bending {
                 violated += constraints::bending_sweep(
                     delta0,
@@ -414,6 +457,7 @@ impl Simulation {
                 )
                 .violated;
             }
+            let t_bend = tick();
             if has_tools {
                 violated += self.contact.project(
                     &mut self.state.x,
@@ -422,6 +466,12 @@ impl Simulation {
                     &m.mass,
                     h,
                 );
+            }
+            if let (Some(p), Some(a), Some(b), Some(c)) = (self.profile.as_mut(), t, t_len, t_bend)
+            {
+                p.length += (b - a).as_secs_f64();
+                p.bending += (c - b).as_secs_f64();
+                p.contact += c.elapsed().as_secs_f64();
             }
             info.sweeps += 1;
             if it == 0 {
@@ -436,6 +486,7 @@ impl Simulation {
             info.unconverged += 1;
         }
         // 5. Velocity update.
+        let t = tick();
         let (x, v) = (&self.state.x, &mut self.state.v);
         for i in 0..x.len() {
             if self.model.inv_mass[i] > 0.0 {
@@ -443,6 +494,9 @@ impl Simulation {
             }
         }
         info.quarantined += self.quarantine();
+        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
+            p.velocity += t.elapsed().as_secs_f64();
+        }
         // 6. Reactions.
         if has_tools {
             self.contact.finish_substep(h);

@@ -1,0 +1,176 @@
+//! A small static linear-elastic FEM solver on the same tetrahedral mesh, the
+//! numerical reference of the accuracy harness.
+//!
+//! Linear (constant-strain) tetrahedra, isotropic material `(E, nu)`, small strain.
+//! Element stiffness `K_e = V B^T D B` (`B` the 6 x 12 strain-displacement matrix from
+//! the shape-function gradients, `D` Hooke's matrix in Voigt form). The system
+//! `K u = f` with `f` the lumped body force (`rho V g / 4` per node) and point loads,
+//! and `u = 0` at fixed nodes, is solved matrix-free by Jacobi-preconditioned
+//! conjugate gradients (the product `K u` is summed element by element).
+//! Validated against Euler-Bernoulli for a slender cantilever (`tests/fem.rs`).
+
+use crate::mesh::{tet_volume, TetMesh, Vec3};
+use nalgebra::{Matrix3, SMatrix, SVector};
+
+type M12 = SMatrix<f64, 12, 12>;
+type V12 = SVector<f64, 12>;
+
+/// A static linear-elastic problem on a mesh.
+pub struct StaticFem {
+    ke: Vec<M12>,
+    tets: Vec<[u32; 4]>,
+    fixed: Vec<bool>,
+    diag: Vec<f64>,
+}
+
+/// The result of a solve.
+#[derive(Debug, Clone)]
+pub struct FemSolution {
+    /// Nodal displacements (m).
+    pub u: Vec<Vec3>,
+    /// CG iterations used.
+    pub iterations: usize,
+    /// Final relative residual.
+    pub residual: f64,
+}
+
+impl StaticFem {
+    /// Assembles the element matrices.
+    pub fn new(mesh: &TetMesh, e: f64, nu: f64, fixed: &[bool]) -> StaticFem {
+        let lambda = e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu));
+        let mu = e / (2.0 * (1.0 + nu));
+        let mut d = SMatrix::<f64, 6, 6>::zeros();
+        for i in 0..3 {
+            for j in 0..3 {
+                d[(i, j)] = lambda;
+            }
+            d[(i, i)] = lambda + 2.0 * mu;
+            d[(i + 3, i + 3)] = mu;
+        }
+        let n = mesh.nodes.len();
+        let mut diag = vec![0.0; 3 * n];
+        let mut ke = Vec::with_capacity(mesh.tets.len());
+        for t in &mesh.tets {
+            let p = t.map(|v| mesh.nodes[v as usize]);
+            let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]);
+            // Shape-function gradients: rows of the inverse of [p1-p0, p2-p0, p3-p0]^T.
+            let m = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+            let inv = m.try_inverse().unwrap_or_else(Matrix3::zeros);
+            let (g1, g2, g3) = (
+                inv.row(0).transpose(),
+                inv.row(1).transpose(),
+                inv.row(2).transpose(),
+            );
+            let g = [-(g1 + g2 + g3), g1, g2, g3];
+            let mut b = SMatrix::<f64, 6, 12>::zeros();
+            for (a, ga) in g.iter().enumerate() {
+                let (gx, gy, gz) = (ga.x, ga.y, ga.z);
+                let c = 3 * a;
+                b[(0, c)] = gx;
+                b[(1, c + 1)] = gy;
+                b[(2, c + 2)] = gz;
+                b[(3, c)] = gy;
+                b[(3, c + 1)] = gx;
+                b[(4, c + 1)] = gz;
+                b[(4, c + 2)] = gy;
+                b[(5, c)] = gz;
+                b[(5, c + 2)] = gx;
+            }
+            let k = b.transpose() * d * b * vol;
+            for a in 0..4 {
+                for c in 0..3 {
+                    diag[3 * t[a] as usize + c] += k[(3 * a + c, 3 * a + c)];
+                }
+            }
+            ke.push(k);
+        }
+        StaticFem {
+            ke,
+            tets: mesh.tets.clone(),
+            fixed: fixed.to_vec(),
+            diag,
+        }
+    }
+
+    fn apply(&self, u: &[f64], out: &mut [f64]) {
+        out.iter_mut().for_each(|v| *v = 0.0);
+        for (k, t) in self.ke.iter().zip(&self.tets) {
+            let mut ue = V12::zeros();
+            for a in 0..4 {
+                for c in 0..3 {
+                    ue[3 * a + c] = u[3 * t[a] as usize + c];
+                }
+            }
+            let fe = k * ue;
+            for a in 0..4 {
+                for c in 0..3 {
+                    out[3 * t[a] as usize + c] += fe[3 * a + c];
+                }
+            }
+        }
+        for (i, f) in self.fixed.iter().enumerate() {
+            if *f {
+                for c in 0..3 {
+                    out[3 * i + c] = 0.0;
+                }
+            }
+        }
+    }
+
+    /// Solves `K u = f` (per-node forces, N) to relative residual `tol`.
+    pub fn solve(&self, f: &[Vec3], tol: f64, max_iter: usize) -> FemSolution {
+        let n = 3 * f.len();
+        let mut b: Vec<f64> = f.iter().flat_map(|v| [v.x, v.y, v.z]).collect();
+        for (i, fx) in self.fixed.iter().enumerate() {
+            if *fx {
+                for c in 0..3 {
+                    b[3 * i + c] = 0.0;
+                }
+            }
+        }
+        let precond = |r: &[f64], z: &mut [f64]| {
+            for i in 0..n {
+                z[i] = if self.diag[i] > 0.0 && !self.fixed[i / 3] {
+                    r[i] / self.diag[i]
+                } else {
+                    0.0
+                };
+            }
+        };
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let mut x = vec![0.0; n];
+        let mut r = b.clone();
+        let mut z = vec![0.0; n];
+        precond(&r, &mut z);
+        let mut p = z.clone();
+        let mut ap = vec![0.0; n];
+        let bnorm = dot(&b, &b).sqrt().max(1e-300);
+        let mut rz = dot(&r, &z);
+        let mut it = 0;
+        let mut res = dot(&r, &r).sqrt() / bnorm;
+        while it < max_iter && res > tol {
+            self.apply(&p, &mut ap);
+            let alpha = rz / dot(&p, &ap);
+            for i in 0..n {
+                x[i] += alpha * p[i];
+                r[i] -= alpha * ap[i];
+            }
+            precond(&r, &mut z);
+            let rz2 = dot(&r, &z);
+            let beta = rz2 / rz;
+            rz = rz2;
+            for i in 0..n {
+                p[i] = z[i] + beta * p[i];
+            }
+            it += 1;
+            res = dot(&r, &r).sqrt() / bnorm;
+        }
+        FemSolution {
+            u: x.chunks_exact(3)
+                .map(|c| Vec3::new(c[0], c[1], c[2]))
+                .collect(),
+            iterations: it,
+            residual: res,
+        }
+    }
+}

@@ -1,0 +1,13 @@
+//! The bench harness behind `palpate bench`: accuracy against run time, the
+//! stability map and the speed sweep. Each writes CSV and plots (SVG and PNG) into
+//! an output folder; `--quick` runs one small point of each (for CI: it checks the
+//! harness works and asserts nothing about time).
+//!
+//! This is an application layer (it loads scenes, times runs and draws), kept out of
+//! the physics; it uses `anyhow` for its errors like the binary does.
+
+pub mod accuracy;
+pub mod fem;
+pub mod plot;
+pub mod speed;
+pub mod stability;

@@ -1,0 +1,198 @@
+//! `palpate bench speed`: step time against model size, per stage, and the cost of
+//! each feature switched off one at a time.
+//!
+//! Models: box grids of 5 mm cells with the Kuhn split, from 480 to 96,000 tets (the
+//! 20 x 10 x 10 and 40 x 20 x 20 blocks are the performance issue's common scenes):
+//! E = 5 kPa, nu = 0.45, rho = 1000 kg/m^3, base fixed, gravity, every seed term on
+//! (cubic-linear springs, damping, volume springs, length and bending constraints),
+//! 1 ms steps of 4 substeps, 4 constraint iterations, a ball resting 2 mm deep in the
+//! top. One thread.
+
+use super::accuracy::csv_writer;
+use super::plot::{loglog, Series};
+use crate::scene::{self, Scenario};
+use crate::sim::StageTimes;
+use std::path::Path;
+use std::time::Instant;
+
+/// The variants measured for each size.
+pub const VARIANTS: [&str; 8] = [
+    "all on",
+    "no tool",
+    "tool far",
+    "damping off",
+    "volume off",
+    "length off",
+    "bending off",
+    "constraints off",
+];
+
+fn block(cells: [usize; 3], variant: &str) -> anyhow::Result<Scenario> {
+    let size = cells.map(|c| c as f64 * 0.005);
+    let damping = if variant == "damping off" {
+        ""
+    } else {
+        "  damping: { b0: 0.002, b1: 0 }\n"
+    };
+    let volume = if variant == "volume off" {
+        ""
+    } else {
+        "  poisson_ratio: 0.45\n"
+    };
+    let length = if variant == "length off" || variant == "constraints off" {
+        ""
+    } else {
+        "  length: { tau0: 0.2 }\n"
+    };
+    let bending = if variant == "bending off" || variant == "constraints off" {
+        ""
+    } else {
+        "  bending: { delta0_deg: 30, mode: world }\n"
+    };
+    let z = if variant == "tool far" {
+        size[2] + 1.0
+    } else {
+        size[2] + 0.008 - 0.002
+    };
+    let tool = if variant == "no tool" {
+        String::new()
+    } else {
+        format!("tools:\n  - name: probe\n    shape: {{ ball: {{ radius: 0.008 }} }}\n    trajectory:\n      - {{ t: 0, position: [{}, {}, {z}] }}\n", size[0] / 2.0, size[1] / 2.0)
+    };
+    let text = format!(
+        "name: speed
+mesh:
+  box: {{ min: [0, 0, 0], max: [{}, {}, {}], cells: [{}, {}, {}] }}
+mass: {{ density: 1000 }}
+fixed:
+  - plane: {{ point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }}
+material:
+  young_modulus: 5000
+{volume}  spring: {{ law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }}
+{damping}  drag: 20
+constraints:
+{length}{bending}  iterations: 4
+solver: {{ dt: 0.001, substeps: 4 }}
+gravity: [0, 0, -9.81]
+{tool}",
+        size[0], size[1], size[2], cells[0], cells[1], cells[2]
+    );
+    Ok(scene::from_str(&text, "speed", Path::new("."))?)
+}
+
+/// One measurement.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Variant.
+    pub variant: &'static str,
+    /// Median step time (ms) = ms per simulated ms.
+    pub step_ms: f64,
+    /// Tetrahedron-steps per second.
+    pub tet_steps_per_s: f64,
+    /// Mean per-stage times per step (ms).
+    pub stages: StageTimes,
+}
+
+/// Runs the sizes, writes `speed.csv` and `speed.svg/png`.
+pub fn run_sizes(
+    out: &Path,
+    sizes: &[[usize; 3]],
+    steps: usize,
+    progress: &indicatif::ProgressBar,
+) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for &cells in sizes {
+        for variant in VARIANTS {
+            progress.set_message(format!("{cells:?} {variant}"));
+            let mut sc = block(cells, variant)?;
+            // Settle into contact first, then measure.
+            for _ in 0..steps.min(20) {
+                sc.drive_tools();
+                sc.sim.step();
+            }
+            sc.sim.profile = Some(StageTimes::default());
+            let mut times = Vec::with_capacity(steps);
+            for _ in 0..steps {
+                sc.drive_tools();
+                let t = Instant::now();
+                sc.sim.step();
+                times.push(t.elapsed().as_secs_f64());
+            }
+            times.sort_by(f64::total_cmp);
+            let med = times[times.len() / 2];
+            let p = sc.sim.profile.unwrap_or_default();
+            let per = |v: f64| v / steps as f64 * 1e3;
+            let tets = sc.sim.model.tets.nodes.len();
+            rows.push(Row {
+                tets,
+                variant,
+                step_ms: med * 1e3,
+                tet_steps_per_s: tets as f64 / med,
+                stages: StageTimes {
+                    forces: per(p.forces),
+                    integrate: per(p.integrate),
+                    contact_broad: per(p.contact_broad),
+                    length: per(p.length),
+                    bending: per(p.bending),
+                    contact: per(p.contact),
+                    velocity: per(p.velocity),
+                },
+            });
+            progress.inc(1);
+        }
+    }
+    let mut w = csv_writer(&out.join("speed.csv"), "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms")?;
+    for r in &rows {
+        use std::io::Write;
+        let s = r.stages;
+        writeln!(
+            w,
+            "{},{},1,{},{},{},{},{},{},{},{},{},{}",
+            r.tets,
+            r.variant,
+            r.step_ms,
+            r.step_ms,
+            r.tet_steps_per_s,
+            s.forces,
+            s.integrate,
+            s.contact_broad,
+            s.length,
+            s.bending,
+            s.contact,
+            s.velocity
+        )?;
+    }
+    drop(w);
+    let series: Vec<Series> = VARIANTS
+        .iter()
+        .map(|v| Series {
+            name: v.to_string(),
+            points: rows
+                .iter()
+                .filter(|r| r.variant == *v)
+                .map(|r| (r.tets as f64, r.step_ms))
+                .collect(),
+        })
+        .collect();
+    loglog(
+        &out.join("speed"),
+        "Step time (1 ms simulated, 4 substeps) against model size, one thread",
+        "tetrahedra",
+        "ms per simulated ms",
+        &series,
+    )?;
+    Ok(rows)
+}
+
+/// Default sizes: 480 to 96,000 tets.
+pub fn full_sizes() -> Vec<[usize; 3]> {
+    vec![
+        [4, 4, 5],
+        [10, 5, 5],
+        [20, 10, 10],
+        [24, 12, 12],
+        [40, 20, 20],
+    ]
+}

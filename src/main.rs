@@ -215,7 +215,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     for r in &rows {
                         println!("{:<11} {:<24} {:>7} {:>12.4} {:>10.4} {:>10.2e} {:>12.2e} {:>12.4e} {:>12.4e}", r.scene, r.setting, r.stable, r.wall_per_sim_s, r.step_ms, r.disp_err, r.force_err, r.quantity, r.analytic);
                     }
-                    for scene in ["box_indent", "seed_probe"] {
+                    for scene in ["box_indent", "box20k_indent", "seed_probe"] {
                         let best = rows
                             .iter()
                             .filter(|r| {
@@ -224,7 +224,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                                     && !r.setting.starts_with("reference")
                                     && r.force_err <= 0.05
                             })
-                            .min_by(|a, b| a.wall_per_sim_s.total_cmp(&b.wall_per_sim_s));
+                            .min_by(|a, b| a.step_ms.total_cmp(&b.step_ms));
                         match best {
                             Some(r) => println!("fastest setting within 5 % tool-force error on {scene}: {} ({:.3} ms per step, force error {:.2} %)", r.setting, r.step_ms, 100.0 * r.force_err),
                             None => println!("no setting of {scene} came within 5 % tool-force error"),

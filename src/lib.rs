@@ -27,5 +27,6 @@ pub mod bench;
 pub mod contact;
 pub mod mesh;
 pub mod model;
+pub mod ros;
 pub mod scene;
 pub mod sim;

@@ -41,6 +41,31 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run the ROS 2 node: tool poses in, wrenches out, at a fixed rate.
+    Serve {
+        /// Scene file (YAML). Tools with a trajectory are scripted; the others take
+        /// their poses from `<namespace>/tool/<name>/pose`.
+        #[arg(long)]
+        scene: PathBuf,
+        /// Loop rate (Hz); one step of the scene per tick.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Namespace of the node and its topics.
+        #[arg(long, default_value = "/palpate")]
+        namespace: String,
+        /// Open DDS to the LAN (default: loopback only; also ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET).
+        #[arg(long)]
+        lan: bool,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the loop statistics (JSON) here at exit.
+        #[arg(long)]
+        stats: Option<PathBuf>,
+        /// Rate of mesh/state, mesh/marker and contacts (Hz).
+        #[arg(long, default_value_t = 60.0)]
+        mesh_rate: f64,
+    },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
         /// accuracy, stability or speed
@@ -166,6 +191,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if !r.finite {
                 anyhow::bail!("the simulation produced a non-finite state");
             }
+        }
+        Cmd::Serve {
+            scene,
+            rate,
+            namespace,
+            lan,
+            duration,
+            stats,
+            mesh_rate,
+        } => {
+            let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
+            opt.duration = duration;
+            opt.mesh_rate = mesh_rate;
+            let st = palpate::ros::node::serve(&opt)?;
+            let text = serde_json::to_string_pretty(&st)?;
+            if let Some(p) = stats {
+                std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+            }
+            println!("{text}");
         }
         Cmd::Bench { kind, out, quick } => {
             use palpate::bench::{accuracy, speed, stability};

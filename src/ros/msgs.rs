@@ -1,0 +1,315 @@
+//! ROS 2 message types as plain serde structs, each mirroring its `.msg` definition
+//! field for field (CDR is positional, so the order of the fields is the wire format).
+//! The standard ones mirror `builtin_interfaces`, `std_msgs` and `geometry_msgs`;
+//! Palpate's own mirror `msg/msg/*.msg` (checked field for field by `tests/msgs.rs`).
+
+use serde::{Deserialize, Serialize};
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// From seconds.
+    pub fn from_secs(t: f64) -> Time {
+        let sec = t.floor();
+        Time {
+            sec: sec as i32,
+            nanosec: ((t - sec) * 1e9).round().min(999_999_999.0) as u32,
+        }
+    }
+    /// To seconds.
+    pub fn secs(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Stamp.
+    pub stamp: Time,
+    /// Frame.
+    pub frame_id: String,
+}
+
+/// `geometry_msgs/msg/Point`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Quaternion`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+/// `geometry_msgs/msg/Pose`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position.
+    pub position: Point,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseStamped {
+    /// Header.
+    pub header: Header,
+    /// Pose.
+    pub pose: Pose,
+}
+
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+impl From<[f64; 3]> for Vector3 {
+    fn from(v: [f64; 3]) -> Self {
+        Vector3 {
+            x: v[0],
+            y: v[1],
+            z: v[2],
+        }
+    }
+}
+
+/// `geometry_msgs/msg/Wrench`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Wrench {
+    /// Force (N).
+    pub force: Vector3,
+    /// Torque (N m).
+    pub torque: Vector3,
+}
+
+/// `geometry_msgs/msg/WrenchStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct WrenchStamped {
+    /// Header: the stamp of the pose this wrench answers.
+    pub header: Header,
+    /// Wrench of the tissue on the tool.
+    pub wrench: Wrench,
+}
+
+/// `std_msgs/msg/ColorRGBA`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ColorRGBA {
+    /// Red.
+    pub r: f32,
+    /// Green.
+    pub g: f32,
+    /// Blue.
+    pub b: f32,
+    /// Alpha.
+    pub a: f32,
+}
+
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RosDuration {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds.
+    pub nanosec: u32,
+}
+
+/// `sensor_msgs/msg/CompressedImage` (only as a member of Marker).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Header.
+    pub header: Header,
+    /// Format.
+    pub format: String,
+    /// Data.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/UVCoordinate`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct UvCoordinate {
+    /// u.
+    pub u: f32,
+    /// v.
+    pub v: f32,
+}
+
+/// `visualization_msgs/msg/MeshFile`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshFile {
+    /// File name.
+    pub filename: String,
+    /// Contents.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/Marker` as of ROS 2 Jazzy.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Marker {
+    /// Header.
+    pub header: Header,
+    /// Namespace.
+    pub ns: String,
+    /// Id.
+    pub id: i32,
+    /// Type (11 = TRIANGLE_LIST).
+    #[serde(rename = "type")]
+    pub type_: i32,
+    /// Action (0 = ADD).
+    pub action: i32,
+    /// Pose.
+    pub pose: Pose,
+    /// Scale.
+    pub scale: Vector3,
+    /// Colour.
+    pub color: ColorRGBA,
+    /// Lifetime.
+    pub lifetime: RosDuration,
+    /// Frame locked.
+    pub frame_locked: bool,
+    /// Points (three per triangle).
+    pub points: Vec<Point>,
+    /// Per-point colours.
+    pub colors: Vec<ColorRGBA>,
+    /// Texture resource.
+    pub texture_resource: String,
+    /// Texture.
+    pub texture: CompressedImage,
+    /// UV coordinates.
+    pub uv_coordinates: Vec<UvCoordinate>,
+    /// Text.
+    pub text: String,
+    /// Mesh resource.
+    pub mesh_resource: String,
+    /// Mesh file.
+    pub mesh_file: MeshFile,
+    /// Use embedded materials.
+    pub mesh_use_embedded_materials: bool,
+}
+
+/// `diagnostic_msgs/msg/KeyValue`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    /// Key.
+    pub key: String,
+    /// Value.
+    pub value: String,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// 0 OK, 1 WARN, 2 ERROR, 3 STALE.
+    pub level: u8,
+    /// Name.
+    pub name: String,
+    /// Message.
+    pub message: String,
+    /// Hardware id.
+    pub hardware_id: String,
+    /// Values.
+    pub values: Vec<KeyValue>,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    /// Header.
+    pub header: Header,
+    /// Statuses.
+    pub status: Vec<DiagnosticStatus>,
+}
+
+/// `palpate_msgs/msg/DeformedMesh` (`msg/msg/DeformedMesh.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DeformedMesh {
+    /// Header.
+    pub header: Header,
+    /// Loop tick.
+    pub tick: u64,
+    /// Node positions, x y z per node (m).
+    pub positions: Vec<f32>,
+}
+
+/// `palpate_msgs/msg/MeshTopology` (`msg/msg/MeshTopology.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshTopology {
+    /// Header.
+    pub header: Header,
+    /// Nodes.
+    pub node_count: u32,
+    /// Surface triangles, three indices each.
+    pub surface_triangles: Vec<u32>,
+    /// Tetrahedra, four indices each.
+    pub tetrahedra: Vec<u32>,
+    /// Rest positions, x y z per node (m).
+    pub rest_positions: Vec<f32>,
+}
+
+/// `palpate_msgs/msg/ToolContact` (`msg/msg/ToolContact.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ToolContact {
+    /// Tool name.
+    pub name: String,
+    /// Whether the tool takes part in contact (false: retracted).
+    pub active: bool,
+    /// Contact points.
+    pub contact_points: u32,
+    /// Depth into the undeformed surface (m).
+    pub depth: f64,
+    /// Force of the tissue on the tool (N).
+    pub force: Vector3,
+    /// Torque (N m).
+    pub torque: Vector3,
+    /// Largest force so far (N).
+    pub max_force: f64,
+}
+
+/// `palpate_msgs/msg/ContactState` (`msg/msg/ContactState.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ContactState {
+    /// Header.
+    pub header: Header,
+    /// Loop tick.
+    pub tick: u64,
+    /// Tools.
+    pub tools: Vec<ToolContact>,
+}

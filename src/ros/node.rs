@@ -1,0 +1,666 @@
+//! The node: `palpate serve`.
+//!
+//! Threads:
+//! 1. **The loop** (its own OS thread): a fixed-rate timer (sleep to 200 us before
+//!    the deadline, then spin; tokio's timers have about 1 ms granularity and must
+//!    not drive it). Each tick drains every tool's pose subscription to its latest
+//!    valid pose (non-blocking), steps the simulation, and hands each tool's wrench
+//!    to the publisher thread through a bounded queue that never blocks the loop (a
+//!    full queue drops the message and counts it).
+//! 2. **The publisher**: publishes what the loop hands it.
+//! 3. **tokio** runs the ROS 2 node's spinner (discovery, graph events) and waits for
+//!    Ctrl-C.
+//!
+//! Topics, relative to the namespace (default `/palpate`):
+//! - in `tool/<name>/pose` (`geometry_msgs/msg/PoseStamped`): best-effort, keep
+//!   last 1, volatile (matches reliable and best-effort publishers);
+//! - out `tool/<name>/wrench` (`geometry_msgs/msg/WrenchStamped`) every tick:
+//!   reliable, keep last 1, volatile; the header's stamp is that of the latest pose
+//!   consumed at that tick, its frame the tool's name;
+//! - out `mesh/state` (`palpate_msgs/msg/DeformedMesh`), `mesh/marker`
+//!   (`visualization_msgs/msg/Marker`, a TRIANGLE_LIST of the surface for RViz) and
+//!   `contacts` (`palpate_msgs/msg/ContactState`) at the mesh rate (default 60 Hz):
+//!   reliable, keep last 1, volatile;
+//! - out `mesh/topology` (`palpate_msgs/msg/MeshTopology`) once: reliable, keep last 1,
+//!   transient-local, so a late joiner gets it;
+//! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
+//!   rate, step time median and max, deadline misses, max strain, energy, dropped
+//!   inputs and outputs. Reliable, keep last 1, volatile.
+//!
+//! Frame: every header's `frame_id` is the scene's frame (`world`), except the wrench's
+//! (the tool's name, the frame whose origin the torque is taken about).
+//!
+//! A pose with NaN or infinite numbers, or a quaternion further than 1 % from unit,
+//! is dropped and counted; it never reaches the physics. A streamed tool whose poses
+//! stop for longer than its `pose_timeout` (default 0.5 s) is retracted (no contact,
+//! zero force) until poses come back.
+//!
+//! Network exposure: DDS is restricted to the loopback interface unless
+//! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
+//! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
+
+use super::msgs::{
+    ColorRGBA, ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue,
+    Marker, MeshTopology, Point, PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
+};
+use crate::contact::pose::validate_pose;
+use crate::scene::{self, Scenario};
+use ros2_client::dds::rustdds::DomainParticipantBuilder;
+use ros2_client::{
+    qos::{Durability, History, QosProfile, WhenFull},
+    Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, Subscription,
+};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Options of `palpate serve`.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Scene file.
+    pub scene: PathBuf,
+    /// Loop rate (Hz).
+    pub rate: f64,
+    /// Namespace of the node and its topics.
+    pub namespace: String,
+    /// DDS domain.
+    pub domain_id: u16,
+    /// Restrict DDS to the loopback interface.
+    pub localhost_only: bool,
+    /// Stop after this many seconds (None: until Ctrl-C).
+    pub duration: Option<f64>,
+    /// Rate of mesh/state, mesh/marker and contacts (Hz).
+    pub mesh_rate: f64,
+}
+
+impl ServeOptions {
+    /// Domain and network exposure from the standard ROS 2 environment variables.
+    pub fn from_env(
+        scene: PathBuf,
+        rate: f64,
+        namespace: String,
+        lan: bool,
+    ) -> anyhow::Result<ServeOptions> {
+        let domain_id = match std::env::var("ROS_DOMAIN_ID") {
+            Ok(s) if !s.trim().is_empty() => s.trim().parse::<u16>().map_err(|_| {
+                anyhow::anyhow!("ROS_DOMAIN_ID='{s}' is not a domain number (0 to 232)")
+            })?,
+            _ => 0,
+        };
+        if domain_id > 232 {
+            anyhow::bail!("ROS_DOMAIN_ID={domain_id} is out of range (0 to 232)");
+        }
+        let range = std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE")
+            .unwrap_or_default()
+            .to_ascii_uppercase();
+        let localhost_env = std::env::var("ROS_LOCALHOST_ONLY").ok();
+        let open = lan || range == "SUBNET" || localhost_env.as_deref() == Some("0");
+        Ok(ServeOptions {
+            scene,
+            rate,
+            namespace,
+            domain_id,
+            localhost_only: !open,
+            duration: None,
+            mesh_rate: 60.0,
+        })
+    }
+}
+
+/// What the loop measured.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LoopStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Wall time of the run (s).
+    pub seconds: f64,
+    /// Ticks per second achieved.
+    pub achieved_rate: f64,
+    /// Ticks whose step ended after the next deadline.
+    pub deadline_misses: u64,
+    /// Median step time (us).
+    pub step_us_median: f64,
+    /// 99th percentile step time (us).
+    pub step_us_p99: f64,
+    /// Largest step time (us).
+    pub step_us_max: f64,
+    /// Standard deviation of the tick period (us).
+    pub period_jitter_us: f64,
+    /// Poses received and used.
+    pub poses_received: u64,
+    /// Poses dropped as invalid (NaN, infinite, non-unit quaternion).
+    pub poses_invalid: u64,
+    /// Times a tool was retracted for lack of poses.
+    pub retractions: u64,
+    /// Output messages dropped because the publisher fell behind.
+    pub outputs_dropped: u64,
+}
+
+enum Out {
+    Wrench(usize, WrenchStamped),
+    Mesh(Box<(DeformedMesh, Marker, ContactState)>),
+    Diagnostics(DiagnosticArray),
+}
+
+struct Outputs {
+    wrench: Vec<Publisher<WrenchStamped>>,
+    state: Publisher<DeformedMesh>,
+    marker: Publisher<Marker>,
+    contacts: Publisher<ContactState>,
+    diagnostics: Publisher<DiagnosticArray>,
+}
+
+/// Runs the node until Ctrl-C or `duration`; returns the loop's statistics.
+pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
+    if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
+        anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
+    }
+    let mut sc: Scenario = scene::load(&opt.scene)?;
+    // One step per tick: the scene's dt becomes the period (substeps stay).
+    sc.sim.params.dt = 1.0 / opt.rate;
+    let mut dp = DomainParticipantBuilder::new(opt.domain_id);
+    if opt.localhost_only {
+        dp = dp.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
+    }
+    let participant = dp
+        .build()
+        .map_err(|e| anyhow::anyhow!("DDS participant: {e:?}"))?;
+    let context = Context::from_domain_participant(participant)
+        .map_err(|e| anyhow::anyhow!("ROS 2 context: {e:?}"))?;
+    let ns = if opt.namespace.starts_with('/') {
+        opt.namespace.clone()
+    } else {
+        format!("/{}", opt.namespace)
+    };
+    let mut node = context
+        .new_node(
+            NodeName::new(&ns, "palpate")
+                .map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
+            NodeOptions::new(),
+        )
+        .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    let pose_qos = QosProfile::subscription_default()
+        .reliability_best_effort()
+        .history(History::KeepLast { depth: 1 })
+        .durability(Durability::Volatile);
+    let wrench_qos = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .history(History::KeepLast { depth: 1 })
+        .durability(Durability::Volatile);
+    let mut subs: Vec<Option<Subscription<PoseStamped>>> = Vec::new();
+    let mut pubs: Vec<Publisher<WrenchStamped>> = Vec::new();
+    for (k, tool) in sc.sim.contact.tools.iter().enumerate() {
+        let tns = format!("{}/tool/{}", ns.trim_end_matches('/'), tool.name);
+        let name = |base: &str| {
+            Name::new(&tns, base).map_err(|e| anyhow::anyhow!("topic {tns}/{base}: {e:?}"))
+        };
+        let sub = if sc.trajectories[k].is_none() {
+            let topic = node
+                .create_topic(
+                    &name("pose")?,
+                    MessageTypeName::new("geometry_msgs", "PoseStamped"),
+                    &pose_qos,
+                )
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            Some(
+                node.create_subscription::<PoseStamped>(&topic, Some(pose_qos.clone()))
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            )
+        } else {
+            None
+        };
+        subs.push(sub);
+        let topic = node
+            .create_topic(
+                &name("wrench")?,
+                MessageTypeName::new("geometry_msgs", "WrenchStamped"),
+                &wrench_qos,
+            )
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        pubs.push(
+            node.create_publisher::<WrenchStamped>(&topic, Some(wrench_qos.clone()))
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        );
+    }
+    let topic = |ns_: &str,
+                 base: &str,
+                 pkg: &str,
+                 ty: &str,
+                 qos: &QosProfile|
+     -> anyhow::Result<ros2_client::dds::rustdds::Topic> {
+        let name =
+            Name::new(ns_, base).map_err(|e| anyhow::anyhow!("topic {ns_}/{base}: {e:?}"))?;
+        node.create_topic(&name, MessageTypeName::new(pkg, ty), qos)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+    };
+    let latched = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .history(History::KeepLast { depth: 1 })
+        .durability(Durability::TransientLocal);
+    let mesh_ns = format!("{}/mesh", ns.trim_end_matches('/'));
+    let base_ns = ns.trim_end_matches('/').to_string();
+    let t_state = topic(
+        &mesh_ns,
+        "state",
+        "palpate_msgs",
+        "DeformedMesh",
+        &wrench_qos,
+    )?;
+    let t_marker = topic(
+        &mesh_ns,
+        "marker",
+        "visualization_msgs",
+        "Marker",
+        &wrench_qos,
+    )?;
+    let t_topology = topic(
+        &mesh_ns,
+        "topology",
+        "palpate_msgs",
+        "MeshTopology",
+        &latched,
+    )?;
+    let t_contacts = topic(
+        &base_ns,
+        "contacts",
+        "palpate_msgs",
+        "ContactState",
+        &wrench_qos,
+    )?;
+    let t_diag = topic(
+        &base_ns,
+        "diagnostics",
+        "diagnostic_msgs",
+        "DiagnosticArray",
+        &wrench_qos,
+    )?;
+    let outputs = Outputs {
+        wrench: pubs,
+        state: node
+            .create_publisher(&t_state, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        marker: node
+            .create_publisher(&t_marker, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        contacts: node
+            .create_publisher(&t_contacts, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        diagnostics: node
+            .create_publisher(&t_diag, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+    };
+    let topology_pub: Publisher<MeshTopology> = node
+        .create_publisher(&t_topology, Some(latched))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let m = &sc.sim.model.mesh;
+    let topology = MeshTopology {
+        header: Header {
+            stamp: Time::default(),
+            frame_id: "world".into(),
+        },
+        node_count: m.nodes.len() as u32,
+        surface_triangles: m.surface.iter().flatten().copied().collect(),
+        tetrahedra: m.tets.iter().flatten().copied().collect(),
+        rest_positions: m
+            .nodes
+            .iter()
+            .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect(),
+    };
+    topology_pub
+        .publish(topology)
+        .map_err(|e| anyhow::anyhow!("publishing mesh/topology: {e:?}"))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    rt.spawn(spinner.spin());
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        rt.spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                stop.store(true, Ordering::SeqCst);
+            }
+        });
+    }
+    // Publisher thread.
+    let (tx, rx) = sync_channel::<Out>(1024);
+    let publisher = std::thread::Builder::new()
+        .name("palpate-publish".into())
+        .spawn(move || {
+            for m in rx {
+                match m {
+                    Out::Wrench(k, w) => {
+                        let _ = outputs.wrench[k].publish(w);
+                    }
+                    Out::Mesh(b) => {
+                        let (state, marker, contacts) = *b;
+                        let _ = outputs.state.publish(state);
+                        let _ = outputs.marker.publish(marker);
+                        let _ = outputs.contacts.publish(contacts);
+                    }
+                    Out::Diagnostics(d) => {
+                        let _ = outputs.diagnostics.publish(d);
+                    }
+                }
+            }
+            drop(topology_pub);
+        })?;
+    let names: Vec<String> = sc
+        .sim
+        .contact
+        .tools
+        .iter()
+        .map(|t| t.name.clone())
+        .collect();
+    tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
+    eprintln!(
+        "palpate: serving {} on {ns} (domain {}, {}), {} Hz; tools: {}",
+        sc.name,
+        opt.domain_id,
+        if opt.localhost_only {
+            "localhost only"
+        } else {
+            "LAN"
+        },
+        opt.rate,
+        names.join(", ")
+    );
+    let duration = opt.duration;
+    let stop2 = stop.clone();
+    let mesh_every = ((opt.rate / opt.mesh_rate.max(1e-3)).round() as u64).max(1);
+    let rate = opt.rate;
+    let looper = std::thread::Builder::new()
+        .name("palpate-loop".into())
+        .spawn(move || run_loop(sc, subs, tx, duration, stop2, mesh_every, rate))?;
+    let stats = looper
+        .join()
+        .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    let _ = publisher.join();
+    stop.store(true, Ordering::SeqCst);
+    rt.shutdown_timeout(Duration::from_millis(200));
+    Ok(stats)
+}
+
+fn mesh_messages(sc: &Scenario, tick: u64) -> Box<(DeformedMesh, Marker, ContactState)> {
+    let stamp = Time::from_secs(sc.sim.state.time);
+    let header = Header {
+        stamp,
+        frame_id: "world".into(),
+    };
+    let x = &sc.sim.state.x;
+    let state = DeformedMesh {
+        header: header.clone(),
+        tick,
+        positions: x
+            .iter()
+            .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect(),
+    };
+    let marker = Marker {
+        header: header.clone(),
+        ns: "palpate".into(),
+        id: 0,
+        type_: 11,
+        action: 0,
+        scale: Vector3 {
+            x: 1.0,
+            y: 1.0,
+            z: 1.0,
+        },
+        color: ColorRGBA {
+            r: 0.85,
+            g: 0.45,
+            b: 0.45,
+            a: 1.0,
+        },
+        points: sc
+            .sim
+            .model
+            .mesh
+            .surface
+            .iter()
+            .flatten()
+            .map(|&v| Point {
+                x: x[v as usize].x,
+                y: x[v as usize].y,
+                z: x[v as usize].z,
+            })
+            .collect(),
+        ..Default::default()
+    };
+    let tools = sc
+        .sim
+        .contact
+        .tools
+        .iter()
+        .map(|t| ToolContact {
+            name: t.name.clone(),
+            active: t.active,
+            contact_points: t.output.contact_points as u32,
+            depth: t.output.depth,
+            force: t.output.force.into(),
+            torque: t.output.torque.into(),
+            max_force: t.counters.max_force,
+        })
+        .collect();
+    Box::new((
+        state,
+        marker,
+        ContactState {
+            header,
+            tick,
+            tools,
+        },
+    ))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_loop(
+    mut sc: Scenario,
+    subs: Vec<Option<Subscription<PoseStamped>>>,
+    tx: std::sync::mpsc::SyncSender<Out>,
+    duration: Option<f64>,
+    stop: Arc<AtomicBool>,
+    mesh_every: u64,
+    rate: f64,
+) -> LoopStats {
+    let period = Duration::from_secs_f64(sc.sim.params.dt);
+    let n = sc.sim.contact.tools.len();
+    let timeouts: Vec<f64> = sc.pose_timeouts.iter().map(|t| t.unwrap_or(0.5)).collect();
+    let mut last_pose_at: Vec<Option<Instant>> = vec![None; n];
+    let mut stamps: Vec<Time> = vec![Time::default(); n];
+    // Streamed tools start retracted until their first pose.
+    for (k, s) in subs.iter().enumerate() {
+        if s.is_some() {
+            sc.sim.contact.tools[k].active = false;
+        }
+    }
+    let mut st = LoopStats::default();
+    let mut step_times: Vec<f64> = Vec::with_capacity(1 << 16);
+    let mut periods: Vec<f64> = Vec::with_capacity(1 << 16);
+    let start = Instant::now();
+    let mut next = start + period;
+    let mut last_tick = start;
+    let mut second_start = start;
+    let mut last_misses = 0u64;
+    loop {
+        if stop.load(Ordering::Relaxed)
+            || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        // Wait for the deadline: sleep to 200 us before it, then spin.
+        let now = Instant::now();
+        if next > now + Duration::from_micros(200) {
+            std::thread::sleep(next - now - Duration::from_micros(200));
+        }
+        while Instant::now() < next {
+            std::hint::spin_loop();
+        }
+        let tick_at = Instant::now();
+        periods.push((tick_at - last_tick).as_secs_f64());
+        last_tick = tick_at;
+        // Inputs: the latest valid pose of each streamed tool.
+        for (k, sub) in subs.iter().enumerate() {
+            let Some(sub) = sub else { continue };
+            let mut latest = None;
+            while let Ok(Some((msg, _info))) = sub.take() {
+                let p = msg.pose.position;
+                let q = msg.pose.orientation;
+                match validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]) {
+                    Ok(pose) => latest = Some((pose, msg.header.stamp)),
+                    Err(_) => st.poses_invalid += 1,
+                }
+            }
+            if let Some((pose, stamp)) = latest {
+                st.poses_received += 1;
+                let tool = &mut sc.sim.contact.tools[k];
+                if !tool.active {
+                    tool.teleport(pose);
+                    tool.active = true;
+                } else {
+                    tool.set_pose(pose);
+                }
+                stamps[k] = stamp;
+                last_pose_at[k] = Some(tick_at);
+            } else if let Some(t) = last_pose_at[k] {
+                if sc.sim.contact.tools[k].active && (tick_at - t).as_secs_f64() > timeouts[k] {
+                    sc.sim.contact.tools[k].active = false;
+                    st.retractions += 1;
+                    tracing::warn!(tool = %sc.sim.contact.tools[k].name, "no pose for {} s: tool retracted", timeouts[k]);
+                }
+            }
+        }
+        sc.drive_tools();
+        sc.sim.step();
+        let done = Instant::now();
+        step_times.push((done - tick_at).as_secs_f64());
+        st.ticks += 1;
+        for (k, tool) in sc.sim.contact.tools.iter().enumerate() {
+            let f = if tool.active {
+                tool.output.filtered_force
+            } else {
+                [0.0; 3]
+            };
+            let tq = if tool.active {
+                tool.output.filtered_torque
+            } else {
+                [0.0; 3]
+            };
+            let stamp = if subs[k].is_some() {
+                stamps[k]
+            } else {
+                Time::from_secs(sc.sim.state.time)
+            };
+            let msg = WrenchStamped {
+                header: Header {
+                    stamp,
+                    frame_id: tool.name.clone(),
+                },
+                wrench: Wrench {
+                    force: f.into(),
+                    torque: tq.into(),
+                },
+            };
+            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {
+                st.outputs_dropped += 1;
+            }
+        }
+        if st.ticks % mesh_every == 0 {
+            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(mesh_messages(&sc, st.ticks)))
+            {
+                st.outputs_dropped += 1;
+            }
+        }
+        let per_second = (rate.round() as u64).max(1);
+        if st.ticks % per_second == 0 {
+            let window = &step_times[step_times.len().saturating_sub(per_second as usize)..];
+            let mut w: Vec<f64> = window.to_vec();
+            w.sort_by(f64::total_cmp);
+            let med = w.get(w.len() / 2).copied().unwrap_or(0.0) * 1e6;
+            let max = w.last().copied().unwrap_or(0.0) * 1e6;
+            let achieved = per_second as f64 / (tick_at - second_start).as_secs_f64().max(1e-9);
+            second_start = tick_at;
+            let strain =
+                crate::sim::constraints::max_strain(&sc.sim.model.springs, &sc.sim.state.x);
+            let energy = sc.sim.energy();
+            let kv = |k: &str, v: String| KeyValue {
+                key: k.into(),
+                value: v,
+            };
+            let level = if st.deadline_misses > last_misses {
+                1
+            } else {
+                0
+            };
+            let status = DiagnosticStatus {
+                level,
+                name: "palpate: loop".into(),
+                message: if level == 0 {
+                    "ok".into()
+                } else {
+                    format!(
+                        "{} deadline misses in the last second",
+                        st.deadline_misses - last_misses
+                    )
+                },
+                hardware_id: sc.name.clone(),
+                values: vec![
+                    kv("achieved_rate_hz", format!("{achieved:.1}")),
+                    kv("step_time_median_us", format!("{med:.1}")),
+                    kv("step_time_max_us", format!("{max:.1}")),
+                    kv("deadline_misses", st.deadline_misses.to_string()),
+                    kv("max_strain", format!("{strain:.5}")),
+                    kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
+                    kv("total_energy_j", format!("{:.6e}", energy.total())),
+                    kv("dropped_inputs", st.poses_invalid.to_string()),
+                    kv("dropped_outputs", st.outputs_dropped.to_string()),
+                    kv("retractions", st.retractions.to_string()),
+                ],
+            };
+            last_misses = st.deadline_misses;
+            let _ = tx.try_send(Out::Diagnostics(DiagnosticArray {
+                header: Header {
+                    stamp: Time::from_secs(sc.sim.state.time),
+                    frame_id: "world".into(),
+                },
+                status: vec![status],
+            }));
+        }
+        if done > next + period {
+            st.deadline_misses += 1;
+            // Resynchronise instead of bursting to catch up.
+            next = done + period;
+        } else {
+            next += period;
+        }
+    }
+    st.seconds = start.elapsed().as_secs_f64();
+    st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
+    step_times.sort_by(f64::total_cmp);
+    let pct = |q: f64| {
+        if step_times.is_empty() {
+            0.0
+        } else {
+            step_times[((step_times.len() - 1) as f64 * q) as usize] * 1e6
+        }
+    };
+    st.step_us_median = pct(0.5);
+    st.step_us_p99 = pct(0.99);
+    st.step_us_max = pct(1.0);
+    if periods.len() > 2 {
+        let p = &periods[1..];
+        let mean = p.iter().sum::<f64>() / p.len() as f64;
+        st.period_jitter_us =
+            (p.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / p.len() as f64).sqrt() * 1e6;
+    }
+    st
+}

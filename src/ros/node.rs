@@ -137,7 +137,38 @@ pub struct LoopStats {
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
     pub outputs_dropped: u64,
+    /// Whether the loop thread got real-time (SCHED_FIFO) priority.
+    pub realtime: bool,
 }
+
+/// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
+/// other threads of the machine cannot preempt a tick; needs root or CAP_SYS_NICE
+/// (in a container: `--cap-add SYS_NICE`). Returns whether it was granted; without
+/// it the loop runs at normal priority and may miss deadlines on a busy machine.
+fn set_realtime_priority() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 50 };
+        // SAFETY: pthread_self() is the calling thread; param is a valid sched_param.
+        let rc =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            return true;
+        }
+        tracing::warn!("no real-time priority for the loop thread (error {rc}): run as root or with CAP_SYS_NICE for steadier timing");
+    }
+    false
+}
+
+/// The latest valid pose of a streamed tool, filled by its input task and taken by
+/// the loop with `try_lock` (the loop never waits on DDS).
+#[derive(Default)]
+struct Slot {
+    latest: Option<(nalgebra::Isometry3<f64>, Time)>,
+    invalid: u64,
+}
+
+type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
 
 enum Out {
     Wrench(usize, WrenchStamped),
@@ -321,6 +352,31 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .spinner()
         .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
     rt.spawn(spinner.spin());
+    // One input task per streamed tool: validates each pose and keeps the latest.
+    let mut slots: Slots = Vec::new();
+    for sub in subs {
+        let Some(sub) = sub else {
+            slots.push(None);
+            continue;
+        };
+        let slot = Arc::new(std::sync::Mutex::new(Slot::default()));
+        slots.push(Some(slot.clone()));
+        rt.spawn(async move {
+            use futures::StreamExt;
+            let mut stream = std::pin::pin!(sub.async_stream());
+            while let Some(r) = stream.next().await {
+                let Ok((msg, _info)) = r else { continue };
+                let (p, q) = (msg.pose.position, msg.pose.orientation);
+                let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
+                if let Ok(mut s) = slot.lock() {
+                    match v {
+                        Ok(pose) => s.latest = Some((pose, msg.header.stamp)),
+                        Err(_) => s.invalid += 1,
+                    }
+                }
+            }
+        });
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -379,7 +435,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let rate = opt.rate;
     let looper = std::thread::Builder::new()
         .name("palpate-loop".into())
-        .spawn(move || run_loop(sc, subs, tx, duration, stop2, mesh_every, rate))?;
+        .spawn(move || run_loop(sc, slots, tx, duration, stop2, mesh_every, rate))?;
     let stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
@@ -465,7 +521,7 @@ fn mesh_messages(sc: &Scenario, tick: u64) -> Box<(DeformedMesh, Marker, Contact
 #[allow(clippy::too_many_arguments)]
 fn run_loop(
     mut sc: Scenario,
-    subs: Vec<Option<Subscription<PoseStamped>>>,
+    subs: Slots,
     tx: std::sync::mpsc::SyncSender<Out>,
     duration: Option<f64>,
     stop: Arc<AtomicBool>,
@@ -483,7 +539,10 @@ fn run_loop(
             sc.sim.contact.tools[k].active = false;
         }
     }
-    let mut st = LoopStats::default();
+    let mut st = LoopStats {
+        realtime: set_realtime_priority(),
+        ..Default::default()
+    };
     let mut step_times: Vec<f64> = Vec::with_capacity(1 << 16);
     let mut periods: Vec<f64> = Vec::with_capacity(1 << 16);
     let start = Instant::now();
@@ -508,17 +567,14 @@ fn run_loop(
         let tick_at = Instant::now();
         periods.push((tick_at - last_tick).as_secs_f64());
         last_tick = tick_at;
-        // Inputs: the latest valid pose of each streamed tool.
+        // Inputs: the latest valid pose of each streamed tool (never waits).
         for (k, sub) in subs.iter().enumerate() {
-            let Some(sub) = sub else { continue };
+            let Some(slot) = sub else { continue };
             let mut latest = None;
-            while let Ok(Some((msg, _info))) = sub.take() {
-                let p = msg.pose.position;
-                let q = msg.pose.orientation;
-                match validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]) {
-                    Ok(pose) => latest = Some((pose, msg.header.stamp)),
-                    Err(_) => st.poses_invalid += 1,
-                }
+            if let Ok(mut s) = slot.try_lock() {
+                latest = s.latest.take();
+                st.poses_invalid += s.invalid;
+                s.invalid = 0;
             }
             if let Some((pose, stamp)) = latest {
                 st.poses_received += 1;
@@ -637,10 +693,13 @@ fn run_loop(
         }
         if done > next + period {
             st.deadline_misses += 1;
-            // Resynchronise instead of bursting to catch up.
+        }
+        // Keep the schedule (a late tick is caught up by the next ones, so the rate
+        // holds); only when more than 10 periods behind, resynchronise rather than
+        // burst.
+        next += period;
+        if done > next + 10 * period {
             next = done + period;
-        } else {
-            next += period;
         }
     }
     st.seconds = start.elapsed().as_secs_f64();

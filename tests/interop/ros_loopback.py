@@ -40,12 +40,12 @@ stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(SECONDS), "--stats", stats_path], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 failures = []
+passed = []
 
 
 def check(ok, what):
     print(("ok   " if ok else "FAIL ") + what, flush=True)
-    if not ok:
-        failures.append(what)
+    (passed if ok else failures).append(what)
 
 
 dp = DomainParticipant(0)
@@ -98,6 +98,9 @@ def run(writer, depth_of, seconds, t_start):
         drain()
         k += 1
         nxt = start + k * 1e-3
+        rest = nxt - time.time() - 3e-4
+        if rest > 0:
+            time.sleep(rest)
         while time.time() < nxt:
             pass
     return t_start + seconds
@@ -193,6 +196,5 @@ check(stats["retractions"] >= 1, f"retraction counted ({stats['retractions']})")
 check(stats["poses_received"] > 1000, f"poses consumed ({stats['poses_received']})")
 if failures:
     print(err[-3000:])
-    print(f"{len(failures)} failed")
-    sys.exit(1)
-print(f"{len(failures)} failed, all checks passed")
+print(f"interop: {len(passed)} passed, {len(failures)} failed")
+sys.exit(1 if failures else 0)

@@ -1,7 +1,8 @@
 //! Criterion benches of the step and of each hot kernel, on the seed-size model
 //! (`seed_example`, 512 nodes, 2,058 tets) and on a box of about 20,000 tets
-//! (24 x 12 x 12 cells, Kuhn split: 20,736 tets; 1 ms steps of 4 substeps, no gravity),
-//! with a ball tool far away and pressed 2 mm into the top.
+//! (`launch_configs/scenes/box20k_indent.yaml`: 24 x 12 x 12 cells, Kuhn split,
+//! 20,736 tets; 1 ms steps of 4 substeps), with a ball tool far away and pressed 3 mm
+//! into the top.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;
@@ -10,30 +11,6 @@ use palpate::sim::constraints::length_sweep;
 use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
 use std::hint::black_box;
 use std::path::Path;
-
-const BOX20K: &str = "name: box20k
-mesh:
-  box: { min: [0, 0, 0], max: [0.12, 0.06, 0.06], cells: [24, 12, 12] }
-mass: { density: 1000 }
-fixed:
-  - plane: { point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }
-material:
-  young_modulus: 5000
-  poisson_ratio: 0.45
-  spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }
-  damping: { b0: 0.002, b1: 0 }
-  drag: 20
-constraints:
-  length: { tau0: 0.2 }
-  bending: { delta0_deg: 30, mode: world }
-  iterations: 4
-solver: { dt: 0.001, substeps: 4 }
-tools:
-  - name: probe
-    shape: { ball: { radius: 0.01 } }
-    trajectory:
-      - { t: 0, position: [0.06, 0.03, POSZ] }
-";
 
 fn scenario(name: &str, contact: bool) -> scene::Scenario {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -55,11 +32,20 @@ fn scenario(name: &str, contact: bool) -> scene::Scenario {
             sc
         }
         _ => {
-            // In contact: the ball's bottom 2 mm below the top; far: 1 m above.
-            let z = if contact { "0.068" } else { "1.0" };
-            let mut sc = scene::from_str(&BOX20K.replace("POSZ", z), "box20k", root).unwrap();
-            for _ in 0..5 {
-                sc.sim.step();
+            // The bundled 20,000-tet block; the ball pressed in (0.6 s of its
+            // trajectory) or moved 1 m away.
+            let mut sc = palpate::bench::accuracy::load_scene(root, "box20k_indent").unwrap();
+            if contact {
+                for _ in 0..600 {
+                    sc.drive_tools();
+                    sc.sim.step();
+                }
+            } else {
+                sc.trajectories[0] = None;
+                sc.sim.contact.tools[0].teleport(nalgebra::Isometry3::translation(0.06, 0.03, 1.0));
+                for _ in 0..5 {
+                    sc.sim.step();
+                }
             }
             sc
         }

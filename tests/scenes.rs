@@ -23,7 +23,16 @@ solver: { dt: 0.001 }
 
 #[test]
 fn bundled_scenes_load_and_step_deterministically() {
-    for name in ["seed_example", "box_indent", "cantilever"] {
+    let dir = root().join("launch_configs/scenes");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().to_string())
+        .collect();
+    names.sort();
+    assert!(names.len() >= 8, "{names:?}");
+    for name in names.iter().map(String::as_str) {
         let mut hashes = vec![];
         for _ in 0..2 {
             let mut sc = scene::load(scene(name)).unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -78,6 +78,33 @@ pub struct ToolCounters {
     pub limited_steps: u64,
 }
 
+/// What a tool's corrections did to the tissue in the current substep.
+#[derive(Debug, Clone, Copy, Default)]
+struct Reaction {
+    /// Sum of `m dx` (kg m).
+    impulse: Vec3,
+    /// Sum of `(x - origin) x m dx` (kg m^2).
+    angular: Vec3,
+    /// Whether `max_push` limited a correction this step.
+    limited: bool,
+}
+
+impl Reaction {
+    /// Moves a node by `dx` (limited to `max_push`) and records the reaction.
+    #[inline]
+    fn apply(&mut self, x: &mut Vec3, mut dx: Vec3, mass: f64, origin: &Vec3, max_push: f64) {
+        let dn = dx.norm();
+        if dn > max_push {
+            dx *= max_push / dn;
+            self.limited = true;
+        }
+        *x += dx;
+        let imp = dx * mass;
+        self.impulse += imp;
+        self.angular += (*x - origin).cross(&imp);
+    }
+}
+
 /// A tool in the contact world.
 #[derive(Debug, Clone)]
 pub struct Tool {
@@ -99,13 +126,11 @@ pub struct Tool {
     node_lambda: Vec<f64>,
     cand_tris: Vec<u32>,
     tri_lambda: Vec<f64>,
-    impulse: Vec3,
-    angular: Vec3,
+    reaction: Reaction,
     step_force: Vec3,
     step_torque: Vec3,
     contact_points: usize,
     deep: bool,
-    limited: bool,
     /// The last step's output.
     pub output: ToolOutput,
     /// Counters over the run.
@@ -135,13 +160,11 @@ impl Tool {
             node_lambda: Vec::new(),
             cand_tris: Vec::new(),
             tri_lambda: Vec::new(),
-            impulse: Vec3::zeros(),
-            angular: Vec3::zeros(),
+            reaction: Reaction::default(),
             step_force: Vec3::zeros(),
             step_torque: Vec3::zeros(),
             contact_points: 0,
             deep: false,
-            limited: false,
             output: ToolOutput::default(),
             counters: ToolCounters::default(),
         }
@@ -271,7 +294,7 @@ impl ContactWorld {
             t.step_force = Vec3::zeros();
             t.step_torque = Vec3::zeros();
             t.deep = false;
-            t.limited = false;
+            t.reaction.limited = false;
             t.contact_points = 0;
         }
     }
@@ -284,8 +307,8 @@ impl ContactWorld {
             t.sub_pose = t.pose_start.lerp_slerp(&t.pose, (s + 1) as f64 / n as f64);
             t.cand_nodes.clear();
             t.cand_tris.clear();
-            t.impulse = Vec3::zeros();
-            t.angular = Vec3::zeros();
+            t.reaction.impulse = Vec3::zeros();
+            t.reaction.angular = Vec3::zeros();
         }
         if !self.tools.iter().any(|t| t.active) {
             self.skipped_substeps += 1;
@@ -394,15 +417,8 @@ impl ContactWorld {
                         .coords;
                     dx -= friction_correction(fr, (x[vi] + dx - x_before[vi]) - tool_disp, &n, d);
                 }
-                let dn = dx.norm();
-                if dn > max_push {
-                    dx *= max_push / dn;
-                    t.limited = true;
-                }
-                x[vi] += dx;
-                let imp = dx * mass[vi];
-                t.impulse += imp;
-                t.angular += (x[vi] - origin).cross(&imp);
+                t.reaction
+                    .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
             }
             if !t.is_mesh {
                 for (slot, &tri) in t.cand_tris.iter().enumerate() {
@@ -449,16 +465,9 @@ impl ContactWorld {
                     }
                     for k in 0..3 {
                         let vi = f[k] as usize;
-                        let mut dx = disp * (inv_mass[vi] * bary[k] / ws);
-                        let dn = dx.norm();
-                        if dn > max_push {
-                            dx *= max_push / dn;
-                            t.limited = true;
-                        }
-                        x[vi] += dx;
-                        let imp = dx * mass[vi];
-                        t.impulse += imp;
-                        t.angular += (x[vi] - origin).cross(&imp);
+                        let dx = disp * (inv_mass[vi] * bary[k] / ws);
+                        t.reaction
+                            .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
                     }
                 }
             }
@@ -471,8 +480,8 @@ impl ContactWorld {
     pub fn finish_substep(&mut self, h: f64) {
         for t in &mut self.tools {
             // The tissue pushes back on the tool: minus the force the tool applied.
-            t.step_force -= t.impulse / (h * h);
-            t.step_torque -= t.angular / (h * h);
+            t.step_force -= t.reaction.impulse / (h * h);
+            t.step_torque -= t.reaction.angular / (h * h);
         }
     }
 
@@ -508,7 +517,7 @@ impl ContactWorld {
             };
             t.counters.max_force = t.counters.max_force.max(f.norm());
             t.counters.deep_penetration_steps += t.deep as u64;
-            t.counters.limited_steps += t.limited as u64;
+            t.counters.limited_steps += t.reaction.limited as u64;
             t.pose_start = t.pose;
         }
     }

@@ -683,7 +683,24 @@ fn run_loop(
                 ],
             };
             last_misses = st.deadline_misses;
-            let forces: Vec<String> = sc.sim.contact.tools.iter().map(|t| format!("{} fz {:+.4} N ({} contacts)", t.name, if t.active { t.output.filtered_force[2] } else { 0.0 }, t.output.contact_points)).collect();
+            let forces: Vec<String> = sc
+                .sim
+                .contact
+                .tools
+                .iter()
+                .map(|t| {
+                    format!(
+                        "{} fz {:+.4} N ({} contacts)",
+                        t.name,
+                        if t.active {
+                            t.output.filtered_force[2]
+                        } else {
+                            0.0
+                        },
+                        t.output.contact_points
+                    )
+                })
+                .collect();
             eprintln!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", sc.sim.state.time, st.deadline_misses, forces.join(", "));
             let _ = tx.try_send(Out::Diagnostics(DiagnosticArray {
                 header: Header {

@@ -154,8 +154,13 @@ enum MeshCmd {
 }
 
 fn main() {
+    // RUST_LOG overrides; by default Palpate's warnings and other crates' errors, without RustDDS's complaints about
+    // leaving multicast groups on interfaces that never had them (loopback).
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new("error,palpate=warn,rustdds::network::udp_listener=off")
+    });
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
     if let Err(e) = run(Cli::parse()) {

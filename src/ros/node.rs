@@ -441,6 +441,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
     let _ = publisher.join();
     stop.store(true, Ordering::SeqCst);
+    // The node goes before the runtime that spins it, so it can tell its spinner.
+    drop(node);
     rt.shutdown_timeout(Duration::from_millis(200));
     Ok(stats)
 }

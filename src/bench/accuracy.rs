@@ -13,7 +13,7 @@
 use super::fem::StaticFem;
 use super::plot::{loglog, Series};
 use crate::mesh::Vec3;
-use crate::scene::{self, Calibration, Scenario};
+use crate::scene::{self, Scenario};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -63,7 +63,6 @@ fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
     let t0 = Instant::now();
-    let e_scale = 1.0;
     let mut stable = true;
     for _ in 0..steps {
         sc.drive_tools();
@@ -75,7 +74,6 @@ fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
             break;
         }
     }
-    let _ = e_scale;
     let wall = t0.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
     let force = sc
@@ -210,7 +208,7 @@ fn tip(x: &[Vec3], x0: &[Vec3]) -> f64 {
 }
 
 /// Analytic and FEM references of a scene's model quantity.
-fn references(sc: &Scenario, x: &[Vec3], depth: f64) -> (f64, f64) {
+fn references(sc: &Scenario, depth: f64) -> (f64, f64) {
     let f = &sc.file;
     let e = f.material.young_modulus.unwrap_or(f64::NAN);
     let nu = f.material.poisson_ratio.unwrap_or(0.25);
@@ -239,7 +237,6 @@ fn references(sc: &Scenario, x: &[Vec3], depth: f64) -> (f64, f64) {
                 .zip(&sol.u)
                 .map(|(p, u)| p + u)
                 .collect();
-            let _ = x;
             (eb, tip(&xf, &sc.sim.model.mesh.nodes))
         }
         "box_indent" | "box20k_indent" => {
@@ -275,7 +272,7 @@ pub fn run_plan(
             .first()
             .map(|t| t.output.depth)
             .unwrap_or(0.0);
-        let (analytic, fem) = references(&ref_sc, &r.x, depth);
+        let (analytic, fem) = references(&ref_sc, depth);
         let quantity = |o: &Outcome| {
             if *name == "cantilever" {
                 tip(&o.x, &x0)
@@ -384,20 +381,16 @@ pub fn calibration(
     sim_time: f64,
 ) -> anyhow::Result<Vec<(String, f64, f64, f64)>> {
     let mut res = Vec::new();
-    for (label, method) in [
-        ("lloyd", Calibration::Lloyd),
-        ("van_gelder", Calibration::VanGelder),
-    ] {
+    for label in ["lloyd", "van_gelder"] {
         let dir = root.join("launch_configs/scenes");
         let text = std::fs::read_to_string(dir.join("cantilever.yaml"))?.replace(
             "  poisson_ratio: 0.45\n",
             &format!("  poisson_ratio: 0.45\n  calibration: {label}\n"),
         );
         let mut sc = scene::from_str(&text, "cantilever", &dir)?;
-        let _ = method;
         let o = run(&mut sc, sim_time);
         let x0 = sc.sim.model.mesh.nodes.clone();
-        let (eb, fem) = references(&sc, &o.x, 0.0);
+        let (eb, fem) = references(&sc, 0.0);
         res.push((label.to_string(), tip(&o.x, &x0), fem, eb));
     }
     let mut w = csv_writer(

@@ -158,7 +158,7 @@ pub fn heatmap(
                     )))?;
                 }
             }
-            for (k, (name, col)) in legend.iter().enumerate() {
+            for (name, col) in legend.iter() {
                 let col = *col;
                 chart
                     .draw_series(std::iter::once(Rectangle::new(
@@ -172,7 +172,6 @@ pub fn heatmap(
                     .legend(move |(x, y)| {
                         Rectangle::new([(x, y - 5), (x + 10, y + 5)], col.filled())
                     });
-                let _ = k;
             }
             chart
                 .configure_series_labels()

@@ -111,7 +111,8 @@ pub struct Params {
 }
 
 impl Params {
-    /// The seed's defaults in SI with no constraints off: used by tests and as a base.
+    /// Parameters with a step `dt`, one substep, the given spring law and every
+    /// optional term (damping, volume, gravity, loads, constraints, sleep) off.
     pub fn new(dt: f64, spring: SpringLaw) -> Params {
         Params {
             dt,

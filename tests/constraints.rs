@@ -21,7 +21,6 @@ fn project(
     iters: usize,
 ) -> bool {
     let mut sup = Vec3::zeros();
-    let id = Matrix3::identity();
     for _ in 0..iters {
         let mut v = 0;
         if let Some(t) = tau0 {
@@ -31,7 +30,7 @@ fn project(
         if let Some(d) = delta0 {
             v += bending_sweep(
                 d,
-                &id,
+                None,
                 &model.springs,
                 &model.inv_mass,
                 &model.mass,

@@ -18,6 +18,7 @@ fn seed_spring() -> Springs {
         ends: vec![[0, 1]],
         rest_length: vec![2.0],
         rest_vector: vec![Vec3::new(2., 0., 0.)],
+        rest_dir: vec![Vec3::new(1., 0., 0.)],
         stiffness_scale: vec![1.0],
         damping_cap: vec![f64::INFINITY],
     }
@@ -143,7 +144,7 @@ fn bending_is_zero_and_satisfied() {
     let mut support = Vec3::zeros();
     let st = bending_sweep(
         30f64.to_radians(),
-        &id,
+        None,
         &seed_spring(),
         &[1.0, 1.0],
         &[1.0, 1.0],

@@ -113,8 +113,10 @@ pub struct Springs {
     pub ends: Vec<[u32; 2]>,
     /// Rest length `L0` (m).
     pub rest_length: Vec<f64>,
-    /// Rest vector `x'_i - x'_j` (m), for the bending constraint.
+    /// Rest vector `x'_i - x'_j` (m).
     pub rest_vector: Vec<Vec3>,
+    /// Unit rest direction `(x'_i - x'_j) / L0`, for the bending constraint.
+    pub rest_dir: Vec<Vec3>,
     /// Stiffness multiplier of this spring (1 for a uniform material; set by
     /// calibration from Young's modulus otherwise).
     pub stiffness_scale: Vec<f64>,
@@ -223,6 +225,7 @@ impl Model {
             springs.ends.push([i, j]);
             springs.rest_length.push(d.norm());
             springs.rest_vector.push(d);
+            springs.rest_dir.push(d / d.norm());
             springs.stiffness_scale.push(1.0);
         }
         let mut degree = vec![0u32; n];

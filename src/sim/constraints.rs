@@ -86,12 +86,13 @@ pub fn length_sweep(
 }
 
 /// One sweep of the bending constraint: the angle between the spring's current
-/// vector and its (rotated) rest vector must not exceed `delta0` (radians). A
+/// vector and its rest vector (rotated by `rotation`, or as it is for `None`, the
+/// `world` mode) must not exceed `delta0` (radians). A
 /// violating spring is rotated about its mass-weighted centre, in the plane of the
 /// two vectors, to exactly `delta0`, keeping its length.
 pub fn bending_sweep(
     delta0: f64,
-    rotation: &Matrix3<f64>,
+    rotation: Option<&Matrix3<f64>>,
     springs: &Springs,
     w: &[f64],
     mass: &[f64],
@@ -101,7 +102,7 @@ pub fn bending_sweep(
     let mut st = SweepStats::default();
     let cos0 = delta0.cos();
     let (c0, s0) = (delta0.cos(), delta0.sin());
-    for (&[i, j], r0) in springs.ends.iter().zip(&springs.rest_vector) {
+    for (&[i, j], r0) in springs.ends.iter().zip(&springs.rest_dir) {
         let (i, j) = (i as usize, j as usize);
         let (wi, wj) = (w[i], w[j]);
         let ws = wi + wj;
@@ -113,12 +114,18 @@ pub fn bending_sweep(
         if len <= 0.0 {
             continue;
         }
-        let dn = d / len;
-        let r = (rotation * r0).normalize();
-        let cosd = dn.dot(&r);
-        if cosd >= cos0 - SLACK {
+        // The rest direction is unit and a rotation keeps it unit.
+        let r = match rotation {
+            Some(m) => m * r0,
+            None => *r0,
+        };
+        // cos(angle) = d.r / |d|, compared without dividing until it is violated.
+        let dr = d.dot(&r);
+        if dr >= (cos0 - SLACK) * len {
             continue;
         }
+        let dn = d / len;
+        let cosd = dr / len;
         st.violated += 1;
         // Unit vector in the plane of (r, dn), perpendicular to r, towards dn.
         let perp = dn - r * cosd;
@@ -218,6 +225,7 @@ mod tests {
             ends: vec![[0, 1]],
             rest_length: vec![(rest[0] - rest[1]).norm()],
             rest_vector: vec![rest[0] - rest[1]],
+            rest_dir: vec![(rest[0] - rest[1]).normalize()],
             stiffness_scale: vec![1.0],
             damping_cap: vec![f64::INFINITY],
         }
@@ -264,15 +272,7 @@ mod tests {
         let mut sup = Vec3::zeros();
         let len0 = (x[0] - x[1]).norm();
         let d0 = 30f64.to_radians();
-        bending_sweep(
-            d0,
-            &Matrix3::identity(),
-            &s,
-            &[1.0, 1.0],
-            &[1.0, 1.0],
-            &mut x,
-            &mut sup,
-        );
+        bending_sweep(d0, None, &s, &[1.0, 1.0], &[1.0, 1.0], &mut x, &mut sup);
         let b = max_bend(&Matrix3::identity(), &s, &x);
         assert!((b - d0).abs() < 1e-9, "{}", b.to_degrees());
         assert!(((x[0] - x[1]).norm() - len0).abs() < 1e-12);

@@ -428,6 +428,7 @@ impl Simulation {
             p.bending += t.elapsed().as_secs_f64();
         }
         self.support = Vec3::zeros();
+        let corotated = matches!(self.params.bending, Some((_, BendingMode::Corotated)));
         let iters = self.params.iterations.max(1);
         let mut converged = false;
         for it in 0..iters {
@@ -449,7 +450,7 @@ impl Simulation {
             if let Some((delta0, _)) = self.params.bending {
                 violated += constraints::bending_sweep(
                     delta0,
-                    &self.rotation,
+                    corotated.then_some(&self.rotation),
                     &m.springs,
                     &m.inv_mass,
                     &m.mass,

@@ -65,6 +65,9 @@ enum Cmd {
         /// Rate of mesh/state, mesh/marker and contacts (Hz).
         #[arg(long, default_value_t = 60.0)]
         mesh_rate: f64,
+        /// Service request/reply mapping: cyclone (rmw_cyclonedds), enhanced (Fast DDS) or basic.
+        #[arg(long, default_value = "cyclone")]
+        service_mapping: String,
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
@@ -205,10 +208,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             duration,
             stats,
             mesh_rate,
+            service_mapping,
         } => {
             let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
             opt.duration = duration;
             opt.mesh_rate = mesh_rate;
+            opt.service_mapping = match service_mapping.as_str() {
+                "cyclone" => ros2_client::ServiceMapping::Cyclone,
+                "enhanced" => ros2_client::ServiceMapping::Enhanced,
+                "basic" => ros2_client::ServiceMapping::Basic,
+                m => anyhow::bail!("--service-mapping {m}: expected cyclone, enhanced or basic"),
+            };
             let st = palpate::ros::node::serve(&opt)?;
             let text = serde_json::to_string_pretty(&st)?;
             if let Some(p) = stats {

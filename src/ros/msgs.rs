@@ -313,3 +313,33 @@ pub struct ContactState {
     /// Tools.
     pub tools: Vec<ToolContact>,
 }
+
+/// `std_srvs/srv/Trigger` request (an empty message carries one placeholder byte).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerRequest {
+    /// Placeholder of an empty ROS 2 message.
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// `std_srvs/srv/Trigger` response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerResponse {
+    /// Whether it worked.
+    pub success: bool,
+    /// What happened.
+    pub message: String,
+}
+
+/// `std_srvs/srv/SetBool` request.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SetBoolRequest {
+    /// The value.
+    pub data: bool,
+}
+
+/// `std_srvs/srv/SetBool` response.
+pub type SetBoolResponse = TriggerResponse;
+
+impl ros2_client::Message for TriggerRequest {}
+impl ros2_client::Message for TriggerResponse {}
+impl ros2_client::Message for SetBoolRequest {}

@@ -27,6 +27,13 @@
 //!   rate, step time median and max, deadline misses, max strain, energy, dropped
 //!   inputs and outputs. Reliable, keep last 1, volatile.
 //!
+//! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
+//! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
+//! (`std_srvs/srv/Trigger`: back to the rest state, tools keep their poses) and
+//! `pause` (`std_srvs/srv/SetBool`: true holds the simulation, false resumes; while
+//! paused the loop keeps its rate and keeps publishing the held state). Each answers
+//! once the loop has acted on it.
+//!
 //! Frame: every header's `frame_id` is the scene's frame (`world`), except the wrench's
 //! (the tool's name, the frame whose origin the torque is taken about).
 //!
@@ -74,6 +81,8 @@ pub struct ServeOptions {
     pub duration: Option<f64>,
     /// Rate of mesh/state, mesh/marker and contacts (Hz).
     pub mesh_rate: f64,
+    /// How service requests and replies are mapped onto DDS.
+    pub service_mapping: ros2_client::ServiceMapping,
 }
 
 impl ServeOptions {
@@ -106,6 +115,7 @@ impl ServeOptions {
             localhost_only: !open,
             duration: None,
             mesh_rate: 60.0,
+            service_mapping: ros2_client::ServiceMapping::Cyclone,
         })
     }
 }
@@ -169,6 +179,12 @@ struct Slot {
 }
 
 type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
+
+/// A command from a service to the loop, with where to send the answer.
+enum Command {
+    Reset(tokio::sync::oneshot::Sender<String>),
+    Pause(bool, tokio::sync::oneshot::Sender<String>),
+}
 
 enum Out {
     Wrench(usize, WrenchStamped),
@@ -344,6 +360,32 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     topology_pub
         .publish(topology)
         .map_err(|e| anyhow::anyhow!("publishing mesh/topology: {e:?}"))?;
+    let svc_qos = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .history(History::KeepLast { depth: 10 })
+        .durability(Durability::Volatile);
+    let svc_name = |base: &str| {
+        Name::new(&base_ns, base).map_err(|e| anyhow::anyhow!("service {base_ns}/{base}: {e:?}"))
+    };
+    let reset_server = node
+        .create_server::<super::msgs::TriggerRequest, super::msgs::TriggerResponse>(
+            opt.service_mapping,
+            &svc_name("reset")?,
+            &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
+            svc_qos.clone(),
+            svc_qos.clone(),
+        )
+        .map_err(|e| anyhow::anyhow!("reset service: {e:?}"))?;
+    let pause_server = node
+        .create_server::<super::msgs::SetBoolRequest, super::msgs::SetBoolResponse>(
+            opt.service_mapping,
+            &svc_name("pause")?,
+            &ros2_client::ServiceTypeName::new("std_srvs", "SetBool"),
+            svc_qos.clone(),
+            svc_qos,
+        )
+        .map_err(|e| anyhow::anyhow!("pause service: {e:?}"))?;
+    let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<Command>();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -352,6 +394,53 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .spinner()
         .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
     rt.spawn(spinner.spin());
+    // Services: each request goes to the loop, which answers once it has acted.
+    {
+        let tx = cmd_tx.clone();
+        rt.spawn(async move {
+            loop {
+                let Ok((id, _req)) = reset_server.async_receive_request().await else {
+                    continue;
+                };
+                let (ack, done) = tokio::sync::oneshot::channel();
+                let message = if tx.send(Command::Reset(ack)).is_ok() {
+                    tokio::time::timeout(Duration::from_secs(2), done)
+                        .await
+                        .ok()
+                        .and_then(Result::ok)
+                } else {
+                    None
+                };
+                let resp = super::msgs::TriggerResponse {
+                    success: message.is_some(),
+                    message: message.unwrap_or_else(|| "the loop did not answer".into()),
+                };
+                let _ = reset_server.async_send_response(id, resp).await;
+            }
+        });
+        let tx = cmd_tx;
+        rt.spawn(async move {
+            loop {
+                let Ok((id, req)) = pause_server.async_receive_request().await else {
+                    continue;
+                };
+                let (ack, done) = tokio::sync::oneshot::channel();
+                let message = if tx.send(Command::Pause(req.data, ack)).is_ok() {
+                    tokio::time::timeout(Duration::from_secs(2), done)
+                        .await
+                        .ok()
+                        .and_then(Result::ok)
+                } else {
+                    None
+                };
+                let resp = super::msgs::TriggerResponse {
+                    success: message.is_some(),
+                    message: message.unwrap_or_else(|| "the loop did not answer".into()),
+                };
+                let _ = pause_server.async_send_response(id, resp).await;
+            }
+        });
+    }
     // One input task per streamed tool: validates each pose and keeps the latest.
     let mut slots: Slots = Vec::new();
     for sub in subs {
@@ -435,7 +524,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let rate = opt.rate;
     let looper = std::thread::Builder::new()
         .name("palpate-loop".into())
-        .spawn(move || run_loop(sc, slots, tx, duration, stop2, mesh_every, rate))?;
+        .spawn(move || run_loop(sc, slots, tx, cmd_rx, duration, stop2, mesh_every, rate))?;
     let stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
@@ -525,6 +614,7 @@ fn run_loop(
     mut sc: Scenario,
     subs: Slots,
     tx: std::sync::mpsc::SyncSender<Out>,
+    commands: std::sync::mpsc::Receiver<Command>,
     duration: Option<f64>,
     stop: Arc<AtomicBool>,
     mesh_every: u64,
@@ -551,6 +641,7 @@ fn run_loop(
     let mut next = start + period;
     let mut last_tick = start;
     let mut second_start = start;
+    let mut paused = false;
     let mut last_misses = 0u64;
     loop {
         if stop.load(Ordering::Relaxed)
@@ -597,8 +688,26 @@ fn run_loop(
                 }
             }
         }
-        sc.drive_tools();
-        sc.sim.step();
+        while let Ok(c) = commands.try_recv() {
+            match c {
+                Command::Reset(ack) => {
+                    sc.sim.reset();
+                    let _ = ack.send(format!("reset to rest at tick {}", st.ticks));
+                }
+                Command::Pause(p, ack) => {
+                    paused = p;
+                    let _ = ack.send(if p {
+                        format!("paused at tick {}", st.ticks)
+                    } else {
+                        format!("resumed at tick {}", st.ticks)
+                    });
+                }
+            }
+        }
+        if !paused {
+            sc.drive_tools();
+            sc.sim.step();
+        }
         let done = Instant::now();
         step_times.push((done - tick_at).as_secs_f64());
         st.ticks += 1;

@@ -6,7 +6,9 @@ poses at 1 kHz that press the ball into the block and reads the wrenches back.
 Checks: the force appears, opposes the press and grows with depth; each wrench
 carries the stamp of a pose that was sent; a reliable and a best-effort publisher
 both reach the node; NaN and non-unit-quaternion poses are dropped and counted while
-the server keeps publishing; a publisher that stops gets its tool retracted. Prints
+the server keeps publishing; the other topics decode and a late joiner gets the
+topology; the `pause` and `reset` services act and answer; a publisher that stops
+gets its tool retracted. Prints
 the pose-to-wrench round trip (median, p99) and the server's loop statistics.
 """
 import json
@@ -176,7 +178,39 @@ diag = first("rt/palpate/diagnostics", rt.DiagnosticArray, rel_qos, seconds=2.5)
 keys = {kv.key for kv in diag.status[0].values} if diag and diag.status else set()
 check({"achieved_rate_hz", "step_time_median_us", "step_time_max_us", "deadline_misses", "max_strain", "total_energy_j", "dropped_inputs"} <= keys, f"diagnostics decode ({sorted(keys)})")
 
-# 5. The publisher stops: the tool is retracted (zero force) after its 0.5 s timeout.
+# 5. Services: pause holds the state, reset returns it to rest.
+def call(name, req_type, resp_type, req):
+    w = DataWriter(dp, Topic(dp, f"rq/palpate/{name}Request", req_type), qos=rel_qos)
+    r = DataReader(dp, Topic(dp, f"rr/palpate/{name}Reply", resp_type), qos=rel_qos)
+    t0 = time.time()
+    while time.time() - t0 < 5:
+        req.seq_low += 1
+        w.write(req)
+        t1 = time.time()
+        while time.time() - t1 < 0.5:
+            for resp in r.take(N=10):
+                if resp.seq_low == req.seq_low:
+                    return resp
+            time.sleep(0.01)
+    return None
+
+
+resp = call("pause", rt.SetBool_Request, rt.SetBool_Response, rt.SetBool_Request(guid=[1, 2, 3, 4, 5, 6, 7, 8], data=True))
+check(resp is not None and resp.success and "paused" in resp.message, f"pause service answers ({resp.message if resp else 'no reply'})")
+s1 = first("rt/palpate/mesh/state", rt.DeformedMesh, rel_qos)
+time.sleep(0.3)
+s2 = first("rt/palpate/mesh/state", rt.DeformedMesh, rel_qos)
+check(s1 is not None and s2 is not None and s1.positions == s2.positions and s2.tick > s1.tick, "while paused the state is held and still published")
+resp = call("reset", rt.Trigger_Request, rt.Trigger_Response, rt.Trigger_Request(guid=[1, 2, 3, 4, 5, 6, 7, 8]))
+check(resp is not None and resp.success and "reset" in resp.message, f"reset service answers ({resp.message if resp else 'no reply'})")
+time.sleep(0.1)
+s3 = first("rt/palpate/mesh/state", rt.DeformedMesh, rel_qos)
+rest = list(topo.rest_positions) if topo is not None else []
+check(s3 is not None and rest and max(abs(a - b) for a, b in zip(s3.positions, rest)) == 0.0, "after reset (still paused) the state is the rest state")
+resp = call("pause", rt.SetBool_Request, rt.SetBool_Response, rt.SetBool_Request(guid=[1, 2, 3, 4, 5, 6, 7, 8], data=False))
+check(resp is not None and resp.success and "resumed" in resp.message, "pause(false) resumes")
+
+# 6. The publisher stops: the tool is retracted (zero force) after its 0.5 s timeout.
 clock = run(writer_be, lambda t: 2e-3, 0.5, clock)
 stop_t = time.time()
 time.sleep(0.8)

@@ -4,7 +4,7 @@ wire-compatible with rclpy and with Palpate's node."""
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float32, float64, int32, sequence, uint8, uint32, uint64
+from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32, uint64
 
 
 @dataclass
@@ -174,6 +174,42 @@ class ContactState(IdlStruct, typename="palpate_msgs::msg::dds_::ContactState_")
     header: Header = field(default_factory=Header)
     tick: uint64 = 0
     tools: sequence[ToolContact] = field(default_factory=list)
+
+
+# Services as rmw_cyclonedds puts them on the wire: each request and reply starts with
+# a header (the last 8 bytes of the client GUID, the sequence number in two halves).
+@dataclass
+class Trigger_Request(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Request_"):
+    guid: array[uint8, 8] = field(default_factory=lambda: [0] * 8)
+    seq_high: int32 = 0
+    seq_low: uint32 = 0
+    structure_needs_at_least_one_member: uint8 = 0
+
+
+@dataclass
+class Trigger_Response(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Response_"):
+    guid: array[uint8, 8] = field(default_factory=lambda: [0] * 8)
+    seq_high: int32 = 0
+    seq_low: uint32 = 0
+    success: bool = False
+    message: str = ""
+
+
+@dataclass
+class SetBool_Request(IdlStruct, typename="std_srvs::srv::dds_::SetBool_Request_"):
+    guid: array[uint8, 8] = field(default_factory=lambda: [0] * 8)
+    seq_high: int32 = 0
+    seq_low: uint32 = 0
+    data: bool = False
+
+
+@dataclass
+class SetBool_Response(IdlStruct, typename="std_srvs::srv::dds_::SetBool_Response_"):
+    guid: array[uint8, 8] = field(default_factory=lambda: [0] * 8)
+    seq_high: int32 = 0
+    seq_low: uint32 = 0
+    success: bool = False
+    message: str = ""
 
 
 # Cyclone restricted to loopback: interface lo, no multicast, peer 127.0.0.1.

@@ -186,6 +186,26 @@ enum Command {
     Pause(bool, tokio::sync::oneshot::Sender<String>),
 }
 
+/// Hands a service's command to the loop and waits (at most 2 s) for its answer.
+async fn ask_loop(
+    tx: &std::sync::mpsc::Sender<Command>,
+    command: impl FnOnce(tokio::sync::oneshot::Sender<String>) -> Command,
+) -> super::msgs::TriggerResponse {
+    let (ack, done) = tokio::sync::oneshot::channel();
+    let message = if tx.send(command(ack)).is_ok() {
+        tokio::time::timeout(Duration::from_secs(2), done)
+            .await
+            .ok()
+            .and_then(Result::ok)
+    } else {
+        None
+    };
+    super::msgs::TriggerResponse {
+        success: message.is_some(),
+        message: message.unwrap_or_else(|| "the loop did not answer".into()),
+    }
+}
+
 enum Out {
     Wrench(usize, WrenchStamped),
     Mesh(Box<(DeformedMesh, Marker, ContactState)>),
@@ -402,19 +422,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 let Ok((id, _req)) = reset_server.async_receive_request().await else {
                     continue;
                 };
-                let (ack, done) = tokio::sync::oneshot::channel();
-                let message = if tx.send(Command::Reset(ack)).is_ok() {
-                    tokio::time::timeout(Duration::from_secs(2), done)
-                        .await
-                        .ok()
-                        .and_then(Result::ok)
-                } else {
-                    None
-                };
-                let resp = super::msgs::TriggerResponse {
-                    success: message.is_some(),
-                    message: message.unwrap_or_else(|| "the loop did not answer".into()),
-                };
+                let resp = ask_loop(&tx, Command::Reset).await;
                 let _ = reset_server.async_send_response(id, resp).await;
             }
         });
@@ -424,19 +432,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 let Ok((id, req)) = pause_server.async_receive_request().await else {
                     continue;
                 };
-                let (ack, done) = tokio::sync::oneshot::channel();
-                let message = if tx.send(Command::Pause(req.data, ack)).is_ok() {
-                    tokio::time::timeout(Duration::from_secs(2), done)
-                        .await
-                        .ok()
-                        .and_then(Result::ok)
-                } else {
-                    None
-                };
-                let resp = super::msgs::TriggerResponse {
-                    success: message.is_some(),
-                    message: message.unwrap_or_else(|| "the loop did not answer".into()),
-                };
+                let resp = ask_loop(&tx, |ack| Command::Pause(req.data, ack)).await;
                 let _ = pause_server.async_send_response(id, resp).await;
             }
         });

@@ -582,25 +582,14 @@ impl Simulation {
     pub fn measure(&self) -> Measure {
         let m = &self.model;
         let x = &self.state.x;
-        let vol: f64 = m
-            .tets
-            .nodes
-            .iter()
-            .map(|t| {
-                let p = t.map(|k| x[k as usize]);
-                crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3])
-            })
-            .sum();
+        let (mut vol, mut inverted) = (0.0, 0usize);
+        for t in &m.tets.nodes {
+            let p = t.map(|k| x[k as usize]);
+            let v = crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3]);
+            vol += v;
+            inverted += (v <= 0.0) as usize;
+        }
         let rest: f64 = m.tets.rest_volume.iter().sum();
-        let inverted = m
-            .tets
-            .nodes
-            .iter()
-            .filter(|t| {
-                let p = t.map(|k| x[k as usize]);
-                crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3]) <= 0.0
-            })
-            .count();
         let rot = match self.params.bending {
             Some((_, BendingMode::Corotated)) => {
                 constraints::best_fit_rotation(&m.mass, &m.mesh.nodes, x)

@@ -18,10 +18,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import ros_types as rt  # noqa: E402
 
-cfg = tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False)
-cfg.write(rt.LOOPBACK_CONFIG)
-cfg.close()
-os.environ["CYCLONEDDS_URI"] = "file://" + cfg.name
+rt.use_loopback_config()
 from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402

@@ -219,3 +219,14 @@ LOOPBACK_CONFIG = """<CycloneDDS><Domain id="any"><General>
 <Discovery><Peers><Peer address="127.0.0.1"/></Peers>
 <ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>30</MaxAutoParticipantIndex>
 </Discovery></Domain></CycloneDDS>"""
+
+
+def use_loopback_config():
+    """Points Cyclone DDS at LOOPBACK_CONFIG (call before importing cyclonedds.domain)."""
+    import os
+    import tempfile
+
+    cfg = tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False)
+    cfg.write(LOOPBACK_CONFIG)
+    cfg.close()
+    os.environ["CYCLONEDDS_URI"] = "file://" + cfg.name

@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MeshTopology.msg"
   "msg/ToolContact.msg"
   "msg/ContactState.msg"
+  "msg/LoopEvent.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -40,6 +40,9 @@ enum Cmd {
         /// Folder for the .vtu frames.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Record the run to this MCAP file (replay it with `palpate replay FILE --verify`).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Run the ROS 2 node: tool poses in, wrenches out, at a fixed rate.
     Serve {
@@ -68,6 +71,61 @@ enum Cmd {
         /// Service request/reply mapping: cyclone (rmw_cyclonedds), enhanced (Fast DDS) or basic.
         #[arg(long, default_value = "cyclone")]
         service_mapping: String,
+        /// Record the session to this MCAP file (poses in, loop events, wrenches,
+        /// mesh, contacts, diagnostics, /clock; the scene attached).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+    },
+    /// Replay a recording: verify it bit for bit, republish its poses over ROS 2, or
+    /// drive a scene with the PoseStamped topics of a rosbag2 log.
+    Replay {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Compare every recorded output with the replayed one; exit 1 at the first
+        /// divergence, naming tick, topic and field.
+        #[arg(long)]
+        verify: bool,
+        /// Change a scene key before replaying (`solver.substeps=2`; repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Scene to drive with a log that has none (a rosbag2 recording).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Tie a PoseStamped topic of the log to a tool (`/phantom/pose=probe`; repeatable).
+        #[arg(long, value_name = "TOPIC=TOOL")]
+        map: Vec<String>,
+        /// Loop rate for a log without Palpate metadata (Hz).
+        #[arg(long)]
+        rate: Option<f64>,
+        /// Write the replay of a rosbag2 log as a Palpate recording.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// Publish the recorded poses (and /clock) over ROS 2 instead, at their pace.
+        #[arg(long)]
+        publish: bool,
+        /// With --publish: speed factor.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// With --publish: namespace of the tools' pose topics.
+        #[arg(long, default_value = "/palpate")]
+        namespace: String,
+        /// With --publish: leave out /clock.
+        #[arg(long)]
+        no_clock: bool,
+        /// With --publish: seconds to wait for subscribers before the first message.
+        #[arg(long, default_value_t = 1.0)]
+        wait: f64,
+        /// With --publish: open DDS to the LAN (default: loopback only).
+        #[arg(long)]
+        lan: bool,
+        /// Write the JSON report here (it is also printed).
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
+    /// MCAP tools.
+    Mcap {
+        #[command(subcommand)]
+        cmd: McapCmd,
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
@@ -84,6 +142,22 @@ enum Cmd {
     Mesh {
         #[command(subcommand)]
         cmd: MeshCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum McapCmd {
+    /// Channels, counts, duration, attachments and metadata of a file.
+    Info {
+        /// The MCAP file.
+        file: PathBuf,
+    },
+    /// Rebuild a readable, indexed file from one cut short (a killed recorder, a full disk).
+    Recover {
+        /// The damaged file.
+        input: PathBuf,
+        /// Where to write the recovered one.
+        output: PathBuf,
     },
 }
 
@@ -181,6 +255,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             csv,
             vtu_every,
             out,
+            record,
         } => {
             let mut sc = palpate::scene::load(&scene)?;
             let opt = SimulateOptions {
@@ -189,6 +264,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 out_dir: out,
                 csv,
                 progress: std::io::stderr().is_terminal(),
+                record,
+                scene_path: Some(scene.clone()),
             };
             let r = simulate::run(&mut sc, &opt)?;
             let text = serde_json::to_string_pretty(&r)?;
@@ -209,9 +286,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             stats,
             mesh_rate,
             service_mapping,
+            record,
         } => {
             let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
             opt.duration = duration;
+            opt.record = record;
             opt.mesh_rate = mesh_rate;
             opt.service_mapping = match service_mapping.as_str() {
                 "cyclone" => ros2_client::ServiceMapping::Cyclone,
@@ -226,6 +305,103 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             println!("{text}");
         }
+        Cmd::Replay {
+            file,
+            verify,
+            set,
+            scene,
+            map,
+            rate,
+            record,
+            publish,
+            speed,
+            namespace,
+            no_clock,
+            wait,
+            lan,
+            report,
+        } => {
+            let map = map
+                .iter()
+                .map(|m| {
+                    m.split_once('=')
+                        .map(|(t, k)| (t.to_string(), k.to_string()))
+                        .ok_or_else(|| anyhow::anyhow!("--map {m}: expected /topic=tool"))
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let text = if publish {
+                let base = palpate::ros::node::ServeOptions::from_env(
+                    file.clone(),
+                    1000.0,
+                    namespace.clone(),
+                    lan,
+                )?;
+                let opt = palpate::replay::publish::PublishOptions {
+                    speed,
+                    namespace,
+                    domain_id: base.domain_id,
+                    localhost_only: base.localhost_only,
+                    clock: !no_clock,
+                    map,
+                    wait,
+                };
+                let r = palpate::replay::publish::publish(&file, &opt)?;
+                serde_json::to_string_pretty(&r)?
+            } else {
+                let opt = palpate::replay::ReplayOptions {
+                    verify,
+                    overrides: set,
+                    scene,
+                    map,
+                    rate,
+                    record,
+                };
+                let r = palpate::replay::replay(&file, &opt)?;
+                if let Some(b) = &r.other_build {
+                    eprintln!("palpate: warning: {b}; outputs may differ in their last bits");
+                }
+                let text = serde_json::to_string_pretty(&r)?;
+                if let Some(d) = &r.divergence {
+                    if let Some(p) = &report {
+                        std::fs::write(p, &text)
+                            .with_context(|| format!("writing {}", p.display()))?;
+                    }
+                    println!("{text}");
+                    anyhow::bail!("replay diverges from the recording at {d}");
+                }
+                if verify {
+                    eprintln!(
+                        "palpate: replay matches the recording bit for bit: {} ticks, {} outputs compared",
+                        r.ticks, r.compared
+                    );
+                }
+                text
+            };
+            if let Some(p) = report {
+                std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+            }
+            println!("{text}");
+        }
+        Cmd::Mcap { cmd } => match cmd {
+            McapCmd::Info { file } => print!("{}", palpate::record::info::info(&file)?),
+            McapCmd::Recover { input, output } => {
+                let r = palpate::record::recover::recover(&input, &output)?;
+                eprintln!(
+                    "palpate: {} -> {}: {} messages, {} channels, {} attachments kept{}",
+                    input.display(),
+                    output.display(),
+                    r.messages,
+                    r.channels,
+                    r.attachments,
+                    match &r.stopped {
+                        Some(e) => format!(" (the input stops being readable there: {e})"),
+                        None if r.was_complete => " (the input was complete)".into(),
+                        None => " (the input had no footer)".into(),
+                    }
+                );
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            }
+        },
         Cmd::Bench { kind, out, quick } => {
             use palpate::bench::{accuracy, speed, stability};
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;

@@ -3,7 +3,7 @@
 //! field names, in order, and the kind of each field (array, string, bool, number,
 //! nested message) must match.
 
-use palpate::ros::msgs::{ContactState, DeformedMesh, MeshTopology, ToolContact};
+use palpate::ros::msgs::{ContactState, DeformedMesh, LoopEvent, MeshTopology, ToolContact};
 use serde_json::Value;
 use std::path::Path;
 
@@ -20,9 +20,10 @@ fn parse_msg(path: &Path) -> Vec<(String, String)> {
                 .next()
                 .unwrap_or_else(|| panic!("{}: '{l}' has no field name", path.display()))
                 .to_string();
-            assert!(!name.contains('='), "constants are not used: {l}");
             (ty, name)
         })
+        // Constants (`uint8 POSE=0`) are not serialised: they are associated consts.
+        .filter(|(_, name)| !name.contains('='))
         .collect()
 }
 
@@ -95,6 +96,10 @@ fn palpate_msgs_match_their_msg_files() {
         "ContactState",
         serde_json::to_value(ContactState::default()).unwrap(),
     );
+    check(
+        "LoopEvent",
+        serde_json::to_value(LoopEvent::default()).unwrap(),
+    );
     // Every .msg file of the package is covered, and listed in CMakeLists.txt.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("msg");
     let cmake = std::fs::read_to_string(dir.join("CMakeLists.txt")).unwrap();
@@ -106,7 +111,8 @@ fn palpate_msgs_match_their_msg_files() {
                 "DeformedMesh.msg",
                 "MeshTopology.msg",
                 "ToolContact.msg",
-                "ContactState.msg"
+                "ContactState.msg",
+                "LoopEvent.msg"
             ]
             .contains(&f.as_str()),
             "{f} has no Rust struct"
@@ -117,7 +123,7 @@ fn palpate_msgs_match_their_msg_files() {
         );
         n += 1;
     }
-    assert_eq!(n, 4);
+    assert_eq!(n, 5);
     let pkg = std::fs::read_to_string(dir.join("package.xml")).unwrap();
     assert!(pkg.contains("<name>palpate_msgs</name>") && pkg.contains("rosidl_interface_packages"));
 }

@@ -2,7 +2,9 @@
 
 use crate::mesh::io::vtk::write_vtu;
 use crate::mesh::Vec3;
+use crate::record::{Payload, Recorder, RecordingInfo, Topic};
 use crate::scene::Scenario;
+use crate::session::Session;
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
@@ -21,6 +23,10 @@ pub struct SimulateOptions {
     pub csv: Option<PathBuf>,
     /// Show a progress bar (on a terminal).
     pub progress: bool,
+    /// Record the run to this MCAP file.
+    pub record: Option<PathBuf>,
+    /// The scene file (resolves the files a recording attaches).
+    pub scene_path: Option<PathBuf>,
 }
 
 /// Step time statistics (microseconds).
@@ -120,6 +126,9 @@ pub struct Report {
     pub tools: Vec<ToolReport>,
     /// FNV-1a hash of the final state.
     pub state_hash: String,
+    /// The recording, with `--record`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<crate::record::RecordingStats>,
 }
 
 /// Runs `sc` and returns the report.
@@ -153,11 +162,57 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     } else {
         None
     };
+    // The run is a headless session (no streamed tools, no events); a recording
+    // holds the node's outputs, stamped with simulated time from the wall clock at
+    // the start.
+    let mut s = Session::headless(sc.clone());
+    let mesh_every = ((1.0 / (60.0 * sc.sim.params.dt)).round() as u64).max(1);
+    let recorder = match &opt.record {
+        Some(path) => {
+            let info = RecordingInfo {
+                command: "simulate".into(),
+                namespace: "/palpate".into(),
+                mesh_every,
+                scene_path: opt.scene_path.clone().unwrap_or_default(),
+                wall_clock: false,
+                extra: Default::default(),
+            };
+            let r =
+                Recorder::start(path, &s, &info).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            Some(r)
+        }
+        None => None,
+    };
+    let base = crate::record::wall_ns();
     for k in 0..opt.steps {
-        sc.drive_tools();
         let t0 = Instant::now();
-        let info = sc.sim.step();
+        let info = s.step().unwrap_or_default();
         times.push(t0.elapsed().as_secs_f64() * 1e6);
+        if let Some(rec) = &recorder {
+            let lt = base + (s.sc.sim.state.time * 1e9).round() as u64;
+            let tick = s.tick;
+            for j in 0..s.names.len() {
+                rec.output(Topic::Wrench(j), lt, lt, tick, Payload::Wrench(s.wrench(j)));
+            }
+            rec.output(Topic::Clock, lt, lt, tick, Payload::Clock(s.clock()));
+            if tick % mesh_every == 0 {
+                rec.output(
+                    Topic::MeshState,
+                    lt,
+                    lt,
+                    tick,
+                    Payload::Mesh(s.mesh_state()),
+                );
+                rec.output(
+                    Topic::Contacts,
+                    lt,
+                    lt,
+                    tick,
+                    Payload::Contacts(s.contacts()),
+                );
+            }
+        }
+        let sc = &s.sc;
         violated += info.violated_before as u64;
         unconverged += info.unconverged as u64;
         slept += info.slept as u64;
@@ -218,6 +273,12 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    *sc = s.sc;
+    let recording = recorder.map(|r| {
+        let mut extra = std::collections::BTreeMap::new();
+        extra.insert("ticks".into(), s.tick.to_string());
+        r.finish(extra)
+    });
     if let Some(mut w) = csv {
         w.flush()?;
     }
@@ -293,5 +354,6 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
             })
             .collect(),
         state_hash: format!("{:016x}", sc.sim.state.hash()),
+        recording,
     })
 }

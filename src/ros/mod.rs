@@ -1,6 +1,10 @@
 //! The ROS 2 side of Palpate (`palpate serve`): messages mirroring their `.msg`
-//! definitions, and the node that streams tool poses in and wrenches out around a
-//! fixed-rate physics loop running on its own OS thread.
+//! definitions, their schemas and CDR bytes (shared with the recordings), and the node
+//! that streams tool poses in and wrenches out around a fixed-rate physics loop
+//! running on its own OS thread.
+//!
+//! `msgs` and `schema` are plain data (serde); only `node` and `publish` talk DDS.
 
 pub mod msgs;
 pub mod node;
+pub mod schema;

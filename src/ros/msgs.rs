@@ -343,3 +343,37 @@ pub type SetBoolResponse = TriggerResponse;
 impl ros2_client::Message for TriggerRequest {}
 impl ros2_client::Message for TriggerResponse {}
 impl ros2_client::Message for SetBoolRequest {}
+
+/// `rosgraph_msgs/msg/Clock`: the simulated time, one per tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    /// Simulated time.
+    pub clock: Time,
+}
+
+/// `palpate_msgs/msg/LoopEvent` (`msg/msg/LoopEvent.msg`): one decision of the loop
+/// that depends on the outside world, at the tick whose step it precedes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LoopEvent {
+    /// Tick of the step that follows the event (the outputs of that step carry it).
+    pub tick: u64,
+    /// One of the `LoopEvent::*` kinds.
+    pub kind: u8,
+    /// Tool it concerns (empty for reset, pause and resume).
+    pub tool: String,
+    /// For `POSE`: the pose as received, which the loop took at this tick.
+    pub pose: PoseStamped,
+}
+
+impl LoopEvent {
+    /// The loop took a streamed tool's latest pose.
+    pub const POSE: u8 = 0;
+    /// The loop retracted a tool whose poses stopped.
+    pub const RETRACT: u8 = 1;
+    /// The reset service returned the tissue to rest.
+    pub const RESET: u8 = 2;
+    /// The pause service paused the loop.
+    pub const PAUSE: u8 = 3;
+    /// The pause service resumed it.
+    pub const RESUME: u8 = 4;
+}

@@ -47,11 +47,13 @@
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
 use super::msgs::{
-    ColorRGBA, ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue,
-    Marker, MeshTopology, Point, PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
+    ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
+    MeshTopology, PoseStamped, Time, WrenchStamped,
 };
 use crate::contact::pose::validate_pose;
-use crate::scene::{self, Scenario};
+use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
+use crate::scene;
+use crate::session::{Event, Session};
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
     qos::{Durability, History, QosProfile, WhenFull},
@@ -83,6 +85,8 @@ pub struct ServeOptions {
     pub mesh_rate: f64,
     /// How service requests and replies are mapped onto DDS.
     pub service_mapping: ros2_client::ServiceMapping,
+    /// Record the session to this MCAP file.
+    pub record: Option<PathBuf>,
 }
 
 impl ServeOptions {
@@ -116,6 +120,7 @@ impl ServeOptions {
             duration: None,
             mesh_rate: 60.0,
             service_mapping: ros2_client::ServiceMapping::Cyclone,
+            record: None,
         })
     }
 }
@@ -149,6 +154,8 @@ pub struct LoopStats {
     pub outputs_dropped: u64,
     /// Whether the loop thread got real-time (SCHED_FIFO) priority.
     pub realtime: bool,
+    /// The recording, with `--record`.
+    pub recording: Option<RecordingStats>,
 }
 
 /// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
@@ -174,7 +181,7 @@ fn set_realtime_priority() -> bool {
 /// the loop with `try_lock` (the loop never waits on DDS).
 #[derive(Default)]
 struct Slot {
-    latest: Option<(nalgebra::Isometry3<f64>, Time)>,
+    latest: Option<PoseStamped>,
     invalid: u64,
 }
 
@@ -220,16 +227,16 @@ struct Outputs {
     diagnostics: Publisher<DiagnosticArray>,
 }
 
-/// Runs the node until Ctrl-C or `duration`; returns the loop's statistics.
-pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
-    if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
-        anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
-    }
-    let mut sc: Scenario = scene::load(&opt.scene)?;
-    // One step per tick: the scene's dt becomes the period (substeps stay).
-    sc.sim.params.dt = 1.0 / opt.rate;
-    let mut dp = DomainParticipantBuilder::new(opt.domain_id);
-    if opt.localhost_only {
+/// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
+/// loopback interface when `localhost_only`.
+pub fn open_node(
+    domain_id: u16,
+    localhost_only: bool,
+    ns: &str,
+    name: &str,
+) -> anyhow::Result<ros2_client::Node> {
+    let mut dp = DomainParticipantBuilder::new(domain_id);
+    if localhost_only {
         dp = dp.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
     }
     let participant = dp
@@ -237,18 +244,28 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .map_err(|e| anyhow::anyhow!("DDS participant: {e:?}"))?;
     let context = Context::from_domain_participant(participant)
         .map_err(|e| anyhow::anyhow!("ROS 2 context: {e:?}"))?;
+    context
+        .new_node(
+            NodeName::new(ns, name).map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
+            NodeOptions::new(),
+        )
+        .map_err(|e| anyhow::anyhow!("node: {e:?}"))
+}
+
+/// Runs the node until Ctrl-C or `duration`; returns the loop's statistics.
+pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
+    if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
+        anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
+    }
+    let mut sc = scene::load(&opt.scene)?;
+    // One step per tick: the scene's dt becomes the period (substeps stay).
+    sc.sim.params.dt = 1.0 / opt.rate;
     let ns = if opt.namespace.starts_with('/') {
         opt.namespace.clone()
     } else {
         format!("/{}", opt.namespace)
     };
-    let mut node = context
-        .new_node(
-            NodeName::new(&ns, "palpate")
-                .map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
-            NodeOptions::new(),
-        )
-        .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    let mut node = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate")?;
     let pose_qos = QosProfile::subscription_default()
         .reliability_best_effort()
         .history(History::KeepLast { depth: 1 })
@@ -362,24 +379,30 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let topology_pub: Publisher<MeshTopology> = node
         .create_publisher(&t_topology, Some(latched))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let m = &sc.sim.model.mesh;
-    let topology = MeshTopology {
-        header: Header {
-            stamp: Time::default(),
-            frame_id: "world".into(),
-        },
-        node_count: m.nodes.len() as u32,
-        surface_triangles: m.surface.iter().flatten().copied().collect(),
-        tetrahedra: m.tets.iter().flatten().copied().collect(),
-        rest_positions: m
-            .nodes
-            .iter()
-            .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            .collect(),
-    };
+    let sc_name = sc.name.clone();
+    let session = Session::new(sc);
+    let topology = session.topology();
     topology_pub
         .publish(topology)
         .map_err(|e| anyhow::anyhow!("publishing mesh/topology: {e:?}"))?;
+    let mesh_every = ((opt.rate / opt.mesh_rate.max(1e-3)).round() as u64).max(1);
+    let recorder = match &opt.record {
+        Some(path) => {
+            let info = RecordingInfo {
+                command: "serve".into(),
+                namespace: ns.clone(),
+                mesh_every,
+                scene_path: opt.scene.clone(),
+                wall_clock: true,
+                extra: Default::default(),
+            };
+            let r = Recorder::start(path, &session, &info)
+                .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            eprintln!("palpate: recording to {}", path.display());
+            Some(r)
+        }
+        None => None,
+    };
     let svc_qos = QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Fail)
         .history(History::KeepLast { depth: 10 })
@@ -438,24 +461,36 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         });
     }
     // One input task per streamed tool: validates each pose and keeps the latest.
+    // Each pose received is recorded as it came (valid or not), before the check.
     let mut slots: Slots = Vec::new();
-    for sub in subs {
+    for (k, sub) in subs.into_iter().enumerate() {
         let Some(sub) = sub else {
             slots.push(None);
             continue;
         };
         let slot = Arc::new(std::sync::Mutex::new(Slot::default()));
         slots.push(Some(slot.clone()));
+        let recorder = recorder.clone();
         rt.spawn(async move {
             use futures::StreamExt;
             let mut stream = std::pin::pin!(sub.async_stream());
             while let Some(r) = stream.next().await {
                 let Ok((msg, _info)) = r else { continue };
+                if let Some(rec) = &recorder {
+                    let st = msg.header.stamp;
+                    let publish = st.sec.max(0) as u64 * 1_000_000_000 + st.nanosec as u64;
+                    rec.input(
+                        Topic::Pose(k),
+                        wall_ns(),
+                        publish,
+                        Payload::Pose(msg.clone()),
+                    );
+                }
                 let (p, q) = (msg.pose.position, msg.pose.orientation);
                 let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
                 if let Ok(mut s) = slot.lock() {
                     match v {
-                        Ok(pose) => s.latest = Some((pose, msg.header.stamp)),
+                        Ok(_) => s.latest = Some(msg),
                         Err(_) => s.invalid += 1,
                     }
                 }
@@ -494,17 +529,11 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             }
             drop(topology_pub);
         })?;
-    let names: Vec<String> = sc
-        .sim
-        .contact
-        .tools
-        .iter()
-        .map(|t| t.name.clone())
-        .collect();
+    let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
     eprintln!(
         "palpate: serving {} on {ns} (domain {}, {}), {} Hz; tools: {}",
-        sc.name,
+        sc_name,
         opt.domain_id,
         if opt.localhost_only {
             "localhost only"
@@ -516,14 +545,43 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     );
     let duration = opt.duration;
     let stop2 = stop.clone();
-    let mesh_every = ((opt.rate / opt.mesh_rate.max(1e-3)).round() as u64).max(1);
     let rate = opt.rate;
+    let loop_rec = recorder.clone();
     let looper = std::thread::Builder::new()
         .name("palpate-loop".into())
-        .spawn(move || run_loop(sc, slots, tx, cmd_rx, duration, stop2, mesh_every, rate))?;
-    let stats = looper
+        .spawn(move || {
+            let io = LoopIo {
+                slots,
+                tx,
+                commands: cmd_rx,
+                recorder: loop_rec,
+            };
+            run_loop(session, io, duration, stop2, mesh_every, rate)
+        })?;
+    let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    if let Some(rec) = recorder {
+        let mut extra = std::collections::BTreeMap::new();
+        extra.insert("ticks".into(), stats.ticks.to_string());
+        extra.insert("deadline_misses".into(), stats.deadline_misses.to_string());
+        extra.insert(
+            "achieved_rate_hz".into(),
+            format!("{:.1}", stats.achieved_rate),
+        );
+        let r = rec.finish(extra);
+        match &r.error {
+            Some(e) => eprintln!("palpate: the recording stopped early: {e}"),
+            None => eprintln!(
+                "palpate: recorded {} messages to {} ({:.2} MB, writer CPU {:.3} s)",
+                r.messages,
+                r.path,
+                r.bytes as f64 / 1e6,
+                r.writer_cpu_s
+            ),
+        }
+        stats.recording = Some(r);
+    }
     let _ = publisher.join();
     stop.store(true, Ordering::SeqCst);
     // The node goes before the runtime that spins it, so it can tell its spinner.
@@ -532,101 +590,51 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     Ok(stats)
 }
 
-fn mesh_messages(sc: &Scenario, tick: u64) -> Box<(DeformedMesh, Marker, ContactState)> {
-    let stamp = Time::from_secs(sc.sim.state.time);
-    let header = Header {
-        stamp,
-        frame_id: "world".into(),
-    };
-    let x = &sc.sim.state.x;
-    let state = DeformedMesh {
-        header: header.clone(),
-        tick,
-        positions: x
-            .iter()
-            .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            .collect(),
-    };
-    let marker = Marker {
-        header: header.clone(),
-        ns: "palpate".into(),
-        id: 0,
-        type_: 11,
-        action: 0,
-        scale: Vector3 {
-            x: 1.0,
-            y: 1.0,
-            z: 1.0,
-        },
-        color: ColorRGBA {
-            r: 0.85,
-            g: 0.45,
-            b: 0.45,
-            a: 1.0,
-        },
-        points: sc
-            .sim
-            .model
-            .mesh
-            .surface
-            .iter()
-            .flatten()
-            .map(|&v| Point {
-                x: x[v as usize].x,
-                y: x[v as usize].y,
-                z: x[v as usize].z,
-            })
-            .collect(),
-        ..Default::default()
-    };
-    let tools = sc
-        .sim
-        .contact
-        .tools
-        .iter()
-        .map(|t| ToolContact {
-            name: t.name.clone(),
-            active: t.active,
-            contact_points: t.output.contact_points as u32,
-            depth: t.output.depth,
-            force: t.output.force.into(),
-            torque: t.output.torque.into(),
-            max_force: t.counters.max_force,
-        })
-        .collect();
-    Box::new((
-        state,
-        marker,
-        ContactState {
-            header,
-            tick,
-            tools,
-        },
-    ))
-}
-
-#[allow(clippy::too_many_arguments)]
-fn run_loop(
-    mut sc: Scenario,
-    subs: Slots,
+/// What the loop talks to: pose slots, the publisher queue, service commands and the
+/// recorder.
+struct LoopIo {
+    slots: Slots,
     tx: std::sync::mpsc::SyncSender<Out>,
     commands: std::sync::mpsc::Receiver<Command>,
+    recorder: Option<Recorder>,
+}
+
+/// Applies an event and records it (inputs are never dropped).
+fn decide(s: &mut Session, rec: &Option<Recorder>, e: Event) {
+    s.apply(&e);
+    if let Some(r) = rec {
+        let now = wall_ns();
+        r.input(
+            Topic::Events,
+            now,
+            now,
+            Payload::Event(e.to_msg(s.tick + 1, &s.names)),
+        );
+    }
+}
+
+fn run_loop(
+    mut s: Session,
+    io: LoopIo,
     duration: Option<f64>,
     stop: Arc<AtomicBool>,
     mesh_every: u64,
     rate: f64,
 ) -> LoopStats {
-    let period = Duration::from_secs_f64(sc.sim.params.dt);
-    let n = sc.sim.contact.tools.len();
-    let timeouts: Vec<f64> = sc.pose_timeouts.iter().map(|t| t.unwrap_or(0.5)).collect();
+    let LoopIo {
+        slots,
+        tx,
+        commands,
+        recorder: rec,
+    } = io;
+    let period = Duration::from_secs_f64(s.sc.sim.params.dt);
+    let n = s.names.len();
+    let timeouts: Vec<f64> =
+        s.sc.pose_timeouts
+            .iter()
+            .map(|t| t.unwrap_or(0.5))
+            .collect();
     let mut last_pose_at: Vec<Option<Instant>> = vec![None; n];
-    let mut stamps: Vec<Time> = vec![Time::default(); n];
-    // Streamed tools start retracted until their first pose.
-    for (k, s) in subs.iter().enumerate() {
-        if s.is_some() {
-            sc.sim.contact.tools[k].active = false;
-        }
-    }
     let mut st = LoopStats {
         realtime: set_realtime_priority(),
         ..Default::default()
@@ -637,8 +645,8 @@ fn run_loop(
     let mut next = start + period;
     let mut last_tick = start;
     let mut second_start = start;
-    let mut paused = false;
     let mut last_misses = 0u64;
+    let mut rec_error_reported = false;
     loop {
         if stop.load(Ordering::Relaxed)
             || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d)
@@ -656,42 +664,37 @@ fn run_loop(
         let tick_at = Instant::now();
         periods.push((tick_at - last_tick).as_secs_f64());
         last_tick = tick_at;
-        // Inputs: the latest valid pose of each streamed tool (never waits).
-        for (k, sub) in subs.iter().enumerate() {
-            let Some(slot) = sub else { continue };
+        // Inputs: the latest valid pose of each streamed tool (never waits). What the
+        // loop decides from them (and from the clock and the services) are events,
+        // applied and recorded with this tick.
+        for (k, slot) in slots.iter().enumerate() {
+            let Some(slot) = slot else { continue };
             let mut latest = None;
-            if let Ok(mut s) = slot.try_lock() {
-                latest = s.latest.take();
-                st.poses_invalid += s.invalid;
-                s.invalid = 0;
+            if let Ok(mut sl) = slot.try_lock() {
+                latest = sl.latest.take();
+                st.poses_invalid += sl.invalid;
+                sl.invalid = 0;
             }
-            if let Some((pose, stamp)) = latest {
+            if let Some(msg) = latest {
                 st.poses_received += 1;
-                let tool = &mut sc.sim.contact.tools[k];
-                if !tool.active {
-                    tool.teleport(pose);
-                    tool.active = true;
-                } else {
-                    tool.set_pose(pose);
-                }
-                stamps[k] = stamp;
+                decide(&mut s, &rec, Event::Pose(k, msg));
                 last_pose_at[k] = Some(tick_at);
             } else if let Some(t) = last_pose_at[k] {
-                if sc.sim.contact.tools[k].active && (tick_at - t).as_secs_f64() > timeouts[k] {
-                    sc.sim.contact.tools[k].active = false;
+                if s.sc.sim.contact.tools[k].active && (tick_at - t).as_secs_f64() > timeouts[k] {
+                    decide(&mut s, &rec, Event::Retract(k));
                     st.retractions += 1;
-                    tracing::warn!(tool = %sc.sim.contact.tools[k].name, "no pose for {} s: tool retracted", timeouts[k]);
+                    tracing::warn!(tool = %s.names[k], "no pose for {} s: tool retracted", timeouts[k]);
                 }
             }
         }
         while let Ok(c) = commands.try_recv() {
             match c {
                 Command::Reset(ack) => {
-                    sc.sim.reset();
+                    decide(&mut s, &rec, Event::Reset);
                     let _ = ack.send(format!("reset to rest at tick {}", st.ticks));
                 }
                 Command::Pause(p, ack) => {
-                    paused = p;
+                    decide(&mut s, &rec, Event::Pause(p));
                     let _ = ack.send(if p {
                         format!("paused at tick {}", st.ticks)
                     } else {
@@ -700,46 +703,50 @@ fn run_loop(
                 }
             }
         }
-        if !paused {
-            sc.drive_tools();
-            sc.sim.step();
-        }
+        s.step();
         let done = Instant::now();
         step_times.push((done - tick_at).as_secs_f64());
         st.ticks += 1;
-        for (k, tool) in sc.sim.contact.tools.iter().enumerate() {
-            let f = if tool.active {
-                tool.output.filtered_force
-            } else {
-                [0.0; 3]
-            };
-            let tq = if tool.active {
-                tool.output.filtered_torque
-            } else {
-                [0.0; 3]
-            };
-            let stamp = if subs[k].is_some() {
-                stamps[k]
-            } else {
-                Time::from_secs(sc.sim.state.time)
-            };
-            let msg = WrenchStamped {
-                header: Header {
-                    stamp,
-                    frame_id: tool.name.clone(),
-                },
-                wrench: Wrench {
-                    force: f.into(),
-                    torque: tq.into(),
-                },
-            };
+        let tick = s.tick;
+        let wall = if rec.is_some() { wall_ns() } else { 0 };
+        for k in 0..n {
+            let msg = s.wrench(k);
+            if let Some(r) = &rec {
+                r.output(
+                    Topic::Wrench(k),
+                    wall,
+                    wall,
+                    tick,
+                    Payload::Wrench(msg.clone()),
+                );
+            }
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {
                 st.outputs_dropped += 1;
             }
         }
-        if st.ticks % mesh_every == 0 {
-            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(mesh_messages(&sc, st.ticks)))
-            {
+        if let Some(r) = &rec {
+            r.output(Topic::Clock, wall, wall, tick, Payload::Clock(s.clock()));
+        }
+        if tick % mesh_every == 0 {
+            let (state, contacts) = (s.mesh_state(), s.contacts());
+            if let Some(r) = &rec {
+                r.output(
+                    Topic::MeshState,
+                    wall,
+                    wall,
+                    tick,
+                    Payload::Mesh(state.clone()),
+                );
+                r.output(
+                    Topic::Contacts,
+                    wall,
+                    wall,
+                    tick,
+                    Payload::Contacts(contacts.clone()),
+                );
+            }
+            let b = Box::new((state, s.marker(), contacts));
+            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
                 st.outputs_dropped += 1;
             }
         }
@@ -753,69 +760,91 @@ fn run_loop(
             let achieved = per_second as f64 / (tick_at - second_start).as_secs_f64().max(1e-9);
             second_start = tick_at;
             let strain =
-                crate::sim::constraints::max_strain(&sc.sim.model.springs, &sc.sim.state.x);
-            let energy = sc.sim.energy();
+                crate::sim::constraints::max_strain(&s.sc.sim.model.springs, &s.sc.sim.state.x);
+            let energy = s.sc.sim.energy();
             let kv = |k: &str, v: String| KeyValue {
                 key: k.into(),
                 value: v,
             };
-            let level = if st.deadline_misses > last_misses {
+            let rec_error = rec.as_ref().and_then(|r| r.error());
+            let level = if rec_error.is_some() {
+                2
+            } else if st.deadline_misses > last_misses {
                 1
             } else {
                 0
             };
+            let mut values = vec![
+                kv("achieved_rate_hz", format!("{achieved:.1}")),
+                kv("step_time_median_us", format!("{med:.1}")),
+                kv("step_time_max_us", format!("{max:.1}")),
+                kv("deadline_misses", st.deadline_misses.to_string()),
+                kv("max_strain", format!("{strain:.5}")),
+                kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
+                kv("total_energy_j", format!("{:.6e}", energy.total())),
+                kv("dropped_inputs", st.poses_invalid.to_string()),
+                kv("dropped_outputs", st.outputs_dropped.to_string()),
+                kv("retractions", st.retractions.to_string()),
+            ];
+            if let Some(r) = &rec {
+                values.push(kv("recording_decimated", r.decimated().to_string()));
+                values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
+            }
             let status = DiagnosticStatus {
                 level,
                 name: "palpate: loop".into(),
-                message: if level == 0 {
-                    "ok".into()
-                } else {
-                    format!(
+                message: match (&rec_error, level) {
+                    (Some(e), _) => format!("recording stopped: {e}"),
+                    (None, 0) => "ok".into(),
+                    _ => format!(
                         "{} deadline misses in the last second",
                         st.deadline_misses - last_misses
-                    )
+                    ),
                 },
-                hardware_id: sc.name.clone(),
-                values: vec![
-                    kv("achieved_rate_hz", format!("{achieved:.1}")),
-                    kv("step_time_median_us", format!("{med:.1}")),
-                    kv("step_time_max_us", format!("{max:.1}")),
-                    kv("deadline_misses", st.deadline_misses.to_string()),
-                    kv("max_strain", format!("{strain:.5}")),
-                    kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
-                    kv("total_energy_j", format!("{:.6e}", energy.total())),
-                    kv("dropped_inputs", st.poses_invalid.to_string()),
-                    kv("dropped_outputs", st.outputs_dropped.to_string()),
-                    kv("retractions", st.retractions.to_string()),
-                ],
+                hardware_id: s.sc.name.clone(),
+                values,
             };
+            if let (Some(e), false) = (&rec_error, rec_error_reported) {
+                eprintln!("palpate: recording stopped ({e}); still simulating");
+                rec_error_reported = true;
+            }
             last_misses = st.deadline_misses;
-            let forces: Vec<String> = sc
-                .sim
-                .contact
-                .tools
-                .iter()
-                .map(|t| {
-                    format!(
-                        "{} fz {:+.4} N ({} contacts)",
-                        t.name,
-                        if t.active {
-                            t.output.filtered_force[2]
-                        } else {
-                            0.0
-                        },
-                        t.output.contact_points
-                    )
-                })
-                .collect();
-            eprintln!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", sc.sim.state.time, st.deadline_misses, forces.join(", "));
-            let _ = tx.try_send(Out::Diagnostics(DiagnosticArray {
+            let forces: Vec<String> =
+                s.sc.sim
+                    .contact
+                    .tools
+                    .iter()
+                    .map(|t| {
+                        format!(
+                            "{} fz {:+.4} N ({} contacts)",
+                            t.name,
+                            if t.active {
+                                t.output.filtered_force[2]
+                            } else {
+                                0.0
+                            },
+                            t.output.contact_points
+                        )
+                    })
+                    .collect();
+            eprintln!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
+            let diag = DiagnosticArray {
                 header: Header {
-                    stamp: Time::from_secs(sc.sim.state.time),
+                    stamp: Time::from_secs(s.sc.sim.state.time),
                     frame_id: "world".into(),
                 },
                 status: vec![status],
-            }));
+            };
+            if let Some(r) = &rec {
+                r.output(
+                    Topic::Diagnostics,
+                    wall,
+                    wall,
+                    tick,
+                    Payload::Diagnostics(diag.clone()),
+                );
+            }
+            let _ = tx.try_send(Out::Diagnostics(diag));
         }
         if done > next + period {
             st.deadline_misses += 1;

@@ -557,15 +557,121 @@ pub fn load(path: impl AsRef<Path>) -> Result<Scenario, SceneError> {
 /// Builds a scene from YAML text; `name` is quoted in errors and `base` resolves
 /// relative file paths.
 pub fn from_str(text: &str, name: &str, base: &Path) -> Result<Scenario, SceneError> {
-    // Enums are written as single-key maps (`blob: {...}`), not YAML tags.
-    let de = serde_yaml_ng::Deserializer::from_str(text);
-    let file: SceneFile =
-        serde_yaml_ng::with::singleton_map_recursive::deserialize(de).map_err(|e| {
-            SceneError::Parse {
-                path: name.into(),
-                msg: e.to_string(),
-            }
+    build(parse(text, name, &[])?, text, name, base)
+}
+
+/// Parses YAML scene text, first setting each `key.path=value` of `overrides` (YAML
+/// values; `tools[0].contact.compliance=1e-6` indexes a list; a missing last key is
+/// added).
+pub fn parse(text: &str, name: &str, overrides: &[String]) -> Result<SceneFile, SceneError> {
+    let perr = |msg: String| SceneError::Parse {
+        path: name.into(),
+        msg,
+    };
+    // Enums are written as single-key maps (`blob: {...}`), not YAML tags. Straight
+    // from the text, errors keep their line and column.
+    if overrides.is_empty() {
+        let de = serde_yaml_ng::Deserializer::from_str(text);
+        return serde_yaml_ng::with::singleton_map_recursive::deserialize(de)
+            .map_err(|e| perr(e.to_string()));
+    }
+    let mut doc: serde_yaml_ng::Value =
+        serde_yaml_ng::from_str(text).map_err(|e| perr(e.to_string()))?;
+    for o in overrides {
+        set_key(&mut doc, o).map_err(|msg| SceneError::Invalid {
+            path: name.into(),
+            line: None,
+            key: o.split('=').next().unwrap_or(o).into(),
+            msg: format!("override '{o}': {msg}"),
         })?;
+    }
+    serde_yaml_ng::with::singleton_map_recursive::deserialize(doc).map_err(|e| perr(e.to_string()))
+}
+
+/// Sets `key.path=value` in a YAML document.
+fn set_key(doc: &mut serde_yaml_ng::Value, assignment: &str) -> Result<(), String> {
+    use serde_yaml_ng::Value;
+    let (key, value) = assignment
+        .split_once('=')
+        .ok_or("expected key.path=value")?;
+    let value: Value = serde_yaml_ng::from_str(value).map_err(|e| format!("value: {e}"))?;
+    let parts: Vec<&str> = key.trim().split('.').collect();
+    let mut cur = doc;
+    for (i, part) in parts.iter().enumerate() {
+        let (name, index) = match part.split_once('[') {
+            Some((n, rest)) => {
+                let idx = rest
+                    .strip_suffix(']')
+                    .and_then(|r| r.parse::<usize>().ok())
+                    .ok_or_else(|| format!("'{part}': expected name[index]"))?;
+                (n, Some(idx))
+            }
+            None => (*part, None),
+        };
+        let last = i + 1 == parts.len() && index.is_none();
+        let map = cur
+            .as_mapping_mut()
+            .ok_or_else(|| format!("'{name}' is inside something that is not a mapping"))?;
+        let k = Value::String(name.to_string());
+        if last {
+            map.insert(k, value);
+            return Ok(());
+        }
+        cur = map
+            .get_mut(&k)
+            .ok_or_else(|| format!("the scene has no key '{name}'"))?;
+        if let Some(idx) = index {
+            let seq = cur
+                .as_sequence_mut()
+                .ok_or_else(|| format!("'{name}' is not a list"))?;
+            let len = seq.len();
+            let item = seq
+                .get_mut(idx)
+                .ok_or_else(|| format!("'{name}' has {len} items, no [{idx}]"))?;
+            if i + 1 == parts.len() {
+                *item = value;
+                return Ok(());
+            }
+            cur = item;
+        }
+    }
+    Err("empty key".into())
+}
+
+/// Every file a scene refers to (the mesh, tool meshes), as written in it.
+pub fn referenced_files(file: &SceneFile) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let MeshSpec::File { path, .. } = &file.mesh {
+        out.push(path.clone());
+    }
+    for t in &file.tools {
+        if let ShapeSpec::Mesh { path, .. } = &t.shape {
+            out.push(path.clone());
+        }
+    }
+    out
+}
+
+/// Replaces every file reference of a scene by `f(reference)`.
+pub fn map_files(file: &mut SceneFile, f: impl Fn(&Path) -> PathBuf) {
+    if let MeshSpec::File { path, .. } = &mut file.mesh {
+        *path = f(path);
+    }
+    for t in &mut file.tools {
+        if let ShapeSpec::Mesh { path, .. } = &mut t.shape {
+            *path = f(path);
+        }
+    }
+}
+
+/// Builds a parsed scene; `text` (its source) locates keys in errors, `base`
+/// resolves relative file paths.
+pub fn build_parsed(
+    file: SceneFile,
+    text: &str,
+    name: &str,
+    base: &Path,
+) -> Result<Scenario, SceneError> {
     build(file, text, name, base)
 }
 

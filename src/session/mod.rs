@@ -1,0 +1,328 @@
+//! A session: one scene stepped tick by tick, its outputs as ROS 2 messages, and every
+//! decision that depends on the outside world made explicit as an [`Event`].
+//!
+//! The live loop (`palpate serve`) decides from wall-clock facts (which poses have
+//! arrived by this tick, how long a tool has been silent, a service call) and hands
+//! the decisions to [`Session::apply`]; everything after that is a deterministic
+//! function of the scene and the events. A recording keeps the events with their
+//! ticks, so `palpate replay --verify` runs the same code on the same events and must
+//! produce the same bytes. Headless runs (`simulate`) have no events at all.
+//!
+//! Ticks count from 1: an event recorded with tick `t` is applied just before the
+//! `t`-th step, and that step's outputs carry `t`.
+
+use crate::contact::pose::validate_pose;
+use crate::ros::msgs::{
+    Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MeshTopology, Point,
+    PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
+};
+use crate::scene::Scenario;
+
+/// One decision of the loop, applied before a step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// Tool `k` takes this pose (as received; validated again when applied).
+    Pose(usize, PoseStamped),
+    /// Tool `k` is retracted (its poses stopped).
+    Retract(usize),
+    /// The tissue returns to rest.
+    Reset,
+    /// The loop pauses (true) or resumes (false).
+    Pause(bool),
+}
+
+/// Error of [`Event::from_msg`].
+#[derive(Debug, thiserror::Error)]
+pub enum EventError {
+    /// The tool is not in the scene.
+    #[error("tick {tick}: loop event names tool '{tool}', which the scene does not have")]
+    UnknownTool {
+        /// Tick.
+        tick: u64,
+        /// Name.
+        tool: String,
+    },
+    /// An unknown kind.
+    #[error("tick {tick}: loop event kind {kind} is not one of 0 to 4")]
+    Kind {
+        /// Tick.
+        tick: u64,
+        /// Kind.
+        kind: u8,
+    },
+}
+
+impl Event {
+    /// The event as recorded at `tick`; `names` are the scene's tool names.
+    pub fn to_msg(&self, tick: u64, names: &[String]) -> LoopEvent {
+        let (kind, tool, pose) = match self {
+            Event::Pose(k, p) => (LoopEvent::POSE, names[*k].clone(), p.clone()),
+            Event::Retract(k) => (
+                LoopEvent::RETRACT,
+                names[*k].clone(),
+                PoseStamped::default(),
+            ),
+            Event::Reset => (LoopEvent::RESET, String::new(), PoseStamped::default()),
+            Event::Pause(true) => (LoopEvent::PAUSE, String::new(), PoseStamped::default()),
+            Event::Pause(false) => (LoopEvent::RESUME, String::new(), PoseStamped::default()),
+        };
+        LoopEvent {
+            tick,
+            kind,
+            tool,
+            pose,
+        }
+    }
+
+    /// The event of a recorded message.
+    pub fn from_msg(m: &LoopEvent, names: &[String]) -> Result<Event, EventError> {
+        let tool = || {
+            names
+                .iter()
+                .position(|n| *n == m.tool)
+                .ok_or_else(|| EventError::UnknownTool {
+                    tick: m.tick,
+                    tool: m.tool.clone(),
+                })
+        };
+        Ok(match m.kind {
+            LoopEvent::POSE => Event::Pose(tool()?, m.pose.clone()),
+            LoopEvent::RETRACT => Event::Retract(tool()?),
+            LoopEvent::RESET => Event::Reset,
+            LoopEvent::PAUSE => Event::Pause(true),
+            LoopEvent::RESUME => Event::Pause(false),
+            kind => return Err(EventError::Kind { tick: m.tick, kind }),
+        })
+    }
+}
+
+/// The scene, the tick counter and the state the events change.
+#[derive(Debug, Clone)]
+pub struct Session {
+    /// The scene.
+    pub sc: Scenario,
+    /// Ticks completed.
+    pub tick: u64,
+    /// Whether stepping is paused.
+    pub paused: bool,
+    /// Per tool: whether its poses are streamed (not scripted).
+    pub streamed: Vec<bool>,
+    /// Per streamed tool: the stamp of the pose it holds (echoed in its wrench).
+    stamps: Vec<Time>,
+    /// Tool names.
+    pub names: Vec<String>,
+}
+
+impl Session {
+    /// A session on `sc`: every tool without a trajectory takes its poses from
+    /// outside (streamed) and starts retracted until its first pose.
+    pub fn new(sc: Scenario) -> Session {
+        let streamed: Vec<bool> = sc.trajectories.iter().map(|t| t.is_none()).collect();
+        Session::with_streamed(sc, streamed)
+    }
+
+    /// A headless session (`simulate`): no tool is streamed; a tool without a
+    /// trajectory stays where the scene puts it, in contact.
+    pub fn headless(sc: Scenario) -> Session {
+        let n = sc.sim.contact.tools.len();
+        Session::with_streamed(sc, vec![false; n])
+    }
+
+    /// A session whose tool `k` is streamed when `streamed[k]` (as a recording says).
+    pub fn with_streamed(mut sc: Scenario, streamed: Vec<bool>) -> Session {
+        for (tool, s) in sc.sim.contact.tools.iter_mut().zip(&streamed) {
+            if *s {
+                tool.active = false;
+            }
+        }
+        let names = sc
+            .sim
+            .contact
+            .tools
+            .iter()
+            .map(|t| t.name.clone())
+            .collect();
+        let n = streamed.len();
+        Session {
+            sc,
+            tick: 0,
+            paused: false,
+            streamed,
+            stamps: vec![Time::default(); n],
+            names,
+        }
+    }
+
+    /// Applies one event. A pose that fails validation is ignored (the node never
+    /// hands one over; a corrupt recording may) and reported as `false`.
+    pub fn apply(&mut self, e: &Event) -> bool {
+        match e {
+            Event::Pose(k, m) => {
+                let (p, q) = (m.pose.position, m.pose.orientation);
+                let Ok(pose) = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]) else {
+                    return false;
+                };
+                let tool = &mut self.sc.sim.contact.tools[*k];
+                if !tool.active {
+                    tool.teleport(pose);
+                    tool.active = true;
+                } else {
+                    tool.set_pose(pose);
+                }
+                self.stamps[*k] = m.header.stamp;
+            }
+            Event::Retract(k) => self.sc.sim.contact.tools[*k].active = false,
+            Event::Reset => self.sc.sim.reset(),
+            Event::Pause(p) => self.paused = *p,
+        }
+        true
+    }
+
+    /// Runs the next tick's step (none while paused) and counts the tick.
+    pub fn step(&mut self) -> Option<crate::sim::StepInfo> {
+        self.tick += 1;
+        if self.paused {
+            return None;
+        }
+        self.sc.drive_tools();
+        Some(self.sc.sim.step())
+    }
+
+    /// The wrench of tool `k` after the last step: the low-passed force and torque
+    /// (zero while retracted), stamped with the pose it answers (streamed tools) or
+    /// the simulated time (scripted ones).
+    pub fn wrench(&self, k: usize) -> WrenchStamped {
+        let tool = &self.sc.sim.contact.tools[k];
+        let (f, tq) = if tool.active {
+            (tool.output.filtered_force, tool.output.filtered_torque)
+        } else {
+            ([0.0; 3], [0.0; 3])
+        };
+        let stamp = if self.streamed[k] {
+            self.stamps[k]
+        } else {
+            Time::from_secs(self.sc.sim.state.time)
+        };
+        WrenchStamped {
+            header: Header {
+                stamp,
+                frame_id: tool.name.clone(),
+            },
+            wrench: Wrench {
+                force: f.into(),
+                torque: tq.into(),
+            },
+        }
+    }
+
+    /// The simulated time.
+    pub fn clock(&self) -> Clock {
+        Clock {
+            clock: Time::from_secs(self.sc.sim.state.time),
+        }
+    }
+
+    fn header(&self) -> Header {
+        Header {
+            stamp: Time::from_secs(self.sc.sim.state.time),
+            frame_id: "world".into(),
+        }
+    }
+
+    /// The deformed node positions.
+    pub fn mesh_state(&self) -> DeformedMesh {
+        DeformedMesh {
+            header: self.header(),
+            tick: self.tick,
+            positions: self
+                .sc
+                .sim
+                .state
+                .x
+                .iter()
+                .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                .collect(),
+        }
+    }
+
+    /// The deformed surface as a triangle-list marker (for RViz and Foxglove).
+    pub fn marker(&self) -> Marker {
+        let x = &self.sc.sim.state.x;
+        Marker {
+            header: self.header(),
+            ns: "palpate".into(),
+            id: 0,
+            type_: 11,
+            action: 0,
+            scale: Vector3 {
+                x: 1.0,
+                y: 1.0,
+                z: 1.0,
+            },
+            color: ColorRGBA {
+                r: 0.85,
+                g: 0.45,
+                b: 0.45,
+                a: 1.0,
+            },
+            points: self
+                .sc
+                .sim
+                .model
+                .mesh
+                .surface
+                .iter()
+                .flatten()
+                .map(|&v| Point {
+                    x: x[v as usize].x,
+                    y: x[v as usize].y,
+                    z: x[v as usize].z,
+                })
+                .collect(),
+            ..Default::default()
+        }
+    }
+
+    /// Each tool's contact summary.
+    pub fn contacts(&self) -> ContactState {
+        ContactState {
+            header: self.header(),
+            tick: self.tick,
+            tools: self
+                .sc
+                .sim
+                .contact
+                .tools
+                .iter()
+                .map(|t| ToolContact {
+                    name: t.name.clone(),
+                    active: t.active,
+                    contact_points: t.output.contact_points as u32,
+                    depth: t.output.depth,
+                    force: t.output.force.into(),
+                    torque: t.output.torque.into(),
+                    max_force: t.counters.max_force,
+                })
+                .collect(),
+        }
+    }
+
+    /// The mesh's connectivity and rest positions (published once, latched).
+    pub fn topology(&self) -> MeshTopology {
+        let m = &self.sc.sim.model.mesh;
+        MeshTopology {
+            header: Header {
+                stamp: Time::default(),
+                frame_id: "world".into(),
+            },
+            node_count: m.nodes.len() as u32,
+            surface_triangles: m.surface.iter().flatten().copied().collect(),
+            tetrahedra: m.tets.iter().flatten().copied().collect(),
+            rest_positions: m
+                .nodes
+                .iter()
+                .flat_map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                .collect(),
+        }
+    }
+}

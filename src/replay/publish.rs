@@ -112,7 +112,7 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     if !routes.iter().any(|r| !r.2) {
         anyhow::bail!("{pstr}: no pose topic to publish (a rosbag2 log needs --map /topic=tool)");
     }
-    let mut node = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate_replay")?;
+    let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate_replay")?;
     let pose_qos = QosProfile::publisher_default()
         .reliability_best_effort()
         .history(History::KeepLast { depth: 1 })
@@ -200,5 +200,6 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     drop(pubs);
     drop(node);
     rt.shutdown_timeout(Duration::from_millis(200));
+    drop(context);
     Ok(out)
 }

@@ -228,13 +228,14 @@ struct Outputs {
 }
 
 /// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
-/// loopback interface when `localhost_only`.
+/// loopback interface when `localhost_only`. Keep the context until the node and
+/// everything made from it are gone: it owns the participant.
 pub fn open_node(
     domain_id: u16,
     localhost_only: bool,
     ns: &str,
     name: &str,
-) -> anyhow::Result<ros2_client::Node> {
+) -> anyhow::Result<(Context, ros2_client::Node)> {
     let mut dp = DomainParticipantBuilder::new(domain_id);
     if localhost_only {
         dp = dp.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
@@ -244,12 +245,13 @@ pub fn open_node(
         .map_err(|e| anyhow::anyhow!("DDS participant: {e:?}"))?;
     let context = Context::from_domain_participant(participant)
         .map_err(|e| anyhow::anyhow!("ROS 2 context: {e:?}"))?;
-    context
+    let node = context
         .new_node(
             NodeName::new(ns, name).map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
             NodeOptions::new(),
         )
-        .map_err(|e| anyhow::anyhow!("node: {e:?}"))
+        .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
+    Ok((context, node))
 }
 
 /// Runs the node until Ctrl-C or `duration`; returns the loop's statistics.
@@ -265,7 +267,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     } else {
         format!("/{}", opt.namespace)
     };
-    let mut node = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate")?;
+    let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate")?;
     let pose_qos = QosProfile::subscription_default()
         .reliability_best_effort()
         .history(History::KeepLast { depth: 1 })
@@ -587,6 +589,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     // The node goes before the runtime that spins it, so it can tell its spinner.
     drop(node);
     rt.shutdown_timeout(Duration::from_millis(200));
+    drop(context);
     Ok(stats)
 }
 

@@ -1,0 +1,244 @@
+//! Recording and replay as a user runs them: `simulate --record`, `replay --verify`
+//! (passing, and failing with one parameter changed), a rosbag2-style log of
+//! `PoseStamped` driving a scene through `--map`, a truncated file recovered, and
+//! bad files refused with a clear message. (Over DDS, with independent Python readers
+//! and a SIGKILL, the same is tested by `tests/interop/recording.py` in `.ci/run`.)
+
+mod common;
+use common::*;
+use palpate::record::read::read_file;
+use palpate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
+use palpate::ros::schema::{definition, from_cdr, to_cdr};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::Command;
+
+fn palpate(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_palpate"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn a_simulate_recording_replays_bit_for_bit_and_a_changed_parameter_is_located() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("demo.mcap");
+    let r = ok(&palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/box_demo.yaml",
+        "--steps",
+        "600",
+        "--record",
+        rec.to_str().unwrap(),
+    ]));
+    // The probe is in contact by then.
+    assert!(r["tools"][0]["max_force"].as_f64().unwrap() > 0.01);
+    assert_eq!(r["recording"]["outputs_decimated"], 0);
+    let v = ok(&palpate(&["replay", rec.to_str().unwrap(), "--verify"]));
+    assert_eq!(v["ticks"], 600);
+    assert!(v["divergence"].is_null());
+    // Every wrench and clock tick, and the mesh states at 60 Hz, were compared.
+    assert!(v["compared"].as_u64().unwrap() >= 2 * 600 + 2 * 35, "{v}");
+    // One parameter changed: the replay fails and says where.
+    let out = palpate(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--verify",
+        "--set",
+        "material.damping.b0=0.0021",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("diverges") && err.contains("tick ") && err.contains("field "),
+        "{err}"
+    );
+    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(d["divergence"]["tick"].as_u64().unwrap() >= 1);
+    // A key that does not exist is named.
+    let out = palpate(&[
+        "replay",
+        rec.to_str().unwrap(),
+        "--verify",
+        "--set",
+        "material.dampnig.b0=1",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("'dampnig'"));
+}
+
+/// A log as `ros2 bag record` writes it, written here with the mcap crate directly:
+/// `/phantom/pose` at 500 Hz pressing down 3 mm into box_rig's block, then silence.
+fn write_rosbag(path: &Path, seconds: f64) -> usize {
+    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(f)
+        .unwrap();
+    let sid = w
+        .add_schema(
+            "geometry_msgs/msg/PoseStamped",
+            "ros2msg",
+            definition("geometry_msgs/msg/PoseStamped")
+                .unwrap()
+                .as_bytes(),
+        )
+        .unwrap();
+    let cid = w
+        .add_channel(sid, "/phantom/pose", "cdr", &BTreeMap::new())
+        .unwrap();
+    let t0: u64 = 1_700_000_000_000_000_000;
+    let n = (seconds * 500.0) as usize;
+    for i in 0..n {
+        let t = i as f64 / 500.0;
+        let depth = 0.003 * (t / (0.6 * seconds)).min(1.0);
+        let msg = PoseStamped {
+            header: Header {
+                stamp: Time::from_secs(1000.0 + t),
+                frame_id: "phantom".into(),
+            },
+            pose: Pose {
+                position: Point {
+                    x: 0.02,
+                    y: 0.02,
+                    z: 0.028 - depth,
+                },
+                orientation: Quaternion::default(),
+            },
+        };
+        let lt = t0 + (t * 1e9) as u64;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: cid,
+                sequence: i as u32,
+                log_time: lt,
+                publish_time: lt,
+            },
+            &to_cdr(&msg),
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    n
+}
+
+#[test]
+fn a_rosbag_of_poses_drives_a_scene_and_its_recording_verifies_and_recovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("phantom.mcap");
+    let n = write_rosbag(&bag, 0.8);
+    let out = dir.path().join("run.mcap");
+    let r = ok(&palpate(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=probe",
+        "--record",
+        out.to_str().unwrap(),
+    ]));
+    assert!(r["max_force"].as_f64().unwrap() > 0.02, "{r}");
+    let c = read_file(&out).unwrap();
+    assert!(c.complete);
+    // Every pose of the log is in the recording as received, and the loop events
+    // took one per tick at most.
+    let pose_id = c.channel_id("/palpate/tool/probe/pose").unwrap();
+    assert_eq!(
+        c.messages.iter().filter(|m| m.channel == pose_id).count(),
+        n
+    );
+    let ev_id = c.channel_id("/palpate/loop/events").unwrap();
+    let events: Vec<palpate::ros::msgs::LoopEvent> = c
+        .messages
+        .iter()
+        .filter(|m| m.channel == ev_id)
+        .map(|m| from_cdr(&m.data).unwrap())
+        .collect();
+    assert_eq!(events.iter().filter(|e| e.kind == 0).count(), n);
+    // The replay stops with the last pose (no silence recorded after it).
+    assert_eq!(events.iter().filter(|e| e.kind == 1).count(), 0);
+    // The new recording is a Palpate recording: it verifies.
+    let v = ok(&palpate(&["replay", out.to_str().unwrap(), "--verify"]));
+    assert!(v["divergence"].is_null() && v["events"].as_u64().unwrap() as usize == n);
+    // Cut it short as a killed writer would: the readable part is recovered, indexed,
+    // and still verifies.
+    let bytes = std::fs::read(&out).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let info = palpate(&["mcap", "info", cut.to_str().unwrap()]);
+    assert!(info.status.success());
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        text.contains("cut short") || text.contains("damaged"),
+        "{text}"
+    );
+    let fixed = dir.path().join("fixed.mcap");
+    let rec = ok(&palpate(&[
+        "mcap",
+        "recover",
+        cut.to_str().unwrap(),
+        fixed.to_str().unwrap(),
+    ]));
+    let kept = rec["messages"].as_u64().unwrap() as usize;
+    let f = read_file(&fixed).unwrap();
+    assert!(f.complete && f.stopped.is_none());
+    assert!(kept > c.messages.len() / 3 && kept < c.messages.len(), "{kept}");
+    assert_eq!(f.attachments.len(), c.attachments.len());
+    // What is kept is what was written, in order.
+    for (a, b) in f.messages.iter().zip(&c.messages) {
+        assert_eq!((a.log_time, &a.data), (b.log_time, &b.data));
+    }
+    let v = ok(&palpate(&["replay", fixed.to_str().unwrap(), "--verify"]));
+    assert!(v["divergence"].is_null() && v["compared"].as_u64().unwrap() > 100);
+}
+
+#[test]
+fn wrong_inputs_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("phantom.mcap");
+    write_rosbag(&bag, 0.1);
+    let run = |extra: &[&str]| {
+        let mut a = vec!["replay", bag.to_str().unwrap()];
+        a.extend_from_slice(extra);
+        let o = palpate(&a);
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let e = run(&[]);
+    assert!(e.contains("not a Palpate recording") && e.contains("--map"), "{e}");
+    let e = run(&[
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=scalpel",
+    ]);
+    assert!(e.contains("no tool 'scalpel'") && e.contains("probe"), "{e}");
+    let e = run(&[
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/haptic/pose=probe",
+    ]);
+    assert!(e.contains("'/haptic/pose'") && e.contains("/phantom/pose"), "{e}");
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"definitely not an mcap file").unwrap();
+    let o = palpate(&["mcap", "info", junk.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("junk.mcap") && e.contains("not an MCAP file"), "{e}");
+    let o = palpate(&["replay", "/nonexistent/x.mcap", "--verify"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.mcap"));
+}

@@ -83,10 +83,7 @@ fn a_simulate_recording_replays_bit_for_bit_and_a_changed_parameter_is_located()
 /// `/phantom/pose` at 500 Hz pressing down 3 mm into box_rig's block, then silence.
 fn write_rosbag(path: &Path, seconds: f64) -> usize {
     let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .profile("ros2")
-        .create(f)
-        .unwrap();
+    let mut w = mcap::WriteOptions::new().profile("ros2").create(f).unwrap();
     let sid = w
         .add_schema(
             "geometry_msgs/msg/PoseStamped",
@@ -195,7 +192,10 @@ fn a_rosbag_of_poses_drives_a_scene_and_its_recording_verifies_and_recovers() {
     let kept = rec["messages"].as_u64().unwrap() as usize;
     let f = read_file(&fixed).unwrap();
     assert!(f.complete && f.stopped.is_none());
-    assert!(kept > c.messages.len() / 3 && kept < c.messages.len(), "{kept}");
+    assert!(
+        kept > c.messages.len() / 3 && kept < c.messages.len(),
+        "{kept}"
+    );
     assert_eq!(f.attachments.len(), c.attachments.len());
     // What is kept is what was written, in order.
     for (a, b) in f.messages.iter().zip(&c.messages) {
@@ -218,27 +218,39 @@ fn wrong_inputs_are_named() {
         String::from_utf8_lossy(&o.stderr).to_string()
     };
     let e = run(&[]);
-    assert!(e.contains("not a Palpate recording") && e.contains("--map"), "{e}");
+    assert!(
+        e.contains("not a Palpate recording") && e.contains("--map"),
+        "{e}"
+    );
     let e = run(&[
         "--scene",
         "launch_configs/scenes/box_rig.yaml",
         "--map",
         "/phantom/pose=scalpel",
     ]);
-    assert!(e.contains("no tool 'scalpel'") && e.contains("probe"), "{e}");
+    assert!(
+        e.contains("no tool 'scalpel'") && e.contains("probe"),
+        "{e}"
+    );
     let e = run(&[
         "--scene",
         "launch_configs/scenes/box_rig.yaml",
         "--map",
         "/haptic/pose=probe",
     ]);
-    assert!(e.contains("'/haptic/pose'") && e.contains("/phantom/pose"), "{e}");
+    assert!(
+        e.contains("'/haptic/pose'") && e.contains("/phantom/pose"),
+        "{e}"
+    );
     let junk = dir.path().join("junk.mcap");
     std::fs::write(&junk, b"definitely not an mcap file").unwrap();
     let o = palpate(&["mcap", "info", junk.to_str().unwrap()]);
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("junk.mcap") && e.contains("not an MCAP file"), "{e}");
+    assert!(
+        e.contains("junk.mcap") && e.contains("not an MCAP file"),
+        "{e}"
+    );
     let o = palpate(&["replay", "/nonexistent/x.mcap", "--verify"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.mcap"));
 }

@@ -300,20 +300,20 @@ fn recorded_events(
     Ok(out)
 }
 
+/// Events by tick, in the order applied.
+type Events = BTreeMap<u64, Vec<Event>>;
+/// Poses of a foreign log: (tool, log time, pose).
+type Received = Vec<(usize, u64, PoseStamped)>;
+/// Finds the first differing field of two CDR messages: (field, recorded, replayed).
+type Differ = fn(&[u8], &[u8]) -> (String, String, String);
+
 /// Poses of a foreign log turned into the loop's events.
 fn events_from_poses(
     c: &Contents,
     session: &Session,
     map: &[(String, String)],
     path: &str,
-) -> Result<
-    (
-        BTreeMap<u64, Vec<Event>>,
-        Vec<(usize, u64, PoseStamped)>,
-        u64,
-    ),
-    ReplayError,
-> {
+) -> Result<(Events, Received, u64), ReplayError> {
     let invalid = |msg: String| ReplayError::Invalid {
         path: path.into(),
         msg,
@@ -655,16 +655,13 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                 let Some(rec) = recorded.get(&(i, tick)) else {
                     continue;
                 };
-                let (replayed, diff): (Vec<u8>, fn(&[u8], &[u8]) -> (String, String, String)) =
-                    match t {
-                        Topic::Wrench(k) => (to_cdr(&session.wrench(*k)), diff_as::<WrenchStamped>),
-                        Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
-                        Topic::MeshState => {
-                            (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>)
-                        }
-                        Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
-                        _ => continue,
-                    };
+                let (replayed, diff): (Vec<u8>, Differ) = match t {
+                    Topic::Wrench(k) => (to_cdr(&session.wrench(*k)), diff_as::<WrenchStamped>),
+                    Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
+                    Topic::MeshState => (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>),
+                    Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
+                    _ => continue,
+                };
                 report.compared += 1;
                 *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
                 if replayed != *rec {

@@ -113,9 +113,11 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
         anyhow::bail!("{pstr}: no pose topic to publish (a rosbag2 log needs --map /topic=tool)");
     }
     let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate_replay")?;
+    // Best effort, as a haptic device publishes; a deep history so that a burst
+    // (a faster --speed, a stalled machine) is sent whole rather than overwritten.
     let pose_qos = QosProfile::publisher_default()
         .reliability_best_effort()
-        .history(History::KeepLast { depth: 1 })
+        .history(History::KeepLast { depth: 100 })
         .durability(Durability::Volatile);
     let mut pubs: Vec<(u16, Pub)> = Vec::new();
     let mut out = Published::default();

@@ -13,7 +13,8 @@
 //!
 //! Topics, relative to the namespace (default `/palpate`):
 //! - in `tool/<name>/pose` (`geometry_msgs/msg/PoseStamped`): best-effort, keep
-//!   last 1, volatile (matches reliable and best-effort publishers);
+//!   last 100, volatile (matches reliable and best-effort publishers; the loop takes
+//!   the latest at each tick, a recording keeps every one);
 //! - out `tool/<name>/wrench` (`geometry_msgs/msg/WrenchStamped`) every tick:
 //!   reliable, keep last 1, volatile; the header's stamp is that of the latest pose
 //!   consumed at that tick, its frame the tool's name;
@@ -268,9 +269,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         format!("/{}", opt.namespace)
     };
     let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate")?;
+    // Best effort matches every publisher; the reader keeps up to 100 samples so that
+    // the input task sees (and a recording keeps) every pose, while the loop takes
+    // only the latest.
     let pose_qos = QosProfile::subscription_default()
         .reliability_best_effort()
-        .history(History::KeepLast { depth: 1 })
+        .history(History::KeepLast { depth: 100 })
         .durability(Durability::Volatile);
     let wrench_qos = QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Fail)

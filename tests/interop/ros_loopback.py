@@ -36,7 +36,9 @@ from cyclonedds.util import duration  # noqa: E402
 BIN = os.environ.get("PALPATE_BIN", os.path.join(ROOT, "target", "release", "palpate"))
 SECONDS = float(os.environ.get("PALPATE_INTEROP_SECONDS", "24"))
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
-server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(SECONDS), "--stats", stats_path], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+# With PALPATE_RECORD the session is recorded there (tests/interop/recording.py reads it).
+RECORD = os.environ.get("PALPATE_RECORD")
+server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(SECONDS), "--stats", stats_path] + (["--record", RECORD] if RECORD else []), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 failures = []
 passed = []

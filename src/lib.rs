@@ -14,11 +14,16 @@
 //! contact-> tool shapes and poses (parry) against the surface
 //! sim    -> the step: forces, integration, constraints, contact response (no I/O)
 //! scene  -> YAML scene files -> a ready Simulation (units converted to SI)
-//! app    -> the command-line jobs (simulate, mesh info/convert) used by `main`
+//! session-> one tick of a session: the loop's decisions as events, outputs as messages
+//! ros    -> message structs, schemas and CDR; the ROS 2 node around the loop
+//! record -> MCAP recordings: writer thread, reading, recover, info
+//! replay -> a recording run again (verify bit for bit), republished, or a rosbag2 log
+//! app    -> the command-line jobs (simulate) used by `main`; bench -> the harness
 //! ```
 //!
 //! The physics (`mesh`, `model`, `contact`, `sim`) has no middleware dependency, so
-//! it can be tested, benchmarked and replayed on its own.
+//! it can be tested, benchmarked and replayed on its own; `session` and `record` use
+//! only the plain message structs of `ros::msgs`, never DDS.
 
 #![warn(missing_docs)]
 

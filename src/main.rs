@@ -129,7 +129,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
-        /// accuracy, stability or speed
+        /// accuracy, stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -537,7 +537,44 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         println!("{:>7} {:<16} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
                     }
                 }
-                k => anyhow::bail!("unknown bench '{k}' (expected accuracy, stability or speed)"),
+                "record" => {
+                    use palpate::bench::record;
+                    let scenes = [
+                        "launch_configs/scenes/box_demo.yaml",
+                        "launch_configs/scenes/box_indent.yaml",
+                    ];
+                    let (ticks, reps) = if quick { (50, 1) } else { (2000, 3) };
+                    let b = bar((scenes.len() * reps * 2) as u64);
+                    let rows = record::run(&root, &out, &scenes, ticks, reps, &b)?;
+                    b.finish_and_clear();
+                    println!(
+                        "{:<11} {:>6} {:>14} {:>14} {:>16} {:>16} {:>9} {:>9}",
+                        "scene",
+                        "tets",
+                        "wall off ms/s",
+                        "wall on ms/s",
+                        "loop extra ms/s",
+                        "writer CPU ms/s",
+                        "MB/s",
+                        "msgs/s"
+                    );
+                    for r in &rows {
+                        println!(
+                            "{:<11} {:>6} {:>14.1} {:>14.1} {:>16.1} {:>16.1} {:>9.3} {:>9.0}",
+                            r.scene,
+                            r.tets,
+                            r.wall_ms_off,
+                            r.wall_ms_on,
+                            r.loop_overhead_ms,
+                            r.writer_cpu_ms,
+                            r.mb_per_s,
+                            r.messages_per_s
+                        );
+                    }
+                }
+                k => anyhow::bail!(
+                    "unknown bench '{k}' (expected accuracy, stability, speed or record)"
+                ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());
         }

@@ -1,5 +1,5 @@
 //! The bench harness behind `palpate bench`: accuracy against run time, the
-//! stability map and the speed sweep. Each writes CSV and plots (SVG and PNG) into
+//! stability map, the speed sweep and the cost of recording. Each writes CSV and plots (SVG and PNG) into
 //! an output folder; `--quick` runs one small point of each (for CI: it checks the
 //! harness works and asserts nothing about time).
 //!
@@ -9,5 +9,6 @@
 pub mod accuracy;
 pub mod fem;
 pub mod plot;
+pub mod record;
 pub mod speed;
 pub mod stability;

@@ -7,7 +7,10 @@ RUN apt-get update && apt-get install -y --no-install-recommends libfontconfig1-
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
+COPY build.rs ./
 COPY src ./src
+# The message definitions are compiled in (recordings carry them as schemas).
+COPY msg ./msg
 COPY benches ./benches
 RUN cargo build --release --locked --bin palpate
 

@@ -63,7 +63,9 @@ pub const FILE_PREFIX: &str = "files/";
 pub fn build_id() -> (String, String) {
     (
         env!("CARGO_PKG_VERSION").to_string(),
-        env!("PALPATE_GIT_REVISION").to_string(),
+        option_env!("PALPATE_GIT_REVISION")
+            .unwrap_or("unknown")
+            .to_string(),
     )
 }
 

@@ -2,12 +2,15 @@
 //! (`seed_example`, 512 nodes, 2,058 tets) and on a box of about 20,000 tets
 //! (`launch_configs/scenes/box20k_indent.yaml`: 24 x 12 x 12 cells, Kuhn split,
 //! 20,736 tets; 1 ms steps of 4 substeps), with a ball tool far away and pressed 3 mm
-//! into the top.
+//! into the top; and the performance comparison's common scene
+//! (`launch_configs/scenes/common_block.yaml`, 12,000 tets, the ball pressed 5 mm, and
+//! without the ball) on one and two threads, with its whole force pass and bending
+//! sweep as kernels.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;
 use palpate::scene;
-use palpate::sim::constraints::length_sweep;
+use palpate::sim::constraints::{bending_sweep, length_sweep};
 use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
 use std::hint::black_box;
 use std::path::Path;
@@ -120,5 +123,71 @@ fn bench_kernels(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step, bench_kernels);
+fn common(tool: bool) -> scene::Scenario {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sc = scene::load(root.join("launch_configs/scenes/common_block.yaml")).unwrap();
+    if !tool {
+        sc.sim.contact.tools.clear();
+        sc.trajectories.clear();
+        sc.pose_timeouts.clear();
+    }
+    // 0.6 s: the ball has pressed its 5 mm and holds.
+    for _ in 0..600 {
+        sc.drive_tools();
+        sc.sim.step();
+    }
+    sc
+}
+
+fn bench_common(c: &mut Criterion) {
+    let mut g = c.benchmark_group("common_block");
+    g.sample_size(20);
+    for tool in [true, false] {
+        let base = common(tool);
+        for threads in [1, 2] {
+            let mut sc = base.clone();
+            sc.sim.set_threads(threads).unwrap();
+            let label = format!(
+                "step_{}_{threads}thread",
+                if tool { "ball_5mm" } else { "no_tool" }
+            );
+            g.bench_function(label, |b| {
+                b.iter(|| {
+                    sc.drive_tools();
+                    black_box(sc.sim.step())
+                })
+            });
+            if tool {
+                g.bench_function(format!("forces_{threads}thread"), |b| {
+                    b.iter(|| black_box(sc.sim.compute_forces()))
+                });
+            }
+        }
+        if tool {
+            let m = &base.sim.model;
+            let mut xs = base.sim.state.x.clone();
+            let mut sup = Vec3::zeros();
+            let delta0 = 30f64.to_radians();
+            g.bench_function("bending_sweep", |b| {
+                b.iter(|| {
+                    bending_sweep(
+                        delta0,
+                        None,
+                        &m.springs,
+                        &m.inv_mass,
+                        &m.mass,
+                        &mut xs,
+                        &mut sup,
+                    )
+                })
+            });
+            g.bench_function("length_sweep", |b| {
+                b.iter(|| length_sweep(0.2, &m.springs, &m.inv_mass, &m.mass, &mut xs, &mut sup))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_kernels, bench_common);
 criterion_main!(benches);

@@ -43,6 +43,9 @@ enum Cmd {
         /// Record the run to this MCAP file (replay it with `palpate replay FILE --verify`).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Change a scene key before running (`solver.threads=2`; repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Run the ROS 2 node: tool poses in, wrenches out, at a fixed rate.
     Serve {
@@ -75,6 +78,9 @@ enum Cmd {
         /// mesh, contacts, diagnostics, /clock; the scene attached).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Change a scene key before serving (`solver.threads=2`; repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Replay a recording: verify it bit for bit, republish its poses over ROS 2, or
     /// drive a scene with the PoseStamped topics of a rosbag2 log.
@@ -256,8 +262,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             vtu_every,
             out,
             record,
+            set,
         } => {
-            let mut sc = palpate::scene::load(&scene)?;
+            let mut sc = palpate::scene::load_with(&scene, &set)?;
             let opt = SimulateOptions {
                 steps,
                 vtu_every,
@@ -287,10 +294,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             mesh_rate,
             service_mapping,
             record,
+            set,
         } => {
             let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
             opt.duration = duration;
             opt.record = record;
+            opt.overrides = set;
             opt.mesh_rate = mesh_rate;
             opt.service_mapping = match service_mapping.as_str() {
                 "cyclone" => ros2_client::ServiceMapping::Cyclone,
@@ -515,13 +524,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         speed::full_sizes()
                     };
                     let steps = if quick { 5 } else { 60 };
-                    let b = bar((sizes.len() * speed::VARIANTS.len()) as u64);
+                    let b = bar((sizes.len()
+                        * (speed::VARIANTS.len() + speed::TWO_THREAD_VARIANTS.len()))
+                        as u64);
                     let rows = speed::run_sizes(&out, &sizes, steps, &b)?;
                     b.finish_and_clear();
                     println!(
-                        "{:>7} {:<16} {:>9} {:>14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                        "{:>7} {:<16} {:>3} {:>9} {:>14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
                         "tets",
                         "variant",
+                        "thr",
                         "ms/step",
                         "tet-steps/s",
                         "forces",
@@ -534,7 +546,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     );
                     for r in &rows {
                         let s = r.stages;
-                        println!("{:>7} {:<16} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
+                        println!("{:>7} {:<16} {:>3} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
                     }
                 }
                 "record" => {

@@ -163,6 +163,12 @@ impl Plan {
                     vec![(2, 1), (4, 1), (4, 4), (8, 1)],
                     (32, 10),
                 ),
+                (
+                    "common_block",
+                    0.6,
+                    vec![(1, 1), (1, 4), (2, 1), (2, 4), (4, 1), (4, 4)],
+                    (32, 10),
+                ),
             ],
         }
     }
@@ -239,7 +245,7 @@ fn references(sc: &Scenario, depth: f64) -> (f64, f64) {
                 .collect();
             (eb, tip(&xf, &sc.sim.model.mesh.nodes))
         }
-        "box_indent" | "box20k_indent" => {
+        "box_indent" | "box20k_indent" | "common_block" => {
             let r = match &f.tools[0].shape {
                 crate::contact::ShapeSpec::Ball { radius } => *radius,
                 _ => f64::NAN,

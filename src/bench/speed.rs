@@ -5,8 +5,9 @@
 //! 20 x 10 x 10 and 40 x 20 x 20 blocks are the performance issue's common scenes):
 //! E = 5 kPa, nu = 0.45, rho = 1000 kg/m^3, base fixed, gravity, every seed term on
 //! (cubic-linear springs, damping, volume springs, length and bending constraints),
-//! 1 ms steps of 4 substeps, 4 constraint iterations, a ball resting 2 mm deep in the
-//! top. One thread.
+//! 1 ms steps of 4 substeps, 4 constraint iterations, a ball pressed 5 mm deep into
+//! the top. One thread, and two for the main variants (the force pass on both cores;
+//! same results bit for bit).
 
 use super::accuracy::csv_writer;
 use super::plot::{loglog, Series};
@@ -14,6 +15,9 @@ use crate::scene::{self, Scenario};
 use crate::sim::StageTimes;
 use std::path::Path;
 use std::time::Instant;
+
+/// The variants also measured with the force pass on two threads.
+pub const TWO_THREAD_VARIANTS: [&str; 2] = ["all on", "no tool"];
 
 /// The variants measured for each size.
 pub const VARIANTS: [&str; 8] = [
@@ -52,7 +56,7 @@ fn block(cells: [usize; 3], variant: &str) -> anyhow::Result<Scenario> {
     let z = if variant == "tool far" {
         size[2] + 1.0
     } else {
-        size[2] + 0.008 - 0.002
+        size[2] + 0.008 - 0.005
     };
     let tool = if variant == "no tool" {
         String::new()
@@ -87,6 +91,8 @@ pub struct Row {
     pub tets: usize,
     /// Variant.
     pub variant: &'static str,
+    /// Threads of the force pass.
+    pub threads: usize,
     /// Median step time (ms) = ms per simulated ms.
     pub step_ms: f64,
     /// Tetrahedron-steps per second.
@@ -104,9 +110,16 @@ pub fn run_sizes(
 ) -> anyhow::Result<Vec<Row>> {
     let mut rows = Vec::new();
     for &cells in sizes {
-        for variant in VARIANTS {
-            progress.set_message(format!("{cells:?} {variant}"));
+        let runs = VARIANTS
+            .iter()
+            .map(|v| (*v, 1))
+            .chain(TWO_THREAD_VARIANTS.iter().map(|v| (*v, 2)));
+        for (variant, threads) in runs {
+            progress.set_message(format!("{cells:?} {variant} x{threads}"));
             let mut sc = block(cells, variant)?;
+            sc.sim
+                .set_threads(threads)
+                .map_err(|e| anyhow::anyhow!(e))?;
             // Settle into contact first, then measure.
             for _ in 0..steps.min(20) {
                 sc.drive_tools();
@@ -128,6 +141,7 @@ pub fn run_sizes(
             rows.push(Row {
                 tets,
                 variant,
+                threads,
                 step_ms: med * 1e3,
                 tet_steps_per_s: tets as f64 / med,
                 stages: StageTimes {
@@ -149,9 +163,10 @@ pub fn run_sizes(
         let s = r.stages;
         writeln!(
             w,
-            "{},{},1,{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.tets,
             r.variant,
+            r.threads,
             r.step_ms,
             r.step_ms,
             r.tet_steps_per_s,
@@ -171,7 +186,7 @@ pub fn run_sizes(
             name: v.to_string(),
             points: rows
                 .iter()
-                .filter(|r| r.variant == *v)
+                .filter(|r| r.variant == *v && r.threads == 1)
                 .map(|r| (r.tets as f64, r.step_ms))
                 .collect(),
         })

@@ -88,6 +88,8 @@ pub struct ServeOptions {
     pub service_mapping: ros2_client::ServiceMapping,
     /// Record the session to this MCAP file.
     pub record: Option<PathBuf>,
+    /// Scene overrides (`key.path=value`).
+    pub overrides: Vec<String>,
 }
 
 impl ServeOptions {
@@ -122,6 +124,7 @@ impl ServeOptions {
             mesh_rate: 60.0,
             service_mapping: ros2_client::ServiceMapping::Cyclone,
             record: None,
+            overrides: Vec::new(),
         })
     }
 }
@@ -260,7 +263,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
         anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
     }
-    let mut sc = scene::load(&opt.scene)?;
+    let mut sc = scene::load_with(&opt.scene, &opt.overrides)?;
     // One step per tick: the scene's dt becomes the period (substeps stay).
     sc.sim.params.dt = 1.0 / opt.rate;
     let ns = if opt.namespace.starts_with('/') {

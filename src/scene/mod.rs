@@ -354,6 +354,12 @@ pub struct SolverKey {
     /// Integrator.
     #[serde(default = "euler")]
     pub integrator: Integrator,
+    /// Threads of the force pass (1 or 2; the result is the same on either).
+    #[serde(default = "one_usize")]
+    pub threads: usize,
+}
+fn one_usize() -> usize {
+    1
 }
 fn euler() -> Integrator {
     Integrator::SymplecticEuler
@@ -545,13 +551,34 @@ impl Ctx<'_> {
 
 /// Reads and builds a scene file.
 pub fn load(path: impl AsRef<Path>) -> Result<Scenario, SceneError> {
+    load_with(path, &[])
+}
+
+/// Reads a scene file, sets each `key.path=value` of `overrides` (see [`parse`]) and
+/// builds it.
+pub fn load_with(path: impl AsRef<Path>, overrides: &[String]) -> Result<Scenario, SceneError> {
     let path = path.as_ref();
     let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
         path: path.display().to_string(),
         source: e,
     })?;
     let base = path.parent().unwrap_or(Path::new("."));
-    from_str(&text, &path.display().to_string(), base)
+    let name = path.display().to_string();
+    let mut sc = build(parse(&text, &name, overrides)?, &text, &name, base)?;
+    if !overrides.is_empty() {
+        // The scene as run: a recording attaches this text.
+        let mut doc: serde_yaml_ng::Value =
+            serde_yaml_ng::from_str(&text).map_err(|e| SceneError::Parse {
+                path: name.clone(),
+                msg: e.to_string(),
+            })?;
+        for o in overrides {
+            // Already checked by parse().
+            let _ = set_key(&mut doc, o);
+        }
+        sc.source = serde_yaml_ng::to_string(&doc).unwrap_or(text);
+    }
+    Ok(sc)
 }
 
 /// Builds a scene from YAML text; `name` is quoted in errors and `base` resolves
@@ -1065,7 +1092,9 @@ fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Scenari
         &model.mesh.nodes,
         mean_edge,
     );
-    let sim = Simulation::new(model, params, contact);
+    let mut sim = Simulation::new(model, params, contact);
+    sim.set_threads(file.solver.threads)
+        .map_err(|e| c.err("solver.threads", e))?;
     Ok(Scenario {
         name: file.name.clone(),
         sim,

@@ -56,14 +56,18 @@ pub fn length_sweep(
     for (&[i, j], &l0) in springs.ends.iter().zip(&springs.rest_length) {
         let (i, j) = (i as usize, j as usize);
         let d = x[i] - x[j];
-        let len = d.norm();
-        let target = if len > l0 * hi * (1.0 + SLACK) {
+        // Squared lengths against squared bounds: no square root for the springs
+        // within bounds (most of them, most of the time).
+        let len2 = d.norm_squared();
+        let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
+        let target = if len2 > up * up {
             l0 * hi
-        } else if len < l0 * lo * (1.0 - SLACK) {
+        } else if down > 0.0 && len2 < down * down {
             l0 * lo
         } else {
             continue;
         };
+        let len = len2.sqrt();
         let (wi, wj) = (w[i], w[j]);
         let ws = wi + wj;
         if ws == 0.0 || len <= 0.0 {
@@ -110,8 +114,8 @@ pub fn bending_sweep(
             continue;
         }
         let d = x[i] - x[j];
-        let len = d.norm();
-        if len <= 0.0 {
+        let len2 = d.norm_squared();
+        if len2 <= 0.0 {
             continue;
         }
         // The rest direction is unit and a rotation keeps it unit.
@@ -119,9 +123,15 @@ pub fn bending_sweep(
             Some(m) => m * r0,
             None => *r0,
         };
-        // cos(angle) = d.r / |d|, compared without dividing until it is violated.
+        // cos(angle) = d.r / |d| >= k, compared squared (no square root, no division)
+        // for the springs within bounds; exactly once one may be violated.
         let dr = d.dot(&r);
-        if dr >= (cos0 - SLACK) * len {
+        let k = cos0 - SLACK;
+        if k > 0.0 && dr >= 0.0 && dr * dr >= k * k * len2 {
+            continue;
+        }
+        let len = len2.sqrt();
+        if dr >= k * len {
             continue;
         }
         let dn = d / len;

@@ -245,13 +245,30 @@ pub fn spring_pass<L: Law, const DAMP: bool>(
     v: &[Vec3],
     f: &mut [Vec3],
 ) {
+    spring_range::<L, DAMP>(law, damping, h, springs, 0..springs.ends.len(), x, v, f)
+}
+
+/// [`spring_pass`] over the springs of `range` only (the step splits the springs in
+/// two fixed halves, each accumulated into its own buffer, on one or two threads).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn spring_range<L: Law, const DAMP: bool>(
+    law: L,
+    damping: Damping,
+    h: f64,
+    springs: &Springs,
+    range: std::ops::Range<usize>,
+    x: &[Vec3],
+    v: &[Vec3],
+    f: &mut [Vec3],
+) {
     let inv_h = 1.0 / h;
-    for (((&[i, j], &l0), &ks), &cap) in springs
-        .ends
+    let r = range;
+    for (((&[i, j], &l0), &ks), &cap) in springs.ends[r.clone()]
         .iter()
-        .zip(&springs.rest_length)
-        .zip(&springs.stiffness_scale)
-        .zip(&springs.damping_cap)
+        .zip(&springs.rest_length[r.clone()])
+        .zip(&springs.stiffness_scale[r.clone()])
+        .zip(&springs.damping_cap[r])
     {
         let (i, j) = (i as usize, j as usize);
         let d = x[i] - x[j];
@@ -259,7 +276,9 @@ pub fn spring_pass<L: Law, const DAMP: bool>(
         if len <= 0.0 {
             continue;
         }
-        let n = d / len;
+        // One division per spring (not three): the pass is bound by arithmetic
+        // latency on models that fit in L2.
+        let n = d * (1.0 / len);
         let mut fm = ks * law.force(len - l0);
         if DAMP {
             let s = (v[i] - v[j]).dot(&n);
@@ -275,10 +294,12 @@ pub fn spring_pass<L: Law, const DAMP: bool>(
 /// Gradient of the signed volume with respect to each corner.
 #[inline(always)]
 pub fn volume_gradient(p: &[Vec3; 4]) -> (f64, [Vec3; 4]) {
+    // Multiplying by 1/6 rather than dividing by 6: nine divisions fewer per tet.
+    const SIXTH: f64 = 1.0 / 6.0;
     let (e1, e2, e3) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
-    let g1 = e2.cross(&e3) / 6.0;
-    let g2 = e3.cross(&e1) / 6.0;
-    let g3 = e1.cross(&e2) / 6.0;
+    let g1 = e2.cross(&e3) * SIXTH;
+    let g2 = e3.cross(&e1) * SIXTH;
+    let g3 = e1.cross(&e2) * SIXTH;
     let vol = e1.dot(&g1);
     (vol, [-(g1 + g2 + g3), g1, g2, g3])
 }
@@ -286,7 +307,24 @@ pub fn volume_gradient(p: &[Vec3; 4]) -> (f64, [Vec3; 4]) {
 /// Accumulates the gradient-form volume forces `-k3 dV dV/dx` into `f`.
 #[inline]
 pub fn volume_gradient_pass(k3: f64, tets: &Tets, x: &[Vec3], f: &mut [Vec3]) {
-    for ((t, &v0), &ks) in tets.nodes.iter().zip(&tets.rest_volume).zip(&tets.k3_scale) {
+    volume_gradient_range(k3, tets, 0..tets.nodes.len(), x, f)
+}
+
+/// [`volume_gradient_pass`] over the tetrahedra of `range` only.
+#[inline]
+pub fn volume_gradient_range(
+    k3: f64,
+    tets: &Tets,
+    range: std::ops::Range<usize>,
+    x: &[Vec3],
+    f: &mut [Vec3],
+) {
+    let r = range;
+    for ((t, &v0), &ks) in tets.nodes[r.clone()]
+        .iter()
+        .zip(&tets.rest_volume[r.clone()])
+        .zip(&tets.k3_scale[r])
+    {
         let p = [
             x[t[0] as usize],
             x[t[1] as usize],

@@ -185,6 +185,10 @@ pub struct Simulation {
     /// Tools and surface acceleration.
     pub contact: ContactWorld,
     force: Vec<Vec3>,
+    /// The second half's force accumulator (see [`Simulation::compute_forces`]).
+    force_b: Vec<Vec3>,
+    /// Two worker threads when the force pass runs on both cores.
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     x_before: Vec<Vec3>,
     rotation: Matrix3<f64>,
     support: Vec3,
@@ -199,6 +203,31 @@ pub struct Simulation {
 }
 
 impl Simulation {
+    /// Runs the force pass on `n` threads (1 or 2; the result is the same bit for bit).
+    pub fn set_threads(&mut self, n: usize) -> Result<(), String> {
+        self.pool = match n {
+            1 => None,
+            2 => Some(std::sync::Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(2)
+                    .thread_name(|k| format!("palpate-force-{k}"))
+                    .build()
+                    .map_err(|e| format!("force threads: {e}"))?,
+            )),
+            _ => return Err(format!("threads: {n} (1 or 2)")),
+        };
+        Ok(())
+    }
+
+    /// Threads of the force pass.
+    pub fn threads(&self) -> usize {
+        if self.pool.is_some() {
+            2
+        } else {
+            1
+        }
+    }
+
     /// A simulation starting at rest in the rest configuration.
     pub fn new(model: Model, params: Params, contact: ContactWorld) -> Simulation {
         let n = model.node_count();
@@ -209,6 +238,8 @@ impl Simulation {
             state,
             contact,
             force: vec![Vec3::zeros(); n],
+            force_b: vec![Vec3::zeros(); n],
+            pool: None,
             x_before: vec![Vec3::zeros(); n],
             rotation: Matrix3::identity(),
             support: Vec3::zeros(),
@@ -333,33 +364,68 @@ impl Simulation {
                 f[i as usize] += l.force * s;
             }
         }
-        let d = p.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
-        macro_rules! springs {
-            ($law:expr) => {
-                if p.damping.is_some() {
-                    forces::spring_pass::<_, true>($law, d, h, &m.springs, x, v, f)
-                } else {
-                    forces::spring_pass::<_, false>($law, d, h, &m.springs, x, v, f)
-                }
-            };
-        }
-        match p.spring {
-            SpringLaw::Linear { k } => springs!(LinearLaw { k }),
-            SpringLaw::CubicLinear { k1, k2, dl_c } => springs!(CubicLinearLaw { k1, k2, dl_c }),
-            SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
-                springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
+        // Springs and (gradient) volume springs in two fixed halves: the first half
+        // accumulates into `f`, the second into `force_b`, then `f += force_b`. The
+        // halves run one after the other on one thread or side by side on two; the
+        // sums are the same either way, so the result does not depend on the thread
+        // count (a recording replays bit for bit on any).
+        let ns = m.springs.ends.len();
+        let nt = m.tets.nodes.len();
+        let fb = &mut self.force_b;
+        let half = |f: &mut [Vec3],
+                    springs: std::ops::Range<usize>,
+                    tets: std::ops::Range<usize>| {
+            let d = p.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
+            macro_rules! springs {
+                ($law:expr) => {
+                    if p.damping.is_some() {
+                        forces::spring_range::<_, true>($law, d, h, &m.springs, springs, x, v, f)
+                    } else {
+                        forces::spring_range::<_, false>($law, d, h, &m.springs, springs, x, v, f)
+                    }
+                };
             }
-        }
-        match p.volume {
-            Some(VolumeSpring {
+            match p.spring {
+                SpringLaw::Linear { k } => springs!(LinearLaw { k }),
+                SpringLaw::CubicLinear { k1, k2, dl_c } => {
+                    springs!(CubicLinearLaw { k1, k2, dl_c })
+                }
+                SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
+                    springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
+                }
+            }
+            if let Some(VolumeSpring {
                 form: VolumeForm::Gradient,
                 k3,
-            }) => forces::volume_gradient_pass(k3, &m.tets, x, f),
-            Some(VolumeSpring {
-                form: VolumeForm::SeedCentroid,
-                k3,
-            }) => forces::volume_centroid_pass(k3, &m.tets, x, f),
-            None => {}
+            }) = p.volume
+            {
+                forces::volume_gradient_range(k3, &m.tets, tets, x, f);
+            }
+        };
+        for b in fb.iter_mut() {
+            *b = Vec3::zeros();
+        }
+        match &self.pool {
+            Some(pool) => {
+                pool.join(
+                    || half(f, 0..ns / 2, 0..nt / 2),
+                    || half(fb, ns / 2..ns, nt / 2..nt),
+                );
+            }
+            None => {
+                half(f, 0..ns / 2, 0..nt / 2);
+                half(fb, ns / 2..ns, nt / 2..nt);
+            }
+        }
+        for (a, b) in f.iter_mut().zip(fb.iter()) {
+            *a += b;
+        }
+        if let Some(VolumeSpring {
+            form: VolumeForm::SeedCentroid,
+            k3,
+        }) = p.volume
+        {
+            forces::volume_centroid_pass(k3, &m.tets, x, f);
         }
         let mut support = Vec3::zeros();
         for (fi, &fixed) in f.iter().zip(&m.fixed) {

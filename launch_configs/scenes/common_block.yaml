@@ -1,0 +1,33 @@
+# The common scene of the performance comparison (README, "Fast and accurate"): a block
+# 0.1 x 0.05 x 0.05 m of 20 x 10 x 10 cubic cells of 5 mm, each split into 6 tets
+# (Kuhn split): 2,541 nodes, 12,000 tets, 15,540 springs; the 231 nodes at z = 0
+# fixed; density 1000 kg/m^3, E = 5 kPa, nu = 0.45; gravity; 1 ms per step. Every seed
+# term is on (cubic-linear springs, damping, volume springs, length and bending
+# constraints), and a ball of radius 8 mm presses 5 mm into the top centre over the
+# first 0.5 s and holds. `palpate bench speed` measures it with and without the ball,
+# on one and two threads (`--threads`), and at 40 x 20 x 20 cells (96,000 tets).
+name: common_block
+mesh:
+  box: { min: [0, 0, 0], max: [0.1, 0.05, 0.05], cells: [20, 10, 10], split: six }
+mass: { density: 1000 }
+fixed:
+  - plane: { point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }
+material:
+  young_modulus: 5000
+  poisson_ratio: 0.45
+  spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }
+  damping: { b0: 0.002, b1: 0 }
+  drag: 20
+constraints:
+  length: { tau0: 0.2 }
+  bending: { delta0_deg: 30, mode: world }
+  iterations: 4
+solver: { dt: 0.001, substeps: 4 }
+gravity: [0, 0, -9.81]
+tools:
+  - name: probe
+    shape: { ball: { radius: 0.008 } }
+    contact: { compliance: 0, margin: 0.001 }
+    trajectory:
+      - { t: 0.0, position: [0.05, 0.025, 0.058] }
+      - { t: 0.5, position: [0.05, 0.025, 0.053] }

@@ -38,6 +38,7 @@
 
 pub mod constraints;
 pub mod forces;
+pub mod helper;
 
 use crate::contact::ContactWorld;
 use crate::mesh::Vec3;
@@ -187,8 +188,8 @@ pub struct Simulation {
     force: Vec<Vec3>,
     /// The second half's force accumulator (see [`Simulation::compute_forces`]).
     force_b: Vec<Vec3>,
-    /// Two worker threads when the force pass runs on both cores.
-    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
+    /// The helper thread when the force pass runs on two cores.
+    pool: Option<std::sync::Arc<helper::Helper>>,
     x_before: Vec<Vec3>,
     rotation: Matrix3<f64>,
     support: Vec3,
@@ -208,11 +209,7 @@ impl Simulation {
         self.pool = match n {
             1 => None,
             2 => Some(std::sync::Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(2)
-                    .thread_name(|k| format!("palpate-force-{k}"))
-                    .build()
-                    .map_err(|e| format!("force threads: {e}"))?,
+                helper::Helper::new().map_err(|e| format!("the helper thread: {e}"))?,
             )),
             _ => return Err(format!("threads: {n} (1 or 2)")),
         };

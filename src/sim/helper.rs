@@ -1,0 +1,176 @@
+//! A second core for the force pass: one helper thread that spins while work is
+//! likely (within a step, between substeps) and parks when idle.
+//!
+//! A general thread pool hands work over with a sleep and a wake-up on both sides;
+//! in a virtual machine that costs tens of microseconds, more than half a force pass
+//! at haptic sizes (measured: rayon's `join` made a 12,000-tet step slower). Here the
+//! helper spins for [`SPIN`] after each job, so the next substep's hand-over is a
+//! store and a load; after a quiet spell (between the loop's ticks) it parks, and the
+//! first hand-over of the next step pays one unpark.
+
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How long the helper spins for new work before it parks.
+pub const SPIN: Duration = Duration::from_millis(2);
+
+const IDLE: u8 = 0;
+const POSTED: u8 = 1;
+const DONE: u8 = 2;
+
+/// A job: a borrowed closure whose lifetime [`Helper::join`] guarantees by waiting.
+struct JobPtr(*const (dyn Fn() + Sync + 'static));
+// SAFETY: the pointee is Sync, and `join` keeps it alive until the helper is done.
+unsafe impl Send for JobPtr {}
+
+struct Inner {
+    job: Mutex<Option<JobPtr>>,
+    state: AtomicU8,
+    stop: AtomicBool,
+    panicked: AtomicBool,
+}
+
+/// The helper thread. Cloning a simulation shares it; `join` calls are serialised.
+pub struct Helper {
+    inner: Arc<Inner>,
+    busy: Mutex<()>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for Helper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Helper")
+    }
+}
+
+impl Helper {
+    /// Starts the helper thread.
+    pub fn new() -> std::io::Result<Helper> {
+        let inner = Arc::new(Inner {
+            job: Mutex::new(None),
+            state: AtomicU8::new(IDLE),
+            stop: AtomicBool::new(false),
+            panicked: AtomicBool::new(false),
+        });
+        let me = inner.clone();
+        let thread = std::thread::Builder::new()
+            .name("palpate-helper".into())
+            .spawn(move || {
+                let mut last = Instant::now();
+                loop {
+                    if me.stop.load(Ordering::Acquire) {
+                        return;
+                    }
+                    if me.state.load(Ordering::Acquire) == POSTED {
+                        let job = me.job.lock().unwrap_or_else(|e| e.into_inner()).take();
+                        if let Some(JobPtr(p)) = job {
+                            // SAFETY: `join` posted this pointer and waits for DONE
+                            // before the closure goes out of scope.
+                            let f = unsafe { &*p };
+                            if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err()
+                            {
+                                me.panicked.store(true, Ordering::Release);
+                            }
+                        }
+                        me.state.store(DONE, Ordering::Release);
+                        last = Instant::now();
+                        continue;
+                    }
+                    if last.elapsed() < SPIN {
+                        std::hint::spin_loop();
+                    } else {
+                        std::thread::park_timeout(Duration::from_millis(5));
+                    }
+                }
+            })?;
+        Ok(Helper {
+            inner,
+            busy: Mutex::new(()),
+            thread: Some(thread),
+        })
+    }
+
+    /// Runs `a` here and `b` on the helper, and returns when both are done.
+    pub fn join<A: FnOnce(), B: FnOnce() + Send>(&self, a: A, b: B) {
+        let _busy = self.busy.lock().unwrap_or_else(|e| e.into_inner());
+        let cell = Mutex::new(Some(b));
+        let run = || {
+            if let Some(f) = cell.lock().unwrap_or_else(|e| e.into_inner()).take() {
+                f()
+            }
+        };
+        let r: &(dyn Fn() + Sync) = &run;
+        // SAFETY: only the lifetime is erased; `Wait` below blocks (also when `a`
+        // panics) until the helper has finished with the closure.
+        let p: *const (dyn Fn() + Sync + 'static) = unsafe { std::mem::transmute(r) };
+        *self.inner.job.lock().unwrap_or_else(|e| e.into_inner()) = Some(JobPtr(p));
+        self.inner.state.store(POSTED, Ordering::Release);
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+        struct Wait<'a>(&'a Inner);
+        impl Drop for Wait<'_> {
+            fn drop(&mut self) {
+                while self.0.state.load(Ordering::Acquire) != DONE {
+                    std::hint::spin_loop();
+                }
+                self.0.state.store(IDLE, Ordering::Release);
+            }
+        }
+        let wait = Wait(&self.inner);
+        a();
+        drop(wait);
+        if self.inner.panicked.swap(false, Ordering::AcqRel) {
+            panic!("the force pass panicked on the helper thread");
+        }
+    }
+}
+
+impl Drop for Helper {
+    fn drop(&mut self) {
+        self.inner.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_halves_run_and_borrow() {
+        let h = Helper::new().unwrap();
+        let mut a = vec![0u64; 1000];
+        let mut b = vec![0u64; 1000];
+        for round in 0..200u64 {
+            h.join(
+                || a.iter_mut().for_each(|x| *x += round),
+                || b.iter_mut().for_each(|x| *x += 2 * round),
+            );
+            if round % 50 == 0 {
+                // Let the helper park, then wake it.
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        let s: u64 = (0..200).sum();
+        assert!(a.iter().all(|&x| x == s) && b.iter().all(|&x| x == 2 * s));
+    }
+
+    #[test]
+    fn a_panic_on_the_helper_reaches_the_caller() {
+        let h = Helper::new().unwrap();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            h.join(|| (), || panic!("boom"))
+        }));
+        assert!(r.is_err());
+        // And it still works afterwards.
+        let mut x = 0;
+        h.join(|| x += 1, || ());
+        assert_eq!(x, 1);
+    }
+}

@@ -524,6 +524,33 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         speed::full_sizes()
                     };
                     let steps = if quick { 5 } else { 60 };
+                    // The common scene at the settings that matter, 1 and 2 threads.
+                    let b = bar(if quick { 12 } else { 24 });
+                    let settings =
+                        speed::run_settings(&root, &out, !quick, if quick { 5 } else { 200 }, &b)?;
+                    b.finish_and_clear();
+                    println!(
+                        "{:>7} {:<6} {:>4} {:>4} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                        "tets",
+                        "ball",
+                        "sub",
+                        "iter",
+                        "thr",
+                        "ms/sim ms",
+                        "forces",
+                        "length",
+                        "bending",
+                        "contact",
+                        "other"
+                    );
+                    for r in &settings {
+                        let s = r.stages;
+                        let other = r.step_ms - s.forces - s.length - s.bending - s.contact;
+                        println!(
+                            "{:>7} {:<6} {:>4} {:>4} {:>3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+                            r.tets, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, s.forces, s.length, s.bending, s.contact, other
+                        );
+                    }
                     let b = bar((sizes.len()
                         * (speed::VARIANTS.len() + speed::TWO_THREAD_VARIANTS.len()))
                         as u64);

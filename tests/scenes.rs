@@ -116,3 +116,15 @@ gravity: [0, 0, -9.81e-3]
     let e = err(&mm.replace("length: mm", "length: furlong"));
     assert!(e.contains("furlong"), "{e}");
 }
+
+#[test]
+fn the_common_scene_is_the_one_the_peers_ran() {
+    let sc = scene::load(scene("common_block")).unwrap();
+    let m = &sc.sim.model;
+    assert_eq!(m.node_count(), 2541);
+    assert_eq!(m.tets.nodes.len(), 12_000);
+    assert_eq!(m.springs.ends.len(), 15_540);
+    assert_eq!(m.fixed.iter().filter(|f| **f).count(), 231);
+    assert!((m.total_mass - 1000.0 * 0.1 * 0.05 * 0.05).abs() < 1e-9);
+    assert_eq!(sc.sim.params.dt, 1e-3);
+}

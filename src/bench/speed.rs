@@ -211,3 +211,125 @@ pub fn full_sizes() -> Vec<[usize; 3]> {
         [40, 20, 20],
     ]
 }
+
+/// One measurement of the common scene at a solver setting.
+#[derive(Debug, Clone)]
+pub struct SettingRow {
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Whether the ball presses 5 mm (else no tool).
+    pub ball: bool,
+    /// Substeps per 1 ms step.
+    pub substeps: u32,
+    /// Constraint iterations.
+    pub iterations: u32,
+    /// Threads.
+    pub threads: usize,
+    /// Median ms per simulated ms.
+    pub step_ms: f64,
+    /// Mean per-stage times per step (ms).
+    pub stages: StageTimes,
+}
+
+/// The common scene (`launch_configs/scenes/common_block.yaml`, 12,000 tets) and its
+/// larger version (40 x 20 x 20 cells of 5 mm, 96,000 tets) at the solver settings
+/// that matter for 1 kHz, with the ball pressing 5 mm and without it, on one and two
+/// threads; writes `speed_settings.csv`. The error of each setting is measured by
+/// `palpate bench accuracy` (scene `common_block`).
+pub fn run_settings(
+    root: &Path,
+    out: &Path,
+    large: bool,
+    steps: usize,
+    progress: &indicatif::ProgressBar,
+) -> anyhow::Result<Vec<SettingRow>> {
+    let path = root.join("launch_configs/scenes/common_block.yaml");
+    let mut rows = Vec::new();
+    let sizes: &[bool] = if large { &[false, true] } else { &[false] };
+    for &big in sizes {
+        for (substeps, iterations) in [(4, 4), (2, 2), (2, 1)] {
+            for ball in [true, false] {
+                for threads in [1usize, 2] {
+                    let mut set = vec![
+                        format!("solver.substeps={substeps}"),
+                        format!("constraints.iterations={iterations}"),
+                        format!("solver.threads={threads}"),
+                    ];
+                    if big {
+                        set.push("mesh.box.max=[0.2, 0.1, 0.1]".into());
+                        set.push("mesh.box.cells=[40, 20, 20]".into());
+                        set.push("tools[0].trajectory=[{t: 0.0, position: [0.1, 0.05, 0.108]}, {t: 0.5, position: [0.1, 0.05, 0.103]}]".into());
+                    }
+                    let mut sc = scene::load_with(&path, &set)?;
+                    if !ball {
+                        sc.sim.contact.tools.clear();
+                        sc.trajectories.clear();
+                        sc.pose_timeouts.clear();
+                    }
+                    // The press (0.5 s), then measure while the ball holds.
+                    let warm = if big { 520 } else { 600 };
+                    for _ in 0..warm {
+                        sc.drive_tools();
+                        sc.sim.step();
+                    }
+                    sc.sim.profile = Some(StageTimes::default());
+                    let n = if big { (steps / 3).max(3) } else { steps };
+                    let mut times = Vec::with_capacity(n);
+                    for _ in 0..n {
+                        sc.drive_tools();
+                        let t = Instant::now();
+                        sc.sim.step();
+                        times.push(t.elapsed().as_secs_f64());
+                    }
+                    times.sort_by(f64::total_cmp);
+                    let p = sc.sim.profile.unwrap_or_default();
+                    let per = |v: f64| v / n as f64 * 1e3;
+                    rows.push(SettingRow {
+                        tets: sc.sim.model.tets.nodes.len(),
+                        ball,
+                        substeps,
+                        iterations,
+                        threads,
+                        step_ms: times[times.len() / 2] * 1e3,
+                        stages: StageTimes {
+                            forces: per(p.forces),
+                            integrate: per(p.integrate),
+                            contact_broad: per(p.contact_broad),
+                            length: per(p.length),
+                            bending: per(p.bending),
+                            contact: per(p.contact),
+                            velocity: per(p.velocity),
+                        },
+                    });
+                    progress.inc(1);
+                }
+            }
+        }
+    }
+    let mut w = csv_writer(
+        &out.join("speed_settings.csv"),
+        "tets,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms",
+    )?;
+    for r in &rows {
+        use std::io::Write;
+        let s = r.stages;
+        writeln!(
+            w,
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            r.tets,
+            r.ball,
+            r.substeps,
+            r.iterations,
+            r.threads,
+            r.step_ms,
+            s.forces,
+            s.integrate,
+            s.contact_broad,
+            s.length,
+            s.bending,
+            s.contact,
+            s.velocity
+        )?;
+    }
+    Ok(rows)
+}

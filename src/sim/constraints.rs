@@ -221,9 +221,12 @@ pub fn max_bend(rotation: &Matrix3<f64>, springs: &Springs, x: &[Vec3]) -> f64 {
         .map(|(&[i, j], r0)| {
             let d = x[i as usize] - x[j as usize];
             let r = rotation * r0;
-            (d.dot(&r) / (d.norm() * r.norm())).clamp(-1.0, 1.0).acos()
+            (d.dot(&r) / (d.norm() * r.norm())).clamp(-1.0, 1.0)
         })
-        .fold(0.0, f64::max)
+        // The largest angle is the arc cosine of the smallest cosine (one acos, not
+        // one per spring; NaN cosines are skipped by f64::min as before by max).
+        .fold(1.0, f64::min)
+        .acos()
 }
 
 #[cfg(test)]

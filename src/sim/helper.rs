@@ -69,8 +69,7 @@ impl Helper {
                             // SAFETY: `join` posted this pointer and waits for DONE
                             // before the closure goes out of scope.
                             let f = unsafe { &*p };
-                            if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err()
-                            {
+                            if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err() {
                                 me.panicked.store(true, Ordering::Release);
                             }
                         }

@@ -21,6 +21,7 @@ fn seed_spring() -> Springs {
         rest_dir: vec![Vec3::new(1., 0., 0.)],
         stiffness_scale: vec![1.0],
         damping_cap: vec![f64::INFINITY],
+        ..Default::default()
     }
 }
 

@@ -267,7 +267,13 @@ pub fn run_settings(
                         sc.pose_timeouts.clear();
                     }
                     // The press (0.5 s), then measure while the ball holds.
-                    let warm = if big { 520 } else { 600 };
+                    let warm = if steps < 20 {
+                        20
+                    } else if big {
+                        520
+                    } else {
+                        600
+                    };
                     for _ in 0..warm {
                         sc.drive_tools();
                         sc.sim.step();

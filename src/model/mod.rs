@@ -124,6 +124,46 @@ pub struct Springs {
     /// divided by the substep it caps the damping coefficient so that the explicit
     /// damping of every node stays stable (see [`crate::sim::forces`]).
     pub damping_cap: Vec<f64>,
+    /// `[a, b]`: springs `0..a` join nodes below [`Springs::split_node`], `a..b`
+    /// nodes from it on, `b..` one of each (see [`Springs::split_blocks`]). The
+    /// default `[0, 0]` puts every spring in the last block.
+    pub blocks: [usize; 2],
+    /// The node index that splits the two halves.
+    pub split_node: usize,
+}
+
+impl Springs {
+    /// Orders the springs in three blocks: both ends below `nodes / 2`, both ends from
+    /// it on, and the springs between the halves, each block in mesh order. The
+    /// constraint sweeps then run the first two blocks side by side (they share no
+    /// node; on one thread one after the other, with the same result) and the third
+    /// after them. For meshes numbered along an axis (the generated ones, and most
+    /// meshers' output) the third block is one layer of springs.
+    pub fn split_blocks(&mut self, nodes: usize) {
+        let h = (nodes / 2) as u32;
+        let block = |&[i, j]: &[u32; 2]| match (i < h, j < h) {
+            (true, true) => 0u8,
+            (false, false) => 1,
+            _ => 2,
+        };
+        let mut order: Vec<usize> = (0..self.ends.len()).collect();
+        order.sort_by_key(|&k| block(&self.ends[k]));
+        fn permute<T: Clone>(v: &mut Vec<T>, order: &[usize]) {
+            if v.len() == order.len() {
+                *v = order.iter().map(|&k| v[k].clone()).collect();
+            }
+        }
+        permute(&mut self.ends, &order);
+        permute(&mut self.rest_length, &order);
+        permute(&mut self.rest_vector, &order);
+        permute(&mut self.rest_dir, &order);
+        permute(&mut self.stiffness_scale, &order);
+        permute(&mut self.damping_cap, &order);
+        let a = self.ends.iter().take_while(|e| block(e) == 0).count();
+        let b = a + self.ends[a..].iter().take_while(|e| block(e) == 1).count();
+        self.blocks = [a, b];
+        self.split_node = h as usize;
+    }
 }
 
 /// Per-tetrahedron data, struct-of-arrays.
@@ -228,6 +268,7 @@ impl Model {
             springs.rest_dir.push(d / d.norm());
             springs.stiffness_scale.push(1.0);
         }
+        springs.split_blocks(n);
         let mut degree = vec![0u32; n];
         for &[i, j] in &springs.ends {
             degree[i as usize] += 1;

@@ -50,11 +50,33 @@ pub fn length_sweep(
     x: &mut [Vec3],
     support: &mut Vec3,
 ) -> SweepStats {
+    length_block(tau0, springs, 0..springs.ends.len(), 0, w, mass, x, support)
+}
+
+/// [`length_sweep`] over the springs of `range`, whose nodes all lie in `x`, which
+/// holds the nodes from `offset` on (node `k` is `x[k - offset]`). The step sweeps
+/// the two halves of [`Springs::blocks`] side by side on two slices of the
+/// positions, then the springs between them.
+#[allow(clippy::too_many_arguments)]
+pub fn length_block(
+    tau0: f64,
+    springs: &Springs,
+    range: std::ops::Range<usize>,
+    offset: usize,
+    w: &[f64],
+    mass: &[f64],
+    x: &mut [Vec3],
+    support: &mut Vec3,
+) -> SweepStats {
     let mut st = SweepStats::default();
     let hi = 1.0 + tau0;
     let lo = 1.0 - tau0;
-    for (&[i, j], &l0) in springs.ends.iter().zip(&springs.rest_length) {
-        let (i, j) = (i as usize, j as usize);
+    for (&[i, j], &l0) in springs.ends[range.clone()]
+        .iter()
+        .zip(&springs.rest_length[range])
+    {
+        let (gi, gj) = (i as usize, j as usize);
+        let (i, j) = (gi - offset, gj - offset);
         let d = x[i] - x[j];
         // Squared lengths against squared bounds: no square root for the springs
         // within bounds (most of them, most of the time).
@@ -68,7 +90,8 @@ pub fn length_sweep(
             continue;
         };
         let len = len2.sqrt();
-        let (wi, wj) = (w[i], w[j]);
+        let (wi, wj) = (w[gi], w[gj]);
+        let (mi, mj) = (mass[gi], mass[gj]);
         let ws = wi + wj;
         if ws == 0.0 || len <= 0.0 {
             continue;
@@ -81,9 +104,9 @@ pub fn length_sweep(
         x[i] += di;
         x[j] += dj;
         if wi == 0.0 {
-            *support += dj * mass[j];
+            *support += dj * mj;
         } else if wj == 0.0 {
-            *support += di * mass[i];
+            *support += di * mi;
         }
     }
     st
@@ -103,12 +126,43 @@ pub fn bending_sweep(
     x: &mut [Vec3],
     support: &mut Vec3,
 ) -> SweepStats {
+    bending_block(
+        delta0,
+        rotation,
+        springs,
+        0..springs.ends.len(),
+        0,
+        w,
+        mass,
+        x,
+        support,
+    )
+}
+
+/// [`bending_sweep`] over the springs of `range`, on positions from node `offset`
+/// on (see [`length_block`]).
+#[allow(clippy::too_many_arguments)]
+pub fn bending_block(
+    delta0: f64,
+    rotation: Option<&Matrix3<f64>>,
+    springs: &Springs,
+    range: std::ops::Range<usize>,
+    offset: usize,
+    w: &[f64],
+    mass: &[f64],
+    x: &mut [Vec3],
+    support: &mut Vec3,
+) -> SweepStats {
     let mut st = SweepStats::default();
     let cos0 = delta0.cos();
     let (c0, s0) = (delta0.cos(), delta0.sin());
-    for (&[i, j], r0) in springs.ends.iter().zip(&springs.rest_dir) {
-        let (i, j) = (i as usize, j as usize);
-        let (wi, wj) = (w[i], w[j]);
+    for (&[i, j], r0) in springs.ends[range.clone()]
+        .iter()
+        .zip(&springs.rest_dir[range])
+    {
+        let (gi, gj) = (i as usize, j as usize);
+        let (wi, wj) = (w[gi], w[gj]);
+        let (i, j) = (gi - offset, gj - offset);
         let ws = wi + wj;
         if ws == 0.0 {
             continue;
@@ -159,9 +213,9 @@ pub fn bending_sweep(
         x[i] = ni;
         x[j] = nj;
         if wi == 0.0 {
-            *support += dj * mass[j];
+            *support += dj * mass[gj];
         } else if wj == 0.0 {
-            *support += di * mass[i];
+            *support += di * mass[gi];
         }
     }
     st
@@ -241,6 +295,7 @@ mod tests {
             rest_dir: vec![(rest[0] - rest[1]).normalize()],
             stiffness_scale: vec![1.0],
             damping_cap: vec![f64::INFINITY],
+            ..Default::default()
         }
     }
 

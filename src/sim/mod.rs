@@ -174,6 +174,29 @@ pub struct StageTimes {
     pub velocity: f64,
 }
 
+/// Runs `a` here and `b` on the helper thread when there is one, else one after the
+/// other; they must touch disjoint data, so the results are the same either way.
+fn both<RA, RB: Send>(
+    pool: &Option<std::sync::Arc<helper::Helper>>,
+    a: impl FnOnce() -> RA,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    match pool {
+        Some(p) => {
+            let (mut ra, mut rb) = (None, None);
+            p.join(|| ra = Some(a()), || rb = Some(b()));
+            (
+                ra.expect("join ran the first half"),
+                rb.expect("join ran the second half"),
+            )
+        }
+        None => {
+            let ra = a();
+            (ra, b())
+        }
+    }
+}
+
 /// A model, its parameters, its state and its tools: the unit the step advances.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -402,18 +425,11 @@ impl Simulation {
         for b in fb.iter_mut() {
             *b = Vec3::zeros();
         }
-        match &self.pool {
-            Some(pool) => {
-                pool.join(
-                    || half(f, 0..ns / 2, 0..nt / 2),
-                    || half(fb, ns / 2..ns, nt / 2..nt),
-                );
-            }
-            None => {
-                half(f, 0..ns / 2, 0..nt / 2);
-                half(fb, ns / 2..ns, nt / 2..nt);
-            }
-        }
+        both(
+            &self.pool,
+            || half(f, 0..ns / 2, 0..nt / 2),
+            || half(fb, ns / 2..ns, nt / 2..nt),
+        );
         for (a, b) in f.iter_mut().zip(fb.iter()) {
             *a += b;
         }
@@ -498,29 +514,96 @@ impl Simulation {
             let mut violated = 0;
             let m = &self.model;
             let t = tick();
+            // Each sweep: the two node-disjoint blocks side by side (or one after the
+            // other: the same result), then the springs between them.
+            let sp = &m.springs;
+            let [a, b] = sp.blocks;
+            let ns = sp.ends.len();
+            let split = sp.split_node.min(self.state.x.len());
+            let (w, mass) = (&m.inv_mass, &m.mass);
             if let Some(tau0) = self.params.tau0 {
-                violated += constraints::length_sweep(
+                let (xa, xb) = self.state.x.split_at_mut(split);
+                let ((va, sa), (vb, sb)) = both(
+                    &self.pool,
+                    || {
+                        let mut s = Vec3::zeros();
+                        let v = constraints::length_block(tau0, sp, 0..a, 0, w, mass, xa, &mut s);
+                        (v.violated, s)
+                    },
+                    || {
+                        let mut s = Vec3::zeros();
+                        let v =
+                            constraints::length_block(tau0, sp, a..b, split, w, mass, xb, &mut s);
+                        (v.violated, s)
+                    },
+                );
+                let mut si = Vec3::zeros();
+                let vi = constraints::length_block(
                     tau0,
-                    &m.springs,
-                    &m.inv_mass,
-                    &m.mass,
+                    sp,
+                    b..ns,
+                    0,
+                    w,
+                    mass,
                     &mut self.state.x,
-                    &mut self.support,
+                    &mut si,
                 )
                 .violated;
+                self.support += sa + sb + si;
+                violated += va + vb + vi;
             }
             let t_len = tick();
             if let Some((delta0, _)) = self.params.bending {
-                violated += constraints::bending_sweep(
+                let rot = corotated.then_some(&self.rotation);
+                let (xa, xb) = self.state.x.split_at_mut(split);
+                let ((va, sa), (vb, sb)) = both(
+                    &self.pool,
+                    || {
+                        let mut s = Vec3::zeros();
+                        let v = constraints::bending_block(
+                            delta0,
+                            rot,
+                            sp,
+                            0..a,
+                            0,
+                            w,
+                            mass,
+                            xa,
+                            &mut s,
+                        );
+                        (v.violated, s)
+                    },
+                    || {
+                        let mut s = Vec3::zeros();
+                        let v = constraints::bending_block(
+                            delta0,
+                            rot,
+                            sp,
+                            a..b,
+                            split,
+                            w,
+                            mass,
+                            xb,
+                            &mut s,
+                        );
+                        (v.violated, s)
+                    },
+                );
+                let mut si = Vec3::zeros();
+                let vi = constraints::bending_block(
                     delta0,
-                    corotated.then_some(&self.rotation),
-                    &m.springs,
-                    &m.inv_mass,
-                    &m.mass,
+                    rot,
+                    sp,
+                    b..ns,
+                    0,
+                    w,
+                    mass,
                     &mut self.state.x,
-                    &mut self.support,
+                    &mut si,
                 )
                 .violated;
+                self.support += sa + sb + si;
+                violated += va + vb + vi;
             }
             let t_bend = tick();
             if has_tools {

@@ -254,3 +254,77 @@ fn wrong_inputs_are_named() {
     let o = palpate(&["replay", "/nonexistent/x.mcap", "--verify"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.mcap"));
 }
+
+#[test]
+fn a_writer_that_falls_behind_drops_outputs_never_inputs_and_counts_them() {
+    use palpate::record::{Payload, Recorder, RecordingInfo, Topic};
+    use palpate::session::{Event, Session};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("behind.mcap");
+    let sc = palpate::scene::load(scene("box_rig")).unwrap();
+    let mut s = Session::new(sc);
+    let info = RecordingInfo {
+        command: "serve".into(),
+        namespace: "/palpate".into(),
+        mesh_every: 1,
+        scene_path: scene("box_rig"),
+        wall_clock: true,
+        extra: Default::default(),
+    };
+    let rec = Recorder::start(&path, &s, &info).unwrap();
+    // A backlog of one mesh state at most: the loop outruns the writer.
+    rec.set_backlog_limit(20_000);
+    let mut sent = 0;
+    for tick in 1..=300u64 {
+        let pose = PoseStamped {
+            header: Header {
+                stamp: Time::from_secs(tick as f64 * 1e-3),
+                frame_id: String::new(),
+            },
+            pose: Pose {
+                position: Point {
+                    x: 0.02,
+                    y: 0.02,
+                    z: 0.03,
+                },
+                orientation: Quaternion::default(),
+            },
+        };
+        rec.input(Topic::Pose(0), tick, tick, Payload::Pose(pose.clone()));
+        let e = Event::Pose(0, pose);
+        s.apply(&e);
+        rec.input(
+            Topic::Events,
+            tick,
+            tick,
+            Payload::Event(e.to_msg(tick, &s.names)),
+        );
+        s.step();
+        for _ in 0..4 {
+            rec.output(
+                Topic::MeshState,
+                tick,
+                tick,
+                tick,
+                Payload::Mesh(s.mesh_state()),
+            );
+            sent += 1;
+        }
+    }
+    let st = rec.finish(BTreeMap::new());
+    assert!(st.error.is_none(), "{:?}", st.error);
+    assert!(st.outputs_decimated > 0, "nothing was dropped");
+    let c = read_file(&path).unwrap();
+    let count = |t: &str| {
+        let id = c.channel_id(t).unwrap();
+        c.messages.iter().filter(|m| m.channel == id).count()
+    };
+    assert_eq!(count("/palpate/tool/probe/pose"), 300);
+    assert_eq!(count("/palpate/loop/events"), 300);
+    assert_eq!(
+        count("/palpate/mesh/state") as u64 + st.outputs_decimated,
+        sent
+    );
+    let meta = c.metadata("palpate.recording").unwrap();
+    assert_eq!(meta["outputs_decimated"], st.outputs_decimated.to_string());
+}

@@ -223,6 +223,7 @@ pub struct RecordingStats {
 struct Inner {
     tx: Mutex<Option<Sender<Msg>>>,
     backlog: AtomicUsize,
+    limit: AtomicUsize,
     decimated: AtomicU64,
     inputs: AtomicU64,
     error: Arc<Mutex<Option<String>>>,
@@ -468,6 +469,7 @@ impl Recorder {
         let inner = Arc::new(Inner {
             tx: Mutex::new(Some(tx)),
             backlog: AtomicUsize::new(0),
+            limit: AtomicUsize::new(Self::OUTPUT_BACKLOG_BYTES),
             decimated: AtomicU64::new(0),
             inputs: AtomicU64::new(0),
             error: error.clone(),
@@ -527,7 +529,8 @@ impl Recorder {
         payload: Payload,
     ) -> bool {
         let size = payload.size();
-        if self.inner.backlog.load(Ordering::Relaxed) + size > Self::OUTPUT_BACKLOG_BYTES {
+        let limit = self.inner.limit.load(Ordering::Relaxed);
+        if self.inner.backlog.load(Ordering::Relaxed) + size > limit {
             self.inner.decimated.fetch_add(1, Ordering::Relaxed);
             return false;
         }
@@ -540,6 +543,12 @@ impl Recorder {
             payload,
             output: true,
         })))
+    }
+
+    /// Sets the backlog beyond which outputs are dropped (default
+    /// [`Recorder::OUTPUT_BACKLOG_BYTES`]).
+    pub fn set_backlog_limit(&self, bytes: usize) {
+        self.inner.limit.store(bytes, Ordering::Relaxed);
     }
 
     /// Outputs dropped so far.

@@ -197,6 +197,33 @@ fn both<RA, RB: Send>(
     }
 }
 
+/// One constraint sweep in the blocks of [`Springs::blocks`]: the two node-disjoint
+/// blocks side by side on their halves of `x` (or one after the other: the same
+/// result), then the springs between them on all of it. `sweep(range, offset, x,
+/// support)` sweeps the springs of `range` on positions starting at node `offset`.
+/// Adds the supports in a fixed order; returns the constraints found violated.
+fn sweep_in_blocks(
+    pool: &Option<std::sync::Arc<helper::Helper>>,
+    springs: &crate::model::Springs,
+    x: &mut [Vec3],
+    support: &mut Vec3,
+    sweep: impl Fn(std::ops::Range<usize>, usize, &mut [Vec3], &mut Vec3) -> constraints::SweepStats
+        + Sync,
+) -> u32 {
+    let [a, b] = springs.blocks;
+    let split = springs.split_node.min(x.len());
+    let (xa, xb) = x.split_at_mut(split);
+    let block = |range, offset, x: &mut [Vec3]| {
+        let mut s = Vec3::zeros();
+        let v = sweep(range, offset, x, &mut s);
+        (v.violated, s)
+    };
+    let ((va, sa), (vb, sb)) = both(pool, || block(0..a, 0, xa), || block(a..b, split, xb));
+    let (vi, si) = block(b..springs.ends.len(), 0, x);
+    *support += sa + sb + si;
+    va + vb + vi
+}
+
 /// A model, its parameters, its state and its tools: the unit the step advances.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -514,96 +541,30 @@ impl Simulation {
             let mut violated = 0;
             let m = &self.model;
             let t = tick();
-            // Each sweep: the two node-disjoint blocks side by side (or one after the
-            // other: the same result), then the springs between them.
-            let sp = &m.springs;
-            let [a, b] = sp.blocks;
-            let ns = sp.ends.len();
-            let split = sp.split_node.min(self.state.x.len());
-            let (w, mass) = (&m.inv_mass, &m.mass);
+            let (sp, w, mass) = (&m.springs, &m.inv_mass, &m.mass);
             if let Some(tau0) = self.params.tau0 {
-                let (xa, xb) = self.state.x.split_at_mut(split);
-                let ((va, sa), (vb, sb)) = both(
+                violated += sweep_in_blocks(
                     &self.pool,
-                    || {
-                        let mut s = Vec3::zeros();
-                        let v = constraints::length_block(tau0, sp, 0..a, 0, w, mass, xa, &mut s);
-                        (v.violated, s)
-                    },
-                    || {
-                        let mut s = Vec3::zeros();
-                        let v =
-                            constraints::length_block(tau0, sp, a..b, split, w, mass, xb, &mut s);
-                        (v.violated, s)
+                    sp,
+                    &mut self.state.x,
+                    &mut self.support,
+                    |range, offset, x, s| {
+                        constraints::length_block(tau0, sp, range, offset, w, mass, x, s)
                     },
                 );
-                let mut si = Vec3::zeros();
-                let vi = constraints::length_block(
-                    tau0,
-                    sp,
-                    b..ns,
-                    0,
-                    w,
-                    mass,
-                    &mut self.state.x,
-                    &mut si,
-                )
-                .violated;
-                self.support += sa + sb + si;
-                violated += va + vb + vi;
             }
             let t_len = tick();
             if let Some((delta0, _)) = self.params.bending {
                 let rot = corotated.then_some(&self.rotation);
-                let (xa, xb) = self.state.x.split_at_mut(split);
-                let ((va, sa), (vb, sb)) = both(
+                violated += sweep_in_blocks(
                     &self.pool,
-                    || {
-                        let mut s = Vec3::zeros();
-                        let v = constraints::bending_block(
-                            delta0,
-                            rot,
-                            sp,
-                            0..a,
-                            0,
-                            w,
-                            mass,
-                            xa,
-                            &mut s,
-                        );
-                        (v.violated, s)
-                    },
-                    || {
-                        let mut s = Vec3::zeros();
-                        let v = constraints::bending_block(
-                            delta0,
-                            rot,
-                            sp,
-                            a..b,
-                            split,
-                            w,
-                            mass,
-                            xb,
-                            &mut s,
-                        );
-                        (v.violated, s)
+                    sp,
+                    &mut self.state.x,
+                    &mut self.support,
+                    |range, offset, x, s| {
+                        constraints::bending_block(delta0, rot, sp, range, offset, w, mass, x, s)
                     },
                 );
-                let mut si = Vec3::zeros();
-                let vi = constraints::bending_block(
-                    delta0,
-                    rot,
-                    sp,
-                    b..ns,
-                    0,
-                    w,
-                    mass,
-                    &mut self.state.x,
-                    &mut si,
-                )
-                .violated;
-                self.support += sa + sb + si;
-                violated += va + vb + vi;
             }
             let t_bend = tick();
             if has_tools {

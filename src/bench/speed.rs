@@ -101,6 +101,54 @@ pub struct Row {
     pub stages: StageTimes,
 }
 
+/// Times `steps` steps of `sc` (tools driven): the median step (ms) and the mean
+/// time of each stage per step (ms).
+fn measure(sc: &mut Scenario, steps: usize) -> (f64, StageTimes) {
+    sc.sim.profile = Some(StageTimes::default());
+    let mut times = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        sc.drive_tools();
+        let t = Instant::now();
+        sc.sim.step();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let p = sc.sim.profile.take().unwrap_or_default();
+    let per = |v: f64| v / steps as f64 * 1e3;
+    let stages = StageTimes {
+        forces: per(p.forces),
+        integrate: per(p.integrate),
+        contact_broad: per(p.contact_broad),
+        length: per(p.length),
+        bending: per(p.bending),
+        contact: per(p.contact),
+        velocity: per(p.velocity),
+    };
+    (times[times.len() / 2] * 1e3, stages)
+}
+
+/// The stage columns of the CSV files: `forces_ms,...,velocity_ms`.
+const STAGE_COLUMNS: &str =
+    "forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms";
+
+/// The stage times as CSV fields, with `digits` decimals (all of them for `None`).
+fn stage_fields(s: &StageTimes, digits: Option<usize>) -> String {
+    [
+        s.forces,
+        s.integrate,
+        s.contact_broad,
+        s.length,
+        s.bending,
+        s.contact,
+        s.velocity,
+    ]
+    .map(|v| match digits {
+        Some(d) => format!("{v:.d$}"),
+        None => v.to_string(),
+    })
+    .join(",")
+}
+
 /// Runs the sizes, writes `speed.csv` and `speed.svg/png`.
 pub fn run_sizes(
     out: &Path,
@@ -125,58 +173,37 @@ pub fn run_sizes(
                 sc.drive_tools();
                 sc.sim.step();
             }
-            sc.sim.profile = Some(StageTimes::default());
-            let mut times = Vec::with_capacity(steps);
-            for _ in 0..steps {
-                sc.drive_tools();
-                let t = Instant::now();
-                sc.sim.step();
-                times.push(t.elapsed().as_secs_f64());
-            }
-            times.sort_by(f64::total_cmp);
-            let med = times[times.len() / 2];
-            let p = sc.sim.profile.unwrap_or_default();
-            let per = |v: f64| v / steps as f64 * 1e3;
+            let (step_ms, stages) = measure(&mut sc, steps);
             let tets = sc.sim.model.tets.nodes.len();
             rows.push(Row {
                 tets,
                 variant,
                 threads,
-                step_ms: med * 1e3,
-                tet_steps_per_s: tets as f64 / med,
-                stages: StageTimes {
-                    forces: per(p.forces),
-                    integrate: per(p.integrate),
-                    contact_broad: per(p.contact_broad),
-                    length: per(p.length),
-                    bending: per(p.bending),
-                    contact: per(p.contact),
-                    velocity: per(p.velocity),
-                },
+                step_ms,
+                tet_steps_per_s: tets as f64 / (step_ms * 1e-3),
+                stages,
             });
             progress.inc(1);
         }
     }
-    let mut w = csv_writer(&out.join("speed.csv"), "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms")?;
+    let mut w = csv_writer(
+        &out.join("speed.csv"),
+        &format!(
+            "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,{STAGE_COLUMNS}"
+        ),
+    )?;
     for r in &rows {
         use std::io::Write;
-        let s = r.stages;
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             r.tets,
             r.variant,
             r.threads,
             r.step_ms,
             r.step_ms,
             r.tet_steps_per_s,
-            s.forces,
-            s.integrate,
-            s.contact_broad,
-            s.length,
-            s.bending,
-            s.contact,
-            s.velocity
+            stage_fields(&r.stages, None)
         )?;
     }
     drop(w);
@@ -278,34 +305,16 @@ pub fn run_settings(
                         sc.drive_tools();
                         sc.sim.step();
                     }
-                    sc.sim.profile = Some(StageTimes::default());
                     let n = if big { (steps / 3).max(3) } else { steps };
-                    let mut times = Vec::with_capacity(n);
-                    for _ in 0..n {
-                        sc.drive_tools();
-                        let t = Instant::now();
-                        sc.sim.step();
-                        times.push(t.elapsed().as_secs_f64());
-                    }
-                    times.sort_by(f64::total_cmp);
-                    let p = sc.sim.profile.unwrap_or_default();
-                    let per = |v: f64| v / n as f64 * 1e3;
+                    let (step_ms, stages) = measure(&mut sc, n);
                     rows.push(SettingRow {
                         tets: sc.sim.model.tets.nodes.len(),
                         ball,
                         substeps,
                         iterations,
                         threads,
-                        step_ms: times[times.len() / 2] * 1e3,
-                        stages: StageTimes {
-                            forces: per(p.forces),
-                            integrate: per(p.integrate),
-                            contact_broad: per(p.contact_broad),
-                            length: per(p.length),
-                            bending: per(p.bending),
-                            contact: per(p.contact),
-                            velocity: per(p.velocity),
-                        },
+                        step_ms,
+                        stages,
                     });
                     progress.inc(1);
                 }
@@ -314,27 +323,20 @@ pub fn run_settings(
     }
     let mut w = csv_writer(
         &out.join("speed_settings.csv"),
-        "tets,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms",
+        &format!("tets,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{STAGE_COLUMNS}"),
     )?;
     for r in &rows {
         use std::io::Write;
-        let s = r.stages;
         writeln!(
             w,
-            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            "{},{},{},{},{},{:.4},{}",
             r.tets,
             r.ball,
             r.substeps,
             r.iterations,
             r.threads,
             r.step_ms,
-            s.forces,
-            s.integrate,
-            s.contact_broad,
-            s.length,
-            s.bending,
-            s.contact,
-            s.velocity
+            stage_fields(&r.stages, Some(4))
         )?;
     }
     Ok(rows)

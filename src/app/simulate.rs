@@ -2,7 +2,7 @@
 
 use crate::mesh::io::vtk::write_vtu;
 use crate::mesh::Vec3;
-use crate::record::{Payload, Recorder, RecordingInfo, Topic};
+use crate::record::{Recorder, RecordingInfo};
 use crate::scene::Scenario;
 use crate::session::Session;
 use serde::Serialize;
@@ -189,28 +189,11 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         let info = s.step().unwrap_or_default();
         times.push(t0.elapsed().as_secs_f64() * 1e6);
         if let Some(rec) = &recorder {
-            let lt = base + (s.sc.sim.state.time * 1e9).round() as u64;
-            let tick = s.tick;
-            for j in 0..s.names.len() {
-                rec.output(Topic::Wrench(j), lt, lt, tick, Payload::Wrench(s.wrench(j)));
-            }
-            rec.output(Topic::Clock, lt, lt, tick, Payload::Clock(s.clock()));
-            if tick % mesh_every == 0 {
-                rec.output(
-                    Topic::MeshState,
-                    lt,
-                    lt,
-                    tick,
-                    Payload::Mesh(s.mesh_state()),
-                );
-                rec.output(
-                    Topic::Contacts,
-                    lt,
-                    lt,
-                    tick,
-                    Payload::Contacts(s.contacts()),
-                );
-            }
+            rec.tick_outputs(
+                &s,
+                base + (s.sc.sim.state.time * 1e9).round() as u64,
+                mesh_every,
+            );
         }
         let sc = &s.sc;
         violated += info.violated_before as u64;

@@ -551,6 +551,34 @@ impl Recorder {
         self.inner.limit.store(bytes, Ordering::Relaxed);
     }
 
+    /// Records the outputs of `s`'s last tick, stamped `log_time`: every tool's
+    /// wrench and the clock, and every `mesh_every` ticks the mesh state and the
+    /// contacts. For headless runs and replays; the node builds each message once for
+    /// its publisher and its recording, so it records them itself.
+    pub fn tick_outputs(&self, s: &Session, log_time: u64, mesh_every: u64) {
+        let (lt, tick) = (log_time, s.tick);
+        for k in 0..s.names.len() {
+            self.output(Topic::Wrench(k), lt, lt, tick, Payload::Wrench(s.wrench(k)));
+        }
+        self.output(Topic::Clock, lt, lt, tick, Payload::Clock(s.clock()));
+        if tick % mesh_every == 0 {
+            self.output(
+                Topic::MeshState,
+                lt,
+                lt,
+                tick,
+                Payload::Mesh(s.mesh_state()),
+            );
+            self.output(
+                Topic::Contacts,
+                lt,
+                lt,
+                tick,
+                Payload::Contacts(s.contacts()),
+            );
+        }
+    }
+
     /// Outputs dropped so far.
     pub fn decimated(&self) -> u64 {
         self.inner.decimated.load(Ordering::Relaxed)

@@ -622,33 +622,7 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                 .max((f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt());
         }
         if let Some(rec) = &recorder {
-            let lt = log_time(&session);
-            for k in 0..names.len() {
-                rec.output(
-                    Topic::Wrench(k),
-                    lt,
-                    lt,
-                    tick,
-                    Payload::Wrench(session.wrench(k)),
-                );
-            }
-            rec.output(Topic::Clock, lt, lt, tick, Payload::Clock(session.clock()));
-            if tick % mesh_every == 0 {
-                rec.output(
-                    Topic::MeshState,
-                    lt,
-                    lt,
-                    tick,
-                    Payload::Mesh(session.mesh_state()),
-                );
-                rec.output(
-                    Topic::Contacts,
-                    lt,
-                    lt,
-                    tick,
-                    Payload::Contacts(session.contacts()),
-                );
-            }
+            rec.tick_outputs(&session, log_time(&session), mesh_every);
         }
         if opt.verify && divergence.is_none() {
             for (i, (t, topic)) in out_topics.iter().enumerate() {

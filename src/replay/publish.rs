@@ -6,7 +6,7 @@
 use crate::record::read::read_file;
 use crate::record::{self, Topic, METADATA_NAME};
 use crate::ros::msgs::{Clock, PoseStamped};
-use crate::ros::node::open_node;
+use crate::ros::node::{open_node, spin};
 use crate::ros::schema::from_cdr;
 use ros2_client::{
     qos::{Durability, History, QosProfile},
@@ -154,14 +154,7 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
             .push((topic.clone(), c.channels[id].topic.clone()));
         pubs.push((*id, p));
     }
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
-    rt.spawn(spinner.spin());
+    let rt = spin(&mut node)?;
     std::thread::sleep(Duration::from_secs_f64(opt.wait.max(0.0)));
     let mut msgs: Vec<&record::read::MessageRec> = c
         .messages

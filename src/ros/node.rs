@@ -258,6 +258,20 @@ pub fn open_node(
     Ok((context, node))
 }
 
+/// A one-worker tokio runtime that spins `node` (discovery, graph events); the
+/// node's tasks run on it too.
+pub fn spin(node: &mut ros2_client::Node) -> anyhow::Result<tokio::runtime::Runtime> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
+    rt.spawn(spinner.spin());
+    Ok(rt)
+}
+
 /// Runs the node until Ctrl-C or `duration`; returns the loop's statistics.
 pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
@@ -438,14 +452,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         )
         .map_err(|e| anyhow::anyhow!("pause service: {e:?}"))?;
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<Command>();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| anyhow::anyhow!("spinner: {e:?}"))?;
-    rt.spawn(spinner.spin());
+    let rt = spin(&mut node)?;
     // Services: each request goes to the loop, which answers once it has acted.
     {
         let tx = cmd_tx.clone();

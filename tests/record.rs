@@ -328,3 +328,28 @@ fn a_writer_that_falls_behind_drops_outputs_never_inputs_and_counts_them() {
     let meta = c.metadata("palpate.recording").unwrap();
     assert_eq!(meta["outputs_decimated"], st.outputs_decimated.to_string());
 }
+
+#[test]
+fn a_rosbag_replay_with_a_changed_key_records_the_scene_as_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("phantom.mcap");
+    write_rosbag(&bag, 0.3);
+    let out = dir.path().join("run.mcap");
+    ok(&palpate(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=probe",
+        "--set",
+        "solver.substeps=3",
+        "--record",
+        out.to_str().unwrap(),
+    ]));
+    let c = read_file(&out).unwrap();
+    let scene = String::from_utf8(c.attachments[0].data.clone()).unwrap();
+    assert!(scene.contains("substeps: 3"), "{scene}");
+    let v = ok(&palpate(&["replay", out.to_str().unwrap(), "--verify"]));
+    assert!(v["divergence"].is_null());
+}

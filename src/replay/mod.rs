@@ -495,16 +495,7 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                         .into(),
                 ));
             }
-            let text = std::fs::read_to_string(scene_path)
-                .map_err(|e| invalid(format!("{}: {e}", scene_path.display())))?;
-            let name = scene_path.display().to_string();
-            let file = scene::parse(&text, &name, &opt.overrides)?;
-            let mut sc = scene::build_parsed(
-                file,
-                &text,
-                &name,
-                scene_path.parent().unwrap_or(Path::new(".")),
-            )?;
+            let mut sc = scene::load_with(scene_path, &opt.overrides)?;
             let rate = opt.rate.unwrap_or(1000.0);
             if !(rate.is_finite() && rate > 0.0 && rate <= 20_000.0) {
                 return Err(invalid(format!(

@@ -564,19 +564,11 @@ pub fn load_with(path: impl AsRef<Path>, overrides: &[String]) -> Result<Scenari
     })?;
     let base = path.parent().unwrap_or(Path::new("."));
     let name = path.display().to_string();
-    let mut sc = build(parse(&text, &name, overrides)?, &text, &name, base)?;
-    if !overrides.is_empty() {
+    let (file, as_run) = parse_as_run(&text, &name, overrides)?;
+    let mut sc = build(file, &text, &name, base)?;
+    if let Some(t) = as_run {
         // The scene as run: a recording attaches this text.
-        let mut doc: serde_yaml_ng::Value =
-            serde_yaml_ng::from_str(&text).map_err(|e| SceneError::Parse {
-                path: name.clone(),
-                msg: e.to_string(),
-            })?;
-        for o in overrides {
-            // Already checked by parse().
-            let _ = set_key(&mut doc, o);
-        }
-        sc.source = serde_yaml_ng::to_string(&doc).unwrap_or(text);
+        sc.source = t;
     }
     Ok(sc)
 }
@@ -591,6 +583,16 @@ pub fn from_str(text: &str, name: &str, base: &Path) -> Result<Scenario, SceneEr
 /// values; `tools[0].contact.compliance=1e-6` indexes a list; a missing last key is
 /// added).
 pub fn parse(text: &str, name: &str, overrides: &[String]) -> Result<SceneFile, SceneError> {
+    Ok(parse_as_run(text, name, overrides)?.0)
+}
+
+/// As [`parse`], also returning, when there are overrides, the scene text as run
+/// (the document with them set).
+pub fn parse_as_run(
+    text: &str,
+    name: &str,
+    overrides: &[String],
+) -> Result<(SceneFile, Option<String>), SceneError> {
     let perr = |msg: String| SceneError::Parse {
         path: name.into(),
         msg,
@@ -599,8 +601,9 @@ pub fn parse(text: &str, name: &str, overrides: &[String]) -> Result<SceneFile, 
     // from the text, errors keep their line and column.
     if overrides.is_empty() {
         let de = serde_yaml_ng::Deserializer::from_str(text);
-        return serde_yaml_ng::with::singleton_map_recursive::deserialize(de)
-            .map_err(|e| perr(e.to_string()));
+        let file = serde_yaml_ng::with::singleton_map_recursive::deserialize(de)
+            .map_err(|e| perr(e.to_string()))?;
+        return Ok((file, None));
     }
     let mut doc: serde_yaml_ng::Value =
         serde_yaml_ng::from_str(text).map_err(|e| perr(e.to_string()))?;
@@ -612,7 +615,10 @@ pub fn parse(text: &str, name: &str, overrides: &[String]) -> Result<SceneFile, 
             msg: format!("override '{o}': {msg}"),
         })?;
     }
-    serde_yaml_ng::with::singleton_map_recursive::deserialize(doc).map_err(|e| perr(e.to_string()))
+    let as_run = serde_yaml_ng::to_string(&doc).ok();
+    let file = serde_yaml_ng::with::singleton_map_recursive::deserialize(doc)
+        .map_err(|e| perr(e.to_string()))?;
+    Ok((file, as_run))
 }
 
 /// Sets `key.path=value` in a YAML document.

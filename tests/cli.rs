@@ -2,15 +2,6 @@
 
 mod common;
 use common::*;
-use std::process::Command;
-
-fn palpate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_palpate"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .unwrap()
-}
 
 #[test]
 fn seed_example_runs_1000_steps_within_the_strain_limit() {

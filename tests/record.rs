@@ -11,15 +11,6 @@ use palpate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
 use palpate::ros::schema::{definition, from_cdr, to_cdr};
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Command;
-
-fn palpate(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_palpate"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .unwrap()
-}
 
 fn ok(out: &std::process::Output) -> serde_json::Value {
     assert!(

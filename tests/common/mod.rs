@@ -9,6 +9,15 @@ use palpate::sim::forces::SpringLaw;
 use palpate::sim::{Params, Simulation};
 use std::path::PathBuf;
 
+/// Runs the `palpate` binary in the repository root, as a user would.
+pub fn palpate(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_palpate"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
 /// The repository root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -50,13 +50,7 @@ while time.time() - start < SECONDS:
         if key in sent:
             rtt.append((time.time() - sent.pop(key)) * 1e3)
     k += 1
-    nxt = start + k * 1e-3
-    # Sleep most of the wait, spin the rest: a rig client should not hog a core.
-    rest = nxt - time.time() - 3e-4
-    if rest > 0:
-        time.sleep(rest)
-    while time.time() < nxt:
-        pass
+    rt.wait_until(start + k * 1e-3)
 server.wait(timeout=30)
 stats = json.load(open(stats_path))
 rtt.sort()

@@ -98,12 +98,7 @@ def run(writer, depth_of, seconds, t_start):
         publish(writer, depth_of(t), t_start + t)
         drain()
         k += 1
-        nxt = start + k * 1e-3
-        rest = nxt - time.time() - 3e-4
-        if rest > 0:
-            time.sleep(rest)
-        while time.time() < nxt:
-            pass
+        rt.wait_until(start + k * 1e-3)
     return t_start + seconds
 
 

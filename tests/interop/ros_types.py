@@ -1,6 +1,7 @@
 """ROS 2 message types for the Cyclone DDS Python binding, named as rclpy names them
 on the wire (`pkg::msg::dds_::Type_`, plain final structs), so that this client is
 wire-compatible with rclpy and with Palpate's node."""
+import time
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
@@ -219,6 +220,16 @@ LOOPBACK_CONFIG = """<CycloneDDS><Domain id="any"><General>
 <Discovery><Peers><Peer address="127.0.0.1"/></Peers>
 <ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>30</MaxAutoParticipantIndex>
 </Discovery></Domain></CycloneDDS>"""
+
+
+def wait_until(t):
+    """Waits until time.time() reaches t: sleeps most of the wait, spins the last
+    0.3 ms (a rig client paced at 1 kHz should not hog a core, nor oversleep)."""
+    rest = t - time.time() - 3e-4
+    if rest > 0:
+        time.sleep(rest)
+    while time.time() < t:
+        pass
 
 
 def use_loopback_config():

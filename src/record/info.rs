@@ -43,14 +43,15 @@ pub fn info(path: &Path) -> Result<String, ReadError> {
         let _ = writeln!(s, "duration:  0 s (no messages)");
     }
     let _ = writeln!(s, "channels:");
+    // Messages and bytes per channel, in one pass.
+    let mut per: std::collections::BTreeMap<u16, (usize, usize)> = Default::default();
+    for m in &c.messages {
+        let e = per.entry(m.channel).or_default();
+        e.0 += 1;
+        e.1 += m.data.len();
+    }
     for (id, ch) in &c.channels {
-        let n = c.messages.iter().filter(|m| m.channel == *id).count();
-        let bytes: usize = c
-            .messages
-            .iter()
-            .filter(|m| m.channel == *id)
-            .map(|m| m.data.len())
-            .sum();
+        let (n, bytes) = per.get(id).copied().unwrap_or_default();
         let _ = writeln!(
             s,
             "  {:>3}  {:<34} {:<38} {:>8} msgs {:>10.1} kB  ({})",

@@ -250,7 +250,7 @@ pub fn rebuild_scene(
             .map(|(_, out)| out.clone())
             .unwrap_or_else(|| p.to_path_buf())
     });
-    let built = scene::build_parsed(file, &text, &name, &dir);
+    let built = scene::build(file, &text, &name, &dir);
     let _ = std::fs::remove_dir_all(&dir);
     Ok(built?)
 }

@@ -697,17 +697,6 @@ pub fn map_files(file: &mut SceneFile, f: impl Fn(&Path) -> PathBuf) {
     }
 }
 
-/// Builds a parsed scene; `text` (its source) locates keys in errors, `base`
-/// resolves relative file paths.
-pub fn build_parsed(
-    file: SceneFile,
-    text: &str,
-    name: &str,
-    base: &Path,
-) -> Result<Scenario, SceneError> {
-    build(file, text, name, base)
-}
-
 fn scale_sel(sel: &FixedSelector, l: f64) -> FixedSelector {
     let s3 = |v: &[f64; 3]| v.map(|c| c * l);
     match sel {
@@ -749,7 +738,9 @@ fn check_sel(c: &Ctx, key: &str, sel: &FixedSelector) -> Result<(), SceneError> 
     }
 }
 
-fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Scenario, SceneError> {
+/// Builds a parsed scene; `text` (its source) locates keys in errors, `base`
+/// resolves relative file paths.
+pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Scenario, SceneError> {
     let c = Ctx { path: name, text };
     let u = match &file.units {
         Some(s) => Units::from_spec(s).map_err(|e| c.err("units", e))?,

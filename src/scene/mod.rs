@@ -27,6 +27,7 @@ use crate::mesh::generate::{blob, box_grid, CellSplit};
 use crate::mesh::{io, MeshError, TetMesh, Vec3};
 use crate::model::{FixedSelector, MassSpec, Model};
 use crate::sim::constraints::BendingMode;
+use crate::sim::fem::{FemMaterial, FemModel};
 use crate::sim::forces::{Damping, SpringLaw, VolumeForm};
 use crate::sim::{Integrator, Load, Params, Simulation, VolumeSpring};
 use serde::{Deserialize, Serialize};
@@ -249,12 +250,32 @@ pub enum Calibration {
     VanGelder,
 }
 
+/// Which material model carries the elasticity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MaterialModel {
+    /// The seed's nonlinear springs and volume springs (default).
+    #[default]
+    Springs,
+    /// Corotated linear FEM per tetrahedron (needs `young_modulus`, `poisson_ratio`).
+    Corotated,
+    /// Stable Neo-Hookean FEM per tetrahedron (needs `young_modulus`, `poisson_ratio`).
+    NeoHookean,
+}
+
 /// Material keys.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MaterialKey {
-    /// Spring law.
-    pub spring: SpringKey,
+    /// The material model (default `springs`). With `corotated` or `neo_hookean` the
+    /// elasticity comes from `young_modulus` and `poisson_ratio` per tetrahedron;
+    /// `spring`, `volume` and `calibration` are then not used, while `damping` (on
+    /// the mesh edges), `drag` and every constraint still apply.
+    #[serde(default)]
+    pub model: MaterialModel,
+    /// Spring law (required for the `springs` model).
+    #[serde(default)]
+    pub spring: Option<SpringKey>,
     /// Damping `b0` (force time/length), `b1` (force time^2/length^2).
     #[serde(default)]
     pub damping: Option<Damping>,
@@ -357,6 +378,15 @@ pub struct SolverKey {
     /// Threads of the force pass (1 or 2; the result is the same on either).
     #[serde(default = "one_usize")]
     pub threads: usize,
+    /// Backward Euler: quasi-Newton iterations per step (default 1).
+    #[serde(default)]
+    pub newton_iterations: Option<u32>,
+    /// Backward Euler: most conjugate-gradient rounds per Newton iteration (default 100).
+    #[serde(default)]
+    pub cg_iterations: Option<u32>,
+    /// Backward Euler: relative residual where conjugate gradients stop (default 1e-3).
+    #[serde(default)]
+    pub cg_tolerance: Option<f64>,
 }
 fn one_usize() -> usize {
     1
@@ -825,7 +855,50 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     let mat = &file.material;
     let f_l = u.factor(1, 0, -2); // force/length
     let calibrated = mat.young_modulus.is_some();
-    let spring = match &mat.spring {
+    let fem_model = match mat.model {
+        MaterialModel::Springs => None,
+        MaterialModel::Corotated => Some(FemModel::Corotated),
+        MaterialModel::NeoHookean => Some(FemModel::NeoHookean),
+    };
+    let fem = match fem_model {
+        None => None,
+        Some(model) => {
+            let e = mat.young_modulus.ok_or_else(|| {
+                c.err(
+                    "material.young_modulus",
+                    "is required by the FEM material models",
+                )
+            })?;
+            let e = c.pos("material.young_modulus", e)? * u.factor(1, -1, -2);
+            let nu = mat.poisson_ratio.ok_or_else(|| {
+                c.err(
+                    "material.poisson_ratio",
+                    "is required by the FEM material models",
+                )
+            })?;
+            if !(nu.is_finite() && (-1.0..0.5).contains(&nu) && nu > -1.0) {
+                return Err(c.err(
+                    "material.poisson_ratio",
+                    format!("must be in (-1, 0.5), got {nu}"),
+                ));
+            }
+            Some(FemMaterial {
+                model,
+                young_modulus: e,
+                poisson_ratio: nu,
+            })
+        }
+    };
+    let no_spring = SpringKey::Linear { k: Some(1.0) };
+    let spring_key = match (&mat.spring, fem.is_some()) {
+        (Some(k), false) => k,
+        (None, false) => return Err(c.err(
+            "material.spring",
+            "is required by the springs model (or set material.model to corotated or neo_hookean)",
+        )),
+        (_, true) => &no_spring,
+    };
+    let spring = match spring_key {
         SpringKey::Linear { k } => {
             let k = match (k, calibrated) {
                 (Some(k), _) => {
@@ -880,7 +953,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
         None => None,
     };
     let mut volume = None;
-    if let Some(e) = mat.young_modulus {
+    if let (Some(e), None) = (mat.young_modulus, &fem) {
         let e = c.pos("material.young_modulus", e)? * u.factor(1, -1, -2);
         calibrate_springs(&mut model, e, mat.calibration.unwrap_or(Calibration::Lloyd));
         if let Some(nu) = mat.poisson_ratio {
@@ -909,7 +982,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             }
         }
     }
-    if volume.is_none() {
+    if volume.is_none() && fem.is_none() {
         if let Some(v) = &mat.volume {
             let k3 = v.k3.ok_or_else(|| {
                 c.err(
@@ -935,6 +1008,38 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     }
     params.substeps = s.substeps;
     params.integrator = s.integrator;
+    if s.integrator == Integrator::BackwardEuler && fem.is_none() {
+        return Err(c.err(
+            "solver.integrator",
+            "backward_euler needs a FEM material (material.model: corotated or neo_hookean)",
+        ));
+    }
+    params.fem = fem;
+    if let Some(n) = s.newton_iterations {
+        if n == 0 || n > 100 {
+            return Err(c.err(
+                "solver.newton_iterations",
+                format!("must be 1 to 100, got {n}"),
+            ));
+        }
+        params.implicit.newton_iterations = n;
+    }
+    if let Some(n) = s.cg_iterations {
+        if n == 0 || n > 100_000 {
+            return Err(c.err(
+                "solver.cg_iterations",
+                format!("must be 1 to 100000, got {n}"),
+            ));
+        }
+        params.implicit.cg_iterations = n;
+    }
+    if let Some(t) = s.cg_tolerance {
+        let t = c.pos("solver.cg_tolerance", t)?;
+        if t >= 1.0 {
+            return Err(c.err("solver.cg_tolerance", format!("must be below 1, got {t}")));
+        }
+        params.implicit.cg_tolerance = t;
+    }
     params.damping = damping;
     if let Some(d) = mat.drag {
         params.drag = Some(c.nonneg("material.drag", d)? / u.t);

@@ -96,6 +96,20 @@ impl Law for LinearLaw {
     }
 }
 
+/// No elastic force: the spring pass of a FEM material, which only damps.
+#[derive(Debug, Clone, Copy)]
+pub struct ZeroLaw;
+impl Law for ZeroLaw {
+    #[inline(always)]
+    fn force(&self, _dl: f64) -> f64 {
+        0.0
+    }
+    #[inline(always)]
+    fn energy(&self, _dl: f64) -> f64 {
+        0.0
+    }
+}
+
 /// Cubic then C1-linear.
 #[derive(Debug, Clone, Copy)]
 pub struct CubicLinearLaw {

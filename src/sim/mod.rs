@@ -37,14 +37,18 @@
 //! `support_reaction + (tool forces on the tissue) + M g = 0`.
 
 pub mod constraints;
+pub mod fem;
 pub mod forces;
 pub mod helper;
+pub mod implicit;
 
 use crate::contact::ContactWorld;
 use crate::mesh::Vec3;
 use crate::model::{Model, State};
 use constraints::BendingMode;
-use forces::{CubicLinearLaw, Damping, LinearLaw, SeedLiteralLaw, SpringLaw, VolumeForm};
+use fem::{FemMaterial, FemTets};
+use forces::{CubicLinearLaw, Damping, LinearLaw, SeedLiteralLaw, SpringLaw, VolumeForm, ZeroLaw};
+use implicit::ImplicitParams;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
@@ -76,6 +80,9 @@ pub struct VolumeSpring {
 pub enum Integrator {
     /// `v += h F/m; x += h v` (the seed's).
     SymplecticEuler,
+    /// Backward Euler by quasi-Newton and conjugate gradients ([`implicit`]); FEM
+    /// materials only.
+    BackwardEuler,
 }
 
 /// Everything the step needs besides the model.
@@ -87,8 +94,14 @@ pub struct Params {
     pub substeps: u32,
     /// Integrator.
     pub integrator: Integrator,
-    /// Spring law.
+    /// Spring law (the elastic force of the `springs` material; unused when `fem`
+    /// is set, where the springs carry only damping and constraints).
     pub spring: SpringLaw,
+    /// A finite-element material in place of the springs' elasticity; none for the
+    /// seed's `springs` material.
+    pub fem: Option<FemMaterial>,
+    /// Settings of the backward Euler solve.
+    pub implicit: ImplicitParams,
     /// Spring damping; none when off.
     pub damping: Option<Damping>,
     /// Volume spring; none when off.
@@ -120,6 +133,8 @@ impl Params {
             substeps: 1,
             integrator: Integrator::SymplecticEuler,
             spring,
+            fem: None,
+            implicit: ImplicitParams::default(),
             damping: None,
             volume: None,
             gravity: Vec3::zeros(),
@@ -152,13 +167,16 @@ pub struct StepInfo {
     /// Node updates that produced a NaN or infinite position or velocity and were
     /// contained: the node was put back where the substep started, at rest.
     pub quarantined: u32,
+    /// Conjugate-gradient rounds of the implicit solve (summed; 0 when explicit).
+    pub cg_iterations: u32,
 }
 
 /// Wall time spent in each stage (seconds), accumulated while
 /// [`Simulation::profile`] is `Some`; the bench harness reads it.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct StageTimes {
-    /// Force passes (external, springs, damping, volume).
+    /// Force passes (external, springs, damping, volume, FEM), or with backward
+    /// Euler the whole implicit solve.
     pub forces: f64,
     /// Symplectic Euler update.
     pub integrate: f64,
@@ -236,6 +254,12 @@ pub struct Simulation {
     /// Tools and surface acceleration.
     pub contact: ContactWorld,
     force: Vec<Vec3>,
+    /// The FEM material's per-tet data and rotations, prepared when it is first used.
+    fem: Option<FemTets>,
+    /// Scratch of the implicit solve.
+    implicit: implicit::Workspace,
+    /// The explicit step's buffer for the FEM forces.
+    fem_scratch: Vec<Vec3>,
     /// The second half's force accumulator (see [`Simulation::compute_forces`]).
     force_b: Vec<Vec3>,
     /// The helper thread when the force pass runs on two cores.
@@ -285,6 +309,9 @@ impl Simulation {
             state,
             contact,
             force: vec![Vec3::zeros(); n],
+            fem: None,
+            implicit: implicit::Workspace::default(),
+            fem_scratch: Vec::new(),
             force_b: vec![Vec3::zeros(); n],
             pool: None,
             x_before: vec![Vec3::zeros(); n],
@@ -301,6 +328,9 @@ impl Simulation {
     /// Back to rest at time 0 (tools keep their poses).
     pub fn reset(&mut self) {
         self.state = self.model.rest_state();
+        if let Some(f) = self.fem.as_mut() {
+            f.reset();
+        }
         self.wake();
     }
 
@@ -379,6 +409,66 @@ impl Simulation {
     /// Computes `F` (external plus internal) at the current state into the force
     /// buffer, and returns the fixed nodes' share of the support reaction.
     pub fn compute_forces(&mut self) -> Vec3 {
+        self.compute_forces_with(true)
+    }
+
+    /// Prepares the FEM material's per-tet data if the parameters name one and it is
+    /// not prepared yet.
+    fn ensure_fem(&mut self) {
+        if self.params.fem.is_some() && self.fem.is_none() {
+            self.fem = Some(FemTets::prepare(&self.model));
+        }
+    }
+
+    /// The FEM material's elastic forces alone at the current positions into `out`
+    /// (zeroed first), in the two fixed halves of the tetrahedra; `store_r` keeps the
+    /// rotations for [`fem::stiffness_product`].
+    fn fem_forces_into_scratch(&mut self, out: &mut [Vec3], store_r: bool) {
+        let Some(mat) = self.params.fem else {
+            return;
+        };
+        let c = mat.coefficients();
+        let fem = self.fem.as_mut().expect("prepared");
+        let tets = &self.model.tets.nodes;
+        let nt = tets.len();
+        let x = &self.state.x;
+        let (ra, rb) = fem.rotation.split_at_mut(nt / 2);
+        let (ma, mb) = fem.r.split_at_mut(nt / 2);
+        let (dm, vol) = (&fem.dm_inv, &fem.volume);
+        let fb = &mut self.force_b;
+        out.iter_mut().for_each(|v| *v = Vec3::zeros());
+        fb.iter_mut().for_each(|v| *v = Vec3::zeros());
+        let half = |f: &mut [Vec3],
+                    r: std::ops::Range<usize>,
+                    q: &mut [[f64; 4]],
+                    m: &mut [Matrix3<f64>]| {
+            fem::force_range(
+                mat.model,
+                &c,
+                &tets[r.clone()],
+                (&dm[r.clone()], &vol[r]),
+                q,
+                m,
+                store_r,
+                x,
+                f,
+            )
+        };
+        both(
+            &self.pool,
+            || half(out, 0..nt / 2, ra, ma),
+            || half(fb, nt / 2..nt, rb, mb),
+        );
+        for (a, b) in out.iter_mut().zip(fb.iter()) {
+            *a += b;
+        }
+    }
+
+    /// [`Simulation::compute_forces`], with the elastic FEM forces left out when
+    /// `elastic` is false (the implicit solve treats them itself).
+    fn compute_forces_with(&mut self, elastic: bool) -> Vec3 {
+        self.ensure_fem();
+        let fem_elastic = elastic && self.params.fem.is_some();
         let p = &self.params;
         let h = p.dt / p.substeps.max(1) as f64;
         let m = &self.model;
@@ -432,13 +522,20 @@ impl Simulation {
                     }
                 };
             }
-            match p.spring {
-                SpringLaw::Linear { k } => springs!(LinearLaw { k }),
-                SpringLaw::CubicLinear { k1, k2, dl_c } => {
-                    springs!(CubicLinearLaw { k1, k2, dl_c })
+            if p.fem.is_some() {
+                // The FEM material carries the elasticity; the springs only damp.
+                if p.damping.is_some() {
+                    forces::spring_range::<_, true>(ZeroLaw, d, h, &m.springs, springs, x, v, f);
                 }
-                SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
-                    springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
+            } else {
+                match p.spring {
+                    SpringLaw::Linear { k } => springs!(LinearLaw { k }),
+                    SpringLaw::CubicLinear { k1, k2, dl_c } => {
+                        springs!(CubicLinearLaw { k1, k2, dl_c })
+                    }
+                    SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
+                        springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
+                    }
                 }
             }
             if let Some(VolumeSpring {
@@ -467,8 +564,17 @@ impl Simulation {
         {
             forces::volume_centroid_pass(k3, &m.tets, x, f);
         }
+        if fem_elastic {
+            let mut fe = std::mem::take(&mut self.fem_scratch);
+            fe.resize(self.force.len(), Vec3::zeros());
+            self.fem_forces_into_scratch(&mut fe, false);
+            for (a, b) in self.force.iter_mut().zip(&fe) {
+                *a += b;
+            }
+            self.fem_scratch = fe;
+        }
         let mut support = Vec3::zeros();
-        for (fi, &fixed) in f.iter().zip(&m.fixed) {
+        for (fi, &fixed) in self.force.iter().zip(&self.model.fixed) {
             if fixed {
                 support -= fi;
             }
@@ -485,10 +591,16 @@ impl Simulation {
         let clock = self.profile.is_some();
         let tick = || clock.then(std::time::Instant::now);
         let t0 = tick();
-        let support_forces = self.compute_forces();
+        let implicit =
+            self.params.integrator == Integrator::BackwardEuler && self.params.fem.is_some();
+        let support_forces = if implicit {
+            self.implicit_substep(h, &mut info.cg_iterations)
+        } else {
+            self.compute_forces()
+        };
         let t1 = tick();
-        // 2. Symplectic Euler.
-        {
+        // 2. Symplectic Euler (backward Euler has integrated already).
+        if !implicit {
             let (x, v) = (&mut self.state.x, &mut self.state.v);
             for i in 0..x.len() {
                 self.x_before[i] = x[i];
@@ -644,19 +756,27 @@ impl Simulation {
             .zip(&m.mass)
             .map(|(v, m)| 0.5 * m * v.norm_squared())
             .sum();
-        let spring = m
-            .springs
-            .ends
-            .iter()
-            .zip(&m.springs.rest_length)
-            .zip(&m.springs.stiffness_scale)
-            .map(|((&[i, j], &l0), &ks)| {
-                ks * self
-                    .params
-                    .spring
-                    .energy((x[i as usize] - x[j as usize]).norm() - l0)
-            })
-            .sum();
+        let fem = match (&self.params.fem, &self.fem) {
+            (Some(mat), Some(ft)) => fem::total_energy(mat, ft, &m.tets.nodes, x),
+            (Some(mat), None) => fem::total_energy(mat, &FemTets::prepare(m), &m.tets.nodes, x),
+            (None, _) => 0.0,
+        };
+        let spring = if self.params.fem.is_some() {
+            0.0
+        } else {
+            m.springs
+                .ends
+                .iter()
+                .zip(&m.springs.rest_length)
+                .zip(&m.springs.stiffness_scale)
+                .map(|((&[i, j], &l0), &ks)| {
+                    ks * self
+                        .params
+                        .spring
+                        .energy((x[i as usize] - x[j as usize]).norm() - l0)
+                })
+                .sum()
+        };
         let volume = match self.params.volume {
             Some(vs) => m
                 .tets
@@ -681,6 +801,7 @@ impl Simulation {
             kinetic,
             spring,
             volume,
+            fem,
             gravity,
         }
     }
@@ -739,8 +860,10 @@ impl Simulation {
 pub struct Energy {
     /// Kinetic.
     pub kinetic: f64,
-    /// Spring potential.
+    /// Spring potential (0 for a FEM material, whose springs only damp).
     pub spring: f64,
+    /// Elastic energy of the FEM material (0 for `springs`).
+    pub fem: f64,
     /// Volume potential `k3/2 dV^2` (nominal for the `seed_centroid` form, which has
     /// no potential).
     pub volume: f64,
@@ -751,7 +874,7 @@ pub struct Energy {
 impl Energy {
     /// Sum of all parts.
     pub fn total(&self) -> f64 {
-        self.kinetic + self.spring + self.volume + self.gravity
+        self.kinetic + self.spring + self.volume + self.fem + self.gravity
     }
 }
 

@@ -1,0 +1,230 @@
+//! Backward (implicit) Euler for the finite-element materials: a whole step of
+//! `h` in one solve, stable at any `h` for the elastic forces.
+//!
+//! ## The equations
+//! Backward Euler asks for the end positions `x` with
+//! `M (x - x_n - h v_n) / h^2 = f_ext + f_int(x)`, i.e. the root of
+//! `g(x) = M/h^2 (x - x^) - f_int(x)`, `x^ = x_n + h v_n + h^2 M^-1 f_ext`, with
+//! `f_ext` (gravity, loads, drag and the seed's spring damping) taken at the start of
+//! the step. It is solved by `newton_iterations` quasi-Newton steps
+//! `A d = -g(x)`, `x += d`, starting from `x = x^`, with
+//! `A = M/h^2 + sum_e R_e K0_e R_e^T`: the corotated stiffness with the rotations of
+//! the current `x` frozen and the small-strain Lame parameters (the stiffness
+//! warping of Mueller and Gross 2004; [`super::fem::stiffness_product`]). `A` is
+//! symmetric positive definite in every state, so conjugate gradients always
+//! apply; it is the exact Jacobian of corotated elasticity up to the derivative of
+//! the rotations, and of stable Neo-Hookean at small strain. One iteration is the
+//! linearly implicit step of Mueller and Gross; more converge towards the exact
+//! backward Euler step. Then `v = (x - x_n) / h`.
+//!
+//! `A d = -g` is solved matrix-free by conjugate gradients with a Jacobi
+//! preconditioner (the per-node trace of `A`'s diagonal block, the same for every
+//! rotation, so precomputed), to a relative residual of `cg_tolerance` or
+//! `cg_iterations` rounds. Fixed nodes are held (their rows and columns removed).
+//! Every sum runs in a fixed order and the products in the two fixed halves of
+//! the tetrahedra, so the result is the same bit for bit on one or two threads.
+//!
+//! The position constraints and contact of the step act on the solved positions
+//! afterwards, as they act on the explicit prediction.
+
+use super::Simulation;
+use crate::mesh::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Settings of the implicit solve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImplicitParams {
+    /// Quasi-Newton iterations per step (1: the linearly implicit step).
+    pub newton_iterations: u32,
+    /// Most conjugate-gradient iterations per Newton iteration.
+    pub cg_iterations: u32,
+    /// Relative residual at which conjugate gradients stop.
+    pub cg_tolerance: f64,
+}
+
+impl Default for ImplicitParams {
+    fn default() -> Self {
+        ImplicitParams {
+            newton_iterations: 1,
+            cg_iterations: 100,
+            cg_tolerance: 1e-3,
+        }
+    }
+}
+
+/// Scratch buffers of the implicit solve (kept between steps, so that a step
+/// allocates nothing).
+#[derive(Debug, Clone, Default)]
+pub(super) struct Workspace {
+    xhat: Vec<Vec3>,
+    fint: Vec<Vec3>,
+    d: Vec<Vec3>,
+    r: Vec<Vec3>,
+    z: Vec<Vec3>,
+    p: Vec<Vec3>,
+    ap: Vec<Vec3>,
+    /// Jacobi weights: `1 / (m/h^2 + diagonal of K)` per node (0 for fixed nodes).
+    jacobi: Vec<f64>,
+    jacobi_h: f64,
+}
+
+fn dot(a: &[Vec3], b: &[Vec3]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+}
+
+impl Simulation {
+    /// Stages 1 and 2 of a substep with backward Euler: solves for the positions at
+    /// the end of the substep of `h` and sets the velocities. Returns the fixed
+    /// nodes' share of the support reaction and adds the CG rounds to `cg_rounds`.
+    #[allow(clippy::needless_range_loop)]
+    pub(super) fn implicit_substep(&mut self, h: f64, cg_rounds: &mut u32) -> Vec3 {
+        let n = self.state.x.len();
+        self.ensure_fem();
+        // External forces and damping at the start of the step.
+        let support_ext = self.compute_forces_with(false);
+        let ip = self.params.implicit;
+        let (mu, lambda) = self
+            .params
+            .fem
+            .as_ref()
+            .expect("implicit_substep runs for FEM materials")
+            .lame();
+        let mut ws = std::mem::take(&mut self.implicit);
+        for b in [
+            &mut ws.xhat,
+            &mut ws.fint,
+            &mut ws.d,
+            &mut ws.r,
+            &mut ws.z,
+            &mut ws.p,
+            &mut ws.ap,
+        ] {
+            b.resize(n, Vec3::zeros());
+        }
+        if ws.jacobi.len() != n || ws.jacobi_h != h {
+            let fem = self.fem.as_ref().expect("prepared");
+            ws.jacobi = (0..n)
+                .map(|i| {
+                    if self.model.inv_mass[i] > 0.0 {
+                        let (a, b) = fem.diag_unit[i];
+                        1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            ws.jacobi_h = h;
+        }
+        let inv_h2 = 1.0 / (h * h);
+        {
+            let (x, v) = (&mut self.state.x, &self.state.v);
+            for i in 0..n {
+                self.x_before[i] = x[i];
+                let w = self.model.inv_mass[i];
+                ws.xhat[i] = if w > 0.0 {
+                    x[i] + v[i] * h + self.force[i] * (h * h * w)
+                } else {
+                    x[i]
+                };
+                x[i] = ws.xhat[i];
+            }
+        }
+        for _ in 0..ip.newton_iterations.max(1) {
+            // g = M/h^2 (x - x^) - f_int(x); the right-hand side is -g.
+            self.fem_forces_into_scratch(&mut ws.fint, true);
+            let x = &self.state.x;
+            for i in 0..n {
+                ws.r[i] = if self.model.inv_mass[i] > 0.0 {
+                    ws.fint[i] - (x[i] - ws.xhat[i]) * (self.model.mass[i] * inv_h2)
+                } else {
+                    Vec3::zeros()
+                };
+                ws.d[i] = Vec3::zeros();
+            }
+            let bnorm = dot(&ws.r, &ws.r).sqrt();
+            if bnorm == 0.0 || !bnorm.is_finite() {
+                break;
+            }
+            for i in 0..n {
+                ws.z[i] = ws.r[i] * ws.jacobi[i];
+                ws.p[i] = ws.z[i];
+            }
+            let mut rz = dot(&ws.r, &ws.z);
+            for _ in 0..ip.cg_iterations {
+                self.system_product(&ws.p, &mut ws.ap, (mu, lambda), inv_h2);
+                let pap = dot(&ws.p, &ws.ap);
+                if pap <= 0.0 || !pap.is_finite() {
+                    break;
+                }
+                let alpha = rz / pap;
+                for i in 0..n {
+                    ws.d[i] += ws.p[i] * alpha;
+                    ws.r[i] -= ws.ap[i] * alpha;
+                }
+                *cg_rounds += 1;
+                if dot(&ws.r, &ws.r).sqrt() <= ip.cg_tolerance * bnorm {
+                    break;
+                }
+                for i in 0..n {
+                    ws.z[i] = ws.r[i] * ws.jacobi[i];
+                }
+                let rz2 = dot(&ws.r, &ws.z);
+                let beta = rz2 / rz;
+                rz = rz2;
+                for i in 0..n {
+                    ws.p[i] = ws.z[i] + ws.p[i] * beta;
+                }
+            }
+            for (x, d) in self.state.x.iter_mut().zip(&ws.d) {
+                *x += d;
+            }
+        }
+        let mut support = support_ext;
+        for (i, &fixed) in self.model.fixed.iter().enumerate() {
+            if fixed {
+                support -= ws.fint[i];
+            }
+        }
+        let (x, v) = (&self.state.x, &mut self.state.v);
+        for i in 0..n {
+            if self.model.inv_mass[i] > 0.0 {
+                v[i] = (x[i] - self.x_before[i]) / h;
+            }
+        }
+        self.implicit = ws;
+        support
+    }
+
+    /// `ap = (M/h^2 + K) p` on the free nodes, 0 on the fixed ones; `K` over the two
+    /// fixed halves of the tetrahedra (side by side on two threads).
+    fn system_product(&mut self, p: &[Vec3], ap: &mut [Vec3], lame: (f64, f64), inv_h2: f64) {
+        let fem = self.fem.as_ref().expect("prepared");
+        let tets = &self.model.tets.nodes;
+        let nt = tets.len();
+        let fb = &mut self.force_b;
+        for y in ap.iter_mut() {
+            *y = Vec3::zeros();
+        }
+        for y in fb.iter_mut() {
+            *y = Vec3::zeros();
+        }
+        let half = |y: &mut [Vec3], r: std::ops::Range<usize>| {
+            super::fem::stiffness_product(
+                lame,
+                &tets[r.clone()],
+                (&fem.dm_inv[r.clone()], &fem.volume[r.clone()], &fem.r[r]),
+                p,
+                y,
+            )
+        };
+        super::both(&self.pool, || half(ap, 0..nt / 2), || half(fb, nt / 2..nt));
+        for i in 0..ap.len() {
+            ap[i] = if self.model.inv_mass[i] > 0.0 {
+                ap[i] + fb[i] + p[i] * (self.model.mass[i] * inv_h2)
+            } else {
+                Vec3::zeros()
+            };
+        }
+    }
+}

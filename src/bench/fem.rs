@@ -92,7 +92,8 @@ impl StaticFem {
         }
     }
 
-    fn apply(&self, u: &[f64], out: &mut [f64]) {
+    /// `out = K u` with the fixed nodes' rows zeroed (`u`, `out`: 3 entries per node).
+    pub fn apply(&self, u: &[f64], out: &mut [f64]) {
         out.iter_mut().for_each(|v| *v = 0.0);
         for (k, t) in self.ke.iter().zip(&self.tets) {
             let mut ue = V12::zeros();
@@ -171,6 +172,63 @@ impl StaticFem {
                 .collect(),
             iterations: it,
             residual: res,
+        }
+    }
+}
+
+impl StaticFem {
+    /// The static displacement of a model's mesh under its own weight: lumped gravity
+    /// `m_i g` on every node, the model's fixed nodes held (to relative residual
+    /// 1e-10).
+    pub fn gravity_sag(model: &crate::model::Model, e: f64, nu: f64, g: Vec3) -> FemSolution {
+        let f: Vec<Vec3> = model.mass.iter().map(|m| g * *m).collect();
+        StaticFem::new(&model.mesh, e, nu, &model.fixed).solve(&f, 1e-10, 50_000)
+    }
+}
+
+/// How far a displacement field is from a reference field on the same mesh.
+#[derive(Debug, Clone, Copy)]
+pub struct FieldError {
+    /// RMS over the nodes of `|u - u_ref|`, relative to the RMS of `|u_ref|`.
+    pub rms: f64,
+    /// Displacement of the probe node (m): the node nearest the probe point.
+    pub probe: Vec3,
+    /// The reference's displacement of that node (m).
+    pub probe_ref: Vec3,
+    /// `|lateral (x, y) difference at the probe| / |reference z at the probe|`: the
+    /// sideways drift beyond the reference's, relative to its sag.
+    pub drift: f64,
+    /// `u_z / u_ref_z - 1` at the probe (sag error).
+    pub sag: f64,
+}
+
+impl FieldError {
+    /// Compares the displacement `x - x0` with `u_ref`, probing at the node nearest
+    /// `probe`.
+    pub fn of(x: &[Vec3], x0: &[Vec3], u_ref: &[Vec3], probe: Vec3) -> FieldError {
+        let n = x.len().max(1) as f64;
+        let mut e2 = 0.0;
+        let mut r2 = 0.0;
+        for ((p, q), r) in x.iter().zip(x0).zip(u_ref) {
+            e2 += (p - q - r).norm_squared();
+            r2 += r.norm_squared();
+        }
+        let k = (0..x0.len())
+            .min_by(|&a, &b| (x0[a] - probe).norm().total_cmp(&(x0[b] - probe).norm()))
+            .unwrap_or(0);
+        let u = x
+            .get(k)
+            .zip(x0.get(k))
+            .map(|(p, q)| p - q)
+            .unwrap_or_default();
+        let ur = u_ref.get(k).copied().unwrap_or_default();
+        let d = u - ur;
+        FieldError {
+            rms: (e2 / n).sqrt() / (r2 / n).sqrt().max(1e-300),
+            probe: u,
+            probe_ref: ur,
+            drift: (d.x * d.x + d.y * d.y).sqrt() / ur.z.abs().max(1e-300),
+            sag: u.z / ur.z - 1.0,
         }
     }
 }

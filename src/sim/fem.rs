@@ -226,6 +226,17 @@ fn quat_matrix(q: &[f64; 4]) -> Matrix3<f64> {
 #[inline]
 pub fn extract_rotation(f: &Matrix3<f64>, q: &mut [f64; 4], max_iter: u32) -> Matrix3<f64> {
     let mut r = quat_matrix(q);
+    if (r.transpose() * f).trace() < 0.0 {
+        // The warm start is more than about 120 degrees off (a cold start far from
+        // the identity): restart from the Gram-Schmidt rotation of F.
+        if let Some(g) = gram_schmidt(f) {
+            let u = nalgebra::UnitQuaternion::from_rotation_matrix(
+                &nalgebra::Rotation3::from_matrix_unchecked(g),
+            );
+            *q = [u.w, u.i, u.j, u.k];
+            r = quat_matrix(q);
+        }
+    }
     for _ in 0..max_iter {
         // Y = R^T F; the rotation update omega (body frame) zeroes the skew part of
         // (I - [omega]x) Y to first order: (tr(Y) I - sym(Y)) omega = axial(Y - Y^T).
@@ -251,10 +262,19 @@ pub fn extract_rotation(f: &Matrix3<f64>, q: &mut [f64; 4], max_iter: u32) -> Ma
             // Near inversion: the always-descending step of Mueller et al. 2016.
             b * (1.0 / (tr.abs() + 1e-9))
         };
-        let w2 = omega.norm_squared();
+        let mut w2 = omega.norm_squared();
         if w2 < POLAR_TOLERANCE * POLAR_TOLERANCE || !w2.is_finite() {
             break;
         }
+        // At most 1 radian a round (a trust region for the far-from-solution steps,
+        // and the range where the quaternion update below is accurate).
+        let omega = if w2 > 1.0 {
+            let o = omega / w2.sqrt();
+            w2 = 1.0;
+            o
+        } else {
+            omega
+        };
         // q <- q exp(omega / 2), the exponential to second order and the product
         // renormalised: a rotation by nearly |omega| about omega.
         let h = omega * 0.5;
@@ -275,6 +295,17 @@ pub fn extract_rotation(f: &Matrix3<f64>, q: &mut [f64; 4], max_iter: u32) -> Ma
         }
     }
     r
+}
+
+/// The rotation of the Gram-Schmidt orthonormalisation of `F`'s columns, when `F`
+/// is not degenerate and keeps orientation.
+fn gram_schmidt(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    if f.determinant() <= 0.0 {
+        return None;
+    }
+    let a = f.column(0).try_normalize(1e-12)?;
+    let b = (f.column(1) - a * a.dot(&f.column(1))).try_normalize(1e-12)?;
+    Some(Matrix3::from_columns(&[a, b, a.cross(&b)]))
 }
 
 #[inline(always)]
@@ -410,6 +441,36 @@ pub fn stiffness_product(
         y[t[2] as usize] += y2;
         y[t[3] as usize] += y3;
     }
+}
+
+/// The elastic energy of the tetrahedra of a range at positions `x` (J), with the
+/// rotations warm started from `rot` but not updated (the implicit solve's line
+/// search tries positions it may reject).
+pub fn energy_range(
+    model: FemModel,
+    c: &Coefficients,
+    tets: &[[u32; 4]],
+    fem: (&[Matrix3<f64>], &[f64]),
+    rot: &[[f64; 4]],
+    x: &[Vec3],
+) -> f64 {
+    let (dm_inv, vol) = fem;
+    let mut e = 0.0;
+    for (((t, bm), &v0), q) in tets.iter().zip(dm_inv).zip(vol).zip(rot) {
+        let f = deformation(t, x, bm);
+        e += v0
+            * match model {
+                FemModel::Corotated => {
+                    let mut q = *q;
+                    let r = extract_rotation(&f, &mut q, POLAR_ITERATIONS);
+                    let s = r.transpose() * f;
+                    let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
+                    c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
+                }
+                FemModel::NeoHookean => energy_density(model, c, &f),
+            };
+    }
+    e
 }
 
 /// The elastic energy of the whole body at positions `x` (J).

@@ -20,7 +20,11 @@
 //! `A d = -g` is solved matrix-free by conjugate gradients with a Jacobi
 //! preconditioner (the per-node trace of `A`'s diagonal block, the same for every
 //! rotation, so precomputed), to a relative residual of `cg_tolerance` or
-//! `cg_iterations` rounds. Fixed nodes are held (their rows and columns removed).
+//! `cg_iterations` rounds. Each update is checked against the incremental potential
+//! `Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x)` (backward Euler's step is its
+//! minimum): taken whole when it does not raise `Phi`, else halved up to
+//! [`LINE_SEARCH_HALVINGS`] times (far from the solution, at large strain or large
+//! `h`, where the warped stiffness models the material poorly). Fixed nodes are held (their rows and columns removed).
 //! Every sum runs in a fixed order and the products in the two fixed halves of
 //! the tetrahedra, so the result is the same bit for bit on one or two threads.
 //!
@@ -30,6 +34,9 @@
 use super::Simulation;
 use crate::mesh::Vec3;
 use serde::{Deserialize, Serialize};
+
+/// Most halvings of the update in the line search of one Newton iteration.
+pub const LINE_SEARCH_HALVINGS: u32 = 8;
 
 /// Settings of the implicit solve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -176,9 +183,28 @@ impl Simulation {
                     ws.p[i] = ws.z[i] + ws.p[i] * beta;
                 }
             }
-            for (x, d) in self.state.x.iter_mut().zip(&ws.d) {
-                *x += d;
+            // Backtracking on the incremental potential
+            // Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x), whose minimum is the step:
+            // the full update unless it raises Phi (far from the solution, where the
+            // warped stiffness is a poor model of the material's), then halves.
+            let phi0 = self.incremental_potential(&self.state.x, &ws.xhat, inv_h2);
+            let mut alpha = 1.0;
+            let mut accepted = false;
+            for _ in 0..LINE_SEARCH_HALVINGS {
+                for i in 0..n {
+                    ws.z[i] = self.state.x[i] + ws.d[i] * alpha;
+                }
+                let phi = self.incremental_potential(&ws.z, &ws.xhat, inv_h2);
+                if phi <= phi0 || !phi0.is_finite() {
+                    accepted = phi.is_finite();
+                    break;
+                }
+                alpha *= 0.5;
             }
+            if !accepted {
+                break;
+            }
+            std::mem::swap(&mut self.state.x, &mut ws.z);
         }
         let mut support = support_ext;
         for (i, &fixed) in self.model.fixed.iter().enumerate() {
@@ -194,6 +220,34 @@ impl Simulation {
         }
         self.implicit = ws;
         support
+    }
+
+    /// `Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x)` over the free nodes and all tets.
+    fn incremental_potential(&self, x: &[Vec3], xhat: &[Vec3], inv_h2: f64) -> f64 {
+        let mut phi = 0.0;
+        for i in 0..x.len() {
+            if self.model.inv_mass[i] > 0.0 {
+                phi += 0.5 * self.model.mass[i] * inv_h2 * (x[i] - xhat[i]).norm_squared();
+            }
+        }
+        let (Some(mat), Some(fem)) = (self.params.fem.as_ref(), self.fem.as_ref()) else {
+            return phi;
+        };
+        let c = mat.coefficients();
+        let tets = &self.model.tets.nodes;
+        let nt = tets.len();
+        let half = |r: std::ops::Range<usize>| {
+            super::fem::energy_range(
+                mat.model,
+                &c,
+                &tets[r.clone()],
+                (&fem.dm_inv[r.clone()], &fem.volume[r.clone()]),
+                &fem.rotation[r],
+                x,
+            )
+        };
+        let (a, b) = super::both(&self.pool, || half(0..nt / 2), || half(nt / 2..nt));
+        phi + a + b
     }
 
     /// `ap = (M/h^2 + K) p` on the free nodes, 0 on the fixed ones; `K` over the two

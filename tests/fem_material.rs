@@ -1,6 +1,7 @@
 //! The FEM materials against physics: forces are minus the energy gradient, a rigid
 //! motion costs nothing, the patch test on an unstructured Gmsh mesh, and the common
 //! block's sag against linear FEM on the same mesh, on both splits.
+#![allow(clippy::needless_range_loop)]
 
 mod common;
 

@@ -325,16 +325,17 @@ fn cofactor(f: &Matrix3<f64>) -> Matrix3<f64> {
     Matrix3::from_columns(&[f2.cross(&f3), f3.cross(&f1), f1.cross(&f2)])
 }
 
-/// The first Piola-Kirchhoff stress `P(F)` of the energy, and the rotation it used
-/// (the identity for stable Neo-Hookean unless `want_r`).
+/// The first Piola-Kirchhoff stress `P(F)` of the energy, the rotation it used (the
+/// identity for stable Neo-Hookean unless `want_r`) and, when `ENERGY`, the energy
+/// density `Psi(F)` (else 0: the explicit step needs no energy).
 #[inline(always)]
-pub fn stress(
+pub fn stress<const ENERGY: bool>(
     model: FemModel,
     c: &Coefficients,
     f: &Matrix3<f64>,
     q: &mut [f64; 4],
     want_r: bool,
-) -> (Matrix3<f64>, Matrix3<f64>) {
+) -> (Matrix3<f64>, Matrix3<f64>, f64) {
     match model {
         FemModel::Corotated => {
             let r = extract_rotation(f, q, POLAR_ITERATIONS);
@@ -345,21 +346,38 @@ pub fn stress(
             for k in 0..3 {
                 sig[(k, k)] += c.lambda * tr;
             }
-            (r * sig, r)
+            let psi = if ENERGY {
+                c.mu * eps.norm_squared() + 0.5 * c.lambda * tr * tr
+            } else {
+                0.0
+            };
+            (r * sig, r, psi)
         }
         FemModel::NeoHookean => {
             let ic = f.norm_squared();
             let j = f.determinant();
-            let p =
-                f * (c.mu * (1.0 - 1.0 / (ic + 1.0))) + cofactor(f) * (c.lambda * (j - c.alpha));
+            let p = f * (c.mu * (1.0 - 1.0 / (ic + 1.0)))
+                + cofactor(f) * (c.lambda * (j - c.alpha));
             let r = if want_r {
                 extract_rotation(f, q, POLAR_ITERATIONS)
             } else {
                 Matrix3::identity()
             };
-            (p, r)
+            let psi = if ENERGY {
+                neo_hookean_density(c, ic, j)
+            } else {
+                0.0
+            };
+            (p, r, psi)
         }
     }
+}
+
+#[inline(always)]
+fn neo_hookean_density(c: &Coefficients, ic: f64, j: f64) -> f64 {
+    0.5 * c.mu * (ic - 3.0) + 0.5 * c.lambda * (j - c.alpha).powi(2)
+        - 0.5 * c.mu * (ic + 1.0).ln()
+        - c.rest_energy
 }
 
 /// The energy density `Psi(F)` (J/m^3), measured from rest.
@@ -372,22 +390,16 @@ pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f6
             let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
             c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
         }
-        FemModel::NeoHookean => {
-            let ic = f.norm_squared();
-            let j = f.determinant();
-            0.5 * c.mu * (ic - 3.0) + 0.5 * c.lambda * (j - c.alpha).powi(2)
-                - 0.5 * c.mu * (ic + 1.0).ln()
-                - c.rest_energy
-        }
+        FemModel::NeoHookean => neo_hookean_density(c, f.norm_squared(), f.determinant()),
     }
 }
 
-/// Accumulates the elastic forces of the tetrahedra of `range` into `f`; `rot` and
-/// `r` are those tets' slices of [`FemTets::rotation`] and [`FemTets::r`] (updated;
-/// `r` only when `store_r`).
+/// Accumulates the elastic forces of the tetrahedra of `range` into `f` and returns
+/// their energy (when `ENERGY`; else 0); `rot` and `r` are those tets' slices of [`FemTets::rotation`] and
+/// [`FemTets::r`] (updated; `r` only when `store_r`).
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn force_range(
+pub fn force_range<const ENERGY: bool>(
     model: FemModel,
     c: &Coefficients,
     tets: &[[u32; 4]],
@@ -397,11 +409,13 @@ pub fn force_range(
     store_r: bool,
     x: &[Vec3],
     f: &mut [Vec3],
-) {
+) -> f64 {
     let (dm_inv, vol) = fem;
+    let mut energy = 0.0;
     for (k, ((t, bm), &v0)) in tets.iter().zip(dm_inv).zip(vol).enumerate() {
         let fm = deformation(t, x, bm);
-        let (p, r) = stress(model, c, &fm, &mut rot[k], store_r);
+        let (p, r, psi) = stress::<ENERGY>(model, c, &fm, &mut rot[k], store_r);
+        energy += v0 * psi;
         if store_r {
             r_out[k] = r;
         }
@@ -413,6 +427,7 @@ pub fn force_range(
         f[t[2] as usize] += f2;
         f[t[3] as usize] += f3;
     }
+    energy
 }
 
 /// Accumulates `y += K p` over the tetrahedra of `range`: the warped linear stiffness
@@ -444,14 +459,16 @@ pub fn stiffness_product(
 }
 
 /// The elastic energy of the tetrahedra of a range at positions `x` (J), with the
-/// rotations warm started from `rot` but not updated (the implicit solve's line
-/// search tries positions it may reject).
+/// rotations warm started from `rot` but not updated, and at most `polar` rounds of
+/// the polar decomposition (the implicit solve's line search tries positions near
+/// the last evaluated ones, that it may reject).
 pub fn energy_range(
     model: FemModel,
     c: &Coefficients,
     tets: &[[u32; 4]],
     fem: (&[Matrix3<f64>], &[f64]),
     rot: &[[f64; 4]],
+    polar: u32,
     x: &[Vec3],
 ) -> f64 {
     let (dm_inv, vol) = fem;
@@ -462,7 +479,7 @@ pub fn energy_range(
             * match model {
                 FemModel::Corotated => {
                     let mut q = *q;
-                    let r = extract_rotation(&f, &mut q, POLAR_ITERATIONS);
+                    let r = extract_rotation(&f, &mut q, polar);
                     let s = r.transpose() * f;
                     let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
                     c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)

@@ -139,7 +139,7 @@ impl Simulation {
         }
         for _ in 0..ip.newton_iterations.max(1) {
             // g = M/h^2 (x - x^) - f_int(x); the right-hand side is -g.
-            self.fem_forces_into_scratch(&mut ws.fint, true);
+            let psi0 = self.fem_forces_into_scratch(&mut ws.fint, true);
             let x = &self.state.x;
             for i in 0..n {
                 ws.r[i] = if self.model.inv_mass[i] > 0.0 {
@@ -187,7 +187,7 @@ impl Simulation {
             // Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x), whose minimum is the step:
             // the full update unless it raises Phi (far from the solution, where the
             // warped stiffness is a poor model of the material's), then halves.
-            let phi0 = self.incremental_potential(&self.state.x, &ws.xhat, inv_h2);
+            let phi0 = psi0 + self.kinetic_term(&self.state.x, &ws.xhat, inv_h2);
             let mut alpha = 1.0;
             let mut accepted = false;
             for _ in 0..LINE_SEARCH_HALVINGS {
@@ -222,14 +222,23 @@ impl Simulation {
         support
     }
 
-    /// `Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x)` over the free nodes and all tets.
-    fn incremental_potential(&self, x: &[Vec3], xhat: &[Vec3], inv_h2: f64) -> f64 {
+    /// `sum m/(2 h^2) |x - x^|^2` over the free nodes.
+    fn kinetic_term(&self, x: &[Vec3], xhat: &[Vec3], inv_h2: f64) -> f64 {
         let mut phi = 0.0;
         for i in 0..x.len() {
             if self.model.inv_mass[i] > 0.0 {
                 phi += 0.5 * self.model.mass[i] * inv_h2 * (x[i] - xhat[i]).norm_squared();
             }
         }
+        phi
+    }
+
+    /// `Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x)` over the free nodes and all tets,
+    /// the rotations of a trial point by one Newton round of the polar decomposition
+    /// from those of the last force evaluation (quadratic convergence: enough near
+    /// it; a poor trial far from it only makes the search halve once more).
+    fn incremental_potential(&self, x: &[Vec3], xhat: &[Vec3], inv_h2: f64) -> f64 {
+        let phi = self.kinetic_term(x, xhat, inv_h2);
         let (Some(mat), Some(fem)) = (self.params.fem.as_ref(), self.fem.as_ref()) else {
             return phi;
         };
@@ -243,6 +252,7 @@ impl Simulation {
                 &tets[r.clone()],
                 (&fem.dm_inv[r.clone()], &fem.volume[r.clone()]),
                 &fem.rotation[r],
+                1,
                 x,
             )
         };

@@ -421,11 +421,11 @@ impl Simulation {
     }
 
     /// The FEM material's elastic forces alone at the current positions into `out`
-    /// (zeroed first), in the two fixed halves of the tetrahedra; `store_r` keeps the
-    /// rotations for [`fem::stiffness_product`].
-    fn fem_forces_into_scratch(&mut self, out: &mut [Vec3], store_r: bool) {
+    /// (zeroed first), in the two fixed halves of the tetrahedra, and returns their
+    /// energy; `store_r` keeps the rotations for [`fem::stiffness_product`].
+    fn fem_forces_into_scratch(&mut self, out: &mut [Vec3], store_r: bool) -> f64 {
         let Some(mat) = self.params.fem else {
-            return;
+            return 0.0;
         };
         let c = mat.coefficients();
         let fem = self.fem.as_mut().expect("prepared");
@@ -442,19 +442,15 @@ impl Simulation {
                     r: std::ops::Range<usize>,
                     q: &mut [[f64; 4]],
                     m: &mut [Matrix3<f64>]| {
-            fem::force_range(
-                mat.model,
-                &c,
-                &tets[r.clone()],
-                (&dm[r.clone()], &vol[r]),
-                q,
-                m,
-                store_r,
-                x,
-                f,
-            )
+            let (t, d) = (&tets[r.clone()], (&dm[r.clone()], &vol[r]));
+            // The implicit solve (which stores rotations) also needs the energy.
+            if store_r {
+                fem::force_range::<true>(mat.model, &c, t, d, q, m, true, x, f)
+            } else {
+                fem::force_range::<false>(mat.model, &c, t, d, q, m, false, x, f)
+            }
         };
-        both(
+        let (ea, eb) = both(
             &self.pool,
             || half(out, 0..nt / 2, ra, ma),
             || half(fb, nt / 2..nt, rb, mb),
@@ -462,6 +458,7 @@ impl Simulation {
         for (a, b) in out.iter_mut().zip(fb.iter()) {
             *a += b;
         }
+        ea + eb
     }
 
     /// [`Simulation::compute_forces`], with the elastic FEM forces left out when

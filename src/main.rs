@@ -478,6 +478,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     for (l, m, f, e) in cal {
                         println!("cantilever tip deflection, {l} springs: {m:.4e} m; FEM {f:.4e} m ({:+.1} %); Euler-Bernoulli {e:.4e} m ({:+.1} %)", 100.0 * (m / f - 1.0), 100.0 * (m / e - 1.0));
                     }
+                    use palpate::bench::model_error;
+                    let b = bar(model_error::count(quick) as u64);
+                    let rows = model_error::run_all(&root, &out, quick, &b)?;
+                    b.finish_and_clear();
+                    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM and converged Neo-Hookean statics on the same mesh, beside the numerical error");
+                    println!("{:<11} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}", "case", "material", "setting", "stable", "step ms", "num err", "vs FEM", "vs NH", "drift", "sag err", "force N", "Hertz N", "lateral");
+                    for r in &rows {
+                        let pc = |v: f64| {
+                            if v.is_finite() {
+                                format!("{:.2} %", 100.0 * v)
+                            } else {
+                                "-".into()
+                            }
+                        };
+                        let n = |v: f64| {
+                            if v.is_finite() {
+                                format!("{v:.4}")
+                            } else {
+                                "-".into()
+                            }
+                        };
+                        println!("{:<11} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}", r.case, r.material, r.setting, r.stable, r.step_ms, pc(r.num_err), pc(r.err_linear), pc(r.err_neo_hookean), pc(r.drift), pc(r.sag_err), n(r.force), n(r.hertz), pc(r.lateral));
+                    }
                 }
                 "stability" => {
                     let g = if quick {
@@ -525,13 +548,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     };
                     let steps = if quick { 5 } else { 60 };
                     // The common scene at the settings that matter, 1 and 2 threads.
-                    let b = bar(if quick { 12 } else { 24 });
+                    let n_set = speed::SETTINGS.len() * 4;
+                    let b = bar(if quick { n_set } else { n_set + 16 } as u64);
                     let settings =
                         speed::run_settings(&root, &out, !quick, if quick { 5 } else { 200 }, &b)?;
                     b.finish_and_clear();
                     println!(
-                        "{:>7} {:<6} {:>4} {:>4} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                        "{:>7} {:<11} {:<16} {:<6} {:>4} {:>4} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8}",
                         "tets",
+                        "material",
+                        "integrator",
                         "ball",
                         "sub",
                         "iter",
@@ -547,8 +573,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         let s = r.stages;
                         let other = r.step_ms - s.forces - s.length - s.bending - s.contact;
                         println!(
-                            "{:>7} {:<6} {:>4} {:>4} {:>3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
-                            r.tets, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, s.forces, s.length, s.bending, s.contact, other
+                            "{:>7} {:<11} {:<16} {:<6} {:>4} {:>4} {:>3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+                            r.tets, r.material, r.integrator, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, s.forces, s.length, s.bending, s.contact, other
                         );
                     }
                     let b = bar((sizes.len()

@@ -304,3 +304,27 @@ fn common_block_sag_matches_linear_fem_on_both_splits() {
         }
     }
 }
+
+/// A wrong material setting is named, with the key.
+#[test]
+fn bad_material_settings_are_named() {
+    let err = |sets: &[&str]| {
+        let o: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        scene::load_with(common::scene("common_block"), &o)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    let e = err(&["material.model=corotated", "material.poisson_ratio=0.5"]);
+    assert!(e.contains("material.poisson_ratio"), "{e}");
+    let e = err(&["solver.integrator=backward_euler", "material.model=springs"]);
+    assert!(e.contains("solver.integrator") && e.contains("FEM"), "{e}");
+    let e = err(&["material.model=plastic"]);
+    assert!(e.contains("plastic") || e.contains("model"), "{e}");
+    let e = err(&[
+        "material.model=neo_hookean",
+        "solver.integrator=backward_euler",
+        "solver.cg_tolerance=0",
+    ]);
+    assert!(e.contains("solver.cg_tolerance"), "{e}");
+}

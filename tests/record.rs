@@ -344,3 +344,30 @@ fn a_rosbag_replay_with_a_changed_key_records_the_scene_as_run() {
     let v = ok(&palpate(&["replay", out.to_str().unwrap(), "--verify"]));
     assert!(v["divergence"].is_null());
 }
+
+/// A FEM material with backward Euler (its rotations carried from step to step)
+/// records and replays bit for bit too.
+#[test]
+fn a_fem_recording_replays_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("fem.mcap");
+    let r = ok(&palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/box_demo.yaml",
+        "--steps",
+        "400",
+        "--set",
+        "material.model=corotated",
+        "--set",
+        "solver.integrator=backward_euler",
+        "--set",
+        "solver.substeps=1",
+        "--record",
+        rec.to_str().unwrap(),
+    ]));
+    assert!(r["tools"][0]["max_force"].as_f64().unwrap() > 0.01);
+    let v = ok(&palpate(&["replay", rec.to_str().unwrap(), "--verify"]));
+    assert_eq!(v["ticks"], 400);
+    assert!(v["divergence"].is_null(), "{v}");
+}

@@ -8,6 +8,7 @@
 
 pub mod accuracy;
 pub mod fem;
+pub mod model_error;
 pub mod plot;
 pub mod record;
 pub mod speed;

@@ -239,11 +239,29 @@ pub fn full_sizes() -> Vec<[usize; 3]> {
     ]
 }
 
+/// The material, integrator and solver settings of the common scene that
+/// [`run_settings`] measures: `(material, integrator, substeps, iterations)`
+/// (backward Euler with CG to 1e-2).
+pub const SETTINGS: &[(&str, &str, u32, u32)] = &[
+    ("springs", "symplectic_euler", 4, 4),
+    ("springs", "symplectic_euler", 2, 2),
+    ("springs", "symplectic_euler", 2, 1),
+    ("neo_hookean", "symplectic_euler", 4, 4),
+    ("neo_hookean", "symplectic_euler", 2, 2),
+    ("corotated", "symplectic_euler", 4, 4),
+    ("corotated", "backward_euler", 1, 4),
+    ("neo_hookean", "backward_euler", 1, 4),
+];
+
 /// One measurement of the common scene at a solver setting.
 #[derive(Debug, Clone)]
 pub struct SettingRow {
     /// Tetrahedra.
     pub tets: usize,
+    /// Material model (`springs`, `corotated`, `neo_hookean`).
+    pub material: &'static str,
+    /// Integrator (`symplectic_euler`, `backward_euler`).
+    pub integrator: &'static str,
     /// Whether the ball presses 5 mm (else no tool).
     pub ball: bool,
     /// Substeps per 1 ms step.
@@ -259,8 +277,9 @@ pub struct SettingRow {
 }
 
 /// The common scene (`launch_configs/scenes/common_block.yaml`, 12,000 tets) and its
-/// larger version (40 x 20 x 20 cells of 5 mm, 96,000 tets) at the solver settings
-/// that matter for 1 kHz, with the ball pressing 5 mm and without it, on one and two
+/// larger version (40 x 20 x 20 cells of 5 mm, 96,000 tets) at the materials,
+/// integrators and solver settings that matter for 1 kHz ([`SETTINGS`]; the larger
+/// one for the springs and neo_hookean at 2 substeps only), with the ball pressing 5 mm and without it, on one and two
 /// threads; writes `speed_settings.csv`. The error of each setting is measured by
 /// `palpate bench accuracy` (scene `common_block`).
 pub fn run_settings(
@@ -274,14 +293,23 @@ pub fn run_settings(
     let mut rows = Vec::new();
     let sizes: &[bool] = if large { &[false, true] } else { &[false] };
     for &big in sizes {
-        for (substeps, iterations) in [(4, 4), (2, 2), (2, 1)] {
+        for &(material, integrator, substeps, iterations) in SETTINGS {
+            if big && !(material == "springs" || (material == "neo_hookean" && substeps == 2)) {
+                // The 96,000-tet block: the springs and the recommended FEM setting.
+                continue;
+            }
             for ball in [true, false] {
                 for threads in [1usize, 2] {
                     let mut set = vec![
+                        format!("material.model={material}"),
+                        format!("solver.integrator={integrator}"),
                         format!("solver.substeps={substeps}"),
                         format!("constraints.iterations={iterations}"),
                         format!("solver.threads={threads}"),
                     ];
+                    if integrator == "backward_euler" {
+                        set.push("solver.cg_tolerance=1e-2".into());
+                    }
                     if big {
                         set.push("mesh.box.max=[0.2, 0.1, 0.1]".into());
                         set.push("mesh.box.cells=[40, 20, 20]".into());
@@ -309,6 +337,8 @@ pub fn run_settings(
                     let (step_ms, stages) = measure(&mut sc, n);
                     rows.push(SettingRow {
                         tets: sc.sim.model.tets.nodes.len(),
+                        material,
+                        integrator,
                         ball,
                         substeps,
                         iterations,
@@ -323,14 +353,16 @@ pub fn run_settings(
     }
     let mut w = csv_writer(
         &out.join("speed_settings.csv"),
-        &format!("tets,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{STAGE_COLUMNS}"),
+        &format!("tets,material,integrator,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{STAGE_COLUMNS}"),
     )?;
     for r in &rows {
         use std::io::Write;
         writeln!(
             w,
-            "{},{},{},{},{},{:.4},{}",
+            "{},{},{},{},{},{},{},{:.4},{}",
             r.tets,
+            r.material,
+            r.integrator,
             r.ball,
             r.substeps,
             r.iterations,

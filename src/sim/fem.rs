@@ -356,8 +356,8 @@ pub fn stress<const ENERGY: bool>(
         FemModel::NeoHookean => {
             let ic = f.norm_squared();
             let j = f.determinant();
-            let p = f * (c.mu * (1.0 - 1.0 / (ic + 1.0)))
-                + cofactor(f) * (c.lambda * (j - c.alpha));
+            let p =
+                f * (c.mu * (1.0 - 1.0 / (ic + 1.0))) + cofactor(f) * (c.lambda * (j - c.alpha));
             let r = if want_r {
                 extract_rotation(f, q, POLAR_ITERATIONS)
             } else {

@@ -9,9 +9,15 @@
 //! 1. **Forces** ([`forces`]): `F = m g + loads` (external; `- drag m v` when the
 //!    scene asks for drag), then the spring pass
 //!    (law and damping chosen once, monomorphised), then the volume pass (gradient or
-//!    seed centroid form). Passes that the scene switches off are not run.
+//!    seed centroid form). With a FEM material ([`fem`]: corotated or stable
+//!    Neo-Hookean) the springs only damp, there is no volume pass, and the per-tet
+//!    FEM pass gives the elastic force. Passes that the scene switches off are not
+//!    run.
 //! 2. **Integration**, symplectic (semi-implicit) Euler as the seed:
-//!    `v += h F / m`, `x += h v`, for free nodes only (MODEL.md 2.4).
+//!    `v += h F / m`, `x += h v`, for free nodes only (MODEL.md 2.4). With
+//!    `backward_euler` (FEM materials), stages 1 and 2 are one implicit solve
+//!    ([`implicit`]): the elastic forces at the end of the substep, the external
+//!    forces and damping at its start.
 //! 3. **Contact broad phase** ([`crate::contact`]): tool poses interpolated to the
 //!    substep, candidates collected from the predicted positions.
 //! 4. **Position constraints** ([`constraints`]), up to `iterations` sweeps, each

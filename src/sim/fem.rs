@@ -522,7 +522,7 @@ mod tests {
         };
         let c = m.coefficients();
         let mut q = [1.0, 0.0, 0.0, 0.0];
-        let (p, _) = stress(
+        let (p, _, _) = stress::<false>(
             FemModel::NeoHookean,
             &c,
             &Matrix3::identity(),

@@ -135,7 +135,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
-        /// accuracy, stability, speed or record
+        /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -478,29 +478,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     for (l, m, f, e) in cal {
                         println!("cantilever tip deflection, {l} springs: {m:.4e} m; FEM {f:.4e} m ({:+.1} %); Euler-Bernoulli {e:.4e} m ({:+.1} %)", 100.0 * (m / f - 1.0), 100.0 * (m / e - 1.0));
                     }
-                    use palpate::bench::model_error;
-                    let b = bar(model_error::count(quick) as u64);
-                    let rows = model_error::run_all(&root, &out, quick, &b)?;
-                    b.finish_and_clear();
-                    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM and converged Neo-Hookean statics on the same mesh, beside the numerical error");
-                    println!("{:<11} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}", "case", "material", "setting", "stable", "step ms", "num err", "vs FEM", "vs NH", "drift", "sag err", "force N", "Hertz N", "lateral");
-                    for r in &rows {
-                        let pc = |v: f64| {
-                            if v.is_finite() {
-                                format!("{:.2} %", 100.0 * v)
-                            } else {
-                                "-".into()
-                            }
-                        };
-                        let n = |v: f64| {
-                            if v.is_finite() {
-                                format!("{v:.4}")
-                            } else {
-                                "-".into()
-                            }
-                        };
-                        println!("{:<11} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}", r.case, r.material, r.setting, r.stable, r.step_ms, pc(r.num_err), pc(r.err_linear), pc(r.err_neo_hookean), pc(r.drift), pc(r.sag_err), n(r.force), n(r.hertz), pc(r.lateral));
-                    }
+                    model_error_table(
+                        &root,
+                        &out,
+                        quick,
+                        bar(palpate::bench::model_error::count(quick) as u64),
+                    )?;
+                }
+                "model" => {
+                    model_error_table(
+                        &root,
+                        &out,
+                        quick,
+                        bar(palpate::bench::model_error::count(quick) as u64),
+                    )?;
                 }
                 "stability" => {
                     let g = if quick {
@@ -638,7 +629,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                 }
                 k => anyhow::bail!(
-                    "unknown bench '{k}' (expected accuracy, stability, speed or record)"
+                    "unknown bench '{k}' (expected accuracy, model, stability, speed or record)"
                 ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());
@@ -796,6 +787,68 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 m.tets.len()
             );
         }
+    }
+    Ok(())
+}
+
+/// Runs the model-error part of the accuracy harness and prints its table.
+fn model_error_table(
+    root: &std::path::Path,
+    out: &std::path::Path,
+    quick: bool,
+    b: indicatif::ProgressBar,
+) -> anyhow::Result<()> {
+    use palpate::bench::model_error;
+    let rows = model_error::run_all(root, out, quick, &b)?;
+    b.finish_and_clear();
+    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM and converged Neo-Hookean statics on the same mesh, beside the numerical error");
+    println!(
+        "{:<11} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "case",
+        "material",
+        "setting",
+        "stable",
+        "step ms",
+        "num err",
+        "vs FEM",
+        "vs NH",
+        "drift",
+        "sag err",
+        "force N",
+        "Hertz N",
+        "lateral"
+    );
+    for r in &rows {
+        let pc = |v: f64| {
+            if v.is_finite() {
+                format!("{:.2} %", 100.0 * v)
+            } else {
+                "-".into()
+            }
+        };
+        let n = |v: f64| {
+            if v.is_finite() {
+                format!("{v:.4}")
+            } else {
+                "-".into()
+            }
+        };
+        println!(
+            "{:<11} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
+            r.case,
+            r.material,
+            r.setting,
+            r.stable,
+            r.step_ms,
+            pc(r.num_err),
+            pc(r.err_linear),
+            pc(r.err_neo_hookean),
+            pc(r.drift),
+            pc(r.sag_err),
+            n(r.force),
+            n(r.hertz),
+            pc(r.lateral)
+        );
     }
     Ok(())
 }

@@ -15,7 +15,8 @@
 //! - `linear FEM`: small-strain linear elasticity, solved statically
 //!   ([`super::fem::StaticFem`]), what any FEM engine reaches at that resolution;
 //! - `neo_hookean statics`: the rest state of stable Neo-Hookean, backward Euler
-//!   with 4 quasi-Newton iterations and CG to 1e-9 run to rest (drag on), i.e. the
+//!   in steps of 10 ms with 4 quasi-Newton iterations and CG to 1e-9, run to rest
+//!   (drag on), i.e. the
 //!   minimum of that energy under gravity: converged nonlinear statics (for
 //!   `block_press`, symplectic Euler at 16 substeps and 10 iterations, since contact
 //!   acts after the implicit solve, not inside it);
@@ -151,7 +152,8 @@ struct Run {
     depth: f64,
 }
 
-fn run(sc: &mut Scenario, steps: usize) -> Run {
+fn run(sc: &mut Scenario, sim_time: f64) -> Run {
+    let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
     let mut stable = true;
     for _ in 0..steps {
@@ -182,12 +184,13 @@ fn run(sc: &mut Scenario, steps: usize) -> Run {
     }
 }
 
-const CONVERGED: [&str; 5] = [
+const CONVERGED: [&str; 6] = [
     "solver.integrator=backward_euler",
     "solver.substeps=1",
+    "solver.dt=0.01",
     "solver.newton_iterations=4",
     "solver.cg_tolerance=1e-9",
-    "solver.cg_iterations=5000",
+    "solver.cg_iterations=3000",
 ];
 
 const EXPLICIT_CONVERGED: [&str; 2] = ["solver.substeps=16", "constraints.iterations=10"];
@@ -201,7 +204,7 @@ pub fn run_all(
     quick: bool,
     progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<ModelRow>> {
-    let steps = if quick { 40 } else { 600 };
+    let steps = if quick { 0.04 } else { 0.6 };
     let cases: &[&str] = if quick {
         &["block_six"]
     } else {

@@ -269,7 +269,7 @@ fn common_block_sag_matches_linear_fem_on_both_splits() {
                     "solver.substeps=1",
                 ],
             ),
-            ("springs", vec![]),
+            ("springs", vec!["material.model=springs"]),
         ] {
             let mut o: Vec<String> = vec![
                 format!("mesh.box.split={split}"),

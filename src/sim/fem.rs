@@ -325,16 +325,16 @@ fn cofactor(f: &Matrix3<f64>) -> Matrix3<f64> {
     Matrix3::from_columns(&[f2.cross(&f3), f3.cross(&f1), f1.cross(&f2)])
 }
 
-/// The first Piola-Kirchhoff stress `P(F)` of the energy, the rotation it used (the
-/// identity for stable Neo-Hookean unless `want_r`) and, when `ENERGY`, the energy
-/// density `Psi(F)` (else 0: the explicit step needs no energy).
+/// The first Piola-Kirchhoff stress `P(F)` of the energy, and, when `IMPLICIT` (what
+/// the implicit solve needs besides), the rotation of `F` (the corotated material
+/// always computes it) and the energy density `Psi(F)`; else the identity (stable
+/// Neo-Hookean) and 0.
 #[inline(always)]
-pub fn stress<const ENERGY: bool>(
+pub fn stress<const IMPLICIT: bool>(
     model: FemModel,
     c: &Coefficients,
     f: &Matrix3<f64>,
     q: &mut [f64; 4],
-    want_r: bool,
 ) -> (Matrix3<f64>, Matrix3<f64>, f64) {
     match model {
         FemModel::Corotated => {
@@ -346,7 +346,7 @@ pub fn stress<const ENERGY: bool>(
             for k in 0..3 {
                 sig[(k, k)] += c.lambda * tr;
             }
-            let psi = if ENERGY {
+            let psi = if IMPLICIT {
                 c.mu * eps.norm_squared() + 0.5 * c.lambda * tr * tr
             } else {
                 0.0
@@ -358,17 +358,12 @@ pub fn stress<const ENERGY: bool>(
             let j = f.determinant();
             let p =
                 f * (c.mu * (1.0 - 1.0 / (ic + 1.0))) + cofactor(f) * (c.lambda * (j - c.alpha));
-            let r = if want_r {
-                extract_rotation(f, q, POLAR_ITERATIONS)
+            if IMPLICIT {
+                let r = extract_rotation(f, q, POLAR_ITERATIONS);
+                (p, r, neo_hookean_density(c, ic, j))
             } else {
-                Matrix3::identity()
-            };
-            let psi = if ENERGY {
-                neo_hookean_density(c, ic, j)
-            } else {
-                0.0
-            };
-            (p, r, psi)
+                (p, Matrix3::identity(), 0.0)
+            }
         }
     }
 }
@@ -394,19 +389,20 @@ pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f6
     }
 }
 
-/// Accumulates the elastic forces of the tetrahedra of `range` into `f` and returns
-/// their energy (when `ENERGY`; else 0); `rot` and `r` are those tets' slices of [`FemTets::rotation`] and
-/// [`FemTets::r`] (updated; `r` only when `store_r`).
+/// Accumulates the elastic forces of a range of tetrahedra into `f`; `rot` and `r`
+/// are those tets' slices of [`FemTets::rotation`] (updated) and [`FemTets::r`].
+/// When `IMPLICIT` it also stores each tet's rotation in `r` (for
+/// [`stiffness_product`]) and returns their energy; else it leaves `r` alone and
+/// returns 0 (the explicit step needs neither).
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn force_range<const ENERGY: bool>(
+pub fn force_range<const IMPLICIT: bool>(
     model: FemModel,
     c: &Coefficients,
     tets: &[[u32; 4]],
     fem: (&[Matrix3<f64>], &[f64]),
     rot: &mut [[f64; 4]],
     r_out: &mut [Matrix3<f64>],
-    store_r: bool,
     x: &[Vec3],
     f: &mut [Vec3],
 ) -> f64 {
@@ -414,9 +410,9 @@ pub fn force_range<const ENERGY: bool>(
     let mut energy = 0.0;
     for (k, ((t, bm), &v0)) in tets.iter().zip(dm_inv).zip(vol).enumerate() {
         let fm = deformation(t, x, bm);
-        let (p, r, psi) = stress::<ENERGY>(model, c, &fm, &mut rot[k], store_r);
-        energy += v0 * psi;
-        if store_r {
+        let (p, r, psi) = stress::<IMPLICIT>(model, c, &fm, &mut rot[k]);
+        if IMPLICIT {
+            energy += v0 * psi;
             r_out[k] = r;
         }
         // [f1 f2 f3] = -V0 P Dm^-T
@@ -522,13 +518,7 @@ mod tests {
         };
         let c = m.coefficients();
         let mut q = [1.0, 0.0, 0.0, 0.0];
-        let (p, _, _) = stress::<false>(
-            FemModel::NeoHookean,
-            &c,
-            &Matrix3::identity(),
-            &mut q,
-            false,
-        );
+        let (p, _, _) = stress::<false>(FemModel::NeoHookean, &c, &Matrix3::identity(), &mut q);
         assert!(p.norm() < 1e-9 * c.lambda, "{p}");
         assert!(energy_density(FemModel::NeoHookean, &c, &Matrix3::identity()).abs() < 1e-9);
     }

@@ -73,7 +73,6 @@ pub(super) struct Workspace {
     ap: Vec<Vec3>,
     /// Jacobi weights: `1 / (m/h^2 + diagonal of K)` per node (0 for fixed nodes).
     jacobi: Vec<f64>,
-    jacobi_h: f64,
 }
 
 fn dot(a: &[Vec3], b: &[Vec3]) -> f64 {
@@ -87,7 +86,6 @@ impl Simulation {
     #[allow(clippy::needless_range_loop)]
     pub(super) fn implicit_substep(&mut self, h: f64, cg_rounds: &mut u32) -> Vec3 {
         let n = self.state.x.len();
-        self.ensure_fem();
         // External forces and damping at the start of the step.
         let support_ext = self.compute_forces_with(false);
         let ip = self.params.implicit;
@@ -109,19 +107,17 @@ impl Simulation {
         ] {
             b.resize(n, Vec3::zeros());
         }
-        if ws.jacobi.len() != n || ws.jacobi_h != h {
-            let fem = self.fem.as_ref().expect("prepared");
-            ws.jacobi = (0..n)
-                .map(|i| {
-                    if self.model.inv_mass[i] > 0.0 {
-                        let (a, b) = fem.diag_unit[i];
-                        1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b)
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            ws.jacobi_h = h;
+        ws.jacobi.resize(n, 0.0);
+        {
+            let fem = self.fem.as_ref().expect("prepared by compute_forces_with");
+            for i in 0..n {
+                ws.jacobi[i] = if self.model.inv_mass[i] > 0.0 {
+                    let (a, b) = fem.diag_unit[i];
+                    1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b)
+                } else {
+                    0.0
+                };
+            }
         }
         let inv_h2 = 1.0 / (h * h);
         {
@@ -139,7 +135,7 @@ impl Simulation {
         }
         for _ in 0..ip.newton_iterations.max(1) {
             // g = M/h^2 (x - x^) - f_int(x); the right-hand side is -g.
-            let psi0 = self.fem_forces_into_scratch(&mut ws.fint, true);
+            let psi0 = self.implicit_fem_forces(&mut ws.fint);
             let x = &self.state.x;
             for i in 0..n {
                 ws.r[i] = if self.model.inv_mass[i] > 0.0 {

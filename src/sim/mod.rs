@@ -264,8 +264,6 @@ pub struct Simulation {
     fem: Option<FemTets>,
     /// Scratch of the implicit solve.
     implicit: implicit::Workspace,
-    /// The explicit step's buffer for the FEM forces.
-    fem_scratch: Vec<Vec3>,
     /// The second half's force accumulator (see [`Simulation::compute_forces`]).
     force_b: Vec<Vec3>,
     /// The helper thread when the force pass runs on two cores.
@@ -317,7 +315,6 @@ impl Simulation {
             force: vec![Vec3::zeros(); n],
             fem: None,
             implicit: implicit::Workspace::default(),
-            fem_scratch: Vec::new(),
             force_b: vec![Vec3::zeros(); n],
             pool: None,
             x_before: vec![Vec3::zeros(); n],
@@ -426,10 +423,11 @@ impl Simulation {
         }
     }
 
-    /// The FEM material's elastic forces alone at the current positions into `out`
-    /// (zeroed first), in the two fixed halves of the tetrahedra, and returns their
-    /// energy; `store_r` keeps the rotations for [`fem::stiffness_product`].
-    fn fem_forces_into_scratch(&mut self, out: &mut [Vec3], store_r: bool) -> f64 {
+    /// The implicit solve's evaluation of the FEM material alone at the current
+    /// positions: its elastic forces into `out` (zeroed first), in the two fixed halves
+    /// of the tetrahedra, keeping each tet's rotation for [`fem::stiffness_product`];
+    /// returns the elastic energy.
+    fn implicit_fem_forces(&mut self, out: &mut [Vec3]) -> f64 {
         let Some(mat) = self.params.fem else {
             return 0.0;
         };
@@ -449,12 +447,7 @@ impl Simulation {
                     q: &mut [[f64; 4]],
                     m: &mut [Matrix3<f64>]| {
             let (t, d) = (&tets[r.clone()], (&dm[r.clone()], &vol[r]));
-            // The implicit solve (which stores rotations) also needs the energy.
-            if store_r {
-                fem::force_range::<true>(mat.model, &c, t, d, q, m, true, x, f)
-            } else {
-                fem::force_range::<false>(mat.model, &c, t, d, q, m, false, x, f)
-            }
+            fem::force_range::<true>(mat.model, &c, t, d, q, m, x, f)
         };
         let (ea, eb) = both(
             &self.pool,
@@ -471,8 +464,29 @@ impl Simulation {
     /// `elastic` is false (the implicit solve treats them itself).
     fn compute_forces_with(&mut self, elastic: bool) -> Vec3 {
         self.ensure_fem();
-        let fem_elastic = elastic && self.params.fem.is_some();
         let p = &self.params;
+        // The FEM pass of the explicit step: the material and its per-tet data, split
+        // at the halves' boundary (empty when there is none or `elastic` is off).
+        let fem_pass = p
+            .fem
+            .filter(|_| elastic)
+            .map(|mat| (mat.model, mat.coefficients()));
+        let nt = self.model.tets.nodes.len();
+        let (dm, vol, (qa, qb), (ra, rb)): (&[Matrix3<f64>], &[f64], _, _) =
+            match (&fem_pass, self.fem.as_mut()) {
+                (Some(_), Some(ft)) => (
+                    &ft.dm_inv,
+                    &ft.volume,
+                    ft.rotation.split_at_mut(nt / 2),
+                    ft.r.split_at_mut(nt / 2),
+                ),
+                _ => (
+                    &[],
+                    &[],
+                    (&mut [][..], &mut [][..]),
+                    (&mut [][..], &mut [][..]),
+                ),
+            };
         let h = p.dt / p.substeps.max(1) as f64;
         let m = &self.model;
         let (x, v) = (&self.state.x, &self.state.v);
@@ -504,17 +518,19 @@ impl Simulation {
                 f[i as usize] += l.force * s;
             }
         }
-        // Springs and (gradient) volume springs in two fixed halves: the first half
-        // accumulates into `f`, the second into `force_b`, then `f += force_b`. The
+        // Springs, (gradient) volume springs and the FEM material in two fixed halves:
+        // the first half accumulates into `f`, the second into `force_b`, then
+        // `f += force_b`. The
         // halves run one after the other on one thread or side by side on two; the
         // sums are the same either way, so the result does not depend on the thread
         // count (a recording replays bit for bit on any).
         let ns = m.springs.ends.len();
-        let nt = m.tets.nodes.len();
         let fb = &mut self.force_b;
         let half = |f: &mut [Vec3],
                     springs: std::ops::Range<usize>,
-                    tets: std::ops::Range<usize>| {
+                    tets: std::ops::Range<usize>,
+                    q: &mut [[f64; 4]],
+                    r: &mut [Matrix3<f64>]| {
             let d = p.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
             macro_rules! springs {
                 ($law:expr) => {
@@ -546,7 +562,11 @@ impl Simulation {
                 k3,
             }) = p.volume
             {
-                forces::volume_gradient_range(k3, &m.tets, tets, x, f);
+                forces::volume_gradient_range(k3, &m.tets, tets.clone(), x, f);
+            }
+            if let Some((model, c)) = &fem_pass {
+                let d = (&dm[tets.clone()], &vol[tets.clone()]);
+                fem::force_range::<false>(*model, c, &m.tets.nodes[tets], d, q, r, x, f);
             }
         };
         for b in fb.iter_mut() {
@@ -554,8 +574,8 @@ impl Simulation {
         }
         both(
             &self.pool,
-            || half(f, 0..ns / 2, 0..nt / 2),
-            || half(fb, ns / 2..ns, nt / 2..nt),
+            || half(f, 0..ns / 2, 0..nt / 2, qa, ra),
+            || half(fb, ns / 2..ns, nt / 2..nt, qb, rb),
         );
         for (a, b) in f.iter_mut().zip(fb.iter()) {
             *a += b;
@@ -567,17 +587,8 @@ impl Simulation {
         {
             forces::volume_centroid_pass(k3, &m.tets, x, f);
         }
-        if fem_elastic {
-            let mut fe = std::mem::take(&mut self.fem_scratch);
-            fe.resize(self.force.len(), Vec3::zeros());
-            self.fem_forces_into_scratch(&mut fe, false);
-            for (a, b) in self.force.iter_mut().zip(&fe) {
-                *a += b;
-            }
-            self.fem_scratch = fe;
-        }
         let mut support = Vec3::zeros();
-        for (fi, &fixed) in self.force.iter().zip(&self.model.fixed) {
+        for (fi, &fixed) in f.iter().zip(&m.fixed) {
             if fixed {
                 support -= fi;
             }

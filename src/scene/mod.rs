@@ -560,6 +560,14 @@ impl Ctx<'_> {
             Err(self.err(key, format!("must be a positive finite number, got {v}")))
         }
     }
+    /// An iteration count from 1 to `max`.
+    fn count(&self, key: &str, n: u32, max: u32) -> Result<u32, SceneError> {
+        if n == 0 || n > max {
+            return Err(self.err(key, format!("must be 1 to {max}, got {n}")));
+        }
+        Ok(n)
+    }
+
     fn nonneg(&self, key: &str, v: f64) -> Result<f64, SceneError> {
         if v.is_finite() && v >= 0.0 {
             Ok(v)
@@ -860,23 +868,20 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
         MaterialModel::Corotated => Some(FemModel::Corotated),
         MaterialModel::NeoHookean => Some(FemModel::NeoHookean),
     };
+    // Young's modulus in SI, for the FEM materials or the springs' calibration.
+    let young = match mat.young_modulus {
+        Some(e) => Some(c.pos("material.young_modulus", e)? * u.factor(1, -1, -2)),
+        None => None,
+    };
     let fem = match fem_model {
         None => None,
         Some(model) => {
-            let e = mat.young_modulus.ok_or_else(|| {
-                c.err(
-                    "material.young_modulus",
-                    "is required by the FEM material models",
-                )
-            })?;
-            let e = c.pos("material.young_modulus", e)? * u.factor(1, -1, -2);
-            let nu = mat.poisson_ratio.ok_or_else(|| {
-                c.err(
-                    "material.poisson_ratio",
-                    "is required by the FEM material models",
-                )
-            })?;
-            if !(nu.is_finite() && (-1.0..0.5).contains(&nu) && nu > -1.0) {
+            let required = |key: &str| c.err(key, "is required by the FEM material models");
+            let e = young.ok_or_else(|| required("material.young_modulus"))?;
+            let nu = mat
+                .poisson_ratio
+                .ok_or_else(|| required("material.poisson_ratio"))?;
+            if !(nu > -1.0 && nu < 0.5) {
                 return Err(c.err(
                     "material.poisson_ratio",
                     format!("must be in (-1, 0.5), got {nu}"),
@@ -889,35 +894,33 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             })
         }
     };
-    let no_spring = SpringKey::Linear { k: Some(1.0) };
-    let spring_key = match (&mat.spring, fem.is_some()) {
-        (Some(k), false) => k,
-        (None, false) => return Err(c.err(
+    let spring = match (&mat.spring, &fem) {
+        // Unused: a FEM material's springs carry only damping and constraints.
+        (_, Some(_)) => SpringLaw::Linear { k: 0.0 },
+        (None, None) => return Err(c.err(
             "material.spring",
             "is required by the springs model (or set material.model to corotated or neo_hookean)",
         )),
-        (_, true) => &no_spring,
-    };
-    let spring = match spring_key {
-        SpringKey::Linear { k } => {
-            let k = match (k, calibrated) {
-                (Some(k), _) => {
-                    c.pos("material.spring.k", *k)? * if calibrated { 1.0 } else { f_l }
-                }
-                (None, true) => 1.0,
-                (None, false) => {
-                    return Err(c.err(
-                        "material.spring",
-                        "k is required unless young_modulus is given",
-                    ))
-                }
-            };
-            SpringLaw::Linear { k }
-        }
-        SpringKey::CubicLinear { k1, k2, dl_c } => {
-            let k2 = c.nonneg("material.spring.k2", *k2)? * u.factor(1, -2, -2);
-            let dl_c = c.pos("material.spring.dl_c", *dl_c)? * l;
-            match (k1, calibrated) {
+        (Some(key), None) => match key {
+            SpringKey::Linear { k } => {
+                let k = match (k, calibrated) {
+                    (Some(k), _) => {
+                        c.pos("material.spring.k", *k)? * if calibrated { 1.0 } else { f_l }
+                    }
+                    (None, true) => 1.0,
+                    (None, false) => {
+                        return Err(c.err(
+                            "material.spring",
+                            "k is required unless young_modulus is given",
+                        ))
+                    }
+                };
+                SpringLaw::Linear { k }
+            }
+            SpringKey::CubicLinear { k1, k2, dl_c } => {
+                let k2 = c.nonneg("material.spring.k2", *k2)? * u.factor(1, -2, -2);
+                let dl_c = c.pos("material.spring.dl_c", *dl_c)? * l;
+                match (k1, calibrated) {
                 (Some(k1), false) => SpringLaw::CubicLinear { k1: c.pos("material.spring.k1", *k1)? * f_l, k2, dl_c },
                 // Calibrated: k1 = 1 multiplies the per-spring stiffness; k2 keeps its
                 // ratio to the small-strain stiffness, per unit k1 of the file.
@@ -928,22 +931,23 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
                 (None, true) => return Err(c.err("material.spring", "with young_modulus, cubic_linear still needs k1 (with k2) to set the cubic's shape k2/k1")),
                 (None, false) => return Err(c.err("material.spring", "k1 is required")),
             }
-        }
-        SpringKey::SeedLiteral { k1, k2, dl_c, a, b } => {
-            if calibrated {
-                return Err(c.err(
-                    "material.young_modulus",
-                    "cannot be combined with the seed_literal law",
-                ));
             }
-            SpringLaw::SeedLiteral {
-                k1: c.pos("material.spring.k1", *k1)? * f_l,
-                k2: c.nonneg("material.spring.k2", *k2)? * u.factor(1, -2, -2),
-                dl_c: c.pos("material.spring.dl_c", *dl_c)? * l,
-                a: c.nonneg("material.spring.a", *a)? * f_l,
-                b: c.nonneg("material.spring.b", *b)? * u.factor(1, 1, -2),
+            SpringKey::SeedLiteral { k1, k2, dl_c, a, b } => {
+                if calibrated {
+                    return Err(c.err(
+                        "material.young_modulus",
+                        "cannot be combined with the seed_literal law",
+                    ));
+                }
+                SpringLaw::SeedLiteral {
+                    k1: c.pos("material.spring.k1", *k1)? * f_l,
+                    k2: c.nonneg("material.spring.k2", *k2)? * u.factor(1, -2, -2),
+                    dl_c: c.pos("material.spring.dl_c", *dl_c)? * l,
+                    a: c.nonneg("material.spring.a", *a)? * f_l,
+                    b: c.nonneg("material.spring.b", *b)? * u.factor(1, 1, -2),
+                }
             }
-        }
+        },
     };
     let damping = match &mat.damping {
         Some(d) => Some(Damping {
@@ -953,8 +957,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
         None => None,
     };
     let mut volume = None;
-    if let (Some(e), None) = (mat.young_modulus, &fem) {
-        let e = c.pos("material.young_modulus", e)? * u.factor(1, -1, -2);
+    if let (Some(e), None) = (young, &fem) {
         calibrate_springs(&mut model, e, mat.calibration.unwrap_or(Calibration::Lloyd));
         if let Some(nu) = mat.poisson_ratio {
             if !(nu.is_finite() && (-1.0..0.5).contains(&nu)) {
@@ -1016,22 +1019,10 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     }
     params.fem = fem;
     if let Some(n) = s.newton_iterations {
-        if n == 0 || n > 100 {
-            return Err(c.err(
-                "solver.newton_iterations",
-                format!("must be 1 to 100, got {n}"),
-            ));
-        }
-        params.implicit.newton_iterations = n;
+        params.implicit.newton_iterations = c.count("solver.newton_iterations", n, 100)?;
     }
     if let Some(n) = s.cg_iterations {
-        if n == 0 || n > 100_000 {
-            return Err(c.err(
-                "solver.cg_iterations",
-                format!("must be 1 to 100000, got {n}"),
-            ));
-        }
-        params.implicit.cg_iterations = n;
+        params.implicit.cg_iterations = c.count("solver.cg_iterations", n, 100_000)?;
     }
     if let Some(t) = s.cg_tolerance {
         let t = c.pos("solver.cg_tolerance", t)?;

@@ -818,21 +818,17 @@ fn model_error_table(
         "Hertz N",
         "lateral"
     );
+    // A value that does not apply to a case (NaN) shows as "-".
+    let cell = |v: f64, text: &dyn Fn(f64) -> String| {
+        if v.is_finite() {
+            text(v)
+        } else {
+            "-".to_string()
+        }
+    };
+    let pc = |v: f64| cell(v, &|v| format!("{:.2} %", 100.0 * v));
+    let n = |v: f64| cell(v, &|v| format!("{v:.4}"));
     for r in &rows {
-        let pc = |v: f64| {
-            if v.is_finite() {
-                format!("{:.2} %", 100.0 * v)
-            } else {
-                "-".into()
-            }
-        };
-        let n = |v: f64| {
-            if v.is_finite() {
-                format!("{v:.4}")
-            } else {
-                "-".into()
-            }
-        };
         println!(
             "{:<11} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
             r.case,

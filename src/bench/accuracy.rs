@@ -50,16 +50,28 @@ pub struct Row {
     pub fem: f64,
 }
 
-struct Outcome {
-    x: Vec<Vec3>,
-    force: f64,
-    stable: bool,
-    wall: f64,
-    sim: f64,
-    step_ms: f64,
+/// What a run to its end state gave.
+pub(super) struct Outcome {
+    /// Final positions.
+    pub x: Vec<Vec3>,
+    /// Normal (z) force of the first tool (N; NaN without a tool).
+    pub force: f64,
+    /// Its whole force (N; NaN without a tool).
+    pub force_vec: Vec3,
+    /// Its depth in the tissue (m; NaN without a tool).
+    pub depth: f64,
+    /// Finite, no quarantined node, no inverted tet.
+    pub stable: bool,
+    /// Wall seconds of the run.
+    pub wall: f64,
+    /// Simulated seconds.
+    pub sim: f64,
+    /// Median step (ms).
+    pub step_ms: f64,
 }
 
-fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
+/// Runs a scene for `sim_time` simulated seconds, driving its tools, timing each step.
+pub(super) fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
     let t0 = Instant::now();
@@ -76,20 +88,22 @@ fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     }
     let wall = t0.elapsed().as_secs_f64();
     times.sort_by(f64::total_cmp);
-    let force = sc
+    let (force_vec, depth) = sc
         .sim
         .contact
         .tools
         .first()
-        .map(|t| t.output.force[2])
-        .unwrap_or(f64::NAN);
+        .map(|t| (Vec3::from(t.output.force), t.output.depth))
+        .unwrap_or((Vec3::repeat(f64::NAN), f64::NAN));
     let m = sc.sim.measure();
     if m.inverted_tets > 0 {
         stable = false;
     }
     Outcome {
         x: sc.sim.state.x.clone(),
-        force,
+        force: force_vec.z,
+        force_vec,
+        depth,
         stable,
         wall,
         sim: sc.sim.state.time,

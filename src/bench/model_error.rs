@@ -28,13 +28,12 @@
 //! RMS ([`super::fem::FieldError`]); drift is the top centre's sideways displacement
 //! beyond the reference's, relative to its sag.
 
-use super::accuracy::csv_writer;
+use super::accuracy::{csv_writer, run};
 use super::fem::{FieldError, StaticFem};
 use super::plot::{loglog, Series};
 use crate::mesh::Vec3;
 use crate::scene::{self, Scenario};
 use std::path::Path;
-use std::time::Instant;
 
 /// One row of `model_error.csv`.
 #[derive(Debug, Clone)]
@@ -144,46 +143,6 @@ fn load(root: &Path, case: &str, material: &str, set: &[&str]) -> anyhow::Result
     )?)
 }
 
-struct Run {
-    x: Vec<Vec3>,
-    stable: bool,
-    step_ms: f64,
-    force: Vec3,
-    depth: f64,
-}
-
-fn run(sc: &mut Scenario, sim_time: f64) -> Run {
-    let steps = (sim_time / sc.sim.params.dt).round() as usize;
-    let mut times = Vec::with_capacity(steps);
-    let mut stable = true;
-    for _ in 0..steps {
-        sc.drive_tools();
-        let t = Instant::now();
-        let info = sc.sim.step();
-        times.push(t.elapsed().as_secs_f64());
-        if info.quarantined > 0 || !sc.sim.state.is_finite() {
-            stable = false;
-            break;
-        }
-    }
-    stable &= sc.sim.measure().inverted_tets == 0;
-    times.sort_by(f64::total_cmp);
-    let (force, depth) = sc
-        .sim
-        .contact
-        .tools
-        .first()
-        .map(|t| (Vec3::from(t.output.force), t.output.depth))
-        .unwrap_or((Vec3::repeat(f64::NAN), f64::NAN));
-    Run {
-        x: sc.sim.state.x.clone(),
-        stable,
-        step_ms: times.get(times.len() / 2).copied().unwrap_or(0.0) * 1e3,
-        force,
-        depth,
-    }
-}
-
 const CONVERGED: [&str; 6] = [
     "solver.integrator=backward_euler",
     "solver.substeps=1",
@@ -254,14 +213,14 @@ pub fn run_all(
                 err_neo_hookean: fe(&nh).rms,
                 drift: if press { f64::NAN } else { lin.drift },
                 sag_err: if press { f64::NAN } else { lin.sag },
-                force: if press { r.force.z } else { f64::NAN },
+                force: if press { r.force } else { f64::NAN },
                 hertz: if press {
                     4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * r.depth.max(0.0).powf(1.5)
                 } else {
                     f64::NAN
                 },
                 lateral: if press {
-                    (r.force.x.powi(2) + r.force.y.powi(2)).sqrt() / r.force.z.abs()
+                    (r.force_vec.x.powi(2) + r.force_vec.y.powi(2)).sqrt() / r.force.abs()
                 } else {
                     f64::NAN
                 },

@@ -175,19 +175,12 @@ fn patch_test_on_an_unstructured_mesh() {
         .collect();
     let fem = StaticFem::new(&mesh, 5e3, 0.45, &fixed);
     let g = grad(1e-3);
-    let ua: Vec<f64> = mesh
-        .nodes
-        .iter()
-        .flat_map(|p| {
-            let u = g * p;
-            [u.x, u.y, u.z]
-        })
-        .collect();
-    let mut ku = vec![0.0; ua.len()];
+    let ua: Vec<Vec3> = mesh.nodes.iter().map(|p| g * p).collect();
+    let mut ku = vec![Vec3::zeros(); ua.len()];
     fem.apply(&ua, &mut ku);
-    let f: Vec<Vec3> = ku.chunks(3).map(|c| -Vec3::new(c[0], c[1], c[2])).collect();
+    let f: Vec<Vec3> = ku.iter().map(|v| -v).collect();
     let w = fem.solve(&f, 1e-12, 50_000);
-    let umax = ua.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    let umax = ua.iter().fold(0.0f64, |a, b| a.max(b.amax()));
     let wmax = w.u.iter().map(|v| v.norm()).fold(0.0, f64::max);
     assert!(
         wmax < 1e-8 * umax,

@@ -6,7 +6,8 @@
 //! the shape-function gradients, `D` Hooke's matrix in Voigt form). The system
 //! `K u = f` with `f` the lumped body force (`rho V g / 4` per node) and point loads,
 //! and `u = 0` at fixed nodes, is solved matrix-free by Jacobi-preconditioned
-//! conjugate gradients (the product `K u` is summed element by element).
+//! conjugate gradients ([`crate::sim::cg`], the implicit step's solver; the product
+//! `K u` is summed element by element).
 //! Validated against Euler-Bernoulli for a slender cantilever (`tests/fem.rs`).
 
 use crate::mesh::{tet_volume, TetMesh, Vec3};
@@ -20,7 +21,8 @@ pub struct StaticFem {
     ke: Vec<M12>,
     tets: Vec<[u32; 4]>,
     fixed: Vec<bool>,
-    diag: Vec<f64>,
+    /// Jacobi weights: `1 / K_ii` per degree of freedom, 0 at fixed nodes.
+    jacobi: Vec<Vec3>,
 }
 
 /// The result of a solve.
@@ -48,7 +50,7 @@ impl StaticFem {
             d[(i + 3, i + 3)] = mu;
         }
         let n = mesh.nodes.len();
-        let mut diag = vec![0.0; 3 * n];
+        let mut diag = vec![Vec3::zeros(); n];
         let mut ke = Vec::with_capacity(mesh.tets.len());
         for t in &mesh.tets {
             let p = t.map(|v| mesh.nodes[v as usize]);
@@ -56,12 +58,7 @@ impl StaticFem {
             // Shape-function gradients: rows of the inverse of [p1-p0, p2-p0, p3-p0]^T.
             let m = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
             let inv = m.try_inverse().unwrap_or_else(Matrix3::zeros);
-            let (g1, g2, g3) = (
-                inv.row(0).transpose(),
-                inv.row(1).transpose(),
-                inv.row(2).transpose(),
-            );
-            let g = [-(g1 + g2 + g3), g1, g2, g3];
+            let g = crate::sim::fem::gradients(&inv);
             let mut b = SMatrix::<f64, 6, 12>::zeros();
             for (a, ga) in g.iter().enumerate() {
                 let (gx, gy, gz) = (ga.x, ga.y, ga.z);
@@ -79,99 +76,72 @@ impl StaticFem {
             let k = b.transpose() * d * b * vol;
             for a in 0..4 {
                 for c in 0..3 {
-                    diag[3 * t[a] as usize + c] += k[(3 * a + c, 3 * a + c)];
+                    diag[t[a] as usize][c] += k[(3 * a + c, 3 * a + c)];
                 }
             }
             ke.push(k);
         }
+        let jacobi = diag
+            .iter()
+            .zip(fixed)
+            .map(|(d, &f)| {
+                if f {
+                    Vec3::zeros()
+                } else {
+                    d.map(|v| if v > 0.0 { 1.0 / v } else { 0.0 })
+                }
+            })
+            .collect();
         StaticFem {
             ke,
             tets: mesh.tets.clone(),
             fixed: fixed.to_vec(),
-            diag,
+            jacobi,
         }
     }
 
-    /// `out = K u` with the fixed nodes' rows zeroed (`u`, `out`: 3 entries per node).
-    pub fn apply(&self, u: &[f64], out: &mut [f64]) {
-        out.iter_mut().for_each(|v| *v = 0.0);
+    /// `out = K u` with the fixed nodes' rows zeroed.
+    pub fn apply(&self, u: &[Vec3], out: &mut [Vec3]) {
+        out.iter_mut().for_each(|v| *v = Vec3::zeros());
         for (k, t) in self.ke.iter().zip(&self.tets) {
             let mut ue = V12::zeros();
             for a in 0..4 {
-                for c in 0..3 {
-                    ue[3 * a + c] = u[3 * t[a] as usize + c];
-                }
+                ue.fixed_rows_mut::<3>(3 * a).copy_from(&u[t[a] as usize]);
             }
             let fe = k * ue;
             for a in 0..4 {
-                for c in 0..3 {
-                    out[3 * t[a] as usize + c] += fe[3 * a + c];
-                }
+                out[t[a] as usize] += fe.fixed_rows::<3>(3 * a);
             }
         }
-        for (i, f) in self.fixed.iter().enumerate() {
+        for (o, f) in out.iter_mut().zip(&self.fixed) {
             if *f {
-                for c in 0..3 {
-                    out[3 * i + c] = 0.0;
-                }
+                *o = Vec3::zeros();
             }
         }
     }
 
-    /// Solves `K u = f` (per-node forces, N) to relative residual `tol`.
+    /// Solves `K u = f` (per-node forces, N) to relative residual `tol`, by
+    /// [`crate::sim::cg`].
     pub fn solve(&self, f: &[Vec3], tol: f64, max_iter: usize) -> FemSolution {
-        let n = 3 * f.len();
-        let mut b: Vec<f64> = f.iter().flat_map(|v| [v.x, v.y, v.z]).collect();
-        for (i, fx) in self.fixed.iter().enumerate() {
-            if *fx {
-                for c in 0..3 {
-                    b[3 * i + c] = 0.0;
-                }
-            }
-        }
-        let precond = |r: &[f64], z: &mut [f64]| {
-            for i in 0..n {
-                z[i] = if self.diag[i] > 0.0 && !self.fixed[i / 3] {
-                    r[i] / self.diag[i]
-                } else {
-                    0.0
-                };
-            }
-        };
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let mut x = vec![0.0; n];
-        let mut r = b.clone();
-        let mut z = vec![0.0; n];
-        precond(&r, &mut z);
-        let mut p = z.clone();
-        let mut ap = vec![0.0; n];
-        let bnorm = dot(&b, &b).sqrt().max(1e-300);
-        let mut rz = dot(&r, &z);
-        let mut it = 0;
-        let mut res = dot(&r, &r).sqrt() / bnorm;
-        while it < max_iter && res > tol {
-            self.apply(&p, &mut ap);
-            let alpha = rz / dot(&p, &ap);
-            for i in 0..n {
-                x[i] += alpha * p[i];
-                r[i] -= alpha * ap[i];
-            }
-            precond(&r, &mut z);
-            let rz2 = dot(&r, &z);
-            let beta = rz2 / rz;
-            rz = rz2;
-            for i in 0..n {
-                p[i] = z[i] + beta * p[i];
-            }
-            it += 1;
-            res = dot(&r, &r).sqrt() / bnorm;
-        }
+        let b: Vec<Vec3> = f
+            .iter()
+            .zip(&self.fixed)
+            .map(|(v, &fx)| if fx { Vec3::zeros() } else { *v })
+            .collect();
+        let mut u = vec![Vec3::zeros(); b.len()];
+        let out = crate::sim::cg::solve(
+            |p, ap| self.apply(p, ap),
+            &self.jacobi,
+            &b,
+            &mut u,
+            tol,
+            max_iter.min(u32::MAX as usize) as u32,
+            &mut Default::default(),
+        );
         FemSolution {
-            u: x.chunks_exact(3)
-                .map(|c| Vec3::new(c[0], c[1], c[2]))
-                .collect(),
-            iterations: it,
-            residual: res,
+            u,
+            iterations: out.iterations as usize,
+            residual: out.residual,
         }
     }
 }

@@ -196,7 +196,7 @@ impl FemTets {
 /// The shape-function gradients of the four corners (constant over the element):
 /// rows of `Dm^-1` for corners 1 to 3, minus their sum for corner 0.
 #[inline(always)]
-fn gradients(dm_inv: &Matrix3<f64>) -> [Vec3; 4] {
+pub fn gradients(dm_inv: &Matrix3<f64>) -> [Vec3; 4] {
     let g1 = dm_inv.row(0).transpose();
     let g2 = dm_inv.row(1).transpose();
     let g3 = dm_inv.row(2).transpose();
@@ -375,16 +375,19 @@ fn neo_hookean_density(c: &Coefficients, ic: f64, j: f64) -> f64 {
         - c.rest_energy
 }
 
+/// The corotated energy density of `F`, its rotation found from the warm start `q`
+/// in at most `polar` rounds (`q` itself is left as it was).
+fn corotated_density(c: &Coefficients, f: &Matrix3<f64>, mut q: [f64; 4], polar: u32) -> f64 {
+    let r = extract_rotation(f, &mut q, polar);
+    let s = r.transpose() * f;
+    let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
+    c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
+}
+
 /// The energy density `Psi(F)` (J/m^3), measured from rest.
 pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f64 {
     match model {
-        FemModel::Corotated => {
-            let mut q = [1.0, 0.0, 0.0, 0.0];
-            let r = extract_rotation(f, &mut q, 100);
-            let s = r.transpose() * f;
-            let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
-            c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
-        }
+        FemModel::Corotated => corotated_density(c, f, [1.0, 0.0, 0.0, 0.0], 100),
         FemModel::NeoHookean => neo_hookean_density(c, f.norm_squared(), f.determinant()),
     }
 }
@@ -473,13 +476,7 @@ pub fn energy_range(
         let f = deformation(t, x, bm);
         e += v0
             * match model {
-                FemModel::Corotated => {
-                    let mut q = *q;
-                    let r = extract_rotation(&f, &mut q, polar);
-                    let s = r.transpose() * f;
-                    let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
-                    c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
-                }
+                FemModel::Corotated => corotated_density(c, &f, *q, polar),
                 FemModel::NeoHookean => energy_density(model, c, &f),
             };
     }

@@ -17,7 +17,7 @@
 //! linearly implicit step of Mueller and Gross; more converge towards the exact
 //! backward Euler step. Then `v = (x - x_n) / h`.
 //!
-//! `A d = -g` is solved matrix-free by conjugate gradients with a Jacobi
+//! `A d = -g` is solved matrix-free by conjugate gradients ([`super::cg`]) with a Jacobi
 //! preconditioner (the per-node trace of `A`'s diagonal block, the same for every
 //! rotation, so precomputed), to a relative residual of `cg_tolerance` or
 //! `cg_iterations` rounds. Each update is checked against the incremental potential
@@ -66,17 +66,15 @@ impl Default for ImplicitParams {
 pub(super) struct Workspace {
     xhat: Vec<Vec3>,
     fint: Vec<Vec3>,
+    /// Right-hand side `-g` of a Newton iteration.
+    b: Vec<Vec3>,
+    /// Its solution, the update.
     d: Vec<Vec3>,
-    r: Vec<Vec3>,
-    z: Vec<Vec3>,
-    p: Vec<Vec3>,
-    ap: Vec<Vec3>,
+    /// The line search's trial positions.
+    trial: Vec<Vec3>,
     /// Jacobi weights: `1 / (m/h^2 + diagonal of K)` per node (0 for fixed nodes).
-    jacobi: Vec<f64>,
-}
-
-fn dot(a: &[Vec3], b: &[Vec3]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x.dot(y)).sum()
+    jacobi: Vec<Vec3>,
+    cg: super::cg::Scratch,
 }
 
 impl Simulation {
@@ -99,23 +97,21 @@ impl Simulation {
         for b in [
             &mut ws.xhat,
             &mut ws.fint,
+            &mut ws.b,
             &mut ws.d,
-            &mut ws.r,
-            &mut ws.z,
-            &mut ws.p,
-            &mut ws.ap,
+            &mut ws.trial,
         ] {
             b.resize(n, Vec3::zeros());
         }
-        ws.jacobi.resize(n, 0.0);
+        ws.jacobi.resize(n, Vec3::zeros());
         {
             let fem = self.fem.as_ref().expect("prepared by compute_forces_with");
             for i in 0..n {
                 ws.jacobi[i] = if self.model.inv_mass[i] > 0.0 {
                     let (a, b) = fem.diag_unit[i];
-                    1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b)
+                    Vec3::repeat(1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b))
                 } else {
-                    0.0
+                    Vec3::zeros()
                 };
             }
         }
@@ -138,46 +134,27 @@ impl Simulation {
             let psi0 = self.implicit_fem_forces(&mut ws.fint);
             let x = &self.state.x;
             for i in 0..n {
-                ws.r[i] = if self.model.inv_mass[i] > 0.0 {
+                ws.b[i] = if self.model.inv_mass[i] > 0.0 {
                     ws.fint[i] - (x[i] - ws.xhat[i]) * (self.model.mass[i] * inv_h2)
                 } else {
                     Vec3::zeros()
                 };
-                ws.d[i] = Vec3::zeros();
             }
-            let bnorm = dot(&ws.r, &ws.r).sqrt();
-            if bnorm == 0.0 || !bnorm.is_finite() {
+            if ws.b.iter().all(|v| *v == Vec3::zeros()) {
                 break;
             }
-            for i in 0..n {
-                ws.z[i] = ws.r[i] * ws.jacobi[i];
-                ws.p[i] = ws.z[i];
-            }
-            let mut rz = dot(&ws.r, &ws.z);
-            for _ in 0..ip.cg_iterations {
-                self.system_product(&ws.p, &mut ws.ap, (mu, lambda), inv_h2);
-                let pap = dot(&ws.p, &ws.ap);
-                if pap <= 0.0 || !pap.is_finite() {
-                    break;
-                }
-                let alpha = rz / pap;
-                for i in 0..n {
-                    ws.d[i] += ws.p[i] * alpha;
-                    ws.r[i] -= ws.ap[i] * alpha;
-                }
-                *cg_rounds += 1;
-                if dot(&ws.r, &ws.r).sqrt() <= ip.cg_tolerance * bnorm {
-                    break;
-                }
-                for i in 0..n {
-                    ws.z[i] = ws.r[i] * ws.jacobi[i];
-                }
-                let rz2 = dot(&ws.r, &ws.z);
-                let beta = rz2 / rz;
-                rz = rz2;
-                for i in 0..n {
-                    ws.p[i] = ws.z[i] + ws.p[i] * beta;
-                }
+            let out = super::cg::solve(
+                |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
+                &ws.jacobi,
+                &ws.b,
+                &mut ws.d,
+                ip.cg_tolerance,
+                ip.cg_iterations,
+                &mut ws.cg,
+            );
+            *cg_rounds += out.iterations;
+            if !out.residual.is_finite() {
+                break;
             }
             // Backtracking on the incremental potential
             // Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x), whose minimum is the step:
@@ -188,9 +165,9 @@ impl Simulation {
             let mut accepted = false;
             for _ in 0..LINE_SEARCH_HALVINGS {
                 for i in 0..n {
-                    ws.z[i] = self.state.x[i] + ws.d[i] * alpha;
+                    ws.trial[i] = self.state.x[i] + ws.d[i] * alpha;
                 }
-                let phi = self.incremental_potential(&ws.z, &ws.xhat, inv_h2);
+                let phi = self.incremental_potential(&ws.trial, &ws.xhat, inv_h2);
                 if phi <= phi0 || !phi0.is_finite() {
                     accepted = phi.is_finite();
                     break;
@@ -200,7 +177,7 @@ impl Simulation {
             if !accepted {
                 break;
             }
-            std::mem::swap(&mut self.state.x, &mut ws.z);
+            std::mem::swap(&mut self.state.x, &mut ws.trial);
         }
         let mut support = support_ext;
         for (i, &fixed) in self.model.fixed.iter().enumerate() {

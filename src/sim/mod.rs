@@ -42,6 +42,7 @@
 //! refused (`m dx / h^2` on its free partner). At rest,
 //! `support_reaction + (tool forces on the tissue) + M g = 0`.
 
+pub mod cg;
 pub mod constraints;
 pub mod fem;
 pub mod forces;

@@ -3,9 +3,10 @@
 //! (`launch_configs/scenes/box20k_indent.yaml`: 24 x 12 x 12 cells, Kuhn split,
 //! 20,736 tets; 1 ms steps of 4 substeps), with a ball tool far away and pressed 3 mm
 //! into the top; and the performance comparison's common scene
-//! (`launch_configs/scenes/common_block.yaml`, 12,000 tets, the ball pressed 5 mm, and
-//! without the ball) on one and two threads, with its whole force pass and bending
-//! sweep as kernels.
+//! (`launch_configs/scenes/common_block.yaml`, 12,000 tets, its recommended material:
+//! stable Neo-Hookean FEM at 2 substeps; the ball pressed 5 mm, and without the ball)
+//! on one and two threads, with its whole force pass (external, edge damping and the
+//! FEM pass) and bending sweep as kernels.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;

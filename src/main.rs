@@ -143,6 +143,10 @@ enum Cmd {
         /// One small point of each (checks the harness; seconds).
         #[arg(long)]
         quick: bool,
+        /// `model` and `accuracy`: run only this case of the model error (block_six,
+        /// block_five, block_gmsh, block_press, block_compress; repeatable).
+        #[arg(long = "case")]
+        cases: Vec<String>,
     },
     /// Mesh tools.
     Mesh {
@@ -411,7 +415,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             }
         },
-        Cmd::Bench { kind, out, quick } => {
+        Cmd::Bench {
+            kind,
+            out,
+            quick,
+            cases,
+        } => {
             use palpate::bench::{accuracy, speed, stability};
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -482,7 +491,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         &root,
                         &out,
                         quick,
-                        bar(palpate::bench::model_error::count(quick) as u64),
+                        &cases,
+                        bar(palpate::bench::model_error::count(quick, &cases) as u64),
                     )?;
                 }
                 "model" => {
@@ -490,7 +500,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         &root,
                         &out,
                         quick,
-                        bar(palpate::bench::model_error::count(quick) as u64),
+                        &cases,
+                        bar(palpate::bench::model_error::count(quick, &cases) as u64),
                     )?;
                 }
                 "stability" => {
@@ -796,14 +807,15 @@ fn model_error_table(
     root: &std::path::Path,
     out: &std::path::Path,
     quick: bool,
+    cases: &[String],
     b: indicatif::ProgressBar,
 ) -> anyhow::Result<()> {
     use palpate::bench::model_error;
-    let rows = model_error::run_all(root, out, quick, &b)?;
+    let rows = model_error::run_all(root, out, quick, cases, &b)?;
     b.finish_and_clear();
-    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM and converged Neo-Hookean statics on the same mesh, beside the numerical error");
+    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for block_press: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error");
     println!(
-        "{:<11} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
         "case",
         "material",
         "setting",
@@ -815,6 +827,7 @@ fn model_error_table(
         "drift",
         "sag err",
         "force N",
+        "FEM+c N",
         "Hertz N",
         "lateral"
     );
@@ -830,7 +843,7 @@ fn model_error_table(
     let n = |v: f64| cell(v, &|v| format!("{v:.4}"));
     for r in &rows {
         println!(
-            "{:<11} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
+            "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
             r.case,
             r.material,
             r.setting,
@@ -842,6 +855,7 @@ fn model_error_table(
             pc(r.drift),
             pc(r.sag_err),
             n(r.force),
+            n(r.ref_force),
             n(r.hertz),
             pc(r.lateral)
         );

@@ -51,7 +51,7 @@ pub struct Row {
 }
 
 /// What a run to its end state gave.
-pub(super) struct Outcome {
+pub struct Outcome {
     /// Final positions.
     pub x: Vec<Vec3>,
     /// Normal (z) force of the first tool (N; NaN without a tool).
@@ -71,7 +71,7 @@ pub(super) struct Outcome {
 }
 
 /// Runs a scene for `sim_time` simulated seconds, driving its tools, timing each step.
-pub(super) fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
+pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
     let t0 = Instant::now();

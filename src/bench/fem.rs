@@ -9,6 +9,22 @@
 //! conjugate gradients ([`crate::sim::cg`], the implicit step's solver; the product
 //! `K u` is summed element by element).
 //! Validated against Euler-Bernoulli for a slender cantilever (`tests/fem.rs`).
+//!
+//! ## With a rigid tool ([`StaticFem::solve_contact`])
+//! Frictionless node-to-surface contact, the standard contact of FE codes against
+//! a rigid body: a node may not be inside the tool, and a node on its surface feels
+//! only a normal push. Solved by an active set with the tool's exact geometry:
+//! each round takes `x = X + u`, holds every surface node inside the tool or pushed
+//! by it in the last round, moving it along the tool's outward normal onto the
+//! surface and leaving it free in the tangent plane
+//! ([`crate::sim::cg::solve_constrained`], on the residual `f - K u`), and lets go
+//! of a node the tool would have to pull. It stops when no node is inside
+//! (deeper than 1e-9 of the tool's push) and no held node pulls; the tool's force is
+//! minus the sum of the held nodes' normal forces. A triangle the tool penetrates
+//! between nodes (none of its corners held) is pushed at its deepest point by a
+//! stiff spring whose force carries over from round to round (augmented Lagrangian,
+//! [`crate::sim::cg::Pushed`]), until its penetration is gone too. This is
+//! Palpate's contact ([`crate::contact`]: nodes, then triangles) solved exactly.
 
 use crate::mesh::{tet_volume, TetMesh, Vec3};
 use nalgebra::{Matrix3, SMatrix, SVector};
@@ -146,7 +162,150 @@ impl StaticFem {
     }
 }
 
+/// The result of a solve with contact.
+#[derive(Debug, Clone)]
+pub struct ContactSolution {
+    /// Nodal displacements (m).
+    pub u: Vec<Vec3>,
+    /// Force of the body on the tools, summed (N).
+    pub force: Vec3,
+    /// Nodes held and triangle points pushed at the end.
+    pub held: usize,
+    /// Active-set rounds.
+    pub rounds: usize,
+    /// Deepest remaining penetration (m).
+    pub penetration: f64,
+}
+
 impl StaticFem {
+    /// Solves `K u = f` with the tools of `world` at their poses (module docs):
+    /// `x0` the rest positions, `inv_mass` zero at the fixed nodes; CG to `tol` per
+    /// round, at most `max_rounds` rounds.
+    pub fn solve_contact(
+        &self,
+        f: &[Vec3],
+        x0: &[Vec3],
+        world: &mut crate::contact::ContactWorld,
+        inv_mass: &[f64],
+        tol: f64,
+        max_rounds: usize,
+    ) -> ContactSolution {
+        use crate::sim::cg::{self, Held};
+        let n = x0.len();
+        let mut u = vec![Vec3::zeros(); n];
+        let mut x = x0.to_vec();
+        let mut d = vec![Vec3::zeros(); n];
+        let mut b = vec![Vec3::zeros(); n];
+        let mut ku = vec![Vec3::zeros(); n];
+        let (mut kept, mut contacts, mut solved) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut tris, mut tris_solved) = (Vec::new(), Vec::new());
+        let (mut lambda, mut lambda_tri) = (Vec::new(), Vec::<f64>::new());
+        // The triangle points' springs: ten times the mean stiffness of a node.
+        let free: Vec<f64> = self
+            .jacobi
+            .iter()
+            .filter(|w| w.x > 0.0)
+            .map(|w| 1.0 / w.x)
+            .collect();
+        let kappa = 10.0 * free.iter().sum::<f64>() / free.len().max(1) as f64;
+        // Each triangle's force from the last round (the augmented Lagrangian).
+        let mut preload: std::collections::HashMap<[u32; 3], f64> = Default::default();
+        let (mut s, mut hs) = (cg::Scratch::default(), cg::HeldScratch::default());
+        let mut rounds = 0;
+        let mut penetration = f64::INFINITY;
+        let mut scale = 0.0f64;
+        for round in 0..max_rounds {
+            rounds = round + 1;
+            for ((xi, x0i), ui) in x.iter_mut().zip(x0).zip(&u) {
+                *xi = x0i + ui;
+            }
+            world.prepare(&x, inv_mass, 0, 1);
+            world.node_contacts(&x, &kept, &mut contacts);
+            world.tri_contacts(&x, &contacts, &mut tris);
+            penetration = contacts
+                .iter()
+                .map(|c| c.depth)
+                .chain(tris.iter().map(|t| t.depth))
+                .fold(0.0, f64::max);
+            let pulling = lambda.iter().any(|l: &f64| *l < 0.0);
+            scale = scale.max(penetration);
+            if round > 0 && !pulling && penetration <= 1e-9 * scale.max(1e-12) {
+                break;
+            }
+            self.apply(&u, &mut ku);
+            for (((bi, fi), kui), &fx) in b.iter_mut().zip(f).zip(&ku).zip(&self.fixed) {
+                *bi = if fx { Vec3::zeros() } else { fi - kui };
+            }
+            let held: Vec<Held> = contacts
+                .iter()
+                .map(|c| Held {
+                    node: c.node,
+                    normal: c.normal,
+                    depth: c.depth,
+                })
+                .collect();
+            let pushed: Vec<cg::Pushed> = tris
+                .iter()
+                .map(|t| cg::Pushed {
+                    nodes: t.nodes,
+                    weights: t.weights,
+                    normal: t.normal,
+                    depth: t.depth,
+                    stiffness: kappa,
+                    preload: preload.get(&t.nodes).copied().unwrap_or(0.0),
+                })
+                .collect();
+            cg::solve_constrained(
+                |p, ap| self.apply(p, ap),
+                &self.jacobi,
+                &b,
+                (&held, &pushed),
+                &mut d,
+                (&mut lambda, &mut lambda_tri),
+                tol,
+                50_000,
+                &mut s,
+                &mut hs,
+            );
+            for (ui, di) in u.iter_mut().zip(&d) {
+                *ui += di;
+            }
+            kept = contacts
+                .iter()
+                .zip(&lambda)
+                .filter(|(_, l)| **l > 0.0)
+                .map(|(c, _)| *c)
+                .collect();
+            preload = tris
+                .iter()
+                .zip(&lambda_tri)
+                .filter(|(_, l)| **l > 0.0)
+                .map(|(t, l)| (t.nodes, *l))
+                .collect();
+            std::mem::swap(&mut solved, &mut contacts);
+            std::mem::swap(&mut tris_solved, &mut tris);
+        }
+        // The forces of the last solve: each held node pushed by lambda along n.
+        let force = solved
+            .iter()
+            .zip(&lambda)
+            .map(|(c, l)| -c.normal * *l)
+            .chain(
+                tris_solved
+                    .iter()
+                    .zip(&lambda_tri)
+                    .map(|(t, l)| -t.normal * *l),
+            )
+            .sum();
+        ContactSolution {
+            u,
+            force,
+            held: solved.len() + tris_solved.len(),
+            rounds,
+            penetration,
+        }
+    }
+
     /// The static displacement of a model's mesh under its own weight: lumped gravity
     /// `m_i g` on every node, the model's fixed nodes held (to relative residual
     /// 1e-10).

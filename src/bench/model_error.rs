@@ -8,18 +8,27 @@
 //! - `block_gmsh`: the same block meshed unstructured by Gmsh
 //!   (`launch_configs/meshes/block_gmsh.msh`, 9,464 tets);
 //! - `block_press`: the common block with the ball (radius 8 mm) pressed 5 mm into
-//!   its top, gravity off: the tool force against Hertz's
-//!   `F = 4/3 E/(1 - nu^2) sqrt(R) d^1.5` and the lateral force of a straight press.
+//!   its top, gravity off: the tool force against the static FEM reference with the
+//!   same (node) contact and against Hertz's `F = 4/3 E/(1 - nu^2) sqrt(R) d^1.5`
+//!   (a half-space, depth << radius: not this case, shown for scale; `palpate bench
+//!   press` separates mesh from model), and the lateral force of a straight press;
+//! - `block_compress`: large strain: a rigid plate wider than the block lowered
+//!   10 mm onto its top (20 % compression, frictionless), gravity off, the length
+//!   limit lifted to 50 % strain; against converged Neo-Hookean statics (linear
+//!   FEM does not apply).
 //!
 //! References, each on the very same mesh:
 //! - `linear FEM`: small-strain linear elasticity, solved statically
 //!   ([`super::fem::StaticFem`]), what any FEM engine reaches at that resolution;
+//!   for `block_press` with the ball at its final pose as a frictionless rigid
+//!   contact ([`super::fem::StaticFem::solve_contact`]);
 //! - `neo_hookean statics`: the rest state of stable Neo-Hookean, backward Euler
 //!   in steps of 10 ms with 4 quasi-Newton iterations and CG to 1e-9, run to rest
 //!   (drag on), i.e. the
-//!   minimum of that energy under gravity: converged nonlinear statics (for
-//!   `block_press`, symplectic Euler at 16 substeps and 10 iterations, since contact
-//!   acts after the implicit solve, not inside it);
+//!   minimum of that energy under gravity: converged nonlinear statics (contact in
+//!   the solve, [`crate::sim::implicit`]; for `block_press`, symplectic Euler at 16
+//!   substeps and 10 iterations, since the implicit solve holds nodes but not the
+//!   triangles a ball penetrates between them);
 //! - numerical error: against the same material run to rest by its converged
 //!   setting (FEM: the same as above with its own energy; springs: 16 substeps and
 //!   10 constraint iterations).
@@ -62,6 +71,8 @@ pub struct ModelRow {
     pub force: f64,
     /// `block_press`: Hertz's force at the same depth (N).
     pub hertz: f64,
+    /// `block_press`: the static linear FEM reference's force with the same contact (N).
+    pub ref_force: f64,
     /// `block_press`: lateral over normal tool force.
     pub lateral: f64,
 }
@@ -134,6 +145,13 @@ fn load(root: &Path, case: &str, material: &str, set: &[&str]) -> anyhow::Result
             "mesh={file: {path: ../meshes/block_gmsh.msh}}".into(),
         ]),
         "block_press" => o.push("gravity=[0, 0, 0]".into()),
+        "block_compress" => o.extend([
+            "gravity=[0, 0, 0]".into(),
+            // The bundled 20 % length limit clamps at 20 % compression (10.3 N on
+            // the plate against 7.2 N with it at 50 %): a guard, not the material.
+            "constraints.length.tau0=0.5".into(),
+            "tools=[{name: plate, shape: {cuboid: {half_extents: [0.08, 0.06, 0.01]}}, contact: {compliance: 0, margin: 0.001}, trajectory: [{t: 0, position: [0.05, 0.025, 0.0605]}, {t: 0.4, position: [0.05, 0.025, 0.05]}]}]".into(),
+        ]),
         _ => anyhow::bail!("unknown case {case}"),
     }
     o.extend(set.iter().map(|s| s.to_string()));
@@ -161,25 +179,31 @@ pub fn run_all(
     root: &Path,
     out: &Path,
     quick: bool,
+    only: &[String],
     progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<ModelRow>> {
     let steps = if quick { 0.04 } else { 0.6 };
-    let cases: &[&str] = if quick {
-        &["block_six"]
-    } else {
-        &["block_six", "block_five", "block_gmsh", "block_press"]
-    };
+    let cases = cases(quick, only)?;
     let probe = Vec3::new(0.05, 0.025, 0.05);
     let mut rows = Vec::new();
-    for &case in cases {
+    for case in cases {
         progress.set_message(format!("{case}: references"));
         let base = load(root, case, "corotated", &[])?;
         let x0 = base.sim.model.mesh.nodes.clone();
         let m = &base.sim.model;
-        let linear = StaticFem::gravity_sag(m, 5e3, 0.45, base.sim.params.gravity).u;
+        let mut ref_force = f64::NAN;
+        let linear = match case {
+            "block_press" => {
+                let r = press_reference(&base, steps)?;
+                ref_force = r.force.z;
+                r.u
+            }
+            _ => StaticFem::gravity_sag(m, 5e3, 0.45, base.sim.params.gravity).u,
+        };
+        let large = case == "block_compress";
         let mut converged = std::collections::HashMap::new();
-        // Contact acts after the implicit solve, not in it: the press's converged
-        // runs are explicit.
+        // The implicit solve holds nodes but not triangles against a tool: the
+        // ball's converged runs are explicit.
         let conv: &[&str] = if case == "block_press" {
             &EXPLICIT_CONVERGED
         } else {
@@ -201,6 +225,7 @@ pub fn run_all(
             let fe = |u_ref: &[Vec3]| FieldError::of(&r.x, &x0, u_ref, probe);
             let lin = fe(&linear);
             let press = case == "block_press";
+            let field = press || !large;
             let (e, nu, radius) = (5e3f64, 0.45f64, 0.008f64);
             rows.push(ModelRow {
                 case: case.into(),
@@ -209,10 +234,11 @@ pub fn run_all(
                 stable: r.stable,
                 step_ms: r.step_ms,
                 num_err: fe(&own).rms,
-                err_linear: if press { f64::NAN } else { lin.rms },
+                err_linear: if field { lin.rms } else { f64::NAN },
                 err_neo_hookean: fe(&nh).rms,
-                drift: if press { f64::NAN } else { lin.drift },
-                sag_err: if press { f64::NAN } else { lin.sag },
+                drift: if press || large { f64::NAN } else { lin.drift },
+                sag_err: if press || large { f64::NAN } else { lin.sag },
+                ref_force: if press { ref_force } else { f64::NAN },
                 force: if press { r.force } else { f64::NAN },
                 hertz: if press {
                     4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * r.depth.max(0.0).powf(1.5)
@@ -231,13 +257,13 @@ pub fn run_all(
     std::fs::create_dir_all(out)?;
     let mut w = csv_writer(
         &out.join("model_error.csv"),
-        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,tool_force_n,hertz_n,lateral_over_normal",
+        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal",
     )?;
     for r in &rows {
         use std::io::Write;
         writeln!(
             w,
-            "{},{},{},{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.5},{:.5},{:.4e}",
+            "{},{},{},{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.5},{:.5},{:.5},{:.4e}",
             r.case,
             r.material,
             r.setting,
@@ -249,6 +275,7 @@ pub fn run_all(
             r.drift,
             r.sag_err,
             r.force,
+            r.ref_force,
             r.hertz,
             r.lateral
         )?;
@@ -280,7 +307,55 @@ pub fn run_all(
     Ok(rows)
 }
 
+/// Every case, in the order they run.
+pub const CASES: [&str; 5] = [
+    "block_six",
+    "block_five",
+    "block_gmsh",
+    "block_press",
+    "block_compress",
+];
+
+/// The cases to run: those of `only` (all when empty; `block_six` alone when
+/// `quick`), an unknown name an error that lists the known ones.
+fn cases(quick: bool, only: &[String]) -> anyhow::Result<Vec<&'static str>> {
+    if let Some(bad) = only.iter().find(|c| !CASES.contains(&c.as_str())) {
+        anyhow::bail!("unknown case {bad:?}: the cases are {}", CASES.join(", "));
+    }
+    Ok(if !only.is_empty() {
+        CASES
+            .iter()
+            .copied()
+            .filter(|c| only.iter().any(|o| o == c))
+            .collect()
+    } else if quick {
+        vec!["block_six"]
+    } else {
+        CASES.to_vec()
+    })
+}
+
+/// The static linear FEM reference of a press: the scene's tools at their poses at
+/// `t_end`, frictionless, on the same mesh, no body force.
+pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem::ContactSolution> {
+    let m = &base.sim.model;
+    let mut world = base.sim.contact.clone();
+    for (tool, tr) in world.tools.iter_mut().zip(&base.trajectories) {
+        if let Some(tr) = tr {
+            tool.teleport(tr.at(t_end));
+        }
+    }
+    let Some(mat) = base.sim.params.fem else {
+        anyhow::bail!(
+            "the press reference needs the scene's E and nu: load it with an FEM material"
+        );
+    };
+    let fem = StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed);
+    let f = vec![Vec3::zeros(); m.mesh.nodes.len()];
+    Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 60))
+}
+
 /// The number of rows [`run_all`] makes (for a progress bar).
-pub fn count(quick: bool) -> usize {
-    settings(quick).len() * if quick { 1 } else { 4 }
+pub fn count(quick: bool, only: &[String]) -> usize {
+    settings(quick).len() * cases(quick, only).map(|c| c.len()).unwrap_or(0)
 }

@@ -87,6 +87,8 @@ struct Reaction {
     angular: Vec3,
     /// Whether `max_push` limited a correction this step.
     limited: bool,
+    /// Nodes held by the implicit solve in the current substep.
+    held: usize,
 }
 
 impl Reaction {
@@ -103,6 +105,35 @@ impl Reaction {
         self.impulse += imp;
         self.angular += (*x - origin).cross(&imp);
     }
+}
+
+/// A node against a tool in the implicit solve ([`ContactWorld::node_contacts`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeContact {
+    /// Index of the tool.
+    pub tool: u32,
+    /// The node.
+    pub node: u32,
+    /// Unit normal out of the tool.
+    pub normal: Vec3,
+    /// Motion along `normal` that takes the node to the tool's surface (m).
+    pub depth: f64,
+}
+
+/// A triangle's point against a tool in the implicit solve
+/// ([`ContactWorld::tri_contacts`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TriContact {
+    /// Index of the tool.
+    pub tool: u32,
+    /// The triangle's corners.
+    pub nodes: [u32; 3],
+    /// The deepest point's barycentric weights.
+    pub weights: [f64; 3],
+    /// Unit normal out of the tool.
+    pub normal: Vec3,
+    /// Penetration (m).
+    pub depth: f64,
 }
 
 /// A tool in the contact world.
@@ -474,6 +505,127 @@ impl ContactWorld {
             t.contact_points = t.contact_points.max(points);
         }
         violated
+    }
+
+    /// The frictionless node contacts of the implicit solve ([`crate::sim::implicit`]),
+    /// at the substep's tool poses: every candidate node of [`ContactWorld::prepare`]
+    /// inside a tool, and every node of `keep` (held in an earlier round, pushed by
+    /// its tool) wherever it is now, each with the outward normal and the depth along
+    /// it that takes the node to the tool's surface (negative for a kept node outside
+    /// it). Written into `out`, in tool and candidate order.
+    pub fn node_contacts(&self, x: &[Vec3], keep: &[NodeContact], out: &mut Vec<NodeContact>) {
+        out.clear();
+        for (ti, t) in self.tools.iter().enumerate() {
+            if !t.active {
+                continue;
+            }
+            for &v in &t.cand_nodes {
+                let p = Point3::from(x[v as usize]);
+                let kept = keep.iter().find(|c| c.tool == ti as u32 && c.node == v);
+                let proj = t.shape.project_point(&t.sub_pose, &p, false);
+                let inside = if t.is_mesh {
+                    t.shape.contains_point(&t.sub_pose, &p)
+                } else {
+                    proj.is_inside
+                };
+                if !inside && kept.is_none() {
+                    continue;
+                }
+                let delta = proj.point - p;
+                let dist = delta.norm();
+                let (normal, depth) = if dist > self.slack {
+                    if inside {
+                        (delta / dist, dist)
+                    } else {
+                        (-delta / dist, -dist)
+                    }
+                } else if let Some(k) = kept {
+                    (k.normal, 0.0)
+                } else {
+                    continue;
+                };
+                out.push(NodeContact {
+                    tool: ti as u32,
+                    node: v,
+                    normal,
+                    depth,
+                });
+            }
+        }
+    }
+
+    /// The triangle contacts of the implicit solve: each candidate triangle of a
+    /// convex tool that the tool penetrates, unless its deepest point is a corner in
+    /// `nodes` (the node contacts of the same round): the deepest point's
+    /// barycentric weights, the tool's outward normal, the depth. Written into
+    /// `out`. (So no part of the surface stays inside the tool, also next to a held
+    /// node, as the explicit sweeps reach once a node sits on the tool's surface.)
+    pub fn tri_contacts(&self, x: &[Vec3], nodes: &[NodeContact], out: &mut Vec<TriContact>) {
+        out.clear();
+        for (ti, t) in self.tools.iter().enumerate() {
+            if !t.active || t.is_mesh {
+                continue;
+            }
+            for &tri in &t.cand_tris {
+                let f = self.tris[tri as usize];
+                let [a, b, c] = f.map(|v| x[v as usize]);
+                let Some((depth, n, on_tri, _)) = tri_penetration(t, &a, &b, &c) else {
+                    continue;
+                };
+                if depth <= self.slack {
+                    continue;
+                }
+                let weights = barycentric(&a, &b, &c, &on_tri);
+                // A point at a held corner is that node's contact already.
+                let at_held = (0..3).any(|k| {
+                    weights[k] > 1.0 - 1e-9
+                        && nodes.iter().any(|c| c.tool == ti as u32 && c.node == f[k])
+                });
+                if at_held {
+                    continue;
+                }
+                out.push(TriContact {
+                    tool: ti as u32,
+                    nodes: f,
+                    weights,
+                    normal: n,
+                    depth,
+                });
+            }
+        }
+    }
+
+    /// Adds the forces of the implicit solve's triangle contacts: `lambda[k]` (N)
+    /// pushed the point of `contacts[k]` along its normal.
+    pub fn add_pushed_forces(&mut self, contacts: &[TriContact], lambda: &[f64], x: &[Vec3]) {
+        for (c, &l) in contacts.iter().zip(lambda) {
+            let t = &mut self.tools[c.tool as usize];
+            let f = c.normal * (-l);
+            let p: Vec3 = (0..3).map(|k| x[c.nodes[k] as usize] * c.weights[k]).sum();
+            let origin = t.sub_pose.translation.vector;
+            t.step_force += f;
+            t.step_torque += (p - origin).cross(&f);
+        }
+    }
+
+    /// Adds the implicit solve's contact forces of a substep to the tools: the node
+    /// of `contacts[k]`, now at `x`, was pushed by `lambda[k]` (N) along its normal,
+    /// so its tool feels the opposite.
+    pub fn add_held_forces(&mut self, contacts: &[NodeContact], lambda: &[f64], x: &[Vec3]) {
+        for t in &mut self.tools {
+            t.reaction.held = 0;
+        }
+        for (c, &l) in contacts.iter().zip(lambda) {
+            let t = &mut self.tools[c.tool as usize];
+            let f = c.normal * (-l);
+            let origin = t.sub_pose.translation.vector;
+            t.step_force += f;
+            t.step_torque += (x[c.node as usize] - origin).cross(&f);
+            t.reaction.held += 1;
+        }
+        for t in &mut self.tools {
+            t.contact_points = t.contact_points.max(t.reaction.held);
+        }
     }
 
     /// Ends a substep of length `h`: turns the corrections into tool forces.

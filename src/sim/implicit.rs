@@ -28,10 +28,25 @@
 //! Every sum runs in a fixed order and the products in the two fixed halves of
 //! the tetrahedra, so the result is the same bit for bit on one or two threads.
 //!
-//! The position constraints and contact of the step act on the solved positions
-//! afterwards, as they act on the explicit prediction.
+//! ## Contact inside the solve
+//! A tool's contact is part of each Newton iteration, not a correction after it
+//! (a projection after the solve would move the contact nodes alone, and the force
+//! it reports, `m dx / h^2`, would miss the body's elastic response: 40 % off on a
+//! press, measured). Before the iterations the contact broad phase runs on `x^`;
+//! in each iteration every candidate node inside a tool (and every node its tool
+//! pushed in the last round, wherever it is now) is held: it moves by its depth
+//! along the tool's outward normal, onto the surface, and freely in the tangent
+//! plane (frictionless), by [`super::cg::solve_constrained`]. The line search then
+//! runs from the point with the held nodes on the surface, along the free part of
+//! the update. The held nodes' normal forces `lambda` (the residual the
+//! constraints absorb) are the tool's force; a node its tool would have to pull
+//! (`lambda < 0`) is let go in the next round. Friction and triangle contacts are
+//! not in the solve: they act, with the position constraints, on the solved
+//! positions afterwards, as on the explicit prediction, and add their `m dx / h^2`.
 
+use super::cg::{Held, Pushed};
 use super::Simulation;
+use crate::contact::{NodeContact, TriContact};
 use crate::mesh::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -75,14 +90,31 @@ pub(super) struct Workspace {
     /// Jacobi weights: `1 / (m/h^2 + diagonal of K)` per node (0 for fixed nodes).
     jacobi: Vec<Vec3>,
     cg: super::cg::Scratch,
+    held_cg: super::cg::HeldScratch,
+    /// Node contacts of the current round, and of the last (kept where pushed).
+    contacts: Vec<NodeContact>,
+    kept: Vec<NodeContact>,
+    held: Vec<Held>,
+    lambda: Vec<f64>,
+    tris: Vec<TriContact>,
+    pushed: Vec<Pushed>,
+    pushed_last: Vec<Pushed>,
+    lambda_pushed: Vec<f64>,
 }
 
 impl Simulation {
-    /// Stages 1 and 2 of a substep with backward Euler: solves for the positions at
-    /// the end of the substep of `h` and sets the velocities. Returns the fixed
-    /// nodes' share of the support reaction and adds the CG rounds to `cg_rounds`.
+    /// Stages 1 and 2 of substep `s` of `n_sub` with backward Euler, contact
+    /// included: solves for the positions at the end of the substep of `h` and sets
+    /// the velocities. Returns the fixed nodes' share of the support reaction and
+    /// adds the CG rounds to `cg_rounds`.
     #[allow(clippy::needless_range_loop)]
-    pub(super) fn implicit_substep(&mut self, h: f64, cg_rounds: &mut u32) -> Vec3 {
+    pub(super) fn implicit_substep(
+        &mut self,
+        h: f64,
+        s: u32,
+        n_sub: u32,
+        cg_rounds: &mut u32,
+    ) -> Vec3 {
         let n = self.state.x.len();
         // External forces and damping at the start of the step.
         let support_ext = self.compute_forces_with(false);
@@ -129,6 +161,23 @@ impl Simulation {
                 x[i] = ws.xhat[i];
             }
         }
+        let tools = !self.contact.tools.is_empty();
+        // Triangle points are pushed by springs a hundred times a node's stiffness
+        // in the system (its mass over h^2 and its elastic stiffness).
+        let kappa = {
+            let (sum, count) = ws
+                .jacobi
+                .iter()
+                .filter(|w| w.x > 0.0)
+                .fold((0.0, 0usize), |(s, c), w| (s + 1.0 / w.x, c + 1));
+            100.0 * sum / count.max(1) as f64
+        };
+        if tools {
+            self.contact
+                .prepare(&ws.xhat, &self.model.inv_mass, s, n_sub);
+        }
+        // The contacts kept from the last substep: those their tool pushed.
+        let mut solved_contacts = false;
         for _ in 0..ip.newton_iterations.max(1) {
             // g = M/h^2 (x - x^) - f_int(x); the right-hand side is -g.
             let psi0 = self.implicit_fem_forces(&mut ws.fint);
@@ -140,27 +189,108 @@ impl Simulation {
                     Vec3::zeros()
                 };
             }
-            if ws.b.iter().all(|v| *v == Vec3::zeros()) {
+            // The nodes held this round: inside a tool, or pushed by it last round.
+            ws.held.clear();
+            if tools {
+                let kept: Vec<NodeContact> = std::mem::take(&mut ws.kept);
+                self.contact.node_contacts(x, &kept, &mut ws.contacts);
+                ws.kept = kept;
+                ws.held.extend(ws.contacts.iter().map(|c| Held {
+                    node: c.node,
+                    normal: c.normal,
+                    depth: c.depth,
+                }));
+                self.contact.tri_contacts(x, &ws.contacts, &mut ws.tris);
+                // Each point keeps the force it had in the last round (augmented
+                // Lagrangian): a second Newton iteration drives it to the surface.
+                std::mem::swap(&mut ws.pushed, &mut ws.pushed_last);
+                let (last, lp) = (&ws.pushed_last, &ws.lambda_pushed);
+                ws.pushed.clear();
+                ws.pushed.extend(ws.tris.iter().map(|t| {
+                    let preload = last
+                        .iter()
+                        .zip(lp)
+                        .find(|(p, _)| p.nodes == t.nodes)
+                        .map_or(0.0, |(_, l)| l.max(0.0));
+                    Pushed {
+                        nodes: t.nodes,
+                        weights: t.weights,
+                        normal: t.normal,
+                        depth: t.depth,
+                        stiffness: kappa,
+                        preload,
+                    }
+                }));
+            }
+            if ws.held.is_empty()
+                && ws.pushed.is_empty()
+                && ws.b.iter().all(|v| *v == Vec3::zeros())
+            {
                 break;
             }
-            let out = super::cg::solve(
-                |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
-                &ws.jacobi,
-                &ws.b,
-                &mut ws.d,
-                ip.cg_tolerance,
-                ip.cg_iterations,
-                &mut ws.cg,
-            );
+            let out = if ws.held.is_empty() && ws.pushed.is_empty() {
+                super::cg::solve(
+                    |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
+                    &ws.jacobi,
+                    &ws.b,
+                    &mut ws.d,
+                    ip.cg_tolerance,
+                    ip.cg_iterations,
+                    &mut ws.cg,
+                )
+            } else {
+                let mut lam = std::mem::take(&mut ws.lambda);
+                let mut lam_p = std::mem::take(&mut ws.lambda_pushed);
+                let out = super::cg::solve_constrained(
+                    |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
+                    &ws.jacobi,
+                    &ws.b,
+                    (&ws.held, &ws.pushed),
+                    &mut ws.d,
+                    (&mut lam, &mut lam_p),
+                    ip.cg_tolerance,
+                    ip.cg_iterations,
+                    &mut ws.cg,
+                    &mut ws.held_cg,
+                );
+                ws.lambda = lam;
+                ws.lambda_pushed = lam_p;
+                out
+            };
             *cg_rounds += out.iterations;
             if !out.residual.is_finite() {
                 break;
+            }
+            // The held nodes go onto the tool's surface; the line search runs from
+            // there along the free part of the update.
+            let mut phi0 = psi0 + self.kinetic_term(&self.state.x, &ws.xhat, inv_h2);
+            if !ws.held.is_empty() || !ws.pushed.is_empty() {
+                for hd in &ws.held {
+                    let i = hd.node as usize;
+                    let dc = hd.normal * hd.depth;
+                    self.state.x[i] += dc;
+                    ws.d[i] -= dc;
+                }
+                phi0 = self.incremental_potential(&self.state.x, &ws.xhat, inv_h2);
+                solved_contacts = true;
+                // Next round keeps the nodes their tool pushed.
+                ws.kept.clear();
+                ws.kept.extend(
+                    ws.contacts
+                        .iter()
+                        .zip(&ws.lambda)
+                        .filter(|(_, l)| **l > 0.0)
+                        .map(|(c, _)| *c),
+                );
+            } else {
+                ws.kept.clear();
+                ws.lambda.clear();
+                ws.lambda_pushed.clear();
             }
             // Backtracking on the incremental potential
             // Phi(x) = sum m/(2 h^2) |x - x^|^2 + Psi(x), whose minimum is the step:
             // the full update unless it raises Phi (far from the solution, where the
             // warped stiffness is a poor model of the material's), then halves.
-            let phi0 = psi0 + self.kinetic_term(&self.state.x, &ws.xhat, inv_h2);
             let mut alpha = 1.0;
             let mut accepted = false;
             for _ in 0..LINE_SEARCH_HALVINGS {
@@ -178,6 +308,12 @@ impl Simulation {
                 break;
             }
             std::mem::swap(&mut self.state.x, &mut ws.trial);
+        }
+        if solved_contacts {
+            self.contact
+                .add_held_forces(&ws.contacts, &ws.lambda, &self.state.x);
+            self.contact
+                .add_pushed_forces(&ws.tris, &ws.lambda_pushed, &self.state.x);
         }
         let mut support = support_ext;
         for (i, &fixed) in self.model.fixed.iter().enumerate() {

@@ -609,7 +609,7 @@ impl Simulation {
         let implicit =
             self.params.integrator == Integrator::BackwardEuler && self.params.fem.is_some();
         let support_forces = if implicit {
-            self.implicit_substep(h, &mut info.cg_iterations)
+            self.implicit_substep(h, s, n_sub, &mut info.cg_iterations)
         } else {
             self.compute_forces()
         };

@@ -1,0 +1,85 @@
+//! Contact against a physics reference: the static linear FEM solution with the
+//! same frictionless contact ([`StaticFem::solve_contact`]: nodes held on the tool's
+//! surface, triangles between them pushed out) against the explicit step's contact
+//! and backward Euler's contact inside the solve, on the common block at small
+//! strain (corotated FEM, which is linear FEM there; no strain or bend limits, which
+//! are guards, not physics).
+//!
+//! Before backward Euler held the contact nodes inside its solve, its press force
+//! was 40 % under the explicit one (the projection after the solve moved the contact
+//! nodes alone); before the reference pushed the triangles next to a held node, it
+//! was half the explicit force at 1 mm (the ball sank between the nodes).
+
+use palpate::bench::accuracy::run;
+use palpate::bench::model_error::press_reference;
+use palpate::scene;
+
+const EXPLICIT: [&str; 2] = ["solver.substeps=8", "constraints.iterations=6"];
+const IMPLICIT: [&str; 5] = [
+    "solver.integrator=backward_euler",
+    "solver.substeps=1",
+    "solver.newton_iterations=2",
+    "solver.cg_tolerance=1e-6",
+    "solver.cg_iterations=1000",
+];
+
+/// The reference's and the simulation's force on the tool (N) at the end of a press
+/// ramped over 0.3 s and held 0.1 s.
+fn press(tool: &str, setting: &[&str]) -> ([f64; 3], [f64; 3]) {
+    let mut o: Vec<String> = vec![
+        "material.model=corotated".into(),
+        "gravity=[0, 0, 0]".into(),
+        "constraints.length=null".into(),
+        "constraints.bending=null".into(),
+        format!("tools=[{tool}]"),
+    ];
+    o.extend(setting.iter().map(|s| s.to_string()));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sc = scene::load_with(root.join("launch_configs/scenes/common_block.yaml"), &o)
+        .expect("the common block loads");
+    let r = press_reference(&sc, 0.4).expect("an FEM material");
+    assert!(r.penetration < 1e-9, "reference converged: {r:?}");
+    let out = run(&mut sc, 0.4);
+    assert!(out.stable);
+    (r.force.into(), out.force_vec.into())
+}
+
+fn ball(depth: f64) -> String {
+    format!(
+        "{{name: ball, shape: {{ball: {{radius: 0.008}}}}, trajectory: [{{t: 0, position: [0.05, 0.025, 0.058]}}, {{t: 0.3, position: [0.05, 0.025, {}]}}]}}",
+        0.058 - depth
+    )
+}
+
+const PLATE: &str = "{name: plate, shape: {cuboid: {half_extents: [0.08, 0.06, 0.01]}}, trajectory: [{t: 0, position: [0.05, 0.025, 0.0601]}, {t: 0.3, position: [0.05, 0.025, 0.0599]}]}";
+
+fn close(what: &str, got: [f64; 3], want: [f64; 3], tol: f64) {
+    let rel = (got[2] - want[2]).abs() / want[2].abs();
+    assert!(
+        rel <= tol,
+        "{what}: normal force {:.5} N against the reference's {:.5} N ({:+.2} %)",
+        got[2],
+        want[2],
+        100.0 * (got[2] / want[2] - 1.0)
+    );
+}
+
+#[test]
+fn plate_press_matches_static_fem_with_contact() {
+    // A rigid plate 0.1 mm into the whole top (0.2 % strain): 231 nodes held.
+    let (reference, explicit) = press(PLATE, &EXPLICIT[..]);
+    assert!(reference[2] > 0.05, "the plate is pushed up: {reference:?}");
+    close("symplectic Euler", explicit, reference, 0.01);
+    let (_, implicit) = press(PLATE, &IMPLICIT[..]);
+    close("backward Euler", implicit, reference, 0.01);
+}
+
+#[test]
+fn ball_press_matches_static_fem_with_contact() {
+    // The 8 mm ball 1 mm into the top centre of the 5 mm mesh.
+    let tool = ball(0.001);
+    let (reference, explicit) = press(&tool, &EXPLICIT[..]);
+    close("symplectic Euler", explicit, reference, 0.05);
+    let (_, implicit) = press(&tool, &IMPLICIT[..]);
+    close("backward Euler", implicit, reference, 0.05);
+}

@@ -6,12 +6,14 @@
 //! (`launch_configs/scenes/common_block.yaml`, 12,000 tets, its recommended material:
 //! stable Neo-Hookean FEM at 2 substeps; the ball pressed 5 mm, and without the ball)
 //! on one and two threads, with its whole force pass (external, edge damping and the
-//! FEM pass) and bending sweep as kernels.
+//! FEM pass) and bending sweep as kernels, and stable Neo-Hookean's force pass
+//! alone (`kernel_fem`).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;
 use palpate::scene;
 use palpate::sim::constraints::{bending_sweep, length_sweep};
+use palpate::sim::fem::{force_range, FemModel, FemTets};
 use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
 use std::hint::black_box;
 use std::path::Path;
@@ -121,6 +123,34 @@ fn bench_kernels(c: &mut Criterion) {
             b.iter(|| length_sweep(0.2, &m.springs, &m.inv_mass, &m.mass, &mut xs, &mut sup))
         });
     }
+    g.finish();
+    // Stable Neo-Hookean's explicit force pass on the common block (12,000 tets), at
+    // a settled state.
+    let mut g = c.benchmark_group("kernel_fem");
+    g.sample_size(50);
+    let sc = common(false);
+    let m = &sc.sim.model;
+    let x = sc.sim.state.x.clone();
+    let mut f = vec![Vec3::zeros(); x.len()];
+    let mat = sc.sim.params.fem.expect("common_block is FEM");
+    let coef = mat.coefficients();
+    let tets = FemTets::prepare(m);
+    let mut rot = tets.rotation.clone();
+    let mut r = tets.r.clone();
+    g.bench_function("neo_hookean_scalar", |b| {
+        b.iter(|| {
+            force_range::<false>(
+                FemModel::NeoHookean,
+                &coef,
+                &m.tets.nodes,
+                (&tets.dm_inv, &tets.volume),
+                &mut rot,
+                &mut r,
+                &x,
+                &mut f,
+            )
+        })
+    });
     g.finish();
 }
 

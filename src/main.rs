@@ -135,7 +135,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
-        /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), stability, speed or record
+        /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -604,6 +604,30 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         println!("{:>7} {:<16} {:>3} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
                     }
                 }
+                "press" => {
+                    use palpate::bench::press;
+                    let b = bar(press::count(quick) as u64);
+                    let rows = press::run_all(&root, &out, quick, &b)?;
+                    b.finish_and_clear();
+                    println!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting");
+                    println!(
+                        "{:>8} {:>7} {:>8} {:>10} {:>9} {:>10} {:>9} {:>8}",
+                        "cell mm", "tets", "depth mm", "FEM+c N", "Hertz N", "Palpate N", "lateral", "step ms"
+                    );
+                    for r in &rows {
+                        println!(
+                            "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.3}",
+                            r.cell * 1e3,
+                            r.tets,
+                            r.depth * 1e3,
+                            r.reference,
+                            r.hertz,
+                            r.palpate,
+                            100.0 * r.lateral,
+                            r.step_ms
+                        );
+                    }
+                }
                 "record" => {
                     use palpate::bench::record;
                     let scenes = [
@@ -640,7 +664,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                 }
                 k => anyhow::bail!(
-                    "unknown bench '{k}' (expected accuracy, model, stability, speed or record)"
+                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed or record)"
                 ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());

@@ -2,6 +2,9 @@
 # forces without a rig (wrenches on /palpate/tool/probe/wrench, and a status line
 # per second on stderr). The probe presses 3 mm in 1 s, holds 1 s, releases, and
 # repeats three times. SI units.
+# Material: stable Neo-Hookean FEM per tet, the material the docs recommend for 1 kHz
+# (README, "Materials"); `--set material.model=springs` gives the seed's springs (the
+# `spring` key, unused by the FEM model).
 name: box_demo
 description: The box_rig block with a scripted probe pressing and releasing (no rig needed).
 mesh:
@@ -10,6 +13,7 @@ mass: { density: 1000 }
 fixed:
   - plane: { point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }
 material:
+  model: neo_hookean
   young_modulus: 5000
   poisson_ratio: 0.45
   spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }

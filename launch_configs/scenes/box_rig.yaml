@@ -2,6 +2,9 @@
 # ball probe (radius 8 mm) driven by a haptic rig or robot over ROS 2: poses on
 # <namespace>/tool/probe/pose, wrenches back on <namespace>/tool/probe/wrench.
 # 4 mm cells (3,000 tetrahedra) so that a step fits well inside 1 ms. SI units.
+# Material: stable Neo-Hookean FEM per tet, the material the docs recommend for 1 kHz
+# (README, "Materials"); `--set material.model=springs` gives the seed's springs (the
+# `spring` key, unused by the FEM model).
 name: box_rig
 description: A soft block and a ball probe streamed over ROS 2.
 mesh:
@@ -10,6 +13,7 @@ mass: { density: 1000 }
 fixed:
   - plane: { point: [0, 0, 0], normal: [0, 0, 1], tolerance: 1.0e-9 }
 material:
+  model: neo_hookean
   young_modulus: 5000
   poisson_ratio: 0.45
   spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }

@@ -9,7 +9,9 @@
 # It lies where the image put it; the offset below moves its centre over the origin
 # and its lowest point to z = 0. Its bottom 8 mm are held fixed.
 # Material: liver-like soft tissue (shear modulus about 1.8 kPa, so E = 5.2 kPa at
-# nu = 0.45; density 1060 kg/m^3). No gravity: in the body an organ is held by its
+# nu = 0.45; density 1060 kg/m^3), as stable Neo-Hookean FEM per tet, the material
+# the docs recommend (README, "Materials"; `--set material.model=springs` gives the
+# seed's springs). No gravity: in the body an organ is held by its
 # surroundings, and this tall, narrow-based shape alone would fold over under its own
 # weight at this stiffness. Eight substeps: the mesh's shortest edges (0.95 mm, from
 # the smoothed boundary) set the explicit stability limit. SI units.
@@ -21,6 +23,7 @@ mass: { density: 1060 }
 fixed:
   - plane: { point: [0, 0, 0.008], normal: [0, 0, 1], tolerance: 0 }
 material:
+  model: neo_hookean
   young_modulus: 5200
   poisson_ratio: 0.45
   spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }

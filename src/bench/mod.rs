@@ -10,6 +10,7 @@ pub mod accuracy;
 pub mod fem;
 pub mod model_error;
 pub mod plot;
+pub mod press;
 pub mod record;
 pub mod speed;
 pub mod stability;

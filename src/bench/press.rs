@@ -1,0 +1,181 @@
+//! The ball's press into the common block, mesh against model (`palpate bench
+//! press`: `press.csv`, `press.svg`/`.png`).
+//!
+//! The ball (radius 8 mm) at depths of 0.5 to 5 mm into the top centre of the
+//! common block (E = 5 kPa, nu = 0.45, base fixed, gravity off), on the block's
+//! mesh of 5 mm cells and on refined copies (2.5 mm, and 1.67 mm for the reference
+//! alone), each row one mesh and depth:
+//! - `linear FEM + contact`: the static reference on that mesh
+//!   ([`super::fem::StaticFem::solve_contact`], frictionless);
+//! - `Hertz`: `4/3 E/(1 - nu^2) sqrt(R) d^1.5`, a half-space at small depth;
+//! - `Palpate`: the recommended 1 kHz material (stable Neo-Hookean, symplectic
+//!   Euler, the scene's damping and limits), the ball ramped to its depth over
+//!   0.3 s and held 0.1 s; 2 substeps on the 5 mm mesh and 4 on the 2.5 mm one
+//!   (the explicit step's limit halves with the cell).
+//!
+//! The mesh's share of the error is the reference on the 5 mm mesh against the
+//! reference on the finest; the model's share is Palpate against the reference on
+//! the same mesh.
+
+use super::accuracy::{csv_writer, run};
+use super::model_error::press_reference;
+use super::plot::{loglog, Series};
+use crate::scene::{self, Scenario};
+use std::path::Path;
+
+/// One row of `press.csv`.
+#[derive(Debug, Clone)]
+pub struct PressRow {
+    /// Cell size of the mesh (m).
+    pub cell: f64,
+    /// Tetrahedra.
+    pub tets: usize,
+    /// Depth of the ball into the undeformed top (m).
+    pub depth: f64,
+    /// Static linear FEM with the same contact (N).
+    pub reference: f64,
+    /// Hertz's force (N).
+    pub hertz: f64,
+    /// Palpate's normal force (N; NaN where not run).
+    pub palpate: f64,
+    /// Palpate's lateral over normal force.
+    pub lateral: f64,
+    /// Palpate's median step (ms per simulated ms).
+    pub step_ms: f64,
+}
+
+/// The common block refined `k` times (1: 20 x 10 x 10 cells), the ball ramped to
+/// `depth` over `ramp` seconds.
+fn load(root: &Path, k: u32, depth: f64, substeps: u32, ramp: f64) -> anyhow::Result<Scenario> {
+    let o = vec![
+        "gravity=[0, 0, 0]".to_string(),
+        format!("mesh.box.cells=[{}, {}, {}]", 20 * k, 10 * k, 10 * k),
+        format!("solver.substeps={substeps}"),
+        format!(
+            "tools=[{{name: ball, shape: {{ball: {{radius: 0.008}}}}, trajectory: [{{t: 0, position: [0.05, 0.025, 0.058]}}, {{t: {ramp}, position: [0.05, 0.025, {}]}}]}}]",
+            0.058 - depth
+        ),
+    ];
+    Ok(scene::load_with(
+        root.join("launch_configs/scenes/common_block.yaml"),
+        &o,
+    )?)
+}
+
+/// Runs the press study and writes its CSV and plot.
+pub fn run_all(
+    root: &Path,
+    out: &Path,
+    quick: bool,
+    progress: &indicatif::ProgressBar,
+) -> anyhow::Result<Vec<PressRow>> {
+    let depths: &[f64] = if quick {
+        &[0.002]
+    } else {
+        &[0.0005, 0.001, 0.002, 0.003, 0.004, 0.005]
+    };
+    // (refinement, substeps, run Palpate)
+    let meshes: &[(u32, u32, bool)] = if quick {
+        &[(1, 2, true)]
+    } else {
+        &[(1, 2, true), (2, 4, true), (3, 6, false)]
+    };
+    let (e, nu, radius) = (5e3f64, 0.45f64, 0.008f64);
+    let t_end = if quick { 0.05 } else { 0.4 };
+    let mut rows = Vec::new();
+    for &(k, substeps, sim) in meshes {
+        for &depth in depths {
+            progress.set_message(format!(
+                "{} mm cells, {} mm deep",
+                5.0 / k as f64,
+                depth * 1e3
+            ));
+            let mut sc = load(root, k, depth, substeps, 0.75 * t_end)?;
+            let r = press_reference(&sc, t_end)?;
+            let (palpate, lateral, step_ms) = if sim {
+                let o = run(&mut sc, t_end);
+                let f = o.force_vec;
+                (
+                    if o.stable { o.force } else { f64::NAN },
+                    (f.x * f.x + f.y * f.y).sqrt() / f.z.abs(),
+                    o.step_ms,
+                )
+            } else {
+                (f64::NAN, f64::NAN, f64::NAN)
+            };
+            rows.push(PressRow {
+                cell: 0.005 / k as f64,
+                tets: sc.sim.model.tets.nodes.len(),
+                depth,
+                reference: r.force.z,
+                hertz: 4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * depth.powf(1.5),
+                palpate,
+                lateral,
+                step_ms,
+            });
+            progress.inc(1);
+        }
+    }
+    std::fs::create_dir_all(out)?;
+    let mut w = csv_writer(
+        &out.join("press.csv"),
+        "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,step_ms",
+    )?;
+    for r in &rows {
+        use std::io::Write;
+        writeln!(
+            w,
+            "{},{},{},{:.6},{:.6},{:.6},{:.4e},{:.4}",
+            r.cell, r.tets, r.depth, r.reference, r.hertz, r.palpate, r.lateral, r.step_ms
+        )?;
+    }
+    drop(w);
+    let mut series = vec![Series {
+        name: "Hertz (half-space)".into(),
+        points: rows
+            .iter()
+            .filter(|r| r.cell == rows[0].cell)
+            .map(|r| (r.depth * 1e3, r.hertz))
+            .collect(),
+    }];
+    for &(k, _, sim) in meshes {
+        let cell = 0.005 / k as f64;
+        let on = |r: &&PressRow| r.cell == cell;
+        series.push(Series {
+            name: format!("linear FEM + contact, {:.2} mm cells", cell * 1e3),
+            points: rows
+                .iter()
+                .filter(on)
+                .map(|r| (r.depth * 1e3, r.reference))
+                .collect(),
+        });
+        if sim {
+            series.push(Series {
+                name: format!("Palpate neo_hookean, {:.2} mm cells", cell * 1e3),
+                points: rows
+                    .iter()
+                    .filter(on)
+                    .filter(|r| r.palpate.is_finite())
+                    .map(|r| (r.depth * 1e3, r.palpate))
+                    .collect(),
+            });
+        }
+    }
+    loglog(
+        &out.join("press"),
+        "Ball (R 8 mm) into the common block: force against depth",
+        "depth (mm)",
+        "normal force (N)",
+        &series,
+    )?;
+    Ok(rows)
+}
+
+/// The number of rows [`run_all`] makes (for a progress bar).
+pub fn count(quick: bool) -> usize {
+    if quick {
+        1
+    } else {
+        18
+    }
+}

@@ -513,32 +513,40 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(g.len() as u64);
                     let cells = stability::run_grid(&out, &g, &b)?;
                     b.finish_and_clear();
-                    for constraints in [false, true] {
-                        for &k in &g.stiffness {
-                            let stable: Vec<String> = g
-                                .dts
-                                .iter()
-                                .map(|&dt| {
-                                    format!(
-                                        "{}/{}",
-                                        cells
-                                            .iter()
-                                            .filter(|c| c.constraints == constraints
-                                                && c.stiffness == k
-                                                && c.dt == dt
-                                                && !c.blew_up)
-                                            .count(),
-                                        g.scenarios.len()
-                                    )
-                                })
-                                .collect();
-                            println!(
-                                "constraints {:<3} stiffness x{:<5} dt {:?}: stable {}",
-                                if constraints { "on" } else { "off" },
-                                k,
-                                g.dts,
-                                stable.join(" ")
-                            );
+                    println!("stable runs per time step {:?} (of {} scenarios; in brackets those held only by the limits)", g.dts, g.scenarios.len());
+                    for &setup in &g.setups {
+                        for &nu in &g.nus {
+                            for constraints in [false, true] {
+                                for &k in &g.stiffness {
+                                    let stable: Vec<String> = g
+                                        .dts
+                                        .iter()
+                                        .map(|&dt| {
+                                            let at: Vec<&stability::Cell> = cells
+                                                .iter()
+                                                .filter(|c| {
+                                                    c.setup == setup
+                                                        && c.nu == nu
+                                                        && c.constraints == constraints
+                                                        && c.stiffness == k
+                                                        && c.dt == dt
+                                                        && !c.blew_up
+                                                })
+                                                .collect();
+                                            let held = at
+                                                .iter()
+                                                .filter(|c| stability::held_by_limits(c, &cells))
+                                                .count();
+                                            format!("{}({held})", at.len())
+                                        })
+                                        .collect();
+                                    println!(
+                                        "{setup:<30} nu {nu:<4} limits {:<3} stiffness x{k:<5}: {}",
+                                        if constraints { "on" } else { "off" },
+                                        stable.join(" ")
+                                    );
+                                }
+                            }
                         }
                     }
                 }

@@ -108,6 +108,9 @@ pub struct Report {
     pub finite: bool,
     /// Constraints violated before projection (first sweep of each substep, summed).
     pub violated_before_projection: u64,
+    /// Of those, the strain and bend limits alone (the length and bending
+    /// constraints; the rest are contacts): how often the limits held the shape.
+    pub limits_violated: u64,
     /// Substeps whose sweeps hit the iteration limit with constraints still violated.
     pub unconverged_substeps: u64,
     /// Steps skipped asleep.
@@ -136,6 +139,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     let mut times = Vec::with_capacity(opt.steps as usize);
     let (mut max_strain, mut max_bend) = (0.0f64, 0.0f64);
     let (mut violated, mut unconverged, mut slept, mut quarantined) = (0u64, 0u64, 0u64, 0u64);
+    let mut limits = 0u64;
     let mut csv = match &opt.csv {
         Some(p) => {
             let mut w = std::io::BufWriter::new(
@@ -197,6 +201,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         }
         let sc = &s.sc;
         violated += info.violated_before as u64;
+        limits += info.limits_before as u64;
         unconverged += info.unconverged as u64;
         slept += info.slept as u64;
         quarantined += info.quarantined as u64;
@@ -312,6 +317,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         total_energy: energy.total(),
         finite: meas.finite,
         violated_before_projection: violated,
+        limits_violated: limits,
         unconverged_substeps: unconverged,
         sleeping_steps: slept,
         quarantined_nodes: quarantined,

@@ -19,7 +19,9 @@
 //! surface and leaving it free in the tangent plane
 //! ([`crate::sim::cg::solve_constrained`], on the residual `f - K u`), and lets go
 //! of a node the tool would have to pull. It stops when no node is inside
-//! (deeper than 1e-9 of the tool's push) and no held node pulls; the tool's force is
+//! (deeper than 1e-9 of the tool's push) and no held node pulls, or when the
+//! force holds still to 1e-6 with the penetration below 1e-3 of the push (an
+//! active set cycling among nodes that carry next to no force); the tool's force is
 //! minus the sum of the held nodes' normal forces. A triangle the tool penetrates
 //! between nodes (none of its corners held) is pushed at its deepest point by a
 //! stiff spring whose force carries over from round to round (augmented Lagrangian,
@@ -214,6 +216,7 @@ impl StaticFem {
         let mut rounds = 0;
         let mut penetration = f64::INFINITY;
         let mut scale = 0.0f64;
+        let (mut force, mut last_force) = (Vec3::zeros(), Vec3::zeros());
         for round in 0..max_rounds {
             rounds = round + 1;
             for ((xi, x0i), ui) in x.iter_mut().zip(x0).zip(&u) {
@@ -230,6 +233,15 @@ impl StaticFem {
             let pulling = lambda.iter().any(|l: &f64| *l < 0.0);
             scale = scale.max(penetration);
             if round > 0 && !pulling && penetration <= 1e-9 * scale.max(1e-12) {
+                break;
+            }
+            // An active set that cycles among nodes carrying next to no force: stop
+            // once the force holds still to 1e-6 and the penetration is 1e-3 of the
+            // largest seen.
+            if round > 2
+                && (force - last_force).norm() <= 1e-6 * force.norm()
+                && penetration <= 1e-3 * scale
+            {
                 break;
             }
             self.apply(&u, &mut ku);
@@ -284,19 +296,20 @@ impl StaticFem {
                 .collect();
             std::mem::swap(&mut solved, &mut contacts);
             std::mem::swap(&mut tris_solved, &mut tris);
+            last_force = force;
+            force = solved
+                .iter()
+                .zip(&lambda)
+                .map(|(c, l)| -c.normal * *l)
+                .chain(
+                    tris_solved
+                        .iter()
+                        .zip(&lambda_tri)
+                        .map(|(t, l)| -t.normal * *l),
+                )
+                .sum();
         }
-        // The forces of the last solve: each held node pushed by lambda along n.
-        let force = solved
-            .iter()
-            .zip(&lambda)
-            .map(|(c, l)| -c.normal * *l)
-            .chain(
-                tris_solved
-                    .iter()
-                    .zip(&lambda_tri)
-                    .map(|(t, l)| -t.normal * *l),
-            )
-            .sum();
+        // `force`: that of the last solve, each held node pushed by lambda along n.
         ContactSolution {
             u,
             force,

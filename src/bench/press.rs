@@ -80,11 +80,19 @@ pub fn run_all(
     } else {
         &[(1, 2, true), (2, 4, true), (3, 6, false)]
     };
+    // The finest reference at fewer depths (324,000 tets).
+    let depths_at = |k: u32| -> Vec<f64> {
+        if k >= 3 && !quick {
+            vec![0.001, 0.002, 0.005]
+        } else {
+            depths.to_vec()
+        }
+    };
     let (e, nu, radius) = (5e3f64, 0.45f64, 0.008f64);
     let t_end = if quick { 0.05 } else { 0.4 };
     let mut rows = Vec::new();
     for &(k, substeps, sim) in meshes {
-        for &depth in depths {
+        for depth in depths_at(k) {
             progress.set_message(format!(
                 "{} mm cells, {} mm deep",
                 5.0 / k as f64,
@@ -176,6 +184,6 @@ pub fn count(quick: bool) -> usize {
     if quick {
         1
     } else {
-        18
+        15
     }
 }

@@ -165,6 +165,9 @@ impl Params {
 pub struct StepInfo {
     /// Constraints found violated in the first sweep of each substep (summed).
     pub violated_before: u32,
+    /// Of those, the strain and bend limits (length and bending constraints) alone:
+    /// how often the limits, not the material, held the shape.
+    pub limits_before: u32,
     /// Sweeps run (summed over substeps).
     pub sweeps: u32,
     /// Substeps whose sweeps ended with constraints still violated.
@@ -694,6 +697,9 @@ impl Simulation {
                 );
             }
             let t_bend = tick();
+            if it == 0 {
+                info.limits_before += violated;
+            }
             if has_tools {
                 violated += self.contact.project(
                     &mut self.state.x,

@@ -4,7 +4,7 @@
 //! Nodes are numbered x fastest, then y, then z, so neighbours in space are close in
 //! memory; edges come out sorted, which keeps the spring loop's gathers local.
 
-use super::{tet_volume, MeshError, TetMesh, Vec3};
+use super::{check_nodes, check_tets, tet_volume, MeshError, TetMesh, Vec3};
 
 /// How each cube of a grid is split into tetrahedra.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -58,6 +58,26 @@ fn cube_tets(split: CellSplit, odd: bool) -> Vec<[usize; 4]> {
     }
 }
 
+/// Checks a grid of `n` cells against [`super::MAX_NODES`] and [`super::MAX_TETS`]
+/// before anything is allocated; `source_name` names the call in the error.
+fn check_grid(n: [usize; 3], split: CellSplit, source_name: &str) -> Result<(), MeshError> {
+    let per_cell = match split {
+        CellSplit::Five => 5,
+        CellSplit::Six => 6,
+    };
+    let product = |extra: u64| {
+        n.iter()
+            .try_fold(1u64, |acc, &c| acc.checked_mul(c as u64 + extra))
+            .unwrap_or(u64::MAX)
+    };
+    check_nodes(source_name, "the grid has a node count of", product(1))?;
+    check_tets(
+        source_name,
+        "the grid has a tetrahedron count of",
+        product(0).saturating_mul(per_cell),
+    )
+}
+
 /// Node positions and tetrahedra of a grid of `n = [nx, ny, nz]` cells spanning
 /// `[lo, hi]`, orientation fixed so every tetrahedron is positive.
 fn grid(lo: Vec3, hi: Vec3, n: [usize; 3], split: CellSplit) -> (Vec<Vec3>, Vec<[u32; 4]>) {
@@ -107,6 +127,7 @@ pub fn box_grid(
             source_name: format!("box_grid({lo:?}, {hi:?}, {cells:?})"),
         });
     }
+    check_grid(cells, split, &format!("box_grid(cells {cells:?})"))?;
     let (nodes, tets) = grid(lo, hi, cells, split);
     TetMesh::new(nodes, tets, "box_grid")
 }
@@ -135,6 +156,7 @@ pub fn blob(cells: usize, radii: Vec3, bend: f64) -> Result<TetMesh, MeshError> 
             source_name: format!("blob({cells}, {radii:?}, {bend})"),
         });
     }
+    check_grid([cells; 3], CellSplit::Six, &format!("blob(cells {cells})"))?;
     let (nodes, tets) = grid(
         Vec3::repeat(-1.0),
         Vec3::repeat(1.0),

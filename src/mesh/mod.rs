@@ -35,6 +35,16 @@ use std::collections::HashMap;
 /// A 3-vector of `f64` (positions, velocities and forces are all SI, metres etc.).
 pub type Vec3 = Vector3<f64>;
 
+/// The most nodes a mesh may have. A file or a generator that asks for more is
+/// refused before anything is allocated: far above what runs in real time (the
+/// bundled scenes have 500 to 20,000 nodes), far below what exhausts a workstation's
+/// memory (the model of a mesh this size takes a few GB).
+pub const MAX_NODES: usize = 5_000_000;
+
+/// The most tetrahedra a mesh may have (a Kuhn grid of [`MAX_NODES`] nodes has about
+/// six times as many).
+pub const MAX_TETS: usize = 30_000_000;
+
 /// Everything that can be wrong with a mesh, each naming the element and the source.
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
@@ -63,6 +73,19 @@ pub enum MeshError {
         path: String,
         /// What is unsupported.
         what: String,
+    },
+    /// A count (read from a file, or asked of a generator) is beyond what the file
+    /// holds or beyond a stated limit; nothing was allocated for it.
+    #[error("{source_name}: {what} {count}, more than {limit}")]
+    TooLarge {
+        /// Where the count came from (file and line, or the generator's call).
+        source_name: String,
+        /// What was counted, e.g. "$Nodes declares nodes".
+        what: String,
+        /// The count asked for.
+        count: u64,
+        /// The bound it broke, with what sets it (e.g. "the limit of 5000000 (mesh::MAX_NODES)").
+        limit: String,
     },
     /// The mesh has no tetrahedra.
     #[error("{source_name}: the mesh has no tetrahedra")]
@@ -150,6 +173,34 @@ pub enum MeshError {
     },
 }
 
+/// `Err(TooLarge)` when a node count from `source_name` is above [`MAX_NODES`].
+pub fn check_nodes(source_name: &str, what: &str, count: u64) -> Result<(), MeshError> {
+    check_limit(source_name, what, count, MAX_NODES, "mesh::MAX_NODES")
+}
+
+/// `Err(TooLarge)` when a tetrahedron count from `source_name` is above [`MAX_TETS`].
+pub fn check_tets(source_name: &str, what: &str, count: u64) -> Result<(), MeshError> {
+    check_limit(source_name, what, count, MAX_TETS, "mesh::MAX_TETS")
+}
+
+fn check_limit(
+    source_name: &str,
+    what: &str,
+    count: u64,
+    limit: usize,
+    name: &str,
+) -> Result<(), MeshError> {
+    if count > limit as u64 {
+        return Err(MeshError::TooLarge {
+            source_name: source_name.to_string(),
+            what: what.to_string(),
+            count,
+            limit: format!("the limit of {limit} ({name})"),
+        });
+    }
+    Ok(())
+}
+
 /// A validated tetrahedral mesh with its derived topology.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TetMesh {
@@ -201,6 +252,8 @@ impl TetMesh {
         if tets.is_empty() {
             return Err(MeshError::Empty { source_name: src() });
         }
+        check_nodes(source_name, "node count", nodes.len() as u64)?;
+        check_tets(source_name, "tetrahedron count", tets.len() as u64)?;
         for (i, p) in nodes.iter().enumerate() {
             if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
                 return Err(MeshError::NonFinite {

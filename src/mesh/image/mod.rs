@@ -26,6 +26,10 @@ use crate::mesh::Vec3;
 use nalgebra::Matrix3;
 use std::path::Path;
 
+/// The most voxels an image may have (labels are kept as `i64`, so 2 GiB): a 512^3
+/// scan has half as many. Checked against the header before anything is allocated.
+pub const MAX_VOXELS: usize = 1 << 28;
+
 /// Errors reading an image or meshing a label.
 #[derive(Debug, thiserror::Error)]
 pub enum ImageError {
@@ -122,7 +126,11 @@ impl LabelImage {
                 format!("image has an empty dimension {:?}", self.dims),
             ));
         }
-        let n = self.dims.iter().product::<usize>();
+        let n = self
+            .dims
+            .iter()
+            .try_fold(1usize, |a, &d| a.checked_mul(d))
+            .unwrap_or(usize::MAX);
         if self.labels.len() != n {
             return Err(fmt_err(
                 path,

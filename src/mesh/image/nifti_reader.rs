@@ -1,6 +1,6 @@
 //! NIfTI-1 label maps through the `nifti` crate.
 
-use super::{fmt_err, io_err, unit_factor, ImageError, LabelImage};
+use super::{fmt_err, io_err, unit_factor, ImageError, LabelImage, MAX_VOXELS};
 use crate::mesh::Vec3;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion};
 use nifti::{NiftiObject, NiftiVolume, RandomAccessNiftiVolume, ReaderOptions};
@@ -20,7 +20,16 @@ pub(super) fn read(path: &Path, units_m: Option<f64>) -> Result<LabelImage, Imag
         ));
     }
     let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
-    let mut labels = Vec::with_capacity(dims.iter().product());
+    let n: usize = dims.iter().product(); // at most 65535^3: no overflow
+    if n > MAX_VOXELS {
+        return Err(fmt_err(
+            path,
+            format!(
+                "dim {dims:?}: {n} voxels, more than the limit of {MAX_VOXELS} (image::MAX_VOXELS)"
+            ),
+        ));
+    }
+    let mut labels = Vec::with_capacity(n);
     let mut idx = vec![0u16; d.len()];
     for k in 0..d[2] {
         for j in 0..d[1] {

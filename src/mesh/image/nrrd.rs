@@ -4,7 +4,7 @@
 //! `float`, `double`; encodings `raw`, `gzip`/`gz`, `ascii`/`text`; `endian`;
 //! `space directions` + `space origin` (or `spacings`); `space units`; `data file`.
 
-use super::{fmt_err, io_err, unit_factor, ImageError, LabelImage};
+use super::{fmt_err, io_err, unit_factor, ImageError, LabelImage, MAX_VOXELS};
 use crate::mesh::Vec3;
 use nalgebra::Matrix3;
 use std::io::Read;
@@ -116,12 +116,36 @@ pub(super) fn read(path: &Path, units_m: Option<f64>) -> Result<LabelImage, Imag
         }
         None => bytes[pos..].to_vec(),
     };
-    let n: usize = sizes.iter().product();
+    // Sizes are checked against the limit and against the data before anything is
+    // allocated for them.
+    let n = sizes
+        .iter()
+        .try_fold(1usize, |a, &s| a.checked_mul(s))
+        .filter(|&n| n <= MAX_VOXELS)
+        .ok_or_else(|| {
+            fmt_err(
+                path,
+                format!("sizes {sizes:?}: more voxels than the limit of {MAX_VOXELS} (image::MAX_VOXELS)"),
+            )
+        })?;
+    let need = n * width;
     let data = match encoding.as_str() {
         "raw" => raw,
         "gzip" | "gz" => {
-            let mut out = Vec::with_capacity(n * width);
+            // Deflate shrinks data at most about 1032 times.
+            let most = (raw.len() as u64).saturating_mul(1032);
+            if need as u64 > most {
+                return Err(fmt_err(
+                    path,
+                    format!(
+                        "sizes {sizes:?} need {need} bytes of {ty}, more than the {} bytes of gzip data can hold",
+                        raw.len()
+                    ),
+                ));
+            }
+            let mut out = Vec::new();
             flate2::read::MultiGzDecoder::new(&raw[..])
+                .take(need as u64 + 1)
                 .read_to_end(&mut out)
                 .map_err(|e| fmt_err(path, format!("gzip data: {e}")))?;
             out
@@ -149,17 +173,16 @@ pub(super) fn read(path: &Path, units_m: Option<f64>) -> Result<LabelImage, Imag
         }
         o => return Err(fmt_err(path, format!("unsupported encoding '{o}'"))),
     };
-    if data.len() < n * width {
+    if data.len() < need {
         return Err(fmt_err(
             path,
             format!(
-                "truncated data: sizes {sizes:?} need {} bytes of {ty}, the file holds {}",
-                n * width,
+                "truncated data: sizes {sizes:?} need {need} bytes of {ty}, the file holds {}",
                 data.len()
             ),
         ));
     }
-    let data = &data[data.len() - n * width..]; // NRRD allows a skipped prefix; data is at the end
+    let data = &data[data.len() - need..]; // NRRD allows a skipped prefix; data is at the end
     let labels = data
         .chunks_exact(width)
         .map(|c| {

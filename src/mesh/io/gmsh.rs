@@ -5,9 +5,18 @@
 //! densely in file order. Element type 4 (4-node tetrahedron) is kept, others are
 //! skipped. Binary files must use 8-byte `size_t` (Gmsh's default); byte order is
 //! detected from the file's endianness marker.
+//!
+//! Every count the file declares is checked, before anything is allocated for it,
+//! against what the rest of the file can hold (an ASCII node takes at least
+//! [`MIN_ASCII_NODE_BYTES`], a binary one 32 bytes) and against
+//! [`crate::mesh::MAX_NODES`] / [`crate::mesh::MAX_TETS`].
+
+/// The fewest bytes an ASCII node takes: its tag line (`1\n`) and its coordinates
+/// (`0 0 0\n`).
+pub const MIN_ASCII_NODE_BYTES: u64 = 8;
 
 use super::{io_err, parse_err};
-use crate::mesh::{MeshError, TetMesh, Vec3};
+use crate::mesh::{check_nodes, check_tets, MeshError, TetMesh, Vec3};
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
@@ -27,6 +36,38 @@ impl<'a> Cursor<'a> {
     }
     fn err(&self, msg: impl Into<String>) -> MeshError {
         parse_err(self.path, self.line_no(), msg)
+    }
+    /// `path:line` of the line last read (where a count was declared).
+    fn here(&self) -> String {
+        format!("{}:{}", self.path.display(), self.lines.max(1))
+    }
+    /// Bytes not yet read.
+    fn remaining(&self) -> u64 {
+        (self.data.len() - self.pos) as u64
+    }
+    /// `Err(TooLarge)` unless `count` items of at least `bytes_each` fit in the rest of
+    /// the file, and the limit `check` (node or tetrahedron count) holds.
+    fn check_count(
+        &self,
+        what: &str,
+        count: u64,
+        bytes_each: u64,
+        check: fn(&str, &str, u64) -> Result<(), MeshError>,
+    ) -> Result<(), MeshError> {
+        check(&self.here(), what, count)?;
+        let room = self.remaining() / bytes_each;
+        if count > room {
+            return Err(MeshError::TooLarge {
+                source_name: self.here(),
+                what: what.to_string(),
+                count,
+                limit: format!(
+                    "the {room} that the {} bytes before the file ends can hold",
+                    self.remaining()
+                ),
+            });
+        }
+        Ok(())
     }
     /// Next line without its end (CR LF or LF), or None at the end.
     fn line(&mut self) -> Option<&'a str> {
@@ -225,11 +266,29 @@ fn read_nodes_ascii(
 ) -> Result<(), MeshError> {
     let h = c.expect_line("the $Nodes header")?;
     let h: Vec<u64> = nums(c, h, 4, "numEntityBlocks numNodes minNodeTag maxNodeTag")?;
+    c.check_count(
+        "$Nodes declares a node count of",
+        h[1],
+        MIN_ASCII_NODE_BYTES,
+        check_nodes,
+    )?;
     nodes.reserve(h[1] as usize);
     for _ in 0..h[0] {
         let b = c.expect_line("a node block header")?;
         let b: Vec<i64> = nums(c, b, 4, "entityDim entityTag parametric numNodesInBlock")?;
-        let (parametric, count) = (b[2] != 0, b[3].max(0) as usize);
+        let (parametric, count) = (b[2] != 0, b[3].max(0) as u64);
+        c.check_count(
+            "a node block declares a node count of",
+            count,
+            MIN_ASCII_NODE_BYTES,
+            check_nodes,
+        )?;
+        check_nodes(
+            &c.here(),
+            "the node blocks declare a node count of",
+            nodes.len() as u64 + count,
+        )?;
+        let count = count as usize;
         let mut block_tags = Vec::with_capacity(count);
         for _ in 0..count {
             let t = c.expect_line("a node tag")?;
@@ -256,22 +315,26 @@ fn read_nodes_binary(
     let total = c.u64("numNodes")?;
     c.u64("minNodeTag")?;
     c.u64("maxNodeTag")?;
-    if total > (c.data.len() as u64) {
-        return Err(c.err(format!(
-            "$Nodes claims {total} nodes, more than the file can hold"
-        )));
-    }
+    // A binary node is its tag and three coordinates, 8 bytes each.
+    c.check_count("$Nodes declares a node count of", total, 32, check_nodes)?;
     nodes.reserve(total as usize);
     for _ in 0..blocks {
         let dim = c.i32("entityDim")?;
         c.i32("entityTag")?;
         let parametric = c.i32("parametric")? != 0;
-        let count = c.u64("numNodesInBlock")? as usize;
-        if count > c.data.len() {
-            return Err(c.err(format!(
-                "node block claims {count} nodes, more than the file can hold"
-            )));
-        }
+        let count = c.u64("numNodesInBlock")?;
+        c.check_count(
+            "a node block declares a node count of",
+            count,
+            32,
+            check_nodes,
+        )?;
+        check_nodes(
+            &c.here(),
+            "the node blocks declare a node count of",
+            nodes.len() as u64 + count,
+        )?;
+        let count = count as usize;
         let mut block_tags = Vec::with_capacity(count);
         for _ in 0..count {
             block_tags.push(c.u64("node tag")?);
@@ -353,11 +416,12 @@ fn read_elements_binary(
         let count = c.u64("numElementsInBlock")? as usize;
         let k = nodes_per_element(ty)
             .ok_or_else(|| c.err(format!("element type {ty} in binary data is not supported")))?;
-        if count.saturating_mul((k + 1) * 8) > c.data.len() - c.pos {
-            return Err(c.err(format!(
-                "element block claims {count} elements, more than the file holds"
-            )));
-        }
+        c.check_count(
+            "an element block declares an element count of",
+            count as u64,
+            (k as u64 + 1) * 8,
+            check_tets,
+        )?;
         let line = c.line_no();
         for _ in 0..count {
             c.u64("element tag")?;

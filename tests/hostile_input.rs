@@ -104,6 +104,63 @@ fn gmsh_node_block_count_aborted_the_reader() {
     assert!(e.contains("elements.msh"), "{e}");
 }
 
+// ---- 3. VTU and VTI through vtkio --------------------------------------------------
+
+/// Appended (base64) data, `AAAA` (nothing), which `arrays` refer into.
+fn appended(kind: &str, open: &str, arrays: &str) -> String {
+    format!(
+        r#"<?xml version="1.0"?>
+<VTKFile type="{kind}" version="0.1" byte_order="LittleEndian" header_type="UInt32">
+<{kind}{open}>{arrays}</{kind}>
+<AppendedData encoding="base64">
+_AAAA
+</AppendedData>
+</VTKFile>
+"#
+    )
+}
+
+#[test]
+fn vtu_and_vti_with_an_offset_past_the_data_panicked_in_vtkio() {
+    let dir = tempfile::tempdir().unwrap();
+    let vtu = appended(
+        "UnstructuredGrid",
+        "",
+        r#"<Piece NumberOfPoints="4" NumberOfCells="1"><Points>
+<DataArray type="Float64" NumberOfComponents="3" format="appended" offset="0"/></Points><Cells>
+<DataArray type="Int64" Name="connectivity" format="appended" offset="100"/>
+<DataArray type="Int64" Name="offsets" format="appended" offset="136"/>
+<DataArray type="UInt8" Name="types" format="appended" offset="99999"/></Cells></Piece>"#,
+    );
+    let f = dir.path().join("offset.vtu");
+    write(&f, vtu.as_bytes());
+    let e = io::read(&f).unwrap_err().to_string();
+    assert!(e.contains("offset.vtu") && e.contains("malformed"), "{e}");
+    // Without the point count's companion, the first array runs past the data.
+    let f = dir.path().join("count.vtu");
+    write(&f, vtu.replace(" NumberOfComponents=\"3\"", "").as_bytes());
+    let e = io::read(&f).unwrap_err().to_string();
+    assert!(e.contains("count.vtu"), "{e}");
+    let vti = appended(
+        "ImageData",
+        r#" WholeExtent="0 1 0 1 0 1" Origin="0 0 0" Spacing="1 1 1""#,
+        r#"<Piece Extent="0 1 0 1 0 1"><PointData Scalars="labels">
+<DataArray type="UInt8" Name="labels" format="appended" offset="99999"/></PointData></Piece>"#,
+    );
+    let f = dir.path().join("offset.vti");
+    write(&f, vti.as_bytes());
+    let out = palpate(&[
+        "mesh",
+        "from-image",
+        f.to_str().unwrap(),
+        "--label",
+        "1",
+        "--out",
+        dir.path().join("o.msh").to_str().unwrap(),
+    ]);
+    fails_with(&out, &["offset.vti", "malformed"]);
+}
+
 // ---- 4. NRRD sizes -----------------------------------------------------------------
 
 #[test]

@@ -34,9 +34,21 @@ fn direction(path: &Path) -> Result<Matrix3<f64>, ImageError> {
 
 pub(super) fn read(path: &Path, unit: f64) -> Result<LabelImage, ImageError> {
     let dir = direction(path)?;
-    let mut vtk = vtkio::Vtk::import(path).map_err(|e| fmt_err(path, format!("VTK: {e}")))?;
-    vtk.load_all_pieces()
-        .map_err(|e| fmt_err(path, format!("VTK: {e}")))?;
+    // vtkio panics on some malformed files (a missing count, an offset past the
+    // data): caught here and reported as the file's error.
+    let panicked = |m: String| {
+        fmt_err(
+            path,
+            format!("VTK: malformed file (the VTK reader failed: {m})"),
+        )
+    };
+    let vtk = crate::mesh::io::catch_panic(|| -> Result<vtkio::Vtk, vtkio::Error> {
+        let mut vtk = vtkio::Vtk::import(path)?;
+        vtk.load_all_pieces()?;
+        Ok(vtk)
+    })
+    .map_err(panicked)?
+    .map_err(|e| fmt_err(path, format!("VTK: {e}")))?;
     let DataSet::ImageData {
         extent,
         origin,
@@ -50,18 +62,19 @@ pub(super) fn read(path: &Path, unit: f64) -> Result<LabelImage, ImageError> {
     let ext = match extent {
         Extent::Ranges(r) => r,
         Extent::Dims(d) => [
-            0..=(d[0] as i32 - 1),
-            0..=(d[1] as i32 - 1),
-            0..=(d[2] as i32 - 1),
+            0..=(d[0].min(i32::MAX as u32) as i32 - 1),
+            0..=(d[1].min(i32::MAX as u32) as i32 - 1),
+            0..=(d[2].min(i32::MAX as u32) as i32 - 1),
         ],
     };
-    let dims = [0, 1, 2].map(|a| (ext[a].end() - ext[a].start() + 1).max(0) as usize);
+    let dims =
+        [0, 1, 2].map(|a| (*ext[a].end() as i64 - *ext[a].start() as i64 + 1).max(0) as usize);
     let piece = pieces
         .into_iter()
         .next()
         .ok_or_else(|| fmt_err(path, "no piece"))?;
-    let piece = piece
-        .into_loaded_piece_data(None)
+    let piece = crate::mesh::io::catch_panic(|| piece.into_loaded_piece_data(None))
+        .map_err(panicked)?
         .map_err(|e| fmt_err(path, format!("VTK: {e}")))?;
     let arrays = piece.data.point.into_iter().chain(piece.data.cell);
     let mut labels = None;

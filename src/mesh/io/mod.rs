@@ -99,3 +99,34 @@ pub(crate) fn parse_err(path: &Path, line: usize, msg: impl Into<String>) -> Mes
         msg: msg.into(),
     }
 }
+
+thread_local! {
+    /// Set while [`catch_panic`] runs a foreign parser on this thread.
+    static IN_FOREIGN_PARSER: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs a foreign parser (`vtkio`) that may panic on malformed input, turning a panic
+/// into `Err` with its message. The last resort where input cannot be fully checked
+/// first: the panic hook stays quiet for this thread meanwhile (installed once, it
+/// hands every other panic to the hook that was there before).
+pub(crate) fn catch_panic<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !IN_FOREIGN_PARSER.with(|q| q.get()) {
+                previous(info);
+            }
+        }));
+    });
+    let was = IN_FOREIGN_PARSER.with(|q| q.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    IN_FOREIGN_PARSER.with(|q| q.set(was));
+    r.map_err(|payload| {
+        payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into())
+    })
+}

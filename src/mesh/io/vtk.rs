@@ -5,7 +5,7 @@
 //! [`write_vtu`] also writes point data (displacement, velocity, ...) so that any
 //! simulated frame can be opened in ParaView.
 
-use super::io_err;
+use super::{catch_panic, io_err};
 use crate::mesh::{MeshError, TetMesh, Vec3};
 use std::path::Path;
 use vtkio::model::{
@@ -29,8 +29,17 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
         ));
     }
-    let mut vtk = Vtk::import(path).map_err(|e| vtk_err(path, e))?;
-    vtk.load_all_pieces().map_err(|e| vtk_err(path, e))?;
+    // vtkio panics on some malformed files (a missing count, an offset past the
+    // data): caught here and reported as the file's error.
+    let panicked =
+        |m: String| vtk_err(path, format!("malformed file (the VTK reader failed: {m})"));
+    let vtk = catch_panic(|| -> Result<Vtk, vtkio::Error> {
+        let mut vtk = Vtk::import(path)?;
+        vtk.load_all_pieces()?;
+        Ok(vtk)
+    })
+    .map_err(panicked)?
+    .map_err(|e| vtk_err(path, e))?;
     let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
         return Err(MeshError::Unsupported {
             path: path.display().to_string(),
@@ -40,13 +49,12 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     let mut nodes: Vec<Vec3> = Vec::new();
     let mut tets: Vec<[u32; 4]> = Vec::new();
     for piece in pieces {
-        let piece = piece
-            .into_loaded_piece_data(None)
+        let piece = catch_panic(|| piece.into_loaded_piece_data(None))
+            .map_err(panicked)?
             .map_err(|e| vtk_err(path, e))?;
         let base = nodes.len() as u64;
-        let pts: Vec<f64> = piece
-            .points
-            .cast_into()
+        let pts: Vec<f64> = catch_panic(|| piece.points.cast_into())
+            .map_err(panicked)?
             .ok_or_else(|| vtk_err(path, "points are not numeric"))?;
         if pts.len() % 3 != 0 {
             return Err(vtk_err(

@@ -104,6 +104,38 @@ fn gmsh_node_block_count_aborted_the_reader() {
     assert!(e.contains("elements.msh"), "{e}");
 }
 
+// ---- 2. Generated grids -----------------------------------------------------------
+
+fn scene_text(replace: &[(&str, &str)]) -> String {
+    let mut t = std::fs::read_to_string(scene("box_demo")).unwrap();
+    for (a, b) in replace {
+        assert!(t.contains(a), "{a}");
+        t = t.replace(a, b);
+    }
+    t
+}
+
+fn scene_error(text: &str) -> String {
+    match palpate::scene::from_str(text, "hostile.yaml", &root().join("launch_configs/scenes")) {
+        Ok(_) => panic!("the scene should be refused"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn box_of_100000_cubed_cells_aborted_mesh_generate_grid() {
+    let e = scene_error(&scene_text(&[(
+        "cells: [10, 10, 5]",
+        "cells: [100000, 100000, 100000]",
+    )]));
+    assert!(
+        e.contains("hostile.yaml:8: mesh.box.cells")
+            && e.contains("1000030000300001")
+            && e.contains("the limit of 5000000"),
+        "{e}"
+    );
+}
+
 // ---- 3. VTU and VTI through vtkio --------------------------------------------------
 
 /// Appended (base64) data, `AAAA` (nothing), which `arrays` refer into.
@@ -185,4 +217,61 @@ fn nrrd_sizes_header_reserved_memory_beyond_the_data() {
             .to_string();
         assert!(e.contains(name) && e.contains("sizes"), "{e}");
     }
+}
+
+// ---- 8. Counts from the scene ------------------------------------------------------
+
+#[test]
+fn solver_substeps_of_4294967295_hung_the_step() {
+    let e = scene_error(&scene_text(&[("substeps: 2", "substeps: 4294967295")]));
+    assert!(
+        e.contains("solver.substeps: must be 1 to 1000, got 4294967295"),
+        "{e}"
+    );
+    let e = scene_error(&scene_text(&[("iterations: 4", "iterations: 4294967295")]));
+    assert!(
+        e.contains("constraints.iterations: must be 1 to 1000, got 4294967295"),
+        "{e}"
+    );
+    // And through --set, as serve and replay take it.
+    let e = palpate::scene::load_with(scene("box_demo"), &["solver.substeps=100000".into()])
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("solver.substeps: must be 1 to 1000, got 100000"),
+        "{e}"
+    );
+}
+
+// ---- 9. YAML depth -----------------------------------------------------------------
+
+#[test]
+fn yaml_nested_100000_deep_took_seconds_to_parse() {
+    for text in [
+        format!("name: {}1{}", "[".repeat(100_000), "]".repeat(100_000)),
+        format!("name: x\nmesh: {}", "{a: ".repeat(100_000)),
+        format!("name:\n{}x", "- ".repeat(100_000)),
+        (0..1000)
+            .map(|i| format!("{}k{i}:\n", " ".repeat(i)))
+            .collect(),
+    ] {
+        let e = scene_error(&text);
+        assert!(
+            e.contains("hostile.yaml") && e.contains("scene::MAX_YAML_DEPTH"),
+            "{e}"
+        );
+    }
+    // The bundled scenes pass the check.
+    for s in ["box_demo", "seed_example", "organ_probe", "cantilever"] {
+        palpate::scene::load(scene(s)).unwrap();
+    }
+    let e = palpate::scene::load_with(
+        scene("box_demo"),
+        &[format!("solver.dt={}", "[".repeat(1000))],
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("MAX_YAML_DEPTH"), "{e}");
 }

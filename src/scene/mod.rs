@@ -539,6 +539,94 @@ fn locate(text: &str, key: &str) -> Option<usize> {
     line
 }
 
+/// The most substeps per step a scene may ask for (`solver.substeps`): each costs a
+/// whole force and constraint pass, so 1000 is already far slower than real time.
+pub const MAX_SUBSTEPS: u32 = 1000;
+
+/// The most constraint sweeps per substep a scene may ask for
+/// (`constraints.iterations`).
+pub const MAX_ITERATIONS: u32 = 1000;
+
+/// The largest scene file read (the bundled ones are a few KB).
+pub const MAX_SCENE_BYTES: u64 = 4 << 20;
+
+/// The deepest nesting of YAML collections a scene may have (the bundled ones nest 4
+/// deep). Checked by [`check_yaml_shape`] before the YAML parser sees the text: a
+/// document nested 100,000 deep takes the parser more than 10 s.
+pub const MAX_YAML_DEPTH: usize = 64;
+
+/// Checks YAML text for its size and, line by line, for how deep its collections
+/// nest (block indentation levels, `- ` items opened on one line, `[` and `{`
+/// outside quotes), so that a hostile document is refused before it is parsed.
+/// The estimate counts a level for each of these, so it is never below the parser's.
+pub fn check_yaml_shape(text: &str, name: &str) -> Result<(), SceneError> {
+    let err = |msg: String| SceneError::Parse {
+        path: name.into(),
+        msg,
+    };
+    if text.len() as u64 > MAX_SCENE_BYTES {
+        return Err(err(format!(
+            "{} bytes of YAML, more than the limit of {MAX_SCENE_BYTES} (scene::MAX_SCENE_BYTES)",
+            text.len()
+        )));
+    }
+    let mut indents: Vec<usize> = Vec::new();
+    let mut flow = 0usize;
+    for (i, line) in text.lines().enumerate() {
+        let body = line.trim_start_matches(' ');
+        if body.is_empty() || body.starts_with('#') {
+            continue;
+        }
+        let indent = line.len() - body.len();
+        if flow == 0 {
+            while indents.last().is_some_and(|&t| t > indent) {
+                indents.pop();
+            }
+            if indents.last().is_none_or(|&t| t < indent) {
+                indents.push(indent);
+            }
+        }
+        // Sequence entries opened on this line ("- - - x").
+        let mut rest = body;
+        let mut dashes = 0;
+        while let Some(r) = rest.strip_prefix("- ").or_else(|| rest.strip_prefix("? ")) {
+            dashes += 1;
+            rest = r.trim_start_matches(' ');
+        }
+        if rest == "-" {
+            dashes += 1;
+        }
+        let mut deepest = flow;
+        let mut quote: Option<char> = None;
+        let mut prev = ' ';
+        for ch in rest.chars() {
+            match quote {
+                Some(q) if ch == q => quote = None,
+                Some(_) => {}
+                None => match ch {
+                    '"' | '\'' => quote = Some(ch),
+                    '#' if prev == ' ' => break,
+                    '[' | '{' => {
+                        flow += 1;
+                        deepest = deepest.max(flow);
+                    }
+                    ']' | '}' => flow = flow.saturating_sub(1),
+                    _ => {}
+                },
+            }
+            prev = ch;
+        }
+        let depth = indents.len() + dashes + deepest;
+        if depth > MAX_YAML_DEPTH {
+            return Err(err(format!(
+                "line {}: the YAML nests {depth} levels deep here, more than the limit of {MAX_YAML_DEPTH} (scene::MAX_YAML_DEPTH)",
+                i + 1
+            )));
+        }
+    }
+    Ok(())
+}
+
 struct Ctx<'a> {
     path: &'a str,
     text: &'a str,
@@ -596,10 +684,20 @@ pub fn load(path: impl AsRef<Path>) -> Result<Scenario, SceneError> {
 /// builds it.
 pub fn load_with(path: impl AsRef<Path>, overrides: &[String]) -> Result<Scenario, SceneError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
+    let io = |e| SceneError::Io {
         path: path.display().to_string(),
         source: e,
-    })?;
+    };
+    let size = std::fs::metadata(path).map_err(io)?.len();
+    if size > MAX_SCENE_BYTES {
+        return Err(SceneError::Parse {
+            path: path.display().to_string(),
+            msg: format!(
+                "{size} bytes, more than the limit of {MAX_SCENE_BYTES} for a scene (scene::MAX_SCENE_BYTES)"
+            ),
+        });
+    }
+    let text = std::fs::read_to_string(path).map_err(io)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let name = path.display().to_string();
     let (file, as_run) = parse_as_run(&text, &name, overrides)?;
@@ -635,6 +733,7 @@ pub fn parse_as_run(
         path: name.into(),
         msg,
     };
+    check_yaml_shape(text, name)?;
     // Enums are written as single-key maps (`blob: {...}`), not YAML tags. Straight
     // from the text, errors keep their line and column.
     if overrides.is_empty() {
@@ -665,6 +764,7 @@ fn set_key(doc: &mut serde_yaml_ng::Value, assignment: &str) -> Result<(), Strin
     let (key, value) = assignment
         .split_once('=')
         .ok_or("expected key.path=value")?;
+    check_yaml_shape(value, "value").map_err(|e| e.to_string())?;
     let value: Value = serde_yaml_ng::from_str(value).map_err(|e| format!("value: {e}"))?;
     let parts: Vec<&str> = key.trim().split('.').collect();
     let mut cur = doc;
@@ -823,7 +923,10 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             if cells.contains(&0) {
                 return Err(c.err("mesh.box.cells", "every count must be at least 1"));
             }
-            box_grid(lo, hi, *cells, *split).map_err(mesh_err)?
+            box_grid(lo, hi, *cells, *split).map_err(|e| match e {
+                MeshError::TooLarge { .. } => c.err("mesh.box.cells", e.to_string()),
+                e => mesh_err(e),
+            })?
         }
         MeshSpec::Blob {
             cells,
@@ -842,7 +945,10 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
                 return Err(c.err("mesh.blob.bend", "must be finite"));
             }
             let ctr = Vec3::from(c.finite3("mesh.blob.center", *center)?) * l;
-            let m = blob(*cells, Vec3::from(r) * l, *bend).map_err(mesh_err)?;
+            let m = blob(*cells, Vec3::from(r) * l, *bend).map_err(|e| match e {
+                MeshError::TooLarge { .. } => c.err("mesh.blob.cells", e.to_string()),
+                e => mesh_err(e),
+            })?;
             m.mapped(|p| p + ctr, "blob").map_err(mesh_err)?
         }
     };
@@ -1006,10 +1112,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     // Solver and constraints.
     let s = &file.solver;
     let mut params = Params::new(c.pos("solver.dt", s.dt)? * u.t, spring);
-    if s.substeps == 0 {
-        return Err(c.err("solver.substeps", "must be at least 1"));
-    }
-    params.substeps = s.substeps;
+    params.substeps = c.count("solver.substeps", s.substeps, MAX_SUBSTEPS)?;
     params.integrator = s.integrator;
     if s.integrator == Integrator::BackwardEuler && fem.is_none() {
         return Err(c.err(
@@ -1038,10 +1141,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     params.volume = volume;
     params.gravity = Vec3::from(c.finite3("gravity", file.gravity)?) * u.factor(0, 1, -2);
     let cons = &file.constraints;
-    if cons.iterations == 0 {
-        return Err(c.err("constraints.iterations", "must be at least 1"));
-    }
-    params.iterations = cons.iterations;
+    params.iterations = c.count("constraints.iterations", cons.iterations, MAX_ITERATIONS)?;
     if let Some(lk) = &cons.length {
         let t = c.pos("constraints.length.tau0", lk.tau0)?;
         if t >= 1.0 {

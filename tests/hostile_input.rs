@@ -219,6 +219,90 @@ fn nrrd_sizes_header_reserved_memory_beyond_the_data() {
     }
 }
 
+// ---- 5. MCAP record lengths --------------------------------------------------------
+
+fn record(op: u8, body: &[u8]) -> Vec<u8> {
+    let mut r = vec![op];
+    r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    r.extend_from_slice(body);
+    r
+}
+
+fn string(s: &str) -> Vec<u8> {
+    let mut b = (s.len() as u32).to_le_bytes().to_vec();
+    b.extend_from_slice(s.as_bytes());
+    b
+}
+
+/// An MCAP file: magic, a header, one uncompressed chunk holding `inner` that
+/// declares `uncompressed_size`, no footer.
+fn mcap_with_chunk(inner: &[u8], uncompressed_size: u64) -> Vec<u8> {
+    let mut f = mcap::MAGIC.to_vec();
+    f.extend(record(0x01, &[string("ros2"), string("hostile")].concat()));
+    let mut chunk = Vec::new();
+    chunk.extend_from_slice(&0u64.to_le_bytes());
+    chunk.extend_from_slice(&0u64.to_le_bytes());
+    chunk.extend_from_slice(&uncompressed_size.to_le_bytes());
+    chunk.extend_from_slice(&0u32.to_le_bytes());
+    chunk.extend(string(""));
+    chunk.extend_from_slice(&(inner.len() as u64).to_le_bytes());
+    chunk.extend_from_slice(inner);
+    f.extend(record(0x06, &chunk));
+    f
+}
+
+#[test]
+fn mcap_record_length_inside_a_chunk_was_trusted_by_info_recover_and_replay() {
+    // A message record inside the chunk declares 2^62 bytes (the fuzzer's 115-byte
+    // file took 3 GB, or aborted).
+    let mut inner = vec![0x05];
+    inner.extend_from_slice(&(1u64 << 62).to_le_bytes());
+    inner.extend_from_slice(&[0; 22]);
+    let bytes = mcap_with_chunk(&inner, inner.len() as u64);
+    let c = read_bytes(&bytes).unwrap();
+    let why = c.stopped.expect("damage is reported");
+    assert!(
+        why.contains("chunk at byte") && why.contains("4611686018427387904"),
+        "{why}"
+    );
+    assert_eq!(c.profile, "ros2", "what is before the damage is kept");
+    // A chunk claiming a huge uncompressed size is not decompressed.
+    let c = read_bytes(&mcap_with_chunk(&inner, u64::MAX)).unwrap();
+    assert!(c.stopped.unwrap().contains("uncompressed_size"));
+    // A string length inside a channel record.
+    let mut ch = vec![0x04];
+    let body = [
+        &1u16.to_le_bytes()[..],
+        &0u16.to_le_bytes(),
+        &u32::MAX.to_le_bytes(),
+    ]
+    .concat();
+    ch.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    ch.extend_from_slice(&body);
+    let c = read_bytes(&mcap_with_chunk(&ch, ch.len() as u64)).unwrap();
+    assert!(c.stopped.unwrap().contains("topic"));
+    // The three commands report it and exit normally.
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("hostile.mcap");
+    write(&f, &bytes);
+    let p = f.to_str().unwrap();
+    let info = palpate(&["mcap", "info", p]);
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    let fixed = dir.path().join("fixed.mcap");
+    let rec = palpate(&["mcap", "recover", p, fixed.to_str().unwrap()]);
+    assert!(
+        rec.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rec.stderr)
+    );
+    assert!(read_file(&fixed).unwrap().complete);
+    fails_with(&palpate(&["replay", p, "--verify"]), &["hostile.mcap"]);
+}
+
 // ---- 8. Counts from the scene ------------------------------------------------------
 
 #[test]

@@ -303,6 +303,47 @@ fn mcap_record_length_inside_a_chunk_was_trusted_by_info_recover_and_replay() {
     fails_with(&palpate(&["replay", p, "--verify"]), &["hostile.mcap"]);
 }
 
+// ---- 6. Replay length from sequence numbers ----------------------------------------
+
+#[test]
+fn replay_ran_4_billion_ticks_from_one_altered_sequence_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("demo.mcap");
+    let out = palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/box_demo.yaml",
+        "--steps",
+        "20",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut c = read_file(&rec).unwrap();
+    let clock = c.channel_id("/clock").unwrap();
+    let m = c.messages.iter_mut().find(|m| m.channel == clock).unwrap();
+    m.sequence = u32::MAX;
+    let bad = dir.path().join("altered.mcap");
+    palpate::record::recover::write_contents(&c, &bad).unwrap();
+    for extra in [&["--verify"][..], &[]] {
+        let mut args = vec!["replay", bad.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        fails_with(
+            &palpate(&args),
+            &[
+                "altered.mcap",
+                "/clock",
+                "tick 4294967295",
+                "at most 20 ticks",
+            ],
+        );
+    }
+}
+
 // ---- 8. Counts from the scene ------------------------------------------------------
 
 #[test]

@@ -300,6 +300,47 @@ fn recorded_events(
     Ok(out)
 }
 
+/// The longest span of log times a foreign log's poses may cover (24 h): the replay
+/// steps through every tick of it.
+pub const MAX_FOREIGN_SPAN_NS: u64 = 24 * 3_600_000_000_000;
+
+/// The most ticks a Palpate recording can vouch for: every tick writes a `/clock`
+/// message and each tool's wrench, so the ticks are at most the messages on the
+/// fullest of those topics (a file cut short may keep a tick's wrench and lose its
+/// clock), plus the outputs the recorder dropped (counted in its closing metadata,
+/// taken at most ten times the messages kept). A tick read from the file (a
+/// message's sequence, a loop event's tick) beyond this is damage, not a longer
+/// session: it would otherwise decide how long the replay runs (one altered sequence
+/// number, 4 billion ticks).
+fn ticks_in_file(c: &Contents, per_tick_topics: &[&str]) -> u64 {
+    let most = per_tick_topics
+        .iter()
+        .filter_map(|t| c.channel_id(t))
+        .map(|id| c.messages.iter().filter(|m| m.channel == id).count())
+        .max()
+        .unwrap_or(c.messages.len()) as u64;
+    let dropped = c
+        .metadata(record::SUMMARY_METADATA_NAME)
+        .and_then(|m| m.get("outputs_decimated"))
+        .and_then(|v| v.parse::<u64>().ok())
+        .unwrap_or(0)
+        .min(10 * c.messages.len() as u64);
+    most + dropped
+}
+
+/// `Err` naming the message when `tick` is beyond what the file holds.
+fn check_tick(tick: u64, most: u64, what: &str, path: &str) -> Result<u64, ReplayError> {
+    if tick > most {
+        return Err(ReplayError::Invalid {
+            path: path.into(),
+            msg: format!(
+                "{what} has tick {tick}, but the file holds the outputs of at most {most} ticks (its clock and wrench messages and the outputs it dropped): the recording is damaged"
+            ),
+        });
+    }
+    Ok(tick)
+}
+
 /// Events by tick, in the order applied.
 type Events = BTreeMap<u64, Vec<Event>>;
 /// Poses of a foreign log: (tool, log time, pose).
@@ -372,6 +413,14 @@ fn events_from_poses(
     }
     poses.sort_by_key(|(_, t, _)| *t);
     let t0 = poses.first().map(|p| p.1).unwrap_or(0);
+    let t1 = poses.last().map(|p| p.1).unwrap_or(0);
+    if t1 - t0 > MAX_FOREIGN_SPAN_NS {
+        return Err(invalid(format!(
+            "the mapped poses span {:.0} s (log times {t0} to {t1} ns), more than the {} h a replay runs (replay::MAX_FOREIGN_SPAN_NS): a log time is damaged",
+            (t1 - t0) as f64 * 1e-9,
+            MAX_FOREIGN_SPAN_NS / 3_600_000_000_000
+        )));
+    }
     let period_ns = session.sc.sim.params.dt * 1e9;
     let tick_of = |t: u64| ((t - t0) as f64 / period_ns).floor() as u64 + 1;
     // Per tick, the latest pose of each tool (earlier ones were overwritten in the
@@ -530,28 +579,33 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
         .collect();
     let mut recorded: BTreeMap<(usize, u64), &[u8]> = BTreeMap::new();
     let mut last_tick = events.keys().next_back().copied().unwrap_or(0);
-    if opt.verify {
-        for (i, (_, topic)) in out_topics.iter().enumerate() {
-            let Some(id) = c.channel_id(topic) else {
-                continue;
-            };
-            for m in c.messages.iter().filter(|m| m.channel == id) {
-                let tick = m.sequence as u64;
-                recorded.insert((i, tick), &m.data);
-                last_tick = last_tick.max(tick);
+    let clock_topic = record::topic_name(&ns, &names, Topic::Clock);
+    if meta.is_some() && opt.scene.is_none() {
+        let per_tick: Vec<&str> = out_topics
+            .iter()
+            .filter(|(t, _)| matches!(t, Topic::Wrench(_) | Topic::Clock))
+            .map(|(_, name)| name.as_str())
+            .collect();
+        let most = ticks_in_file(&c, &per_tick);
+        check_tick(last_tick, most, "a loop event", &pstr)?;
+        if opt.verify {
+            for (i, (_, topic)) in out_topics.iter().enumerate() {
+                let Some(id) = c.channel_id(topic) else {
+                    continue;
+                };
+                for m in c.messages.iter().filter(|m| m.channel == id) {
+                    let what = format!("the message on {topic} at log time {}", m.log_time);
+                    let tick = check_tick(m.sequence as u64, most, &what, &pstr)?;
+                    recorded.insert((i, tick), &m.data);
+                    last_tick = last_tick.max(tick);
+                }
             }
-        }
-    } else if meta.is_some() && opt.scene.is_none() {
-        // Without verifying, run as long as the recording did.
-        if let Some(id) = c.channel_id(&record::topic_name(&ns, &names, Topic::Clock)) {
-            last_tick = last_tick.max(
-                c.messages
-                    .iter()
-                    .filter(|m| m.channel == id)
-                    .map(|m| m.sequence as u64)
-                    .max()
-                    .unwrap_or(0),
-            );
+        } else if let Some(id) = c.channel_id(&clock_topic) {
+            // Without verifying, run as long as the recording did.
+            for m in c.messages.iter().filter(|m| m.channel == id) {
+                let what = format!("the message on {clock_topic} at log time {}", m.log_time);
+                last_tick = last_tick.max(check_tick(m.sequence as u64, most, &what, &pstr)?);
+            }
         }
     }
     // The replay's own recording.

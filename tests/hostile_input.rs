@@ -344,6 +344,60 @@ fn replay_ran_4_billion_ticks_from_one_altered_sequence_number() {
     }
 }
 
+// ---- 7. Non-finite positions and parry ---------------------------------------------
+
+#[test]
+fn non_finite_positions_from_a_diverging_step_panicked_parry_on_a_mesh_tool() {
+    // box_demo with a cube mesh for the probe, springs a million times stiffer and a
+    // step 50 times longer: the step diverges under the tool within a few ticks.
+    let dir = tempfile::tempdir().unwrap();
+    let cube = dir.path().join("cube.obj");
+    let mut obj = String::new();
+    for b in 0..8 {
+        let c = |bit: usize| if b & bit != 0 { 0.01 } else { -0.01 };
+        obj += &format!("v {} {} {}\n", c(1), c(2), c(4));
+    }
+    for f in [
+        [1, 3, 2],
+        [2, 3, 4],
+        [5, 6, 7],
+        [6, 8, 7],
+        [1, 2, 5],
+        [2, 6, 5],
+        [3, 7, 4],
+        [4, 7, 8],
+        [1, 5, 3],
+        [3, 5, 7],
+        [2, 4, 6],
+        [4, 8, 6],
+    ] {
+        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
+    }
+    write(&cube, obj.as_bytes());
+    let text = scene_text(&[
+        (
+            "shape: { ball: { radius: 0.008 } }",
+            &format!("shape: {{ mesh: {{ path: {} }} }}", cube.display()),
+        ),
+        (
+            "solver: { dt: 0.001, substeps: 2 }",
+            "solver: { dt: 0.05, substeps: 1 }",
+        ),
+        ("k2: 2.0e5", "k2: 2.0e12"),
+        ("drag: 20", "drag: 0"),
+        ("0.0285", "0.028"),
+    ]);
+    let f = dir.path().join("diverging.yaml");
+    write(&f, text.as_bytes());
+    let out = palpate(&["simulate", "--scene", f.to_str().unwrap(), "--steps", "200"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.status.success(), "{err}");
+    // The quarantine contained it and says so.
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(r["quarantined_nodes"].as_u64().unwrap_or(1) > 0, "{r}");
+}
+
 // ---- 8. Counts from the scene ------------------------------------------------------
 
 #[test]

@@ -44,6 +44,11 @@ impl Aabb {
     pub fn intersects(&self, o: &Aabb) -> bool {
         (0..3).all(|a| self.min[a] <= o.max[a] && o.min[a] <= self.max[a])
     }
+    /// Whether `p` is in the box (boundary included; never for a NaN coordinate).
+    #[inline]
+    pub fn contains(&self, p: &Vec3) -> bool {
+        (0..3).all(|a| self.min[a] <= p[a] && p[a] <= self.max[a])
+    }
     /// The box grown by `m` on every side.
     pub fn loosened(&self, m: f64) -> Aabb {
         Aabb {

@@ -382,12 +382,20 @@ impl ContactWorld {
             let deep_threshold = self.deep_threshold;
             let slack = self.slack;
             let t = &mut self.tools[ti];
+            // Parry is only asked about points and triangles within the tool's box
+            // (nothing outside it can be inside the tool): a diverging step's huge
+            // or non-finite coordinates, before the quarantine restores them, make
+            // its queries panic (a triangle-mesh tool's point projection does).
+            let reach = t.aabb(&t.sub_pose, 0.0);
             let alpha = t.params.compliance / (h * h);
             let origin = t.sub_pose.translation.vector;
             let inv_sub = t.sub_pose.inverse();
             let mut points = 0;
             for (slot, &v) in t.cand_nodes.iter().enumerate() {
                 let vi = v as usize;
+                if !reach.contains(&x[vi]) {
+                    continue;
+                }
                 let p = Point3::from(x[vi]);
                 let Some(proj_point) = t.inside(&t.sub_pose, &p) else {
                     continue;
@@ -427,6 +435,12 @@ impl ContactWorld {
                         continue;
                     }
                     let [a, b, c] = f.map(|v| x[v as usize]);
+                    let finite = [a, b, c].iter().all(|p| p.iter().all(|c| c.is_finite()));
+                    let mut tri_box = Aabb::empty();
+                    [a, b, c].iter().for_each(|p| tri_box.grow(p));
+                    if !finite || !tri_box.intersects(&reach) {
+                        continue;
+                    }
                     let Some((depth, n, on_tri, on_tool)) = tri_penetration(t, &a, &b, &c) else {
                         continue;
                     };

@@ -246,7 +246,20 @@ fn main() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    if let Err(e) = run(Cli::parse()) {
+    let cli = Cli::parse();
+    // Rust ignores SIGPIPE, so printing into a closed pipe (`palpate mesh info x |
+    // head -c1`) makes `println!` panic. A command that prints its result should end
+    // quietly instead, as Unix tools do: the default action. The server keeps
+    // ignoring it (its status lines never panic, see ros::node), so a reader of its
+    // output that goes away does not stop the simulation.
+    #[cfg(unix)]
+    if !matches!(cli.cmd, Cmd::Serve { .. }) {
+        // SAFETY: called before any other thread exists; SIG_DFL is a valid action.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
+    if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

@@ -454,3 +454,30 @@ fn yaml_nested_100000_deep_took_seconds_to_parse() {
     .to_string();
     assert!(e.contains("MAX_YAML_DEPTH"), "{e}");
 }
+
+// ---- 10. A closed pipe -------------------------------------------------------------
+
+#[test]
+fn writing_to_a_closed_pipe_panicked_every_command() {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_palpate"))
+        .args(["mesh", "info", "launch_configs/meshes/seed_blob.msh"])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader (`| head -c0`) is gone
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        assert!(
+            out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
+            "{:?}: {err}",
+            out.status
+        );
+    }
+}

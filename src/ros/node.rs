@@ -47,6 +47,15 @@
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
+/// `eprintln!` that never stops the server: a closed or broken stderr (the status
+/// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
+macro_rules! status {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 use super::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
     MeshTopology, PoseStamped, Time, WrenchStamped,
@@ -421,7 +430,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             };
             let r = Recorder::start(path, &session, &info)
                 .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
-            eprintln!("palpate: recording to {}", path.display());
+            status!("palpate: recording to {}", path.display());
             Some(r)
         }
         None => None,
@@ -547,7 +556,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         })?;
     let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
-    eprintln!(
+    status!(
         "palpate: serving {} on {ns} (domain {}, {}), {} Hz; tools: {}",
         sc_name,
         opt.domain_id,
@@ -587,8 +596,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         );
         let r = rec.finish(extra);
         match &r.error {
-            Some(e) => eprintln!("palpate: the recording stopped early: {e}"),
-            None => eprintln!(
+            Some(e) => status!("palpate: the recording stopped early: {e}"),
+            None => status!(
                 "palpate: recorded {} messages to {} ({:.2} MB, writer CPU {:.3} s)",
                 r.messages,
                 r.path,
@@ -822,7 +831,7 @@ fn run_loop(
                 values,
             };
             if let (Some(e), false) = (&rec_error, rec_error_reported) {
-                eprintln!("palpate: recording stopped ({e}); still simulating");
+                status!("palpate: recording stopped ({e}); still simulating");
                 rec_error_reported = true;
             }
             last_misses = st.deadline_misses;
@@ -844,7 +853,7 @@ fn run_loop(
                         )
                     })
                     .collect();
-            eprintln!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
+            status!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
             let diag = DiagnosticArray {
                 header: Header {
                     stamp: Time::from_secs(s.sc.sim.state.time),

@@ -481,3 +481,52 @@ fn writing_to_a_closed_pipe_panicked_every_command() {
         );
     }
 }
+
+// ---- 11. Loop statistics -----------------------------------------------------------
+
+#[test]
+fn loop_statistics_grew_by_16_bytes_a_tick() {
+    use palpate::ros::stats::{Histogram, Spread};
+    let mut h = Histogram::new();
+    let mut jitter = Spread::default();
+    let bytes = h.memory_bytes();
+    // An hour at 1 kHz and more: the memory stays what it was at start-up.
+    let mut seed = 1u64;
+    for i in 0..4_000_000u64 {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let ns = 50_000 + (seed >> 40) % 200_000 + if i % 1000 == 0 { 40_000_000 } else { 0 };
+        h.record(ns);
+        jitter.add(ns as f64 * 1e-9);
+    }
+    assert_eq!(h.memory_bytes(), bytes);
+    assert!(bytes < 100_000, "{bytes}");
+    assert_eq!(h.len(), 4_000_000);
+    // The reported figures are those of the sorted values, within 0.4 %.
+    let mut all = Vec::with_capacity(4_000_000);
+    let mut seed = 1u64;
+    for i in 0..4_000_000u64 {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        all.push(50_000 + (seed >> 40) % 200_000 + if i % 1000 == 0 { 40_000_000 } else { 0 });
+    }
+    all.sort_unstable();
+    for q in [0.5, 0.99] {
+        let want = all[((all.len() - 1) as f64 * q) as usize] as f64;
+        let got = h.quantile(q) as f64;
+        assert!(
+            (got - want).abs() <= want / 256.0 + 1.0,
+            "q {q}: {got} vs {want}"
+        );
+    }
+    assert_eq!(h.quantile(1.0), *all.last().unwrap());
+    assert_eq!(h.max(), *all.last().unwrap());
+    let mean = all.iter().map(|&v| v as f64 * 1e-9).sum::<f64>() / all.len() as f64;
+    assert!(
+        (jitter.mean() - mean).abs() < 1e-12,
+        "{} {mean}",
+        jitter.mean()
+    );
+}

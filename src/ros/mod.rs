@@ -3,8 +3,10 @@
 //! that streams tool poses in and wrenches out around a fixed-rate physics loop
 //! running on its own OS thread.
 //!
-//! `msgs` and `schema` are plain data (serde); only `node` and `publish` talk DDS.
+//! `msgs` and `schema` are plain data (serde); only `node` and `publish` talk DDS;
+//! `stats` holds the loop's fixed-size timing statistics.
 
 pub mod msgs;
 pub mod node;
 pub mod schema;
+pub mod stats;

@@ -60,6 +60,7 @@ use super::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
     MeshTopology, PoseStamped, Time, WrenchStamped,
 };
+use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
@@ -149,9 +150,10 @@ pub struct LoopStats {
     pub achieved_rate: f64,
     /// Ticks whose step ended after the next deadline.
     pub deadline_misses: u64,
-    /// Median step time (us).
+    /// Median step time (us; from a fixed-size histogram, [`super::stats`], within
+    /// 0.4 %).
     pub step_us_median: f64,
-    /// 99th percentile step time (us).
+    /// 99th percentile step time (us, as the median).
     pub step_us_p99: f64,
     /// Largest step time (us).
     pub step_us_max: f64,
@@ -665,8 +667,13 @@ fn run_loop(
         realtime: set_realtime_priority(),
         ..Default::default()
     };
-    let mut step_times: Vec<f64> = Vec::with_capacity(1 << 16);
-    let mut periods: Vec<f64> = Vec::with_capacity(1 << 16);
+    // Fixed-size statistics, allocated here once: the session's step times, this
+    // second's, and the spread of the tick periods (the first period, from start-up,
+    // left out).
+    let mut step_times = Histogram::new();
+    let mut second_steps = Histogram::new();
+    let mut periods = Spread::default();
+    let mut first_period = true;
     let start = Instant::now();
     let mut next = start + period;
     let mut last_tick = start;
@@ -688,7 +695,9 @@ fn run_loop(
             std::hint::spin_loop();
         }
         let tick_at = Instant::now();
-        periods.push((tick_at - last_tick).as_secs_f64());
+        if !std::mem::take(&mut first_period) {
+            periods.add((tick_at - last_tick).as_secs_f64());
+        }
         last_tick = tick_at;
         // Inputs: the latest valid pose of each streamed tool (never waits). What the
         // loop decides from them (and from the clock and the services) are events,
@@ -731,7 +740,9 @@ fn run_loop(
         }
         s.step();
         let done = Instant::now();
-        step_times.push((done - tick_at).as_secs_f64());
+        let step_ns = (done - tick_at).as_nanos().min(u64::MAX as u128) as u64;
+        step_times.record(step_ns);
+        second_steps.record(step_ns);
         st.ticks += 1;
         let tick = s.tick;
         let wall = if rec.is_some() { wall_ns() } else { 0 };
@@ -778,11 +789,10 @@ fn run_loop(
         }
         let per_second = (rate.round() as u64).max(1);
         if st.ticks % per_second == 0 {
-            let window = &step_times[step_times.len().saturating_sub(per_second as usize)..];
-            let mut w: Vec<f64> = window.to_vec();
-            w.sort_by(f64::total_cmp);
-            let med = w.get(w.len() / 2).copied().unwrap_or(0.0) * 1e6;
-            let max = w.last().copied().unwrap_or(0.0) * 1e6;
+            // This second's steps (the ticks since the last report).
+            let med = second_steps.quantile(0.5) as f64 * 1e-3;
+            let max = second_steps.max() as f64 * 1e-3;
+            second_steps.clear();
             let achieved = per_second as f64 / (tick_at - second_start).as_secs_f64().max(1e-9);
             second_start = tick_at;
             let strain =
@@ -885,22 +895,12 @@ fn run_loop(
     }
     st.seconds = start.elapsed().as_secs_f64();
     st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
-    step_times.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        if step_times.is_empty() {
-            0.0
-        } else {
-            step_times[((step_times.len() - 1) as f64 * q) as usize] * 1e6
-        }
-    };
-    st.step_us_median = pct(0.5);
-    st.step_us_p99 = pct(0.99);
-    st.step_us_max = pct(1.0);
-    if periods.len() > 2 {
-        let p = &periods[1..];
-        let mean = p.iter().sum::<f64>() / p.len() as f64;
-        st.period_jitter_us =
-            (p.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / p.len() as f64).sqrt() * 1e6;
+    let us = |ns: u64| ns as f64 * 1e-3;
+    st.step_us_median = us(step_times.quantile(0.5));
+    st.step_us_p99 = us(step_times.quantile(0.99));
+    st.step_us_max = us(step_times.max());
+    if periods.len() > 1 {
+        st.period_jitter_us = periods.std_dev() * 1e6;
     }
     st
 }

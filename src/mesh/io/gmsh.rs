@@ -152,8 +152,14 @@ fn nums<T: std::str::FromStr>(
 /// Reads a Gmsh 4.1 file (ASCII or binary).
 pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     let data = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    parse(&data, path)
+}
+
+/// Parses the bytes of a Gmsh 4.1 file; `path` is quoted in errors (the fuzz
+/// target's entry point).
+pub fn parse(data: &[u8], path: &Path) -> Result<TetMesh, MeshError> {
     let mut c = Cursor {
-        data: &data,
+        data,
         pos: 0,
         lines: 0,
         path,

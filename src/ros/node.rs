@@ -47,10 +47,20 @@
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
+/// `eprintln!` that never stops the server: a closed or broken stderr (the status
+/// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
+macro_rules! status {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 use super::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
     MeshTopology, PoseStamped, Time, WrenchStamped,
 };
+use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
@@ -140,9 +150,10 @@ pub struct LoopStats {
     pub achieved_rate: f64,
     /// Ticks whose step ended after the next deadline.
     pub deadline_misses: u64,
-    /// Median step time (us).
+    /// Median step time (us; from a fixed-size histogram, [`super::stats`], within
+    /// 0.4 %).
     pub step_us_median: f64,
-    /// 99th percentile step time (us).
+    /// 99th percentile step time (us, as the median).
     pub step_us_p99: f64,
     /// Largest step time (us).
     pub step_us_max: f64,
@@ -421,7 +432,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             };
             let r = Recorder::start(path, &session, &info)
                 .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
-            eprintln!("palpate: recording to {}", path.display());
+            status!("palpate: recording to {}", path.display());
             Some(r)
         }
         None => None,
@@ -547,7 +558,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         })?;
     let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
-    eprintln!(
+    status!(
         "palpate: serving {} on {ns} (domain {}, {}), {} Hz; tools: {}",
         sc_name,
         opt.domain_id,
@@ -587,8 +598,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         );
         let r = rec.finish(extra);
         match &r.error {
-            Some(e) => eprintln!("palpate: the recording stopped early: {e}"),
-            None => eprintln!(
+            Some(e) => status!("palpate: the recording stopped early: {e}"),
+            None => status!(
                 "palpate: recorded {} messages to {} ({:.2} MB, writer CPU {:.3} s)",
                 r.messages,
                 r.path,
@@ -656,8 +667,13 @@ fn run_loop(
         realtime: set_realtime_priority(),
         ..Default::default()
     };
-    let mut step_times: Vec<f64> = Vec::with_capacity(1 << 16);
-    let mut periods: Vec<f64> = Vec::with_capacity(1 << 16);
+    // Fixed-size statistics, allocated here once: the session's step times, this
+    // second's, and the spread of the tick periods (the first period, from start-up,
+    // left out).
+    let mut step_times = Histogram::new();
+    let mut second_steps = Histogram::new();
+    let mut periods = Spread::default();
+    let mut first_period = true;
     let start = Instant::now();
     let mut next = start + period;
     let mut last_tick = start;
@@ -679,7 +695,9 @@ fn run_loop(
             std::hint::spin_loop();
         }
         let tick_at = Instant::now();
-        periods.push((tick_at - last_tick).as_secs_f64());
+        if !std::mem::take(&mut first_period) {
+            periods.add((tick_at - last_tick).as_secs_f64());
+        }
         last_tick = tick_at;
         // Inputs: the latest valid pose of each streamed tool (never waits). What the
         // loop decides from them (and from the clock and the services) are events,
@@ -722,7 +740,9 @@ fn run_loop(
         }
         s.step();
         let done = Instant::now();
-        step_times.push((done - tick_at).as_secs_f64());
+        let step_ns = (done - tick_at).as_nanos().min(u64::MAX as u128) as u64;
+        step_times.record(step_ns);
+        second_steps.record(step_ns);
         st.ticks += 1;
         let tick = s.tick;
         let wall = if rec.is_some() { wall_ns() } else { 0 };
@@ -769,11 +789,10 @@ fn run_loop(
         }
         let per_second = (rate.round() as u64).max(1);
         if st.ticks % per_second == 0 {
-            let window = &step_times[step_times.len().saturating_sub(per_second as usize)..];
-            let mut w: Vec<f64> = window.to_vec();
-            w.sort_by(f64::total_cmp);
-            let med = w.get(w.len() / 2).copied().unwrap_or(0.0) * 1e6;
-            let max = w.last().copied().unwrap_or(0.0) * 1e6;
+            // This second's steps (the ticks since the last report).
+            let med = second_steps.quantile(0.5) as f64 * 1e-3;
+            let max = second_steps.max() as f64 * 1e-3;
+            second_steps.clear();
             let achieved = per_second as f64 / (tick_at - second_start).as_secs_f64().max(1e-9);
             second_start = tick_at;
             let strain =
@@ -822,7 +841,7 @@ fn run_loop(
                 values,
             };
             if let (Some(e), false) = (&rec_error, rec_error_reported) {
-                eprintln!("palpate: recording stopped ({e}); still simulating");
+                status!("palpate: recording stopped ({e}); still simulating");
                 rec_error_reported = true;
             }
             last_misses = st.deadline_misses;
@@ -844,7 +863,7 @@ fn run_loop(
                         )
                     })
                     .collect();
-            eprintln!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
+            status!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
             let diag = DiagnosticArray {
                 header: Header {
                     stamp: Time::from_secs(s.sc.sim.state.time),
@@ -876,22 +895,12 @@ fn run_loop(
     }
     st.seconds = start.elapsed().as_secs_f64();
     st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
-    step_times.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        if step_times.is_empty() {
-            0.0
-        } else {
-            step_times[((step_times.len() - 1) as f64 * q) as usize] * 1e6
-        }
-    };
-    st.step_us_median = pct(0.5);
-    st.step_us_p99 = pct(0.99);
-    st.step_us_max = pct(1.0);
-    if periods.len() > 2 {
-        let p = &periods[1..];
-        let mean = p.iter().sum::<f64>() / p.len() as f64;
-        st.period_jitter_us =
-            (p.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / p.len() as f64).sqrt() * 1e6;
+    let us = |ns: u64| ns as f64 * 1e-3;
+    st.step_us_median = us(step_times.quantile(0.5));
+    st.step_us_p99 = us(step_times.quantile(0.99));
+    st.step_us_max = us(step_times.max());
+    if periods.len() > 1 {
+        st.period_jitter_us = periods.std_dev() * 1e6;
     }
     st
 }

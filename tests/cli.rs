@@ -271,11 +271,17 @@ fn quick_benches_write_their_csv_and_plots() {
             "stability",
             vec![
                 "stability.csv",
-                "stability_constraints_on.svg",
-                "stability_constraints_on.png",
-                "stability_constraints_off.png",
+                "stability_neo_hookean_symplectic_Euler_constraints_on.svg",
+                "stability_neo_hookean_symplectic_Euler_constraints_on.png",
+                "stability_springs_symplectic_Euler_constraints_off.png",
+                "stability_corotated_backward_Euler_constraints_off.png",
             ],
-            "integrator,constraints,scenario,dt,stiffness,blew_up",
+            "setup,nu,constraints,scenario,dt,stiffness,blew_up,limited,held_by_limits",
+        ),
+        (
+            "press",
+            vec!["press.csv", "press.svg", "press.png"],
+            "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n",
         ),
         (
             "speed",

@@ -124,12 +124,14 @@ fn scene_error(text: &str) -> String {
 
 #[test]
 fn box_of_100000_cubed_cells_aborted_mesh_generate_grid() {
-    let e = scene_error(&scene_text(&[(
-        "cells: [10, 10, 5]",
-        "cells: [100000, 100000, 100000]",
-    )]));
+    let text = scene_text(&[("cells: [10, 10, 5]", "cells: [100000, 100000, 100000]")]);
+    let line = 1 + text
+        .lines()
+        .position(|l| l.contains("cells: [100000"))
+        .unwrap();
+    let e = scene_error(&text);
     assert!(
-        e.contains("hostile.yaml:8: mesh.box.cells")
+        e.contains(&format!("hostile.yaml:{line}: mesh.box.cells"))
             && e.contains("1000030000300001")
             && e.contains("the limit of 5000000"),
         "{e}"

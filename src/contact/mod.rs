@@ -533,7 +533,12 @@ impl ContactWorld {
             if !t.active {
                 continue;
             }
+            // Parry only sees points within the tool's box, as in `project`.
+            let reach = t.aabb(&t.sub_pose, 0.0);
             for &v in &t.cand_nodes {
+                if !reach.contains(&x[v as usize]) {
+                    continue;
+                }
                 let p = Point3::from(x[v as usize]);
                 let kept = keep.iter().find(|c| c.tool == ti as u32 && c.node == v);
                 let proj = t.shape.project_point(&t.sub_pose, &p, false);
@@ -580,9 +585,16 @@ impl ContactWorld {
             if !t.active || t.is_mesh {
                 continue;
             }
+            let reach = t.aabb(&t.sub_pose, 0.0);
             for &tri in &t.cand_tris {
                 let f = self.tris[tri as usize];
                 let [a, b, c] = f.map(|v| x[v as usize]);
+                let finite = [a, b, c].iter().all(|p| p.iter().all(|c| c.is_finite()));
+                let mut tri_box = Aabb::empty();
+                [a, b, c].iter().for_each(|p| tri_box.grow(p));
+                if !finite || !tri_box.intersects(&reach) {
+                    continue;
+                }
                 let Some((depth, n, on_tri, _)) = tri_penetration(t, &a, &b, &c) else {
                     continue;
                 };

@@ -4,7 +4,7 @@
 //! The ball (radius 8 mm) at depths of 0.5 to 5 mm into the top centre of the
 //! common block (E = 5 kPa, nu = 0.45, base fixed, gravity off), on the block's
 //! mesh of 5 mm cells and on refined copies (2.5 mm, and 1.67 mm for the reference
-//! alone), each row one mesh and depth:
+//! alone, at 5 mm deep), each row one mesh and depth:
 //! - `linear FEM + contact`: the static reference on that mesh
 //!   ([`super::fem::StaticFem::solve_contact`], frictionless);
 //! - `Hertz`: `4/3 E/(1 - nu^2) sqrt(R) d^1.5`, a half-space at small depth;
@@ -80,10 +80,10 @@ pub fn run_all(
     } else {
         &[(1, 2, true), (2, 4, true), (3, 6, false)]
     };
-    // The finest reference at fewer depths (324,000 tets).
+    // The finest reference at the deepest press alone (324,000 tets: minutes a solve).
     let depths_at = |k: u32| -> Vec<f64> {
         if k >= 3 && !quick {
-            vec![0.001, 0.002, 0.005]
+            vec![0.005]
         } else {
             depths.to_vec()
         }
@@ -184,6 +184,6 @@ pub fn count(quick: bool) -> usize {
     if quick {
         1
     } else {
-        15
+        13
     }
 }

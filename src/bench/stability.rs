@@ -323,7 +323,7 @@ pub fn run_grid(
         use std::io::Write;
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{}",
+            "\"{}\",{},{},{},{},{},{},{},{},{},{}",
             c.setup,
             c.nu,
             c.constraints,

@@ -147,6 +147,10 @@ enum Cmd {
         /// block_five, block_gmsh, block_press, block_compress; repeatable).
         #[arg(long = "case")]
         cases: Vec<String>,
+        /// `press`: also the meshes up to this many times finer than the bundled one
+        /// (1 to 3; each finer reference takes minutes a depth).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3))]
+        refine: u32,
     },
     /// Mesh tools.
     Mesh {
@@ -433,6 +437,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             quick,
             cases,
+            refine,
         } => {
             use palpate::bench::{accuracy, speed, stability};
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -627,8 +632,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 "press" => {
                     use palpate::bench::press;
-                    let b = bar(press::count(quick) as u64);
-                    let rows = press::run_all(&root, &out, quick, &b)?;
+                    let b = bar(press::count(quick, refine) as u64);
+                    let rows = press::run_all(&root, &out, quick, refine, &b)?;
                     b.finish_and_clear();
                     println!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting");
                     println!(

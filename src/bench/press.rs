@@ -3,8 +3,9 @@
 //!
 //! The ball (radius 8 mm) at depths of 0.5 to 5 mm into the top centre of the
 //! common block (E = 5 kPa, nu = 0.45, base fixed, gravity off), on the block's
-//! mesh of 5 mm cells and on refined copies (2.5 mm, and 1.67 mm for the reference
-//! alone, at 5 mm deep), each row one mesh and depth:
+//! mesh of 5 mm cells and, with `--refine 2` or `3`, on refined copies (2.5 mm, and
+//! 1.67 mm for the reference alone, at 5 mm deep; the static reference takes minutes
+//! a depth there), each row one mesh and depth:
 //! - `linear FEM + contact`: the static reference on that mesh
 //!   ([`super::fem::StaticFem::solve_contact`], frictionless);
 //! - `Hertz`: `4/3 E/(1 - nu^2) sqrt(R) d^1.5`, a half-space at small depth;
@@ -67,6 +68,7 @@ pub fn run_all(
     root: &Path,
     out: &Path,
     quick: bool,
+    refine: u32,
     progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<PressRow>> {
     let depths: &[f64] = if quick {
@@ -74,13 +76,14 @@ pub fn run_all(
     } else {
         &[0.0005, 0.001, 0.002, 0.003, 0.004, 0.005]
     };
-    // (refinement, substeps, run Palpate)
-    let meshes: &[(u32, u32, bool)] = if quick {
-        &[(1, 2, true)]
-    } else {
-        &[(1, 2, true), (2, 4, true), (3, 6, false)]
-    };
-    // The finest reference at the deepest press alone (324,000 tets: minutes a solve).
+    // (refinement, substeps, run Palpate): the bundled mesh, then up to `refine`
+    // times finer (the static reference on a refined mesh takes minutes a depth).
+    let all: [(u32, u32, bool); 3] = [(1, 2, true), (2, 4, true), (3, 6, false)];
+    let meshes: Vec<(u32, u32, bool)> = all
+        .into_iter()
+        .filter(|m| m.0 <= if quick { 1 } else { refine.max(1) })
+        .collect();
+    // The finest reference at the deepest press alone (324,000 tets).
     let depths_at = |k: u32| -> Vec<f64> {
         if k >= 3 && !quick {
             vec![0.005]
@@ -91,7 +94,7 @@ pub fn run_all(
     let (e, nu, radius) = (5e3f64, 0.45f64, 0.008f64);
     let t_end = if quick { 0.05 } else { 0.4 };
     let mut rows = Vec::new();
-    for &(k, substeps, sim) in meshes {
+    for &(k, substeps, sim) in &meshes {
         for depth in depths_at(k) {
             progress.set_message(format!(
                 "{} mm cells, {} mm deep",
@@ -146,7 +149,7 @@ pub fn run_all(
             .map(|r| (r.depth * 1e3, r.hertz))
             .collect(),
     }];
-    for &(k, _, sim) in meshes {
+    for &(k, _, sim) in &meshes {
         let cell = 0.005 / k as f64;
         let on = |r: &&PressRow| r.cell == cell;
         series.push(Series {
@@ -180,10 +183,11 @@ pub fn run_all(
 }
 
 /// The number of rows [`run_all`] makes (for a progress bar).
-pub fn count(quick: bool) -> usize {
-    if quick {
-        1
-    } else {
-        13
+pub fn count(quick: bool, refine: u32) -> usize {
+    match (quick, refine) {
+        (true, _) => 1,
+        (false, 0 | 1) => 6,
+        (false, 2) => 12,
+        _ => 13,
     }
 }

@@ -540,22 +540,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                                         .dts
                                         .iter()
                                         .map(|&dt| {
-                                            let at: Vec<&stability::Cell> = cells
-                                                .iter()
-                                                .filter(|c| {
-                                                    c.setup == setup
-                                                        && c.nu == nu
-                                                        && c.constraints == constraints
-                                                        && c.stiffness == k
-                                                        && c.dt == dt
-                                                        && !c.blew_up
-                                                })
-                                                .collect();
-                                            let held = at
-                                                .iter()
-                                                .filter(|c| stability::held_by_limits(c, &cells))
-                                                .count();
-                                            format!("{}({held})", at.len())
+                                            let (n, held) = stability::stable_at(
+                                                &cells,
+                                                (setup, nu, constraints, k, dt),
+                                            );
+                                            format!("{n}({held})")
                                         })
                                         .collect();
                                     println!(

@@ -288,6 +288,24 @@ pub fn held_by_limits(c: &Cell, cells: &[Cell]) -> bool {
         })
 }
 
+/// Of the runs of `cells` at one grid point (setup, nu, constraints, stiffness,
+/// dt): how many stayed bounded, and how many of those only the limits held.
+pub fn stable_at(
+    cells: &[Cell],
+    (setup, nu, constraints, k, dt): (&str, f64, bool, f64, f64),
+) -> (usize, usize) {
+    let at = cells.iter().filter(|c| {
+        c.setup == setup
+            && c.nu == nu
+            && c.constraints == constraints
+            && c.stiffness == k
+            && c.dt == dt
+            && !c.blew_up
+    });
+    let held = at.clone().filter(|c| held_by_limits(c, cells)).count();
+    (at.count(), held)
+}
+
 /// Runs the grid, writes `stability.csv` and one heat map per setup and constraint
 /// setting (rows: Poisson ratio and stiffness; columns: time step; colour: the
 /// scenarios that stay bounded as physics, not held by the limits).
@@ -361,18 +379,9 @@ pub fn run_grid(
                         g.dts
                             .iter()
                             .map(|&dt| {
-                                cells
-                                    .iter()
-                                    .filter(|c| {
-                                        c.setup == setup
-                                            && c.nu == nu
-                                            && c.constraints == constraints
-                                            && c.stiffness == k
-                                            && c.dt == dt
-                                            && !c.blew_up
-                                            && !held_by_limits(c, &cells)
-                                    })
-                                    .count()
+                                let (stable, held) =
+                                    stable_at(&cells, (setup, nu, constraints, k, dt));
+                                stable - held
                             })
                             .collect(),
                     );

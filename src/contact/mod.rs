@@ -223,13 +223,19 @@ impl Tool {
     /// (Parry reports `is_inside` for convex shapes from one non-solid projection; for
     /// a triangle mesh it does not, so the inside test is `contains_point`.)
     fn inside(&self, pose: &Isometry3<f64>, p: &Point3<f64>) -> Option<Point3<f64>> {
+        let (point, inside) = self.projection(pose, p);
+        inside.then_some(point)
+    }
+
+    /// `p`'s projection on the tool's surface at `pose`, and whether `p` is inside.
+    fn projection(&self, pose: &Isometry3<f64>, p: &Point3<f64>) -> (Point3<f64>, bool) {
         let proj = self.shape.project_point(pose, p, false);
         let inside = if self.is_mesh {
             self.shape.contains_point(pose, p)
         } else {
             proj.is_inside
         };
-        inside.then_some(proj.point)
+        (proj.point, inside)
     }
 
     fn aabb(&self, pose: &Isometry3<f64>, extra: f64) -> Aabb {
@@ -465,13 +471,9 @@ impl ContactWorld {
                     if f.iter().any(|&v| self.inside[v as usize] == self.inside_id) {
                         continue;
                     }
-                    let [a, b, c] = f.map(|v| x[v as usize]);
-                    let finite = [a, b, c].iter().all(|p| p.iter().all(|c| c.is_finite()));
-                    let mut tri_box = Aabb::empty();
-                    [a, b, c].iter().for_each(|p| tri_box.grow(p));
-                    if !finite || !tri_box.intersects(&reach) {
+                    let Some([a, b, c]) = corners_within(x, f, &reach) else {
                         continue;
-                    }
+                    };
                     let Some((depth, n, on_tri, on_tool)) = tri_penetration(t, &a, &b, &c) else {
                         continue;
                     };
@@ -541,16 +543,11 @@ impl ContactWorld {
                 }
                 let p = Point3::from(x[v as usize]);
                 let kept = keep.iter().find(|c| c.tool == ti as u32 && c.node == v);
-                let proj = t.shape.project_point(&t.sub_pose, &p, false);
-                let inside = if t.is_mesh {
-                    t.shape.contains_point(&t.sub_pose, &p)
-                } else {
-                    proj.is_inside
-                };
+                let (point, inside) = t.projection(&t.sub_pose, &p);
                 if !inside && kept.is_none() {
                     continue;
                 }
-                let delta = proj.point - p;
+                let delta = point - p;
                 let dist = delta.norm();
                 let (normal, depth) = if dist > self.slack {
                     if inside {
@@ -588,13 +585,9 @@ impl ContactWorld {
             let reach = t.aabb(&t.sub_pose, 0.0);
             for &tri in &t.cand_tris {
                 let f = self.tris[tri as usize];
-                let [a, b, c] = f.map(|v| x[v as usize]);
-                let finite = [a, b, c].iter().all(|p| p.iter().all(|c| c.is_finite()));
-                let mut tri_box = Aabb::empty();
-                [a, b, c].iter().for_each(|p| tri_box.grow(p));
-                if !finite || !tri_box.intersects(&reach) {
+                let Some([a, b, c]) = corners_within(x, f, &reach) else {
                     continue;
-                }
+                };
                 let Some((depth, n, on_tri, _)) = tri_penetration(t, &a, &b, &c) else {
                     continue;
                 };
@@ -704,6 +697,17 @@ impl ContactWorld {
     pub fn total_tool_force(&self) -> Vec3 {
         self.tools.iter().map(|t| Vec3::from(t.output.force)).sum()
     }
+}
+
+/// The corners of triangle `f` at `x`, if all are finite and its box meets `reach`
+/// (the tool's box): only such a triangle is handed to parry, whose queries panic on
+/// a diverging step's huge or non-finite coordinates.
+fn corners_within(x: &[Vec3], f: [u32; 3], reach: &Aabb) -> Option<[Vec3; 3]> {
+    let corners = f.map(|v| x[v as usize]);
+    let finite = corners.iter().all(|p| p.iter().all(|c| c.is_finite()));
+    let mut tri_box = Aabb::empty();
+    corners.iter().for_each(|p| tri_box.grow(p));
+    (finite && tri_box.intersects(reach)).then_some(corners)
 }
 
 /// Penetration of the tool into the triangle `(a, b, c)`: depth, the tool's outward

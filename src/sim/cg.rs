@@ -63,12 +63,14 @@ pub fn solve(
     max_iter: u32,
     s: &mut Scratch,
 ) -> Outcome {
-    let precondition = |r: &[Vec3], z: &mut [Vec3]| {
-        for ((z, r), w) in z.iter_mut().zip(r).zip(w) {
-            *z = r.component_mul(w);
-        }
-    };
-    pcg(apply, precondition, b, x, tolerance, max_iter, s)
+    pcg(apply, |r, z| jacobi(w, r, z), b, x, tolerance, max_iter, s)
+}
+
+/// The Jacobi preconditioner `z = w r`, componentwise.
+fn jacobi(w: &[Vec3], r: &[Vec3], z: &mut [Vec3]) {
+    for ((z, r), w) in z.iter_mut().zip(r).zip(w) {
+        *z = r.component_mul(w);
+    }
 }
 
 /// A node held along a normal: it moves by `depth` along the unit `normal`.
@@ -209,9 +211,7 @@ pub fn solve_constrained(
             project(normal, ap);
         },
         |r, z| {
-            for ((z, r), w) in z.iter_mut().zip(r).zip(wp) {
-                *z = r.component_mul(w);
-            }
+            jacobi(wp, r, z);
             project(normal, z);
         },
         rhs,

@@ -587,11 +587,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "other"
                     );
                     for r in &settings {
+                        use palpate::sim::Stage;
                         let s = r.stages;
-                        let other = r.step_ms - s.forces - s.length - s.bending - s.contact;
+                        let (forces, length, bending, contact) = (
+                            s.forces(),
+                            s.get(Stage::Length),
+                            s.get(Stage::Bending),
+                            s.get(Stage::Contact),
+                        );
+                        let other = r.step_ms - forces - length - bending - contact;
                         println!(
                             "{:>7} {:<11} {:<16} {:<6} {:>4} {:>4} {:>3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
-                            r.tets, r.material, r.integrator, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, s.forces, s.length, s.bending, s.contact, other
+                            r.tets, r.material, r.integrator, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, forces, length, bending, contact, other
                         );
                     }
                     let b = bar((sizes.len()
@@ -599,24 +606,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         as u64);
                     let rows = speed::run_sizes(&out, &sizes, steps, &b)?;
                     b.finish_and_clear();
-                    println!(
-                        "{:>7} {:<16} {:>3} {:>9} {:>14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
-                        "tets",
-                        "variant",
-                        "thr",
-                        "ms/step",
-                        "tet-steps/s",
-                        "forces",
-                        "integr",
-                        "broad",
-                        "length",
-                        "bending",
-                        "contact",
-                        "veloc"
+                    // The stages that took time in some row, as columns (ms per step).
+                    let stages: Vec<_> = palpate::sim::Stage::ALL
+                        .into_iter()
+                        .filter(|&st| rows.iter().any(|r| r.stages.get(st) > 0.0))
+                        .collect();
+                    print!(
+                        "{:>7} {:<16} {:>3} {:>9} {:>14}",
+                        "tets", "variant", "thr", "ms/step", "tet-steps/s"
                     );
+                    for st in &stages {
+                        print!(" {:>13}", st.name());
+                    }
+                    println!();
                     for r in &rows {
-                        let s = r.stages;
-                        println!("{:>7} {:<16} {:>3} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
+                        print!(
+                            "{:>7} {:<16} {:>3} {:>9.3} {:>14.3e}",
+                            r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s
+                        );
+                        for &st in &stages {
+                            print!(" {:>13.3}", r.stages.get(st));
+                        }
+                        println!();
                     }
                 }
                 "press" => {

@@ -86,6 +86,9 @@ pub struct Report {
     pub dt: f64,
     /// Substeps per step.
     pub substeps: u32,
+    /// The stages each substep runs, in order: the plan the scene's settings make
+    /// (`crate::sim::plan`); a term or constraint that is off is not in it.
+    pub plan: Vec<&'static str>,
     /// Simulated time (s).
     pub simulated_time: f64,
     /// Wall time of `step()` alone.
@@ -272,6 +275,13 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     }
     let meas = sc.sim.measure();
     let energy = sc.sim.energy();
+    let plan = sc
+        .sim
+        .plan()
+        .stages()
+        .into_iter()
+        .map(|s| s.name())
+        .collect();
     let m = &sc.sim.model;
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
@@ -301,6 +311,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         steps: sc.sim.state.steps,
         dt: sc.sim.params.dt,
         substeps: sc.sim.params.substeps,
+        plan,
         simulated_time: sc.sim.state.time,
         step_time_us: TimeStats {
             median: pct(0.5),

@@ -12,7 +12,7 @@
 use super::accuracy::csv_writer;
 use super::plot::{loglog, Series};
 use crate::scene::{self, Scenario};
-use crate::sim::StageTimes;
+use crate::sim::{Stage, StageTimes};
 use std::path::Path;
 use std::time::Instant;
 
@@ -114,39 +114,24 @@ fn measure(sc: &mut Scenario, steps: usize) -> (f64, StageTimes) {
     }
     times.sort_by(f64::total_cmp);
     let p = sc.sim.profile.take().unwrap_or_default();
-    let per = |v: f64| v / steps as f64 * 1e3;
-    let stages = StageTimes {
-        forces: per(p.forces),
-        integrate: per(p.integrate),
-        contact_broad: per(p.contact_broad),
-        length: per(p.length),
-        bending: per(p.bending),
-        contact: per(p.contact),
-        velocity: per(p.velocity),
-    };
-    (times[times.len() / 2] * 1e3, stages)
+    (times[times.len() / 2] * 1e3, p.scaled(1e3 / steps as f64))
 }
 
-/// The stage columns of the CSV files: `forces_ms,...,velocity_ms`.
-const STAGE_COLUMNS: &str =
-    "forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms";
+/// The stage columns of the CSV files: `external_ms,...,velocity_ms`, one per
+/// [`Stage`] in the order of a substep.
+fn stage_columns() -> String {
+    Stage::ALL.map(|s| format!("{}_ms", s.name())).join(",")
+}
 
 /// The stage times as CSV fields, with `digits` decimals (all of them for `None`).
 fn stage_fields(s: &StageTimes, digits: Option<usize>) -> String {
-    [
-        s.forces,
-        s.integrate,
-        s.contact_broad,
-        s.length,
-        s.bending,
-        s.contact,
-        s.velocity,
-    ]
-    .map(|v| match digits {
-        Some(d) => format!("{v:.d$}"),
-        None => v.to_string(),
-    })
-    .join(",")
+    s.iter()
+        .map(|(_, v)| match digits {
+            Some(d) => format!("{v:.d$}"),
+            None => v.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Runs the sizes, writes `speed.csv` and `speed.svg/png`.
@@ -189,7 +174,8 @@ pub fn run_sizes(
     let mut w = csv_writer(
         &out.join("speed.csv"),
         &format!(
-            "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,{STAGE_COLUMNS}"
+            "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,{}",
+            stage_columns()
         ),
     )?;
     for r in &rows {
@@ -353,7 +339,10 @@ pub fn run_settings(
     }
     let mut w = csv_writer(
         &out.join("speed_settings.csv"),
-        &format!("tets,material,integrator,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{STAGE_COLUMNS}"),
+        &format!(
+            "tets,material,integrator,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{}",
+            stage_columns()
+        ),
     )?;
     for r in &rows {
         use std::io::Write;

@@ -137,6 +137,63 @@ impl Drop for Helper {
     }
 }
 
+/// Runs `a` here and `b` on the helper thread when there is one, else one after the
+/// other; they must touch disjoint data, so the results are the same either way.
+pub fn both<RA, RB: Send>(
+    pool: &Option<Arc<Helper>>,
+    a: impl FnOnce() -> RA,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    match pool {
+        Some(p) => {
+            let (mut ra, mut rb) = (None, None);
+            p.join(|| ra = Some(a()), || rb = Some(b()));
+            (
+                ra.expect("join ran the first half"),
+                rb.expect("join ran the second half"),
+            )
+        }
+        None => {
+            let ra = a();
+            (ra, b())
+        }
+    }
+}
+
+/// One constraint sweep in the blocks of [`crate::model::Springs::blocks`]: the two
+/// node-disjoint blocks side by side on their halves of `x` (or one after the other:
+/// the same result), then the springs between them on all of it. `sweep(range,
+/// offset, x, support)` sweeps the springs of `range` on positions starting at node
+/// `offset`. Adds the supports in a fixed order; returns the constraints found
+/// violated.
+pub fn sweep_in_blocks(
+    pool: &Option<Arc<Helper>>,
+    springs: &crate::model::Springs,
+    x: &mut [crate::mesh::Vec3],
+    support: &mut crate::mesh::Vec3,
+    sweep: impl Fn(
+            std::ops::Range<usize>,
+            usize,
+            &mut [crate::mesh::Vec3],
+            &mut crate::mesh::Vec3,
+        ) -> crate::sim::constraints::SweepStats
+        + Sync,
+) -> u32 {
+    use crate::mesh::Vec3;
+    let [a, b] = springs.blocks;
+    let split = springs.split_node.min(x.len());
+    let (xa, xb) = x.split_at_mut(split);
+    let block = |range, offset, x: &mut [Vec3]| {
+        let mut s = Vec3::zeros();
+        let v = sweep(range, offset, x, &mut s);
+        (v.violated, s)
+    };
+    let ((va, sa), (vb, sb)) = both(pool, || block(0..a, 0, xa), || block(a..b, split, xb));
+    let (vi, si) = block(b..springs.ends.len(), 0, x);
+    *support += sa + sb + si;
+    va + vb + vi
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

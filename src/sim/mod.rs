@@ -2,30 +2,14 @@
 //! no I/O and no async. Everything here is deterministic: the same model, parameters
 //! and inputs give the same state bit for bit.
 //!
-//! ## The stages of one step, in order
-//! A step advances `dt`, split into `substeps` substeps of `h = dt / substeps`. Each
-//! substep runs:
-//!
-//! 1. **Forces** ([`forces`]): `F = m g + loads` (external; `- drag m v` when the
-//!    scene asks for drag), then the spring pass
-//!    (law and damping chosen once, monomorphised), then the volume pass (gradient or
-//!    seed centroid form). With a FEM material ([`fem`]: corotated or stable
-//!    Neo-Hookean) the springs only damp, there is no volume pass, and the per-tet
-//!    FEM pass gives the elastic force. Passes that the scene switches off are not
-//!    run.
-//! 2. **Integration**, symplectic (semi-implicit) Euler as the seed:
-//!    `v += h F / m`, `x += h v`, for free nodes only (MODEL.md 2.4). With
-//!    `backward_euler` (FEM materials), stages 1 and 2 are one implicit solve
-//!    ([`implicit`]): the elastic forces at the end of the substep, the external
-//!    forces and damping at its start.
-//! 3. **Contact broad phase** ([`crate::contact`]): tool poses interpolated to the
-//!    substep, candidates collected from the predicted positions.
-//! 4. **Position constraints** ([`constraints`]), up to `iterations` sweeps, each
-//!    sweep length, then bending, then contact; a sweep that finds nothing violated
-//!    ends the loop early (MODEL.md 3.1 to 3.3).
-//! 5. **Velocity update**, when any constraint is on: `v = (x - x_before) / h`, the
-//!    seed's "correct the position and velocity of the node".
-//! 6. **Reactions**: tool forces and the support reaction from the corrections.
+//! ## The step
+//! A step advances `dt` in `substeps` substeps. What a substep runs is its
+//! [`plan::Plan`]: the force terms and constraints the parameters switch on, in a
+//! fixed order, built once from the parameters (and again only when they change);
+//! [`plan`] lists the stages. Each force term is a file in [`forces`], each
+//! constraint a file in [`constraints`], each FEM energy a file in [`fem`]; the
+//! integrators are [`integrate`] (symplectic Euler) and [`implicit`] (backward Euler).
+//! With [`Simulation::profile`] on, the step times each stage ([`StageTimes`]).
 //!
 //! A node whose update came out NaN or infinite (a diverging setting, an extreme
 //! input) is contained, not propagated: it goes back to where the substep started,
@@ -48,38 +32,22 @@ pub mod fem;
 pub mod forces;
 pub mod helper;
 pub mod implicit;
+pub mod integrate;
+pub mod plan;
+
+pub use forces::{Load, VolumeSpring};
+pub use plan::{Plan, Stage, StageTimes};
 
 use crate::contact::ContactWorld;
 use crate::mesh::Vec3;
 use crate::model::{Model, State};
-use constraints::BendingMode;
+use constraints::{BendingMode, Constraint, Sweep};
 use fem::{FemMaterial, FemTets};
-use forces::{CubicLinearLaw, Damping, LinearLaw, SeedLiteralLaw, SpringLaw, VolumeForm, ZeroLaw};
+use forces::{Damping, FemTerm, Inputs, SpringLaw, Term, TetState};
+use helper::both;
 use implicit::ImplicitParams;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
-
-/// A constant force on a set of nodes, optionally ramped in and limited in time.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Load {
-    /// Nodes it acts on.
-    pub nodes: Vec<u32>,
-    /// Force on each node (N).
-    pub force: Vec3,
-    /// Time (s) over which it ramps linearly from 0 to full.
-    pub ramp: f64,
-    /// Time (s) after which it stops (infinity: never).
-    pub until: f64,
-}
-
-/// The volume (virtual body) spring.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct VolumeSpring {
-    /// Which form.
-    pub form: VolumeForm,
-    /// Coefficient (N/m^5 for `gradient`, N/m^3 for `seed_centroid`).
-    pub k3: f64,
-}
 
 /// The time integrator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -153,11 +121,6 @@ impl Params {
             sleep: None,
         }
     }
-
-    /// Whether any position constraint (or contact) may move nodes.
-    fn constrained(&self, has_tools: bool) -> bool {
-        self.tau0.is_some() || self.bending.is_some() || has_tools
-    }
 }
 
 /// What a step measured.
@@ -181,75 +144,18 @@ pub struct StepInfo {
     pub cg_iterations: u32,
 }
 
-/// Wall time spent in each stage (seconds), accumulated while
-/// [`Simulation::profile`] is `Some`; the bench harness reads it.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct StageTimes {
-    /// Force passes (external, springs, damping, volume, FEM), or with backward
-    /// Euler the whole implicit solve.
-    pub forces: f64,
-    /// Symplectic Euler update.
-    pub integrate: f64,
-    /// Contact broad phase (BVH refit and query).
-    pub contact_broad: f64,
-    /// Length constraint sweeps.
-    pub length: f64,
-    /// Bending constraint sweeps (and the best-fit rotation).
-    pub bending: f64,
-    /// Contact projection sweeps.
-    pub contact: f64,
-    /// Velocity update and containment.
-    pub velocity: f64,
-}
-
-/// Runs `a` here and `b` on the helper thread when there is one, else one after the
-/// other; they must touch disjoint data, so the results are the same either way.
-fn both<RA, RB: Send>(
-    pool: &Option<std::sync::Arc<helper::Helper>>,
-    a: impl FnOnce() -> RA,
-    b: impl FnOnce() -> RB + Send,
-) -> (RA, RB) {
-    match pool {
+/// Runs `f`, adding its wall time to `stage` when `profile` is on (else reads no
+/// clock).
+fn timed<R>(profile: &mut Option<StageTimes>, stage: Stage, f: impl FnOnce() -> R) -> R {
+    match profile {
+        None => f(),
         Some(p) => {
-            let (mut ra, mut rb) = (None, None);
-            p.join(|| ra = Some(a()), || rb = Some(b()));
-            (
-                ra.expect("join ran the first half"),
-                rb.expect("join ran the second half"),
-            )
-        }
-        None => {
-            let ra = a();
-            (ra, b())
+            let t = std::time::Instant::now();
+            let r = f();
+            p.add(stage, t.elapsed().as_secs_f64());
+            r
         }
     }
-}
-
-/// One constraint sweep in the blocks of [`Springs::blocks`]: the two node-disjoint
-/// blocks side by side on their halves of `x` (or one after the other: the same
-/// result), then the springs between them on all of it. `sweep(range, offset, x,
-/// support)` sweeps the springs of `range` on positions starting at node `offset`.
-/// Adds the supports in a fixed order; returns the constraints found violated.
-fn sweep_in_blocks(
-    pool: &Option<std::sync::Arc<helper::Helper>>,
-    springs: &crate::model::Springs,
-    x: &mut [Vec3],
-    support: &mut Vec3,
-    sweep: impl Fn(std::ops::Range<usize>, usize, &mut [Vec3], &mut Vec3) -> constraints::SweepStats
-        + Sync,
-) -> u32 {
-    let [a, b] = springs.blocks;
-    let split = springs.split_node.min(x.len());
-    let (xa, xb) = x.split_at_mut(split);
-    let block = |range, offset, x: &mut [Vec3]| {
-        let mut s = Vec3::zeros();
-        let v = sweep(range, offset, x, &mut s);
-        (v.violated, s)
-    };
-    let ((va, sa), (vb, sb)) = both(pool, || block(0..a, 0, xa), || block(a..b, split, xb));
-    let (vi, si) = block(b..springs.ends.len(), 0, x);
-    *support += sa + sb + si;
-    va + vb + vi
 }
 
 /// A model, its parameters, its state and its tools: the unit the step advances.
@@ -263,6 +169,10 @@ pub struct Simulation {
     pub state: State,
     /// Tools and surface acceleration.
     pub contact: ContactWorld,
+    /// What a substep runs, built from `params` (and whether there are tools).
+    plan: Plan,
+    /// The parameters and tool presence the plan was built from.
+    plan_key: Option<(Params, bool)>,
     force: Vec<Vec3>,
     /// The FEM material's per-tet data and rotations, prepared when it is first used.
     fem: Option<FemTets>,
@@ -311,10 +221,13 @@ impl Simulation {
     pub fn new(model: Model, params: Params, contact: ContactWorld) -> Simulation {
         let n = model.node_count();
         let state = model.rest_state();
+        let plan = Plan::new(&params, !contact.tools.is_empty());
         Simulation {
             model,
             params,
             state,
+            plan,
+            plan_key: None,
             contact,
             force: vec![Vec3::zeros(); n],
             fem: None,
@@ -358,14 +271,44 @@ impl Simulation {
     }
 
     fn loads_changing(&self, t: f64) -> bool {
-        self.params
-            .loads
-            .iter()
-            .any(|l| t < l.ramp || (l.until.is_finite() && t < l.until + self.params.dt))
+        forces::external::loads_changing(&self.params.loads, t, self.params.dt)
+    }
+
+    /// The plan of the current parameters (rebuilt if they changed since the last
+    /// step).
+    pub fn plan(&mut self) -> &Plan {
+        self.refresh_plan();
+        &self.plan
+    }
+
+    /// Rebuilds the plan when the parameters or the presence of tools changed, and
+    /// prepares the per-tet data of a FEM term that is not prepared yet.
+    fn refresh_plan(&mut self) {
+        let has_tools = !self.contact.tools.is_empty();
+        let current = self
+            .plan_key
+            .as_ref()
+            .is_some_and(|(p, t)| *t == has_tools && *p == self.params);
+        if !current {
+            self.plan = Plan::new(&self.params, has_tools);
+            self.plan_key = Some((self.params.clone(), has_tools));
+            if !self
+                .plan
+                .constraints
+                .iter()
+                .any(|c| matches!(c, Constraint::Bending(_)))
+            {
+                self.rotation = Matrix3::identity();
+            }
+        }
+        if self.params.fem.is_some() && self.fem.is_none() {
+            self.fem = Some(FemTerm::prepare(&self.model));
+        }
     }
 
     /// Advances one step of `dt`.
     pub fn step(&mut self) -> StepInfo {
+        self.refresh_plan();
         let mut info = StepInfo::default();
         if self.asleep {
             if self.contact.any_tool_near(&self.state.x) || self.loads_changing(self.state.time) {
@@ -419,14 +362,6 @@ impl Simulation {
         self.compute_forces_with(true)
     }
 
-    /// Prepares the FEM material's per-tet data if the parameters name one and it is
-    /// not prepared yet.
-    fn ensure_fem(&mut self) {
-        if self.params.fem.is_some() && self.fem.is_none() {
-            self.fem = Some(FemTets::prepare(&self.model));
-        }
-    }
-
     /// The implicit solve's evaluation of the FEM material alone at the current
     /// positions: its elastic forces into `out` (zeroed first), in the two fixed halves
     /// of the tetrahedra, keeping each tet's rotation for [`fem::stiffness_product`];
@@ -465,131 +400,97 @@ impl Simulation {
     }
 
     /// [`Simulation::compute_forces`], with the elastic FEM forces left out when
-    /// `elastic` is false (the implicit solve treats them itself).
+    /// `elastic` is false (the implicit solve treats them itself): stage 1 of the
+    /// plan ([`plan`]), each term timed when profiling.
     fn compute_forces_with(&mut self, elastic: bool) -> Vec3 {
-        self.ensure_fem();
-        let p = &self.params;
-        // The FEM pass of the explicit step: the material and its per-tet data, split
-        // at the halves' boundary (empty when there is none or `elastic` is off).
-        let fem_pass = p
-            .fem
-            .filter(|_| elastic)
-            .map(|mat| (mat.model, mat.coefficients()));
-        let nt = self.model.tets.nodes.len();
-        let (dm, vol, (qa, qb), (ra, rb)): (&[Matrix3<f64>], &[f64], _, _) =
-            match (&fem_pass, self.fem.as_mut()) {
-                (Some(_), Some(ft)) => (
-                    &ft.dm_inv,
-                    &ft.volume,
-                    ft.rotation.split_at_mut(nt / 2),
-                    ft.r.split_at_mut(nt / 2),
-                ),
-                _ => (
-                    &[],
-                    &[],
-                    (&mut [][..], &mut [][..]),
-                    (&mut [][..], &mut [][..]),
-                ),
-            };
-        let h = p.dt / p.substeps.max(1) as f64;
-        let m = &self.model;
-        let (x, v) = (&self.state.x, &self.state.v);
-        let f = &mut self.force;
-        let g = p.gravity;
-        match p.drag {
-            None => {
-                for (fi, mi) in f.iter_mut().zip(&m.mass) {
-                    *fi = g * *mi;
-                }
+        self.refresh_plan();
+        let Simulation {
+            plan,
+            params,
+            model: m,
+            state,
+            force: f,
+            force_b: fb,
+            fem,
+            pool,
+            profile,
+            ..
+        } = self;
+        let h = params.dt / params.substeps.max(1) as f64;
+        let (x, v) = (&state.x, &state.v);
+        timed(profile, Stage::External, || {
+            plan.external
+                .apply(&params.loads, state.time, &m.mass, v, f);
+            fb.iter_mut().for_each(|b| *b = Vec3::zeros());
+        });
+        // The internal terms in two fixed halves of the springs and tetrahedra: the
+        // first half accumulates into `f`, the second into `force_b`, then
+        // `f += force_b`. The halves run one after the other on one thread or side by
+        // side on two; the sums are the same either way, so the result does not
+        // depend on the thread count (a recording replays bit for bit on any).
+        let (ns, nt) = (m.springs.ends.len(), m.tets.nodes.len());
+        let (mut sa, mut sb) = match fem.as_mut() {
+            Some(ft) => {
+                let (qa, qb) = ft.rotation.split_at_mut(nt / 2);
+                let (ra, rb) = ft.r.split_at_mut(nt / 2);
+                let (da, db) = ft.dm_inv.split_at(nt / 2);
+                let (va, vb) = ft.volume.split_at(nt / 2);
+                (
+                    TetState {
+                        dm_inv: da,
+                        volume: va,
+                        rotation: qa,
+                        r: ra,
+                    },
+                    TetState {
+                        dm_inv: db,
+                        volume: vb,
+                        rotation: qb,
+                        r: rb,
+                    },
+                )
             }
-            Some(c) => {
-                for ((fi, mi), vi) in f.iter_mut().zip(&m.mass).zip(v) {
-                    *fi = (g - vi * c) * *mi;
-                }
-            }
-        }
-        let t = self.state.time;
-        for l in &p.loads {
-            if t >= l.until {
-                continue;
-            }
-            let s = if l.ramp > 0.0 {
-                (t / l.ramp).min(1.0)
-            } else {
-                1.0
-            };
-            for &i in &l.nodes {
-                f[i as usize] += l.force * s;
-            }
-        }
-        // Springs, (gradient) volume springs and the FEM material in two fixed halves:
-        // the first half accumulates into `f`, the second into `force_b`, then
-        // `f += force_b`. The
-        // halves run one after the other on one thread or side by side on two; the
-        // sums are the same either way, so the result does not depend on the thread
-        // count (a recording replays bit for bit on any).
-        let ns = m.springs.ends.len();
-        let fb = &mut self.force_b;
+            None => (TetState::empty(), TetState::empty()),
+        };
+        let inp = Inputs { model: m, x, v, h };
+        let clock = profile.is_some();
+        let terms = &plan.terms;
         let half = |f: &mut [Vec3],
                     springs: std::ops::Range<usize>,
                     tets: std::ops::Range<usize>,
-                    q: &mut [[f64; 4]],
-                    r: &mut [Matrix3<f64>]| {
-            let d = p.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
-            macro_rules! springs {
-                ($law:expr) => {
-                    if p.damping.is_some() {
-                        forces::spring_range::<_, true>($law, d, h, &m.springs, springs, x, v, f)
-                    } else {
-                        forces::spring_range::<_, false>($law, d, h, &m.springs, springs, x, v, f)
-                    }
-                };
-            }
-            if p.fem.is_some() {
-                // The FEM material carries the elasticity; the springs only damp.
-                if p.damping.is_some() {
-                    forces::spring_range::<_, true>(ZeroLaw, d, h, &m.springs, springs, x, v, f);
+                    st: &mut TetState| {
+            let mut times = StageTimes::default();
+            for t in terms {
+                if !elastic && matches!(t, Term::Fem(_)) {
+                    continue;
                 }
-            } else {
-                match p.spring {
-                    SpringLaw::Linear { k } => springs!(LinearLaw { k }),
-                    SpringLaw::CubicLinear { k1, k2, dl_c } => {
-                        springs!(CubicLinearLaw { k1, k2, dl_c })
-                    }
-                    SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
-                        springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
-                    }
+                let t0 = clock.then(std::time::Instant::now);
+                t.apply(&inp, springs.clone(), tets.clone(), st, f);
+                if let Some(t0) = t0 {
+                    times.add(t.stage(), t0.elapsed().as_secs_f64());
                 }
             }
-            if let Some(VolumeSpring {
-                form: VolumeForm::Gradient,
-                k3,
-            }) = p.volume
-            {
-                forces::volume_gradient_range(k3, &m.tets, tets.clone(), x, f);
-            }
-            if let Some((model, c)) = &fem_pass {
-                let d = (&dm[tets.clone()], &vol[tets.clone()]);
-                fem::force_range::<false>(*model, c, &m.tets.nodes[tets], d, q, r, x, f);
-            }
+            times
         };
-        for b in fb.iter_mut() {
-            *b = Vec3::zeros();
-        }
-        both(
-            &self.pool,
-            || half(f, 0..ns / 2, 0..nt / 2, qa, ra),
-            || half(fb, ns / 2..ns, nt / 2..nt, qb, rb),
+        let (ta, tb) = both(
+            pool,
+            || half(f, 0..ns / 2, 0..nt / 2, &mut sa),
+            || half(fb, ns / 2..ns, nt / 2..nt, &mut sb),
         );
-        for (a, b) in f.iter_mut().zip(fb.iter()) {
-            *a += b;
+        if let Some(p) = profile.as_mut() {
+            for (s, t) in ta.iter().chain(tb.iter()) {
+                p.add(s, t);
+            }
         }
-        if let Some(VolumeSpring {
-            form: VolumeForm::SeedCentroid,
-            k3,
-        }) = p.volume
-        {
-            forces::volume_centroid_pass(k3, &m.tets, x, f);
+        timed(profile, Stage::External, || {
+            for (a, b) in f.iter_mut().zip(fb.iter()) {
+                *a += b;
+            }
+        });
+        if let Some(k3) = plan.centroid_volume {
+            timed(profile, Stage::Volume, || {
+                forces::volume_centroid_pass(k3, &m.tets, x, f)
+            });
         }
         let mut support = Vec3::zeros();
         for (fi, &fixed) in f.iter().zip(&m.fixed) {
@@ -605,115 +506,87 @@ impl Simulation {
         &self.force
     }
 
+    /// One substep of `h`, the `s`-th of `n_sub`: the plan's stages in order
+    /// ([`plan`]).
     fn substep(&mut self, h: f64, s: u32, n_sub: u32, info: &mut StepInfo) {
-        let clock = self.profile.is_some();
-        let tick = || clock.then(std::time::Instant::now);
-        let t0 = tick();
-        let implicit =
-            self.params.integrator == Integrator::BackwardEuler && self.params.fem.is_some();
-        let support_forces = if implicit {
-            self.implicit_substep(h, s, n_sub, &mut info.cg_iterations)
-        } else {
-            self.compute_forces()
-        };
-        let t1 = tick();
-        // 2. Symplectic Euler (backward Euler has integrated already).
-        if !implicit {
-            let (x, v) = (&mut self.state.x, &mut self.state.v);
-            for i in 0..x.len() {
-                self.x_before[i] = x[i];
-                let w = self.model.inv_mass[i];
-                if w > 0.0 {
-                    v[i] += self.force[i] * (h * w);
-                    x[i] += v[i] * h;
-                }
+        // 1 and 2. Forces and integration.
+        let support_forces = if self.plan.implicit {
+            let t = self.profile.is_some().then(std::time::Instant::now);
+            let inner = self.profile.map_or(0.0, |p| p.total());
+            let support = self.implicit_substep(h, s, n_sub, &mut info.cg_iterations);
+            if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
+                // The solve less the force terms it evaluated (timed under theirs).
+                let terms = p.total() - inner;
+                p.add(Stage::Implicit, t.elapsed().as_secs_f64() - terms);
             }
-        }
-        let t2 = tick();
-        if let (Some(p), Some(a), Some(b), Some(c)) = (self.profile.as_mut(), t0, t1, t2) {
-            p.forces += (b - a).as_secs_f64();
-            p.integrate += (c - b).as_secs_f64();
-        }
-        let has_tools = !self.contact.tools.is_empty();
-        if !self.params.constrained(has_tools) {
-            info.quarantined += self.quarantine();
-            self.support_step += support_forces;
+            support
+        } else {
+            let support = self.compute_forces();
+            let Simulation {
+                model: m,
+                state,
+                force,
+                x_before,
+                profile,
+                ..
+            } = self;
+            timed(profile, Stage::Integrate, || {
+                integrate::symplectic_euler(
+                    h,
+                    &m.inv_mass,
+                    force,
+                    &mut state.x,
+                    &mut state.v,
+                    x_before,
+                )
+            });
+            support
+        };
+        let Simulation {
+            plan,
+            model,
+            state,
+            contact,
+            pool,
+            x_before,
+            rotation,
+            support,
+            support_step,
+            profile,
+            ..
+        } = self;
+        if plan.constraints.is_empty() {
+            info.quarantined += integrate::quarantine(&mut state.x, &mut state.v, x_before);
+            *support_step += support_forces;
             return;
         }
-        // 3. Contact broad phase.
-        let t = tick();
-        if has_tools {
-            self.contact
-                .prepare(&self.state.x, &self.model.inv_mass, s, n_sub);
+        // 3. Preparation, once per substep.
+        *support = Vec3::zeros();
+        let mut cx = Sweep {
+            pool,
+            model,
+            x: &mut state.x,
+            x_before,
+            support,
+            contact,
+            rotation,
+            h,
+            substep: s,
+            substeps: n_sub,
+        };
+        for c in &plan.constraints {
+            timed(profile, c.prepare_stage(), || c.prepare(&mut cx));
         }
-        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
-            p.contact_broad += t.elapsed().as_secs_f64();
-        }
-        // 4. Constraint sweeps.
-        let t = tick();
-        if let Some((_, BendingMode::Corotated)) = self.params.bending {
-            self.rotation = constraints::best_fit_rotation(
-                &self.model.mass,
-                &self.model.mesh.nodes,
-                &self.state.x,
-            );
-        } else {
-            self.rotation = Matrix3::identity();
-        }
-        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
-            p.bending += t.elapsed().as_secs_f64();
-        }
-        self.support = Vec3::zeros();
-        let corotated = matches!(self.params.bending, Some((_, BendingMode::Corotated)));
-        let iters = self.params.iterations.max(1);
+        // 4. Sweeps.
         let mut converged = false;
-        for it in 0..iters {
+        for it in 0..plan.iterations {
             let mut violated = 0;
-            let m = &self.model;
-            let t = tick();
-            let (sp, w, mass) = (&m.springs, &m.inv_mass, &m.mass);
-            if let Some(tau0) = self.params.tau0 {
-                violated += sweep_in_blocks(
-                    &self.pool,
-                    sp,
-                    &mut self.state.x,
-                    &mut self.support,
-                    |range, offset, x, s| {
-                        constraints::length_block(tau0, sp, range, offset, w, mass, x, s)
-                    },
-                );
-            }
-            let t_len = tick();
-            if let Some((delta0, _)) = self.params.bending {
-                let rot = corotated.then_some(&self.rotation);
-                violated += sweep_in_blocks(
-                    &self.pool,
-                    sp,
-                    &mut self.state.x,
-                    &mut self.support,
-                    |range, offset, x, s| {
-                        constraints::bending_block(delta0, rot, sp, range, offset, w, mass, x, s)
-                    },
-                );
-            }
-            let t_bend = tick();
-            if it == 0 {
-                info.limits_before += violated;
-            }
-            if has_tools {
-                violated += self.contact.project(
-                    &mut self.state.x,
-                    &self.x_before,
-                    &m.inv_mass,
-                    &m.mass,
-                    h,
-                );
-            }
-            if let (Some(p), Some(a), Some(b), Some(c)) = (self.profile.as_mut(), t, t_len, t_bend)
-            {
-                p.length += (b - a).as_secs_f64();
-                p.bending += (c - b).as_secs_f64();
-                p.contact += c.elapsed().as_secs_f64();
+            for c in &plan.constraints {
+                let n = timed(profile, c.stage(), || c.project(&mut cx));
+                if it == 0 && c.is_limit() {
+                    info.limits_before += n;
+                }
+                violated += n;
             }
             info.sweeps += 1;
             if it == 0 {
@@ -727,45 +600,20 @@ impl Simulation {
         if !converged {
             info.unconverged += 1;
         }
-        // 5. Velocity update.
-        let t = tick();
-        let (x, v) = (&self.state.x, &mut self.state.v);
-        for i in 0..x.len() {
-            if self.model.inv_mass[i] > 0.0 {
-                v[i] = (x[i] - self.x_before[i]) / h;
-            }
-        }
-        info.quarantined += self.quarantine();
-        if let (Some(p), Some(t)) = (self.profile.as_mut(), t) {
-            p.velocity += t.elapsed().as_secs_f64();
-        }
+        // 5. Velocity update and containment.
+        timed(profile, Stage::Velocity, || {
+            integrate::velocity_update(h, &model.inv_mass, &state.x, x_before, &mut state.v);
+            info.quarantined += integrate::quarantine(&mut state.x, &mut state.v, x_before);
+        });
         // 6. Reactions.
-        if has_tools {
-            self.contact.finish_substep(h);
+        if plan
+            .constraints
+            .iter()
+            .any(|c| matches!(c, Constraint::Contact(_)))
+        {
+            contact.finish_substep(h);
         }
-        self.support_step += support_forces + self.support / (h * h);
-    }
-
-    /// Contains non-finite state: every node whose position or velocity is NaN or
-    /// infinite goes back to its position at the start of the substep, at rest.
-    /// Returns how many nodes it touched (0 in a healthy run).
-    fn quarantine(&mut self) -> u32 {
-        let mut n = 0;
-        let (x, v) = (&mut self.state.x, &mut self.state.v);
-        for i in 0..x.len() {
-            let ok = x[i].x.is_finite()
-                && x[i].y.is_finite()
-                && x[i].z.is_finite()
-                && v[i].x.is_finite()
-                && v[i].y.is_finite()
-                && v[i].z.is_finite();
-            if !ok {
-                x[i] = self.x_before[i];
-                v[i] = Vec3::zeros();
-                n += 1;
-            }
-        }
-        n
+        *support_step += support_forces + *support / (h * h);
     }
 
     /// Energies of the current state (J).

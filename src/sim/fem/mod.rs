@@ -12,34 +12,13 @@
 //! (linear momentum) and, `Psi` being rotation invariant, their moments too (angular
 //! momentum).
 //!
-//! ## Corotated linear elasticity (Mueller and Gross 2004)
-//! `F = R S` (polar decomposition, `R` a rotation), `eps = S - I`,
-//! `Psi = mu |eps|^2 + lambda/2 tr(eps)^2`, `P = R (2 mu eps + lambda tr(eps) I)`.
-//! At small strain this is linear elasticity, and a rigid rotation costs nothing.
-//! `R` is found iteratively, warm started from the tetrahedron's rotation of the last
-//! evaluation (kept as a unit quaternion `q`), as in Mueller, Bender, Chentanez and
-//! Macklin (2016, "A robust method to extract the rotational part of
-//! deformations"), but with Newton's update: with `Y = R^T F`, the body-frame
-//! rotation `omega` solves `(tr(Y) I - sym(Y)) omega = axial(Y - Y^T)`, which makes
-//! `(I - [omega]x) Y` symmetric to first order, so the iteration converges
-//! quadratically (Mueller's step, `omega = axial(Y - Y^T) / |tr Y|`, is 2/3 of it at
-//! rest and converges linearly by a factor 3; it is kept where the Newton matrix is
-//! not positive, near inversion). It stops when `|omega|` is below
-//! [`POLAR_TOLERANCE`], after a Newton update below its square root, or after
-//! [`POLAR_ITERATIONS`] rounds, and always returns a proper rotation, inverted
-//! elements included. The rotations are state of the step (they depend on its
-//! history only through the warm start), reset with the simulation.
+//! ## The energies, one file each
+//! - [`corotated`]: corotated linear elasticity (Mueller and Gross 2004), with the
+//!   rotation of each tet from the warm-started polar decomposition of [`polar`].
+//! - [`neo_hookean`]: stable Neo-Hookean (Smith, de Goes and Kim 2018).
 //!
-//! ## Stable Neo-Hookean (Smith, de Goes and Kim 2018)
-//! `Psi = mu'/2 (I_C - 3) + lambda'/2 (J - alpha)^2 - mu'/2 ln(I_C + 1)`, with
-//! `I_C = |F|^2`, `J = det F`, `alpha = 1 + 3 mu' / (4 lambda')` (no stress at rest),
-//! `P = mu' (1 - 1/(I_C + 1)) F + lambda' (J - alpha) dJ/dF`,
-//! `dJ/dF = [f2 x f3, f3 x f1, f1 x f2]` (`f_i` the columns of `F`). It is defined
-//! and smooth for every `F`, inverted ones included (no `ln J`). Its linearisation at
-//! rest is linear elasticity with `mu = 3 mu'/4` and `lambda = lambda' - 5 mu'/8`, so
-//! the scene's Lame parameters map to `mu' = 4 mu / 3`, `lambda' = lambda + 5 mu / 6`
-//! (the paper's section 3.4); the rest energy `Psi(I)` is subtracted so that a body
-//! at rest stores none.
+//! A new energy is a file here with its `stress` and `density`, a variant of
+//! [`FemModel`], and its arm in [`stress`] and [`energy_density`].
 //!
 //! ## Lame parameters
 //! From Young's modulus `E` and Poisson's ratio `nu`: `mu = E / (2 (1 + nu))`,
@@ -53,17 +32,16 @@
 //! semi-definite for every state, the system matrix of the implicit integrator
 //! ([`super::implicit`]) for both materials (with the linearised Lame parameters).
 
+pub mod corotated;
+pub mod neo_hookean;
+pub mod polar;
+
+pub use polar::{extract_rotation, POLAR_ITERATIONS, POLAR_TOLERANCE};
+
 use crate::mesh::Vec3;
 use crate::model::Model;
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
-
-/// Most rounds of the warm-started polar decomposition per evaluation.
-pub const POLAR_ITERATIONS: u32 = 12;
-/// The polar decomposition stops when its rotation update `|omega|` is below this
-/// (radians), or after a Newton update below its square root: stresses are then off
-/// by about this fraction of themselves.
-pub const POLAR_TOLERANCE: f64 = 1e-7;
 
 /// Which finite-element energy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -204,111 +182,6 @@ pub fn gradients(dm_inv: &Matrix3<f64>) -> [Vec3; 4] {
 }
 
 #[inline(always)]
-fn quat_matrix(q: &[f64; 4]) -> Matrix3<f64> {
-    let [w, x, y, z] = *q;
-    let (xx, yy, zz) = (x * x, y * y, z * z);
-    let (xy, xz, yz, wx, wy, wz) = (x * y, x * z, y * z, w * x, w * y, w * z);
-    Matrix3::new(
-        1.0 - 2.0 * (yy + zz),
-        2.0 * (xy - wz),
-        2.0 * (xz + wy),
-        2.0 * (xy + wz),
-        1.0 - 2.0 * (xx + zz),
-        2.0 * (yz - wx),
-        2.0 * (xz - wy),
-        2.0 * (yz + wx),
-        1.0 - 2.0 * (xx + yy),
-    )
-}
-
-/// The rotation of `F` (its polar factor), by the warm-started iteration of the
-/// module docs: updates `q` and returns `R(q)`.
-#[inline]
-pub fn extract_rotation(f: &Matrix3<f64>, q: &mut [f64; 4], max_iter: u32) -> Matrix3<f64> {
-    let mut r = quat_matrix(q);
-    if (r.transpose() * f).trace() < 0.0 {
-        // The warm start is more than about 120 degrees off (a cold start far from
-        // the identity): restart from the Gram-Schmidt rotation of F.
-        if let Some(g) = gram_schmidt(f) {
-            let u = nalgebra::UnitQuaternion::from_rotation_matrix(
-                &nalgebra::Rotation3::from_matrix_unchecked(g),
-            );
-            *q = [u.w, u.i, u.j, u.k];
-            r = quat_matrix(q);
-        }
-    }
-    for _ in 0..max_iter {
-        // Y = R^T F; the rotation update omega (body frame) zeroes the skew part of
-        // (I - [omega]x) Y to first order: (tr(Y) I - sym(Y)) omega = axial(Y - Y^T).
-        let y = r.transpose() * f;
-        let b = Vec3::new(
-            y[(2, 1)] - y[(1, 2)],
-            y[(0, 2)] - y[(2, 0)],
-            y[(1, 0)] - y[(0, 1)],
-        );
-        let tr = y.trace();
-        let m = Matrix3::identity() * tr - (y + y.transpose()) * 0.5;
-        let det = m.determinant();
-        let omega = if det > 1e-6 && m[(0, 0)] > 0.0 && m[(1, 1)] > 0.0 && m[(2, 2)] > 0.0 {
-            // Newton's step (quadratic convergence).
-            let adj = Matrix3::from_columns(&[
-                m.column(1).cross(&m.column(2)),
-                m.column(2).cross(&m.column(0)),
-                m.column(0).cross(&m.column(1)),
-            ])
-            .transpose();
-            adj * b * (1.0 / det)
-        } else {
-            // Near inversion: the always-descending step of Mueller et al. 2016.
-            b * (1.0 / (tr.abs() + 1e-9))
-        };
-        let mut w2 = omega.norm_squared();
-        if w2 < POLAR_TOLERANCE * POLAR_TOLERANCE || !w2.is_finite() {
-            break;
-        }
-        // At most 1 radian a round (a trust region for the far-from-solution steps,
-        // and the range where the quaternion update below is accurate).
-        let omega = if w2 > 1.0 {
-            let o = omega / w2.sqrt();
-            w2 = 1.0;
-            o
-        } else {
-            omega
-        };
-        // q <- q exp(omega / 2), the exponential to second order and the product
-        // renormalised: a rotation by nearly |omega| about omega.
-        let h = omega * 0.5;
-        let s = 1.0 - 0.5 * h.norm_squared();
-        let [w, x, yq, z] = *q;
-        let n = [
-            w * s - x * h.x - yq * h.y - z * h.z,
-            w * h.x + x * s + yq * h.z - z * h.y,
-            w * h.y - x * h.z + yq * s + z * h.x,
-            w * h.z + x * h.y - yq * h.x + z * s,
-        ];
-        let inv = 1.0 / (n[0] * n[0] + n[1] * n[1] + n[2] * n[2] + n[3] * n[3]).sqrt();
-        *q = n.map(|c| c * inv);
-        r = quat_matrix(q);
-        if w2 < POLAR_TOLERANCE {
-            // Newton from within sqrt(tolerance): the next update would be below it.
-            break;
-        }
-    }
-    r
-}
-
-/// The rotation of the Gram-Schmidt orthonormalisation of `F`'s columns, when `F`
-/// is not degenerate and keeps orientation.
-fn gram_schmidt(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    if f.determinant() <= 0.0 {
-        return None;
-    }
-    let a = f.column(0).try_normalize(1e-12)?;
-    let b = (f.column(1) - a * a.dot(&f.column(1))).try_normalize(1e-12)?;
-    Some(Matrix3::from_columns(&[a, b, a.cross(&b)]))
-}
-
-#[inline(always)]
 fn deformation(t: &[u32; 4], x: &[Vec3], dm_inv: &Matrix3<f64>) -> Matrix3<f64> {
     let p0 = x[t[0] as usize];
     let ds = Matrix3::from_columns(&[
@@ -317,12 +190,6 @@ fn deformation(t: &[u32; 4], x: &[Vec3], dm_inv: &Matrix3<f64>) -> Matrix3<f64> 
         x[t[3] as usize] - p0,
     ]);
     ds * dm_inv
-}
-
-#[inline(always)]
-fn cofactor(f: &Matrix3<f64>) -> Matrix3<f64> {
-    let (f1, f2, f3) = (f.column(0), f.column(1), f.column(2));
-    Matrix3::from_columns(&[f2.cross(&f3), f3.cross(&f1), f1.cross(&f2)])
 }
 
 /// The first Piola-Kirchhoff stress `P(F)` of the energy, and, when `IMPLICIT` (what
@@ -337,58 +204,16 @@ pub fn stress<const IMPLICIT: bool>(
     q: &mut [f64; 4],
 ) -> (Matrix3<f64>, Matrix3<f64>, f64) {
     match model {
-        FemModel::Corotated => {
-            let r = extract_rotation(f, q, POLAR_ITERATIONS);
-            let s = r.transpose() * f;
-            let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
-            let tr = eps.trace();
-            let mut sig = eps * (2.0 * c.mu);
-            for k in 0..3 {
-                sig[(k, k)] += c.lambda * tr;
-            }
-            let psi = if IMPLICIT {
-                c.mu * eps.norm_squared() + 0.5 * c.lambda * tr * tr
-            } else {
-                0.0
-            };
-            (r * sig, r, psi)
-        }
-        FemModel::NeoHookean => {
-            let ic = f.norm_squared();
-            let j = f.determinant();
-            let p =
-                f * (c.mu * (1.0 - 1.0 / (ic + 1.0))) + cofactor(f) * (c.lambda * (j - c.alpha));
-            if IMPLICIT {
-                let r = extract_rotation(f, q, POLAR_ITERATIONS);
-                (p, r, neo_hookean_density(c, ic, j))
-            } else {
-                (p, Matrix3::identity(), 0.0)
-            }
-        }
+        FemModel::Corotated => corotated::stress::<IMPLICIT>(c, f, q),
+        FemModel::NeoHookean => neo_hookean::stress::<IMPLICIT>(c, f, q),
     }
-}
-
-#[inline(always)]
-fn neo_hookean_density(c: &Coefficients, ic: f64, j: f64) -> f64 {
-    0.5 * c.mu * (ic - 3.0) + 0.5 * c.lambda * (j - c.alpha).powi(2)
-        - 0.5 * c.mu * (ic + 1.0).ln()
-        - c.rest_energy
-}
-
-/// The corotated energy density of `F`, its rotation found from the warm start `q`
-/// in at most `polar` rounds (`q` itself is left as it was).
-fn corotated_density(c: &Coefficients, f: &Matrix3<f64>, mut q: [f64; 4], polar: u32) -> f64 {
-    let r = extract_rotation(f, &mut q, polar);
-    let s = r.transpose() * f;
-    let eps = (s + s.transpose()) * 0.5 - Matrix3::identity();
-    c.mu * eps.norm_squared() + 0.5 * c.lambda * eps.trace().powi(2)
 }
 
 /// The energy density `Psi(F)` (J/m^3), measured from rest.
 pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f64 {
     match model {
-        FemModel::Corotated => corotated_density(c, f, [1.0, 0.0, 0.0, 0.0], 100),
-        FemModel::NeoHookean => neo_hookean_density(c, f.norm_squared(), f.determinant()),
+        FemModel::Corotated => corotated::density(c, f, [1.0, 0.0, 0.0, 0.0], 100),
+        FemModel::NeoHookean => neo_hookean::density(c, f.norm_squared(), f.determinant()),
     }
 }
 
@@ -476,7 +301,7 @@ pub fn energy_range(
         let f = deformation(t, x, bm);
         e += v0
             * match model {
-                FemModel::Corotated => corotated_density(c, &f, *q, polar),
+                FemModel::Corotated => corotated::density(c, &f, *q, polar),
                 FemModel::NeoHookean => energy_density(model, c, &f),
             };
     }

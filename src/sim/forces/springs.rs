@@ -1,7 +1,8 @@
-//! Internal forces (MODEL.md section 2): nonlinear springs with damping, and the
-//! virtual body (volume) springs. Each pass accumulates into a force array; each is
-//! monomorphised over its law so that the choice is made once per pass, never per
-//! spring.
+//! The spring term (MODEL.md 2.1), the elasticity of the `springs` material: nonlinear
+//! springs along the mesh edges. The seed's damping ([`super::damping`]) runs in the
+//! same pass over the springs when both are on (one gather of the ends' positions
+//! and velocities, not two). The pass is monomorphised over its law, so the choice
+//! is made once per pass, never per spring.
 //!
 //! ## Spring laws (MODEL.md 2.1)
 //! With `dl = L - L0` and `n = (x_i - x_j) / L`, the force magnitude `f(dl)` acts as
@@ -14,28 +15,11 @@
 //!   beyond `dl_c`. With the seed's numbers (k1 = 4, k2 = 2, dl_c = 1.5, A = 3.5,
 //!   B = 4) the force drops from 12.75 to 9.25 at `dl_c`: a jump of -3.5, kept only to
 //!   reproduce the seed. The constants are in the scene's units, converted to SI.
-//!
-//! ## Damping (MODEL.md 2.2)
-//! Along-spring relative speed `s = (v_i - v_j) . n`, coefficient `c = b0 + b1 |s|`,
-//! force `F_i -= c s n`, `F_j += c s n`. It vanishes at rest and conserves momentum.
-//! The seed's figure "(0.5 + 4 x 0.1) x 1 = 0.9" is read as the coefficient `c` at
-//! `|s| = 4` (0.9); the force is then `c s = 3.6` along `n`. The trailing "x 1" has no
-//! stated meaning and is not used.
-//!
-//! ## Virtual body springs (MODEL.md 2.3)
-//! Per tetrahedron `V = (b - a) x (c - a) . (d - a) / 6`, `dV = V - V0`.
-//! - `gradient` (default): energy `E = k3/2 dV^2`, `F_a = -k3 dV dV/dx_a` with
-//!   `dV/dx_b = (c - a) x (d - a) / 6`, `dV/dx_c = (d - a) x (b - a) / 6`,
-//!   `dV/dx_d = (b - a) x (c - a) / 6`, `dV/dx_a = -(sum of the other three)`. The
-//!   energy is rotation and translation invariant, so linear and angular momentum are
-//!   conserved. `k3` is in N/m^5.
-//! - `seed_centroid`: `F_a = -k3 dV (x_a - c) / |x_a - c|` with `c` the centroid:
-//!   magnitude `k3 |dV|` on each node, outward when compressed (the seed's
-//!   `1 x 5 mm^3 = 5`). Its four forces do not sum to zero unless the node directions
-//!   balance, so it injects momentum; `k3` is in N/m^3.
 
+use super::damping::Damping;
+use super::Inputs;
 use crate::mesh::Vec3;
-use crate::model::{Springs, Tets};
+use crate::model::Springs;
 use serde::{Deserialize, Serialize};
 
 /// The nonlinear spring law (SI: N/m, N/m^3, m, N).
@@ -93,20 +77,6 @@ impl Law for LinearLaw {
     #[inline(always)]
     fn energy(&self, dl: f64) -> f64 {
         0.5 * self.k * dl * dl
-    }
-}
-
-/// No elastic force: the spring pass of a FEM material, which only damps.
-#[derive(Debug, Clone, Copy)]
-pub struct ZeroLaw;
-impl Law for ZeroLaw {
-    #[inline(always)]
-    fn force(&self, _dl: f64) -> f64 {
-        0.0
-    }
-    #[inline(always)]
-    fn energy(&self, _dl: f64) -> f64 {
-        0.0
     }
 }
 
@@ -212,34 +182,6 @@ impl SpringLaw {
     }
 }
 
-/// Velocity-dependent spring damping `c = b0 + b1 |s|`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Damping {
-    /// Constant part (N s/m).
-    pub b0: f64,
-    /// Speed-proportional part (N s^2/m^2).
-    pub b1: f64,
-}
-
-impl Damping {
-    /// Damping force magnitude `c s` for along-spring relative speed `s`.
-    #[inline(always)]
-    pub fn force(&self, s: f64) -> f64 {
-        (self.b0 + self.b1 * s.abs()) * s
-    }
-}
-
-/// Which form of the virtual body spring.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum VolumeForm {
-    /// Gradient of `k3/2 dV^2` (conserves momentum; default).
-    Gradient,
-    /// The seed's `k3 |dV|` along centroid-to-node (does not conserve momentum).
-    SeedCentroid,
-}
-
 /// Accumulates spring (and, when `DAMP`, damping) forces into `f`.
 ///
 /// The loop is written for the compiler: no bounds checks on the spring arrays
@@ -305,72 +247,37 @@ pub fn spring_range<L: Law, const DAMP: bool>(
     }
 }
 
-/// Gradient of the signed volume with respect to each corner.
-#[inline(always)]
-pub fn volume_gradient(p: &[Vec3; 4]) -> (f64, [Vec3; 4]) {
-    // Multiplying by 1/6 rather than dividing by 6: nine divisions fewer per tet.
-    const SIXTH: f64 = 1.0 / 6.0;
-    let (e1, e2, e3) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
-    let g1 = e2.cross(&e3) * SIXTH;
-    let g2 = e3.cross(&e1) * SIXTH;
-    let g3 = e1.cross(&e2) * SIXTH;
-    let vol = e1.dot(&g1);
-    (vol, [-(g1 + g2 + g3), g1, g2, g3])
+/// The spring term of a plan: the law, and the damping when it runs in the same
+/// pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpringTerm {
+    /// The law.
+    pub law: SpringLaw,
+    /// The damping, fused into the pass; none when off.
+    pub damping: Option<Damping>,
 }
 
-/// Accumulates the gradient-form volume forces `-k3 dV dV/dx` into `f`.
-#[inline]
-pub fn volume_gradient_pass(k3: f64, tets: &Tets, x: &[Vec3], f: &mut [Vec3]) {
-    volume_gradient_range(k3, tets, 0..tets.nodes.len(), x, f)
-}
-
-/// [`volume_gradient_pass`] over the tetrahedra of `range` only.
-#[inline]
-pub fn volume_gradient_range(
-    k3: f64,
-    tets: &Tets,
-    range: std::ops::Range<usize>,
-    x: &[Vec3],
-    f: &mut [Vec3],
-) {
-    let r = range;
-    for ((t, &v0), &ks) in tets.nodes[r.clone()]
-        .iter()
-        .zip(&tets.rest_volume[r.clone()])
-        .zip(&tets.k3_scale[r])
-    {
-        let p = [
-            x[t[0] as usize],
-            x[t[1] as usize],
-            x[t[2] as usize],
-            x[t[3] as usize],
-        ];
-        let (vol, g) = volume_gradient(&p);
-        let s = -k3 * ks * (vol - v0);
-        for k in 0..4 {
-            f[t[k] as usize] += g[k] * s;
+impl SpringTerm {
+    /// Adds the forces of the springs of `range` into `f` (the law chosen once here,
+    /// the loop monomorphised over it).
+    #[inline]
+    pub fn apply(&self, inp: &Inputs, range: std::ops::Range<usize>, f: &mut [Vec3]) {
+        let (s, x, v, h) = (&inp.model.springs, inp.x, inp.v, inp.h);
+        let d = self.damping.unwrap_or(Damping { b0: 0.0, b1: 0.0 });
+        macro_rules! springs {
+            ($law:expr) => {
+                if self.damping.is_some() {
+                    spring_range::<_, true>($law, d, h, s, range, x, v, f)
+                } else {
+                    spring_range::<_, false>($law, d, h, s, range, x, v, f)
+                }
+            };
         }
-    }
-}
-
-/// Accumulates the seed's centroid-form volume forces into `f`.
-#[inline]
-pub fn volume_centroid_pass(k3: f64, tets: &Tets, x: &[Vec3], f: &mut [Vec3]) {
-    for ((t, &v0), &ks) in tets.nodes.iter().zip(&tets.rest_volume).zip(&tets.k3_scale) {
-        let p = [
-            x[t[0] as usize],
-            x[t[1] as usize],
-            x[t[2] as usize],
-            x[t[3] as usize],
-        ];
-        let vol = crate::mesh::tet_volume(&p[0], &p[1], &p[2], &p[3]);
-        let c = (p[0] + p[1] + p[2] + p[3]) / 4.0;
-        let s = -k3 * ks * (vol - v0);
-        for k in 0..4 {
-            let r = p[k] - c;
-            let l = r.norm();
-            if l > 0.0 {
-                f[t[k] as usize] += r * (s / l);
+        match self.law {
+            SpringLaw::Linear { k } => springs!(LinearLaw { k }),
+            SpringLaw::CubicLinear { k1, k2, dl_c } => springs!(CubicLinearLaw { k1, k2, dl_c }),
+            SpringLaw::SeedLiteral { k1, k2, dl_c, a, b } => {
+                springs!(SeedLiteralLaw { k1, k2, dl_c, a, b })
             }
         }
     }
@@ -445,69 +352,5 @@ mod tests {
         assert!((d.force(4.0) - 0.9 * 4.0).abs() < 1e-12);
         assert_eq!(d.force(0.0), 0.0);
         assert!((d.force(-4.0) + 3.6).abs() < 1e-12);
-    }
-
-    #[test]
-    fn gradient_volume_force_is_minus_energy_gradient() {
-        let p = [
-            Vec3::new(0.1, -0.2, 0.05),
-            Vec3::new(1.2, 0.1, -0.1),
-            Vec3::new(0.2, 0.9, 0.2),
-            Vec3::new(-0.1, 0.3, 1.1),
-        ];
-        let tets = Tets {
-            nodes: vec![[0, 1, 2, 3]],
-            rest_volume: vec![0.1],
-            k3_scale: vec![1.0],
-        };
-        let k3 = 2.5;
-        let mut f = vec![Vec3::zeros(); 4];
-        volume_gradient_pass(k3, &tets, &p, &mut f);
-        let energy = |q: &[Vec3]| {
-            let v = crate::mesh::tet_volume(&q[0], &q[1], &q[2], &q[3]);
-            0.5 * k3 * (v - 0.1) * (v - 0.1)
-        };
-        let h = 1e-6;
-        for a in 0..4 {
-            for c in 0..3 {
-                let mut qp = p.to_vec();
-                let mut qm = p.to_vec();
-                qp[a][c] += h;
-                qm[a][c] -= h;
-                let g = (energy(&qp) - energy(&qm)) / (2.0 * h);
-                assert!(
-                    (f[a][c] + g).abs() < 1e-8,
-                    "node {a} axis {c}: {} vs {}",
-                    f[a][c],
-                    -g
-                );
-            }
-        }
-        let sum: Vec3 = f.iter().sum();
-        assert!(sum.norm() < 1e-14);
-    }
-
-    #[test]
-    fn seed_centroid_volume_force_magnitude() {
-        // The seed: k3 = 1, volume change -5 (compressed) gives 5 on each node, outward.
-        let p = [
-            Vec3::new(0., 0., 0.),
-            Vec3::new(1., 0., 0.),
-            Vec3::new(0., 1., 0.),
-            Vec3::new(0., 0., 1.),
-        ];
-        let v = 1.0 / 6.0;
-        let tets = Tets {
-            nodes: vec![[0, 1, 2, 3]],
-            rest_volume: vec![v + 5.0],
-            k3_scale: vec![1.0],
-        };
-        let mut f = vec![Vec3::zeros(); 4];
-        volume_centroid_pass(1.0, &tets, &p, &mut f);
-        let c = Vec3::repeat(0.25);
-        for a in 0..4 {
-            assert!((f[a].norm() - 5.0).abs() < 1e-12);
-            assert!(f[a].dot(&(p[a] - c)) > 0.0, "outward when compressed");
-        }
     }
 }

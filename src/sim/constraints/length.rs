@@ -1,0 +1,110 @@
+//! The length constraint (MODEL.md 3.1): the strain limit `|L - L0| / L0 <= tau0`
+//! on every spring, the seed's guard against over-stretch and collapse.
+
+use super::{SweepStats, SLACK};
+use crate::mesh::Vec3;
+use crate::model::Springs;
+
+/// One sweep of the length constraint `|L - L0| / L0 <= tau0` over every spring.
+///
+/// A stretched spring is projected to `L0 (1 + tau0)`, a compressed one to
+/// `L0 (1 - tau0)`, along its current direction.
+pub fn length_sweep(
+    tau0: f64,
+    springs: &Springs,
+    w: &[f64],
+    mass: &[f64],
+    x: &mut [Vec3],
+    support: &mut Vec3,
+) -> SweepStats {
+    length_block(tau0, springs, 0..springs.ends.len(), 0, w, mass, x, support)
+}
+
+/// [`length_sweep`] over the springs of `range`, whose nodes all lie in `x`, which
+/// holds the nodes from `offset` on (node `k` is `x[k - offset]`). The step sweeps
+/// the two halves of [`Springs::blocks`] side by side on two slices of the
+/// positions, then the springs between them.
+#[allow(clippy::too_many_arguments)]
+pub fn length_block(
+    tau0: f64,
+    springs: &Springs,
+    range: std::ops::Range<usize>,
+    offset: usize,
+    w: &[f64],
+    mass: &[f64],
+    x: &mut [Vec3],
+    support: &mut Vec3,
+) -> SweepStats {
+    let mut st = SweepStats::default();
+    let hi = 1.0 + tau0;
+    let lo = 1.0 - tau0;
+    for (&[i, j], &l0) in springs.ends[range.clone()]
+        .iter()
+        .zip(&springs.rest_length[range])
+    {
+        let (gi, gj) = (i as usize, j as usize);
+        let (i, j) = (gi - offset, gj - offset);
+        let d = x[i] - x[j];
+        // Squared lengths against squared bounds: no square root for the springs
+        // within bounds (most of them, most of the time).
+        let len2 = d.norm_squared();
+        let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
+        let target = if len2 > up * up {
+            l0 * hi
+        } else if down > 0.0 && len2 < down * down {
+            l0 * lo
+        } else {
+            continue;
+        };
+        let len = len2.sqrt();
+        let (wi, wj) = (w[gi], w[gj]);
+        let (mi, mj) = (mass[gi], mass[gj]);
+        let ws = wi + wj;
+        if ws == 0.0 || len <= 0.0 {
+            continue;
+        }
+        st.violated += 1;
+        // Move so that the new length is `target`: total correction (len - target) along n.
+        let corr = d * ((len - target) / (len * ws));
+        let di = -corr * wi;
+        let dj = corr * wj;
+        x[i] += di;
+        x[j] += dj;
+        if wi == 0.0 {
+            *support += dj * mj;
+        } else if wj == 0.0 {
+            *support += di * mi;
+        }
+    }
+    st
+}
+
+/// Largest strain `|L - L0| / L0` over all springs.
+pub fn max_strain(springs: &Springs, x: &[Vec3]) -> f64 {
+    springs
+        .ends
+        .iter()
+        .zip(&springs.rest_length)
+        .map(|(&[i, j], &l0)| ((x[i as usize] - x[j as usize]).norm() - l0).abs() / l0)
+        .fold(0.0, f64::max)
+}
+
+/// The length constraint of a plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LengthLimit {
+    /// The strain limit `tau0`.
+    pub tau0: f64,
+}
+
+impl LengthLimit {
+    /// One sweep over every spring, in the blocks of [`Springs::blocks`]; returns the
+    /// springs found violated.
+    pub fn project(&self, cx: &mut super::Sweep) -> u32 {
+        let tau0 = self.tau0;
+        let m = cx.model;
+        let (sp, w, mass) = (&m.springs, &m.inv_mass, &m.mass);
+        crate::sim::helper::sweep_in_blocks(cx.pool, sp, cx.x, cx.support, |range, offset, x, s| {
+            length_block(tau0, sp, range, offset, w, mass, x, s)
+        })
+    }
+}

@@ -144,7 +144,9 @@ enum Cmd {
         #[arg(long)]
         quick: bool,
         /// `model` and `accuracy`: run only this case of the model error (block_six,
-        /// block_five, block_gmsh, block_press, block_compress; repeatable).
+        /// block_five, block_gmsh, block_press, block_compress, organ_sag, organ_press,
+        /// cantilever;
+        /// repeatable).
         #[arg(long = "case")]
         cases: Vec<String>,
         /// `press`: also the meshes up to this many times finer than the bundled one
@@ -863,9 +865,9 @@ fn model_error_table(
     use palpate::bench::model_error;
     let rows = model_error::run_all(root, out, quick, cases, &b)?;
     b.finish_and_clear();
-    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for block_press: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error");
+    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for the presses: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error; for the cantilever its tip against Euler-Bernoulli and against linear FEM on a 4x refined mesh (the mesh's own error)");
     println!(
-        "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
         "case",
         "material",
         "setting",
@@ -879,7 +881,10 @@ fn model_error_table(
         "force N",
         "FEM+c N",
         "Hertz N",
-        "lateral"
+        "lateral",
+        "FEM+c lat",
+        "tip vs EB",
+        "vs fine"
     );
     // A value that does not apply to a case (NaN) shows as "-".
     let cell = |v: f64, text: &dyn Fn(f64) -> String| {
@@ -893,7 +898,7 @@ fn model_error_table(
     let n = |v: f64| cell(v, &|v| format!("{v:.4}"));
     for r in &rows {
         println!(
-            "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
+            "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
             r.case,
             r.material,
             r.setting,
@@ -907,7 +912,10 @@ fn model_error_table(
             n(r.force),
             n(r.ref_force),
             n(r.hertz),
-            pc(r.lateral)
+            pc(r.lateral),
+            pc(r.ref_lateral),
+            pc(r.probe_dz / r.analytic_dz - 1.0),
+            pc(r.probe_dz / r.refined_dz - 1.0)
         );
     }
     Ok(())

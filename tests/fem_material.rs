@@ -321,3 +321,50 @@ fn bad_material_settings_are_named() {
     ]);
     assert!(e.contains("solver.cg_tolerance"), "{e}");
 }
+
+/// The mesh `mesh from-image` made of a real label (`organ_probe.yaml`: label 6 of
+/// the frog tissue map, 8,244 tets, smoothed voxel boundary), under a small load
+/// (a tenth and a fortieth of gravity: the whole organ would fold over under its
+/// weight at full gravity), at the scene's own setting (8 substeps): both FEM
+/// materials reproduce linear FEM's field on the same mesh within 5 %, and at the
+/// smaller load (small strain, linear FEM's regime) the top's sideways drift beyond
+/// it within 2 % of the sag. The seed's springs are far off.
+#[test]
+fn image_mesh_sag_matches_linear_fem() {
+    for g_scale in [0.1, 0.025] {
+        for model in ["neo_hookean", "corotated", "springs"] {
+            let o = vec![
+                "tools=[]".to_string(),
+                format!("gravity=[0, 0, {}]", -9.81 * g_scale),
+                format!("material.model={model}"),
+            ];
+            let mut sc = scene::load_with(common::scene("organ_probe"), &o).unwrap();
+            for _ in 0..600 {
+                sc.sim.step();
+            }
+            let m = &sc.sim.model;
+            let sol = StaticFem::gravity_sag(m, 5.2e3, 0.45, sc.sim.params.gravity);
+            let (lo, hi) = m.mesh.bounds();
+            let top = Vec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), hi.z);
+            let e = FieldError::of(&sc.sim.state.x, &m.mesh.nodes, &sol.u, top);
+            eprintln!(
+                "g x {g_scale}, {model}: RMS error {:.2} %, drift {:.2} % of the sag, sag {:+.2} % (FEM sag {:.3} mm)",
+                100.0 * e.rms,
+                100.0 * e.drift,
+                100.0 * e.sag,
+                -1e3 * e.probe_ref.z
+            );
+            if model == "springs" {
+                assert!(
+                    e.rms > 0.2,
+                    "the springs match FEM on the image mesh? {e:?}"
+                );
+                continue;
+            }
+            assert!(e.rms <= 0.05, "g x {g_scale}, {model}: {e:?}");
+            if g_scale < 0.05 {
+                assert!(e.drift <= 0.02, "g x {g_scale}, {model}: {e:?}");
+            }
+        }
+    }
+}

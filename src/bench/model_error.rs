@@ -15,7 +15,26 @@
 //! - `block_compress`: large strain: a rigid plate wider than the block lowered
 //!   10 mm onto its top (20 % compression, frictionless), gravity off, the length
 //!   limit lifted to 50 % strain; against converged Neo-Hookean statics (linear
-//!   FEM does not apply).
+//!   FEM does not apply);
+//! - `organ_sag` and `organ_press`: the mesh `palpate mesh from-image` made of a
+//!   real label (label 6 of the frog tissue map, `organ_probe.yaml`: 8,244 tets,
+//!   a smoothed voxel boundary, E = 5.2 kPa, bottom 8 mm fixed), under a fortieth of
+//!   gravity (a 0.055 mm sag: small strain, linear FEM's regime; the FEM materials'
+//!   difference from linear FEM grows in proportion to the load, 4x at a tenth of
+//!   gravity, and at full gravity this tall, narrow-based shape folds over), and
+//!   with the scene's ball
+//!   (radius 6 mm) pressed 2 mm into its top, frictionless, gravity off. The scene's
+//!   own setting (8 substeps, for its shortest edges of 0.95 mm) is among the
+//!   settings;
+//! - `cantilever`: a slender beam (100 x 10 x 10 mm, 20 x 2 x 2 cells of 5 mm, Kuhn
+//!   split; E = 500 kPa, nu = 0.45, `cantilever.yaml`) fixed at one end, under a
+//!   tenth of gravity (tip deflection 3 % of its length: small strain), run 1 s;
+//!   besides linear FEM on the same mesh, Euler-Bernoulli's tip deflection
+//!   `q L^4 / (8 E I)` (computed from the mesh's mass and bounds; slenderness 10,
+//!   where Timoshenko's shear term adds 1.2 %) and linear FEM on a copy refined four
+//!   times (80 x 8 x 8 cells), so that the mesh's error (linear tets lock in
+//!   bending) is seen apart from the model's. Its explicit settings take 20
+//!   substeps (the stiffer material).
 //!
 //! References, each on the very same mesh:
 //! - `linear FEM`: small-strain linear elasticity, solved statically
@@ -67,20 +86,29 @@ pub struct ModelRow {
     pub drift: f64,
     /// Sag error at the top centre against linear FEM.
     pub sag_err: f64,
-    /// `block_press`: normal tool force (N); NaN otherwise.
+    /// The probe node's z displacement (m): the top centre, or the cantilever's tip.
+    pub probe_dz: f64,
+    /// `cantilever`: Euler-Bernoulli's tip deflection (m); NaN otherwise.
+    pub analytic_dz: f64,
+    /// `cantilever`: linear FEM's tip deflection on the mesh refined four times (m).
+    pub refined_dz: f64,
+    /// The press cases: normal tool force (N); NaN otherwise.
     pub force: f64,
-    /// `block_press`: Hertz's force at the same depth (N).
+    /// `block_press`: Hertz's force at the same depth (N); NaN otherwise.
     pub hertz: f64,
-    /// `block_press`: the static linear FEM reference's force with the same contact (N).
+    /// The press cases: the static linear FEM reference's force with the same contact (N).
     pub ref_force: f64,
-    /// `block_press`: lateral over normal tool force.
+    /// The press cases: lateral over normal tool force.
     pub lateral: f64,
+    /// The press cases: the static reference's lateral over normal force (0 on a
+    /// symmetric block; the organ's top is sloped under the ball).
+    pub ref_lateral: f64,
 }
 
 /// A setting: label, `--set` overrides.
 type Setting = (&'static str, &'static str, Vec<&'static str>);
 
-fn settings(quick: bool) -> Vec<Setting> {
+fn settings(quick: bool, case: &str) -> Vec<Setting> {
     let be = |tol: &'static str| vec!["solver.integrator=backward_euler", "solver.substeps=1", tol];
     let mut v: Vec<Setting> = vec![
         (
@@ -129,8 +157,29 @@ fn settings(quick: bool) -> Vec<Setting> {
             be("solver.cg_tolerance=1e-3"),
         ),
     ];
+    if case.starts_with("organ") {
+        // The image mesh's shortest edges (0.95 mm) need its scene's 8 substeps.
+        for material in ["springs", "neo_hookean", "corotated"] {
+            v.push((
+                material,
+                "symplectic Euler 8 sub, 8 it",
+                vec!["solver.substeps=8", "constraints.iterations=8"],
+            ));
+        }
+    }
+    if case == "cantilever" {
+        // A hundred times the block's stiffness: explicit steps need 20 substeps.
+        v.retain(|s| s.1.starts_with("backward"));
+        for material in ["springs", "neo_hookean", "corotated"] {
+            v.push((
+                material,
+                "symplectic Euler 20 sub, 2 it",
+                vec!["solver.substeps=20", "constraints.iterations=2"],
+            ));
+        }
+    }
     if quick {
-        v.retain(|s| s.1.contains("4 sub") || s.1.contains("1e-2"));
+        v.retain(|s| s.1.contains("4 sub") || s.1.contains("20 sub") || s.1.contains("1e-2"));
     }
     v
 }
@@ -152,13 +201,68 @@ fn load(root: &Path, case: &str, material: &str, set: &[&str]) -> anyhow::Result
             "constraints.length.tau0=0.5".into(),
             "tools=[{name: plate, shape: {cuboid: {half_extents: [0.08, 0.06, 0.01]}}, contact: {compliance: 0, margin: 0.001}, trajectory: [{t: 0, position: [0.05, 0.025, 0.0605]}, {t: 0.4, position: [0.05, 0.025, 0.05]}]}]".into(),
         ]),
+        "organ_sag" => o.extend(["tools=[]".into(), "gravity=[0, 0, -0.24525]".into()]),
+        "organ_press" => o.extend([
+            "gravity=[0, 0, 0]".into(),
+            // The scene's ball first touches the top with its centre at z = 54.9 mm:
+            // 2 mm deep, held, frictionless (as the static reference).
+            "tools[0].contact={compliance: 0, margin: 0.001}".into(),
+            "tools[0].trajectory=[{t: 0.0, position: [0.0, 0.0, 0.062]}, {t: 0.4, position: [0.0, 0.0, 0.0529]}]".into(),
+        ]),
+        "cantilever" => o.extend([
+            "mesh.box.max=[0.1, 0.01, 0.01]".into(),
+            "mesh.box.cells=[20, 2, 2]".into(),
+            "gravity=[0, 0, -0.981]".into(),
+        ]),
         _ => anyhow::bail!("unknown case {case}"),
     }
     o.extend(set.iter().map(|s| s.to_string()));
+    let scene = if case.starts_with("organ") {
+        "organ_probe"
+    } else if case == "cantilever" {
+        "cantilever"
+    } else {
+        "common_block"
+    };
     Ok(scene::load_with(
-        root.join("launch_configs/scenes/common_block.yaml"),
+        root.join(format!("launch_configs/scenes/{scene}.yaml")),
         &o,
     )?)
+}
+
+/// The probe point of a case: the free end's centre for the cantilever, else the top
+/// centre.
+fn probe_point(case: &str, x0: &[Vec3]) -> Vec3 {
+    if case == "cantilever" {
+        let (lo, hi) = bounds(x0);
+        Vec3::new(hi.x, 0.5 * (lo.y + hi.y), 0.5 * (lo.z + hi.z))
+    } else {
+        top_centre(x0)
+    }
+}
+
+fn bounds(x0: &[Vec3]) -> (Vec3, Vec3) {
+    x0.iter().fold(
+        (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
+        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+    )
+}
+
+/// Euler-Bernoulli's tip deflection of a cantilever along x under its weight in
+/// `g` (z): `q L^4 / (8 E I)`, `q` the weight per length, `I = b h^3 / 12`.
+fn euler_bernoulli_tip(m: &crate::model::Model, e: f64, g: Vec3) -> f64 {
+    let (lo, hi) = bounds(&m.mesh.nodes);
+    let d = hi - lo;
+    let q = m.total_mass / d.x * g.z;
+    let i = d.y * d.z.powi(3) / 12.0;
+    q * d.x.powi(4) / (8.0 * e * i)
+}
+
+/// The node at the top centre of the rest mesh: the one nearest the centre of the
+/// top face of its bounding box (the block's (0.05, 0.025, 0.05)).
+fn top_centre(x0: &[Vec3]) -> Vec3 {
+    let (lo, hi) = bounds(x0);
+    Vec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), hi.z)
 }
 
 const CONVERGED: [&str; 6] = [
@@ -182,29 +286,57 @@ pub fn run_all(
     only: &[String],
     progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<ModelRow>> {
-    let steps = if quick { 0.04 } else { 0.6 };
     let cases = cases(quick, only)?;
-    let probe = Vec3::new(0.05, 0.025, 0.05);
     let mut rows = Vec::new();
     for case in cases {
+        let steps = match (quick, case) {
+            (true, _) => 0.04,
+            // The beam's slowest mode (3.6 Hz) settles in about a second.
+            (false, "cantilever") => 1.0,
+            _ => 0.6,
+        };
         progress.set_message(format!("{case}: references"));
         let base = load(root, case, "corotated", &[])?;
         let x0 = base.sim.model.mesh.nodes.clone();
+        let probe = probe_point(case, &x0);
         let m = &base.sim.model;
-        let mut ref_force = f64::NAN;
-        let linear = match case {
-            "block_press" => {
-                let r = press_reference(&base, steps)?;
-                ref_force = r.force.z;
-                r.u
-            }
-            _ => StaticFem::gravity_sag(m, 5e3, 0.45, base.sim.params.gravity).u,
+        let (e, nu) = base
+            .sim
+            .params
+            .fem
+            .map(|f| (f.young_modulus, f.poisson_ratio))
+            .ok_or_else(|| anyhow::anyhow!("{case}: no FEM material"))?;
+        let press = case.ends_with("_press");
+        let (mut ref_force, mut ref_lateral) = (f64::NAN, f64::NAN);
+        let linear = if press {
+            let r = press_reference(&base, steps)?;
+            ref_force = r.force.z;
+            ref_lateral = r.force.xy().norm() / r.force.z.abs();
+            r.u
+        } else {
+            StaticFem::gravity_sag(m, e, nu, base.sim.params.gravity).u
         };
+        let (mut analytic_dz, mut refined_dz) = (f64::NAN, f64::NAN);
+        if case == "cantilever" {
+            let g = base.sim.params.gravity;
+            analytic_dz = euler_bernoulli_tip(m, e, g);
+            let fine = load(root, case, "corotated", &["mesh.box.cells=[80, 8, 8]"])?;
+            let fm = &fine.sim.model;
+            let u = StaticFem::gravity_sag(fm, e, nu, g).u;
+            let k = (0..fm.mesh.nodes.len())
+                .min_by(|&a, &b| {
+                    (fm.mesh.nodes[a] - probe)
+                        .norm()
+                        .total_cmp(&(fm.mesh.nodes[b] - probe).norm())
+                })
+                .unwrap_or(0);
+            refined_dz = u.get(k).map_or(f64::NAN, |u| u.z);
+        }
         let large = case == "block_compress";
         let mut converged = std::collections::HashMap::new();
         // The implicit solve holds nodes but not triangles against a tool: the
         // ball's converged runs are explicit.
-        let conv: &[&str] = if case == "block_press" {
+        let conv: &[&str] = if press {
             &EXPLICIT_CONVERGED
         } else {
             &CONVERGED
@@ -217,16 +349,15 @@ pub fn run_all(
         converged.insert("springs", run(&mut sc, steps).x);
         let disp = |x: &[Vec3]| -> Vec<Vec3> { x.iter().zip(&x0).map(|(a, b)| a - b).collect() };
         let nh = disp(&converged["neo_hookean"]);
-        for (material, label, set) in settings(quick) {
+        for (material, label, set) in settings(quick, case) {
             progress.set_message(format!("{case}: {material}, {label}"));
             let mut sc = load(root, case, material, &set)?;
             let r = run(&mut sc, steps);
             let own = disp(&converged[material]);
             let fe = |u_ref: &[Vec3]| FieldError::of(&r.x, &x0, u_ref, probe);
             let lin = fe(&linear);
-            let press = case == "block_press";
             let field = press || !large;
-            let (e, nu, radius) = (5e3f64, 0.45f64, 0.008f64);
+            let radius = 0.008f64;
             rows.push(ModelRow {
                 case: case.into(),
                 material: material.into(),
@@ -238,13 +369,18 @@ pub fn run_all(
                 err_neo_hookean: fe(&nh).rms,
                 drift: if press || large { f64::NAN } else { lin.drift },
                 sag_err: if press || large { f64::NAN } else { lin.sag },
+                probe_dz: lin.probe.z,
+                analytic_dz,
+                refined_dz,
                 ref_force: if press { ref_force } else { f64::NAN },
                 force: if press { r.force } else { f64::NAN },
-                hertz: if press {
+                // Hertz only where the body is nearly a half-space under the ball.
+                hertz: if case == "block_press" {
                     4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * r.depth.max(0.0).powf(1.5)
                 } else {
                     f64::NAN
                 },
+                ref_lateral,
                 lateral: if press {
                     (r.force_vec.x.powi(2) + r.force_vec.y.powi(2)).sqrt() / r.force.abs()
                 } else {
@@ -257,13 +393,13 @@ pub fn run_all(
     std::fs::create_dir_all(out)?;
     let mut w = csv_writer(
         &out.join("model_error.csv"),
-        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal",
+        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,probe_dz_m,euler_bernoulli_dz_m,refined_linear_fem_dz_m,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal,linear_fem_contact_lateral_over_normal",
     )?;
     for r in &rows {
         use std::io::Write;
         writeln!(
             w,
-            "{},{},{},{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.5},{:.5},{:.5},{:.4e}",
+            "{},{},{},{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.5e},{:.5e},{:.5e},{:.5},{:.5},{:.5},{:.4e},{:.4e}",
             r.case,
             r.material,
             r.setting,
@@ -274,10 +410,14 @@ pub fn run_all(
             r.err_neo_hookean,
             r.drift,
             r.sag_err,
+            r.probe_dz,
+            r.analytic_dz,
+            r.refined_dz,
             r.force,
             r.ref_force,
             r.hertz,
-            r.lateral
+            r.lateral,
+            r.ref_lateral
         )?;
     }
     drop(w);
@@ -308,12 +448,15 @@ pub fn run_all(
 }
 
 /// Every case, in the order they run.
-pub const CASES: [&str; 5] = [
+pub const CASES: [&str; 8] = [
     "block_six",
     "block_five",
     "block_gmsh",
     "block_press",
     "block_compress",
+    "organ_sag",
+    "organ_press",
+    "cantilever",
 ];
 
 /// The cases to run: those of `only` (all when empty; `block_six` alone when
@@ -357,5 +500,7 @@ pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem
 
 /// The number of rows [`run_all`] makes (for a progress bar).
 pub fn count(quick: bool, only: &[String]) -> usize {
-    settings(quick).len() * cases(quick, only).map(|c| c.len()).unwrap_or(0)
+    cases(quick, only)
+        .map(|cs| cs.iter().map(|c| settings(quick, c).len()).sum())
+        .unwrap_or(0)
 }

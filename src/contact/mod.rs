@@ -627,6 +627,14 @@ impl ContactWorld {
         }
     }
 
+    /// The velocity (m/s) of tool `tool`'s material point at `p` over the current
+    /// substep of `h` (from its interpolated poses at the substep's start and end).
+    pub fn tool_velocity_at(&self, tool: u32, p: &Vec3, h: f64) -> Vec3 {
+        let t = &self.tools[tool as usize];
+        let local = t.sub_pose.inverse_transform_point(&(*p).into());
+        (p - t.sub_prev.transform_point(&local).coords) / h
+    }
+
     /// Adds the implicit solve's contact forces of a substep to the tools: the node
     /// of `contacts[k]`, now at `x`, was pushed by `lambda[k]` (N) along its normal,
     /// so its tool feels the opposite.

@@ -40,9 +40,22 @@
 //! runs from the point with the held nodes on the surface, along the free part of
 //! the update. The held nodes' normal forces `lambda` (the residual the
 //! constraints absorb) are the tool's force; a node its tool would have to pull
-//! (`lambda < 0`) is let go in the next round. Friction and triangle contacts are
-//! not in the solve: they act, with the position constraints, on the solved
-//! positions afterwards, as on the explicit prediction, and add their `m dx / h^2`.
+//! (`lambda < 0`) is let go in the next round. A point of a surface triangle inside
+//! a tool (a tool between nodes) is pushed by a stiff normal spring with the force
+//! of the last round as its preload (an augmented Lagrangian,
+//! [`super::cg::Pushed`]). Friction is not in the solve: it acts, with the position
+//! constraints, on the solved positions afterwards, as on the explicit prediction,
+//! and adds its `m dx / h^2`.
+//!
+//! The contact is inelastic: after the substep (and the position constraints'
+//! velocity update) a node that its tool pushes at the end of the solve, alone or
+//! as a corner of a pushed triangle, loses the part of its velocity that moves it
+//! away from the tool along the normal ([`Simulation::implicit_contact_velocities`]).
+//! Without it the push that took the node onto the surface in one step was carried
+//! into the next as a velocity away from the tool: on the image mesh the ball's
+//! force alternated step by step between 0.0006 and 0.0126 N (the static reference:
+//! 0.0037 N), and on the block the straight press had a lateral force of 8.5 % of
+//! the normal one (0.4 % with it).
 
 use super::cg::{Held, Pushed};
 use super::Simulation;
@@ -329,6 +342,38 @@ impl Simulation {
         }
         self.implicit = ws;
         support
+    }
+
+    /// Inelastic contact after a backward Euler substep of `h` (and after the
+    /// velocity update of the position constraints): each node its tool pushed at
+    /// the end of the solve moves with the tool along the normal, so the push that
+    /// took it onto the surface is not carried into the next step as a velocity away
+    /// from it.
+    pub(super) fn implicit_contact_velocities(&mut self, h: f64) {
+        let ws = &self.implicit;
+        let (x, v) = (&self.state.x, &mut self.state.v);
+        let held = ws
+            .contacts
+            .iter()
+            .zip(&ws.lambda)
+            .filter(|(_, l)| **l > 0.0)
+            .map(|(c, _)| (c.tool, c.node, c.normal));
+        let pushed = ws
+            .tris
+            .iter()
+            .zip(&ws.lambda_pushed)
+            .filter(|(_, l)| **l > 0.0)
+            .flat_map(|(t, _)| t.nodes.map(|k| (t.tool, k, t.normal)));
+        for (tool, node, normal) in held.chain(pushed) {
+            let i = node as usize;
+            if self.model.inv_mass[i] > 0.0 {
+                let vt = self.contact.tool_velocity_at(tool, &x[i], h);
+                let vn = normal.dot(&(v[i] - vt));
+                if vn > 0.0 {
+                    v[i] -= normal * vn;
+                }
+            }
+        }
     }
 
     /// `sum m/(2 h^2) |x - x^|^2` over the free nodes.

@@ -558,6 +558,9 @@ impl Simulation {
         if plan.constraints.is_empty() {
             info.quarantined += integrate::quarantine(&mut state.x, &mut state.v, x_before);
             *support_step += support_forces;
+            if plan.implicit {
+                self.implicit_contact_velocities(h);
+            }
             return;
         }
         // 3. Preparation, once per substep.
@@ -614,6 +617,9 @@ impl Simulation {
             contact.finish_substep(h);
         }
         *support_step += support_forces + *support / (h * h);
+        if plan.implicit {
+            self.implicit_contact_velocities(h);
+        }
     }
 
     /// Energies of the current state (J).

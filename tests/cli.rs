@@ -159,12 +159,8 @@ fn box_indent_reports_the_opposing_force_and_the_balance() {
         "{}",
         r["balance_relative"]
     );
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(lines.next().unwrap(), "t,fx,fy,fz,tx,ty,tz,depth,tool");
-    let rows: Vec<Vec<String>> = lines
-        .map(|l| l.split(',').map(str::to_string).collect())
-        .collect();
+    let (header, rows) = strict_csv(&csv);
+    assert_eq!(header.join(","), "t,fx,fy,fz,tx,ty,tz,depth,tool");
     assert_eq!(rows.len(), 3000);
     let last_fz: f64 = rows.last().unwrap()[3].parse().unwrap();
     assert!(last_fz > 0.05);
@@ -288,6 +284,11 @@ fn quick_benches_write_their_csv_and_plots() {
             vec!["speed.csv", "speed.svg", "speed.png"],
             "tets,variant,threads,step_ms",
         ),
+        (
+            "record",
+            vec!["record.csv"],
+            "scene,tets,ticks,wall_ms_off,wall_ms_on",
+        ),
     ] {
         let o = palpate(&["bench", kind, "--quick", "--out", out.to_str().unwrap()]);
         assert!(
@@ -295,6 +296,15 @@ fn quick_benches_write_their_csv_and_plots() {
             "{kind}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
+        if kind == "accuracy" {
+            // The quick run says what it measures instead of reading as a failure.
+            let text = String::from_utf8_lossy(&o.stdout);
+            assert!(text.contains("quick mode:"), "{text}");
+            assert!(
+                !text.contains("NaN") && !text.contains("came within"),
+                "{text}"
+            );
+        }
         for f in &files {
             let p = out.join(f);
             assert!(
@@ -309,8 +319,44 @@ fn quick_benches_write_their_csv_and_plots() {
             &csv[..80.min(csv.len())]
         );
         assert!(csv.lines().count() > 1);
-        let png =
-            std::fs::read(out.join(files.iter().find(|f| f.ends_with(".png")).unwrap())).unwrap();
-        assert_eq!(&png[1..4], b"PNG");
+        if let Some(png) = files.iter().find(|f| f.ends_with(".png")) {
+            let png = std::fs::read(out.join(png)).unwrap();
+            assert_eq!(&png[1..4], b"PNG");
+        }
     }
+    // Every CSV the harness wrote (speed_settings.csv, model_error.csv and the others
+    // too) parses with a strict reader, with a row per setting.
+    let mut n = 0;
+    for e in std::fs::read_dir(out).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "csv") {
+            let (_, rows) = strict_csv(&p);
+            assert!(!rows.is_empty(), "{} has no rows", p.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "only {n} CSV files in {}", out.display());
+}
+
+/// The CSV files of the bench results in docs/bench parse with a strict reader, and
+/// the setting names with a comma in them come out whole.
+#[test]
+fn committed_bench_csv_files_parse_strictly() {
+    let dir = root().join("docs/bench");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "csv") {
+            let (header, rows) = strict_csv(&p);
+            if let Some(i) = header.iter().position(|h| h == "setting") {
+                assert!(
+                    rows.iter().any(|r| r[i].contains(", ")),
+                    "{}: no setting with a comma came out whole",
+                    p.display()
+                );
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "only {n} CSV files in {}", dir.display());
 }

@@ -12,6 +12,7 @@
 
 use super::fem::StaticFem;
 use super::plot::{loglog, Series};
+use super::table::Table;
 use crate::mesh::Vec3;
 use crate::scene::{self, Scenario};
 use serde::Serialize;
@@ -349,28 +350,25 @@ pub fn run_plan(
         }
     }
     std::fs::create_dir_all(out)?;
-    let mut w = csv_writer(&out.join("accuracy.csv"), "scene,setting,dt,substeps,iterations,stable,wall_per_sim_s,step_ms,disp_err,force_err,quantity,analytic,fem")?;
+    let mut w = Table::create(&out.join("accuracy.csv"), "scene,setting,dt,substeps,iterations,stable,wall_per_sim_s,step_ms,disp_err,force_err,quantity,analytic,fem")?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.scene,
-            r.setting,
-            r.dt,
-            r.substeps,
-            r.iterations,
-            r.stable,
-            r.wall_per_sim_s,
-            r.step_ms,
-            r.disp_err,
-            r.force_err,
-            r.quantity,
-            r.analytic,
-            r.fem
-        )?;
+        w.row([
+            r.scene.to_string(),
+            r.setting.to_string(),
+            r.dt.to_string(),
+            r.substeps.to_string(),
+            r.iterations.to_string(),
+            r.stable.to_string(),
+            r.wall_per_sim_s.to_string(),
+            r.step_ms.to_string(),
+            r.disp_err.to_string(),
+            r.force_err.to_string(),
+            r.quantity.to_string(),
+            r.analytic.to_string(),
+            r.fem.to_string(),
+        ])?;
     }
-    drop(w);
+    w.finish()?;
     let series: Vec<Series> = plan
         .scenes
         .iter()
@@ -413,28 +411,20 @@ pub fn calibration(
         let (eb, fem) = references(&sc, 0.0);
         res.push((label.to_string(), tip(&o.x, &x0), fem, eb));
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("calibration.csv"),
         "calibration,msm_tip_m,fem_tip_m,euler_bernoulli_tip_m,err_vs_fem,err_vs_eb",
     )?;
     for (l, m, f, e) in &res {
-        use std::io::Write;
-        writeln!(w, "{l},{m},{f},{e},{},{}", m / f - 1.0, m / e - 1.0)?;
+        w.row([
+            l.clone(),
+            m.to_string(),
+            f.to_string(),
+            e.to_string(),
+            (m / f - 1.0).to_string(),
+            (m / e - 1.0).to_string(),
+        ])?;
     }
+    w.finish()?;
     Ok(res)
-}
-
-pub(super) fn csv_writer(
-    path: &Path,
-    header: &str,
-) -> anyhow::Result<std::io::BufWriter<std::fs::File>> {
-    use std::io::Write;
-    if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d)?;
-    }
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
-    );
-    writeln!(w, "{header}")?;
-    Ok(w)
 }

@@ -14,3 +14,4 @@ pub mod press;
 pub mod record;
 pub mod speed;
 pub mod stability;
+pub mod table;

@@ -37,9 +37,10 @@
 //! RMS ([`super::fem::FieldError`]); drift is the top centre's sideways displacement
 //! beyond the reference's, relative to its sag.
 
-use super::accuracy::{csv_writer, run};
+use super::accuracy::run;
 use super::fem::{FieldError, StaticFem};
 use super::plot::{loglog, Series};
+use super::table::Table;
 use crate::mesh::Vec3;
 use crate::scene::{self, Scenario};
 use std::path::Path;
@@ -255,32 +256,29 @@ pub fn run_all(
         }
     }
     std::fs::create_dir_all(out)?;
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("model_error.csv"),
         "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal",
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{:.4},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.5},{:.5},{:.5},{:.4e}",
-            r.case,
-            r.material,
-            r.setting,
-            r.stable,
-            r.step_ms,
-            r.num_err,
-            r.err_linear,
-            r.err_neo_hookean,
-            r.drift,
-            r.sag_err,
-            r.force,
-            r.ref_force,
-            r.hertz,
-            r.lateral
-        )?;
+        w.row([
+            r.case.to_string(),
+            r.material.to_string(),
+            r.setting.to_string(),
+            r.stable.to_string(),
+            format!("{:.4}", r.step_ms),
+            format!("{:.4e}", r.num_err),
+            format!("{:.4e}", r.err_linear),
+            format!("{:.4e}", r.err_neo_hookean),
+            format!("{:.4e}", r.drift),
+            format!("{:.4e}", r.sag_err),
+            format!("{:.5}", r.force),
+            format!("{:.5}", r.ref_force),
+            format!("{:.5}", r.hertz),
+            format!("{:.4e}", r.lateral),
+        ])?;
     }
-    drop(w);
+    w.finish()?;
     let mut series: Vec<Series> = Vec::new();
     for r in rows.iter().filter(|r| r.stable && r.err_linear.is_finite()) {
         let integ = if r.setting.starts_with("backward") {

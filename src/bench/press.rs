@@ -18,9 +18,10 @@
 //! reference on the finest; the model's share is Palpate against the reference on
 //! the same mesh.
 
-use super::accuracy::{csv_writer, run};
+use super::accuracy::run;
 use super::model_error::press_reference;
 use super::plot::{loglog, Series};
+use super::table::Table;
 use crate::scene::{self, Scenario};
 use std::path::Path;
 
@@ -128,19 +129,23 @@ pub fn run_all(
         }
     }
     std::fs::create_dir_all(out)?;
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("press.csv"),
         "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,step_ms",
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{:.6},{:.6},{:.6},{:.4e},{:.4}",
-            r.cell, r.tets, r.depth, r.reference, r.hertz, r.palpate, r.lateral, r.step_ms
-        )?;
+        w.row([
+            r.cell.to_string(),
+            r.tets.to_string(),
+            r.depth.to_string(),
+            format!("{:.6}", r.reference),
+            format!("{:.6}", r.hertz),
+            format!("{:.6}", r.palpate),
+            format!("{:.4e}", r.lateral),
+            format!("{:.4}", r.step_ms),
+        ])?;
     }
-    drop(w);
+    w.finish()?;
     let mut series = vec![Series {
         name: "Hertz (half-space)".into(),
         points: rows

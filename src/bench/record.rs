@@ -7,9 +7,8 @@
 //! of the two configurations subtracted). Mesh state and contacts go at 60 Hz,
 //! wrench and clock every tick.
 
-use super::accuracy::csv_writer;
+use super::table::Table;
 use crate::app::simulate::{self, SimulateOptions};
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -97,25 +96,23 @@ pub fn run(
         });
     }
     let _ = std::fs::remove_file(&file);
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("record.csv"),
         "scene,tets,ticks,wall_ms_off,wall_ms_on,loop_overhead_ms,writer_cpu_ms,mb_per_s,messages_per_s",
     )?;
     for r in &rows {
-        writeln!(
-            w,
-            "{},{},{},{:.2},{:.2},{:.2},{:.2},{:.4},{:.0}",
-            r.scene,
-            r.tets,
-            r.ticks,
-            r.wall_ms_off,
-            r.wall_ms_on,
-            r.loop_overhead_ms,
-            r.writer_cpu_ms,
-            r.mb_per_s,
-            r.messages_per_s
-        )?;
+        w.row([
+            r.scene.to_string(),
+            r.tets.to_string(),
+            r.ticks.to_string(),
+            format!("{:.2}", r.wall_ms_off),
+            format!("{:.2}", r.wall_ms_on),
+            format!("{:.2}", r.loop_overhead_ms),
+            format!("{:.2}", r.writer_cpu_ms),
+            format!("{:.4}", r.mb_per_s),
+            format!("{:.0}", r.messages_per_s),
+        ])?;
     }
-    w.flush()?;
+    w.finish()?;
     Ok(rows)
 }

@@ -9,8 +9,8 @@
 //! the top. One thread, and two for the main variants (the force pass on both cores;
 //! same results bit for bit).
 
-use super::accuracy::csv_writer;
 use super::plot::{loglog, Series};
+use super::table::Table;
 use crate::scene::{self, Scenario};
 use crate::sim::StageTimes;
 use std::path::Path;
@@ -132,7 +132,7 @@ const STAGE_COLUMNS: &str =
     "forces_ms,integrate_ms,contact_broad_ms,length_ms,bending_ms,contact_ms,velocity_ms";
 
 /// The stage times as CSV fields, with `digits` decimals (all of them for `None`).
-fn stage_fields(s: &StageTimes, digits: Option<usize>) -> String {
+fn stage_fields(s: &StageTimes, digits: Option<usize>) -> [String; 7] {
     [
         s.forces,
         s.integrate,
@@ -146,7 +146,6 @@ fn stage_fields(s: &StageTimes, digits: Option<usize>) -> String {
         Some(d) => format!("{v:.d$}"),
         None => v.to_string(),
     })
-    .join(",")
 }
 
 /// Runs the sizes, writes `speed.csv` and `speed.svg/png`.
@@ -186,27 +185,24 @@ pub fn run_sizes(
             progress.inc(1);
         }
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("speed.csv"),
         &format!(
             "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,{STAGE_COLUMNS}"
         ),
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{}",
-            r.tets,
-            r.variant,
-            r.threads,
-            r.step_ms,
-            r.step_ms,
-            r.tet_steps_per_s,
-            stage_fields(&r.stages, None)
-        )?;
+        let head = [
+            r.tets.to_string(),
+            r.variant.to_string(),
+            r.threads.to_string(),
+            r.step_ms.to_string(),
+            r.step_ms.to_string(),
+            r.tet_steps_per_s.to_string(),
+        ];
+        w.row(head.into_iter().chain(stage_fields(&r.stages, None)))?;
     }
-    drop(w);
+    w.finish()?;
     let series: Vec<Series> = VARIANTS
         .iter()
         .map(|v| Series {
@@ -351,25 +347,22 @@ pub fn run_settings(
             }
         }
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("speed_settings.csv"),
         &format!("tets,material,integrator,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{STAGE_COLUMNS}"),
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{:.4},{}",
-            r.tets,
-            r.material,
-            r.integrator,
-            r.ball,
-            r.substeps,
-            r.iterations,
-            r.threads,
-            r.step_ms,
-            stage_fields(&r.stages, Some(4))
-        )?;
+        let head = [
+            r.tets.to_string(),
+            r.material.to_string(),
+            r.integrator.to_string(),
+            r.ball.to_string(),
+            r.substeps.to_string(),
+            r.iterations.to_string(),
+            r.threads.to_string(),
+            format!("{:.4}", r.step_ms),
+        ];
+        w.row(head.into_iter().chain(stage_fields(&r.stages, Some(4))))?;
     }
     Ok(rows)
 }

@@ -20,8 +20,8 @@
 //! run whose twin without constraints blew up is stable only because the limits
 //! clamp it, and counts as such (`held_by_limits` in the CSV), not as stable physics.
 
-use super::accuracy::csv_writer;
 use super::plot::heatmap;
+use super::table::Table;
 use crate::mesh::Vec3;
 use crate::scene::{self, Scenario};
 use plotters::style::RGBColor;
@@ -333,29 +333,26 @@ pub fn run_grid(
             }
         }
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("stability.csv"),
         "setup,nu,constraints,scenario,dt,stiffness,blew_up,limited,held_by_limits,max_strain,energy",
     )?;
     for c in &cells {
-        use std::io::Write;
-        writeln!(
-            w,
-            "\"{}\",{},{},{},{},{},{},{},{},{},{}",
-            c.setup,
-            c.nu,
-            c.constraints,
-            c.scenario,
-            c.dt,
-            c.stiffness,
-            c.blew_up,
-            c.limited,
-            held_by_limits(c, &cells),
-            c.max_strain,
-            c.energy
-        )?;
+        w.row([
+            c.setup.to_string(),
+            c.nu.to_string(),
+            c.constraints.to_string(),
+            c.scenario.to_string(),
+            c.dt.to_string(),
+            c.stiffness.to_string(),
+            c.blew_up.to_string(),
+            c.limited.to_string(),
+            held_by_limits(c, &cells).to_string(),
+            c.max_strain.to_string(),
+            c.energy.to_string(),
+        ])?;
     }
-    drop(w);
+    w.finish()?;
     let n = g.scenarios.len();
     let legend_names: Vec<String> = (0..=n)
         .map(|s| format!("{s} of {n} scenarios stable"))

@@ -77,3 +77,33 @@ impl Rng {
 pub fn linear(k: f64) -> SpringLaw {
     SpringLaw::Linear { k }
 }
+
+/// Reads a CSV file strictly: a header, then rows of exactly as many fields (quoting
+/// as RFC 4180), every field valid UTF-8. Panics naming the file and the line where
+/// it is not. Returns the header and the rows.
+pub fn strict_csv(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let mut r = csv::ReaderBuilder::new()
+        .flexible(false)
+        .has_headers(true)
+        .from_path(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let header: Vec<String> = r
+        .headers()
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .iter()
+        .map(str::to_string)
+        .collect();
+    assert!(
+        header.iter().all(|h| !h.is_empty()),
+        "{}: an empty column name in {header:?}",
+        path.display()
+    );
+    let rows = r
+        .records()
+        .map(|rec| {
+            let rec = rec.unwrap_or_else(|e| panic!("{}: not valid CSV: {e}", path.display()));
+            rec.iter().map(str::to_string).collect()
+        })
+        .collect();
+    (header, rows)
+}

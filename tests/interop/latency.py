@@ -26,7 +26,9 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 SECONDS = float(os.environ.get("PALPATE_LATENCY_SECONDS", "30"))
-BIN = os.environ.get("PALPATE_BIN", os.path.join(ROOT, "target", "release", "palpate"))
+import palpate_bin  # noqa: E402
+
+BIN = palpate_bin.find()
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/seed_rig.yaml"), "--duration", str(SECONDS + 6), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 dp = DomainParticipant(0)

@@ -38,7 +38,10 @@ from rosbags.highlevel import AnyReader
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
-BIN = os.environ.get("PALPATE_BIN", os.path.join(ROOT, "target", "release", "palpate"))
+sys.path.insert(0, HERE)
+import palpate_bin  # noqa: E402
+
+BIN = palpate_bin.find()
 SCENES = os.path.join(ROOT, "launch_configs", "scenes")
 REC = sys.argv[1]
 TMP = tempfile.mkdtemp()

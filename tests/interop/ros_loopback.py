@@ -33,7 +33,9 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 
-BIN = os.environ.get("PALPATE_BIN", os.path.join(ROOT, "target", "release", "palpate"))
+import palpate_bin  # noqa: E402
+
+BIN = palpate_bin.find()
 SECONDS = float(os.environ.get("PALPATE_INTEROP_SECONDS", "24"))
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 # With PALPATE_RECORD the session is recorded there (tests/interop/recording.py reads it).

@@ -261,6 +261,7 @@ fn a_writer_that_falls_behind_drops_outputs_never_inputs_and_counts_them() {
         scene_path: scene("box_rig"),
         wall_clock: true,
         extra: Default::default(),
+        viewer: true,
     };
     let rec = Recorder::start(&path, &s, &info).unwrap();
     // A backlog of one mesh state at most: the loop outruns the writer.

@@ -219,6 +219,65 @@ impl Tool {
         self.pose_start = pose;
     }
 
+    /// The tool's surface as triangles in its own frame, for viewers: a ball or a
+    /// capsule tessellated 16 x 16, a cylinder or a cone with 24 sides, a box, a
+    /// convex hull or a mesh tool as its own triangles. Empty for a shape parry does
+    /// not tessellate (none that a scene can declare).
+    pub fn surface_triangles(&self) -> Vec<[Vec3; 3]> {
+        let s = &self.shape;
+        let (v, t) = if let Some(b) = s.as_ball() {
+            b.to_trimesh(16, 16)
+        } else if let Some(c) = s.as_cuboid() {
+            c.to_trimesh()
+        } else if let Some(c) = s.as_capsule() {
+            c.to_trimesh(16, 16)
+        } else if let Some(c) = s.as_cylinder() {
+            c.to_trimesh(24)
+        } else if let Some(c) = s.as_cone() {
+            c.to_trimesh(24)
+        } else if let Some(c) = s.as_convex_polyhedron() {
+            c.to_trimesh()
+        } else if let Some(m) = s.as_trimesh() {
+            (m.vertices().to_vec(), m.indices().to_vec())
+        } else {
+            return Vec::new();
+        };
+        t.iter().map(|f| f.map(|i| v[i as usize].coords)).collect()
+    }
+
+    /// Where the tool touches the surface at its current pose, for viewers (the
+    /// contact points drawn; the loop's own contact handling does not use it): for
+    /// each of the `surface` triangles within `tolerance` (m) of the tool or
+    /// penetrating it, the triangle's point nearest the tool (deepest inside it).
+    pub fn contact_points(
+        &self,
+        x: &[Vec3],
+        surface: &[[u32; 3]],
+        tolerance: f64,
+        out: &mut Vec<Vec3>,
+    ) {
+        out.clear();
+        if !self.active {
+            return;
+        }
+        let a = self.aabb(&self.pose, tolerance);
+        let identity = Isometry3::identity();
+        for t in surface {
+            let p = t.map(|n| x[n as usize]);
+            let outside = (0..3)
+                .any(|d| p.iter().all(|q| q[d] < a.min[d]) || p.iter().all(|q| q[d] > a.max[d]));
+            if outside {
+                continue;
+            }
+            let tri = Triangle::new(p[0].into(), p[1].into(), p[2].into());
+            if let Ok(Some(c)) =
+                parry3d_f64::query::contact(&self.pose, &*self.shape, &identity, &tri, tolerance)
+            {
+                out.push(c.point2.coords);
+            }
+        }
+    }
+
     /// If `p` is inside the tool at `pose`, its projection on the tool's surface.
     /// (Parry reports `is_inside` for convex shapes from one non-solid projection; for
     /// a triangle mesh it does not, so the inside test is `contains_point`.)

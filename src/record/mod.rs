@@ -25,6 +25,15 @@
 //! | `/palpate/contacts` | `palpate_msgs/msg/ContactState` | at the mesh rate |
 //! | `/palpate/mesh/topology` | `palpate_msgs/msg/MeshTopology` | once |
 //! | `/palpate/diagnostics` | `diagnostic_msgs/msg/DiagnosticArray` | once a second (serve) |
+//! | `/palpate/mesh/marker` | `visualization_msgs/msg/Marker` | at the mesh rate, unless left out |
+//! | `/palpate/tools/markers` | `visualization_msgs/msg/MarkerArray` | at the mesh rate, unless left out |
+//! | `/tf` | `tf2_msgs/msg/TFMessage` | at the mesh rate, unless left out |
+//!
+//! The last three are for viewers (Foxglove's 3D panel, RViz: the coloured surface,
+//! the tools, their contact points and force arrows, the tools' frames; see
+//! [`crate::session`]). They derive from the state, so `RecordingInfo::viewer` false
+//! (`--no-viewer-topics`) leaves them out and a replay needs nothing from them;
+//! `replay --verify` compares them when they are there.
 //!
 //! Output messages carry their tick in the MCAP `sequence` field (modulo 2^32).
 
@@ -33,8 +42,8 @@ pub mod read;
 pub mod recover;
 
 use crate::ros::msgs::{
-    Clock, ContactState, DeformedMesh, DiagnosticArray, LoopEvent, MeshTopology, PoseStamped,
-    WrenchStamped,
+    Clock, ContactState, DeformedMesh, DiagnosticArray, LoopEvent, Marker, MarkerArray,
+    MeshTopology, PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::ros::schema::{definition, to_cdr};
 use crate::session::Session;
@@ -116,6 +125,8 @@ pub struct RecordingInfo {
     pub wall_clock: bool,
     /// Further metadata (e.g. where a replayed log came from).
     pub extra: BTreeMap<String, String>,
+    /// Whether to record the viewer topics (surface marker, tool markers, `/tf`).
+    pub viewer: bool,
 }
 
 /// A recorded channel.
@@ -137,6 +148,12 @@ pub enum Topic {
     Diagnostics,
     /// Loop events.
     Events,
+    /// The surface marker (viewers).
+    Marker,
+    /// Tool shapes, contact points, force arrows (viewers).
+    ToolMarkers,
+    /// The tools' frames (`/tf`).
+    Tf,
 }
 
 /// A message to record.
@@ -158,6 +175,12 @@ pub enum Payload {
     Diagnostics(DiagnosticArray),
     /// A loop event.
     Event(LoopEvent),
+    /// The surface marker.
+    Marker(Box<Marker>),
+    /// Tool markers.
+    ToolMarkers(MarkerArray),
+    /// Tool frames.
+    Tf(TfMessage),
 }
 
 impl Payload {
@@ -171,6 +194,9 @@ impl Payload {
             Payload::Contacts(m) => to_cdr(m),
             Payload::Diagnostics(m) => to_cdr(m),
             Payload::Event(m) => to_cdr(m),
+            Payload::Marker(m) => to_cdr(m),
+            Payload::ToolMarkers(m) => to_cdr(m),
+            Payload::Tf(m) => to_cdr(m),
         }
     }
     /// Rough size in memory, for the backlog limit.
@@ -182,6 +208,9 @@ impl Payload {
             }
             Payload::Contacts(m) => 64 + 96 * m.tools.len(),
             Payload::Diagnostics(m) => 64 + 512 * m.status.len(),
+            Payload::Marker(m) => 256 + 24 * m.points.len() + 16 * m.colors.len(),
+            Payload::ToolMarkers(m) => m.markers.iter().map(|m| 256 + 24 * m.points.len()).sum(),
+            Payload::Tf(m) => 64 + 96 * m.transforms.len(),
             _ => 128,
         }
     }
@@ -227,6 +256,7 @@ struct Inner {
     decimated: AtomicU64,
     inputs: AtomicU64,
     error: Arc<Mutex<Option<String>>>,
+    viewer: bool,
 }
 
 /// The handle the loop and the input tasks record through (cheap to clone).
@@ -280,6 +310,9 @@ pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
         Topic::Contacts => format!("{ns}/contacts"),
         Topic::Diagnostics => format!("{ns}/diagnostics"),
         Topic::Events => format!("{ns}/loop/events"),
+        Topic::Marker => format!("{ns}/mesh/marker"),
+        Topic::ToolMarkers => format!("{ns}/tools/markers"),
+        Topic::Tf => "/tf".into(),
     }
 }
 
@@ -293,6 +326,9 @@ fn type_of(t: Topic) -> &'static str {
         Topic::Contacts => "palpate_msgs/msg/ContactState",
         Topic::Diagnostics => "diagnostic_msgs/msg/DiagnosticArray",
         Topic::Events => "palpate_msgs/msg/LoopEvent",
+        Topic::Marker => "visualization_msgs/msg/Marker",
+        Topic::ToolMarkers => "visualization_msgs/msg/MarkerArray",
+        Topic::Tf => "tf2_msgs/msg/TFMessage",
     }
 }
 
@@ -321,6 +357,7 @@ pub fn session_metadata(s: &Session, info: &RecordingInfo, hash: &str) -> BTreeM
     put("substeps", p.substeps.to_string());
     put("integrator", format!("{:?}", p.integrator));
     put("mesh_every", info.mesh_every.to_string());
+    put("viewer_topics", info.viewer.to_string());
     put("tools", s.names.join(","));
     put(
         "streamed",
@@ -392,6 +429,9 @@ impl Recorder {
         if info.command == "serve" {
             topics.push(Topic::Diagnostics);
         }
+        if info.viewer {
+            topics.extend([Topic::Marker, Topic::ToolMarkers, Topic::Tf]);
+        }
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let mut channels: Vec<(Topic, u16)> = Vec::new();
         for &t in &topics {
@@ -410,6 +450,7 @@ impl Recorder {
                 Topic::Pose(_) => qos_yaml(false, false, 1),
                 Topic::Topology => qos_yaml(true, true, 1),
                 Topic::Events => qos_yaml(true, false, 1000),
+                Topic::Tf => qos_yaml(true, false, 100),
                 _ => qos_yaml(true, false, 1),
             };
             let meta = BTreeMap::from([("offered_qos_profiles".to_string(), qos)]);
@@ -473,6 +514,7 @@ impl Recorder {
             decimated: AtomicU64::new(0),
             inputs: AtomicU64::new(0),
             error: error.clone(),
+            viewer: info.viewer,
         });
         let rec = Recorder {
             inner: inner.clone(),
@@ -576,7 +618,32 @@ impl Recorder {
                 tick,
                 Payload::Contacts(s.contacts()),
             );
+            self.viewer_outputs(s, lt, tick);
         }
+    }
+
+    /// Records the viewer topics of `s`'s last tick (surface marker, tool markers,
+    /// `/tf`) when the recording has them; the caller calls it at the mesh rate.
+    pub fn viewer_outputs(&self, s: &Session, log_time: u64, tick: u64) {
+        if !self.inner.viewer {
+            return;
+        }
+        let lt = log_time;
+        self.output(
+            Topic::Marker,
+            lt,
+            lt,
+            tick,
+            Payload::Marker(Box::new(s.marker())),
+        );
+        self.output(
+            Topic::ToolMarkers,
+            lt,
+            lt,
+            tick,
+            Payload::ToolMarkers(s.tool_markers()),
+        );
+        self.output(Topic::Tf, lt, lt, tick, Payload::Tf(s.tf()));
     }
 
     /// Outputs dropped so far.

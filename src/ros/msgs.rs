@@ -225,6 +225,53 @@ pub struct Marker {
     pub mesh_use_embedded_materials: bool,
 }
 
+impl Marker {
+    /// `type` ARROW.
+    pub const ARROW: i32 = 0;
+    /// `type` SPHERE_LIST.
+    pub const SPHERE_LIST: i32 = 7;
+    /// `type` TRIANGLE_LIST.
+    pub const TRIANGLE_LIST: i32 = 11;
+    /// `action` ADD (add or modify).
+    pub const ADD: i32 = 0;
+    /// `action` DELETE (the marker of this `ns` and `id`).
+    pub const DELETE: i32 = 2;
+}
+
+/// `visualization_msgs/msg/MarkerArray`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MarkerArray {
+    /// Markers.
+    pub markers: Vec<Marker>,
+}
+
+/// `geometry_msgs/msg/Transform`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// Translation (m).
+    pub translation: Vector3,
+    /// Rotation.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Header: the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child frame's pose in the parent's.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage` (the type of `/tf`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// Transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+
 /// `diagnostic_msgs/msg/KeyValue`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct KeyValue {

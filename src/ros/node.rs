@@ -100,6 +100,8 @@ pub struct ServeOptions {
     pub record: Option<PathBuf>,
     /// Scene overrides (`key.path=value`).
     pub overrides: Vec<String>,
+    /// Leave the viewer topics (surface marker, tool markers, `/tf`) out of the recording.
+    pub no_viewer_topics: bool,
 }
 
 impl ServeOptions {
@@ -135,6 +137,7 @@ impl ServeOptions {
             service_mapping: ros2_client::ServiceMapping::Cyclone,
             record: None,
             overrides: Vec::new(),
+            no_viewer_topics: false,
         })
     }
 }
@@ -429,6 +432,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 scene_path: opt.scene.clone(),
                 wall_clock: true,
                 extra: Default::default(),
+                viewer: !opt.no_viewer_topics,
             };
             let r = Recorder::start(path, &session, &info)
                 .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
@@ -764,7 +768,7 @@ fn run_loop(
         if let Some(r) = &rec {
             r.output(Topic::Clock, wall, wall, tick, Payload::Clock(s.clock()));
         }
-        if tick % mesh_every == 0 {
+        if tick.is_multiple_of(mesh_every) {
             let (state, contacts) = (s.mesh_state(), s.contacts());
             if let Some(r) = &rec {
                 r.output(
@@ -781,6 +785,7 @@ fn run_loop(
                     tick,
                     Payload::Contacts(contacts.clone()),
                 );
+                r.viewer_outputs(&s, wall, tick);
             }
             let b = Box::new((state, s.marker(), contacts));
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
@@ -788,7 +793,7 @@ fn run_loop(
             }
         }
         let per_second = (rate.round() as u64).max(1);
-        if st.ticks % per_second == 0 {
+        if st.ticks.is_multiple_of(per_second) {
             // This second's steps (the ticks since the last report).
             let med = second_steps.quantile(0.5) as f64 * 1e-3;
             let max = second_steps.max() as f64 * 1e-3;

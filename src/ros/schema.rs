@@ -26,6 +26,17 @@ pub fn msg_text(name: &str) -> Option<&'static str> {
         "geometry_msgs/Wrench" => "Vector3 force\nVector3 torque\n",
         "geometry_msgs/WrenchStamped" => "std_msgs/Header header\nWrench wrench\n",
         "rosgraph_msgs/Clock" => "builtin_interfaces/Time clock\n",
+        "std_msgs/ColorRGBA" => "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
+        "sensor_msgs/CompressedImage" => "std_msgs/Header header\nstring format\nuint8[] data\n",
+        "visualization_msgs/UVCoordinate" => "float32 u\nfloat32 v\n",
+        "visualization_msgs/MeshFile" => "string filename\nuint8[] data\n",
+        "visualization_msgs/Marker" => MARKER_MSG,
+        "visualization_msgs/MarkerArray" => "Marker[] markers\n",
+        "geometry_msgs/Transform" => "Vector3 translation\nQuaternion rotation\n",
+        "geometry_msgs/TransformStamped" => {
+            "std_msgs/Header header\nstring child_frame_id\nTransform transform\n"
+        }
+        "tf2_msgs/TFMessage" => "geometry_msgs/TransformStamped[] transforms\n",
         "diagnostic_msgs/KeyValue" => "string key\nstring value\n",
         "diagnostic_msgs/DiagnosticStatus" => {
             "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\n\nbyte level\nstring name\nstring message\nstring hardware_id\nKeyValue[] values\n"
@@ -39,6 +50,47 @@ pub fn msg_text(name: &str) -> Option<&'static str> {
         _ => return None,
     })
 }
+
+/// The field and constant lines of Jazzy's `visualization_msgs/msg/Marker.msg`.
+const MARKER_MSG: &str = "int32 ARROW=0
+int32 CUBE=1
+int32 SPHERE=2
+int32 CYLINDER=3
+int32 LINE_STRIP=4
+int32 LINE_LIST=5
+int32 CUBE_LIST=6
+int32 SPHERE_LIST=7
+int32 POINTS=8
+int32 TEXT_VIEW_FACING=9
+int32 MESH_RESOURCE=10
+int32 TRIANGLE_LIST=11
+int32 ARROW_STRIP=12
+
+int32 ADD=0
+int32 MODIFY=0
+int32 DELETE=2
+int32 DELETEALL=3
+
+std_msgs/Header header
+string ns
+int32 id
+int32 type
+int32 action
+geometry_msgs/Pose pose
+geometry_msgs/Vector3 scale
+std_msgs/ColorRGBA color
+builtin_interfaces/Duration lifetime
+bool frame_locked
+geometry_msgs/Point[] points
+std_msgs/ColorRGBA[] colors
+string texture_resource
+sensor_msgs/CompressedImage texture
+UVCoordinate[] uv_coordinates
+string text
+string mesh_resource
+MeshFile mesh_file
+bool mesh_use_embedded_materials
+";
 
 const PRIMITIVES: &[&str] = &[
     "bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64",
@@ -187,6 +239,9 @@ mod tests {
             "palpate_msgs/msg/MeshTopology",
             "palpate_msgs/msg/ContactState",
             "palpate_msgs/msg/LoopEvent",
+            "visualization_msgs/msg/Marker",
+            "visualization_msgs/msg/MarkerArray",
+            "tf2_msgs/msg/TFMessage",
         ] {
             let d = definition(t).unwrap();
             assert!(d.contains("MSG: builtin_interfaces/Time"), "{t}");
@@ -194,6 +249,25 @@ mod tests {
         assert!(definition("palpate_msgs/msg/ContactState")
             .unwrap()
             .contains("MSG: palpate_msgs/ToolContact\n"));
+        let tf = definition("tf2_msgs/msg/TFMessage").unwrap();
+        for d in [
+            "MSG: geometry_msgs/TransformStamped\n",
+            "MSG: geometry_msgs/Transform\n",
+            "MSG: geometry_msgs/Quaternion\n",
+        ] {
+            assert!(tf.contains(d), "{d}");
+        }
+        let m = definition("visualization_msgs/msg/MarkerArray").unwrap();
+        for d in [
+            "MSG: visualization_msgs/Marker\n",
+            "MSG: std_msgs/ColorRGBA\n",
+            "MSG: sensor_msgs/CompressedImage\n",
+            "MSG: visualization_msgs/UVCoordinate\n",
+            "MSG: visualization_msgs/MeshFile\n",
+            "MSG: builtin_interfaces/Duration\n",
+        ] {
+            assert!(m.contains(d), "{d}");
+        }
         assert!(definition("nope/msg/Nothing").is_err());
     }
 

@@ -10,13 +10,82 @@
 //!
 //! Ticks count from 1: an event recorded with tick `t` is applied just before the
 //! `t`-th step, and that step's outputs carry `t`.
+//!
+//! **What viewers draw** (Foxglove's 3D panel, RViz; no plugin): [`Session::marker`]
+//! is the deformed surface as a `TRIANGLE_LIST` in frame `world`, each corner
+//! coloured by its node's displacement from rest (the viridis map, saturating at
+//! [`DISPLACEMENT_COLOUR_FRACTION`] of the mesh's smallest extent);
+//! [`Session::tool_markers`] draws, per tool, its shape (a `TRIANGLE_LIST` at its
+//! pose, ns `tools`), where it touches the surface (`SPHERE_LIST`, a point per touching
+//! surface triangle, ns `contacts`) and
+//! the force of the tissue on it (`ARROW` from the tool's origin,
+//! [`FORCE_ARROW_M_PER_N`] metres per newton, ns `forces`), a retracted tool's,
+//! an empty list's and a zero force's marker sent as `DELETE`; [`Session::tf`] is
+//! each active tool's frame (named as the tool) in `world`, for `/tf`.
 
 use crate::contact::pose::validate_pose;
+use crate::mesh::Vec3;
 use crate::ros::msgs::{
-    Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MeshTopology, Point,
-    PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
+    Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MarkerArray,
+    MeshTopology, Point, Pose, PoseStamped, Quaternion, TfMessage, Time, ToolContact, Transform,
+    TransformStamped, Vector3, Wrench, WrenchStamped,
 };
 use crate::scene::Scenario;
+
+/// The surface marker's colour saturates at this fraction of the mesh's smallest
+/// bounding-box extent of displacement (4 mm on a 20 mm thick block).
+pub const DISPLACEMENT_COLOUR_FRACTION: f64 = 0.2;
+/// Length of a force arrow per newton (m/N): 0.167 N draws an 8 mm arrow.
+pub const FORCE_ARROW_M_PER_N: f64 = 0.05;
+/// A surface triangle within this distance of a tool (m) is drawn as touching it.
+pub const TOUCH_TOLERANCE: f64 = 1e-5;
+
+/// The viridis colour map at `t` in 0..=1 (five stops, linear between them).
+pub fn viridis(t: f64) -> ColorRGBA {
+    const STOPS: [[f32; 3]; 5] = [
+        [0.267, 0.005, 0.329],
+        [0.230, 0.322, 0.546],
+        [0.128, 0.567, 0.551],
+        [0.369, 0.789, 0.383],
+        [0.993, 0.906, 0.144],
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let s = t * (STOPS.len() - 1) as f64;
+    let i = (s.floor() as usize).min(STOPS.len() - 2);
+    let f = (s - i as f64) as f32;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    ColorRGBA {
+        r: a[0] + f * (b[0] - a[0]),
+        g: a[1] + f * (b[1] - a[1]),
+        b: a[2] + f * (b[2] - a[2]),
+        a: 1.0,
+    }
+}
+
+fn point(v: Vec3) -> Point {
+    Point {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
+}
+
+fn pose_msg(p: &nalgebra::Isometry3<f64>) -> Pose {
+    let (t, q) = (p.translation.vector, p.rotation.coords);
+    Pose {
+        position: point(t),
+        orientation: Quaternion {
+            x: q[0],
+            y: q[1],
+            z: q[2],
+            w: q[3],
+        },
+    }
+}
 
 /// One decision of the loop, applied before a step.
 #[derive(Debug, Clone, PartialEq)]
@@ -111,6 +180,10 @@ pub struct Session {
     stamps: Vec<Time>,
     /// Tool names.
     pub names: Vec<String>,
+    /// What the viewer markers need that never changes: each tool's triangles in
+    /// its frame, the displacement of full colour (m).
+    tool_triangles: Vec<Vec<[Vec3; 3]>>,
+    colour_scale: f64,
 }
 
 impl Session {
@@ -143,6 +216,24 @@ impl Session {
             .map(|t| t.name.clone())
             .collect();
         let n = streamed.len();
+        let tool_triangles = sc
+            .sim
+            .contact
+            .tools
+            .iter()
+            .map(|t| t.surface_triangles())
+            .collect();
+        let mesh = &sc.sim.model.mesh;
+        let (lo, hi) = mesh.nodes.iter().fold(
+            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
+            |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+        );
+        let extent = (hi - lo).min();
+        let colour_scale = if extent.is_finite() && extent > 0.0 {
+            DISPLACEMENT_COLOUR_FRACTION * extent
+        } else {
+            1.0
+        };
         Session {
             sc,
             tick: 0,
@@ -150,6 +241,8 @@ impl Session {
             streamed,
             stamps: vec![Time::default(); n],
             names,
+            tool_triangles,
+            colour_scale,
         }
     }
 
@@ -245,15 +338,18 @@ impl Session {
         }
     }
 
-    /// The deformed surface as a triangle-list marker (for RViz and Foxglove).
+    /// The deformed surface as a triangle-list marker (for RViz and Foxglove), each
+    /// corner coloured by its node's displacement (see the module docs).
     pub fn marker(&self) -> Marker {
         let x = &self.sc.sim.state.x;
+        let x0 = &self.sc.sim.model.mesh.nodes;
+        let surface = &self.sc.sim.model.mesh.surface;
         Marker {
             header: self.header(),
             ns: "palpate".into(),
             id: 0,
-            type_: 11,
-            action: 0,
+            type_: Marker::TRIANGLE_LIST,
+            action: Marker::ADD,
             scale: Vector3 {
                 x: 1.0,
                 y: 1.0,
@@ -265,21 +361,128 @@ impl Session {
                 b: 0.45,
                 a: 1.0,
             },
-            points: self
-                .sc
-                .sim
-                .model
-                .mesh
-                .surface
+            points: surface
                 .iter()
                 .flatten()
-                .map(|&v| Point {
-                    x: x[v as usize].x,
-                    y: x[v as usize].y,
-                    z: x[v as usize].z,
-                })
+                .map(|&v| point(x[v as usize]))
+                .collect(),
+            colors: surface
+                .iter()
+                .flatten()
+                .map(|&v| viridis((x[v as usize] - x0[v as usize]).norm() / self.colour_scale))
                 .collect(),
             ..Default::default()
+        }
+    }
+
+    /// Per tool: its shape, the surface nodes touching it and the force of the
+    /// tissue on it, as markers (see the module docs). Marker `id` is the tool's index.
+    pub fn tool_markers(&self) -> MarkerArray {
+        let x = &self.sc.sim.state.x;
+        let surface = &self.sc.sim.model.mesh.surface;
+        let mut touching = Vec::new();
+        let mut markers = Vec::with_capacity(3 * self.names.len());
+        for (k, tool) in self.sc.sim.contact.tools.iter().enumerate() {
+            let pose = tool.pose();
+            let base = |ns: &str, type_: i32, show: bool| Marker {
+                header: self.header(),
+                ns: ns.into(),
+                id: k as i32,
+                type_,
+                action: if show { Marker::ADD } else { Marker::DELETE },
+                ..Default::default()
+            };
+            markers.push(Marker {
+                pose: pose_msg(pose),
+                scale: Vector3 {
+                    x: 1.0,
+                    y: 1.0,
+                    z: 1.0,
+                },
+                color: ColorRGBA {
+                    r: 0.75,
+                    g: 0.77,
+                    b: 0.8,
+                    a: 1.0,
+                },
+                points: self.tool_triangles[k]
+                    .iter()
+                    .flatten()
+                    .map(|&v| point(v))
+                    .collect(),
+                ..base("tools", Marker::TRIANGLE_LIST, tool.active)
+            });
+            tool.contact_points(x, surface, TOUCH_TOLERANCE, &mut touching);
+            markers.push(Marker {
+                pose: Pose::default(),
+                scale: Vector3 {
+                    x: 0.001,
+                    y: 0.001,
+                    z: 0.001,
+                },
+                color: ColorRGBA {
+                    r: 0.9,
+                    g: 0.1,
+                    b: 0.1,
+                    a: 1.0,
+                },
+                points: touching.iter().map(|&p| point(p)).collect(),
+                ..base("contacts", Marker::SPHERE_LIST, !touching.is_empty())
+            });
+            let f = Vec3::from(tool.output.force);
+            let from = pose.translation.vector;
+            let shown = tool.active && f.norm() > 0.0 && f.norm().is_finite();
+            markers.push(Marker {
+                pose: Pose::default(),
+                // An arrow given by two points: shaft diameter, head diameter, head length.
+                scale: Vector3 {
+                    x: 0.001,
+                    y: 0.002,
+                    z: 0.002,
+                },
+                color: ColorRGBA {
+                    r: 1.0,
+                    g: 0.8,
+                    b: 0.1,
+                    a: 1.0,
+                },
+                points: if shown {
+                    vec![point(from), point(from + FORCE_ARROW_M_PER_N * f)]
+                } else {
+                    Vec::new()
+                },
+                ..base("forces", Marker::ARROW, shown)
+            });
+        }
+        MarkerArray { markers }
+    }
+
+    /// Each active tool's frame (named as the tool) in `world`, for `/tf`.
+    pub fn tf(&self) -> TfMessage {
+        TfMessage {
+            transforms: self
+                .sc
+                .sim
+                .contact
+                .tools
+                .iter()
+                .filter(|t| t.active)
+                .map(|t| {
+                    let p = pose_msg(t.pose());
+                    TransformStamped {
+                        header: self.header(),
+                        child_frame_id: t.name.clone(),
+                        transform: Transform {
+                            translation: Vector3 {
+                                x: p.position.x,
+                                y: p.position.y,
+                                z: p.position.z,
+                            },
+                            rotation: p.orientation,
+                        },
+                    }
+                })
+                .collect(),
         }
     }
 

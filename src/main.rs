@@ -7,6 +7,34 @@ use palpate::mesh::{io, quality};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
+/// Writes to stdout. A reader that goes away (`palpate mesh info F | head -1`) ends
+/// the command quietly with exit status 0: it asked for no more, which is not an error.
+/// Rust ignores SIGPIPE, so the write returns `BrokenPipe` instead of killing the
+/// process; `println!` would panic on it (exit 101). The server's status lines go to
+/// stderr and never fail (see `ros::node`), so `serve` keeps running when its
+/// reader goes away.
+fn write_stdout(args: std::fmt::Arguments) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(args).and_then(|()| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// `print!` through [`write_stdout`].
+macro_rules! out {
+    ($($t:tt)*) => { write_stdout(format_args!($($t)*)) };
+}
+
+/// `println!` through [`write_stdout`].
+macro_rules! outln {
+    ($($t:tt)*) => { write_stdout(format_args!("{}\n", format_args!($($t)*))) };
+}
+
 #[derive(Parser)]
 #[command(
     name = "palpate",
@@ -34,7 +62,8 @@ enum Cmd {
         /// Write the tool force time series (t, fx, fy, fz, tx, ty, tz, depth, tool).
         #[arg(long)]
         csv: Option<PathBuf>,
-        /// Write a .vtu frame every K steps.
+        /// Write a .vtu frame every K steps (displacement, velocity, stress for the
+        /// FEM materials), listed in DIR/session.pvd for ParaView.
         #[arg(long, value_name = "K", default_value_t = 0)]
         vtu_every: u64,
         /// Folder for the .vtu frames.
@@ -43,6 +72,10 @@ enum Cmd {
         /// Record the run to this MCAP file (replay it with `palpate replay FILE --verify`).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Leave the viewer topics (surface marker coloured by displacement, tool
+        /// markers with contact points and force arrows, /tf) out of the recording.
+        #[arg(long)]
+        no_viewer_topics: bool,
         /// Change a scene key before running (`solver.threads=2`; repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
@@ -75,9 +108,13 @@ enum Cmd {
         #[arg(long, default_value = "cyclone")]
         service_mapping: String,
         /// Record the session to this MCAP file (poses in, loop events, wrenches,
-        /// mesh, contacts, diagnostics, /clock; the scene attached).
+        /// mesh, contacts, diagnostics, /clock, the viewer topics; the scene attached).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Leave the viewer topics (surface marker coloured by displacement, tool
+        /// markers with contact points and force arrows, /tf) out of the recording.
+        #[arg(long)]
+        no_viewer_topics: bool,
         /// Change a scene key before serving (`solver.threads=2`; repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
@@ -106,6 +143,10 @@ enum Cmd {
         /// Write the replay of a rosbag2 log as a Palpate recording.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// Leave the viewer topics (surface marker coloured by displacement, tool
+        /// markers with contact points and force arrows, /tf) out of the recording.
+        #[arg(long)]
+        no_viewer_topics: bool,
         /// Publish the recorded poses (and /clock) over ROS 2 instead, at their pace.
         #[arg(long)]
         publish: bool,
@@ -133,7 +174,7 @@ enum Cmd {
         #[command(subcommand)]
         cmd: McapCmd,
     },
-    /// The bench harness: accuracy against run time, stability map, speed sweep.
+    /// The bench harness: accuracy against run time, model error, the press against FEM, stability map, speed sweep, cost of recording.
     Bench {
         /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
@@ -165,6 +206,19 @@ enum McapCmd {
     Info {
         /// The MCAP file.
         file: PathBuf,
+    },
+    /// Export a recording for ParaView and pandas: a VTU series with its .pvd
+    /// (displacement, velocity, and stress for the FEM materials; rebuilt by a
+    /// verified replay) and CSV files (wrenches, contacts, loop events).
+    Export {
+        /// The MCAP file (a Palpate recording).
+        file: PathBuf,
+        /// Folder for the VTU frames and session.pvd.
+        #[arg(long, value_name = "DIR")]
+        vtu: Option<PathBuf>,
+        /// Folder for wrenches.csv, contacts.csv and events.csv.
+        #[arg(long, value_name = "DIR")]
+        csv: Option<PathBuf>,
     },
     /// Rebuild a readable, indexed file from one cut short (a killed recorder, a full disk).
     Recover {
@@ -255,18 +309,6 @@ fn main() {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    // Rust ignores SIGPIPE, so printing into a closed pipe (`palpate mesh info x |
-    // head -c1`) makes `println!` panic. A command that prints its result should end
-    // quietly instead, as Unix tools do: the default action. The server keeps
-    // ignoring it (its status lines never panic, see ros::node), so a reader of its
-    // output that goes away does not stop the simulation.
-    #[cfg(unix)]
-    if !matches!(cli.cmd, Cmd::Serve { .. }) {
-        // SAFETY: called before any other thread exists; SIG_DFL is a valid action.
-        unsafe {
-            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-        }
-    }
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
@@ -283,6 +325,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             vtu_every,
             out,
             record,
+            no_viewer_topics,
             set,
         } => {
             let mut sc = palpate::scene::load_with(&scene, &set)?;
@@ -294,13 +337,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 progress: std::io::stderr().is_terminal(),
                 record,
                 scene_path: Some(scene.clone()),
+                no_viewer_topics,
             };
             let r = simulate::run(&mut sc, &opt)?;
             let text = serde_json::to_string_pretty(&r)?;
             if let Some(p) = report {
                 std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
             }
-            println!("{text}");
+            outln!("{text}");
             if !r.finite {
                 anyhow::bail!("the simulation produced a non-finite state");
             }
@@ -315,11 +359,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             mesh_rate,
             service_mapping,
             record,
+            no_viewer_topics,
             set,
         } => {
             let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
             opt.duration = duration;
             opt.record = record;
+            opt.no_viewer_topics = no_viewer_topics;
             opt.overrides = set;
             opt.mesh_rate = mesh_rate;
             opt.service_mapping = match service_mapping.as_str() {
@@ -333,7 +379,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(p) = stats {
                 std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
             }
-            println!("{text}");
+            outln!("{text}");
         }
         Cmd::Replay {
             file,
@@ -343,6 +389,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             map,
             rate,
             record,
+            no_viewer_topics,
             publish,
             speed,
             namespace,
@@ -385,6 +432,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     map,
                     rate,
                     record,
+                    no_viewer_topics,
                 };
                 let r = palpate::replay::replay(&file, &opt)?;
                 if let Some(b) = &r.other_build {
@@ -396,7 +444,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         std::fs::write(p, &text)
                             .with_context(|| format!("writing {}", p.display()))?;
                     }
-                    println!("{text}");
+                    outln!("{text}");
                     anyhow::bail!("replay diverges from the recording at {d}");
                 }
                 if verify {
@@ -410,10 +458,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(p) = report {
                 std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
             }
-            println!("{text}");
+            outln!("{text}");
         }
         Cmd::Mcap { cmd } => match cmd {
-            McapCmd::Info { file } => print!("{}", palpate::record::info::info(&file)?),
+            McapCmd::Info { file } => out!("{}", palpate::record::info::info(&file)?),
+            McapCmd::Export { file, vtu, csv } => {
+                let r = palpate::replay::export::export(
+                    &file,
+                    &palpate::replay::export::ExportOptions { vtu, csv },
+                )?;
+                outln!("{}", serde_json::to_string_pretty(&r)?);
+            }
             McapCmd::Recover { input, output } => {
                 let r = palpate::record::recover::recover(&input, &output)?;
                 eprintln!(
@@ -429,7 +484,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         None => " (the input had no footer)".into(),
                     }
                 );
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
             }
         },
         Cmd::Bench {
@@ -471,7 +526,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(n as u64);
                     let rows = accuracy::run_plan(&root, &out, &plan, &b)?;
                     b.finish_and_clear();
-                    println!(
+                    outln!(
                         "{:<11} {:<24} {:>7} {:>12} {:>10} {:>10} {:>12} {:>12} {:>12}",
                         "scene",
                         "setting",
@@ -483,10 +538,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "quantity",
                         "analytic"
                     );
+                    // A value with nothing behind it (no force yet, no analytic
+                    // solution for the scene: NaN) shows as "-".
+                    let err = |v: f64| {
+                        if v.is_nan() {
+                            "-".to_string()
+                        } else {
+                            format!("{v:.2e}")
+                        }
+                    };
+                    let num = |v: f64| {
+                        if v.is_nan() {
+                            "-".to_string()
+                        } else {
+                            format!("{v:.4e}")
+                        }
+                    };
                     for r in &rows {
-                        println!("{:<11} {:<24} {:>7} {:>12.4} {:>10.4} {:>10.2e} {:>12.2e} {:>12.4e} {:>12.4e}", r.scene, r.setting, r.stable, r.wall_per_sim_s, r.step_ms, r.disp_err, r.force_err, r.quantity, r.analytic);
+                        outln!("{:<11} {:<24} {:>7} {:>12.4} {:>10.4} {:>10} {:>12} {:>12} {:>12}", r.scene, r.setting, r.stable, r.wall_per_sim_s, r.step_ms, err(r.disp_err), err(r.force_err), num(r.quantity), num(r.analytic));
+                    }
+                    if quick {
+                        let runs: Vec<String> = plan
+                            .scenes
+                            .iter()
+                            .map(|s| format!("{} {} s", s.0, s.1))
+                            .collect();
+                        outln!("quick mode: a short run of each scene ({}) at one setting beside a short reference. It checks that the harness runs and writes its files; it measures no accuracy (an error shows \"-\" where there is nothing to compare yet, such as a tool that has not reached the tissue). Leave out --quick for the measurements.", runs.join(", "));
                     }
                     for scene in ["box_indent", "box20k_indent", "seed_probe"] {
+                        if quick {
+                            break;
+                        }
                         let best = rows
                             .iter()
                             .filter(|r| {
@@ -497,13 +579,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             })
                             .min_by(|a, b| a.step_ms.total_cmp(&b.step_ms));
                         match best {
-                            Some(r) => println!("fastest setting within 5 % tool-force error on {scene}: {} ({:.3} ms per step, force error {:.2} %)", r.setting, r.step_ms, 100.0 * r.force_err),
-                            None => println!("no setting of {scene} came within 5 % tool-force error"),
+                            Some(r) => outln!("fastest setting within 5 % tool-force error on {scene}: {} ({:.3} ms per step, force error {:.2} %)", r.setting, r.step_ms, 100.0 * r.force_err),
+                            None => outln!("no setting of {scene} came within 5 % tool-force error"),
                         }
                     }
                     let cal = accuracy::calibration(&root, &out, if quick { 0.05 } else { 0.6 })?;
                     for (l, m, f, e) in cal {
-                        println!("cantilever tip deflection, {l} springs: {m:.4e} m; FEM {f:.4e} m ({:+.1} %); Euler-Bernoulli {e:.4e} m ({:+.1} %)", 100.0 * (m / f - 1.0), 100.0 * (m / e - 1.0));
+                        outln!("cantilever tip deflection, {l} springs: {m:.4e} m; FEM {f:.4e} m ({:+.1} %); Euler-Bernoulli {e:.4e} m ({:+.1} %)", 100.0 * (m / f - 1.0), 100.0 * (m / e - 1.0));
                     }
                     model_error_table(
                         &root,
@@ -531,7 +613,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(g.len() as u64);
                     let cells = stability::run_grid(&out, &g, &b)?;
                     b.finish_and_clear();
-                    println!("stable runs per time step {:?} (of {} scenarios; in brackets those held only by the limits)", g.dts, g.scenarios.len());
+                    outln!("stable runs per time step {:?} (of {} scenarios; in brackets those held only by the limits)", g.dts, g.scenarios.len());
                     for &setup in &g.setups {
                         for &nu in &g.nus {
                             for constraints in [false, true] {
@@ -547,7 +629,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                                             format!("{n}({held})")
                                         })
                                         .collect();
-                                    println!(
+                                    outln!(
                                         "{setup:<30} nu {nu:<4} limits {:<3} stiffness x{k:<5}: {}",
                                         if constraints { "on" } else { "off" },
                                         stable.join(" ")
@@ -570,7 +652,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let settings =
                         speed::run_settings(&root, &out, !quick, if quick { 5 } else { 200 }, &b)?;
                     b.finish_and_clear();
-                    println!(
+                    outln!(
                         "{:>7} {:<11} {:<16} {:<6} {:>4} {:>4} {:>3} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8}",
                         "tets",
                         "material",
@@ -589,7 +671,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     for r in &settings {
                         let s = r.stages;
                         let other = r.step_ms - s.forces - s.length - s.bending - s.contact;
-                        println!(
+                        outln!(
                             "{:>7} {:<11} {:<16} {:<6} {:>4} {:>4} {:>3} {:>9.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
                             r.tets, r.material, r.integrator, if r.ball { "5 mm" } else { "none" }, r.substeps, r.iterations, r.threads, r.step_ms, s.forces, s.length, s.bending, s.contact, other
                         );
@@ -599,7 +681,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         as u64);
                     let rows = speed::run_sizes(&out, &sizes, steps, &b)?;
                     b.finish_and_clear();
-                    println!(
+                    outln!(
                         "{:>7} {:<16} {:>3} {:>9} {:>14} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
                         "tets",
                         "variant",
@@ -616,7 +698,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     );
                     for r in &rows {
                         let s = r.stages;
-                        println!("{:>7} {:<16} {:>3} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
+                        outln!("{:>7} {:<16} {:>3} {:>9.3} {:>14.3e} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", r.tets, r.variant, r.threads, r.step_ms, r.tet_steps_per_s, s.forces, s.integrate, s.contact_broad, s.length, s.bending, s.contact, s.velocity);
                     }
                 }
                 "press" => {
@@ -624,13 +706,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(press::count(quick, refine) as u64);
                     let rows = press::run_all(&root, &out, quick, refine, &b)?;
                     b.finish_and_clear();
-                    println!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting");
-                    println!(
+                    outln!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting");
+                    outln!(
                         "{:>8} {:>7} {:>8} {:>10} {:>9} {:>10} {:>9} {:>8}",
                         "cell mm", "tets", "depth mm", "FEM+c N", "Hertz N", "Palpate N", "lateral", "step ms"
                     );
                     for r in &rows {
-                        println!(
+                        outln!(
                             "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.3}",
                             r.cell * 1e3,
                             r.tets,
@@ -653,7 +735,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar((scenes.len() * reps * 2) as u64);
                     let rows = record::run(&root, &out, &scenes, ticks, reps, &b)?;
                     b.finish_and_clear();
-                    println!(
+                    outln!(
                         "{:<11} {:>6} {:>14} {:>14} {:>16} {:>16} {:>9} {:>9}",
                         "scene",
                         "tets",
@@ -665,7 +747,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "msgs/s"
                     );
                     for r in &rows {
-                        println!(
+                        outln!(
                             "{:<11} {:>6} {:>14.1} {:>14.1} {:>16.1} {:>16.1} {:>9.3} {:>9.0}",
                             r.scene,
                             r.tets,
@@ -690,18 +772,24 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let m = io::read(&file)?;
             let s = quality::stats(&m);
             if json {
-                println!("{}", serde_json::to_string_pretty(&s)?);
+                outln!("{}", serde_json::to_string_pretty(&s)?);
             } else {
-                println!("{}", file.display());
-                println!(
+                outln!("{}", file.display());
+                outln!(
                     "  nodes {}  tetrahedra {}  edges {}  surface triangles {}  surface nodes {}",
-                    s.nodes, s.tets, s.edges, s.surface_triangles, s.surface_nodes
+                    s.nodes,
+                    s.tets,
+                    s.edges,
+                    s.surface_triangles,
+                    s.surface_nodes
                 );
-                println!(
+                outln!(
                     "  volume {:.6e} m^3 (from surface {:.6e}); surface Euler characteristic {}",
-                    s.volume, s.surface_volume, s.euler_characteristic
+                    s.volume,
+                    s.surface_volume,
+                    s.euler_characteristic
                 );
-                println!(
+                outln!(
                     "  bounds [{:.4e}, {:.4e}, {:.4e}] .. [{:.4e}, {:.4e}, {:.4e}]",
                     s.bounds_min[0],
                     s.bounds_min[1],
@@ -710,13 +798,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     s.bounds_max[1],
                     s.bounds_max[2]
                 );
-                println!(
+                outln!(
                     "  edge length min {:.4e}  mean {:.4e}  max {:.4e} m",
-                    s.edge_min, s.edge_mean, s.edge_max
+                    s.edge_min,
+                    s.edge_mean,
+                    s.edge_max
                 );
-                println!("  dihedral angle min {:.2} max {:.2} deg; aspect ratio max {:.3} mean {:.3}; inverted {}", s.min_dihedral_deg, s.max_dihedral_deg, s.max_aspect_ratio, s.mean_aspect_ratio, s.inverted);
+                outln!("  dihedral angle min {:.2} max {:.2} deg; aspect ratio max {:.3} mean {:.3}; inverted {}", s.min_dihedral_deg, s.max_dihedral_deg, s.max_aspect_ratio, s.mean_aspect_ratio, s.inverted);
                 if s.flipped_on_read {
-                    println!("  note: every tetrahedron had negative orientation in the file and was flipped on read");
+                    outln!("  note: every tetrahedron had negative orientation in the file and was flipped on read");
                 }
             }
         }
@@ -797,18 +887,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             io::write(&m, &out, None)?;
             let q = quality::stats(&m);
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(
                         &serde_json::json!({ "image": image, "dims": img.dims, "meshing": rep, "quality": q, "read_s": t_read, "mesh_s": t_mesh, "out": out })
                     )?
                 );
             } else {
-                println!("{}: {} x {} x {} voxels, label {label}: {} voxels, {:.4e} m^3 in {} component(s)", image.display(), img.dims[0], img.dims[1], img.dims[2], rep.label_voxels, rep.label_volume, rep.components);
-                println!("  resampled by {}, {} voxels meshed ({} added by the manifold repair), {} smoothing moves rejected", rep.resample_factor, rep.meshed_voxels, rep.repaired_voxels, rep.rejected_moves);
-                println!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error);
-                println!("  quality: min dihedral {:.2} deg, max aspect ratio {:.2}, inverted {}, surface Euler characteristic {}", q.min_dihedral_deg, q.max_aspect_ratio, q.inverted, q.euler_characteristic);
-                println!(
+                outln!("{}: {} x {} x {} voxels, label {label}: {} voxels, {:.4e} m^3 in {} component(s)", image.display(), img.dims[0], img.dims[1], img.dims[2], rep.label_voxels, rep.label_volume, rep.components);
+                outln!("  resampled by {}, {} voxels meshed ({} added by the manifold repair), {} smoothing moves rejected", rep.resample_factor, rep.meshed_voxels, rep.repaired_voxels, rep.rejected_moves);
+                outln!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error);
+                outln!("  quality: min dihedral {:.2} deg, max aspect ratio {:.2}, inverted {}, surface Euler characteristic {}", q.min_dihedral_deg, q.max_aspect_ratio, q.inverted, q.euler_characteristic);
+                outln!(
                     "  read {t_read:.2} s, meshed {t_mesh:.2} s; wrote {}",
                     out.display()
                 );
@@ -852,8 +942,8 @@ fn model_error_table(
     use palpate::bench::model_error;
     let rows = model_error::run_all(root, out, quick, cases, &b)?;
     b.finish_and_clear();
-    println!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for block_press: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error");
-    println!(
+    outln!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for block_press: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error");
+    outln!(
         "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
         "case",
         "material",
@@ -881,7 +971,7 @@ fn model_error_table(
     let pc = |v: f64| cell(v, &|v| format!("{:.2} %", 100.0 * v));
     let n = |v: f64| cell(v, &|v| format!("{v:.4}"));
     for r in &rows {
-        println!(
+        outln!(
             "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9}",
             r.case,
             r.material,

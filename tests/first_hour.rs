@@ -113,6 +113,7 @@ fn the_readme_command_table_matches_help() {
         &["bench"],
         &["mcap", "info"],
         &["mcap", "recover"],
+        &["mcap", "export"],
         &["mesh", "info"],
         &["mesh", "convert"],
         &["mesh", "generate"],

@@ -1,12 +1,12 @@
 //! `palpate simulate`: run a scene headless for a number of steps and report.
 
-use crate::mesh::io::vtk::write_vtu;
+use crate::bench::table::Table;
 use crate::mesh::Vec3;
 use crate::record::{Recorder, RecordingInfo};
+use crate::replay::export::Frames;
 use crate::scene::Scenario;
 use crate::session::Session;
 use serde::Serialize;
-use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -27,6 +27,8 @@ pub struct SimulateOptions {
     pub record: Option<PathBuf>,
     /// The scene file (resolves the files a recording attaches).
     pub scene_path: Option<PathBuf>,
+    /// Leave the viewer topics (surface marker, tool markers, `/tf`) out of the recording.
+    pub no_viewer_topics: bool,
 }
 
 /// Step time statistics (microseconds).
@@ -141,19 +143,15 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     let (mut violated, mut unconverged, mut slept, mut quarantined) = (0u64, 0u64, 0u64, 0u64);
     let mut limits = 0u64;
     let mut csv = match &opt.csv {
-        Some(p) => {
-            let mut w = std::io::BufWriter::new(
-                std::fs::File::create(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-            );
-            writeln!(w, "t,fx,fy,fz,tx,ty,tz,depth,tool")?;
-            Some(w)
-        }
+        Some(p) => Some(Table::create(p, "t,fx,fy,fz,tx,ty,tz,depth,tool")?),
         None => None,
     };
-    if opt.vtu_every > 0 {
+    let mut frames = if opt.vtu_every > 0 {
         let dir = opt.out_dir.clone().unwrap_or_else(|| PathBuf::from("out"));
-        std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
-    }
+        Some(Frames::new(&dir, &sc.sim)?)
+    } else {
+        None
+    };
     let bar = if opt.progress && opt.steps >= 2000 {
         let b = indicatif::ProgressBar::new(opt.steps);
         b.set_style(
@@ -180,6 +178,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
                 scene_path: opt.scene_path.clone().unwrap_or_default(),
                 wall_clock: false,
                 extra: Default::default(),
+                viewer: !opt.no_viewer_topics,
             };
             let r =
                 Recorder::start(path, &s, &info).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
@@ -219,37 +218,23 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
         if let Some(w) = csv.as_mut() {
             for t in &sc.sim.contact.tools {
                 let (f, tq) = (t.output.force, t.output.torque);
-                writeln!(
-                    w,
-                    "{},{},{},{},{},{},{},{},{}",
-                    sc.sim.state.time,
-                    f[0],
-                    f[1],
-                    f[2],
-                    tq[0],
-                    tq[1],
-                    tq[2],
-                    t.output.depth,
-                    t.name
-                )?;
+                w.row([
+                    sc.sim.state.time.to_string(),
+                    f[0].to_string(),
+                    f[1].to_string(),
+                    f[2].to_string(),
+                    tq[0].to_string(),
+                    tq[1].to_string(),
+                    tq[2].to_string(),
+                    t.output.depth.to_string(),
+                    t.name.to_string(),
+                ])?;
             }
         }
-        if opt.vtu_every > 0 && (k + 1) % opt.vtu_every == 0 {
-            let dir = opt.out_dir.clone().unwrap_or_else(|| PathBuf::from("out"));
-            let disp: Vec<Vec3> = sc
-                .sim
-                .state
-                .x
-                .iter()
-                .zip(&m.mesh.nodes)
-                .map(|(x, x0)| x - x0)
-                .collect();
-            write_vtu(
-                &m.mesh,
-                &sc.sim.state.x,
-                &[("displacement", &disp), ("velocity", &sc.sim.state.v)],
-                &dir.join(format!("frame_{:06}.vtu", k + 1)),
-            )?;
+        if let Some(f) = frames.as_mut() {
+            if (k + 1) % opt.vtu_every == 0 {
+                f.write(&sc.sim, k + 1)?;
+            }
         }
         if let Some(b) = &bar {
             b.inc(1);
@@ -261,14 +246,17 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
     if let Some(b) = bar {
         b.finish_and_clear();
     }
+    if let Some(f) = frames {
+        f.finish()?;
+    }
     *sc = s.sc;
     let recording = recorder.map(|r| {
         let mut extra = std::collections::BTreeMap::new();
         extra.insert("ticks".into(), s.tick.to_string());
         r.finish(extra)
     });
-    if let Some(mut w) = csv {
-        w.flush()?;
+    if let Some(w) = csv {
+        w.finish()?;
     }
     let meas = sc.sim.measure();
     let energy = sc.sim.energy();

@@ -4,7 +4,8 @@
 //! exact step and rate as metadata, and the loop's events with their ticks. Replay
 //! rebuilds the scene, applies each event at its tick and steps, tick by tick, as
 //! the live loop did ([`crate::session`]). With `--verify`, every recorded output
-//! (wrenches, clock, mesh states, contacts) is compared byte for byte with the
+//! (wrenches, clock, mesh states, contacts, and the viewer topics where recorded)
+//! is compared byte for byte with the
 //! replayed one; the first divergence is named by tick, topic and field. Same build,
 //! same machine: bit-identical. Diagnostics (wall-clock statistics) are not compared.
 //!
@@ -14,7 +15,11 @@
 //! loop would have taken them (the latest pose received in each period, retraction
 //! after the tool's pose timeout without poses). `--record` writes the run as a
 //! Palpate recording, which then replays and verifies like any other.
+//!
+//! [`export`] turns a recording into files for ParaView and pandas; its frames come
+//! from a verified replay ([`replay_with`] hands it the session after each tick).
 
+pub mod export;
 pub mod publish;
 
 use crate::record::read::{read_file, Contents};
@@ -22,7 +27,10 @@ use crate::record::{
     self, wall_ns, Payload, Recorder, RecordingInfo, Topic, FILE_PREFIX, METADATA_NAME,
     SCENE_PREFIX,
 };
-use crate::ros::msgs::{Clock, ContactState, DeformedMesh, LoopEvent, PoseStamped, WrenchStamped};
+use crate::ros::msgs::{
+    Clock, ContactState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped, TfMessage,
+    WrenchStamped,
+};
 use crate::ros::schema::{from_cdr, to_cdr};
 use crate::scene::{self, Scenario};
 use crate::session::{Event, Session};
@@ -44,6 +52,8 @@ pub struct ReplayOptions {
     pub rate: Option<f64>,
     /// Write the replay as a recording here.
     pub record: Option<PathBuf>,
+    /// With `record`: leave the viewer topics (surface marker, tool markers, `/tf`) out.
+    pub no_viewer_topics: bool,
 }
 
 /// Where a replay first differs from its recording.
@@ -114,6 +124,9 @@ pub enum ReplayError {
     /// The replay's own recording.
     #[error(transparent)]
     Record(#[from] record::RecordError),
+    /// What [`replay_with`]'s visitor reported.
+    #[error("{0}")]
+    Visit(String),
 }
 
 /// The first leaf where two JSON values differ: (path, a, b).
@@ -459,6 +472,17 @@ fn events_from_poses(
 
 /// Runs a replay.
 pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+    replay_with(path, opt, |_| Ok(()))
+}
+
+/// Runs a replay and hands the session to `visit` after every tick (after that
+/// tick's outputs were compared, when verifying; not after a divergence). An error
+/// of `visit` stops the replay and is returned as [`ReplayError::Visit`].
+pub fn replay_with(
+    path: &Path,
+    opt: &ReplayOptions,
+    mut visit: impl FnMut(&Session) -> Result<(), String>,
+) -> Result<ReplayReport, ReplayError> {
     let pstr = path.display().to_string();
     let invalid = |msg: String| ReplayError::Invalid {
         path: pstr.clone(),
@@ -574,7 +598,14 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
     // Recorded outputs by (channel, tick).
     let out_topics: Vec<(Topic, String)> = (0..names.len())
         .map(Topic::Wrench)
-        .chain([Topic::Clock, Topic::MeshState, Topic::Contacts])
+        .chain([
+            Topic::Clock,
+            Topic::MeshState,
+            Topic::Contacts,
+            Topic::Marker,
+            Topic::ToolMarkers,
+            Topic::Tf,
+        ])
         .map(|t| (t, record::topic_name(&ns, &names, t)))
         .collect();
     let mut recorded: BTreeMap<(usize, u64), &[u8]> = BTreeMap::new();
@@ -626,6 +657,7 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                 },
                 wall_clock: false,
                 extra,
+                viewer: !opt.no_viewer_topics,
             };
             if opt.scene.is_none() {
                 return Err(invalid("--record on a Palpate recording: the file is already one (replay it with --verify)".into()));
@@ -679,6 +711,9 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                     Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
                     Topic::MeshState => (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>),
                     Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
+                    Topic::Marker => (to_cdr(&session.marker()), diff_as::<Marker>),
+                    Topic::ToolMarkers => (to_cdr(&session.tool_markers()), diff_as::<MarkerArray>),
+                    Topic::Tf => (to_cdr(&session.tf()), diff_as::<TfMessage>),
                     _ => continue,
                 };
                 report.compared += 1;
@@ -707,6 +742,7 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                 break;
             }
         }
+        visit(&session).map_err(ReplayError::Visit)?;
         report.ticks = tick;
     }
     report.divergence = divergence;

@@ -56,7 +56,7 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
         let pts: Vec<f64> = catch_panic(|| piece.points.cast_into())
             .map_err(panicked)?
             .ok_or_else(|| vtk_err(path, "points are not numeric"))?;
-        if pts.len() % 3 != 0 {
+        if !pts.len().is_multiple_of(3) {
             return Err(vtk_err(
                 path,
                 format!("{} point components is not a multiple of 3", pts.len()),
@@ -124,7 +124,21 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     TetMesh::new(nodes, tets, &path.display().to_string())
 }
 
+/// Cell data of a `.vtu` file: a name, values per cell (1: scalar, 9: a tensor
+/// row by row) and the values, cell after cell.
+pub type CellField<'a> = (&'a str, usize, &'a [f64]);
+
 fn grid(mesh: &TetMesh, positions: &[Vec3], point_data: &[(&str, &[Vec3])], xml: bool) -> Vtk {
+    grid_with(mesh, positions, point_data, &[], xml)
+}
+
+fn grid_with(
+    mesh: &TetMesh,
+    positions: &[Vec3],
+    point_data: &[(&str, &[Vec3])],
+    cell_data: &[CellField],
+    xml: bool,
+) -> Vtk {
     let points: Vec<f64> = positions.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
     let cell_verts = if xml {
         VertexNumbers::XML {
@@ -170,7 +184,23 @@ fn grid(mesh: &TetMesh, positions: &[Vec3], point_data: &[(&str, &[Vec3])], xml:
                 },
                 data: Attributes {
                     point,
-                    cell: vec![],
+                    cell: cell_data
+                        .iter()
+                        .map(|(name, comps, v)| {
+                            Attribute::DataArray(vtkio::model::DataArray {
+                                name: name.to_string(),
+                                elem: if *comps == 9 {
+                                    ElementType::Tensors
+                                } else {
+                                    ElementType::Scalars {
+                                        num_comp: *comps as u32,
+                                        lookup_table: None,
+                                    }
+                                },
+                                data: IOBuffer::F64(v.to_vec()),
+                            })
+                        })
+                        .collect(),
                 },
             }))],
         },
@@ -186,6 +216,33 @@ pub fn write_vtu(
     path: &Path,
 ) -> Result<(), MeshError> {
     grid(mesh, positions, point_data, true)
+        .export(path)
+        .map_err(|e| vtk_err(path, e))
+}
+
+/// Writes a `.vtu` file as [`write_vtu`] does, plus cell data (each field one value
+/// or one 3 x 3 tensor per tetrahedron, in the mesh's order). A field of the wrong
+/// length is an error naming it.
+pub fn write_vtu_with_cells(
+    mesh: &TetMesh,
+    positions: &[Vec3],
+    point_data: &[(&str, &[Vec3])],
+    cell_data: &[CellField],
+    path: &Path,
+) -> Result<(), MeshError> {
+    for (name, comps, v) in cell_data {
+        if v.len() != comps * mesh.tets.len() {
+            return Err(vtk_err(
+                path,
+                format!(
+                    "cell field '{name}' has {} values for {} tetrahedra of {comps}",
+                    v.len(),
+                    mesh.tets.len()
+                ),
+            ));
+        }
+    }
+    grid_with(mesh, positions, point_data, cell_data, true)
         .export(path)
         .map_err(|e| vtk_err(path, e))
 }

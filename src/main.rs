@@ -169,6 +169,28 @@ enum Cmd {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Draw one recorded frame as a PNG picture: the surface coloured by
+    /// displacement, the tools, where they touch, the force arrows (from the
+    /// recording's viewer topics).
+    Render {
+        /// The MCAP file (a Palpate recording with its viewer topics).
+        file: PathBuf,
+        /// The PNG file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// The recorded tick to draw (default: the last one with a mesh state).
+        #[arg(long)]
+        tick: Option<u64>,
+        /// Picture size, WIDTHxHEIGHT pixels.
+        #[arg(long, default_value = "1200x800")]
+        size: String,
+        /// Camera azimuth about the vertical z axis (degrees from +x).
+        #[arg(long, default_value_t = -60.0, allow_hyphen_values = true)]
+        azimuth: f64,
+        /// Camera elevation (degrees).
+        #[arg(long, default_value_t = 30.0, allow_hyphen_values = true)]
+        elevation: f64,
+    },
     /// MCAP tools.
     Mcap {
         #[command(subcommand)]
@@ -459,6 +481,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
             }
             outln!("{text}");
+        }
+        Cmd::Render {
+            file,
+            out,
+            tick,
+            size,
+            azimuth,
+            elevation,
+        } => {
+            let (w, h) = size
+                .split_once('x')
+                .and_then(|(w, h)| Some((w.parse::<u32>().ok()?, h.parse::<u32>().ok()?)))
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--size {size}: expected WIDTHxHEIGHT, e.g. 1200x800")
+                })?;
+            let opt = palpate::app::render::RenderOptions {
+                tick,
+                width: w,
+                height: h,
+                azimuth_deg: azimuth,
+                elevation_deg: elevation,
+            };
+            let r = palpate::app::render::render(&file, &out, &opt)?;
+            eprintln!("palpate: wrote {}", out.display());
+            outln!("{}", serde_json::to_string_pretty(&r)?);
         }
         Cmd::Mcap { cmd } => match cmd {
             McapCmd::Info { file } => out!("{}", palpate::record::info::info(&file)?),

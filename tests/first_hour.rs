@@ -110,6 +110,7 @@ fn the_readme_command_table_matches_help() {
         &["serve"],
         &["simulate"],
         &["replay"],
+        &["render"],
         &["bench"],
         &["mcap", "info"],
         &["mcap", "recover"],

@@ -21,7 +21,10 @@
 //! - out `mesh/state` (`palpate_msgs/msg/DeformedMesh`), `mesh/marker`
 //!   (`visualization_msgs/msg/Marker`, a TRIANGLE_LIST of the surface for RViz) and
 //!   `contacts` (`palpate_msgs/msg/ContactState`) at the mesh rate (default 60 Hz):
-//!   reliable, keep last 1, volatile;
+//!   reliable, keep last 1, volatile; with them, for viewers, `tools/markers`
+//!   (`visualization_msgs/msg/MarkerArray`: tool shapes, contact points, force
+//!   arrows) and `/tf` (`tf2_msgs/msg/TFMessage`, each active tool's frame in
+//!   `world`), as [`crate::session`] builds them;
 //! - out `mesh/topology` (`palpate_msgs/msg/MeshTopology`) once: reliable, keep last 1,
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
@@ -58,7 +61,7 @@ macro_rules! status {
 
 use super::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
-    MeshTopology, PoseStamped, Time, WrenchStamped,
+    MarkerArray, MeshTopology, PoseStamped, TfMessage, Time, WrenchStamped,
 };
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
@@ -233,7 +236,7 @@ async fn ask_loop(
 
 enum Out {
     Wrench(usize, WrenchStamped),
-    Mesh(Box<(DeformedMesh, Marker, ContactState)>),
+    Mesh(Box<(DeformedMesh, Marker, ContactState, MarkerArray, TfMessage)>),
     Diagnostics(DiagnosticArray),
 }
 
@@ -243,6 +246,8 @@ struct Outputs {
     marker: Publisher<Marker>,
     contacts: Publisher<ContactState>,
     diagnostics: Publisher<DiagnosticArray>,
+    tool_markers: Publisher<MarkerArray>,
+    tf: Publisher<TfMessage>,
 }
 
 /// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
@@ -391,6 +396,14 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         "ContactState",
         &wrench_qos,
     )?;
+    let t_tool_markers = topic(
+        &format!("{base_ns}/tools"),
+        "markers",
+        "visualization_msgs",
+        "MarkerArray",
+        &wrench_qos,
+    )?;
+    let t_tf = topic("/", "tf", "tf2_msgs", "TFMessage", &wrench_qos)?;
     let t_diag = topic(
         &base_ns,
         "diagnostics",
@@ -411,6 +424,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             .map_err(|e| anyhow::anyhow!("{e:?}"))?,
         diagnostics: node
             .create_publisher(&t_diag, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        tool_markers: node
+            .create_publisher(&t_tool_markers, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        tf: node
+            .create_publisher(&t_tf, Some(wrench_qos.clone()))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?,
     };
     let topology_pub: Publisher<MeshTopology> = node
@@ -548,10 +567,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         let _ = outputs.wrench[k].publish(w);
                     }
                     Out::Mesh(b) => {
-                        let (state, marker, contacts) = *b;
+                        let (state, marker, contacts, tools, tf) = *b;
                         let _ = outputs.state.publish(state);
                         let _ = outputs.marker.publish(marker);
                         let _ = outputs.contacts.publish(contacts);
+                        let _ = outputs.tool_markers.publish(tools);
+                        let _ = outputs.tf.publish(tf);
                     }
                     Out::Diagnostics(d) => {
                         let _ = outputs.diagnostics.publish(d);
@@ -787,7 +808,7 @@ fn run_loop(
                 );
                 r.viewer_outputs(&s, wall, tick);
             }
-            let b = Box::new((state, s.marker(), contacts));
+            let b = Box::new((state, s.marker(), contacts, s.tool_markers(), s.tf()));
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
                 st.outputs_dropped += 1;
             }

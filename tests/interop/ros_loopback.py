@@ -166,6 +166,15 @@ topo = first("rt/palpate/mesh/topology", rt.MeshTopology, latched)
 check(topo is not None and topo.node_count == 726 and len(topo.tetrahedra) == 4 * 3000 and len(topo.surface_triangles) % 3 == 0 and len(topo.rest_positions) == 3 * 726, "a late joiner gets mesh/topology (726 nodes, 3000 tets)")
 marker = first("rt/palpate/mesh/marker", rt.Marker, rel_qos)
 check(marker is not None and marker.type == 11 and topo is not None and len(marker.points) == len(topo.surface_triangles), "mesh/marker decodes: a TRIANGLE_LIST of the surface")
+# The viewer topics, read while the probe streams (so it is not retracted).
+r_tools = DataReader(dp, Topic(dp, "rt/palpate/tools/markers", rt.MarkerArray), qos=rel_qos)
+r_tf = DataReader(dp, Topic(dp, "rt/tf", rt.TFMessage), qos=rel_qos)
+clock = run(writer_be, lambda t: 1e-3, 0.5, clock)
+tools = (r_tools.take(N=10) or [None])[-1]
+shapes = [m for m in (tools.markers if tools else []) if m.ns == "tools" and m.type == 11]
+check(bool(shapes) and {m.ns for m in tools.markers} == {"tools", "contacts", "forces"} and all(m.header.frame_id == "world" for m in tools.markers), "tools/markers decodes: the probe's shape (a TRIANGLE_LIST), contacts and force markers in world")
+tf = (r_tf.take(N=10) or [None])[-1]
+check(tf is not None and [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [("world", "probe")], f"/tf decodes: the probe's frame in world ({[(t.header.frame_id, t.child_frame_id) for t in tf.transforms] if tf else None})")
 state = first("rt/palpate/mesh/state", rt.DeformedMesh, rel_qos)
 check(state is not None and len(state.positions) == 3 * 726, "mesh/state decodes")
 contacts = first("rt/palpate/contacts", rt.ContactState, rel_qos)

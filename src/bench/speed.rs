@@ -9,8 +9,8 @@
 //! the top. One thread, and two for the main variants (the force pass on both cores;
 //! same results bit for bit).
 
-use super::accuracy::csv_writer;
 use super::plot::{loglog, Series};
+use super::table::Table;
 use crate::scene::{self, Scenario};
 use crate::sim::{Stage, StageTimes};
 use std::path::Path;
@@ -124,14 +124,13 @@ fn stage_columns() -> String {
 }
 
 /// The stage times as CSV fields, with `digits` decimals (all of them for `None`).
-fn stage_fields(s: &StageTimes, digits: Option<usize>) -> String {
+fn stage_fields(s: &StageTimes, digits: Option<usize>) -> Vec<String> {
     s.iter()
         .map(|(_, v)| match digits {
             Some(d) => format!("{v:.d$}"),
             None => v.to_string(),
         })
-        .collect::<Vec<_>>()
-        .join(",")
+        .collect()
 }
 
 /// Runs the sizes, writes `speed.csv` and `speed.svg/png`.
@@ -171,7 +170,7 @@ pub fn run_sizes(
             progress.inc(1);
         }
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("speed.csv"),
         &format!(
             "tets,variant,threads,step_ms,ms_per_simulated_ms,tet_steps_per_s,{}",
@@ -179,20 +178,17 @@ pub fn run_sizes(
         ),
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{}",
-            r.tets,
-            r.variant,
-            r.threads,
-            r.step_ms,
-            r.step_ms,
-            r.tet_steps_per_s,
-            stage_fields(&r.stages, None)
-        )?;
+        let head = [
+            r.tets.to_string(),
+            r.variant.to_string(),
+            r.threads.to_string(),
+            r.step_ms.to_string(),
+            r.step_ms.to_string(),
+            r.tet_steps_per_s.to_string(),
+        ];
+        w.row(head.into_iter().chain(stage_fields(&r.stages, None)))?;
     }
-    drop(w);
+    w.finish()?;
     let series: Vec<Series> = VARIANTS
         .iter()
         .map(|v| Series {
@@ -337,7 +333,7 @@ pub fn run_settings(
             }
         }
     }
-    let mut w = csv_writer(
+    let mut w = Table::create(
         &out.join("speed_settings.csv"),
         &format!(
             "tets,material,integrator,ball_5mm,substeps,iterations,threads,ms_per_simulated_ms,{}",
@@ -345,20 +341,17 @@ pub fn run_settings(
         ),
     )?;
     for r in &rows {
-        use std::io::Write;
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{:.4},{}",
-            r.tets,
-            r.material,
-            r.integrator,
-            r.ball,
-            r.substeps,
-            r.iterations,
-            r.threads,
-            r.step_ms,
-            stage_fields(&r.stages, Some(4))
-        )?;
+        let head = [
+            r.tets.to_string(),
+            r.material.to_string(),
+            r.integrator.to_string(),
+            r.ball.to_string(),
+            r.substeps.to_string(),
+            r.iterations.to_string(),
+            r.threads.to_string(),
+            format!("{:.4}", r.step_ms),
+        ];
+        w.row(head.into_iter().chain(stage_fields(&r.stages, Some(4))))?;
     }
     Ok(rows)
 }

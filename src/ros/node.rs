@@ -21,7 +21,10 @@
 //! - out `mesh/state` (`palpate_msgs/msg/DeformedMesh`), `mesh/marker`
 //!   (`visualization_msgs/msg/Marker`, a TRIANGLE_LIST of the surface for RViz) and
 //!   `contacts` (`palpate_msgs/msg/ContactState`) at the mesh rate (default 60 Hz):
-//!   reliable, keep last 1, volatile;
+//!   reliable, keep last 1, volatile; with them, for viewers, `tools/markers`
+//!   (`visualization_msgs/msg/MarkerArray`: tool shapes, contact points, force
+//!   arrows) and `/tf` (`tf2_msgs/msg/TFMessage`, each active tool's frame in
+//!   `world`), as [`crate::session`] builds them;
 //! - out `mesh/topology` (`palpate_msgs/msg/MeshTopology`) once: reliable, keep last 1,
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
@@ -58,7 +61,7 @@ macro_rules! status {
 
 use super::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
-    MeshTopology, PoseStamped, Time, WrenchStamped,
+    MarkerArray, MeshTopology, PoseStamped, TfMessage, Time, WrenchStamped,
 };
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
@@ -100,6 +103,8 @@ pub struct ServeOptions {
     pub record: Option<PathBuf>,
     /// Scene overrides (`key.path=value`).
     pub overrides: Vec<String>,
+    /// Leave the viewer topics (surface marker, tool markers, `/tf`) out of the recording.
+    pub no_viewer_topics: bool,
 }
 
 impl ServeOptions {
@@ -135,6 +140,7 @@ impl ServeOptions {
             service_mapping: ros2_client::ServiceMapping::Cyclone,
             record: None,
             overrides: Vec::new(),
+            no_viewer_topics: false,
         })
     }
 }
@@ -230,7 +236,7 @@ async fn ask_loop(
 
 enum Out {
     Wrench(usize, WrenchStamped),
-    Mesh(Box<(DeformedMesh, Marker, ContactState)>),
+    Mesh(Box<(DeformedMesh, Marker, ContactState, MarkerArray, TfMessage)>),
     Diagnostics(DiagnosticArray),
 }
 
@@ -240,6 +246,8 @@ struct Outputs {
     marker: Publisher<Marker>,
     contacts: Publisher<ContactState>,
     diagnostics: Publisher<DiagnosticArray>,
+    tool_markers: Publisher<MarkerArray>,
+    tf: Publisher<TfMessage>,
 }
 
 /// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
@@ -388,6 +396,14 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         "ContactState",
         &wrench_qos,
     )?;
+    let t_tool_markers = topic(
+        &format!("{base_ns}/tools"),
+        "markers",
+        "visualization_msgs",
+        "MarkerArray",
+        &wrench_qos,
+    )?;
+    let t_tf = topic("/", "tf", "tf2_msgs", "TFMessage", &wrench_qos)?;
     let t_diag = topic(
         &base_ns,
         "diagnostics",
@@ -409,6 +425,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         diagnostics: node
             .create_publisher(&t_diag, Some(wrench_qos.clone()))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        tool_markers: node
+            .create_publisher(&t_tool_markers, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        tf: node
+            .create_publisher(&t_tf, Some(wrench_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
     };
     let topology_pub: Publisher<MeshTopology> = node
         .create_publisher(&t_topology, Some(latched))
@@ -429,6 +451,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 scene_path: opt.scene.clone(),
                 wall_clock: true,
                 extra: Default::default(),
+                viewer: !opt.no_viewer_topics,
             };
             let r = Recorder::start(path, &session, &info)
                 .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
@@ -544,10 +567,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         let _ = outputs.wrench[k].publish(w);
                     }
                     Out::Mesh(b) => {
-                        let (state, marker, contacts) = *b;
+                        let (state, marker, contacts, tools, tf) = *b;
                         let _ = outputs.state.publish(state);
                         let _ = outputs.marker.publish(marker);
                         let _ = outputs.contacts.publish(contacts);
+                        let _ = outputs.tool_markers.publish(tools);
+                        let _ = outputs.tf.publish(tf);
                     }
                     Out::Diagnostics(d) => {
                         let _ = outputs.diagnostics.publish(d);
@@ -764,7 +789,7 @@ fn run_loop(
         if let Some(r) = &rec {
             r.output(Topic::Clock, wall, wall, tick, Payload::Clock(s.clock()));
         }
-        if tick % mesh_every == 0 {
+        if tick.is_multiple_of(mesh_every) {
             let (state, contacts) = (s.mesh_state(), s.contacts());
             if let Some(r) = &rec {
                 r.output(
@@ -781,14 +806,15 @@ fn run_loop(
                     tick,
                     Payload::Contacts(contacts.clone()),
                 );
+                r.viewer_outputs(&s, wall, tick);
             }
-            let b = Box::new((state, s.marker(), contacts));
+            let b = Box::new((state, s.marker(), contacts, s.tool_markers(), s.tf()));
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
                 st.outputs_dropped += 1;
             }
         }
         let per_second = (rate.round() as u64).max(1);
-        if st.ticks % per_second == 0 {
+        if st.ticks.is_multiple_of(per_second) {
             // This second's steps (the ticks since the last report).
             let med = second_steps.quantile(0.5) as f64 * 1e-3;
             let max = second_steps.max() as f64 * 1e-3;

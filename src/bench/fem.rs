@@ -224,7 +224,7 @@ impl StaticFem {
             }
             world.prepare(&x, inv_mass, 0, 1);
             world.node_contacts(&x, &kept, &mut contacts);
-            world.tri_contacts(&x, &contacts, &mut tris);
+            world.tri_contacts(&x, &contacts, &[], &mut tris);
             penetration = contacts
                 .iter()
                 .map(|c| c.depth)

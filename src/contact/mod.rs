@@ -635,7 +635,20 @@ impl ContactWorld {
     /// barycentric weights, the tool's outward normal, the depth. Written into
     /// `out`. (So no part of the surface stays inside the tool, also next to a held
     /// node, as the explicit sweeps reach once a node sits on the tool's surface.)
-    pub fn tri_contacts(&self, x: &[Vec3], nodes: &[NodeContact], out: &mut Vec<TriContact>) {
+    ///
+    /// A triangle point of `keep` (those its tool pushed in the last round) stays a
+    /// contact wherever it is now, at its weights, with its signed depth (negative
+    /// outside the tool), as a kept node does in [`ContactWorld::node_contacts`]: the
+    /// solve then lets it go only when the tool would have to pull it. Without it, a
+    /// point pushed exactly onto the surface dropped out of the next round and the
+    /// body sprang back into the tool, so the set alternated round by round.
+    pub fn tri_contacts(
+        &self,
+        x: &[Vec3],
+        nodes: &[NodeContact],
+        keep: &[TriContact],
+        out: &mut Vec<TriContact>,
+    ) {
         out.clear();
         for (ti, t) in self.tools.iter().enumerate() {
             if !t.active || t.is_mesh {
@@ -670,6 +683,40 @@ impl ContactWorld {
                     depth,
                 });
             }
+        }
+        let found = out.len();
+        for k in keep {
+            if out[..found]
+                .iter()
+                .any(|c| c.tool == k.tool && c.nodes == k.nodes)
+                || nodes
+                    .iter()
+                    .any(|c| c.tool == k.tool && k.nodes.contains(&c.node))
+            {
+                continue;
+            }
+            let t = &self.tools[k.tool as usize];
+            if !t.active {
+                continue;
+            }
+            let p: Vec3 = (0..3).map(|j| x[k.nodes[j] as usize] * k.weights[j]).sum();
+            let (point, inside) = t.projection(&t.sub_pose, &Point3::from(p));
+            let delta = point.coords - p;
+            let dist = delta.norm();
+            let (normal, depth) = if dist > self.slack {
+                if inside {
+                    (delta / dist, dist)
+                } else {
+                    (-delta / dist, -dist)
+                }
+            } else {
+                (k.normal, 0.0)
+            };
+            out.push(TriContact {
+                normal,
+                depth,
+                ..*k
+            });
         }
     }
 

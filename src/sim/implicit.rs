@@ -47,15 +47,18 @@
 //! constraints, on the solved positions afterwards, as on the explicit prediction,
 //! and adds its `m dx / h^2`.
 //!
-//! The contact is inelastic: after the substep (and the position constraints'
-//! velocity update) a node that its tool pushes at the end of the solve, alone or
-//! as a corner of a pushed triangle, loses the part of its velocity that moves it
-//! away from the tool along the normal ([`Simulation::implicit_contact_velocities`]).
-//! Without it the push that took the node onto the surface in one step was carried
-//! into the next as a velocity away from the tool: on the image mesh the ball's
-//! force alternated step by step between 0.0006 and 0.0126 N (the static reference:
-//! 0.0037 N), and on the block the straight press had a lateral force of 8.5 % of
-//! the normal one (0.4 % with it).
+//! A triangle point its tool pushed in the last round stays in the set wherever it
+//! is now, like a held node ([`crate::contact::ContactWorld::tri_contacts`]), until
+//! the tool would have to pull it. And the contact is inelastic: after the substep
+//! (and the position constraints' velocity update) a node its tool pushes at the end
+//! of the solve, alone or as a corner of a pushed triangle, loses the part of its
+//! velocity that moves it away from the tool along the normal
+//! ([`Simulation::implicit_contact_velocities`]). Without these a point pushed
+//! exactly onto the surface dropped out of the next round and the body sprang back
+//! into the tool: on the image mesh the ball's force alternated step by step between
+//! 0.0006 and 0.0126 N (the static reference: 0.0037 N; now a steady 0.0031 N), and
+//! on the block the straight press had a lateral force of 8.5 % of the normal one
+//! (now 1 %, and 0.350 N against the reference's 0.351 N).
 
 use super::cg::{Held, Pushed};
 use super::Simulation;
@@ -110,6 +113,8 @@ pub(super) struct Workspace {
     held: Vec<Held>,
     lambda: Vec<f64>,
     tris: Vec<TriContact>,
+    /// The triangle points of the last round that their tool pushed.
+    kept_tris: Vec<TriContact>,
     pushed: Vec<Pushed>,
     pushed_last: Vec<Pushed>,
     lambda_pushed: Vec<f64>,
@@ -213,7 +218,10 @@ impl Simulation {
                     normal: c.normal,
                     depth: c.depth,
                 }));
-                self.contact.tri_contacts(x, &ws.contacts, &mut ws.tris);
+                let kept_tris = std::mem::take(&mut ws.kept_tris);
+                self.contact
+                    .tri_contacts(x, &ws.contacts, &kept_tris, &mut ws.tris);
+                ws.kept_tris = kept_tris;
                 // Each point keeps the force it had in the last round (augmented
                 // Lagrangian): a second Newton iteration drives it to the surface.
                 std::mem::swap(&mut ws.pushed, &mut ws.pushed_last);
@@ -286,7 +294,7 @@ impl Simulation {
                 }
                 phi0 = self.incremental_potential(&self.state.x, &ws.xhat, inv_h2);
                 solved_contacts = true;
-                // Next round keeps the nodes their tool pushed.
+                // Next round keeps the nodes and triangle points their tool pushed.
                 ws.kept.clear();
                 ws.kept.extend(
                     ws.contacts
@@ -295,8 +303,17 @@ impl Simulation {
                         .filter(|(_, l)| **l > 0.0)
                         .map(|(c, _)| *c),
                 );
+                ws.kept_tris.clear();
+                ws.kept_tris.extend(
+                    ws.tris
+                        .iter()
+                        .zip(&ws.lambda_pushed)
+                        .filter(|(_, l)| **l > 0.0)
+                        .map(|(c, _)| *c),
+                );
             } else {
                 ws.kept.clear();
+                ws.kept_tris.clear();
                 ws.lambda.clear();
                 ws.lambda_pushed.clear();
             }

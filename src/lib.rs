@@ -14,6 +14,7 @@
 //! contact-> tool shapes and poses (parry) against the surface
 //! sim    -> the step: forces, integration, constraints, contact response (no I/O)
 //! scene  -> YAML scene files -> a ready Simulation (units converted to SI)
+//! haptic -> virtual coupling: the simulated tool, gains from the device limits
 //! session-> one tick of a session: the loop's decisions as events, outputs as messages
 //! ros    -> message structs, schemas and CDR; the ROS 2 node around the loop
 //! record -> MCAP recordings: writer thread, reading, recover, info
@@ -30,6 +31,7 @@
 pub mod app;
 pub mod bench;
 pub mod contact;
+pub mod haptic;
 pub mod mesh;
 pub mod model;
 pub mod record;

@@ -330,6 +330,16 @@ pub fn session_metadata(s: &Session, info: &RecordingInfo, hash: &str) -> BTreeM
             .collect::<Vec<_>>()
             .join(","),
     );
+    // Which streamed tools are coupled (a recording without the key predates
+    // coupling: its tools are replayed uncoupled).
+    put(
+        "coupled",
+        s.coupled()
+            .iter()
+            .map(|b| if *b { "1" } else { "0" })
+            .collect::<Vec<_>>()
+            .join(","),
+    );
     put(
         "log_time",
         if info.wall_clock { "wall" } else { "simulated" }.into(),

@@ -497,7 +497,35 @@ pub fn replay(path: &Path, opt: &ReplayOptions) -> Result<ReplayReport, ReplayEr
                     sc.sim.contact.tools.len()
                 )));
             }
-            let session = Session::with_streamed(sc, streamed);
+            let mut session = Session::with_streamed(sc, streamed);
+            // Coupled tools as recorded; none in a recording made before coupling.
+            let coupled: Vec<bool> = meta
+                .get("coupled")
+                .map(|s| {
+                    s.split(',')
+                        .filter(|v| !v.is_empty())
+                        .map(|v| v == "1")
+                        .collect()
+                })
+                .unwrap_or_else(|| vec![false; session.names.len()]);
+            if coupled.len() != session.names.len() {
+                return Err(invalid(format!(
+                    "metadata 'coupled' has {} entries for {} tools",
+                    coupled.len(),
+                    session.names.len()
+                )));
+            }
+            for (k, (&rec, now)) in coupled.iter().zip(session.coupled()).enumerate() {
+                if rec && !now {
+                    return Err(invalid(format!(
+                        "tool '{}' was coupled when recorded, but the rebuilt scene does not couple it",
+                        session.names[k]
+                    )));
+                }
+                if !rec {
+                    session.uncouple(k);
+                }
+            }
             let ns = meta
                 .get("namespace")
                 .cloned()

@@ -23,6 +23,7 @@
 
 use crate::contact::pose::{Keyframe, Trajectory};
 use crate::contact::{ContactParams, ContactWorld, ShapeSpec, Tool};
+use crate::haptic::coupling::{CouplingSpec, Gains};
 use crate::mesh::generate::{blob, box_grid, CellSplit};
 use crate::mesh::{io, MeshError, TetMesh, Vec3};
 use crate::model::{FixedSelector, MassSpec, Model};
@@ -443,6 +444,10 @@ pub struct ToolKey {
     /// Seconds without a new pose after which a streamed tool is retracted.
     #[serde(default)]
     pub pose_timeout: Option<f64>,
+    /// Virtual coupling to the device (mass, inertia and the device's limits in
+    /// scene units); on by default for a streamed tool ([`crate::haptic::coupling`]).
+    #[serde(default)]
+    pub coupling: Option<CouplingSpec>,
 }
 
 /// The whole scene file.
@@ -496,6 +501,9 @@ pub struct Scenario {
     pub trajectories: Vec<Option<Trajectory>>,
     /// Per tool, its pose timeout (s), if any.
     pub pose_timeouts: Vec<Option<f64>>,
+    /// Per tool, its virtual coupling (SI), if it has one: every streamed tool
+    /// unless its scene says `coupling: { enabled: false }`.
+    pub couplings: Vec<Option<CouplingSpec>>,
     /// The parsed file (scene units).
     pub file: SceneFile,
     /// The scene's source text.
@@ -1205,6 +1213,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     let mut tools = Vec::new();
     let mut trajectories = Vec::new();
     let mut timeouts = Vec::new();
+    let mut couplings = Vec::new();
     for (k, tk) in file.tools.iter().enumerate() {
         let key = format!("tools[{k}]");
         if tk.name.is_empty()
@@ -1269,6 +1278,8 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             .as_ref()
             .map(|t| t.at(0.0))
             .unwrap_or_else(|| nalgebra::Isometry3::translation(0.0, 0.0, 1e6));
+        let coupling = coupling_si(&c, &key, tk, &u, &shape, tr.is_some(), file.solver.dt * u.t)?;
+        couplings.push(coupling);
         let mut tool = Tool::new(tk.name.clone(), shape, is_mesh, cp, pose);
         tool.teleport(pose);
         tools.push(tool);
@@ -1293,6 +1304,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
         sim,
         trajectories,
         pose_timeouts: timeouts,
+        couplings,
         file,
         source: text.to_string(),
     })
@@ -1356,4 +1368,56 @@ pub fn calibrate_springs(model: &mut Model, e: f64, method: Calibration) {
         }
     }
     model.springs.stiffness_scale = k;
+}
+
+/// Tool `key`'s coupling in SI, checked: the default for a streamed tool (none
+/// given), none for a scripted one, an error for `enabled: true` on a scripted tool
+/// or a bad number (named by its key). `dt` is the scene's step, the default
+/// sample period (the live loop's period replaces it when the session starts).
+fn coupling_si(
+    c: &Ctx,
+    key: &str,
+    tk: &ToolKey,
+    u: &Units,
+    shape: &parry3d_f64::shape::SharedShape,
+    scripted: bool,
+    dt: f64,
+) -> Result<Option<CouplingSpec>, SceneError> {
+    let spec = tk.coupling.clone().unwrap_or_default();
+    let ck = format!("{key}.coupling");
+    match (spec.enabled, scripted) {
+        (Some(false), _) | (None, true) => return Ok(None),
+        (Some(true), true) => return Err(c.err(
+            &format!("{ck}.enabled"),
+            "a tool with a trajectory has no device to couple to (coupling is for streamed tools)",
+        )),
+        _ => {}
+    }
+    let f = |v: f64, a, b, t| v * u.factor(a, b, t);
+    let d = &spec.device;
+    let si = CouplingSpec {
+        enabled: spec.enabled,
+        mass: f(spec.mass, 1, 0, 0),
+        inertia: spec.inertia.map(|i| f(i, 1, 2, 0)),
+        damping_ratio: spec.damping_ratio,
+        device: crate::haptic::coupling::DeviceLimits {
+            max_stiffness: f(d.max_stiffness, 1, 0, -2),
+            max_force: f(d.max_force, 1, 1, -2),
+            sample_period: d.sample_period.map(|t| t * u.t),
+            damping: d.damping.map(|b| f(b, 1, 0, -1)),
+            max_force_rate: d.max_force_rate.map(|r| f(r, 1, 1, -3)),
+            max_angular_stiffness: d.max_angular_stiffness.map(|k| f(k, 1, 2, -2)),
+            max_torque: f(d.max_torque, 1, 2, -2),
+        },
+    };
+    Gains::choose(&si, tool_radius(shape), dt)
+        .map_err(|e| c.err(&format!("{ck}.{}", e.key), e.msg))?;
+    Ok(Some(si))
+}
+
+/// The radius of a tool's bounding sphere about its frame's origin (m): the length
+/// the coupling's default inertia and rotational stiffness are taken at.
+pub fn tool_radius(shape: &parry3d_f64::shape::SharedShape) -> f64 {
+    let s = shape.compute_local_bounding_sphere();
+    s.center().coords.norm() + s.radius()
 }

@@ -10,8 +10,17 @@
 //!
 //! Ticks count from 1: an event recorded with tick `t` is applied just before the
 //! `t`-th step, and that step's outputs carry `t`.
+//!
+//! ## A coupled tool ([`crate::haptic::coupling`])
+//! A streamed tool is coupled unless its scene says otherwise. Its poses are the
+//! device's; each tick, before the step, the simulated tool moves under the
+//! coupling and the tissue's force of the last step, and the tissue's step sees the
+//! simulated tool's pose; after the step the device is sent the coupling's force
+//! ([`Session::wrench`]), not the tissue's. All of it is a function of the events,
+//! so it replays bit for bit.
 
 use crate::contact::pose::validate_pose;
+use crate::haptic::coupling::{Coupling, Gains};
 use crate::ros::msgs::{
     Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MeshTopology, Point,
     PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
@@ -111,6 +120,8 @@ pub struct Session {
     stamps: Vec<Time>,
     /// Tool names.
     pub names: Vec<String>,
+    /// Per tool, its virtual coupling (coupled streamed tools).
+    couplings: Vec<Option<Coupling>>,
 }
 
 impl Session {
@@ -135,7 +146,7 @@ impl Session {
                 tool.active = false;
             }
         }
-        let names = sc
+        let names: Vec<String> = sc
             .sim
             .contact
             .tools
@@ -143,6 +154,23 @@ impl Session {
             .map(|t| t.name.clone())
             .collect();
         let n = streamed.len();
+        let dt = sc.sim.params.dt;
+        let couplings = (0..n)
+            .map(|k| {
+                let spec = sc.couplings.get(k)?.as_ref().filter(|_| streamed[k])?;
+                let radius = crate::scene::tool_radius(&sc.sim.contact.tools[k].shape);
+                // The scene checked the spec at its own step; the loop's period
+                // (positive, checked by the caller) only replaces the default
+                // sample period, so this cannot fail where the scene loaded.
+                match Gains::choose(spec, radius, dt) {
+                    Ok(g) => Some(Coupling::new(g)),
+                    Err(e) => {
+                        tracing::error!(tool = %names[k], "coupling off: {e}");
+                        None
+                    }
+                }
+            })
+            .collect();
         Session {
             sc,
             tick: 0,
@@ -150,6 +178,25 @@ impl Session {
             streamed,
             stamps: vec![Time::default(); n],
             names,
+            couplings,
+        }
+    }
+
+    /// Tool `k`'s coupling, if it is coupled.
+    pub fn coupling(&self, k: usize) -> Option<&Coupling> {
+        self.couplings.get(k)?.as_ref()
+    }
+
+    /// Per tool, whether it is coupled (as a recording's metadata keeps it).
+    pub fn coupled(&self) -> Vec<bool> {
+        self.couplings.iter().map(Option::is_some).collect()
+    }
+
+    /// Drops tool `k`'s coupling: its poses then move the tool directly and its
+    /// wrench is the tissue's (direct rendering; a recording made before coupling).
+    pub fn uncouple(&mut self, k: usize) {
+        if let Some(c) = self.couplings.get_mut(k) {
+            *c = None;
         }
     }
 
@@ -163,7 +210,14 @@ impl Session {
                     return false;
                 };
                 let tool = &mut self.sc.sim.contact.tools[*k];
-                if !tool.active {
+                if let Some(c) = &mut self.couplings[*k] {
+                    // The device's pose; the simulated tool follows it in `step`.
+                    c.set_device(pose, self.sc.sim.params.dt);
+                    if !tool.active {
+                        tool.teleport(*c.tool_pose());
+                        tool.active = true;
+                    }
+                } else if !tool.active {
                     tool.teleport(pose);
                     tool.active = true;
                 } else {
@@ -171,7 +225,12 @@ impl Session {
                 }
                 self.stamps[*k] = m.header.stamp;
             }
-            Event::Retract(k) => self.sc.sim.contact.tools[*k].active = false,
+            Event::Retract(k) => {
+                self.sc.sim.contact.tools[*k].active = false;
+                if let Some(c) = &mut self.couplings[*k] {
+                    c.release();
+                }
+            }
             Event::Reset => self.sc.sim.reset(),
             Event::Pause(p) => self.paused = *p,
         }
@@ -185,15 +244,44 @@ impl Session {
             return None;
         }
         self.sc.drive_tools();
-        Some(self.sc.sim.step())
+        let dt = self.sc.sim.params.dt;
+        // Coupled tools: the simulated tool moves under its coupling and the
+        // tissue's force of the last step; the step sees where it gets to.
+        for (c, tool) in self
+            .couplings
+            .iter_mut()
+            .zip(&mut self.sc.sim.contact.tools)
+        {
+            let Some(c) = c else { continue };
+            if tool.active && c.has_device() {
+                let fc = nalgebra::Vector3::from(tool.output.force);
+                let tc = nalgebra::Vector3::from(tool.output.torque);
+                tool.set_pose(c.advance(dt, fc, tc));
+            }
+        }
+        let info = self.sc.sim.step();
+        for (c, tool) in self.couplings.iter_mut().zip(&self.sc.sim.contact.tools) {
+            let Some(c) = c else { continue };
+            if tool.active && c.has_device() {
+                c.render(dt);
+            }
+        }
+        Some(info)
     }
 
-    /// The wrench of tool `k` after the last step: the low-passed force and torque
-    /// (zero while retracted), stamped with the pose it answers (streamed tools) or
-    /// the simulated time (scripted ones).
+    /// The wrench of tool `k` after the last step: for a coupled tool the
+    /// coupling's saturated force and torque on the device, otherwise the tissue's
+    /// low-passed force and torque (zero while retracted), stamped with the pose it
+    /// answers (streamed tools) or the simulated time (scripted ones).
     pub fn wrench(&self, k: usize) -> WrenchStamped {
         let tool = &self.sc.sim.contact.tools[k];
-        let (f, tq) = if tool.active {
+        let (f, tq) = if let Some(c) = &self.couplings[k] {
+            if tool.active && c.has_device() {
+                (c.output.force, c.output.torque)
+            } else {
+                ([0.0; 3], [0.0; 3])
+            }
+        } else if tool.active {
             (tool.output.filtered_force, tool.output.filtered_torque)
         } else {
             ([0.0; 3], [0.0; 3])

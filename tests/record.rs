@@ -371,3 +371,65 @@ fn a_fem_recording_replays_bit_for_bit() {
     assert_eq!(v["ticks"], 400);
     assert!(v["divergence"].is_null(), "{v}");
 }
+
+#[test]
+fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("phantom.mcap");
+    write_rosbag(&bag, 0.6);
+    let out = dir.path().join("coupled.mcap");
+    ok(&palpate(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=probe",
+        "--record",
+        out.to_str().unwrap(),
+    ]));
+    let c = read_file(&out).unwrap();
+    let meta = c.metadata("palpate").unwrap();
+    assert_eq!(meta.get("coupled").map(String::as_str), Some("1"));
+    // The recorded wrenches are the coupling's: non-zero once pressed.
+    let wid = c.channel_id("/palpate/tool/probe/wrench").unwrap();
+    let fz: Vec<f64> = c
+        .messages
+        .iter()
+        .filter(|m| m.channel == wid)
+        .map(|m| {
+            from_cdr::<palpate::ros::msgs::WrenchStamped>(&m.data)
+                .unwrap()
+                .wrench
+                .force
+                .z
+        })
+        .collect();
+    assert!(
+        fz.iter().cloned().fold(0.0, f64::max) > 0.02,
+        "{:?}",
+        &fz[fz.len() - 3..]
+    );
+    let v = ok(&palpate(&["replay", out.to_str().unwrap(), "--verify"]));
+    assert!(
+        v["divergence"].is_null() && v["compared"].as_u64().unwrap() > 600,
+        "{v}"
+    );
+    // The simulated tool one gram heavier: the wrench diverges, and is named.
+    let o = palpate(&[
+        "replay",
+        out.to_str().unwrap(),
+        "--verify",
+        "--set",
+        "tools[0].coupling.mass=0.051",
+    ]);
+    assert!(!o.status.success());
+    let d: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        d["divergence"]["topic"]
+            .as_str()
+            .unwrap()
+            .contains("wrench"),
+        "{d}"
+    );
+}

@@ -17,7 +17,9 @@
 //!   the latest at each tick, a recording keeps every one);
 //! - out `tool/<name>/wrench` (`geometry_msgs/msg/WrenchStamped`) every tick:
 //!   reliable, keep last 1, volatile; the header's stamp is that of the latest pose
-//!   consumed at that tick, its frame the tool's name;
+//!   consumed at that tick, its frame the tool's name; for a coupled tool (the
+//!   default for a streamed one) the virtual coupling's force on the device
+//!   ([`crate::haptic::coupling`]), otherwise the tissue's force on the tool;
 //! - out `mesh/state` (`palpate_msgs/msg/DeformedMesh`), `mesh/marker`
 //!   (`visualization_msgs/msg/Marker`, a TRIANGLE_LIST of the surface for RViz) and
 //!   `contacts` (`palpate_msgs/msg/ContactState`) at the mesh rate (default 60 Hz):
@@ -26,7 +28,8 @@
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
 //!   rate, step time median and max, deadline misses, max strain, energy, dropped
-//!   inputs and outputs. Reliable, keep last 1, volatile.
+//!   inputs and outputs, and per coupled tool its device-to-tool offset and angle,
+//!   passivity margin and saturated ticks. Reliable, keep last 1, volatile.
 //!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
@@ -65,6 +68,7 @@ use crate::contact::pose::validate_pose;
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::{Event, Session};
+use nalgebra::Vector3;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
     qos::{Durability, History, QosProfile, WhenFull},
@@ -822,6 +826,30 @@ fn run_loop(
                 kv("dropped_outputs", st.outputs_dropped.to_string()),
                 kv("retractions", st.retractions.to_string()),
             ];
+            // Each coupled tool: how far the simulated tool is from the device,
+            // Colgate's margin of its gains, and the ticks its output was saturated.
+            for k in 0..n {
+                if let Some(c) = s.coupling(k) {
+                    let o = c.output.offset;
+                    let name = &s.names[k];
+                    values.push(kv(
+                        &format!("{name}_coupling_offset_mm"),
+                        format!("{:.3} {:.3} {:.3}", o[0] * 1e3, o[1] * 1e3, o[2] * 1e3),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_coupling_angle_deg"),
+                        format!("{:.3}", c.output.angle.to_degrees()),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_passivity_margin_ns_per_m"),
+                        format!("{:.4}", c.gains.passivity_margin()),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_saturated_ticks"),
+                        c.saturated_ticks.to_string(),
+                    ));
+                }
+            }
             if let Some(r) = &rec {
                 values.push(kv("recording_decimated", r.decimated().to_string()));
                 values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
@@ -850,8 +878,16 @@ fn run_loop(
                     .contact
                     .tools
                     .iter()
-                    .map(|t| {
-                        format!(
+                    .enumerate()
+                    .map(|(k, t)| match s.coupling(k) {
+                        Some(c) => format!(
+                            "{} fz {:+.4} N coupled, offset {:.2} mm ({} contacts)",
+                            t.name,
+                            s.wrench(k).wrench.force.z,
+                            Vector3::from(c.output.offset).norm() * 1e3,
+                            t.output.contact_points
+                        ),
+                        None => format!(
                             "{} fz {:+.4} N ({} contacts)",
                             t.name,
                             if t.active {
@@ -860,7 +896,7 @@ fn run_loop(
                                 0.0
                             },
                             t.output.contact_points
-                        )
+                        ),
                     })
                     .collect();
             status!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));

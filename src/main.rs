@@ -71,6 +71,10 @@ enum Cmd {
         /// Rate of mesh/state, mesh/marker and contacts (Hz).
         #[arg(long, default_value_t = 60.0)]
         mesh_rate: f64,
+        /// Answer each streamed tool's poses from a haptic thread at this rate (1000
+        /// to 4000 Hz), from the local model of the last step, instead of once a tick.
+        #[arg(long)]
+        haptic_rate: Option<f64>,
         /// Service request/reply mapping: cyclone (rmw_cyclonedds), enhanced (Fast DDS) or basic.
         #[arg(long, default_value = "cyclone")]
         service_mapping: String,
@@ -135,7 +139,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
-        /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -313,6 +317,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             duration,
             stats,
             mesh_rate,
+            haptic_rate,
             service_mapping,
             record,
             set,
@@ -322,6 +327,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             opt.record = record;
             opt.overrides = set;
             opt.mesh_rate = mesh_rate;
+            opt.haptic_rate = haptic_rate;
             opt.service_mapping = match service_mapping.as_str() {
                 "cyclone" => ros2_client::ServiceMapping::Cyclone,
                 "enhanced" => ros2_client::ServiceMapping::Enhanced,
@@ -678,8 +684,35 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         );
                     }
                 }
+                "haptic" => {
+                    use palpate::bench::haptic;
+                    let b = bar(haptic::count(quick) as u64);
+                    let rows = haptic::run_all(&root, &out, quick, &b)?;
+                    b.finish_and_clear();
+                    println!("press-slide-release on box_rig, simulated hand and device (haptic.csv)");
+                    println!(
+                        "{:<9} {:<7} {:>6} {:>6} {:>12} {:>12} {:>10} {:>9} {:>10} {:>9} {:>7}",
+                        "render", "grip", "b Ns/m", "delay", "injected uJ", "final W mJ", "F error", "HF N", "mean F N", "max F N", "stable"
+                    );
+                    for r in &rows {
+                        println!(
+                            "{:<9} {:<7} {:>6.2} {:>4.0}ms {:>12.3} {:>12.4} {:>10.4} {:>9.5} {:>10.4} {:>9.4} {:>7}",
+                            r.mode,
+                            r.grip,
+                            r.device_damping,
+                            r.delay * 1e3,
+                            r.injected * 1e6,
+                            r.final_work * 1e3,
+                            r.force_error,
+                            r.hf_rms,
+                            r.mean_contact_force,
+                            r.max_force,
+                            r.stable
+                        );
+                    }
+                }
                 k => anyhow::bail!(
-                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed or record)"
+                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record or haptic)"
                 ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());

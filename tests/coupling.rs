@@ -126,7 +126,7 @@ fn the_wrench_is_the_coupling_force_and_balances_the_tissue() {
 
 /// For devices from 100 N/m to 10 kN/m at 250 us to 2 ms, with and without a
 /// declared damping, the chosen gains keep b > K T / 2 + B, never exceed the
-/// declared stiffness, and damp the simulated tool at least as much as the device.
+/// declared stiffness, and damp the simulated tool against the world, never less.
 #[test]
 fn the_chosen_gains_keep_colgates_bound() {
     for &k_max in &[100.0, 1000.0, 3000.0, 10000.0] {
@@ -150,8 +150,8 @@ fn the_chosen_gains_keep_colgates_bound() {
                     assert!(b > 0.5 * g.stiffness * t + g.damping, "{g:?}");
                     assert!(g.passivity_margin() > 0.0 && g.angular_passivity_margin() > 0.0);
                     assert!(g.stiffness <= k_max && g.stiffness > 0.0);
-                    assert!(g.damping > 0.0 && g.tool_damping >= g.damping);
-                    assert!(g.angular_tool_damping >= g.angular_damping);
+                    assert!(g.damping > 0.0 && g.world_damping >= 0.0);
+                    assert!(g.angular_world_damping >= 0.0);
                 }
             }
         }

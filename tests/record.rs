@@ -421,7 +421,7 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
         out.to_str().unwrap(),
         "--verify",
         "--set",
-        "tools[0].coupling.mass=0.051",
+        "tools[0].coupling.mass=0.021",
     ]);
     assert!(!o.status.success());
     let d: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -31,12 +31,12 @@ tools:
     # No trajectory: poses come from the topic; retracted after 0.5 s without one.
     pose_timeout: 0.5
     # Virtual coupling (on by default for a streamed tool; written out here): the
-    # simulated probe, 50 g, follows the device through a spring-damper whose gains
+    # simulated probe, 20 g, follows the device through a spring-damper whose gains
     # come from the device's limits (a desktop device of the Geomagic Touch's class:
     # 1 N/mm stable at its 1 kHz servo rate, 3.3 N, no torque). The device is sent
     # the coupling's force. `enabled: false` gives direct rendering (the device's
     # pose moves the probe, the device feels the tissue's force).
     coupling:
       enabled: true
-      mass: 0.05
+      mass: 0.02
       device: { max_stiffness: 1000, max_force: 3.3 }

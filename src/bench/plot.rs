@@ -117,6 +117,9 @@ pub fn heatmap(
     legend: &[(&str, RGBColor)],
 ) -> anyhow::Result<()> {
     let (nc, nr) = (col_labels.len(), row_labels.len());
+    // Room for the longest row label (about 7 px a character at this size).
+    let label_px = row_labels.iter().map(|l| l.len()).max().unwrap_or(0) as u32 * 7 + 20;
+    let label_px = label_px.max(80);
     macro_rules! draw {
         ($backend:expr) => {{
             let root = $backend.into_drawing_area();
@@ -125,7 +128,7 @@ pub fn heatmap(
                 .caption(title, ("sans-serif", 18))
                 .margin(12)
                 .x_label_area_size(45)
-                .y_label_area_size(80)
+                .y_label_area_size(label_px)
                 .build_cartesian_2d(
                     (0..nc.max(1) - 1).into_segmented(),
                     (0..nr.max(1) - 1).into_segmented(),
@@ -183,8 +186,63 @@ pub fn heatmap(
         }};
     }
     let (svg, png) = (stem.with_extension("svg"), stem.with_extension("png"));
-    let size = (110 * nc as u32 + 260, 60 * nr as u32 + 200);
+    let size = (110 * nc as u32 + 180 + label_px, 60 * nr as u32 + 200);
     draw!(SVGBackend::new(&svg, size));
     draw!(BitMapBackend::new(&png, size));
+    Ok(())
+}
+
+/// Lines on linear axes (time series), written to `stem.svg` and `stem.png`.
+pub fn lines(
+    stem: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
+    let (x0, x1) = bounds(series, false, |p| p.0);
+    let (y0, y1) = bounds(series, false, |p| p.1);
+    macro_rules! draw {
+        ($backend:expr) => {{
+            let root = $backend.into_drawing_area();
+            root.fill(&WHITE)?;
+            let mut chart = ChartBuilder::on(&root)
+                .caption(title, ("sans-serif", 20))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(70)
+                .build_cartesian_2d(x0..x1, y0..y1)?;
+            chart
+                .configure_mesh()
+                .x_desc(xlabel)
+                .y_desc(ylabel)
+                .draw()?;
+            for (k, s) in series.iter().enumerate() {
+                let c = palette(k);
+                let pts: Vec<(f64, f64)> = s
+                    .points
+                    .iter()
+                    .cloned()
+                    .filter(|p| p.0.is_finite() && p.1.is_finite())
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(1)))?
+                    .label(s.name.clone())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()?;
+            root.present()?;
+        }};
+    }
+    let (svg, png) = (stem.with_extension("svg"), stem.with_extension("png"));
+    draw!(SVGBackend::new(&svg, (900, 600)));
+    draw!(BitMapBackend::new(&png, (900, 600)));
     Ok(())
 }

@@ -23,24 +23,29 @@
 //! ```
 //!
 //! (with the defaults, `K = K_max / 2`, `B = K_max T / 8`). The same holds for the
-//! rotation with `K_max,r` (N m/rad). The device feels only `K` and `B`; the
-//! simulated tool is also damped toward the device's velocity by
-//! `B_tool = max(B, 2 zeta sqrt(K m))` (`zeta` the `damping_ratio`), so it settles
-//! without ringing while the device sees nothing stiffer or more damped than the
-//! bound allows.
+//! rotation with `K_max,r` (N m/rad). The coupling's force acts on the tool and,
+//! opposite, on the device: action and reaction, so the coupling stores or
+//! dissipates energy but never makes it. `B` alone would leave the tool ringing on
+//! the spring (`zeta = B / (2 sqrt(K m))` is about 0.02), so the simulated tool is
+//! also damped against the world by `B_w = max(0, 2 zeta sqrt(K m) - B)` (`zeta` the
+//! `damping_ratio`): pure dissipation on the simulated side, felt in free space as
+//! a drag `B_w v` ([`Gains::world_damping`]). A damping of the tool toward the
+//! *device's* velocity that the device does not feel would push the tool into the
+//! tissue for nothing and give the energy back on release: `palpate bench haptic`
+//! measured it injecting energy, which is why it is not used.
 //!
 //! ## The simulated tool, once per tick of length `h` (before the tissue's step)
 //! Backward Euler in the coupling, the tissue's force `F_c` of the last step
 //! explicit (the usual one-step lag of a coupled tool):
 //!
 //! ```text
-//! m (v' - v) = h [K (x_d - x - h v') + B_tool (v_d - v') + F_c]
-//! v' = (m v + h (K (x_d - x) + B_tool v_d + F_c)) / (m + h B_tool + h^2 K),  x' = x + h v'
+//! m (v' - v) = h [K (x_d - x - h v') + B (v_d - v') - B_w v' + F_c]
+//! v' = (m v + h (K (x_d - x) + B v_d + F_c)) / (m + h (B + B_w) + h^2 K),  x' = x + h v'
 //! ```
 //!
 //! and the same in rotation with a scalar inertia `I`, the orientation error the
-//! rotation vector `theta = log(q_d q^-1)`: `w' = (I w + h (K_r theta + B_r,tool w_d +
-//! tau_c)) / (I + h B_r,tool + h^2 K_r)`, `q' = exp(h w') q`. Unconditionally stable
+//! rotation vector `theta = log(q_d q^-1)`: `w' = (I w + h (K_r theta + B_r w_d +
+//! tau_c)) / (I + h (B_r + B_w,r) + h^2 K_r)`, `q' = exp(h w') q`. Unconditionally stable
 //! in the coupling for any gains. The device's velocity `v_d` is the backward
 //! difference of its last two poses over the ticks between them.
 //!
@@ -132,10 +137,10 @@ pub struct CouplingSpec {
 }
 
 fn default_mass() -> f64 {
-    0.05
+    0.02
 }
 fn default_damping_ratio() -> f64 {
-    1.0
+    0.3
 }
 
 impl Default for CouplingSpec {
@@ -171,16 +176,16 @@ pub struct Gains {
     pub stiffness: f64,
     /// Coupling damping the device feels `B` (N s/m).
     pub damping: f64,
-    /// Damping of the simulated tool toward the device `B_tool` (N s/m).
-    pub tool_damping: f64,
+    /// Damping of the simulated tool against the world `B_w` (N s/m).
+    pub world_damping: f64,
     /// Rotational device damping `b_r` (N m s/rad).
     pub angular_device_damping: f64,
     /// Rotational stiffness `K_r` (N m/rad).
     pub angular_stiffness: f64,
     /// Rotational damping the device feels `B_r` (N m s/rad).
     pub angular_damping: f64,
-    /// Rotational damping of the simulated tool `B_r,tool` (N m s/rad).
-    pub angular_tool_damping: f64,
+    /// Rotational damping of the simulated tool against the world (N m s/rad).
+    pub angular_world_damping: f64,
     /// Mass of the simulated tool (kg).
     pub mass: f64,
     /// Its inertia (kg m^2).
@@ -246,17 +251,23 @@ impl Gains {
             device_damping: b,
             stiffness: k,
             damping: bb,
-            tool_damping: bb.max(2.0 * zeta * (k * mass).sqrt()),
+            world_damping: (2.0 * zeta * (k * mass).sqrt() - bb).max(0.0),
             angular_device_damping: br,
             angular_stiffness: kr,
             angular_damping: bbr,
-            angular_tool_damping: bbr.max(2.0 * zeta * (kr * inertia).sqrt()),
+            angular_world_damping: (2.0 * zeta * (kr * inertia).sqrt() - bbr).max(0.0),
             mass,
             inertia,
             max_force: f_max,
             max_force_rate: rate,
             max_torque: d.max_torque,
         })
+    }
+
+    /// The world damping `B_w` (N s/m): with the defaults (`K` = 500 N/m, 20 g,
+    /// `zeta` 0.3) 1.77 N s/m, a drag of 0.03 N at 17 mm/s in free space.
+    pub fn world_damping(&self) -> f64 {
+        self.world_damping
     }
 
     /// Colgate's margin `b - K T / 2 - B` (N s/m): positive when passive.
@@ -395,12 +406,14 @@ impl Coupling {
         let x = self.pose.translation.vector;
         let xd = self.device.translation.vector;
         self.vel = (self.vel * g.mass
-            + (g.stiffness * (xd - x) + g.tool_damping * self.device_vel + fc) * h)
-            / (g.mass + h * g.tool_damping + h * h * g.stiffness);
+            + (g.stiffness * (xd - x) + g.damping * self.device_vel + fc) * h)
+            / (g.mass + h * (g.damping + g.world_damping) + h * h * g.stiffness);
         let theta = (self.device.rotation * self.pose.rotation.inverse()).scaled_axis();
         self.omega = (self.omega * g.inertia
-            + (g.angular_stiffness * theta + g.angular_tool_damping * self.device_omega + tc) * h)
-            / (g.inertia + h * g.angular_tool_damping + h * h * g.angular_stiffness);
+            + (g.angular_stiffness * theta + g.angular_damping * self.device_omega + tc) * h)
+            / (g.inertia
+                + h * (g.angular_damping + g.angular_world_damping)
+                + h * h * g.angular_stiffness);
         let rot = UnitQuaternion::from_scaled_axis(self.omega * h) * self.pose.rotation;
         self.pose = Isometry3::from_parts(Translation3::from(x + self.vel * h), rot);
         self.ticks_since_pose = self.ticks_since_pose.saturating_add(1);

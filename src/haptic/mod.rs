@@ -8,3 +8,4 @@
 //! tick by tick from the loop's events, so a recording replays it bit for bit.
 
 pub mod coupling;
+pub mod local;

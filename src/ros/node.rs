@@ -65,6 +65,7 @@ use super::msgs::{
 };
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
+use crate::haptic::local::LocalModel;
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::{Event, Session};
@@ -104,6 +105,10 @@ pub struct ServeOptions {
     pub record: Option<PathBuf>,
     /// Scene overrides (`key.path=value`).
     pub overrides: Vec<String>,
+    /// Rate of the haptic thread (Hz, 1000 to 4000): when set, each streamed tool's
+    /// poses are answered by that thread from the local model of the last step
+    /// ([`crate::haptic::local`]) instead of once per tick by the loop.
+    pub haptic_rate: Option<f64>,
 }
 
 impl ServeOptions {
@@ -139,6 +144,7 @@ impl ServeOptions {
             service_mapping: ros2_client::ServiceMapping::Cyclone,
             record: None,
             overrides: Vec::new(),
+            haptic_rate: None,
         })
     }
 }
@@ -175,6 +181,10 @@ pub struct LoopStats {
     pub realtime: bool,
     /// The recording, with `--record`.
     pub recording: Option<RecordingStats>,
+    /// With `--haptic-rate`: the haptic thread's ticks, per second achieved.
+    pub haptic_rate_achieved: f64,
+    /// With `--haptic-rate`: poses the haptic thread answered with a wrench.
+    pub haptic_answers: u64,
 }
 
 /// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
@@ -202,6 +212,88 @@ fn set_realtime_priority() -> bool {
 struct Slot {
     latest: Option<PoseStamped>,
     invalid: u64,
+}
+
+/// What the loop leaves the haptic thread after each step: per tool, its local
+/// model and when it was made.
+type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant)>>>;
+
+/// Stiffness cap of direct rendering's local model (N/m): a desktop device's.
+const LOCAL_K_MAX: f64 = 1000.0;
+
+/// The haptic thread: at `rate` Hz, answers every pose that has arrived since its
+/// last tick (each tool's own queue, filled by its input task) with the force of
+/// that tool's local model at the pose, stamped with the pose's stamp, and
+/// publishes it at once. The model is the last one the loop left; its age is the
+/// `tau` of [`LocalModel::force`]. Returns (ticks per second, poses answered).
+fn haptic_thread(
+    rate: f64,
+    names: Vec<String>,
+    poses: Vec<Option<std::sync::mpsc::Receiver<PoseStamped>>>,
+    pubs: Vec<Option<Publisher<WrenchStamped>>>,
+    models: Models,
+    stop: Arc<AtomicBool>,
+) -> (f64, u64) {
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let n = names.len();
+    let mut local = vec![(LocalModel::default(), Instant::now()); n];
+    let mut last: Vec<Option<(Vector3<f64>, f64)>> = vec![None; n];
+    let start = Instant::now();
+    let mut next = start + period;
+    let (mut ticks, mut answers) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if next > now + Duration::from_micros(100) {
+            std::thread::sleep(next - now - Duration::from_micros(100));
+        }
+        while Instant::now() < next {
+            std::hint::spin_loop();
+        }
+        next += period;
+        if Instant::now() > next + 10 * period {
+            next = Instant::now() + period;
+        }
+        ticks += 1;
+        if let Ok(m) = models.try_lock() {
+            local.copy_from_slice(&m);
+        }
+        for k in 0..n {
+            let (Some(rx), Some(publisher)) = (&poses[k], &pubs[k]) else {
+                continue;
+            };
+            while let Ok(msg) = rx.try_recv() {
+                let p = msg.pose.position;
+                let x = Vector3::new(p.x, p.y, p.z);
+                let st = msg.header.stamp;
+                let t = st.sec as f64 + st.nanosec as f64 * 1e-9;
+                // The device's velocity: the backward difference of its poses by
+                // their stamps (zero for the first, or for stamps out of order).
+                let v = match last[k] {
+                    Some((x0, t0)) if t > t0 && t - t0 < 0.1 => (x - x0) / (t - t0),
+                    _ => Vector3::zeros(),
+                };
+                last[k] = Some((x, t));
+                let (model, made) = &local[k];
+                let f = model.force(&x, &v, made.elapsed().as_secs_f64());
+                let w = WrenchStamped {
+                    header: Header {
+                        stamp: st,
+                        frame_id: names[k].clone(),
+                    },
+                    wrench: super::msgs::Wrench {
+                        force: [f.x, f.y, f.z].into(),
+                        torque: [0.0; 3].into(),
+                    },
+                };
+                let _ = publisher.publish(w);
+                answers += 1;
+            }
+        }
+    }
+    (
+        ticks as f64 / start.elapsed().as_secs_f64().max(1e-9),
+        answers,
+    )
 }
 
 type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
@@ -239,7 +331,7 @@ enum Out {
 }
 
 struct Outputs {
-    wrench: Vec<Publisher<WrenchStamped>>,
+    wrench: Vec<Option<Publisher<WrenchStamped>>>,
     state: Publisher<DeformedMesh>,
     marker: Publisher<Marker>,
     contacts: Publisher<ContactState>,
@@ -292,6 +384,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
         anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
     }
+    if let Some(h) = opt.haptic_rate {
+        if !(h.is_finite() && (1000.0..=4000.0).contains(&h)) {
+            anyhow::bail!("--haptic-rate {h}: must be between 1000 and 4000 Hz");
+        }
+    }
+    let haptic = opt.haptic_rate.is_some();
     let mut sc = scene::load_with(&opt.scene, &opt.overrides)?;
     // One step per tick: the scene's dt becomes the period (substeps stay).
     sc.sim.params.dt = 1.0 / opt.rate;
@@ -313,7 +411,10 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .history(History::KeepLast { depth: 1 })
         .durability(Durability::Volatile);
     let mut subs: Vec<Option<Subscription<PoseStamped>>> = Vec::new();
-    let mut pubs: Vec<Publisher<WrenchStamped>> = Vec::new();
+    // Wrench publishers: the publisher thread's, or with --haptic-rate the haptic
+    // thread's for each streamed tool.
+    let mut pubs: Vec<Option<Publisher<WrenchStamped>>> = Vec::new();
+    let mut haptic_pubs: Vec<Option<Publisher<WrenchStamped>>> = Vec::new();
     for (k, tool) in sc.sim.contact.tools.iter().enumerate() {
         let tns = format!("{}/tool/{}", ns.trim_end_matches('/'), tool.name);
         let name = |base: &str| {
@@ -342,10 +443,23 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 &wrench_qos,
             )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        pubs.push(
-            node.create_publisher::<WrenchStamped>(&topic, Some(wrench_qos.clone()))
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        );
+        // At the haptic rate, a wrench per pose: a history deep enough that none is
+        // replaced before DDS has sent it.
+        let qos = if haptic && sc.trajectories[k].is_none() {
+            wrench_qos.clone().history(History::KeepLast { depth: 64 })
+        } else {
+            wrench_qos.clone()
+        };
+        let publisher = node
+            .create_publisher::<WrenchStamped>(&topic, Some(qos))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        if haptic && sc.trajectories[k].is_none() {
+            pubs.push(None);
+            haptic_pubs.push(Some(publisher));
+        } else {
+            pubs.push(Some(publisher));
+            haptic_pubs.push(None);
+        }
     }
     let topic = |ns_: &str,
                  base: &str,
@@ -494,10 +608,21 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     // One input task per streamed tool: validates each pose and keeps the latest.
     // Each pose received is recorded as it came (valid or not), before the check.
     let mut slots: Slots = Vec::new();
+    let mut haptic_rx = Vec::new();
     for (k, sub) in subs.into_iter().enumerate() {
         let Some(sub) = sub else {
             slots.push(None);
+            haptic_rx.push(None);
             continue;
+        };
+        // With --haptic-rate, every valid pose also goes to the haptic thread.
+        let htx = if haptic {
+            let (htx, hrx) = sync_channel::<PoseStamped>(256);
+            haptic_rx.push(Some(hrx));
+            Some(htx)
+        } else {
+            haptic_rx.push(None);
+            None
         };
         let slot = Arc::new(std::sync::Mutex::new(Slot::default()));
         slots.push(Some(slot.clone()));
@@ -519,6 +644,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 }
                 let (p, q) = (msg.pose.position, msg.pose.orientation);
                 let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
+                if let (Ok(_), Some(htx)) = (&v, &htx) {
+                    let _ = htx.try_send(msg.clone());
+                }
                 if let Ok(mut s) = slot.lock() {
                     match v {
                         Ok(_) => s.latest = Some(msg),
@@ -545,7 +673,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             for m in rx {
                 match m {
                     Out::Wrench(k, w) => {
-                        let _ = outputs.wrench[k].publish(w);
+                        if let Some(p) = &outputs.wrench[k] {
+                            let _ = p.publish(w);
+                        }
                     }
                     Out::Mesh(b) => {
                         let (state, marker, contacts) = *b;
@@ -578,6 +708,28 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let stop2 = stop.clone();
     let rate = opt.rate;
     let loop_rec = recorder.clone();
+    let models: Option<Models> = haptic.then(|| {
+        Arc::new(std::sync::Mutex::new(vec![
+            (
+                LocalModel::default(),
+                Instant::now()
+            );
+            names.len()
+        ]))
+    });
+    let haptic_tools: Vec<bool> = haptic_pubs.iter().map(Option::is_some).collect();
+    let hstop = Arc::new(AtomicBool::new(false));
+    let haptic_join = match (opt.haptic_rate, &models) {
+        (Some(hz), Some(m)) => {
+            let (m, hstop, names) = (m.clone(), hstop.clone(), names.clone());
+            Some(
+                std::thread::Builder::new()
+                    .name("palpate-haptic".into())
+                    .spawn(move || haptic_thread(hz, names, haptic_rx, haptic_pubs, m, hstop))?,
+            )
+        }
+        _ => None,
+    };
     let looper = std::thread::Builder::new()
         .name("palpate-loop".into())
         .spawn(move || {
@@ -586,12 +738,22 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 tx,
                 commands: cmd_rx,
                 recorder: loop_rec,
+                models,
+                haptic_tools,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
     let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    hstop.store(true, Ordering::SeqCst);
+    if let Some(h) = haptic_join {
+        let (rate, answers) = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the haptic thread panicked"))?;
+        stats.haptic_rate_achieved = rate;
+        stats.haptic_answers = answers;
+    }
     if let Some(rec) = recorder {
         let mut extra = std::collections::BTreeMap::new();
         extra.insert("ticks".into(), stats.ticks.to_string());
@@ -629,6 +791,10 @@ struct LoopIo {
     tx: std::sync::mpsc::SyncSender<Out>,
     commands: std::sync::mpsc::Receiver<Command>,
     recorder: Option<Recorder>,
+    /// With --haptic-rate: where the loop leaves each tool's local model.
+    models: Option<Models>,
+    /// Tools whose wrenches the haptic thread sends (the loop only records them).
+    haptic_tools: Vec<bool>,
 }
 
 /// Applies an event and records it (inputs are never dropped).
@@ -658,6 +824,8 @@ fn run_loop(
         tx,
         commands,
         recorder: rec,
+        models,
+        haptic_tools,
     } = io;
     let period = Duration::from_secs_f64(s.sc.sim.params.dt);
     let n = s.names.len();
@@ -744,6 +912,15 @@ fn run_loop(
         }
         s.step();
         let done = Instant::now();
+        // The haptic thread's models, refreshed each step (never waits: if the
+        // thread holds the lock, it keeps the last ones one more tick).
+        if let Some(m) = &models {
+            if let Ok(mut m) = m.try_lock() {
+                for (k, slot) in m.iter_mut().enumerate() {
+                    *slot = (s.local_model(k, LOCAL_K_MAX), done);
+                }
+            }
+        }
         let step_ns = (done - tick_at).as_nanos().min(u64::MAX as u128) as u64;
         step_times.record(step_ns);
         second_steps.record(step_ns);
@@ -760,6 +937,9 @@ fn run_loop(
                     tick,
                     Payload::Wrench(msg.clone()),
                 );
+            }
+            if haptic_tools[k] {
+                continue;
             }
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {
                 st.outputs_dropped += 1;

@@ -21,6 +21,7 @@
 
 use crate::contact::pose::validate_pose;
 use crate::haptic::coupling::{Coupling, Gains};
+use crate::haptic::local::LocalModel;
 use crate::ros::msgs::{
     Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MeshTopology, Point,
     PoseStamped, Time, ToolContact, Vector3, Wrench, WrenchStamped,
@@ -301,6 +302,48 @@ impl Session {
                 torque: tq.into(),
             },
         }
+    }
+
+    /// Tool `k`'s local linear model after the last step, for a haptic thread to
+    /// answer poses from until the next ([`crate::haptic::local`]). Direct
+    /// rendering's stiffness is capped at `k_max` (N/m).
+    pub fn local_model(&self, k: usize, k_max: f64) -> LocalModel {
+        let tool = &self.sc.sim.contact.tools[k];
+        if let Some(c) = &self.couplings[k] {
+            let (v, _) = c.tool_velocity();
+            return LocalModel {
+                active: tool.active && c.has_device(),
+                coupled: true,
+                origin: c.tool_pose().translation.vector,
+                velocity: v,
+                stiffness: c.gains.stiffness,
+                damping: c.gains.damping,
+                max_force: c.gains.max_force,
+                ..Default::default()
+            };
+        }
+        let f = nalgebra::Vector3::from(tool.output.filtered_force);
+        let n = f.norm();
+        let d = tool.output.depth;
+        LocalModel {
+            active: tool.active,
+            coupled: false,
+            origin: tool.pose().translation.vector,
+            force: f,
+            normal: if n > 0.0 { f / n } else { f * 0.0 },
+            stiffness: if d > 0.0 {
+                (1.5 * n / d).min(k_max)
+            } else {
+                0.0
+            },
+            max_force: f64::INFINITY,
+            ..Default::default()
+        }
+    }
+
+    /// The stamp of the last pose of streamed tool `k`.
+    pub fn stamp(&self, k: usize) -> Time {
+        self.stamps[k]
     }
 
     /// The simulated time.

@@ -1,0 +1,94 @@
+//! The local linear model a haptic thread answers poses from between two steps of
+//! the simulation (the "intermediate representation" of Adachi et al. 1995 and
+//! Mark et al. 1996; SOFA's `LCPForceFeedback` re-solves the last step's constraint
+//! problem the same way). Refreshed after every step ([`crate::session::Session::local_model`]),
+//! evaluated for each pose that arrives before the next.
+//!
+//! - **A coupled tool**: the simulated tool moves only in the steps, so between
+//!   them the coupling is exactly a spring-damper to a point moving with the tool's
+//!   last velocity: `F(x_d, v_d, tau) = K (x + v tau - x_d) + B (v - v_d)`, `tau` the
+//!   time since the step, saturated to the device's force.
+//! - **Direct rendering**: the tissue's force `F0` at the pose `x0` of the step,
+//!   plus its stiffness along the contact normal `n = F0 / |F0|`:
+//!   `F(x_d) = F0 - k n (n . (x_d - x0))`, never pulling (`n . F >= 0`). `k` is the
+//!   secant stiffness of a Hertz-like contact, `F ~ d^1.5` so `dF/dd = 1.5 F / d`,
+//!   `d` the tool's depth into the undeformed surface, capped at `k_max`.
+
+use nalgebra::Vector3;
+
+type Vec3 = Vector3<f64>;
+
+/// The local model of one tool (see the module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LocalModel {
+    /// Whether the tool renders a force at all (active, and with a device pose when
+    /// coupled).
+    pub active: bool,
+    /// A coupled tool's model (else direct).
+    pub coupled: bool,
+    /// Coupled: the simulated tool's position; direct: the tool's pose at the step.
+    pub origin: Vec3,
+    /// Coupled: the simulated tool's velocity.
+    pub velocity: Vec3,
+    /// Direct: the force at `origin` (N).
+    pub force: Vec3,
+    /// Direct: the contact normal (unit, or zero out of contact).
+    pub normal: Vec3,
+    /// Coupled: `K`; direct: `k` (N/m).
+    pub stiffness: f64,
+    /// Coupled: `B` (N s/m).
+    pub damping: f64,
+    /// Largest force (N; infinite for none).
+    pub max_force: f64,
+}
+
+impl LocalModel {
+    /// The force on the device at position `x` with velocity `v`, `tau` seconds
+    /// after the step that made the model.
+    pub fn force(&self, x: &Vec3, v: &Vec3, tau: f64) -> Vec3 {
+        if !self.active {
+            return Vec3::zeros();
+        }
+        let f = if self.coupled {
+            self.stiffness * (self.origin + self.velocity * tau - x)
+                + self.damping * (self.velocity - v)
+        } else {
+            let f =
+                self.force - self.normal * (self.stiffness * self.normal.dot(&(x - self.origin)));
+            if self.normal.dot(&f) < 0.0 {
+                Vec3::zeros()
+            } else {
+                f
+            }
+        };
+        let n = f.norm();
+        if n > self.max_force && n > 0.0 {
+            f * (self.max_force / n)
+        } else {
+            f
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn direct_model_stiffens_with_depth_and_never_pulls() {
+        let m = LocalModel {
+            active: true,
+            coupled: false,
+            origin: Vec3::new(0.0, 0.0, 0.025),
+            force: Vec3::new(0.0, 0.0, 0.2),
+            normal: Vec3::z(),
+            stiffness: 100.0,
+            max_force: 3.3,
+            ..Default::default()
+        };
+        let deeper = m.force(&Vec3::new(0.0, 0.0, 0.024), &Vec3::zeros(), 0.0);
+        assert!((deeper.z - 0.3).abs() < 1e-12);
+        let out = m.force(&Vec3::new(0.0, 0.0, 0.03), &Vec3::zeros(), 0.0);
+        assert_eq!(out, Vec3::zeros());
+    }
+}

@@ -927,7 +927,7 @@ fn run_loop(
         st.ticks += 1;
         let tick = s.tick;
         let wall = if rec.is_some() { wall_ns() } else { 0 };
-        for k in 0..n {
+        for (k, &by_haptic) in haptic_tools.iter().enumerate() {
             let msg = s.wrench(k);
             if let Some(r) = &rec {
                 r.output(
@@ -938,7 +938,7 @@ fn run_loop(
                     Payload::Wrench(msg.clone()),
                 );
             }
-            if haptic_tools[k] {
+            if by_haptic {
                 continue;
             }
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {

@@ -28,8 +28,16 @@
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
 //!   rate, step time median and max, deadline misses, max strain, energy, dropped
-//!   inputs and outputs, and per coupled tool its device-to-tool offset and angle,
+//!   inputs and outputs, the median wait of a pose from its arrival to the tick
+//!   that takes it, and per coupled tool its device-to-tool offset and angle,
 //!   passivity margin and saturated ticks. Reliable, keep last 1, volatile.
+//!
+//! With `--haptic-rate` a fourth thread, **the haptic thread**, answers every pose
+//! of a streamed tool at that rate from the local model the loop leaves after each
+//! step ([`crate::haptic::local`]), stamped with the pose; the loop then records
+//! its per-tick wrenches but does not publish them. The stages of the path from
+//! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
+//! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
@@ -185,6 +193,24 @@ pub struct LoopStats {
     pub haptic_rate_achieved: f64,
     /// With `--haptic-rate`: poses the haptic thread answered with a wrench.
     pub haptic_answers: u64,
+    /// Stage latency, pose arrival (the input task has it) to the tick that takes
+    /// it: median (us).
+    pub stage_wait_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_wait_us_p99: f64,
+    /// Stage latency, the loop's hand-off of a wrench to the publisher thread's
+    /// picking it up: median (us).
+    pub stage_handoff_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_handoff_us_p99: f64,
+    /// Stage latency, the DDS publish call of a wrench: median (us).
+    pub stage_publish_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_publish_us_p99: f64,
+    /// With `--haptic-rate`: pose arrival to its wrench's publish call: median (us).
+    pub stage_haptic_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_haptic_us_p99: f64,
 }
 
 /// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
@@ -211,6 +237,8 @@ fn set_realtime_priority() -> bool {
 #[derive(Default)]
 struct Slot {
     latest: Option<PoseStamped>,
+    /// When the input task stored `latest` (the DDS receive stage ends).
+    received_at: Option<Instant>,
     invalid: u64,
 }
 
@@ -229,12 +257,13 @@ const LOCAL_K_MAX: f64 = 1000.0;
 fn haptic_thread(
     rate: f64,
     names: Vec<String>,
-    poses: Vec<Option<std::sync::mpsc::Receiver<PoseStamped>>>,
+    poses: Vec<Option<std::sync::mpsc::Receiver<(PoseStamped, Instant)>>>,
     pubs: Vec<Option<Publisher<WrenchStamped>>>,
     models: Models,
     stop: Arc<AtomicBool>,
-) -> (f64, u64) {
+) -> (f64, u64, Histogram) {
     let period = Duration::from_secs_f64(1.0 / rate);
+    let mut answer_times = Histogram::new();
     let n = names.len();
     let mut local = vec![(LocalModel::default(), Instant::now()); n];
     let mut last: Vec<Option<(Vector3<f64>, f64)>> = vec![None; n];
@@ -261,7 +290,7 @@ fn haptic_thread(
             let (Some(rx), Some(publisher)) = (&poses[k], &pubs[k]) else {
                 continue;
             };
-            while let Ok(msg) = rx.try_recv() {
+            while let Ok((msg, arrived)) = rx.try_recv() {
                 let p = msg.pose.position;
                 let x = Vector3::new(p.x, p.y, p.z);
                 let st = msg.header.stamp;
@@ -285,6 +314,7 @@ fn haptic_thread(
                         torque: [0.0; 3].into(),
                     },
                 };
+                answer_times.record(arrived.elapsed().as_nanos() as u64);
                 let _ = publisher.publish(w);
                 answers += 1;
             }
@@ -293,6 +323,7 @@ fn haptic_thread(
     (
         ticks as f64 / start.elapsed().as_secs_f64().max(1e-9),
         answers,
+        answer_times,
     )
 }
 
@@ -325,7 +356,8 @@ async fn ask_loop(
 }
 
 enum Out {
-    Wrench(usize, WrenchStamped),
+    /// A tool's wrench and when the loop handed it over.
+    Wrench(usize, WrenchStamped, Instant),
     Mesh(Box<(DeformedMesh, Marker, ContactState)>),
     Diagnostics(DiagnosticArray),
 }
@@ -617,7 +649,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         };
         // With --haptic-rate, every valid pose also goes to the haptic thread.
         let htx = if haptic {
-            let (htx, hrx) = sync_channel::<PoseStamped>(256);
+            let (htx, hrx) = sync_channel::<(PoseStamped, Instant)>(256);
             haptic_rx.push(Some(hrx));
             Some(htx)
         } else {
@@ -645,11 +677,14 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 let (p, q) = (msg.pose.position, msg.pose.orientation);
                 let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
                 if let (Ok(_), Some(htx)) = (&v, &htx) {
-                    let _ = htx.try_send(msg.clone());
+                    let _ = htx.try_send((msg.clone(), Instant::now()));
                 }
                 if let Ok(mut s) = slot.lock() {
                     match v {
-                        Ok(_) => s.latest = Some(msg),
+                        Ok(_) => {
+                            s.latest = Some(msg);
+                            s.received_at = Some(Instant::now());
+                        }
                         Err(_) => s.invalid += 1,
                     }
                 }
@@ -670,11 +705,16 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let publisher = std::thread::Builder::new()
         .name("palpate-publish".into())
         .spawn(move || {
+            // Stages: the hand-off (loop to this thread) and DDS's publish call.
+            let (mut handoff, mut send) = (Histogram::new(), Histogram::new());
             for m in rx {
                 match m {
-                    Out::Wrench(k, w) => {
+                    Out::Wrench(k, w, queued) => {
                         if let Some(p) = &outputs.wrench[k] {
+                            let t0 = Instant::now();
+                            handoff.record(t0.saturating_duration_since(queued).as_nanos() as u64);
                             let _ = p.publish(w);
+                            send.record(t0.elapsed().as_nanos() as u64);
                         }
                     }
                     Out::Mesh(b) => {
@@ -689,6 +729,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 }
             }
             drop(topology_pub);
+            (handoff, send)
         })?;
     let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
@@ -748,11 +789,13 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
     hstop.store(true, Ordering::SeqCst);
     if let Some(h) = haptic_join {
-        let (rate, answers) = h
+        let (rate, answers, times) = h
             .join()
             .map_err(|_| anyhow::anyhow!("the haptic thread panicked"))?;
         stats.haptic_rate_achieved = rate;
         stats.haptic_answers = answers;
+        stats.stage_haptic_us_median = times.quantile(0.5) as f64 * 1e-3;
+        stats.stage_haptic_us_p99 = times.quantile(0.99) as f64 * 1e-3;
     }
     if let Some(rec) = recorder {
         let mut extra = std::collections::BTreeMap::new();
@@ -775,7 +818,13 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         }
         stats.recording = Some(r);
     }
-    let _ = publisher.join();
+    if let Ok((handoff, send)) = publisher.join() {
+        let us = |ns: u64| ns as f64 * 1e-3;
+        stats.stage_handoff_us_median = us(handoff.quantile(0.5));
+        stats.stage_handoff_us_p99 = us(handoff.quantile(0.99));
+        stats.stage_publish_us_median = us(send.quantile(0.5));
+        stats.stage_publish_us_p99 = us(send.quantile(0.99));
+    }
     stop.store(true, Ordering::SeqCst);
     // The node goes before the runtime that spins it, so it can tell its spinner.
     drop(node);
@@ -843,6 +892,9 @@ fn run_loop(
     // second's, and the spread of the tick periods (the first period, from start-up,
     // left out).
     let mut step_times = Histogram::new();
+    // Stage: from a pose's arrival (the input task) to the tick that takes it.
+    let mut wait_times = Histogram::new();
+    let mut second_waits = Histogram::new();
     let mut second_steps = Histogram::new();
     let mut periods = Spread::default();
     let mut first_period = true;
@@ -877,13 +929,20 @@ fn run_loop(
         for (k, slot) in slots.iter().enumerate() {
             let Some(slot) = slot else { continue };
             let mut latest = None;
+            let mut received_at = None;
             if let Ok(mut sl) = slot.try_lock() {
                 latest = sl.latest.take();
+                received_at = sl.received_at.take();
                 st.poses_invalid += sl.invalid;
                 sl.invalid = 0;
             }
             if let Some(msg) = latest {
                 st.poses_received += 1;
+                if let Some(at) = received_at {
+                    let ns = tick_at.saturating_duration_since(at).as_nanos() as u64;
+                    wait_times.record(ns);
+                    second_waits.record(ns);
+                }
                 decide(&mut s, &rec, Event::Pose(k, msg));
                 last_pose_at[k] = Some(tick_at);
             } else if let Some(t) = last_pose_at[k] {
@@ -941,7 +1000,7 @@ fn run_loop(
             if by_haptic {
                 continue;
             }
-            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {
+            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg, Instant::now())) {
                 st.outputs_dropped += 1;
             }
         }
@@ -998,6 +1057,10 @@ fn run_loop(
                 kv("achieved_rate_hz", format!("{achieved:.1}")),
                 kv("step_time_median_us", format!("{med:.1}")),
                 kv("step_time_max_us", format!("{max:.1}")),
+                kv(
+                    "pose_wait_median_us",
+                    format!("{:.1}", second_waits.quantile(0.5) as f64 * 1e-3),
+                ),
                 kv("deadline_misses", st.deadline_misses.to_string()),
                 kv("max_strain", format!("{strain:.5}")),
                 kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
@@ -1006,6 +1069,7 @@ fn run_loop(
                 kv("dropped_outputs", st.outputs_dropped.to_string()),
                 kv("retractions", st.retractions.to_string()),
             ];
+            second_waits.clear();
             // Each coupled tool: how far the simulated tool is from the device,
             // Colgate's margin of its gains, and the ticks its output was saturated.
             for k in 0..n {
@@ -1115,6 +1179,8 @@ fn run_loop(
     st.step_us_median = us(step_times.quantile(0.5));
     st.step_us_p99 = us(step_times.quantile(0.99));
     st.step_us_max = us(step_times.max());
+    st.stage_wait_us_median = us(wait_times.quantile(0.5));
+    st.stage_wait_us_p99 = us(wait_times.quantile(0.99));
     if periods.len() > 1 {
         st.period_jitter_us = periods.std_dev() * 1e6;
     }

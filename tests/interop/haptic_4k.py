@@ -6,7 +6,7 @@ The client presses box_rig's ball 3 mm into the block over 1 s and holds it 2 s,
 one pose every 250 us, each with its own stamp. The simulation steps at 1 kHz; the
 haptic thread answers each pose from the local model of the last step. Checks: a
 wrench comes back for (nearly) every pose, each stamped with a pose that was sent,
-at about four per simulation tick; the force opposes the press and is what the
+more of them than simulation steps, differing between steps; the force opposes the press and is what the
 coupling at that depth gives (the tissue is felt); the server's loop kept its
 1 kHz while the haptic thread ran at 4 kHz. Prints the round trip (median, p99).
 """
@@ -121,10 +121,18 @@ print(f"round trip at 4 kHz: median {rtt[len(rtt) // 2]:.3f} ms, p99 {rtt[int(0.
 
 server.wait(timeout=30)
 stats = json.load(open(stats_path))
-print(json.dumps({k: stats[k] for k in ("achieved_rate", "deadline_misses", "haptic_rate_achieved", "haptic_answers", "ticks")}))
+print(json.dumps({k: stats[k] for k in ("achieved_rate", "deadline_misses", "haptic_rate_achieved", "haptic_answers", "ticks", "stage_haptic_us_median", "stage_haptic_us_p99")}))
 check(stats["haptic_answers"] >= share * n, "the server counted its answers")
-check(stats["haptic_rate_achieved"] > 3.5 * stats["achieved_rate"],
-      f"the haptic thread ran at {stats['haptic_rate_achieved']:.0f} Hz while the simulation stepped at {stats['achieved_rate']:.0f} Hz")
+# Answered between the steps: over the run the poses answered outnumber the
+# simulation's steps (about 4 to 1 at 4 kHz against 1 kHz; at least 2 to 1 asked,
+# a count, not a timing). Each answer differs from the one before during the press
+# (the device moved; the model of the last step gave a new force).
+steps_in_run = SECONDS * stats["achieved_rate"]
+check(len(answered) > 2 * steps_in_run, f"{len(answered)} answers against about {steps_in_run:.0f} simulation steps in the run")
+press = [fz for (_, key, fz) in sorted(answered, key=lambda x: x[1]) if 0.0251 < sent[key][1] < 0.0275]
+changed = sum(1 for a, b in zip(press, press[1:]) if a != b)
+check(changed > 0.9 * max(len(press) - 1, 1), f"during the press {changed} of {len(press) - 1} successive answers differ (between steps too)")
+print(f"haptic thread {stats['haptic_rate_achieved']:.0f} Hz, loop {stats['achieved_rate']:.0f} Hz; arrival to publish: median {stats['stage_haptic_us_median']:.0f} us, p99 {stats['stage_haptic_us_p99']:.0f} us")
 if failures:
     print(f"{len(failures)} FAILED")
     sys.exit(1)

@@ -3,7 +3,10 @@ poses at 1 kHz for 30 s that press a ball 2 mm into the seed-size model
 (launch_configs/scenes/seed_rig.yaml) and times each pose-to-wrench round trip (a
 wrench carries the stamp of the pose it answers). Prints the round trip median and
 p99 and the server's loop statistics (achieved rate, period jitter, deadline
-misses); writes them as JSON to the path in argv[1] if given. Loopback only: run it
+misses, and the stages inside the server: pose arrival to the tick that takes it,
+the step, the hand-off to the publisher thread, the DDS publish call); writes them
+as JSON to the path in argv[1] if given. PALPATE_LATENCY_SCENE picks another scene
+(e.g. launch_configs/scenes/box_rig.yaml), PALPATE_LATENCY_SECONDS the length. Loopback only: run it
 inside `unshare -n` after `ip link set lo up`.
 """
 import json
@@ -26,9 +29,10 @@ from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 SECONDS = float(os.environ.get("PALPATE_LATENCY_SECONDS", "30"))
+SCENE = os.environ.get("PALPATE_LATENCY_SCENE", "launch_configs/scenes/seed_rig.yaml")
 BIN = os.environ.get("PALPATE_BIN", os.path.join(ROOT, "target", "release", "palpate"))
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
-server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/seed_rig.yaml"), "--duration", str(SECONDS + 6), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, SCENE), "--duration", str(SECONDS + 6), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 dp = DomainParticipant(0)
 w = DataWriter(dp, Topic(dp, "rt/palpate/tool/probe/pose", rt.PoseStamped), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1)))
 r = DataReader(dp, Topic(dp, "rt/palpate/tool/probe/wrench", rt.WrenchStamped), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1000)))

@@ -195,3 +195,78 @@ fn bad_coupling_settings_are_named() {
         "{e}"
     );
 }
+
+/// The haptic thread's model: right after a step, at the device's pose, it gives
+/// the coupling's own spring-damper force; between steps it follows the device
+/// (stiffer by K per metre), and a direct-rendering tool's model pushes harder
+/// deeper and never pulls.
+#[test]
+fn the_local_model_matches_the_step_and_follows_the_device_between_steps() {
+    let sc = palpate::scene::load(scene("box_rig")).unwrap();
+    let mut s = Session::new(sc);
+    let dt = s.sc.sim.params.dt;
+    for i in 0..500 {
+        let t = i as f64 * dt;
+        let z = 0.028 - 0.003 * (t / 0.3).min(1.0);
+        s.apply(&Event::Pose(0, pose_at(z, t)));
+        s.step();
+    }
+    let m = s.local_model(0, 1000.0);
+    assert!(m.active && m.coupled);
+    let c = s.coupling(0).unwrap();
+    let xd = c.device_pose().translation.vector;
+    let vd = c.device_velocity().0;
+    let f = m.force(&xd, &vd, 0.0);
+    let raw = Vector3::from(c.output.raw_force);
+    assert!((f - raw).norm() < 1e-12 * raw.norm().max(1.0), "{f} {raw}");
+    // A quarter of a step later, the device 0.1 mm deeper: 0.1 mm times K more.
+    let deeper = xd - Vector3::new(0.0, 0.0, 1e-4);
+    let f2 = m.force(&deeper, &vd, 0.25 * dt);
+    let (v, _) = c.tool_velocity();
+    let expect = raw + c.gains.stiffness * (Vector3::new(0.0, 0.0, 1e-4) + v * 0.25 * dt);
+    assert!((f2 - expect).norm() < 1e-9, "{f2} {expect}");
+    // Direct rendering: the tissue's force, stiffer deeper, zero when pulled out.
+    let sc = palpate::scene::load_with(
+        scene("box_rig"),
+        &["tools[0].coupling.enabled=false".to_string()],
+    )
+    .unwrap();
+    let mut d = Session::new(sc);
+    for i in 0..500 {
+        let t = i as f64 * dt;
+        let z = 0.028 - 0.003 * (t / 0.3).min(1.0);
+        d.apply(&Event::Pose(0, pose_at(z, t)));
+        d.step();
+    }
+    let m = d.local_model(0, 1000.0);
+    assert!(m.active && !m.coupled && m.stiffness > 0.0 && m.stiffness <= 1000.0);
+    let x0 = m.origin;
+    let at = m.force(&x0, &Vector3::zeros(), 0.0);
+    assert_eq!(
+        at,
+        Vector3::from(d.sc.sim.contact.tools[0].output.filtered_force)
+    );
+    let push = m.force(&(x0 - Vector3::new(0.0, 0.0, 1e-4)), &Vector3::zeros(), 0.0);
+    assert!(push.z > at.z);
+    let out = m.force(&(x0 + Vector3::new(0.0, 0.0, 0.01)), &Vector3::zeros(), 0.0);
+    assert_eq!(out, Vector3::zeros());
+}
+
+#[test]
+fn a_haptic_rate_out_of_range_is_refused_by_name() {
+    let out = palpate(&[
+        "serve",
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--haptic-rate",
+        "9000",
+        "--duration",
+        "0.1",
+    ]);
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("--haptic-rate 9000") && e.contains("1000 and 4000"),
+        "{e}"
+    );
+}

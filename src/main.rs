@@ -139,7 +139,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, stability map, speed sweep.
     Bench {
-        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -684,6 +684,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         );
                     }
                 }
+                "latency" => {
+                    use palpate::bench::latency;
+                    let rows = latency::run_all(&root, &out, if quick { 2.0 } else { 10.0 })?;
+                    println!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
+                    println!(
+                        "{:<7} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                        "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic"
+                    );
+                    for r in &rows {
+                        let s = r.server.clone().unwrap_or_default();
+                        let pair = |a: f64, b: f64| format!("{a:.0}/{b:.0}");
+                        println!(
+                            "{:<7} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                            r.run,
+                            r.sent,
+                            r.answered,
+                            r.rtt_median_ms,
+                            r.rtt_p99_ms,
+                            pair(s.stage_wait_us_median, s.stage_wait_us_p99),
+                            pair(s.step_us_median, s.step_us_p99),
+                            pair(s.stage_handoff_us_median, s.stage_handoff_us_p99),
+                            pair(s.stage_publish_us_median, s.stage_publish_us_p99),
+                            pair(s.stage_haptic_us_median, s.stage_haptic_us_p99)
+                        );
+                    }
+                }
                 "haptic" => {
                     use palpate::bench::haptic;
                     let b = bar(haptic::count(quick) as u64);
@@ -712,7 +738,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                 }
                 k => anyhow::bail!(
-                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record or haptic)"
+                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record, haptic or latency)"
                 ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());

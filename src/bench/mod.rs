@@ -1,6 +1,7 @@
 //! The bench harness behind `palpate bench`: accuracy against run time, the
 //! stability map, the speed sweep, the cost of recording and haptic rendering
-//! (direct against virtual coupling with a simulated hand and device). Each writes CSV and plots (SVG and PNG) into
+//! (direct against virtual coupling with a simulated hand and device), and the
+//! pose-to-wrench latency over DDS with the server's stages. Each writes CSV and plots (SVG and PNG) into
 //! an output folder; `--quick` runs one small point of each (for CI: it checks the
 //! harness works and asserts nothing about time).
 //!
@@ -10,6 +11,7 @@
 pub mod accuracy;
 pub mod fem;
 pub mod haptic;
+pub mod latency;
 pub mod model_error;
 pub mod plot;
 pub mod press;

@@ -253,7 +253,8 @@ const LOCAL_K_MAX: f64 = 1000.0;
 /// last tick (each tool's own queue, filled by its input task) with the force of
 /// that tool's local model at the pose, stamped with the pose's stamp, and
 /// publishes it at once. The model is the last one the loop left; its age is the
-/// `tau` of [`LocalModel::force`]. Returns (ticks per second, poses answered).
+/// `tau` of [`LocalModel::force`]. Returns (ticks per second, poses answered, the
+/// histogram of arrival to publish).
 fn haptic_thread(
     rate: f64,
     names: Vec<String>,

@@ -1,0 +1,289 @@
+//! `palpate bench latency`: the pose-to-wrench round trip through DDS, with the
+//! server's stages (`latency.csv`).
+//!
+//! In one process, on the loopback interface only and a domain of its own (the
+//! environment's `ROS_DOMAIN_ID` plus 100, at most 232), three runs of `seconds`:
+//! 1. **echo**: a bare DDS echo (a node that answers each `PoseStamped` with a
+//!    `WrenchStamped` of the same stamp as soon as it takes it), for scale;
+//! 2. **loop**: `palpate serve` on box_rig at 1 kHz, poses at 1 kHz;
+//! 3. **haptic**: the same with `--haptic-rate 4000`, poses at 4 kHz.
+//!
+//! A client node streams the poses (each with its own stamp, above the block then
+//! 2 mm in) and times each wrench that comes back with a stamp it sent. For the
+//! server runs the stages inside it come from its [`LoopStats`]: pose arrival to
+//! the tick that takes it, the step, the hand-off to the publisher thread and the
+//! DDS publish call (loop), or arrival to the haptic thread's publish (haptic).
+//! All three share the machine with whatever else runs on it: the numbers are
+//! this machine's at that time, the echo the yardstick.
+
+use super::accuracy::csv_writer;
+use crate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time, WrenchStamped};
+use crate::ros::node::{open_node, serve, spin, LoopStats, ServeOptions};
+use ros2_client::qos::{Durability, History, QosProfile};
+use ros2_client::{MessageTypeName, Name};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// One row of `latency.csv`.
+#[derive(Debug, Clone, Default)]
+pub struct LatencyRow {
+    /// echo, loop or haptic.
+    pub run: &'static str,
+    /// Poses sent.
+    pub sent: usize,
+    /// Wrenches received with a stamp sent.
+    pub answered: usize,
+    /// Round trip median (ms).
+    pub rtt_median_ms: f64,
+    /// Round trip p99 (ms).
+    pub rtt_p99_ms: f64,
+    /// The server's statistics (none for the echo).
+    pub server: Option<LoopStats>,
+}
+
+fn qos() -> QosProfile {
+    QosProfile::subscription_default()
+        .reliability_best_effort()
+        .history(History::KeepLast { depth: 1000 })
+        .durability(Durability::Volatile)
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Streams poses at `rate` for `seconds` on `ns`'s `tool/probe/pose` and times the
+/// wrenches on `tool/probe/wrench`.
+fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usize, Vec<f64>)> {
+    let (_ctx, mut node) = open_node(domain, true, "/palpate_bench", "latency_client")?;
+    let tns = format!("{ns}/tool/probe");
+    let name = |b: &str| Name::new(&tns, b).map_err(|e| anyhow::anyhow!("{e:?}"));
+    let pt = node
+        .create_topic(
+            &name("pose")?,
+            MessageTypeName::new("geometry_msgs", "PoseStamped"),
+            &qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let wt = node
+        .create_topic(
+            &name("wrench")?,
+            MessageTypeName::new("geometry_msgs", "WrenchStamped"),
+            &qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publisher = node
+        .create_publisher::<PoseStamped>(&pt, Some(qos()))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub = node
+        .create_subscription::<WrenchStamped>(&wt, Some(qos()))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let rt = spin(&mut node)?;
+    let pose = |k: u64, z: f64| PoseStamped {
+        header: Header {
+            stamp: Time {
+                sec: 3000 + (k / 1_000_000) as i32,
+                nanosec: (k % 1_000_000) as u32 * 1000,
+            },
+            frame_id: "world".into(),
+        },
+        pose: Pose {
+            position: Point {
+                x: 0.02,
+                y: 0.02,
+                z,
+            },
+            orientation: Quaternion::default(),
+        },
+    };
+    // Discovery: poses above the block until a wrench comes back (10 s at most).
+    let t0 = Instant::now();
+    let mut k = 0u64;
+    let mut found = false;
+    while t0.elapsed() < Duration::from_secs(10) && !found {
+        let _ = publisher.publish(pose(k, 0.028));
+        k += 1;
+        std::thread::sleep(Duration::from_millis(2));
+        while let Ok(Some(_)) = sub.take() {
+            found = true;
+        }
+    }
+    if !found {
+        anyhow::bail!(
+            "no wrench came back on {tns}/wrench within 10 s (discovery on loopback failed)"
+        );
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    while let Ok(Some(_)) = sub.take() {}
+    let n = (seconds * rate) as u64;
+    let mut sent: HashMap<(i32, u32), Instant> = HashMap::with_capacity(n as usize);
+    let mut rtt = Vec::with_capacity(n as usize);
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let take = |sent: &mut HashMap<(i32, u32), Instant>, rtt: &mut Vec<f64>| {
+        while let Ok(Some((w, _))) = sub.take() {
+            if let Some(at) = sent.remove(&(w.header.stamp.sec, w.header.stamp.nanosec)) {
+                rtt.push(at.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    };
+    for i in 0..n {
+        let t = i as f64 / rate;
+        let z = 0.028 - 0.002 * (t / 1.0).min(1.0);
+        let m = pose(k, z);
+        sent.insert((m.header.stamp.sec, m.header.stamp.nanosec), Instant::now());
+        let _ = publisher.publish(m);
+        k += 1;
+        let next = start + period * (i as u32 + 1);
+        while Instant::now() < next {
+            take(&mut sent, &mut rtt);
+            std::hint::spin_loop();
+        }
+    }
+    let end = Instant::now() + Duration::from_millis(300);
+    while Instant::now() < end {
+        take(&mut sent, &mut rtt);
+    }
+    drop(node);
+    rt.shutdown_timeout(Duration::from_millis(200));
+    Ok((n as usize, rtt))
+}
+
+/// The bare echo on `ns` until `stop`.
+fn echo(domain: u16, ns: &str, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    let (_ctx, mut node) = open_node(domain, true, ns, "echo")?;
+    let tns = format!("{ns}/tool/probe");
+    let name = |b: &str| Name::new(&tns, b).map_err(|e| anyhow::anyhow!("{e:?}"));
+    let pt = node
+        .create_topic(
+            &name("pose")?,
+            MessageTypeName::new("geometry_msgs", "PoseStamped"),
+            &qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let wt = node
+        .create_topic(
+            &name("wrench")?,
+            MessageTypeName::new("geometry_msgs", "WrenchStamped"),
+            &qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub = node
+        .create_subscription::<PoseStamped>(&pt, Some(qos()))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publisher = node
+        .create_publisher::<WrenchStamped>(&wt, Some(qos()))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let rt = spin(&mut node)?;
+    while !stop.load(Ordering::Relaxed) {
+        match sub.take() {
+            Ok(Some((p, _))) => {
+                let _ = publisher.publish(WrenchStamped {
+                    header: p.header,
+                    ..Default::default()
+                });
+            }
+            _ => std::thread::sleep(Duration::from_micros(20)),
+        }
+    }
+    drop(node);
+    rt.shutdown_timeout(Duration::from_millis(200));
+    Ok(())
+}
+
+/// The three runs (see the module docs), `seconds` each.
+pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<LatencyRow>> {
+    let base: u16 = std::env::var("ROS_DOMAIN_ID")
+        .ok()
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or(0);
+    let domain = (base + 100).min(232);
+    let mut rows = Vec::new();
+    // 1. The bare echo.
+    {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let h = std::thread::spawn(move || echo(domain, "/bench_echo", s2));
+        let r = client(domain, "/bench_echo", 1000.0, seconds);
+        stop.store(true, Ordering::SeqCst);
+        let _ = h.join();
+        let (sent, mut rtt) = r?;
+        rtt.sort_by(f64::total_cmp);
+        rows.push(LatencyRow {
+            run: "echo",
+            sent,
+            answered: rtt.len(),
+            rtt_median_ms: quantile(&rtt, 0.5),
+            rtt_p99_ms: quantile(&rtt, 0.99),
+            server: None,
+        });
+    }
+    // 2 and 3. The server, per tick and with the haptic thread.
+    for (run, haptic, rate) in [("loop", None, 1000.0), ("haptic", Some(4000.0), 4000.0)] {
+        let opt = ServeOptions {
+            scene: root.join("launch_configs/scenes/box_rig.yaml"),
+            rate: 1000.0,
+            namespace: "/bench_palpate".into(),
+            domain_id: domain,
+            localhost_only: true,
+            duration: Some(seconds + 4.0),
+            mesh_rate: 60.0,
+            service_mapping: ros2_client::ServiceMapping::Cyclone,
+            record: None,
+            overrides: Vec::new(),
+            haptic_rate: haptic,
+        };
+        let h = std::thread::spawn(move || serve(&opt));
+        let r = client(domain, "/bench_palpate", rate, seconds);
+        let stats = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the server thread panicked"))??;
+        let (sent, mut rtt) = r?;
+        rtt.sort_by(f64::total_cmp);
+        rows.push(LatencyRow {
+            run,
+            sent,
+            answered: rtt.len(),
+            rtt_median_ms: quantile(&rtt, 0.5),
+            rtt_p99_ms: quantile(&rtt, 0.99),
+            server: Some(stats),
+        });
+    }
+    let mut w = csv_writer(
+        &out.join("latency.csv"),
+        "run,poses_sent,answered,rtt_median_ms,rtt_p99_ms,wait_us_median,wait_us_p99,step_us_median,step_us_p99,handoff_us_median,handoff_us_p99,publish_us_median,publish_us_p99,haptic_us_median,haptic_us_p99,loop_rate_hz,deadline_misses",
+    )?;
+    for r in &rows {
+        let s = r.server.clone().unwrap_or_default();
+        writeln!(
+            w,
+            "{},{},{},{:.3},{:.3},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{:.1},{}",
+            r.run,
+            r.sent,
+            r.answered,
+            r.rtt_median_ms,
+            r.rtt_p99_ms,
+            s.stage_wait_us_median,
+            s.stage_wait_us_p99,
+            s.step_us_median,
+            s.step_us_p99,
+            s.stage_handoff_us_median,
+            s.stage_handoff_us_p99,
+            s.stage_publish_us_median,
+            s.stage_publish_us_p99,
+            s.stage_haptic_us_median,
+            s.stage_haptic_us_p99,
+            s.achieved_rate,
+            s.deadline_misses
+        )?;
+    }
+    w.flush()?;
+    Ok(rows)
+}

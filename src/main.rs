@@ -104,6 +104,10 @@ enum Cmd {
         /// Rate of mesh/state, mesh/marker and contacts (Hz).
         #[arg(long, default_value_t = 60.0)]
         mesh_rate: f64,
+        /// Answer each streamed tool's poses from a haptic thread at this rate (1000
+        /// to 4000 Hz), from the local model of the last step, instead of once a tick.
+        #[arg(long)]
+        haptic_rate: Option<f64>,
         /// Service request/reply mapping: cyclone (rmw_cyclonedds), enhanced (Fast DDS) or basic.
         #[arg(long, default_value = "cyclone")]
         service_mapping: String,
@@ -198,7 +202,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, model error, the press against FEM, stability map, speed sweep, cost of recording.
     Bench {
-        /// accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -381,6 +385,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             duration,
             stats,
             mesh_rate,
+            haptic_rate,
             service_mapping,
             record,
             no_viewer_topics,
@@ -392,6 +397,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             opt.no_viewer_topics = no_viewer_topics;
             opt.overrides = set;
             opt.mesh_rate = mesh_rate;
+            opt.haptic_rate = haptic_rate;
             opt.service_mapping = match service_mapping.as_str() {
                 "cyclone" => ros2_client::ServiceMapping::Cyclone,
                 "enhanced" => ros2_client::ServiceMapping::Enhanced,
@@ -820,8 +826,61 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         );
                     }
                 }
+                "latency" => {
+                    use palpate::bench::latency;
+                    let rows = latency::run_all(&root, &out, if quick { 2.0 } else { 10.0 })?;
+                    println!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
+                    println!(
+                        "{:<7} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                        "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic"
+                    );
+                    for r in &rows {
+                        let s = r.server.clone().unwrap_or_default();
+                        let pair = |a: f64, b: f64| format!("{a:.0}/{b:.0}");
+                        println!(
+                            "{:<7} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                            r.run,
+                            r.sent,
+                            r.answered,
+                            r.rtt_median_ms,
+                            r.rtt_p99_ms,
+                            pair(s.stage_wait_us_median, s.stage_wait_us_p99),
+                            pair(s.step_us_median, s.step_us_p99),
+                            pair(s.stage_handoff_us_median, s.stage_handoff_us_p99),
+                            pair(s.stage_publish_us_median, s.stage_publish_us_p99),
+                            pair(s.stage_haptic_us_median, s.stage_haptic_us_p99)
+                        );
+                    }
+                }
+                "haptic" => {
+                    use palpate::bench::haptic;
+                    let b = bar(haptic::count(quick) as u64);
+                    let rows = haptic::run_all(&root, &out, quick, &b)?;
+                    b.finish_and_clear();
+                    println!("press-slide-release on box_rig, simulated hand and device (haptic.csv)");
+                    println!(
+                        "{:<9} {:<7} {:>6} {:>6} {:>12} {:>12} {:>10} {:>9} {:>10} {:>9} {:>7}",
+                        "render", "grip", "b Ns/m", "delay", "injected uJ", "final W mJ", "F error", "HF N", "mean F N", "max F N", "stable"
+                    );
+                    for r in &rows {
+                        println!(
+                            "{:<9} {:<7} {:>6.2} {:>4.0}ms {:>12.3} {:>12.4} {:>10.4} {:>9.5} {:>10.4} {:>9.4} {:>7}",
+                            r.mode,
+                            r.grip,
+                            r.device_damping,
+                            r.delay * 1e3,
+                            r.injected * 1e6,
+                            r.final_work * 1e3,
+                            r.force_error,
+                            r.hf_rms,
+                            r.mean_contact_force,
+                            r.max_force,
+                            r.stable
+                        );
+                    }
+                }
                 k => anyhow::bail!(
-                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed or record)"
+                    "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record, haptic or latency)"
                 ),
             }
             eprintln!("wrote CSV and plots to {}", out.display());

@@ -17,7 +17,9 @@
 //!   the latest at each tick, a recording keeps every one);
 //! - out `tool/<name>/wrench` (`geometry_msgs/msg/WrenchStamped`) every tick:
 //!   reliable, keep last 1, volatile; the header's stamp is that of the latest pose
-//!   consumed at that tick, its frame the tool's name;
+//!   consumed at that tick, its frame the tool's name; for a coupled tool (the
+//!   default for a streamed one) the virtual coupling's force on the device
+//!   ([`crate::haptic::coupling`]), otherwise the tissue's force on the tool;
 //! - out `mesh/state` (`palpate_msgs/msg/DeformedMesh`), `mesh/marker`
 //!   (`visualization_msgs/msg/Marker`, a TRIANGLE_LIST of the surface for RViz) and
 //!   `contacts` (`palpate_msgs/msg/ContactState`) at the mesh rate (default 60 Hz):
@@ -29,7 +31,16 @@
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
 //!   rate, step time median and max, deadline misses, max strain, energy, dropped
-//!   inputs and outputs. Reliable, keep last 1, volatile.
+//!   inputs and outputs, the median wait of a pose from its arrival to the tick
+//!   that takes it, and per coupled tool its device-to-tool offset and angle,
+//!   passivity margin and saturated ticks. Reliable, keep last 1, volatile.
+//!
+//! With `--haptic-rate` a fourth thread, **the haptic thread**, answers every pose
+//! of a streamed tool at that rate from the local model the loop leaves after each
+//! step ([`crate::haptic::local`]), stamped with the pose; the loop then records
+//! its per-tick wrenches but does not publish them. The stages of the path from
+//! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
+//! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
@@ -65,9 +76,11 @@ use super::msgs::{
 };
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
+use crate::haptic::local::LocalModel;
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::{Event, Session};
+use nalgebra::Vector3;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
     qos::{Durability, History, QosProfile, WhenFull},
@@ -105,6 +118,10 @@ pub struct ServeOptions {
     pub overrides: Vec<String>,
     /// Leave the viewer topics (surface marker, tool markers, `/tf`) out of the recording.
     pub no_viewer_topics: bool,
+    /// Rate of the haptic thread (Hz, 1000 to 4000): when set, each streamed tool's
+    /// poses are answered by that thread from the local model of the last step
+    /// ([`crate::haptic::local`]) instead of once per tick by the loop.
+    pub haptic_rate: Option<f64>,
 }
 
 impl ServeOptions {
@@ -141,6 +158,7 @@ impl ServeOptions {
             record: None,
             overrides: Vec::new(),
             no_viewer_topics: false,
+            haptic_rate: None,
         })
     }
 }
@@ -177,6 +195,28 @@ pub struct LoopStats {
     pub realtime: bool,
     /// The recording, with `--record`.
     pub recording: Option<RecordingStats>,
+    /// With `--haptic-rate`: the haptic thread's ticks, per second achieved.
+    pub haptic_rate_achieved: f64,
+    /// With `--haptic-rate`: poses the haptic thread answered with a wrench.
+    pub haptic_answers: u64,
+    /// Stage latency, pose arrival (the input task has it) to the tick that takes
+    /// it: median (us).
+    pub stage_wait_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_wait_us_p99: f64,
+    /// Stage latency, the loop's hand-off of a wrench to the publisher thread's
+    /// picking it up: median (us).
+    pub stage_handoff_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_handoff_us_p99: f64,
+    /// Stage latency, the DDS publish call of a wrench: median (us).
+    pub stage_publish_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_publish_us_p99: f64,
+    /// With `--haptic-rate`: pose arrival to its wrench's publish call: median (us).
+    pub stage_haptic_us_median: f64,
+    /// The same, 99th percentile (us).
+    pub stage_haptic_us_p99: f64,
 }
 
 /// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
@@ -203,7 +243,95 @@ fn set_realtime_priority() -> bool {
 #[derive(Default)]
 struct Slot {
     latest: Option<PoseStamped>,
+    /// When the input task stored `latest` (the DDS receive stage ends).
+    received_at: Option<Instant>,
     invalid: u64,
+}
+
+/// What the loop leaves the haptic thread after each step: per tool, its local
+/// model and when it was made.
+type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant)>>>;
+
+/// Stiffness cap of direct rendering's local model (N/m): a desktop device's.
+const LOCAL_K_MAX: f64 = 1000.0;
+
+/// The haptic thread: at `rate` Hz, answers every pose that has arrived since its
+/// last tick (each tool's own queue, filled by its input task) with the force of
+/// that tool's local model at the pose, stamped with the pose's stamp, and
+/// publishes it at once. The model is the last one the loop left; its age is the
+/// `tau` of [`LocalModel::force`]. Returns (ticks per second, poses answered, the
+/// histogram of arrival to publish).
+fn haptic_thread(
+    rate: f64,
+    names: Vec<String>,
+    poses: Vec<Option<std::sync::mpsc::Receiver<(PoseStamped, Instant)>>>,
+    pubs: Vec<Option<Publisher<WrenchStamped>>>,
+    models: Models,
+    stop: Arc<AtomicBool>,
+) -> (f64, u64, Histogram) {
+    let period = Duration::from_secs_f64(1.0 / rate);
+    let mut answer_times = Histogram::new();
+    let n = names.len();
+    let mut local = vec![(LocalModel::default(), Instant::now()); n];
+    let mut last: Vec<Option<(Vector3<f64>, f64)>> = vec![None; n];
+    let start = Instant::now();
+    let mut next = start + period;
+    let (mut ticks, mut answers) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if next > now + Duration::from_micros(100) {
+            std::thread::sleep(next - now - Duration::from_micros(100));
+        }
+        while Instant::now() < next {
+            std::hint::spin_loop();
+        }
+        next += period;
+        if Instant::now() > next + 10 * period {
+            next = Instant::now() + period;
+        }
+        ticks += 1;
+        if let Ok(m) = models.try_lock() {
+            local.copy_from_slice(&m);
+        }
+        for k in 0..n {
+            let (Some(rx), Some(publisher)) = (&poses[k], &pubs[k]) else {
+                continue;
+            };
+            while let Ok((msg, arrived)) = rx.try_recv() {
+                let p = msg.pose.position;
+                let x = Vector3::new(p.x, p.y, p.z);
+                let st = msg.header.stamp;
+                let t = st.sec as f64 + st.nanosec as f64 * 1e-9;
+                // The device's velocity: the backward difference of its poses by
+                // their stamps (zero for the first, or for stamps out of order).
+                let v = match last[k] {
+                    Some((x0, t0)) if t > t0 && t - t0 < 0.1 => (x - x0) / (t - t0),
+                    _ => Vector3::zeros(),
+                };
+                last[k] = Some((x, t));
+                let (model, made) = &local[k];
+                let f = model.force(&x, &v, made.elapsed().as_secs_f64());
+                let w = WrenchStamped {
+                    header: Header {
+                        stamp: st,
+                        frame_id: names[k].clone(),
+                    },
+                    wrench: super::msgs::Wrench {
+                        force: [f.x, f.y, f.z].into(),
+                        torque: [0.0; 3].into(),
+                    },
+                };
+                answer_times.record(arrived.elapsed().as_nanos() as u64);
+                let _ = publisher.publish(w);
+                answers += 1;
+            }
+        }
+    }
+    (
+        ticks as f64 / start.elapsed().as_secs_f64().max(1e-9),
+        answers,
+        answer_times,
+    )
 }
 
 type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
@@ -235,13 +363,14 @@ async fn ask_loop(
 }
 
 enum Out {
-    Wrench(usize, WrenchStamped),
+    /// A tool's wrench and when the loop handed it over.
+    Wrench(usize, WrenchStamped, Instant),
     Mesh(Box<(DeformedMesh, Marker, ContactState, MarkerArray, TfMessage)>),
     Diagnostics(DiagnosticArray),
 }
 
 struct Outputs {
-    wrench: Vec<Publisher<WrenchStamped>>,
+    wrench: Vec<Option<Publisher<WrenchStamped>>>,
     state: Publisher<DeformedMesh>,
     marker: Publisher<Marker>,
     contacts: Publisher<ContactState>,
@@ -296,6 +425,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     if !(opt.rate.is_finite() && opt.rate > 0.0 && opt.rate <= 20_000.0) {
         anyhow::bail!("--rate {}: must be between 0 and 20000 Hz", opt.rate);
     }
+    if let Some(h) = opt.haptic_rate {
+        if !(h.is_finite() && (1000.0..=4000.0).contains(&h)) {
+            anyhow::bail!("--haptic-rate {h}: must be between 1000 and 4000 Hz");
+        }
+    }
+    let haptic = opt.haptic_rate.is_some();
     let mut sc = scene::load_with(&opt.scene, &opt.overrides)?;
     // One step per tick: the scene's dt becomes the period (substeps stay).
     sc.sim.params.dt = 1.0 / opt.rate;
@@ -317,7 +452,10 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .history(History::KeepLast { depth: 1 })
         .durability(Durability::Volatile);
     let mut subs: Vec<Option<Subscription<PoseStamped>>> = Vec::new();
-    let mut pubs: Vec<Publisher<WrenchStamped>> = Vec::new();
+    // Wrench publishers: the publisher thread's, or with --haptic-rate the haptic
+    // thread's for each streamed tool.
+    let mut pubs: Vec<Option<Publisher<WrenchStamped>>> = Vec::new();
+    let mut haptic_pubs: Vec<Option<Publisher<WrenchStamped>>> = Vec::new();
     for (k, tool) in sc.sim.contact.tools.iter().enumerate() {
         let tns = format!("{}/tool/{}", ns.trim_end_matches('/'), tool.name);
         let name = |base: &str| {
@@ -346,10 +484,23 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 &wrench_qos,
             )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        pubs.push(
-            node.create_publisher::<WrenchStamped>(&topic, Some(wrench_qos.clone()))
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        );
+        // At the haptic rate, a wrench per pose: a history deep enough that none is
+        // replaced before DDS has sent it.
+        let qos = if haptic && sc.trajectories[k].is_none() {
+            wrench_qos.clone().history(History::KeepLast { depth: 64 })
+        } else {
+            wrench_qos.clone()
+        };
+        let publisher = node
+            .create_publisher::<WrenchStamped>(&topic, Some(qos))
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        if haptic && sc.trajectories[k].is_none() {
+            pubs.push(None);
+            haptic_pubs.push(Some(publisher));
+        } else {
+            pubs.push(Some(publisher));
+            haptic_pubs.push(None);
+        }
     }
     let topic = |ns_: &str,
                  base: &str,
@@ -513,10 +664,21 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     // One input task per streamed tool: validates each pose and keeps the latest.
     // Each pose received is recorded as it came (valid or not), before the check.
     let mut slots: Slots = Vec::new();
+    let mut haptic_rx = Vec::new();
     for (k, sub) in subs.into_iter().enumerate() {
         let Some(sub) = sub else {
             slots.push(None);
+            haptic_rx.push(None);
             continue;
+        };
+        // With --haptic-rate, every valid pose also goes to the haptic thread.
+        let htx = if haptic {
+            let (htx, hrx) = sync_channel::<(PoseStamped, Instant)>(256);
+            haptic_rx.push(Some(hrx));
+            Some(htx)
+        } else {
+            haptic_rx.push(None);
+            None
         };
         let slot = Arc::new(std::sync::Mutex::new(Slot::default()));
         slots.push(Some(slot.clone()));
@@ -538,9 +700,15 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 }
                 let (p, q) = (msg.pose.position, msg.pose.orientation);
                 let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
+                if let (Ok(_), Some(htx)) = (&v, &htx) {
+                    let _ = htx.try_send((msg.clone(), Instant::now()));
+                }
                 if let Ok(mut s) = slot.lock() {
                     match v {
-                        Ok(_) => s.latest = Some(msg),
+                        Ok(_) => {
+                            s.latest = Some(msg);
+                            s.received_at = Some(Instant::now());
+                        }
                         Err(_) => s.invalid += 1,
                     }
                 }
@@ -561,10 +729,17 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let publisher = std::thread::Builder::new()
         .name("palpate-publish".into())
         .spawn(move || {
+            // Stages: the hand-off (loop to this thread) and DDS's publish call.
+            let (mut handoff, mut send) = (Histogram::new(), Histogram::new());
             for m in rx {
                 match m {
-                    Out::Wrench(k, w) => {
-                        let _ = outputs.wrench[k].publish(w);
+                    Out::Wrench(k, w, queued) => {
+                        if let Some(p) = &outputs.wrench[k] {
+                            let t0 = Instant::now();
+                            handoff.record(t0.saturating_duration_since(queued).as_nanos() as u64);
+                            let _ = p.publish(w);
+                            send.record(t0.elapsed().as_nanos() as u64);
+                        }
                     }
                     Out::Mesh(b) => {
                         let (state, marker, contacts, tools, tf) = *b;
@@ -580,6 +755,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 }
             }
             drop(topology_pub);
+            (handoff, send)
         })?;
     let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
@@ -599,6 +775,28 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let stop2 = stop.clone();
     let rate = opt.rate;
     let loop_rec = recorder.clone();
+    let models: Option<Models> = haptic.then(|| {
+        Arc::new(std::sync::Mutex::new(vec![
+            (
+                LocalModel::default(),
+                Instant::now()
+            );
+            names.len()
+        ]))
+    });
+    let haptic_tools: Vec<bool> = haptic_pubs.iter().map(Option::is_some).collect();
+    let hstop = Arc::new(AtomicBool::new(false));
+    let haptic_join = match (opt.haptic_rate, &models) {
+        (Some(hz), Some(m)) => {
+            let (m, hstop, names) = (m.clone(), hstop.clone(), names.clone());
+            Some(
+                std::thread::Builder::new()
+                    .name("palpate-haptic".into())
+                    .spawn(move || haptic_thread(hz, names, haptic_rx, haptic_pubs, m, hstop))?,
+            )
+        }
+        _ => None,
+    };
     let looper = std::thread::Builder::new()
         .name("palpate-loop".into())
         .spawn(move || {
@@ -607,12 +805,24 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 tx,
                 commands: cmd_rx,
                 recorder: loop_rec,
+                models,
+                haptic_tools,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
     let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    hstop.store(true, Ordering::SeqCst);
+    if let Some(h) = haptic_join {
+        let (rate, answers, times) = h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the haptic thread panicked"))?;
+        stats.haptic_rate_achieved = rate;
+        stats.haptic_answers = answers;
+        stats.stage_haptic_us_median = times.quantile(0.5) as f64 * 1e-3;
+        stats.stage_haptic_us_p99 = times.quantile(0.99) as f64 * 1e-3;
+    }
     if let Some(rec) = recorder {
         let mut extra = std::collections::BTreeMap::new();
         extra.insert("ticks".into(), stats.ticks.to_string());
@@ -634,7 +844,13 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         }
         stats.recording = Some(r);
     }
-    let _ = publisher.join();
+    if let Ok((handoff, send)) = publisher.join() {
+        let us = |ns: u64| ns as f64 * 1e-3;
+        stats.stage_handoff_us_median = us(handoff.quantile(0.5));
+        stats.stage_handoff_us_p99 = us(handoff.quantile(0.99));
+        stats.stage_publish_us_median = us(send.quantile(0.5));
+        stats.stage_publish_us_p99 = us(send.quantile(0.99));
+    }
     stop.store(true, Ordering::SeqCst);
     // The node goes before the runtime that spins it, so it can tell its spinner.
     drop(node);
@@ -650,6 +866,10 @@ struct LoopIo {
     tx: std::sync::mpsc::SyncSender<Out>,
     commands: std::sync::mpsc::Receiver<Command>,
     recorder: Option<Recorder>,
+    /// With --haptic-rate: where the loop leaves each tool's local model.
+    models: Option<Models>,
+    /// Tools whose wrenches the haptic thread sends (the loop only records them).
+    haptic_tools: Vec<bool>,
 }
 
 /// Applies an event and records it (inputs are never dropped).
@@ -679,6 +899,8 @@ fn run_loop(
         tx,
         commands,
         recorder: rec,
+        models,
+        haptic_tools,
     } = io;
     let period = Duration::from_secs_f64(s.sc.sim.params.dt);
     let n = s.names.len();
@@ -696,6 +918,9 @@ fn run_loop(
     // second's, and the spread of the tick periods (the first period, from start-up,
     // left out).
     let mut step_times = Histogram::new();
+    // Stage: from a pose's arrival (the input task) to the tick that takes it.
+    let mut wait_times = Histogram::new();
+    let mut second_waits = Histogram::new();
     let mut second_steps = Histogram::new();
     let mut periods = Spread::default();
     let mut first_period = true;
@@ -730,13 +955,20 @@ fn run_loop(
         for (k, slot) in slots.iter().enumerate() {
             let Some(slot) = slot else { continue };
             let mut latest = None;
+            let mut received_at = None;
             if let Ok(mut sl) = slot.try_lock() {
                 latest = sl.latest.take();
+                received_at = sl.received_at.take();
                 st.poses_invalid += sl.invalid;
                 sl.invalid = 0;
             }
             if let Some(msg) = latest {
                 st.poses_received += 1;
+                if let Some(at) = received_at {
+                    let ns = tick_at.saturating_duration_since(at).as_nanos() as u64;
+                    wait_times.record(ns);
+                    second_waits.record(ns);
+                }
                 decide(&mut s, &rec, Event::Pose(k, msg));
                 last_pose_at[k] = Some(tick_at);
             } else if let Some(t) = last_pose_at[k] {
@@ -765,13 +997,22 @@ fn run_loop(
         }
         s.step();
         let done = Instant::now();
+        // The haptic thread's models, refreshed each step (never waits: if the
+        // thread holds the lock, it keeps the last ones one more tick).
+        if let Some(m) = &models {
+            if let Ok(mut m) = m.try_lock() {
+                for (k, slot) in m.iter_mut().enumerate() {
+                    *slot = (s.local_model(k, LOCAL_K_MAX), done);
+                }
+            }
+        }
         let step_ns = (done - tick_at).as_nanos().min(u64::MAX as u128) as u64;
         step_times.record(step_ns);
         second_steps.record(step_ns);
         st.ticks += 1;
         let tick = s.tick;
         let wall = if rec.is_some() { wall_ns() } else { 0 };
-        for k in 0..n {
+        for (k, &by_haptic) in haptic_tools.iter().enumerate() {
             let msg = s.wrench(k);
             if let Some(r) = &rec {
                 r.output(
@@ -782,7 +1023,10 @@ fn run_loop(
                     Payload::Wrench(msg.clone()),
                 );
             }
-            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg)) {
+            if by_haptic {
+                continue;
+            }
+            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg, Instant::now())) {
                 st.outputs_dropped += 1;
             }
         }
@@ -840,6 +1084,10 @@ fn run_loop(
                 kv("achieved_rate_hz", format!("{achieved:.1}")),
                 kv("step_time_median_us", format!("{med:.1}")),
                 kv("step_time_max_us", format!("{max:.1}")),
+                kv(
+                    "pose_wait_median_us",
+                    format!("{:.1}", second_waits.quantile(0.5) as f64 * 1e-3),
+                ),
                 kv("deadline_misses", st.deadline_misses.to_string()),
                 kv("max_strain", format!("{strain:.5}")),
                 kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
@@ -848,6 +1096,31 @@ fn run_loop(
                 kv("dropped_outputs", st.outputs_dropped.to_string()),
                 kv("retractions", st.retractions.to_string()),
             ];
+            second_waits.clear();
+            // Each coupled tool: how far the simulated tool is from the device,
+            // Colgate's margin of its gains, and the ticks its output was saturated.
+            for k in 0..n {
+                if let Some(c) = s.coupling(k) {
+                    let o = c.output.offset;
+                    let name = &s.names[k];
+                    values.push(kv(
+                        &format!("{name}_coupling_offset_mm"),
+                        format!("{:.3} {:.3} {:.3}", o[0] * 1e3, o[1] * 1e3, o[2] * 1e3),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_coupling_angle_deg"),
+                        format!("{:.3}", c.output.angle.to_degrees()),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_passivity_margin_ns_per_m"),
+                        format!("{:.4}", c.gains.passivity_margin()),
+                    ));
+                    values.push(kv(
+                        &format!("{name}_saturated_ticks"),
+                        c.saturated_ticks.to_string(),
+                    ));
+                }
+            }
             if let Some(r) = &rec {
                 values.push(kv("recording_decimated", r.decimated().to_string()));
                 values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
@@ -876,8 +1149,16 @@ fn run_loop(
                     .contact
                     .tools
                     .iter()
-                    .map(|t| {
-                        format!(
+                    .enumerate()
+                    .map(|(k, t)| match s.coupling(k) {
+                        Some(c) => format!(
+                            "{} fz {:+.4} N coupled, offset {:.2} mm ({} contacts)",
+                            t.name,
+                            s.wrench(k).wrench.force.z,
+                            Vector3::from(c.output.offset).norm() * 1e3,
+                            t.output.contact_points
+                        ),
+                        None => format!(
                             "{} fz {:+.4} N ({} contacts)",
                             t.name,
                             if t.active {
@@ -886,7 +1167,7 @@ fn run_loop(
                                 0.0
                             },
                             t.output.contact_points
-                        )
+                        ),
                     })
                     .collect();
             status!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
@@ -925,6 +1206,8 @@ fn run_loop(
     st.step_us_median = us(step_times.quantile(0.5));
     st.step_us_p99 = us(step_times.quantile(0.99));
     st.step_us_max = us(step_times.max());
+    st.stage_wait_us_median = us(wait_times.quantile(0.5));
+    st.stage_wait_us_p99 = us(wait_times.quantile(0.99));
     if periods.len() > 1 {
         st.period_jitter_us = periods.std_dev() * 1e6;
     }

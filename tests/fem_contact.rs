@@ -55,6 +55,12 @@ const PLATE: &str = "{name: plate, shape: {cuboid: {half_extents: [0.08, 0.06, 0
 
 fn close(what: &str, got: [f64; 3], want: [f64; 3], tol: f64) {
     let rel = (got[2] - want[2]).abs() / want[2].abs();
+    eprintln!(
+        "{what}: {:.5} N against {:.5} N ({:+.2} %)",
+        got[2],
+        want[2],
+        100.0 * (got[2] / want[2] - 1.0)
+    );
     assert!(
         rel <= tol,
         "{what}: normal force {:.5} N against the reference's {:.5} N ({:+.2} %)",
@@ -82,4 +88,56 @@ fn ball_press_matches_static_fem_with_contact() {
     close("symplectic Euler", explicit, reference, 0.05);
     let (_, implicit) = press(&tool, &IMPLICIT[..]);
     close("backward Euler", implicit, reference, 0.05);
+}
+
+/// Backward Euler pressing the ball 2 mm into the top of the image-derived mesh
+/// (`organ_probe.yaml`, frictionless, gravity off; `bench model --case organ_press`)
+/// at one and at three Newton iterations: the force is steady over the last 50 steps
+/// of the hold (within 10 % of its mean) and within 25 % of the static reference with
+/// the same contact. Before backward Euler kept the pushed triangle points in its
+/// contact set and made the contact inelastic, the force alternated step by step
+/// between 0.0006 and 0.0126 N (reference 0.0037 N), and with three iterations it
+/// settled at 0.0106 N.
+#[test]
+fn backward_euler_press_on_the_image_mesh_is_steady() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for newton in [1, 3] {
+        let o: Vec<String> = vec![
+            "gravity=[0, 0, 0]".into(),
+            "material.model=corotated".into(),
+            "tools[0].contact={compliance: 0, margin: 0.001}".into(),
+            "tools[0].trajectory=[{t: 0.0, position: [0.0, 0.0, 0.062]}, {t: 0.4, position: [0.0, 0.0, 0.0529]}]".into(),
+            "solver.integrator=backward_euler".into(),
+            "solver.substeps=1".into(),
+            format!("solver.newton_iterations={newton}"),
+        ];
+        let mut sc = scene::load_with(root.join("launch_configs/scenes/organ_probe.yaml"), &o)
+            .expect("the organ scene loads");
+        let reference = press_reference(&sc, 0.6).expect("an FEM material").force.z;
+        let mut forces = Vec::new();
+        for step in 0..600 {
+            sc.drive_tools();
+            sc.sim.step();
+            if step >= 550 {
+                forces.push(sc.sim.contact.tools[0].output.force[2]);
+            }
+        }
+        let mean = forces.iter().sum::<f64>() / forces.len() as f64;
+        let (lo, hi) = forces
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), f| {
+                (a.min(*f), b.max(*f))
+            });
+        eprintln!(
+            "{newton} Newton iterations: {mean:.5} N (from {lo:.5} to {hi:.5}) against {reference:.5} N"
+        );
+        assert!(
+            hi - lo <= 0.1 * mean.abs(),
+            "{newton} iterations: the force varies from {lo} to {hi} N"
+        );
+        assert!(
+            (mean / reference - 1.0).abs() <= 0.25,
+            "{newton} iterations: {mean} N against the reference's {reference} N"
+        );
+    }
 }

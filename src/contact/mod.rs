@@ -329,6 +329,9 @@ pub struct ContactWorld {
     pub rebuilds: u64,
     /// Substeps in which no tool was near the organ (contact skipped).
     pub skipped_substeps: u64,
+    /// Each tool's query box of the current substep (scratch, kept so that the broad
+    /// phase allocates nothing).
+    boxes: Vec<Option<Aabb>>,
 }
 
 impl ContactWorld {
@@ -356,6 +359,7 @@ impl ContactWorld {
             slack: 1e-9 * mean_edge,
             rebuilds: 0,
             skipped_substeps: 0,
+            boxes: Vec::new(),
         }
     }
 
@@ -411,15 +415,14 @@ impl ContactWorld {
             return;
         }
         let body = self.surface_box(x);
-        let boxes: Vec<Option<Aabb>> = self
-            .tools
-            .iter()
-            .map(|t| {
-                let b = t.aabb(&t.sub_pose, self.max_push(t));
-                (t.active && b.intersects(&body)).then_some(b)
-            })
-            .collect();
+        let mut boxes = std::mem::take(&mut self.boxes);
+        boxes.clear();
+        boxes.extend(self.tools.iter().map(|t| {
+            let b = t.aabb(&t.sub_pose, self.max_push(t));
+            (t.active && b.intersects(&body)).then_some(b)
+        }));
         if boxes.iter().all(Option::is_none) {
+            self.boxes = boxes;
             self.skipped_substeps += 1;
             return;
         }
@@ -429,8 +432,8 @@ impl ContactWorld {
         } else {
             self.bvh.refit(&self.tris, x);
         }
-        for (t, b) in self.tools.iter_mut().zip(boxes) {
-            let Some(b) = b else { continue };
+        for (t, b) in self.tools.iter_mut().zip(&boxes) {
+            let Some(b) = *b else { continue };
             self.stamp_id = self.stamp_id.wrapping_add(1);
             if self.stamp_id == 0 {
                 self.stamp.iter_mut().for_each(|s| *s = 0);
@@ -452,6 +455,7 @@ impl ContactWorld {
             t.tri_lambda.clear();
             t.tri_lambda.resize(t.cand_tris.len(), 0.0);
         }
+        self.boxes = boxes;
     }
 
     /// One contact sweep; returns the number of contacts found violated.

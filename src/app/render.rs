@@ -111,19 +111,7 @@ pub fn render(path: &Path, out: &Path, opt: &RenderOptions) -> anyhow::Result<Re
     let meta = c
         .metadata(METADATA_NAME)
         .with_context(|| format!("{pstr}: no 'palpate' metadata: not a Palpate recording"))?;
-    let ns = meta
-        .get("namespace")
-        .cloned()
-        .unwrap_or_else(|| "/palpate".into());
-    let names: Vec<String> = meta
-        .get("tools")
-        .map(|t| {
-            t.split(',')
-                .filter(|s| !s.is_empty())
-                .map(String::from)
-                .collect()
-        })
-        .unwrap_or_default();
+    let (ns, names) = record::recorded_topics(meta);
     let scene = meta.get("scene_name").cloned().unwrap_or_default();
     let marker_topic = record::topic_name(&ns, &names, Topic::Marker);
     let Some(mid) = c.channel_id(&marker_topic) else {

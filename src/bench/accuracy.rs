@@ -235,11 +235,8 @@ fn references(sc: &Scenario, depth: f64) -> (f64, f64) {
     let nu = f.material.poisson_ratio.unwrap_or(0.25);
     match sc.name.as_str() {
         "cantilever" => {
-            let (lo, hi) = sc.sim.model.mesh.bounds();
-            let d = hi - lo;
-            let q = sc.sim.model.total_mass / d.x * sc.sim.params.gravity.z;
-            let i = d.y * d.z.powi(3) / 12.0;
-            let eb = q * d.x.powi(4) / (8.0 * e * i);
+            let eb =
+                super::model_error::euler_bernoulli_tip(&sc.sim.model, e, sc.sim.params.gravity);
             let fem = StaticFem::new(&sc.sim.model.mesh, e, nu, &sc.sim.model.fixed);
             let forces: Vec<Vec3> = sc
                 .sim

@@ -231,39 +231,27 @@ fn load(root: &Path, case: &str, material: &str, set: &[&str]) -> anyhow::Result
     )?)
 }
 
-/// The probe point of a case: the free end's centre for the cantilever, else the top
-/// centre.
-fn probe_point(case: &str, x0: &[Vec3]) -> Vec3 {
+/// The probe point of a case on its rest mesh: the free end's centre for the
+/// cantilever, else the centre of the top face of the bounding box (the block's
+/// (0.05, 0.025, 0.05)); [`FieldError`] probes the node nearest it.
+fn probe_point(case: &str, mesh: &crate::mesh::TetMesh) -> Vec3 {
+    let (lo, hi) = mesh.bounds();
+    let c = (lo + hi) * 0.5;
     if case == "cantilever" {
-        let (lo, hi) = bounds(x0);
-        Vec3::new(hi.x, 0.5 * (lo.y + hi.y), 0.5 * (lo.z + hi.z))
+        Vec3::new(hi.x, c.y, c.z)
     } else {
-        top_centre(x0)
+        Vec3::new(c.x, c.y, hi.z)
     }
-}
-
-fn bounds(x0: &[Vec3]) -> (Vec3, Vec3) {
-    x0.iter().fold(
-        (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
-        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
-    )
 }
 
 /// Euler-Bernoulli's tip deflection of a cantilever along x under its weight in
 /// `g` (z): `q L^4 / (8 E I)`, `q` the weight per length, `I = b h^3 / 12`.
-fn euler_bernoulli_tip(m: &crate::model::Model, e: f64, g: Vec3) -> f64 {
-    let (lo, hi) = bounds(&m.mesh.nodes);
+pub(crate) fn euler_bernoulli_tip(m: &crate::model::Model, e: f64, g: Vec3) -> f64 {
+    let (lo, hi) = m.mesh.bounds();
     let d = hi - lo;
     let q = m.total_mass / d.x * g.z;
     let i = d.y * d.z.powi(3) / 12.0;
     q * d.x.powi(4) / (8.0 * e * i)
-}
-
-/// The node at the top centre of the rest mesh: the one nearest the centre of the
-/// top face of its bounding box (the block's (0.05, 0.025, 0.05)).
-fn top_centre(x0: &[Vec3]) -> Vec3 {
-    let (lo, hi) = bounds(x0);
-    Vec3::new(0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y), hi.z)
 }
 
 const CONVERGED: [&str; 6] = [
@@ -299,7 +287,7 @@ pub fn run_all(
         progress.set_message(format!("{case}: references"));
         let base = load(root, case, "corotated", &[])?;
         let x0 = base.sim.model.mesh.nodes.clone();
-        let probe = probe_point(case, &x0);
+        let probe = probe_point(case, &base.sim.model.mesh);
         let m = &base.sim.model;
         let (e, nu) = base
             .sim

@@ -586,6 +586,30 @@ impl ContactWorld {
         violated
     }
 
+    /// The contact of point `p` with tool `t` at its substep pose, for the implicit
+    /// solve: the unit normal out of the tool and the motion along it that takes `p`
+    /// to the surface (positive inside, negative outside). A point outside counts
+    /// only when it was `kept` (its normal of the last round, also used where `p`
+    /// lies on the surface, where the projection gives no direction); else `None`.
+    fn signed_contact(&self, t: &Tool, p: &Vec3, kept: Option<Vec3>) -> Option<(Vec3, f64)> {
+        let q = Point3::from(*p);
+        let (point, inside) = t.projection(&t.sub_pose, &q);
+        if !inside && kept.is_none() {
+            return None;
+        }
+        let delta = point - q;
+        let dist = delta.norm();
+        if dist > self.slack {
+            Some(if inside {
+                (delta / dist, dist)
+            } else {
+                (-delta / dist, -dist)
+            })
+        } else {
+            kept.map(|n| (n, 0.0))
+        }
+    }
+
     /// The frictionless node contacts of the implicit solve ([`crate::sim::implicit`]),
     /// at the substep's tool poses: every candidate node of [`ContactWorld::prepare`]
     /// inside a tool, and every node of `keep` (held in an earlier round, pushed by
@@ -604,23 +628,10 @@ impl ContactWorld {
                 if !reach.contains(&x[v as usize]) {
                     continue;
                 }
-                let p = Point3::from(x[v as usize]);
                 let kept = keep.iter().find(|c| c.tool == ti as u32 && c.node == v);
-                let (point, inside) = t.projection(&t.sub_pose, &p);
-                if !inside && kept.is_none() {
-                    continue;
-                }
-                let delta = point - p;
-                let dist = delta.norm();
-                let (normal, depth) = if dist > self.slack {
-                    if inside {
-                        (delta / dist, dist)
-                    } else {
-                        (-delta / dist, -dist)
-                    }
-                } else if let Some(k) = kept {
-                    (k.normal, 0.0)
-                } else {
+                let Some((normal, depth)) =
+                    self.signed_contact(t, &x[v as usize], kept.map(|k| k.normal))
+                else {
                     continue;
                 };
                 out.push(NodeContact {
@@ -704,17 +715,8 @@ impl ContactWorld {
                 continue;
             }
             let p: Vec3 = (0..3).map(|j| x[k.nodes[j] as usize] * k.weights[j]).sum();
-            let (point, inside) = t.projection(&t.sub_pose, &Point3::from(p));
-            let delta = point.coords - p;
-            let dist = delta.norm();
-            let (normal, depth) = if dist > self.slack {
-                if inside {
-                    (delta / dist, dist)
-                } else {
-                    (-delta / dist, -dist)
-                }
-            } else {
-                (k.normal, 0.0)
+            let Some((normal, depth)) = self.signed_contact(t, &p, Some(k.normal)) else {
+                continue;
             };
             out.push(TriContact {
                 normal,

@@ -298,6 +298,25 @@ fn scene_hash(text: &str, files: &[(String, Vec<u8>)]) -> String {
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// The namespace and the tool names a recording's `palpate` metadata holds (the
+/// names as `topic_name` takes them): `/palpate` and none where a key is missing.
+pub fn recorded_topics(meta: &BTreeMap<String, String>) -> (String, Vec<String>) {
+    let ns = meta
+        .get("namespace")
+        .cloned()
+        .unwrap_or_else(|| "/palpate".into());
+    let names = meta
+        .get("tools")
+        .map(|t| {
+            t.split(',')
+                .filter(|s| !s.is_empty())
+                .map(String::from)
+                .collect()
+        })
+        .unwrap_or_default();
+    (ns, names)
+}
+
 /// The full topic name of `t` in namespace `ns`.
 pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
     let ns = ns.trim_end_matches('/');

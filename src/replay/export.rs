@@ -247,19 +247,7 @@ pub fn export(path: &Path, opt: &ExportOptions) -> Result<ExportReport, ExportEr
     let meta = c.metadata(METADATA_NAME).ok_or_else(|| {
         invalid("no 'palpate' metadata: not a Palpate recording (export reads Palpate's own recordings)".into())
     })?;
-    let ns = meta
-        .get("namespace")
-        .cloned()
-        .unwrap_or_else(|| "/palpate".into());
-    let names: Vec<String> = meta
-        .get("tools")
-        .map(|t| {
-            t.split(',')
-                .filter(|s| !s.is_empty())
-                .map(String::from)
-                .collect()
-        })
-        .unwrap_or_default();
+    let (ns, names) = record::recorded_topics(meta);
     let mut report = ExportReport::default();
     if let Some(dir) = &opt.csv {
         report.csv = write_csv(&c, &pstr, &ns, &names, dir)?;

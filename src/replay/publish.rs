@@ -67,19 +67,7 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     // (recorded channel, topic to publish on)
     let mut routes: Vec<(u16, String, bool)> = Vec::new();
     if let Some(meta) = c.metadata(METADATA_NAME) {
-        let rec_ns = meta
-            .get("namespace")
-            .cloned()
-            .unwrap_or_else(|| "/palpate".into());
-        let names: Vec<String> = meta
-            .get("tools")
-            .map(|t| {
-                t.split(',')
-                    .filter(|s| !s.is_empty())
-                    .map(String::from)
-                    .collect()
-            })
-            .unwrap_or_default();
+        let (rec_ns, names) = record::recorded_topics(meta);
         for k in 0..names.len() {
             let from = record::topic_name(&rec_ns, &names, Topic::Pose(k));
             if let Some(id) = c.channel_id(&from) {

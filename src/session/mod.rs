@@ -235,11 +235,7 @@ impl Session {
             .iter()
             .map(|t| t.surface_triangles())
             .collect();
-        let mesh = &sc.sim.model.mesh;
-        let (lo, hi) = mesh.nodes.iter().fold(
-            (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY)),
-            |(lo, hi), p| (lo.inf(p), hi.sup(p)),
-        );
+        let (lo, hi) = sc.sim.model.mesh.bounds();
         let extent = (hi - lo).min();
         let colour_scale = if extent.is_finite() && extent > 0.0 {
             DISPLACEMENT_COLOUR_FRACTION * extent

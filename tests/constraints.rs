@@ -7,7 +7,8 @@ use nalgebra::{Matrix3, Rotation3};
 use palpate::mesh::Vec3;
 use palpate::model::{MassSpec, Model};
 use palpate::sim::constraints::{
-    bending_sweep, best_fit_rotation, length_sweep, max_bend, max_strain, BendingMode,
+    bending_sweep, best_fit_rotation, length_sweep, max_bend, max_strain, BendLimit, BendingMode,
+    LengthLimit, Limits,
 };
 use palpate::sim::forces::SpringLaw;
 use palpate::sim::Params;
@@ -77,6 +78,67 @@ proptest! {
         let b = max_bend(&Matrix3::identity(), &model.springs, &x);
         prop_assert!(b <= d0 + 1e-6, "max bend {} deg", b.to_degrees());
         prop_assert!(max_strain(&model.springs, &x) <= 0.2 + 1e-6);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The step skips the limit sweeps when the quick check says they hold: it must
+    /// say so exactly when both sweeps would correct nothing (and they then move
+    /// nothing), for every mix of limits and both bending modes.
+    #[test]
+    fn the_quick_check_of_the_limits_agrees_with_their_sweeps(
+        seed in 1u64..u64::MAX,
+        amp in 0.0f64..1.0,
+        which in 0u8..3,
+        corotated in any::<bool>(),
+    ) {
+        let sel = vec![palpate::model::FixedSelector::Ids(vec![0, 1, 2])];
+        let model = Model::new(small_box(), MassSpec::Density(1000.0), &sel).unwrap();
+        let mut rng = Rng(seed);
+        // Small perturbations mostly pass, larger ones fail somewhere; a rigid
+        // rotation on top tells the bending modes apart.
+        let rot = Rotation3::from_euler_angles(0.2, -0.3, 0.25).into_inner();
+        let x: Vec<Vec3> = model
+            .mesh
+            .nodes
+            .iter()
+            .map(|p| rot * p + rng.vec() * (amp * amp * 0.005))
+            .collect();
+        let (tau0, d0) = (0.2, 30f64.to_radians());
+        let mode = if corotated { BendingMode::Corotated } else { BendingMode::World };
+        let limits = Limits {
+            length: (which != 1).then_some(LengthLimit { tau0 }),
+            bending: (which != 0).then_some(BendLimit { delta0: d0, mode }),
+        };
+        let r = if corotated {
+            best_fit_rotation(&model.mass, &model.mesh.nodes, &x)
+        } else {
+            Matrix3::identity()
+        };
+        let ns = model.springs.ends.len();
+        let hold = limits.hold(&model.springs, 0..ns, &model.inv_mass, &x, &r);
+        let (mut y, mut sup) = (x.clone(), Vec3::zeros());
+        let (m, sp) = (&model, &model.springs);
+        let mut violated = 0;
+        if let Some(l) = limits.length {
+            violated += length_sweep(l.tau0, sp, &m.inv_mass, &m.mass, &mut y, &mut sup).violated;
+        }
+        if let Some(b) = limits.bending {
+            let rot = corotated.then_some(&r);
+            violated += bending_sweep(b.delta0, rot, sp, &m.inv_mass, &m.mass, &mut y, &mut sup).violated;
+        }
+        prop_assert_eq!(hold, violated == 0, "hold {} with {} violated", hold, violated);
+        // Both outcomes occur: no perturbation holds, a perturbation of a cell fails.
+        if amp < 0.05 {
+            prop_assert!(hold);
+        } else if amp > 0.9 {
+            prop_assert!(!hold);
+        }
+        if hold {
+            prop_assert_eq!(&x, &y);
+        }
     }
 }
 

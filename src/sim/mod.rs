@@ -33,6 +33,7 @@ pub mod forces;
 pub mod helper;
 pub mod implicit;
 pub mod integrate;
+pub mod lanes;
 pub mod plan;
 
 pub use forces::{Load, VolumeSpring};
@@ -188,6 +189,10 @@ pub struct Simulation {
     support_step: Vec3,
     quiet_steps: u32,
     asleep: bool,
+    /// Whether the last substep's first sweep found the limits held: then the next
+    /// substep first tries the quick check ([`constraints::Limits`]), which only
+    /// decides whether the limit sweeps run, never what they do.
+    limits_quiet: bool,
     /// The support reaction of the last step (N).
     pub support_reaction: Vec3,
     /// Per-stage wall times, accumulated when `Some` (off by default: then the step
@@ -239,6 +244,7 @@ impl Simulation {
             support: Vec3::zeros(),
             support_step: Vec3::zeros(),
             quiet_steps: 0,
+            limits_quiet: true,
             asleep: false,
             support_reaction: Vec3::zeros(),
             profile: None,
@@ -429,24 +435,28 @@ impl Simulation {
         // side on two; the sums are the same either way, so the result does not
         // depend on the thread count (a recording replays bit for bit on any).
         let (ns, nt) = (m.springs.ends.len(), m.tets.nodes.len());
+        let ts = nt / 2;
         let (mut sa, mut sb) = match fem.as_mut() {
             Some(ft) => {
-                let (qa, qb) = ft.rotation.split_at_mut(nt / 2);
-                let (ra, rb) = ft.r.split_at_mut(nt / 2);
-                let (da, db) = ft.dm_inv.split_at(nt / 2);
-                let (va, vb) = ft.volume.split_at(nt / 2);
+                let (qa, qb) = ft.rotation.split_at_mut(ts);
+                let (ra, rb) = ft.r.split_at_mut(ts);
+                let (da, db) = ft.dm_inv.split_at(ts);
+                let (va, vb) = ft.volume.split_at(ts);
+                let (ba, bb) = ft.blocks.split_at(ft.blocks_a);
                 (
                     TetState {
                         dm_inv: da,
                         volume: va,
                         rotation: qa,
                         r: ra,
+                        blocks: ba,
                     },
                     TetState {
                         dm_inv: db,
                         volume: vb,
                         rotation: qb,
                         r: rb,
+                        blocks: bb,
                     },
                 )
             }
@@ -474,8 +484,8 @@ impl Simulation {
         };
         let (ta, tb) = both(
             pool,
-            || half(f, 0..ns / 2, 0..nt / 2, &mut sa),
-            || half(fb, ns / 2..ns, nt / 2..nt, &mut sb),
+            || half(f, 0..ns / 2, 0..ts, &mut sa),
+            || half(fb, ns / 2..ns, ts..nt, &mut sb),
         );
         if let Some(p) = profile.as_mut() {
             for (s, t) in ta.iter().chain(tb.iter()) {
@@ -553,6 +563,7 @@ impl Simulation {
             support,
             support_step,
             profile,
+            limits_quiet,
             ..
         } = self;
         if plan.constraints.is_empty() {
@@ -580,16 +591,39 @@ impl Simulation {
         for c in &plan.constraints {
             timed(profile, c.prepare_stage(), || c.prepare(&mut cx));
         }
-        // 4. Sweeps.
+        // 4. Sweeps. The limits come first in the plan, so when the quick check
+        // finds them held at the start of a round, their sweeps would move nothing
+        // and are skipped (timed under the length stage).
+        let limits = plan.limits();
         let mut converged = false;
         for it in 0..plan.iterations {
-            let mut violated = 0;
+            let quick = match limits {
+                Some(l) if *limits_quiet => timed(profile, Stage::Length, || {
+                    let (sp, w, x, rot) = (&model.springs, &model.inv_mass, &*cx.x, &*cx.rotation);
+                    let ns = sp.ends.len();
+                    let (a, b) = both(
+                        pool,
+                        || l.hold(sp, 0..ns / 2, w, x, rot),
+                        || l.hold(sp, ns / 2..ns, w, x, rot),
+                    );
+                    a && b
+                }),
+                _ => false,
+            };
+            let (mut violated, mut limit_violated) = (0, 0);
             for c in &plan.constraints {
+                if quick && c.is_limit() {
+                    continue;
+                }
                 let n = timed(profile, c.stage(), || c.project(&mut cx));
-                if it == 0 && c.is_limit() {
-                    info.limits_before += n;
+                if c.is_limit() {
+                    limit_violated += n;
                 }
                 violated += n;
+            }
+            if it == 0 {
+                info.limits_before += limit_violated;
+                *limits_quiet = limit_violated == 0;
             }
             info.sweeps += 1;
             if it == 0 {

@@ -35,7 +35,7 @@
 //! variant of [`Term`]; a new constraint, a file in [`super::constraints`] and a
 //! variant of [`Constraint`]; a new FEM energy, a file in [`super::fem`].
 
-use super::constraints::{BendLimit, Constraint, LengthLimit, ToolContact};
+use super::constraints::{BendLimit, Constraint, LengthLimit, Limits, ToolContact};
 use super::forces::{
     DampingTerm, External, FemTerm, SpringTerm, Term, VolumeForm, VolumeSpring, VolumeTerm,
 };
@@ -220,6 +220,29 @@ impl Plan {
             constraints,
             iterations: p.iterations.max(1),
         }
+    }
+
+    /// The seed's limits for the quick check ([`crate::sim::constraints::Limits`]),
+    /// when the plan has any and they come before every other constraint (as
+    /// [`Plan::new`] orders them), so that the check at the start of a round sees
+    /// the positions their sweeps would.
+    pub fn limits(&self) -> Option<Limits> {
+        let lead = self.constraints.iter().take_while(|c| c.is_limit()).count();
+        if lead == 0 || self.constraints[lead..].iter().any(|c| c.is_limit()) {
+            return None;
+        }
+        let mut l = Limits {
+            length: None,
+            bending: None,
+        };
+        for c in &self.constraints[..lead] {
+            match *c {
+                Constraint::Length(x) => l.length = Some(x),
+                Constraint::Bending(x) => l.bending = Some(x),
+                Constraint::Contact(_) => {}
+            }
+        }
+        Some(l)
     }
 
     /// The stages this plan runs, in order (for reports: what a step costs is the

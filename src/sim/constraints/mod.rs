@@ -19,12 +19,14 @@
 pub mod bending;
 pub mod contact;
 pub mod length;
+pub mod limits;
 
 pub use bending::{
     bending_block, bending_sweep, best_fit_rotation, max_bend, BendLimit, BendingMode,
 };
 pub use contact::ToolContact;
 pub use length::{length_block, length_sweep, max_strain, LengthLimit};
+pub use limits::Limits;
 
 use super::plan::Stage;
 use crate::contact::ContactWorld;

@@ -40,6 +40,7 @@ pub use polar::{extract_rotation, POLAR_ITERATIONS, POLAR_TOLERANCE};
 
 use crate::mesh::Vec3;
 use crate::model::Model;
+use crate::sim::lanes::{Lanes, LANES};
 use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
@@ -130,6 +131,44 @@ pub struct FemTets {
     /// The rotation matrix of each tet at the last evaluation that stored them (used
     /// by [`stiffness_product`]).
     pub r: Vec<Matrix3<f64>>,
+    /// `Dm^-1` and `V0` again, lane by lane in blocks of [`LANES`] tets, as the
+    /// explicit step's lane kernel loads them: the blocks of the step's first half
+    /// of the tets (`0..nt / 2`), then those of the second, each half from its
+    /// first tet (so each may end in a partial block).
+    pub blocks: Vec<TetBlock>,
+    /// How many of [`FemTets::blocks`] belong to the first half.
+    pub blocks_a: usize,
+}
+
+/// `Dm^-1` (row-major, `b[3 r + c]`) and `V0` of [`LANES`] tets, lane by lane; idle
+/// lanes of a last, partial block repeat its first tet.
+#[derive(Debug, Clone, Copy)]
+pub struct TetBlock {
+    /// `Dm^-1`.
+    pub b: [Lanes; 9],
+    /// `V0`.
+    pub v0: Lanes,
+}
+
+impl TetBlock {
+    /// The block of the (1 to [`LANES`]) tets with these `Dm^-1` and `V0`.
+    #[inline(always)]
+    pub fn new(dm: &[Matrix3<f64>], vol: &[f64]) -> TetBlock {
+        let mut o = TetBlock {
+            b: [Lanes::ZERO; 9],
+            v0: Lanes::ZERO,
+        };
+        for l in 0..LANES {
+            let k = crate::sim::lanes::source(l, dm.len());
+            for r in 0..3 {
+                for c in 0..3 {
+                    o.b[3 * r + c].0[l] = dm[k][(r, c)];
+                }
+            }
+            o.v0.0[l] = vol[k];
+        }
+        o
+    }
 }
 
 impl FemTets {
@@ -145,6 +184,8 @@ impl FemTets {
             diag_unit: vec![(0.0, 0.0); x.len()],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
+            blocks: Vec::new(),
+            blocks_a: 0,
         };
         for (t, &v0) in model.tets.nodes.iter().zip(&model.tets.rest_volume) {
             let p = t.map(|k| x[k as usize]);
@@ -159,6 +200,16 @@ impl FemTets {
             }
             out.dm_inv.push(inv);
         }
+        let blocks = |r: std::ops::Range<usize>| {
+            let (d, v) = (&out.dm_inv[r.clone()], &out.volume[r]);
+            d.chunks(LANES)
+                .zip(v.chunks(LANES))
+                .map(|(d, v)| TetBlock::new(d, v))
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (blocks(0..nt / 2), blocks(nt / 2..nt));
+        out.blocks_a = a.len();
+        out.blocks = a.into_iter().chain(b).collect();
         out
     }
 
@@ -235,6 +286,10 @@ pub fn force_range<const IMPLICIT: bool>(
     f: &mut [Vec3],
 ) -> f64 {
     let (dm_inv, vol) = fem;
+    if !IMPLICIT && model == FemModel::NeoHookean {
+        neo_hookean::force_lanes(c, tets, dm_inv, vol, x, f);
+        return 0.0;
+    }
     let mut energy = 0.0;
     for (k, ((t, bm), &v0)) in tets.iter().zip(dm_inv).zip(vol).enumerate() {
         let fm = deformation(t, x, bm);
@@ -343,5 +398,69 @@ mod tests {
         let (p, _, _) = stress::<false>(FemModel::NeoHookean, &c, &Matrix3::identity(), &mut q);
         assert!(p.norm() < 1e-9 * c.lambda, "{p}");
         assert!(energy_density(FemModel::NeoHookean, &c, &Matrix3::identity()).abs() < 1e-9);
+    }
+
+    /// The lane kernel of the explicit step (blocks of 8, a partial last block, from
+    /// per-tet data and from the step's blocks) gives the forces of the per-tet
+    /// formula: the same to round-off, and the two feeds the same bit for bit.
+    #[test]
+    fn neo_hookean_lane_kernel_matches_the_per_tet_forces() {
+        let m = FemMaterial {
+            model: FemModel::NeoHookean,
+            young_modulus: 5e3,
+            poisson_ratio: 0.45,
+        };
+        let c = m.coefficients();
+        // 13 tets (a full block and a partial one) on 20 nodes, strongly deformed.
+        let rest: Vec<Vec3> = (0..20)
+            .map(|i| {
+                let t = i as f64;
+                Vec3::new((t * 0.7).sin(), (t * 1.3).cos(), t * 0.05)
+            })
+            .collect();
+        let tets: Vec<[u32; 4]> = (0..13u32)
+            .map(|k| [k, k + 1 + k % 3, k + 5, k + 7 - k % 2])
+            .collect();
+        let x: Vec<Vec3> = rest
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                p * 1.1 + Vec3::new(0.2 * (i as f64).cos(), 0.1, -0.3 * (i as f64 * 0.3).sin())
+            })
+            .collect();
+        let mut dm = Vec::new();
+        let mut vol = Vec::new();
+        for t in &tets {
+            let p = t.map(|k| rest[k as usize]);
+            let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+            dm.push(d.try_inverse().unwrap());
+            vol.push(d.determinant().abs() / 6.0);
+        }
+        let mut want = vec![Vec3::zeros(); x.len()];
+        for ((t, b), &v0) in tets.iter().zip(&dm).zip(&vol) {
+            let f = deformation(t, &x, b);
+            let (p, _, _) =
+                stress::<false>(FemModel::NeoHookean, &c, &f, &mut [1.0, 0.0, 0.0, 0.0]);
+            let h = p * b.transpose() * (-v0);
+            for a in 0..3 {
+                want[t[a + 1] as usize] += h.column(a);
+                want[t[0] as usize] -= h.column(a);
+            }
+        }
+        let mut got = vec![Vec3::zeros(); x.len()];
+        neo_hookean::force_lanes(&c, &tets, &dm, &vol, &x, &mut got);
+        let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).norm() <= 1e-12 * scale, "{g} vs {w}");
+        }
+        let blocks: Vec<TetBlock> = dm
+            .chunks(LANES)
+            .zip(vol.chunks(LANES))
+            .map(|(d, v)| TetBlock::new(d, v))
+            .collect();
+        let mut again = vec![Vec3::zeros(); x.len()];
+        neo_hookean::force_blocks(&c, &tets, &blocks, &x, &mut again);
+        assert_eq!(got, again);
     }
 }

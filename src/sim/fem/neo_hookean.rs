@@ -11,7 +11,9 @@
 //! at rest stores none.
 
 use super::polar::{extract_rotation, POLAR_ITERATIONS};
-use super::Coefficients;
+use super::{Coefficients, TetBlock};
+use crate::mesh::Vec3;
+use crate::sim::lanes::{array, dot3, simd, source, Lanes, LANES};
 use nalgebra::Matrix3;
 
 #[inline(always)]
@@ -45,4 +47,146 @@ pub fn density(c: &Coefficients, ic: f64, j: f64) -> f64 {
     0.5 * c.mu * (ic - 3.0) + 0.5 * c.lambda * (j - c.alpha).powi(2)
         - 0.5 * c.mu * (ic + 1.0).ln()
         - c.rest_energy
+}
+
+simd! {
+    /// The explicit step's stable Neo-Hookean forces of the tetrahedra `tets` into
+    /// `f`: `[f1 f2 f3] = -V0 P(F) Dm^-T`, `f0 = -(f1 + f2 + f3)`, in blocks of
+    /// [`LANES`] tets computed lane by lane ([`crate::sim::lanes`]), scattered in tet
+    /// order. `blocks[k]` holds `Dm^-1` and `V0` of `tets[LANES k ..]`. Each block's
+    /// corners are gathered one block ahead, into the other of two staging buffers,
+    /// so that the vector loads of a block never wait on the scalar stores that
+    /// gathered it.
+    pub fn force_blocks(
+        c: &Coefficients,
+        tets: &[[u32; 4]],
+        blocks: &[TetBlock],
+        x: &[Vec3],
+        f: &mut [Vec3],
+    ) {
+        run(c, tets, |k, _| blocks[k / LANES], x, f)
+    }
+}
+
+simd! {
+    /// [`force_blocks`] for tets whose `Dm^-1` and `V0` come as one per tet (any
+    /// range of them).
+    pub fn force_lanes(
+        c: &Coefficients,
+        tets: &[[u32; 4]],
+        dm_inv: &[Matrix3<f64>],
+        vol: &[f64],
+        x: &[Vec3],
+        f: &mut [Vec3],
+    ) {
+        run(c, tets, |k0, k1| TetBlock::new(&dm_inv[k0..k1], &vol[k0..k1]), x, f)
+    }
+}
+
+/// The loop of [`force_blocks`]: `block(k0, k1)` gives the data of `tets[k0..k1]`.
+#[inline(always)]
+fn run(
+    c: &Coefficients,
+    tets: &[[u32; 4]],
+    block: impl Fn(usize, usize) -> TetBlock,
+    x: &[Vec3],
+    f: &mut [Vec3],
+) {
+    let nt = tets.len();
+    if nt == 0 {
+        return;
+    }
+    let mut stage = [[[Lanes::ZERO; 3]; 4]; 2];
+    gather(&mut stage[0], &tets[..LANES.min(nt)], x);
+    let (mut k0, mut i) = (0, 0);
+    while k0 < nt {
+        let k1 = (k0 + LANES).min(nt);
+        if k1 < nt {
+            gather(&mut stage[1 - i], &tets[k1..(k1 + LANES).min(nt)], x);
+        }
+        forces(c, &stage[i], &block(k0, k1), &tets[k0..k1], f);
+        k0 = k1;
+        i = 1 - i;
+    }
+}
+
+/// The corners `p[a][r]` of a block's tets, lane by lane (idle lanes repeat the
+/// first tet).
+#[inline(always)]
+fn gather(p: &mut [[Lanes; 3]; 4], tets: &[[u32; 4]], x: &[Vec3]) {
+    for l in 0..LANES {
+        let t = tets[source(l, tets.len())];
+        for (a, pa) in p.iter_mut().enumerate() {
+            let q = x[t[a] as usize];
+            for r in 0..3 {
+                pa[r].0[l] = q[r];
+            }
+        }
+    }
+}
+
+/// The forces of a block's `tets.len()` tets, added into `f`.
+#[inline(always)]
+fn forces(
+    c: &Coefficients,
+    p: &[[Lanes; 3]; 4],
+    blk: &TetBlock,
+    tets: &[[u32; 4]],
+    f: &mut [Vec3],
+) {
+    let b = &blk.b;
+    // Ds = [x1 - x0, x2 - x0, x3 - x0] (ds[3 r + col]), F = Ds Dm^-1.
+    let ds: [Lanes; 9] = array(|e| p[e % 3 + 1][e / 3] - p[0][e / 3]);
+    let fm: [Lanes; 9] = array(|e| {
+        let (r, cc) = (e / 3, e % 3);
+        dot3(
+            ds[3 * r],
+            b[cc],
+            ds[3 * r + 1],
+            b[3 + cc],
+            ds[3 * r + 2],
+            b[6 + cc],
+        )
+    });
+    // dJ/dF = [f2 x f3, f3 x f1, f1 x f2] (f_i the columns of F).
+    let mut cof = [Lanes::ZERO; 9];
+    for (j, (u, w)) in [(1, 2), (2, 0), (0, 1)].into_iter().enumerate() {
+        let (a0, a1, a2) = (fm[u], fm[3 + u], fm[6 + u]);
+        let (b0, b1, b2) = (fm[w], fm[3 + w], fm[6 + w]);
+        cof[j] = a1 * b2 - a2 * b1;
+        cof[3 + j] = a2 * b0 - a0 * b2;
+        cof[6 + j] = a0 * b1 - a1 * b0;
+    }
+    // I_C = |F|^2, J = f1 . (f2 x f3), and P = a F + b dJ/dF.
+    let mut ic = fm[0] * fm[0];
+    for e in &fm[1..] {
+        ic += *e * *e;
+    }
+    let j = dot3(fm[0], cof[0], fm[3], cof[3], fm[6], cof[6]);
+    let one = Lanes::splat(1.0);
+    let sa = Lanes::splat(c.mu) * (one - one / (ic + one));
+    let sb = Lanes::splat(c.lambda) * (j - Lanes::splat(c.alpha));
+    let pm: [Lanes; 9] = array(|e| fm[e] * sa + cof[e] * sb);
+    // H = -V0 P Dm^-T: its columns are the forces on corners 1 to 3.
+    let nv = -blk.v0;
+    let hm: [Lanes; 9] = array(|e| {
+        let (r, cc) = (e / 3, e % 3);
+        let d = dot3(
+            pm[3 * r],
+            b[3 * cc],
+            pm[3 * r + 1],
+            b[3 * cc + 1],
+            pm[3 * r + 2],
+            b[3 * cc + 2],
+        );
+        d * nv
+    });
+    for (l, t) in tets.iter().enumerate() {
+        let col = |cc: usize| Vec3::new(hm[cc].0[l], hm[3 + cc].0[l], hm[6 + cc].0[l]);
+        let (f1, f2, f3) = (col(0), col(1), col(2));
+        f[t[0] as usize] -= f1 + f2 + f3;
+        f[t[1] as usize] += f1;
+        f[t[2] as usize] += f2;
+        f[t[3] as usize] += f3;
+    }
 }

@@ -42,7 +42,11 @@ impl FemTerm {
         f: &mut [Vec3],
     ) {
         let tets = &inp.model.tets.nodes[range];
-        let d = (st.dm_inv, st.volume);
-        fem::force_range::<false>(self.model, &self.c, tets, d, st.rotation, st.r, inp.x, f);
+        if self.model == FemModel::NeoHookean {
+            fem::neo_hookean::force_blocks(&self.c, tets, st.blocks, inp.x, f);
+        } else {
+            let d = (st.dm_inv, st.volume);
+            fem::force_range::<false>(self.model, &self.c, tets, d, st.rotation, st.r, inp.x, f);
+        }
     }
 }

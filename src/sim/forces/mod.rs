@@ -64,6 +64,8 @@ pub struct TetState<'a> {
     pub rotation: &'a mut [[f64; 4]],
     /// Each tet's rotation matrix at the last implicit evaluation.
     pub r: &'a mut [Matrix3<f64>],
+    /// `Dm^-1` and `V0` lane by lane, in blocks from the half's first tet.
+    pub blocks: &'a [crate::sim::fem::TetBlock],
 }
 
 impl TetState<'_> {
@@ -74,6 +76,7 @@ impl TetState<'_> {
             volume: &[],
             rotation: &mut [],
             r: &mut [],
+            blocks: &[],
         }
     }
 }

@@ -1,0 +1,81 @@
+//! The quick check of the seed's limits: one read-only pass over the springs that
+//! tells whether the length and bending sweeps of this round would find anything to
+//! correct. With a FEM material at small strain they almost never do, and one pass
+//! that reads each spring's ends once costs less than two sweeps that each read
+//! them; when the check finds a spring that may be violated, the sweeps run as
+//! always. The check uses the sweeps' own tests, computed the same way, so the
+//! positions after the round are the same bit for bit with or without it.
+
+use super::{BendLimit, BendingMode, LengthLimit, SLACK};
+use crate::mesh::Vec3;
+use crate::model::Springs;
+use nalgebra::Matrix3;
+
+/// The limits of a plan, as the check reads them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// The strain limit, when on.
+    pub length: Option<LengthLimit>,
+    /// The bend limit, when on.
+    pub bending: Option<BendLimit>,
+}
+
+impl Limits {
+    /// Whether neither [`super::length_block`] nor [`super::bending_block`] would
+    /// correct any spring of `range` at positions `x` (`rotation`: the body's
+    /// best-fit rotation, for the `corotated` bending mode). Exact on that side: true
+    /// only if both sweeps would find every spring within its limits.
+    pub fn hold(
+        &self,
+        springs: &Springs,
+        range: std::ops::Range<usize>,
+        w: &[f64],
+        x: &[Vec3],
+        rotation: &Matrix3<f64>,
+    ) -> bool {
+        let (hi, lo) = match self.length {
+            Some(l) => (1.0 + l.tau0, 1.0 - l.tau0),
+            None => (f64::INFINITY, 0.0),
+        };
+        let (k, rot) = match self.bending {
+            Some(b) => (
+                b.delta0.cos() - SLACK,
+                (b.mode == BendingMode::Corotated).then_some(rotation),
+            ),
+            None => (f64::NAN, None),
+        };
+        let bend = self.bending.is_some();
+        for (((&[i, j], &l0), r0), _) in springs.ends[range.clone()]
+            .iter()
+            .zip(&springs.rest_length[range.clone()])
+            .zip(&springs.rest_dir[range.clone()])
+            .zip(range)
+        {
+            let (i, j) = (i as usize, j as usize);
+            let d = x[i] - x[j];
+            let len2 = d.norm_squared();
+            // The length sweep's test (it skips nothing before it).
+            let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
+            if len2 > up * up || (down > 0.0 && len2 < down * down) {
+                return false;
+            }
+            // The bending sweep's tests, after its skips.
+            if !bend || w[i] + w[j] == 0.0 || len2 <= 0.0 {
+                continue;
+            }
+            let r = match rot {
+                Some(m) => m * r0,
+                None => *r0,
+            };
+            let dr = d.dot(&r);
+            if k > 0.0 && dr >= 0.0 && dr * dr >= k * k * len2 {
+                continue;
+            }
+            if dr >= k * len2.sqrt() {
+                continue;
+            }
+            return false;
+        }
+        true
+    }
+}

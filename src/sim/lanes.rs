@@ -1,0 +1,147 @@
+//! Element kernels in blocks of [`LANES`] elements, computed lane by lane.
+//!
+//! The explicit step's hot passes (the stable Neo-Hookean forces, the spring
+//! damping) gather each block's nodes into arrays of `LANES` values per quantity,
+//! do the arithmetic on those arrays with plain loops over the lanes (which the
+//! compiler turns into vector instructions: 8 doubles per AVX-512 instruction, 4
+//! per AVX2 one), and scatter the forces back element by element, in element order.
+//!
+//! [`simd`] compiles such a kernel for AVX-512, AVX2 and the baseline, and picks the
+//! best the CPU has at run time (the `multiversion` crate), so the binary stays
+//! portable. The result is the same on every path, bit for bit: Rust never fuses a
+//! multiply and an add into an FMA unless asked, and every lane does the same IEEE
+//! operations in the same order as any other lane and as the baseline; a block with
+//! fewer than `LANES` elements (the tail of a range) fills its idle lanes with a
+//! copy of its first element and scatters only the real ones. A recording made on an
+//! AVX-512 machine replays bit for bit on one without.
+
+/// Elements per block: one AVX-512 register of `f64`.
+pub const LANES: usize = 8;
+
+/// One `f64` per lane, aligned as one AVX-512 register; the arithmetic operators
+/// work lane by lane. Each operator is one loop over the lanes, so that after
+/// inlining every operation is eight scalar operations side by side, which the
+/// compiler fuses into one vector instruction of the width the kernel is compiled
+/// for. (`wide` picks its width from the crate's compile-time target features, so
+/// inside a kernel compiled for AVX-512 at run time it would stay SSE2;
+/// `std::simd` needs a nightly compiler.)
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+pub struct Lanes(pub [f64; LANES]);
+
+impl Lanes {
+    /// Every lane zero.
+    pub const ZERO: Lanes = Lanes([0.0; LANES]);
+
+    /// The same value in every lane.
+    #[inline(always)]
+    pub fn splat(v: f64) -> Lanes {
+        Lanes([v; LANES])
+    }
+
+    /// `f` of each lane.
+    #[inline(always)]
+    pub fn map(self, f: impl Fn(f64) -> f64) -> Lanes {
+        let mut o = self;
+        for v in &mut o.0 {
+            *v = f(*v);
+        }
+        o
+    }
+
+    /// `f` of each pair of lanes.
+    #[inline(always)]
+    pub fn zip(self, b: Lanes, f: impl Fn(f64, f64) -> f64) -> Lanes {
+        let mut o = self;
+        for (v, w) in o.0.iter_mut().zip(b.0) {
+            *v = f(*v, w);
+        }
+        o
+    }
+}
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl std::ops::$tr for Lanes {
+            type Output = Lanes;
+            #[inline(always)]
+            fn $f(self, b: Lanes) -> Lanes {
+                self.zip(b, |x, y| x $op y)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl std::ops::Neg for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn neg(self) -> Lanes {
+        self.map(|x| -x)
+    }
+}
+
+impl std::ops::AddAssign for Lanes {
+    #[inline(always)]
+    fn add_assign(&mut self, b: Lanes) {
+        *self = *self + b;
+    }
+}
+
+/// Compiles the function it wraps for AVX-512, AVX2 with FMA, and the baseline, and
+/// dispatches to the best the CPU supports, once per call (module docs).
+macro_rules! simd {
+    ($($item:tt)*) => {
+        #[multiversion::multiversion(targets(
+            "x86_64+avx512f+avx512vl+avx512dq+avx2+avx+fma",
+            "x86_64+avx2+avx+fma",
+        ))]
+        $($item)*
+    };
+}
+pub(crate) use simd;
+
+/// The element of lane `l` of a block of `n` real elements: itself, or the first
+/// element for an idle lane.
+#[inline(always)]
+pub fn source(l: usize, n: usize) -> usize {
+    if l < n {
+        l
+    } else {
+        0
+    }
+}
+
+/// `[f(0), .., f(N - 1)]`, inlined (where `std::array::from_fn` may not be, and
+/// would then run without the kernel's vector instructions).
+#[inline(always)]
+pub fn array<const N: usize>(f: impl Fn(usize) -> Lanes) -> [Lanes; N] {
+    let mut o = [Lanes::ZERO; N];
+    for (e, v) in o.iter_mut().enumerate() {
+        *v = f(e);
+    }
+    o
+}
+
+/// `a * b + c * d + e * g` lane by lane, in that order (left to right).
+#[inline(always)]
+pub fn dot3(a: Lanes, b: Lanes, c: Lanes, d: Lanes, e: Lanes, g: Lanes) -> Lanes {
+    a * b + c * d + e * g
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn idle_lanes_copy_the_first_element() {
+        assert_eq!(
+            (0..LANES).map(|l| source(l, 3)).collect::<Vec<_>>(),
+            [0, 1, 2, 0, 0, 0, 0, 0]
+        );
+        assert_eq!(source(LANES - 1, LANES), LANES - 1);
+    }
+}

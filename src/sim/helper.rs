@@ -16,9 +16,14 @@ use std::time::{Duration, Instant};
 /// How long the helper spins for new work before it parks.
 pub const SPIN: Duration = Duration::from_millis(2);
 
+/// Spin iterations between two `yield_now`s of a spinning thread (a few
+/// microseconds of spinning; a yield costs about one).
+const YIELD_EVERY: u32 = 256;
+
 const IDLE: u8 = 0;
 const POSTED: u8 = 1;
 const DONE: u8 = 2;
+const RUNNING: u8 = 3;
 
 /// A job: a borrowed closure whose lifetime [`Helper::join`] guarantees by waiting.
 struct JobPtr(*const (dyn Fn() + Sync + 'static));
@@ -59,11 +64,17 @@ impl Helper {
             .name("palpate-helper".into())
             .spawn(move || {
                 let mut last = Instant::now();
+                let mut spins = 0u32;
                 loop {
                     if me.stop.load(Ordering::Acquire) {
                         return;
                     }
-                    if me.state.load(Ordering::Acquire) == POSTED {
+                    if me.state.load(Ordering::Acquire) == POSTED
+                        && me
+                            .state
+                            .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
+                            .is_ok()
+                    {
                         let job = me.job.lock().unwrap_or_else(|e| e.into_inner()).take();
                         if let Some(JobPtr(p)) = job {
                             // SAFETY: `join` posted this pointer and waits for DONE
@@ -78,7 +89,15 @@ impl Helper {
                         continue;
                     }
                     if last.elapsed() < SPIN {
-                        std::hint::spin_loop();
+                        // Spinning, but giving the core away now and then: on a
+                        // loaded machine the thread that would post the next job
+                        // may be waiting for this very core.
+                        spins = spins.wrapping_add(1);
+                        if spins.is_multiple_of(YIELD_EVERY) {
+                            std::thread::yield_now();
+                        } else {
+                            std::hint::spin_loop();
+                        }
                     } else {
                         std::thread::park_timeout(Duration::from_millis(5));
                     }
@@ -112,8 +131,35 @@ impl Helper {
         struct Wait<'a>(&'a Inner);
         impl Drop for Wait<'_> {
             fn drop(&mut self) {
+                // The helper has not started the job (it may not have a core): run
+                // it here rather than wait for it.
+                if self
+                    .0
+                    .state
+                    .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
+                    .is_ok()
+                {
+                    let job = self.0.job.lock().unwrap_or_else(|e| e.into_inner()).take();
+                    if let Some(JobPtr(p)) = job {
+                        // SAFETY: posted above by `join`, whose closure is alive.
+                        let f = unsafe { &*p };
+                        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err() {
+                            self.0.panicked.store(true, Ordering::Release);
+                        }
+                    }
+                    self.0.state.store(IDLE, Ordering::Release);
+                    return;
+                }
+                let mut spins = 0u32;
                 while self.0.state.load(Ordering::Acquire) != DONE {
-                    std::hint::spin_loop();
+                    // As the helper's spin: yield now and then, so that a helper
+                    // descheduled on a loaded machine gets the core back.
+                    spins = spins.wrapping_add(1);
+                    if spins.is_multiple_of(YIELD_EVERY) {
+                        std::thread::yield_now();
+                    } else {
+                        std::hint::spin_loop();
+                    }
                 }
                 self.0.state.store(IDLE, Ordering::Release);
             }
@@ -228,5 +274,30 @@ mod tests {
         let mut x = 0;
         h.join(|| x += 1, || ());
         assert_eq!(x, 1);
+    }
+
+    /// With more busy threads than cores the caller often takes the helper's half
+    /// back; every half still runs exactly once, whoever runs it.
+    #[test]
+    fn each_half_runs_once_also_when_the_caller_takes_it_back() {
+        let stop = Arc::new(AtomicBool::new(false));
+        let hogs: Vec<_> = (0..4)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    while !stop.load(Ordering::Relaxed) {
+                        std::hint::spin_loop();
+                    }
+                })
+            })
+            .collect();
+        let h = Helper::new().unwrap();
+        let (mut a, mut b) = (0u64, 0u64);
+        for _ in 0..20_000 {
+            h.join(|| a += 1, || b += 1);
+        }
+        stop.store(true, Ordering::Relaxed);
+        hogs.into_iter().for_each(|t| t.join().unwrap());
+        assert_eq!((a, b), (20_000, 20_000));
     }
 }

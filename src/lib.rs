@@ -18,6 +18,7 @@
 //! session-> one tick of a session: the loop's decisions as events, outputs as messages
 //! ros    -> message structs, schemas and CDR; the ROS 2 node around the loop
 //! record -> MCAP recordings: writer thread, reading, recover, info
+//! live   -> the live view for Foxglove: a WebSocket server (the Foxglove SDK), no DDS
 //! replay -> a recording run again (verify bit for bit), republished, or a rosbag2 log
 //! app    -> the command-line jobs (simulate) used by `main`; bench -> the harness
 //! ```
@@ -32,6 +33,7 @@ pub mod app;
 pub mod bench;
 pub mod contact;
 pub mod haptic;
+pub mod live;
 pub mod mesh;
 pub mod model;
 pub mod record;

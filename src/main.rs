@@ -122,6 +122,14 @@ enum Cmd {
         /// Change a scene key before serving (`solver.threads=2`; repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Serve the viewer channels (surface marker, tool markers, /tf, wrenches,
+        /// contacts, mesh state and topology, diagnostics) to Foxglove over WebSocket
+        /// (Foxglove's protocol, ROS 2 types in CDR), so Foxglove shows the session
+        /// live without a ROS install: open ws://ADDR in Foxglove's "Open
+        /// connection". ADDR is HOST:PORT or a port; without it 127.0.0.1:8765
+        /// (loopback only; 0.0.0.0:8765 opens it to the network).
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = palpate::live::DEFAULT_ADDR)]
+        foxglove: Option<String>,
     },
     /// Replay a recording: verify it bit for bit, republish its poses over ROS 2, or
     /// drive a scene with the PoseStamped topics of a rosbag2 log.
@@ -390,8 +398,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             record,
             no_viewer_topics,
             set,
+            foxglove,
         } => {
             let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
+            opt.foxglove = foxglove
+                .as_deref()
+                .map(palpate::live::parse_addr)
+                .transpose()?;
             opt.duration = duration;
             opt.record = record;
             opt.no_viewer_topics = no_viewer_topics;

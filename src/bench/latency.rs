@@ -239,6 +239,7 @@ pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<Late
             overrides: Vec::new(),
             haptic_rate: haptic,
             no_viewer_topics: false,
+            foxglove: None,
         };
         let h = std::thread::spawn(move || serve(&opt));
         let r = client(domain, "/bench_palpate", rate, seconds);

@@ -335,7 +335,8 @@ pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
     }
 }
 
-fn type_of(t: Topic) -> &'static str {
+/// The ROS 2 type (`pkg/msg/Type`) of a recorded channel, as its schema names it.
+pub fn topic_type(t: Topic) -> &'static str {
     match t {
         Topic::Pose(_) => "geometry_msgs/msg/PoseStamped",
         Topic::Wrench(_) => "geometry_msgs/msg/WrenchStamped",
@@ -464,7 +465,7 @@ impl Recorder {
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let mut channels: Vec<(Topic, u16)> = Vec::new();
         for &t in &topics {
-            let ty = type_of(t);
+            let ty = topic_type(t);
             let sid = match schema_ids.get(ty) {
                 Some(&id) => id,
                 None => {

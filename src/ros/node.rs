@@ -42,6 +42,11 @@
 //! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
 //! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
+//! With `--foxglove [ADDR]` the loop also feeds the live view ([`crate::live`]): a
+//! Foxglove WebSocket server with the same viewer channels, wrenches and diagnostics.
+//! The loop builds only what a WebSocket client is subscribed to and offers it
+//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`).
+//!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
 //! (`std_srvs/srv/Trigger`: back to the rest state, tools keep their poses) and
@@ -77,6 +82,7 @@ use super::msgs::{
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
 use crate::haptic::local::LocalModel;
+use crate::live::{Channel, Frame, LiveMsg, LiveView};
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::{Event, Session};
@@ -122,6 +128,9 @@ pub struct ServeOptions {
     /// poses are answered by that thread from the local model of the last step
     /// ([`crate::haptic::local`]) instead of once per tick by the loop.
     pub haptic_rate: Option<f64>,
+    /// Serve the viewer channels to Foxglove over WebSocket on this address
+    /// ([`crate::live`]).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 impl ServeOptions {
@@ -159,6 +168,7 @@ impl ServeOptions {
             overrides: Vec::new(),
             no_viewer_topics: false,
             haptic_rate: None,
+            foxglove: None,
         })
     }
 }
@@ -191,6 +201,8 @@ pub struct LoopStats {
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
     pub outputs_dropped: u64,
+    /// With `--foxglove`: messages dropped because the live view's queue was full.
+    pub foxglove_dropped: u64,
     /// Whether the loop thread got real-time (SCHED_FIFO) priority.
     pub realtime: bool,
     /// The recording, with `--record`.
@@ -589,6 +601,22 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let sc_name = sc.name.clone();
     let session = Session::new(sc);
     let topology = session.topology();
+    let live = match opt.foxglove {
+        Some(addr) => {
+            let lv = LiveView::start(addr, &ns, &session.names, topology.clone())?;
+            status!(
+                "palpate: Foxglove WebSocket on ws://{}{}",
+                lv.addr(),
+                if lv.addr().ip().is_loopback() {
+                    ""
+                } else {
+                    " (open to the network)"
+                }
+            );
+            Some(lv)
+        }
+        None => None,
+    };
     topology_pub
         .publish(topology)
         .map_err(|e| anyhow::anyhow!("publishing mesh/topology: {e:?}"))?;
@@ -807,6 +835,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 recorder: loop_rec,
                 models,
                 haptic_tools,
+                live,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
@@ -870,6 +899,8 @@ struct LoopIo {
     models: Option<Models>,
     /// Tools whose wrenches the haptic thread sends (the loop only records them).
     haptic_tools: Vec<bool>,
+    /// With `--foxglove`: the live view's queue.
+    live: Option<LiveView>,
 }
 
 /// Applies an event and records it (inputs are never dropped).
@@ -901,6 +932,7 @@ fn run_loop(
         recorder: rec,
         models,
         haptic_tools,
+        live,
     } = io;
     let period = Duration::from_secs_f64(s.sc.sim.params.dt);
     let n = s.names.len();
@@ -1011,9 +1043,16 @@ fn run_loop(
         second_steps.record(step_ns);
         st.ticks += 1;
         let tick = s.tick;
-        let wall = if rec.is_some() { wall_ns() } else { 0 };
+        let wall = if rec.is_some() || live.is_some() {
+            wall_ns()
+        } else {
+            0
+        };
         for (k, &by_haptic) in haptic_tools.iter().enumerate() {
             let msg = s.wrench(k);
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Wrench(k))) {
+                lv.offer(wall, LiveMsg::Wrench(k, msg.clone()));
+            }
             if let Some(r) = &rec {
                 r.output(
                     Topic::Wrench(k),
@@ -1035,6 +1074,18 @@ fn run_loop(
         }
         if tick.is_multiple_of(mesh_every) {
             let (state, contacts) = (s.mesh_state(), s.contacts());
+            let (marker, tools, tf) = (s.marker(), s.tool_markers(), s.tf());
+            // The live view gets copies of what its subscribers asked for.
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants_frame()) {
+                let f = Frame {
+                    state: lv.wants(Channel::MeshState).then(|| state.clone()),
+                    marker: lv.wants(Channel::Marker).then(|| marker.clone()),
+                    contacts: lv.wants(Channel::Contacts).then(|| contacts.clone()),
+                    tools: lv.wants(Channel::ToolMarkers).then(|| tools.clone()),
+                    tf: lv.wants(Channel::Tf).then(|| tf.clone()),
+                };
+                lv.offer(wall, LiveMsg::Frame(Box::new(f)));
+            }
             if let Some(r) = &rec {
                 r.output(
                     Topic::MeshState,
@@ -1052,7 +1103,7 @@ fn run_loop(
                 );
                 r.viewer_outputs(&s, wall, tick);
             }
-            let b = Box::new((state, s.marker(), contacts, s.tool_markers(), s.tf()));
+            let b = Box::new((state, marker, contacts, tools, tf));
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
                 st.outputs_dropped += 1;
             }
@@ -1121,6 +1172,9 @@ fn run_loop(
                     ));
                 }
             }
+            if let Some(lv) = &live {
+                values.push(kv("foxglove_dropped", lv.dropped().to_string()));
+            }
             if let Some(r) = &rec {
                 values.push(kv("recording_decimated", r.decimated().to_string()));
                 values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
@@ -1187,6 +1241,9 @@ fn run_loop(
                     Payload::Diagnostics(diag.clone()),
                 );
             }
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Diagnostics)) {
+                lv.offer(wall, LiveMsg::Diagnostics(diag.clone()));
+            }
             let _ = tx.try_send(Out::Diagnostics(diag));
         }
         if done > next + period {
@@ -1201,6 +1258,10 @@ fn run_loop(
         }
     }
     st.seconds = start.elapsed().as_secs_f64();
+    if let Some(lv) = live {
+        st.foxglove_dropped = lv.dropped();
+        lv.finish();
+    }
     st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
     let us = |ns: u64| ns as f64 * 1e-3;
     st.step_us_median = us(step_times.quantile(0.5));

@@ -1,0 +1,55 @@
+//! The live view's server as the node starts it (`serve --foxglove`); what a Foxglove
+//! client receives is tested by `tests/interop/foxglove.py`.
+
+use palpate::live::{parse_addr, Channel, LiveError, LiveMsg, LiveView, DEFAULT_ADDR};
+use palpate::ros::msgs::{MeshTopology, WrenchStamped};
+use std::net::SocketAddr;
+
+#[test]
+fn addresses_of_foxglove_flag() {
+    assert_eq!(
+        parse_addr(DEFAULT_ADDR).unwrap(),
+        "127.0.0.1:8765".parse::<SocketAddr>().unwrap()
+    );
+    // A bare port is on loopback.
+    assert_eq!(
+        parse_addr("9000").unwrap(),
+        "127.0.0.1:9000".parse::<SocketAddr>().unwrap()
+    );
+    assert_eq!(
+        parse_addr("0.0.0.0:8765").unwrap(),
+        "0.0.0.0:8765".parse::<SocketAddr>().unwrap()
+    );
+    let e = parse_addr("localhost:8765").unwrap_err();
+    assert!(matches!(e, LiveError::Addr(_)));
+    assert!(e.to_string().contains("localhost:8765"), "{e}");
+}
+
+#[test]
+fn starts_on_loopback_wants_nothing_unsubscribed_and_names_a_taken_port() {
+    let names = vec!["probe".to_string()];
+    let lv = LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        "/palpate",
+        &names,
+        MeshTopology::default(),
+    )
+    .unwrap();
+    let addr = lv.addr();
+    assert!(addr.ip().is_loopback() && addr.port() != 0, "{addr}");
+    // No client: the loop builds nothing for it.
+    assert!(!lv.wants_frame());
+    assert!(!lv.wants(Channel::Wrench(0)));
+    assert!(!lv.wants(Channel::Diagnostics));
+    assert!(!lv.wants(Channel::Wrench(1)), "no such tool");
+    // Offering never waits, and is taken while the queue has room.
+    assert!(lv.offer(0, LiveMsg::Wrench(0, WrenchStamped::default())));
+    assert_eq!(lv.dropped(), 0);
+    // A second server on the same port: refused, naming the address.
+    let e = LiveView::start(addr, "/palpate", &names, MeshTopology::default())
+        .err()
+        .expect("the port is taken");
+    assert!(matches!(e, LiveError::Server { .. }), "{e}");
+    assert!(e.to_string().contains(&addr.to_string()), "{e}");
+    lv.finish();
+}

@@ -64,7 +64,7 @@ fn export_writes_a_paraview_series_and_csv_tables_of_a_recording() {
     let (_, rows) = strict_csv(&csv.join("contacts.csv"));
     assert_eq!(rows.len(), 7);
     let (h, rows) = strict_csv(&csv.join("events.csv"));
-    assert_eq!(h.len(), 12);
+    assert_eq!(h.len(), 14);
     assert!(rows.is_empty());
 }
 

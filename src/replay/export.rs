@@ -392,25 +392,26 @@ fn write_csv(
     let path = dir.join("events.csv");
     let mut w = Table::create(
         &path,
-        "tick,log_time_ns,kind,tool,stamp_s,x,y,z,qx,qy,qz,qw",
+        "tick,log_time_ns,kind,tool,stamp_s,x,y,z,qx,qy,qz,qw,parameter,value",
     )
     .map_err(|e| write_err(&path, e))?;
     let topic = record::topic_name(ns, names, Topic::Events);
     let mut rows = 0;
     if let Some(id) = c.channel_id(&topic) {
         for m in c.messages.iter().filter(|m| m.channel == id) {
-            let e: LoopEvent = from_cdr(&m.data).map_err(|e| bad(&topic, m.log_time, &e))?;
+            let e = LoopEvent::from_cdr(&m.data).map_err(|e| bad(&topic, m.log_time, &e))?;
             let kind = match e.kind {
                 LoopEvent::POSE => "pose",
                 LoopEvent::RETRACT => "retract",
                 LoopEvent::RESET => "reset",
                 LoopEvent::PAUSE => "pause",
                 LoopEvent::RESUME => "resume",
+                LoopEvent::PARAMETER => "parameter",
                 k => {
                     return Err(ExportError::Invalid {
                         path: pstr.into(),
                         msg: format!(
-                            "{topic}: tick {}: loop event kind {k} is not one of 0 to 4",
+                            "{topic}: tick {}: loop event kind {k} is not one of 0 to 5",
                             e.tick
                         ),
                     })
@@ -430,6 +431,12 @@ fn write_csv(
                 f(q.y),
                 f(q.z),
                 f(q.w),
+                e.parameter.clone(),
+                if e.kind == LoopEvent::PARAMETER {
+                    f(e.value)
+                } else {
+                    String::new()
+                },
             ])
             .map_err(|e| write_err(&path, e))?;
             rows += 1;

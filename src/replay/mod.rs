@@ -300,7 +300,7 @@ fn recorded_events(
         return Ok(out);
     };
     for m in c.messages.iter().filter(|m| m.channel == id) {
-        let e: LoopEvent = from_cdr(&m.data).map_err(|e| ReplayError::Invalid {
+        let e = LoopEvent::from_cdr(&m.data).map_err(|e| ReplayError::Invalid {
             path: path.into(),
             msg: format!("loop event at log time {}: {e}", m.log_time),
         })?;

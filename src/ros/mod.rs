@@ -8,5 +8,6 @@
 
 pub mod msgs;
 pub mod node;
+pub mod params;
 pub mod schema;
 pub mod stats;

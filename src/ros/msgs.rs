@@ -410,6 +410,10 @@ pub struct LoopEvent {
     pub tool: String,
     /// For `POSE`: the pose as received, which the loop took at this tick.
     pub pose: PoseStamped,
+    /// For `PARAMETER`: the parameter set (a ROS 2 parameter name of the node).
+    pub parameter: String,
+    /// For `PARAMETER`: its new value.
+    pub value: f64,
 }
 
 impl LoopEvent {
@@ -423,4 +427,29 @@ impl LoopEvent {
     pub const PAUSE: u8 = 3;
     /// The pause service resumed it.
     pub const RESUME: u8 = 4;
+    /// A parameter was set ([`crate::session::params`]).
+    pub const PARAMETER: u8 = 5;
+
+    /// Decodes a recorded loop event, also one recorded before `PARAMETER` existed
+    /// (without the `parameter` and `value` fields at the end).
+    pub fn from_cdr(data: &[u8]) -> Result<LoopEvent, super::schema::CdrError> {
+        /// The layout of the recordings before `PARAMETER`.
+        #[derive(Deserialize)]
+        struct Before {
+            tick: u64,
+            kind: u8,
+            tool: String,
+            pose: PoseStamped,
+        }
+        super::schema::from_cdr::<LoopEvent>(data).or_else(|e| {
+            let b: Before = super::schema::from_cdr(data).map_err(|_| e)?;
+            Ok(LoopEvent {
+                tick: b.tick,
+                kind: b.kind,
+                tool: b.tool,
+                pose: b.pose,
+                ..LoopEvent::default()
+            })
+        })
+    }
 }

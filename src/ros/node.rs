@@ -47,6 +47,11 @@
 //! The loop builds only what a WebSocket client is subscribed to and offers it
 //! through a bounded queue it never waits on (drops counted as `foxglove_dropped`).
 //!
+//! ROS 2 parameters ([`super::params`]): the six `rcl_interfaces` services of the
+//! node, mapped as the other services are; a set reaches the loop through a channel
+//! it drains each tick, is checked against the session and applied as a loop event
+//! ([`crate::session::params`]).
+//!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
 //! (`std_srvs/srv/Trigger`: back to the rest state, tools keep their poses) and
@@ -412,7 +417,9 @@ pub fn open_node(
     let node = context
         .new_node(
             NodeName::new(ns, name).map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
-            NodeOptions::new(),
+            // ros2-client's own parameter services are mapped as Fast DDS maps them
+            // whatever the node's mapping; `serve` has its own (super::params).
+            NodeOptions::new().start_parameter_services(false),
         )
         .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
     Ok((context, node))
@@ -666,6 +673,21 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .map_err(|e| anyhow::anyhow!("pause service: {e:?}"))?;
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<Command>();
     let rt = spin(&mut node)?;
+    // ROS 2 parameters: the session's, and the node's read-only rates.
+    let (param_tx, param_rx) = std::sync::mpsc::channel::<super::params::SetRequest>();
+    {
+        let mut table = crate::session::params::list(&session);
+        table.extend(super::params::node_params(opt.rate, opt.mesh_rate));
+        table.sort_by(|a, b| a.name.cmp(&b.name));
+        super::params::serve(
+            &mut node,
+            &rt,
+            opt.service_mapping,
+            &format!("{base_ns}/palpate"),
+            Arc::new(std::sync::Mutex::new(table)),
+            param_tx,
+        )?;
+    }
     // Services: each request goes to the loop, which answers once it has acted.
     {
         let tx = cmd_tx.clone();
@@ -832,6 +854,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 slots,
                 tx,
                 commands: cmd_rx,
+                params: param_rx,
                 recorder: loop_rec,
                 models,
                 haptic_tools,
@@ -894,6 +917,8 @@ struct LoopIo {
     slots: Slots,
     tx: std::sync::mpsc::SyncSender<Out>,
     commands: std::sync::mpsc::Receiver<Command>,
+    /// Parameter sets from the parameter services.
+    params: std::sync::mpsc::Receiver<super::params::SetRequest>,
     recorder: Option<Recorder>,
     /// With --haptic-rate: where the loop leaves each tool's local model.
     models: Option<Models>,
@@ -929,6 +954,7 @@ fn run_loop(
         slots,
         tx,
         commands,
+        params,
         recorder: rec,
         models,
         haptic_tools,
@@ -1026,6 +1052,30 @@ fn run_loop(
                     });
                 }
             }
+        }
+        // Parameter sets: checked against the session, applied and recorded as
+        // events; all or none of an atomic set.
+        while let Ok((sets, atomic, ack)) = params.try_recv() {
+            let mut verdicts: Vec<Result<(), String>> = sets
+                .iter()
+                .map(|(name, v)| {
+                    crate::session::params::check(&s, name, *v).map_err(|e| e.to_string())
+                })
+                .collect();
+            if atomic && verdicts.iter().any(Result::is_err) {
+                for v in &mut verdicts {
+                    if v.is_ok() {
+                        *v =
+                            Err("not set: another parameter of this atomic set was refused".into());
+                    }
+                }
+            }
+            for ((name, value), v) in sets.into_iter().zip(&verdicts) {
+                if v.is_ok() {
+                    decide(&mut s, &rec, Event::Param(name, value));
+                }
+            }
+            let _ = ack.send(verdicts);
         }
         s.step();
         let done = Instant::now();

@@ -42,6 +42,8 @@ use crate::ros::msgs::{
 };
 use crate::scene::Scenario;
 
+pub mod params;
+
 /// The surface marker's colour saturates at this fraction of the mesh's smallest
 /// bounding-box extent of displacement (4 mm on a 20 mm thick block).
 pub const DISPLACEMENT_COLOUR_FRACTION: f64 = 0.2;
@@ -108,6 +110,8 @@ pub enum Event {
     Reset,
     /// The loop pauses (true) or resumes (false).
     Pause(bool),
+    /// A parameter takes a new value ([`params`]; checked before the event is made).
+    Param(String, f64),
 }
 
 /// Error of [`Event::from_msg`].
@@ -122,7 +126,7 @@ pub enum EventError {
         tool: String,
     },
     /// An unknown kind.
-    #[error("tick {tick}: loop event kind {kind} is not one of 0 to 4")]
+    #[error("tick {tick}: loop event kind {kind} is not one of 0 to 5")]
     Kind {
         /// Tick.
         tick: u64,
@@ -134,22 +138,40 @@ pub enum EventError {
 impl Event {
     /// The event as recorded at `tick`; `names` are the scene's tool names.
     pub fn to_msg(&self, tick: u64, names: &[String]) -> LoopEvent {
-        let (kind, tool, pose) = match self {
-            Event::Pose(k, p) => (LoopEvent::POSE, names[*k].clone(), p.clone()),
-            Event::Retract(k) => (
-                LoopEvent::RETRACT,
-                names[*k].clone(),
-                PoseStamped::default(),
-            ),
-            Event::Reset => (LoopEvent::RESET, String::new(), PoseStamped::default()),
-            Event::Pause(true) => (LoopEvent::PAUSE, String::new(), PoseStamped::default()),
-            Event::Pause(false) => (LoopEvent::RESUME, String::new(), PoseStamped::default()),
-        };
-        LoopEvent {
+        let m = LoopEvent {
             tick,
-            kind,
-            tool,
-            pose,
+            ..LoopEvent::default()
+        };
+        match self {
+            Event::Pose(k, p) => LoopEvent {
+                kind: LoopEvent::POSE,
+                tool: names[*k].clone(),
+                pose: p.clone(),
+                ..m
+            },
+            Event::Retract(k) => LoopEvent {
+                kind: LoopEvent::RETRACT,
+                tool: names[*k].clone(),
+                ..m
+            },
+            Event::Reset => LoopEvent {
+                kind: LoopEvent::RESET,
+                ..m
+            },
+            Event::Pause(true) => LoopEvent {
+                kind: LoopEvent::PAUSE,
+                ..m
+            },
+            Event::Pause(false) => LoopEvent {
+                kind: LoopEvent::RESUME,
+                ..m
+            },
+            Event::Param(name, value) => LoopEvent {
+                kind: LoopEvent::PARAMETER,
+                parameter: name.clone(),
+                value: *value,
+                ..m
+            },
         }
     }
 
@@ -170,6 +192,7 @@ impl Event {
             LoopEvent::RESET => Event::Reset,
             LoopEvent::PAUSE => Event::Pause(true),
             LoopEvent::RESUME => Event::Pause(false),
+            LoopEvent::PARAMETER => Event::Param(m.parameter.clone(), m.value),
             kind => return Err(EventError::Kind { tick: m.tick, kind }),
         })
     }
@@ -323,6 +346,7 @@ impl Session {
             }
             Event::Reset => self.sc.sim.reset(),
             Event::Pause(p) => self.paused = *p,
+            Event::Param(name, value) => return params::set(self, name, *value).is_ok(),
         }
         true
     }

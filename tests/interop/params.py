@@ -1,0 +1,268 @@
+"""The node's ROS 2 parameters (issue 16, item 3), from an independent Cyclone DDS
+client calling the `rcl_interfaces` services as `ros2 param` does through rclpy on
+rmw_cyclonedds (topics `rq/<node>/<service>Request` and `rr/<node>/<service>Reply`,
+types `rcl_interfaces::srv::dds_::<Service>_Request_` and `_Response_`, the request
+id in front). In `.ci/run`, loopback only, inside `unshare -n`.
+
+`palpate serve --scene box_demo --record` (the scripted probe presses the block):
+1. `list_parameters` names the material, damping, constraint, substep and tool
+   contact parameters, and the read-only `rate` and `mesh_rate`;
+2. `describe_parameters` gives each its type, description, range, read-only flag;
+3. `get_parameters` and `get_parameter_types` give the scene's values and types;
+4. `set_parameters` changes Young's modulus (a double, and an integer as `ros2 param
+   set` types one) and the constraint iterations; `get` reads the new values;
+5. a value out of range, a read-only parameter, a wrong type and an unknown name are
+   refused, each with its reason; an atomic set with one bad value sets nothing;
+6. the recording holds each accepted set as a loop event (`PARAMETER`, name and
+   value), and `palpate replay --verify` reproduces the session bit for bit.
+
+Prints "params: N passed, M failed".
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from types import new_class
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+import ros_types as rt  # noqa: E402
+
+rt.use_loopback_config()
+
+from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.domain import DomainParticipant  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import array, float64, int32, int64, sequence, uint8, uint32, uint64  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+from cyclonedds.util import duration  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+
+import palpate_bin  # noqa: E402
+
+NOT_SET, BOOL, INTEGER, DOUBLE, STRING = 0, 1, 2, 3, 4
+
+
+@dataclass
+class ParameterValue(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterValue_"):
+    type: uint8 = 0
+    bool_value: bool = False
+    integer_value: int64 = 0
+    double_value: float64 = 0.0
+    string_value: str = ""
+    byte_array_value: sequence[uint8] = field(default_factory=list)
+    bool_array_value: sequence[bool] = field(default_factory=list)
+    integer_array_value: sequence[int64] = field(default_factory=list)
+    double_array_value: sequence[float64] = field(default_factory=list)
+    string_array_value: sequence[str] = field(default_factory=list)
+
+
+@dataclass
+class Parameter(IdlStruct, typename="rcl_interfaces::msg::dds_::Parameter_"):
+    name: str = ""
+    value: ParameterValue = field(default_factory=ParameterValue)
+
+
+@dataclass
+class SetParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::SetParametersResult_"):
+    successful: bool = False
+    reason: str = ""
+
+
+@dataclass
+class FloatingPointRange(IdlStruct, typename="rcl_interfaces::msg::dds_::FloatingPointRange_"):
+    from_value: float64 = 0.0
+    to_value: float64 = 0.0
+    step: float64 = 0.0
+
+
+@dataclass
+class IntegerRange(IdlStruct, typename="rcl_interfaces::msg::dds_::IntegerRange_"):
+    from_value: int64 = 0
+    to_value: int64 = 0
+    step: uint64 = 0
+
+
+@dataclass
+class ParameterDescriptor(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterDescriptor_"):
+    name: str = ""
+    type: uint8 = 0
+    description: str = ""
+    additional_constraints: str = ""
+    read_only: bool = False
+    dynamic_typing: bool = False
+    floating_point_range: sequence[FloatingPointRange] = field(default_factory=list)
+    integer_range: sequence[IntegerRange] = field(default_factory=list)
+
+
+@dataclass
+class ListParametersResult(IdlStruct, typename="rcl_interfaces::msg::dds_::ListParametersResult_"):
+    names: sequence[str] = field(default_factory=list)
+    prefixes: sequence[str] = field(default_factory=list)
+
+
+def service(name, request_fields, response_fields):
+    """A request and a response type of rcl_interfaces/srv/<name>, with the request id
+    (client guid prefix and sequence number) rmw_cyclonedds puts in front."""
+    head = {"guid": array[uint8, 8], "seq_high": int32, "seq_low": uint32}
+    types = []
+    for suffix, fields in (("Request", request_fields), ("Response", response_fields)):
+
+        def body(ns, fields=fields):
+            # IdlMeta's __prepare__ made ns (with the typename); fill it as a class body would.
+            ns["__annotations__"].update(head)
+            ns["__annotations__"].update({k: t for k, (t, _d) in fields.items()})
+            ns["guid"] = field(default_factory=lambda: [0] * 8)
+            ns["seq_high"] = 0
+            ns["seq_low"] = 0
+            for k, (_t, d) in fields.items():
+                ns[k] = field(default_factory=d)
+
+        cls = new_class(f"{name}_{suffix}", (IdlStruct,), {"typename": f"rcl_interfaces::srv::dds_::{name}_{suffix}_"}, body)
+        types.append(dataclass(cls))
+    return types
+
+
+ListReq, ListResp = service("ListParameters", {"prefixes": (sequence[str], list), "depth": (uint64, int)}, {"result": (ListParametersResult, ListParametersResult)})
+GetReq, GetResp = service("GetParameters", {"names": (sequence[str], list)}, {"values": (sequence[ParameterValue], list)})
+TypesReq, TypesResp = service("GetParameterTypes", {"names": (sequence[str], list)}, {"types": (sequence[uint8], list)})
+DescReq, DescResp = service("DescribeParameters", {"names": (sequence[str], list)}, {"descriptors": (sequence[ParameterDescriptor], list)})
+SetReq, SetResp = service("SetParameters", {"parameters": (sequence[Parameter], list)}, {"results": (sequence[SetParametersResult], list)})
+AtomicReq, AtomicResp = service("SetParametersAtomically", {"parameters": (sequence[Parameter], list)}, {"result": (SetParametersResult, SetParametersResult)})
+
+BIN = palpate_bin.find()
+SCENE = os.path.join(ROOT, "launch_configs", "scenes", "box_demo.yaml")
+TMP = tempfile.mkdtemp()
+REC = os.path.join(TMP, "params.mcap")
+failures, passed = [], []
+
+
+def check(ok, what):
+    print(("ok   " if ok else "FAIL ") + what, flush=True)
+    (passed if ok else failures).append(what)
+
+
+server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+dp = DomainParticipant(0)
+qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
+endpoints = {}
+seq = [0]
+
+
+def call(srv, req_type, resp_type, req, seconds=8):
+    """Calls /palpate/palpate/<srv> and returns the reply with the request's id."""
+    if srv not in endpoints:
+        endpoints[srv] = (
+            DataWriter(dp, Topic(dp, f"rq/palpate/palpate/{srv}Request", req_type), qos=qos),
+            DataReader(dp, Topic(dp, f"rr/palpate/palpate/{srv}Reply", resp_type), qos=qos),
+        )
+    w, r = endpoints[srv]
+    req.guid = [7, 7, 7, 7, 1, 2, 3, 4]
+    t0 = time.time()
+    while time.time() - t0 < seconds:
+        seq[0] += 1
+        req.seq_low = seq[0]
+        w.write(req)
+        t1 = time.time()
+        while time.time() - t1 < 0.5:
+            for resp in r.take(N=10):
+                if resp.seq_low == req.seq_low:
+                    return resp
+            time.sleep(0.01)
+    return None
+
+
+def double(v):
+    return ParameterValue(type=DOUBLE, double_value=v)
+
+
+def integer(v):
+    return ParameterValue(type=INTEGER, integer_value=v)
+
+
+# 1. list
+lst = call("list_parameters", ListReq, ListResp, ListReq())
+names = list(lst.result.names) if lst else []
+want = {"material.young_modulus", "material.poisson_ratio", "material.damping.b0", "material.drag", "constraints.length.tau0", "constraints.iterations", "solver.substeps", "tools.probe.contact.compliance", "tools.probe.contact.margin", "rate", "mesh_rate"}
+check(want <= set(names), f"list_parameters: {len(names)} parameters ({names})")
+
+# 2. describe
+d = call("describe_parameters", DescReq, DescResp, DescReq(names=["material.young_modulus", "constraints.iterations", "rate"]))
+ds = {x.name: x for x in d.descriptors} if d else {}
+ym, it, rate = ds.get("material.young_modulus"), ds.get("constraints.iterations"), ds.get("rate")
+check(ym is not None and ym.type == DOUBLE and not ym.read_only and "Pa" in ym.description and [(r.from_value, r.to_value) for r in ym.floating_point_range] == [(10.0, 1.0e7)], f"describe: Young's modulus a double in [10, 1e7] Pa, settable ({ym})")
+check(it is not None and it.type == INTEGER and [(r.from_value, r.to_value, r.step) for r in it.integer_range] == [(1, 100, 1)], f"describe: constraint iterations an integer in [1, 100] ({it})")
+check(rate is not None and rate.read_only and "restart" in rate.additional_constraints, f"describe: rate is read-only ({rate})")
+
+# 3. get and types
+g = call("get_parameters", GetReq, GetResp, GetReq(names=["material.young_modulus", "constraints.iterations", "nope"]))
+vals = list(g.values) if g else []
+check(len(vals) == 3 and vals[0].type == DOUBLE and vals[0].double_value == 5000.0 and vals[1].type == INTEGER and vals[1].integer_value == 4 and vals[2].type == NOT_SET, f"get_parameters: the scene's values (E {vals[0].double_value if vals else None} Pa, iterations {vals[1].integer_value if len(vals) > 1 else None}), NOT_SET for an unknown name")
+ty = call("get_parameter_types", TypesReq, TypesResp, TypesReq(names=["material.poisson_ratio", "solver.substeps", "nope"]))
+check(ty is not None and list(ty.types) == [DOUBLE, INTEGER, NOT_SET], f"get_parameter_types ({list(ty.types) if ty else None})")
+
+# 4. set, then get
+time.sleep(1.0)
+s = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.young_modulus", double(6000.0)), Parameter("constraints.iterations", integer(6))]))
+res = list(s.results) if s else []
+check(len(res) == 2 and all(r.successful for r in res), f"set_parameters: Young's modulus 6000 Pa and 6 iterations accepted ({res})")
+time.sleep(1.0)
+s2 = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.young_modulus", integer(7000))]))
+check(s2 is not None and s2.results[0].successful, "an integer for a double parameter is taken, as `ros2 param set` types 7000")
+g = call("get_parameters", GetReq, GetResp, GetReq(names=["material.young_modulus", "constraints.iterations"]))
+check(g is not None and g.values[0].double_value == 7000.0 and g.values[1].integer_value == 6, f"get_parameters reads the new values ({[v.double_value or v.integer_value for v in g.values] if g else None})")
+
+# 5. refusals, each with its reason
+bad = call("set_parameters", SetReq, SetResp, SetReq(parameters=[
+    Parameter("material.poisson_ratio", double(0.7)),
+    Parameter("rate", double(500.0)),
+    Parameter("solver.substeps", double(2.5)),
+    Parameter("no.such", double(1.0)),
+    Parameter("constraints.iterations", integer(0)),
+]))
+reasons = [r.reason for r in bad.results] if bad else []
+for r in reasons:
+    print("     refused:", r)
+check(len(reasons) == 5 and not any(r.successful for r in bad.results)
+      and "[0, 0.49]" in reasons[0] and "read-only" in reasons[1] and "type" in reasons[2] and "no parameter 'no.such'" in reasons[3] and "whole number in [1, 100]" in reasons[4],
+      "out of range, read-only, wrong type, unknown and below range: refused with the reason")
+a = call("set_parameters_atomically", AtomicReq, AtomicResp, AtomicReq(parameters=[Parameter("material.drag", double(10.0)), Parameter("material.poisson_ratio", double(-1.0))]))
+g = call("get_parameters", GetReq, GetResp, GetReq(names=["material.drag"]))
+check(a is not None and not a.result.successful and "[0, 0.49]" in a.result.reason and g is not None and g.values[0].double_value == 20.0, f"an atomic set with a bad value sets nothing ({a.result.reason if a else None}; drag still {g.values[0].double_value if g else None})")
+
+_out, err = server.communicate(timeout=60)
+check(server.returncode == 0, f"the server exits cleanly (rc {server.returncode})")
+if server.returncode != 0:
+    print(err[-3000:])
+
+# 6. recorded and replayed
+events = []
+with open(REC, "rb") as f:
+    for _s, ch, _m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/palpate/loop/events"]):
+        if msg.kind == 5:
+            events.append((msg.tick, msg.parameter, msg.value))
+check([(p, v) for _t, p, v in events] == [("material.young_modulus", 6000.0), ("constraints.iterations", 6.0), ("material.young_modulus", 7000.0)] and events[0][0] == events[1][0] and events[2][0] > events[0][0],
+      f"the recording holds the three accepted sets as loop events, the first two at one tick ({events})")
+v = subprocess.run([BIN, "replay", REC, "--verify"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+rep = json.loads(v.stdout) if v.returncode == 0 else {}
+check(v.returncode == 0 and rep.get("compared_by_topic", {}).get("/palpate/tool/probe/wrench", 0) > 5000, f"replay --verify: bit for bit with the sets ({v.stderr.strip()[-300:] if v.returncode else rep.get('compared_by_topic')})")
+
+csvd = os.path.join(TMP, "csv")
+x = subprocess.run([BIN, "mcap", "export", REC, "--csv", csvd], capture_output=True, text=True, timeout=300, cwd=ROOT)
+rows = []
+if x.returncode == 0:
+    import csv
+
+    with open(os.path.join(csvd, "events.csv"), newline="") as f:
+        rows = [r for r in csv.DictReader(f, strict=True) if r["kind"] == "parameter"]
+check([(r["parameter"], float(r["value"])) for r in rows] == [(p, v) for _t, p, v in events], f"mcap export --csv: the sets in events.csv ({[(r['tick'], r['parameter'], r['value']) for r in rows]})")
+
+print(f"params: {len(passed)} passed, {len(failures)} failed")
+sys.exit(1 if failures else 0)

@@ -18,7 +18,7 @@
 //! | topic | type | when |
 //! |---|---|---|
 //! | `/palpate/tool/<name>/pose` | `geometry_msgs/msg/PoseStamped` | every pose received (log time: receipt, publish time: its stamp) |
-//! | `/palpate/loop/events` | `palpate_msgs/msg/LoopEvent` | the loop took a pose, retracted a tool, reset, paused |
+//! | `/palpate/loop/events` | `palpate_msgs/msg/LoopEvent` | the loop took a pose, retracted a tool, reset, paused, set a parameter |
 //! | `/palpate/tool/<name>/wrench` | `geometry_msgs/msg/WrenchStamped` | every tick |
 //! | `/clock` | `rosgraph_msgs/msg/Clock` | every tick |
 //! | `/palpate/mesh/state` | `palpate_msgs/msg/DeformedMesh` | at the mesh rate |

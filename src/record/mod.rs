@@ -18,7 +18,7 @@
 //! | topic | type | when |
 //! |---|---|---|
 //! | `/palpate/tool/<name>/pose` | `geometry_msgs/msg/PoseStamped` | every pose received (log time: receipt, publish time: its stamp) |
-//! | `/palpate/loop/events` | `palpate_msgs/msg/LoopEvent` | the loop took a pose, retracted a tool, reset, paused |
+//! | `/palpate/loop/events` | `palpate_msgs/msg/LoopEvent` | the loop took a pose, retracted a tool, reset, paused, set a parameter |
 //! | `/palpate/tool/<name>/wrench` | `geometry_msgs/msg/WrenchStamped` | every tick |
 //! | `/clock` | `rosgraph_msgs/msg/Clock` | every tick |
 //! | `/palpate/mesh/state` | `palpate_msgs/msg/DeformedMesh` | at the mesh rate |
@@ -335,7 +335,8 @@ pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
     }
 }
 
-fn type_of(t: Topic) -> &'static str {
+/// The ROS 2 type (`pkg/msg/Type`) of a recorded channel, as its schema names it.
+pub fn topic_type(t: Topic) -> &'static str {
     match t {
         Topic::Pose(_) => "geometry_msgs/msg/PoseStamped",
         Topic::Wrench(_) => "geometry_msgs/msg/WrenchStamped",
@@ -464,7 +465,7 @@ impl Recorder {
         let mut schema_ids: BTreeMap<&str, u16> = BTreeMap::new();
         let mut channels: Vec<(Topic, u16)> = Vec::new();
         for &t in &topics {
-            let ty = type_of(t);
+            let ty = topic_type(t);
             let sid = match schema_ids.get(ty) {
                 Some(&id) => id,
                 None => {

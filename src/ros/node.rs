@@ -42,6 +42,16 @@
 //! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
 //! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
+//! With `--foxglove [ADDR]` the loop also feeds the live view ([`crate::live`]): a
+//! Foxglove WebSocket server with the same viewer channels, wrenches and diagnostics.
+//! The loop builds only what a WebSocket client is subscribed to and offers it
+//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`).
+//!
+//! ROS 2 parameters ([`super::params`]): the six `rcl_interfaces` services of the
+//! node, mapped as the other services are; a set reaches the loop through a channel
+//! it drains each tick, is checked against the session and applied as a loop event
+//! ([`crate::session::params`]).
+//!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
 //! (`std_srvs/srv/Trigger`: back to the rest state, tools keep their poses) and
@@ -77,6 +87,7 @@ use super::msgs::{
 use super::stats::{Histogram, Spread};
 use crate::contact::pose::validate_pose;
 use crate::haptic::local::LocalModel;
+use crate::live::{Channel, Frame, LiveMsg, LiveView};
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::{Event, Session};
@@ -122,6 +133,9 @@ pub struct ServeOptions {
     /// poses are answered by that thread from the local model of the last step
     /// ([`crate::haptic::local`]) instead of once per tick by the loop.
     pub haptic_rate: Option<f64>,
+    /// Serve the viewer channels to Foxglove over WebSocket on this address
+    /// ([`crate::live`]).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 impl ServeOptions {
@@ -159,6 +173,7 @@ impl ServeOptions {
             overrides: Vec::new(),
             no_viewer_topics: false,
             haptic_rate: None,
+            foxglove: None,
         })
     }
 }
@@ -191,6 +206,8 @@ pub struct LoopStats {
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
     pub outputs_dropped: u64,
+    /// With `--foxglove`: messages dropped because the live view's queue was full.
+    pub foxglove_dropped: u64,
     /// Whether the loop thread got real-time (SCHED_FIFO) priority.
     pub realtime: bool,
     /// The recording, with `--record`.
@@ -400,7 +417,9 @@ pub fn open_node(
     let node = context
         .new_node(
             NodeName::new(ns, name).map_err(|e| anyhow::anyhow!("node name in '{ns}': {e:?}"))?,
-            NodeOptions::new(),
+            // ros2-client's own parameter services are mapped as Fast DDS maps them
+            // whatever the node's mapping; `serve` has its own (super::params).
+            NodeOptions::new().start_parameter_services(false),
         )
         .map_err(|e| anyhow::anyhow!("node: {e:?}"))?;
     Ok((context, node))
@@ -589,6 +608,22 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let sc_name = sc.name.clone();
     let session = Session::new(sc);
     let topology = session.topology();
+    let live = match opt.foxglove {
+        Some(addr) => {
+            let lv = LiveView::start(addr, &ns, &session.names, topology.clone())?;
+            status!(
+                "palpate: Foxglove WebSocket on ws://{}{}",
+                lv.addr(),
+                if lv.addr().ip().is_loopback() {
+                    ""
+                } else {
+                    " (open to the network)"
+                }
+            );
+            Some(lv)
+        }
+        None => None,
+    };
     topology_pub
         .publish(topology)
         .map_err(|e| anyhow::anyhow!("publishing mesh/topology: {e:?}"))?;
@@ -638,6 +673,21 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .map_err(|e| anyhow::anyhow!("pause service: {e:?}"))?;
     let (cmd_tx, cmd_rx) = std::sync::mpsc::channel::<Command>();
     let rt = spin(&mut node)?;
+    // ROS 2 parameters: the session's, and the node's read-only rates.
+    let (param_tx, param_rx) = std::sync::mpsc::channel::<super::params::SetRequest>();
+    {
+        let mut table = crate::session::params::list(&session);
+        table.extend(super::params::node_params(opt.rate, opt.mesh_rate));
+        table.sort_by(|a, b| a.name.cmp(&b.name));
+        super::params::serve(
+            &mut node,
+            &rt,
+            opt.service_mapping,
+            &format!("{base_ns}/palpate"),
+            Arc::new(std::sync::Mutex::new(table)),
+            param_tx,
+        )?;
+    }
     // Services: each request goes to the loop, which answers once it has acted.
     {
         let tx = cmd_tx.clone();
@@ -804,9 +854,11 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 slots,
                 tx,
                 commands: cmd_rx,
+                params: param_rx,
                 recorder: loop_rec,
                 models,
                 haptic_tools,
+                live,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
@@ -865,11 +917,15 @@ struct LoopIo {
     slots: Slots,
     tx: std::sync::mpsc::SyncSender<Out>,
     commands: std::sync::mpsc::Receiver<Command>,
+    /// Parameter sets from the parameter services.
+    params: std::sync::mpsc::Receiver<super::params::SetRequest>,
     recorder: Option<Recorder>,
     /// With --haptic-rate: where the loop leaves each tool's local model.
     models: Option<Models>,
     /// Tools whose wrenches the haptic thread sends (the loop only records them).
     haptic_tools: Vec<bool>,
+    /// With `--foxglove`: the live view's queue.
+    live: Option<LiveView>,
 }
 
 /// Applies an event and records it (inputs are never dropped).
@@ -898,9 +954,11 @@ fn run_loop(
         slots,
         tx,
         commands,
+        params,
         recorder: rec,
         models,
         haptic_tools,
+        live,
     } = io;
     let period = Duration::from_secs_f64(s.sc.sim.params.dt);
     let n = s.names.len();
@@ -995,6 +1053,30 @@ fn run_loop(
                 }
             }
         }
+        // Parameter sets: checked against the session, applied and recorded as
+        // events; all or none of an atomic set.
+        while let Ok((sets, atomic, ack)) = params.try_recv() {
+            let mut verdicts: Vec<Result<(), String>> = sets
+                .iter()
+                .map(|(name, v)| {
+                    crate::session::params::check(&s, name, *v).map_err(|e| e.to_string())
+                })
+                .collect();
+            if atomic && verdicts.iter().any(Result::is_err) {
+                for v in &mut verdicts {
+                    if v.is_ok() {
+                        *v =
+                            Err("not set: another parameter of this atomic set was refused".into());
+                    }
+                }
+            }
+            for ((name, value), v) in sets.into_iter().zip(&verdicts) {
+                if v.is_ok() {
+                    decide(&mut s, &rec, Event::Param(name, value));
+                }
+            }
+            let _ = ack.send(verdicts);
+        }
         s.step();
         let done = Instant::now();
         // The haptic thread's models, refreshed each step (never waits: if the
@@ -1011,9 +1093,16 @@ fn run_loop(
         second_steps.record(step_ns);
         st.ticks += 1;
         let tick = s.tick;
-        let wall = if rec.is_some() { wall_ns() } else { 0 };
+        let wall = if rec.is_some() || live.is_some() {
+            wall_ns()
+        } else {
+            0
+        };
         for (k, &by_haptic) in haptic_tools.iter().enumerate() {
             let msg = s.wrench(k);
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Wrench(k))) {
+                lv.offer(wall, LiveMsg::Wrench(k, msg.clone()));
+            }
             if let Some(r) = &rec {
                 r.output(
                     Topic::Wrench(k),
@@ -1035,6 +1124,18 @@ fn run_loop(
         }
         if tick.is_multiple_of(mesh_every) {
             let (state, contacts) = (s.mesh_state(), s.contacts());
+            let (marker, tools, tf) = (s.marker(), s.tool_markers(), s.tf());
+            // The live view gets copies of what its subscribers asked for.
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants_frame()) {
+                let f = Frame {
+                    state: lv.wants(Channel::MeshState).then(|| state.clone()),
+                    marker: lv.wants(Channel::Marker).then(|| marker.clone()),
+                    contacts: lv.wants(Channel::Contacts).then(|| contacts.clone()),
+                    tools: lv.wants(Channel::ToolMarkers).then(|| tools.clone()),
+                    tf: lv.wants(Channel::Tf).then(|| tf.clone()),
+                };
+                lv.offer(wall, LiveMsg::Frame(Box::new(f)));
+            }
             if let Some(r) = &rec {
                 r.output(
                     Topic::MeshState,
@@ -1052,7 +1153,7 @@ fn run_loop(
                 );
                 r.viewer_outputs(&s, wall, tick);
             }
-            let b = Box::new((state, s.marker(), contacts, s.tool_markers(), s.tf()));
+            let b = Box::new((state, marker, contacts, tools, tf));
             if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
                 st.outputs_dropped += 1;
             }
@@ -1121,6 +1222,9 @@ fn run_loop(
                     ));
                 }
             }
+            if let Some(lv) = &live {
+                values.push(kv("foxglove_dropped", lv.dropped().to_string()));
+            }
             if let Some(r) = &rec {
                 values.push(kv("recording_decimated", r.decimated().to_string()));
                 values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
@@ -1187,6 +1291,9 @@ fn run_loop(
                     Payload::Diagnostics(diag.clone()),
                 );
             }
+            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Diagnostics)) {
+                lv.offer(wall, LiveMsg::Diagnostics(diag.clone()));
+            }
             let _ = tx.try_send(Out::Diagnostics(diag));
         }
         if done > next + period {
@@ -1201,6 +1308,10 @@ fn run_loop(
         }
     }
     st.seconds = start.elapsed().as_secs_f64();
+    if let Some(lv) = live {
+        st.foxglove_dropped = lv.dropped();
+        lv.finish();
+    }
     st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
     let us = |ns: u64| ns as f64 * 1e-3;
     st.step_us_median = us(step_times.quantile(0.5));

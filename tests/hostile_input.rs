@@ -532,3 +532,62 @@ fn loop_statistics_grew_by_16_bytes_a_tick() {
         jitter.mean()
     );
 }
+
+// ---- 12. Coverage-guided fuzzing (fuzz/run, AFL++): the other readers --------------
+
+#[test]
+fn cdr_samples_decode_as_the_node_reads_them_and_bad_ones_name_the_reader() {
+    use palpate::ros::msgs::{PoseStamped, SetBoolRequest, TriggerRequest};
+    use palpate::ros::schema::to_cdr;
+    use palpate::ros::wire::{decode_pose, decode_request, ServiceMapping};
+    let mut pose = PoseStamped::default();
+    pose.header.frame_id = "world".into();
+    pose.pose.position.x = 0.25;
+    assert_eq!(decode_pose(&to_cdr(&pose)).unwrap(), pose);
+    let req = to_cdr(&SetBoolRequest { data: true });
+    let r: SetBoolRequest =
+        decode_request("pause request", &req, ServiceMapping::Enhanced).unwrap();
+    assert!(r.data);
+    // Cyclone: rmw_cyclonedds's 16-byte header after the encapsulation header.
+    let mut c = req[..4].to_vec();
+    c.extend_from_slice(&[7; 8]);
+    c.extend_from_slice(&[0, 0, 0, 0, 1, 0, 0, 0]);
+    c.extend_from_slice(&req[4..]);
+    let r: SetBoolRequest = decode_request("pause request", &c, ServiceMapping::Cyclone).unwrap();
+    assert!(r.data);
+    let e = decode_request::<TriggerRequest>("reset request", &c[..2], ServiceMapping::Cyclone)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("reset request: 2 bytes"), "{e}");
+    let e = decode_request::<TriggerRequest>("reset request", &c[..12], ServiceMapping::Cyclone)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("reset request: the cyclone header does not decode"),
+        "{e}"
+    );
+    let mut bad = to_cdr(&pose);
+    bad[1] = 0x12;
+    let e = decode_pose(&bad).unwrap_err().to_string();
+    assert!(
+        e.contains("pose: representation identifier [00, 12]"),
+        "{e}"
+    );
+    let cut = to_cdr(&pose);
+    let e = decode_pose(&cut[..cut.len() - 3]).unwrap_err().to_string();
+    assert!(e.contains("pose: the message does not decode"), "{e}");
+}
+
+#[test]
+fn tetgen_node_index_past_u32_wrapped_onto_a_real_node() {
+    let dir = tempfile::tempdir().unwrap();
+    let node = dir.path().join("t.node");
+    write(&node, b"4 3 0 0\n0 0 0 0\n1 1 0 0\n2 0 1 0\n3 0 0 1\n");
+    // 4294967297 = 2^32 + 1 was read as node 1.
+    write(&dir.path().join("t.ele"), b"1 4 0\n0 0 4294967297 2 3\n");
+    let e = io::read(&node).unwrap_err().to_string();
+    assert!(
+        e.contains("t.ele:2") && e.contains("node index 4294967297 is out of range (4 points)"),
+        "{e}"
+    );
+}

@@ -5,8 +5,11 @@
 //!
 //! `msgs` and `schema` are plain data (serde); only `node` and `publish` talk DDS;
 //! `stats` holds the loop's fixed-size timing statistics.
+//! `wire` decodes the samples the node subscribes to, as its readers do (for the
+//! fuzz target and tests).
 
 pub mod msgs;
 pub mod node;
 pub mod schema;
 pub mod stats;
+pub mod wire;

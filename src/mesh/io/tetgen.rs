@@ -121,7 +121,14 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
                     format!("node index {v} is below the numbering base {base}"),
                 ));
             }
-            *slot = (v - base) as u32;
+            // An index past u32 would wrap onto a real node: out of range instead.
+            *slot = u32::try_from(v - base).map_err(|_| {
+                parse_err(
+                    &ele_path,
+                    *ln,
+                    format!("node index {v} is out of range ({} points)", nodes.len()),
+                )
+            })?;
         }
         tets.push(tet);
     }

@@ -591,3 +591,125 @@ fn tetgen_node_index_past_u32_wrapped_onto_a_real_node() {
         "{e}"
     );
 }
+
+/// A VTK XML file with zlib compression: `piece`, with `inline` for its INLINE, and
+/// `appended` as the appended data.
+fn compressed(kind: &str, open: &str, piece: &str, inline: &str, appended: &str) -> String {
+    format!(
+        r#"<?xml version="1.0"?>
+<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">
+<{kind}{open}>{}</{kind}>
+<AppendedData encoding="base64">
+_{appended}
+</AppendedData>
+</VTKFile>
+"#,
+        piece.replace("INLINE", inline)
+    )
+}
+
+#[test]
+fn vtu_and_vti_compression_header_declaring_a_terabyte_aborted_vtkio() {
+    let dir = tempfile::tempdir().unwrap();
+    // nb 1, nu 2^40, np 2^40, one compressed block of 8 bytes: vtkio allocated
+    // nu * (nb - 1) + np = 2^40 bytes ("memory allocation of 1099511627776 bytes
+    // failed", the process aborted). A second header declared 2^50 blocks.
+    let tera = "AQAAAAAAAAAAAAAAAAEAAAAAAAAAAQAACAAAAAAAAAA=";
+    let blocks = "AAAAAAAABAAQAAAAAAAAABAAAAAAAAAACAAAAAAAAAA=";
+    let vti = |array: &str| {
+        compressed(
+            "ImageData",
+            r#" WholeExtent="0 1 0 1 0 1" Origin="0 0 0" Spacing="1 1 1""#,
+            r#"<Piece Extent="0 1 0 1 0 1"><PointData Scalars="labels">
+<DataArray type="UInt8" Name="labels" format="binary">INLINE</DataArray></PointData></Piece>"#,
+            array,
+            "",
+        )
+    };
+    let f = dir.path().join("tera.vti");
+    write(&f, vti(tera).as_bytes());
+    let out = palpate(&[
+        "mesh",
+        "from-image",
+        f.to_str().unwrap(),
+        "--label",
+        "1",
+        "--out",
+        dir.path().join("o.msh").to_str().unwrap(),
+    ]);
+    fails_with(
+        &out,
+        &[
+            "tera.vti",
+            "data array 'labels'",
+            "1099511627776 bytes uncompressed",
+        ],
+    );
+    let f = dir.path().join("blocks.vti");
+    write(&f, vti(blocks).as_bytes());
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("blocks.vti") && e.contains("declares 1125899906842624 blocks"),
+        "{e}"
+    );
+    let vtu = compressed(
+        "UnstructuredGrid",
+        "",
+        r#"<Piece NumberOfPoints="4" NumberOfCells="1"><Points>
+<DataArray type="Float64" Name="Points" NumberOfComponents="3" format="appended" offset="0"/></Points><Cells>
+<DataArray type="Int64" Name="connectivity" format="appended" offset="0"/>
+<DataArray type="Int64" Name="offsets" format="appended" offset="0"/>
+<DataArray type="UInt8" Name="types" format="appended" offset="0"/></Cells></Piece>"#,
+        "",
+        tera,
+    );
+    let f = dir.path().join("tera.vtu");
+    write(&f, vtu.as_bytes());
+    let e = io::read(&f).unwrap_err().to_string();
+    assert!(
+        e.contains("tera.vtu") && e.contains("data array 'Points'") && e.contains("1099511627776"),
+        "{e}"
+    );
+    // An appended array without an offset is at offset 0 to vtkio (the fuzzer's
+    // variant: 2 GB resident and 4 s, or the abort).
+    let vti = compressed(
+        "ImageData",
+        r#" WholeExtent="0 1 0 1 0 1" Origin="0 0 0" Spacing="1 1 1""#,
+        r#"<Piece Extent="0 1 0 1 0 1"><PointData Scalars="labels">
+<DataArray type="UInt8" Name="labels" format="appended"/></PointData></Piece>"#,
+        "",
+        tera,
+    );
+    let f = dir.path().join("no_offset.vti");
+    write(&f, vti.as_bytes());
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no_offset.vti") && e.contains("1099511627776 bytes uncompressed"),
+        "{e}"
+    );
+}
+
+#[test]
+fn nrrd_detached_data_file_naming_dev_zero_was_read_until_memory_ran_out() {
+    // Found on reading, not by the fuzzer (which does not guess device names): a
+    // detached header's `data file` was read whole, whatever it named.
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("zero.nhdr");
+    write(
+        &f,
+        b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: /dev/zero\n\n",
+    );
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("zero.nhdr")
+            && e.contains("data file '/dev/zero'")
+            && e.contains("not a regular file"),
+        "{e}"
+    );
+}

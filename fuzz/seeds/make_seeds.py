@@ -33,12 +33,12 @@ def nifti(sform):
     return bytes(h) + labels
 put("nifti", "sform.nii", b"\x00" + nifti(True))
 put("nifti", "qform.nii", b"\x00" + nifti(False))
-put("nifti", "sform.nii.gz", b"\x01" + gzip.compress(nifti(True), 1))
+put("nifti", "sform.nii.gz", b"\x01" + gzip.compress(nifti(True), 1, mtime=0))
 
 # NRRD (first byte: even attached, odd detached: the header, NUL, the data file fuzz.raw)
 hdr = f"NRRD0004\ntype: uint8\ndimension: 3\nsizes: {N} {N} {N}\n"
 put("nrrd", "raw.nrrd", "\0" + hdr + "space directions: (1,0,0) (0,1,0) (0,0,1.5)\nspace origin: (5,-5,0)\nencoding: raw\n\n" + labels.decode("latin1"))
-put("nrrd", "gzip.nrrd", ("\0" + hdr + "spacings: 1 1 1\nendian: little\nencoding: gzip\n\n").encode() + gzip.compress(labels, 1))
+put("nrrd", "gzip.nrrd", ("\0" + hdr + "spacings: 1 1 1\nendian: little\nencoding: gzip\n\n").encode() + gzip.compress(labels, 1, mtime=0))
 put("nrrd", "ascii.nrrd", "\0" + hdr + "space units: \"mm\" \"mm\" \"mm\"\nencoding: ascii\n\n" + " ".join(str(b) for b in labels) + "\n")
 put("nrrd", "detached.nhdr", ("\1" + hdr.replace("uint8", "short") + "endian: big\nencoding: raw\ndata file: fuzz.raw\n\n").encode() + b"\0"
     + b"".join(struct.pack(">h", b) for b in labels))
@@ -109,3 +109,18 @@ basic = bytes(range(16)) + struct.pack("<iI", 0, 1) + struct.pack("<I", 1) + b"\
 for k, (name, hdr) in enumerate([("enhanced", b""), ("cyclone", cyc), ("basic", basic)]):
     put("cdr", f"reset_{name}", bytes([1 + k]) + b"\x00\x01\x00\x00" + hdr + b"\x00")
     put("cdr", f"pause_{name}", bytes([4 + k]) + b"\x00\x01\x00\x00" + hdr + b"\x01")
+
+# VTU with zlib-compressed appended base64 data (header and blocks encoded apart)
+def zblock(raw):
+    z = zlib.compress(raw)
+    return base64.b64encode(struct.pack("<QQQQ", 1, len(raw), len(raw), len(z))) + base64.b64encode(z)
+offs, app = [], b""
+for b in [struct.pack("<12d", *pts), struct.pack("<4q", 0, 1, 2, 3), struct.pack("<q", 4), bytes([10])]:
+    offs.append(len(app)); app += zblock(b)
+put("vtu", "zlib.vtu", ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
+    '<UnstructuredGrid><Piece NumberOfPoints="4" NumberOfCells="1">\n'
+    f'<Points><DataArray type="Float64" NumberOfComponents="3" format="appended" offset="{offs[0]}"/></Points>\n'
+    f'<Cells><DataArray type="Int64" Name="connectivity" format="appended" offset="{offs[1]}"/>\n'
+    f'<DataArray type="Int64" Name="offsets" format="appended" offset="{offs[2]}"/>\n'
+    f'<DataArray type="UInt8" Name="types" format="appended" offset="{offs[3]}"/></Cells>\n'
+    '</Piece></UnstructuredGrid>\n<AppendedData encoding="base64">_').encode() + app + b"\n</AppendedData>\n</VTKFile>\n")

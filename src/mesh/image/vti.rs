@@ -42,6 +42,9 @@ pub(super) fn read(path: &Path, unit: f64) -> Result<LabelImage, ImageError> {
             format!("VTK: malformed file (the VTK reader failed: {m})"),
         )
     };
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    crate::mesh::io::vtk::check_compressed_headers(&bytes)
+        .map_err(|m| fmt_err(path, format!("VTK: {m}")))?;
     let vtk = crate::mesh::io::catch_panic(|| -> Result<vtkio::Vtk, vtkio::Error> {
         let mut vtk = vtkio::Vtk::import(path)?;
         vtk.load_all_pieces()?;

@@ -21,6 +21,148 @@ fn vtk_err(path: &Path, e: impl std::fmt::Display) -> MeshError {
     }
 }
 
+/// The most bytes one compressed data array of a VTK XML file may declare it holds
+/// uncompressed (4 GiB): checked, with the bound deflate puts on what the file's own
+/// bytes can expand to, before `vtkio` allocates it.
+pub const MAX_DECOMPRESSED_BYTES: u64 = 1 << 32;
+
+/// Standard base64 (padding stops it); `None` on any other byte.
+fn base64_decode(text: &[u8]) -> Option<Vec<u8>> {
+    let mut out = Vec::with_capacity(text.len() / 4 * 3);
+    let (mut acc, mut bits) = (0u32, 0u32);
+    for &c in text {
+        let v = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            b'=' => break,
+            _ => return None,
+        };
+        acc = (acc << 6) | v as u32;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+        }
+    }
+    Some(out)
+}
+
+/// The value of attribute `name` in the tag text `tag` (`name="value"`).
+fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
+    let mut from = 0;
+    while let Some(i) = tag[from..].find(name) {
+        let at = from + i;
+        let before = tag[..at].chars().next_back();
+        let rest = &tag[at + name.len()..];
+        if before.is_some_and(char::is_whitespace) {
+            if let Some(v) = rest.trim_start().strip_prefix('=') {
+                let v = v.trim_start();
+                if let Some(q) = v.chars().next().filter(|&q| q == '"' || q == '\'') {
+                    return v[1..].find(q).map(|e| &v[1..1 + e]);
+                }
+            }
+        }
+        from = at + name.len();
+    }
+    None
+}
+
+/// Checks the block headers of a compressed VTK XML file (`compressor=` on its
+/// `VTKFile` element) before `vtkio` reads it: `vtkio` allocates, for each data
+/// array, the uncompressed size its header declares (`nu * (nb - 1) + np`, in
+/// wrapping arithmetic), and a size no allocation can meet aborts the process. Each
+/// array's header (inline `format="binary"` or at its offset in the appended data)
+/// must declare no more blocks than the file has bytes for, and no more bytes than
+/// [`MAX_DECOMPRESSED_BYTES`] or than deflate can expand the rest of the file to.
+/// A file without a compressor, or a header this does not find, is left to `vtkio`.
+pub(crate) fn check_compressed_headers(bytes: &[u8]) -> Result<(), String> {
+    let text = String::from_utf8_lossy(bytes);
+    let Some(root) = text.find("<VTKFile") else {
+        return Ok(());
+    };
+    let root_tag = &text[root..text[root..].find('>').map_or(text.len(), |e| root + e)];
+    if attribute(root_tag, "compressor").is_none() {
+        return Ok(());
+    }
+    let hb: usize = match attribute(root_tag, "header_type") {
+        Some("UInt64") => 8,
+        _ => 4,
+    };
+    let big = attribute(root_tag, "byte_order") == Some("BigEndian");
+    let appended = text.find("<AppendedData").and_then(|a| {
+        let gt = a + text[a..].find('>')?;
+        Some(gt + 1 + text[gt + 1..].find('_')? + 1)
+    });
+    let mut from = 0;
+    while let Some(i) = text[from..].find("<DataArray") {
+        let at = from + i;
+        let Some(gt) = text[at..].find('>').map(|e| at + e) else {
+            break;
+        };
+        from = gt + 1;
+        let tag = &text[at..gt];
+        let start = match attribute(tag, "format") {
+            Some("binary") if !tag.ends_with('/') => {
+                gt + 1 + text[gt + 1..].len() - text[gt + 1..].trim_start().len()
+            }
+            Some("appended") => {
+                // No offset is offset 0 to vtkio; one that is not a number, its error.
+                let off = match attribute(tag, "offset").map(|o| o.trim().parse::<u32>()) {
+                    None => 0,
+                    Some(Ok(o)) => o as usize,
+                    Some(Err(_)) => continue,
+                };
+                let Some(base) = appended else {
+                    continue;
+                };
+                match base.checked_add(off) {
+                    Some(s) if s <= text.len() => s,
+                    _ => continue, // vtkio reports an offset past the data
+                }
+            }
+            _ => continue,
+        };
+        let rest = &text.as_bytes()[start..];
+        let head_chars = 4 * (3 * hb).div_ceil(3);
+        let Some(head) = rest.get(..head_chars).and_then(base64_decode) else {
+            continue;
+        };
+        let num = |k: usize| -> u64 {
+            let b = &head[k * hb..(k + 1) * hb];
+            let mut v = [0u8; 8];
+            if big {
+                v[8 - hb..].copy_from_slice(b);
+                u64::from_be_bytes(v)
+            } else {
+                v[..hb].copy_from_slice(b);
+                u64::from_le_bytes(v)
+            }
+        };
+        if head.len() < 3 * hb {
+            continue;
+        }
+        let (nb, nu, np) = (num(0), num(1), num(2));
+        let name = attribute(tag, "Name").unwrap_or("");
+        let room = rest.len() as u64 / 4 * 3; // decoded bytes left in the file
+        if nb.saturating_add(3).saturating_mul(hb as u64) > room {
+            return Err(format!(
+                "data array '{name}': its compression header declares {nb} blocks, more than the {room} bytes after it hold"
+            ));
+        }
+        let size = nu.wrapping_mul(nb.wrapping_sub(1)).wrapping_add(np);
+        let most = room.saturating_mul(1032).min(MAX_DECOMPRESSED_BYTES);
+        if size > most {
+            return Err(format!(
+                "data array '{name}': its compression header declares {nb} blocks of {nu} bytes (last {np}), {size} bytes uncompressed, more than {most} (deflate's bound on the file's bytes, at most MAX_DECOMPRESSED_BYTES)"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads a `.vtk` or `.vtu` unstructured grid.
 pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     if !path.exists() {
@@ -33,6 +175,8 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     // data): caught here and reported as the file's error.
     let panicked =
         |m: String| vtk_err(path, format!("malformed file (the VTK reader failed: {m})"));
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    check_compressed_headers(&bytes).map_err(|m| vtk_err(path, m))?;
     let vtk = catch_panic(|| -> Result<Vtk, vtkio::Error> {
         let mut vtk = Vtk::import(path)?;
         vtk.load_all_pieces()?;

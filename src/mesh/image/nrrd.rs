@@ -112,6 +112,15 @@ pub(super) fn read(path: &Path, units_m: Option<f64>) -> Result<LabelImage, Imag
     let raw: Vec<u8> = match fields.get("data file").or(fields.get("datafile")) {
         Some(f) => {
             let p = path.parent().unwrap_or(Path::new(".")).join(f);
+            // A device or a pipe (`/dev/zero`, a FIFO) would be read until memory
+            // runs out, or forever: only a regular file is data.
+            let meta = std::fs::metadata(&p).map_err(|e| io_err(&p, e))?;
+            if !meta.is_file() {
+                return Err(fmt_err(
+                    path,
+                    format!("data file '{f}' ({}) is not a regular file", p.display()),
+                ));
+            }
             std::fs::read(&p).map_err(|e| io_err(&p, e))?
         }
         None => bytes[pos..].to_vec(),

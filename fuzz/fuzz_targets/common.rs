@@ -1,9 +1,10 @@
 //! Scratch files for readers that take a path (every reader but Gmsh's and MCAP's):
 //! the input is written to a directory of this fuzzing session's own (in /dev/shm
 //! where there is one, so nothing touches the disk) and read back by the reader the
-//! CLI uses. The directory is named after the parent process, AFL++'s fork server,
-//! so the children it forks share one directory and one session never sees
-//! another's files.
+//! CLI uses. The directory is `$PALPATE_FUZZ_SCRATCH` (fuzz/run makes one per
+//! target and removes it afterwards); without it, one named after the parent process,
+//! AFL++'s fork server, so the children it forks share one directory and one session
+//! never sees another's files.
 #![allow(dead_code)] // each target uses some of these
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -12,6 +13,9 @@ use std::sync::OnceLock;
 pub fn dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
+        if let Some(d) = std::env::var_os("PALPATE_FUZZ_SCRATCH") {
+            return PathBuf::from(d);
+        }
         let shm = Path::new("/dev/shm");
         let base = if shm.is_dir() {
             shm.to_path_buf()

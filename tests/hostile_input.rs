@@ -532,3 +532,184 @@ fn loop_statistics_grew_by_16_bytes_a_tick() {
         jitter.mean()
     );
 }
+
+// ---- 12. Coverage-guided fuzzing (fuzz/run, AFL++): the other readers --------------
+
+#[test]
+fn cdr_samples_decode_as_the_node_reads_them_and_bad_ones_name_the_reader() {
+    use palpate::ros::msgs::{PoseStamped, SetBoolRequest, TriggerRequest};
+    use palpate::ros::schema::to_cdr;
+    use palpate::ros::wire::{decode_pose, decode_request, ServiceMapping};
+    let mut pose = PoseStamped::default();
+    pose.header.frame_id = "world".into();
+    pose.pose.position.x = 0.25;
+    assert_eq!(decode_pose(&to_cdr(&pose)).unwrap(), pose);
+    let req = to_cdr(&SetBoolRequest { data: true });
+    let r: SetBoolRequest =
+        decode_request("pause request", &req, ServiceMapping::Enhanced).unwrap();
+    assert!(r.data);
+    // Cyclone: rmw_cyclonedds's 16-byte header after the encapsulation header.
+    let mut c = req[..4].to_vec();
+    c.extend_from_slice(&[7; 8]);
+    c.extend_from_slice(&[0, 0, 0, 0, 1, 0, 0, 0]);
+    c.extend_from_slice(&req[4..]);
+    let r: SetBoolRequest = decode_request("pause request", &c, ServiceMapping::Cyclone).unwrap();
+    assert!(r.data);
+    let e = decode_request::<TriggerRequest>("reset request", &c[..2], ServiceMapping::Cyclone)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("reset request: 2 bytes"), "{e}");
+    let e = decode_request::<TriggerRequest>("reset request", &c[..12], ServiceMapping::Cyclone)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("reset request: the cyclone header does not decode"),
+        "{e}"
+    );
+    let mut bad = to_cdr(&pose);
+    bad[1] = 0x12;
+    let e = decode_pose(&bad).unwrap_err().to_string();
+    assert!(
+        e.contains("pose: representation identifier [00, 12]"),
+        "{e}"
+    );
+    let cut = to_cdr(&pose);
+    let e = decode_pose(&cut[..cut.len() - 3]).unwrap_err().to_string();
+    assert!(e.contains("pose: the message does not decode"), "{e}");
+}
+
+#[test]
+fn tetgen_node_index_past_u32_wrapped_onto_a_real_node() {
+    let dir = tempfile::tempdir().unwrap();
+    let node = dir.path().join("t.node");
+    write(&node, b"4 3 0 0\n0 0 0 0\n1 1 0 0\n2 0 1 0\n3 0 0 1\n");
+    // 4294967297 = 2^32 + 1 was read as node 1.
+    write(&dir.path().join("t.ele"), b"1 4 0\n0 0 4294967297 2 3\n");
+    let e = io::read(&node).unwrap_err().to_string();
+    assert!(
+        e.contains("t.ele:2") && e.contains("node index 4294967297 is out of range (4 points)"),
+        "{e}"
+    );
+}
+
+/// A VTK XML file with zlib compression: `piece`, with `inline` for its INLINE, and
+/// `appended` as the appended data.
+fn compressed(kind: &str, open: &str, piece: &str, inline: &str, appended: &str) -> String {
+    format!(
+        r#"<?xml version="1.0"?>
+<VTKFile type="{kind}" version="1.0" byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">
+<{kind}{open}>{}</{kind}>
+<AppendedData encoding="base64">
+_{appended}
+</AppendedData>
+</VTKFile>
+"#,
+        piece.replace("INLINE", inline)
+    )
+}
+
+#[test]
+fn vtu_and_vti_compression_header_declaring_a_terabyte_aborted_vtkio() {
+    let dir = tempfile::tempdir().unwrap();
+    // nb 1, nu 2^40, np 2^40, one compressed block of 8 bytes: vtkio allocated
+    // nu * (nb - 1) + np = 2^40 bytes ("memory allocation of 1099511627776 bytes
+    // failed", the process aborted). A second header declared 2^50 blocks.
+    let tera = "AQAAAAAAAAAAAAAAAAEAAAAAAAAAAQAACAAAAAAAAAA=";
+    let blocks = "AAAAAAAABAAQAAAAAAAAABAAAAAAAAAACAAAAAAAAAA=";
+    let vti = |array: &str| {
+        compressed(
+            "ImageData",
+            r#" WholeExtent="0 1 0 1 0 1" Origin="0 0 0" Spacing="1 1 1""#,
+            r#"<Piece Extent="0 1 0 1 0 1"><PointData Scalars="labels">
+<DataArray type="UInt8" Name="labels" format="binary">INLINE</DataArray></PointData></Piece>"#,
+            array,
+            "",
+        )
+    };
+    let f = dir.path().join("tera.vti");
+    write(&f, vti(tera).as_bytes());
+    let out = palpate(&[
+        "mesh",
+        "from-image",
+        f.to_str().unwrap(),
+        "--label",
+        "1",
+        "--out",
+        dir.path().join("o.msh").to_str().unwrap(),
+    ]);
+    fails_with(
+        &out,
+        &[
+            "tera.vti",
+            "data array 'labels'",
+            "1099511627776 bytes uncompressed",
+        ],
+    );
+    let f = dir.path().join("blocks.vti");
+    write(&f, vti(blocks).as_bytes());
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("blocks.vti") && e.contains("declares 1125899906842624 blocks"),
+        "{e}"
+    );
+    let vtu = compressed(
+        "UnstructuredGrid",
+        "",
+        r#"<Piece NumberOfPoints="4" NumberOfCells="1"><Points>
+<DataArray type="Float64" Name="Points" NumberOfComponents="3" format="appended" offset="0"/></Points><Cells>
+<DataArray type="Int64" Name="connectivity" format="appended" offset="0"/>
+<DataArray type="Int64" Name="offsets" format="appended" offset="0"/>
+<DataArray type="UInt8" Name="types" format="appended" offset="0"/></Cells></Piece>"#,
+        "",
+        tera,
+    );
+    let f = dir.path().join("tera.vtu");
+    write(&f, vtu.as_bytes());
+    let e = io::read(&f).unwrap_err().to_string();
+    assert!(
+        e.contains("tera.vtu") && e.contains("data array 'Points'") && e.contains("1099511627776"),
+        "{e}"
+    );
+    // An appended array without an offset is at offset 0 to vtkio (the fuzzer's
+    // variant: 2 GB resident and 4 s, or the abort).
+    let vti = compressed(
+        "ImageData",
+        r#" WholeExtent="0 1 0 1 0 1" Origin="0 0 0" Spacing="1 1 1""#,
+        r#"<Piece Extent="0 1 0 1 0 1"><PointData Scalars="labels">
+<DataArray type="UInt8" Name="labels" format="appended"/></PointData></Piece>"#,
+        "",
+        tera,
+    );
+    let f = dir.path().join("no_offset.vti");
+    write(&f, vti.as_bytes());
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no_offset.vti") && e.contains("1099511627776 bytes uncompressed"),
+        "{e}"
+    );
+}
+
+#[test]
+fn nrrd_detached_data_file_naming_dev_zero_was_read_until_memory_ran_out() {
+    // Found on reading, not by the fuzzer (which does not guess device names): a
+    // detached header's `data file` was read whole, whatever it named.
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("zero.nhdr");
+    write(
+        &f,
+        b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: /dev/zero\n\n",
+    );
+    let e = palpate::mesh::image::read(&f, None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("zero.nhdr")
+            && e.contains("data file '/dev/zero'")
+            && e.contains("not a regular file"),
+        "{e}"
+    );
+}

@@ -592,13 +592,15 @@ impl Simulation {
             timed(profile, c.prepare_stage(), || c.prepare(&mut cx));
         }
         // 4. Sweeps. The limits come first in the plan, so when the quick check
-        // finds them held at the start of a round, their sweeps would move nothing
-        // and are skipped (timed under the length stage).
+        // finds them held at the start of the first round, their sweeps would move
+        // nothing and are skipped (timed under the length stage).
         let limits = plan.limits();
         let mut converged = false;
         for it in 0..plan.iterations {
             let quick = match limits {
-                Some(l) if *limits_quiet => timed(profile, Stage::Length, || {
+                // Only in the first round: in later ones the tools have just moved
+                // nodes, and a check that fails halfway costs more than it saves.
+                Some(l) if it == 0 && *limits_quiet => timed(profile, Stage::Length, || {
                     let (sp, w, x, rot) = (&model.springs, &model.inv_mass, &*cx.x, &*cx.rotation);
                     let ns = sp.ends.len();
                     let (a, b) = both(

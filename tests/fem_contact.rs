@@ -141,3 +141,45 @@ fn backward_euler_press_on_the_image_mesh_is_steady() {
         );
     }
 }
+
+/// A straight press on a mirror-symmetric block: the five-tet split of the common
+/// block (mirror-symmetric about the ball's axis, which the Kuhn split is not) at
+/// the recommended setting (stable Neo-Hookean, symplectic Euler, 2 substeps, 2
+/// iterations, the seed's damping and limits on), the ball 5 mm deep, gravity off,
+/// the force averaged over the last 0.3 s of the hold. The static FEM reference with
+/// the same contact on this mesh has no lateral force (1e-12 N of 0.34 N); the
+/// simulation's is 0.47 % of the normal force (0.94 % without the limits, 0.31 % at
+/// 8 substeps and 6 iterations), with fx = fy: the bias of the contact's
+/// Gauss-Seidel order (nodes in index order, x fastest). The aim is 0.2 %,
+/// not met yet; this guards the present 0.47 % against getting worse.
+#[test]
+fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
+    let o: Vec<String> = vec!["gravity=[0, 0, 0]".into(), "mesh.box.split=five".into()];
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sc = scene::load_with(root.join("launch_configs/scenes/common_block.yaml"), &o)
+        .expect("the common block loads");
+    let (mut sum, mut n) = ([0.0f64; 3], 0);
+    for k in 0..1000 {
+        sc.drive_tools();
+        let info = sc.sim.step();
+        assert_eq!(info.quarantined, 0, "step {k}");
+        if k >= 700 {
+            let f = sc.sim.contact.tools[0].output.force;
+            (0..3).for_each(|i| sum[i] += f[i]);
+            n += 1;
+        }
+    }
+    let f = sum.map(|v| v / n as f64);
+    let lateral = f[0].hypot(f[1]) / f[2].abs();
+    eprintln!(
+        "five-tet press: normal {:.5} N, lateral {:.3} % of it",
+        f[2],
+        lateral * 100.0
+    );
+    assert!(f[2] > 0.05, "the ball presses: {f:?}");
+    assert!(
+        lateral <= 6e-3,
+        "lateral {:.3} % of the normal force",
+        lateral * 100.0
+    );
+}

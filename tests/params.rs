@@ -156,3 +156,30 @@ fn loop_events_recorded_before_parameters_still_decode() {
     let now = Event::Param("solver.substeps".into(), 3.0).to_msg(9, &["probe".into()]);
     assert_eq!(LoopEvent::from_cdr(&to_cdr(&now)).unwrap(), now);
 }
+
+/// The bend limit is a parameter where the scene has one (the common block's 30
+/// degrees), in degrees as the scene key `constraints.bending.delta0_deg`; a set
+/// changes the limit the step uses, and a value out of range is refused.
+#[test]
+fn the_bend_limit_is_a_parameter_in_degrees() {
+    let o = vec!["tools=[]".to_string()];
+    let mut s =
+        Session::new(scene::load_with("launch_configs/scenes/common_block.yaml", &o).unwrap());
+    let l = params::list(&s);
+    let b = l
+        .iter()
+        .find(|p| p.name == "constraints.bending.delta0_deg")
+        .expect("listed");
+    assert!((b.value - 30.0).abs() < 1e-12, "{}", b.value);
+    params::set(&mut s, "constraints.bending.delta0_deg", 12.5).unwrap();
+    let (d0, _) = s.sc.sim.params.bending.unwrap();
+    assert_eq!(d0, 12.5f64.to_radians());
+    assert!(matches!(
+        params::set(&mut s, "constraints.bending.delta0_deg", 0.0),
+        Err(ParamError::Range { .. })
+    ));
+    // box_demo has no bend limit, so no such parameter.
+    assert!(params::list(&session(&[]))
+        .iter()
+        .all(|p| !p.name.contains("bending")));
+}

@@ -139,6 +139,15 @@ pub fn list(s: &Session) -> Vec<Param> {
             t,
         ));
     }
+    if let Some((d0, _)) = p.bending {
+        out.push(param(
+            "constraints.bending.delta0_deg",
+            "bending constraint limit (degrees between a spring and its rest direction)",
+            Double,
+            (0.1, 180.0),
+            d0.to_degrees(),
+        ));
+    }
     out.push(param(
         "constraints.iterations",
         "constraint sweeps per substep (at most)",
@@ -225,6 +234,11 @@ pub fn set(s: &mut Session, name: &str, value: f64) -> Result<(), ParamError> {
         }
         "material.drag" => p.drag = Some(value),
         "constraints.length.tau0" => p.tau0 = Some(value),
+        "constraints.bending.delta0_deg" => {
+            if let Some(b) = &mut p.bending {
+                b.0 = value.to_radians();
+            }
+        }
         "constraints.iterations" => p.iterations = value as u32,
         "solver.substeps" => p.substeps = value as u32,
         _ => {

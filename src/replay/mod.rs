@@ -646,7 +646,10 @@ pub fn replay_with(
             .map(|(_, name)| name.as_str())
             .collect();
         let most = ticks_in_file(&c, &per_tick);
-        check_tick(last_tick, most, "a loop event", &pstr)?;
+        // A loop event is recorded when the loop takes it, before the step of its
+        // tick writes that tick's clock and wrenches: a file cut between the two
+        // (a killed writer, `mcap recover`) holds events of one tick more.
+        check_tick(last_tick, most + 1, "a loop event", &pstr)?;
         if opt.verify {
             for (i, (_, topic)) in out_topics.iter().enumerate() {
                 let Some(id) = c.channel_id(topic) else {

@@ -183,3 +183,23 @@ fn the_bend_limit_is_a_parameter_in_degrees() {
         .iter()
         .all(|p| !p.name.contains("bending")));
 }
+
+/// A tool with friction has its two coefficients as parameters, and a set reaches
+/// the contact the step uses.
+#[test]
+fn a_tools_friction_coefficients_are_parameters() {
+    let mut s = session(&["tools[0].contact.friction={static: 0.4, kinetic: 0.3}"]);
+    let names: Vec<String> = params::list(&s).into_iter().map(|p| p.name).collect();
+    assert!(
+        names.contains(&"tools.probe.contact.friction.static".to_string()),
+        "{names:?}"
+    );
+    params::set(&mut s, "tools.probe.contact.friction.kinetic", 0.25).unwrap();
+    let fr = s.sc.sim.contact.tools[0].params.friction.unwrap();
+    assert_eq!((fr.static_coefficient, fr.kinetic_coefficient), (0.4, 0.25));
+    assert!(params::set(&mut s, "tools.probe.contact.friction.static", -1.0).is_err());
+    // Without friction in the scene, no such parameter.
+    assert!(params::list(&session(&[]))
+        .iter()
+        .all(|p| !p.name.contains("friction")));
+}

@@ -170,6 +170,22 @@ pub fn list(s: &Session) -> Vec<Param> {
             (0.0, 1.0),
             t.params.compliance,
         ));
+        if let Some(fr) = &t.params.friction {
+            out.push(param(
+                format!("tools.{}.contact.friction.static", t.name),
+                "static Coulomb coefficient of the tool's contact",
+                Double,
+                (0.0, 10.0),
+                fr.static_coefficient,
+            ));
+            out.push(param(
+                format!("tools.{}.contact.friction.kinetic", t.name),
+                "kinetic Coulomb coefficient of the tool's contact",
+                Double,
+                (0.0, 10.0),
+                fr.kinetic_coefficient,
+            ));
+        }
         out.push(param(
             format!("tools.{}.contact.margin", t.name),
             "distance the broad phase looks beyond the tool (m)",
@@ -248,9 +264,11 @@ pub fn set(s: &mut Session, name: &str, value: f64) -> Result<(), ParamError> {
                     .strip_prefix(t.name.as_str())
                     .and_then(|r| r.strip_prefix(".contact."))
                 {
-                    match key {
-                        "compliance" => t.params.compliance = value,
-                        "margin" => t.params.margin = value,
+                    match (key, &mut t.params.friction) {
+                        ("compliance", _) => t.params.compliance = value,
+                        ("margin", _) => t.params.margin = value,
+                        ("friction.static", Some(fr)) => fr.static_coefficient = value,
+                        ("friction.kinetic", Some(fr)) => fr.kinetic_coefficient = value,
                         _ => {}
                     }
                 }

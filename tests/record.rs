@@ -434,3 +434,111 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
         "{d}"
     );
 }
+
+/// Writes `c` to `path` again, message by message, keeping the messages `keep`
+/// accepts (schemas, channels, attachments and metadata as they were): a file cut
+/// at a chosen message rather than at a byte.
+fn rewrite(
+    c: &palpate::record::read::Contents,
+    path: &Path,
+    keep: impl Fn(&palpate::record::read::MessageRec) -> bool,
+) {
+    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .profile(&c.profile)
+        .create(f)
+        .unwrap();
+    let mut schema = BTreeMap::new();
+    for (id, s) in &c.schemas {
+        schema.insert(*id, w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
+    }
+    let mut channel = BTreeMap::new();
+    for (id, ch) in &c.channels {
+        let sid = schema.get(&ch.schema_id).copied().unwrap_or(0);
+        channel.insert(
+            *id,
+            w.add_channel(sid, &ch.topic, &ch.encoding, &ch.metadata)
+                .unwrap(),
+        );
+    }
+    for m in c.messages.iter().filter(|m| keep(m)) {
+        let header = mcap::records::MessageHeader {
+            channel_id: channel[&m.channel],
+            sequence: m.sequence,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+        };
+        w.write_to_known_channel(&header, &m.data).unwrap();
+    }
+    for a in &c.attachments {
+        w.attach(&mcap::Attachment {
+            log_time: a.log_time,
+            create_time: a.create_time,
+            name: a.name.clone(),
+            media_type: a.media_type.clone(),
+            data: std::borrow::Cow::Borrowed(&a.data),
+        })
+        .unwrap();
+    }
+    for (name, map) in &c.metadata {
+        w.write_metadata(&mcap::records::Metadata {
+            name: name.clone(),
+            metadata: map.clone(),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// A recording that ends between a tick's loop event (recorded when the loop takes
+/// it) and that tick's clock and wrenches (written after its step), as a killed
+/// writer or `mcap recover` can leave it, is not damaged: it replays and verifies.
+/// (`replay` once refused it: "a loop event has tick 445, but the file holds the
+/// outputs of at most 444 ticks".)
+#[test]
+fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("phantom.mcap");
+    write_rosbag(&bag, 0.4);
+    let out = dir.path().join("run.mcap");
+    ok(&palpate(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=probe",
+        "--record",
+        out.to_str().unwrap(),
+    ]));
+    let c = read_file(&out).unwrap();
+    let ev_id = c.channel_id("/palpate/loop/events").unwrap();
+    let last = c
+        .messages
+        .iter()
+        .filter(|m| m.channel == ev_id)
+        .map(|m| {
+            from_cdr::<palpate::ros::msgs::LoopEvent>(&m.data)
+                .unwrap()
+                .tick
+        })
+        .max()
+        .unwrap();
+    // Every message of the last event's tick and after, except loop events, gone.
+    let cut = dir.path().join("cut.mcap");
+    rewrite(&c, &cut, |m| {
+        m.channel == ev_id || (m.sequence as u64) < last
+    });
+    let f = read_file(&cut).unwrap();
+    let clock = f.channel_id("/clock").unwrap();
+    let ticks = f.messages.iter().filter(|m| m.channel == clock).count() as u64;
+    assert!(
+        ticks < last && ticks > 100,
+        "{ticks} clock ticks, last event at {last}"
+    );
+    let v = ok(&palpate(&["replay", cut.to_str().unwrap(), "--verify"]));
+    assert!(
+        v["divergence"].is_null() && v["compared"].as_u64().unwrap() > 100,
+        "{v}"
+    );
+}

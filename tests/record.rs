@@ -122,6 +122,25 @@ fn write_rosbag(path: &Path, seconds: f64) -> usize {
     n
 }
 
+/// Replays a rosbag of `seconds` of phantom poses on `box_rig` with `--record`
+/// into `dir/name`; returns the replay's report and the recording's path.
+fn replay_rosbag(dir: &Path, seconds: f64, name: &str) -> (serde_json::Value, std::path::PathBuf) {
+    let bag = dir.join("phantom.mcap");
+    write_rosbag(&bag, seconds);
+    let out = dir.join(name);
+    let r = ok(&palpate(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--scene",
+        "launch_configs/scenes/box_rig.yaml",
+        "--map",
+        "/phantom/pose=probe",
+        "--record",
+        out.to_str().unwrap(),
+    ]));
+    (r, out)
+}
+
 #[test]
 fn a_rosbag_of_poses_drives_a_scene_and_its_recording_verifies_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
@@ -376,19 +395,7 @@ fn a_fem_recording_replays_bit_for_bit() {
 #[test]
 fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() {
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("phantom.mcap");
-    write_rosbag(&bag, 0.6);
-    let out = dir.path().join("coupled.mcap");
-    ok(&palpate(&[
-        "replay",
-        bag.to_str().unwrap(),
-        "--scene",
-        "launch_configs/scenes/box_rig.yaml",
-        "--map",
-        "/phantom/pose=probe",
-        "--record",
-        out.to_str().unwrap(),
-    ]));
+    let (_, out) = replay_rosbag(dir.path(), 0.6, "coupled.mcap");
     let c = read_file(&out).unwrap();
     let meta = c.metadata("palpate").unwrap();
     assert_eq!(meta.get("coupled").map(String::as_str), Some("1"));
@@ -435,82 +442,16 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
     );
 }
 
-/// Writes `c` to `path` again, message by message, keeping the messages `keep`
-/// accepts (schemas, channels, attachments and metadata as they were): a file cut
-/// at a chosen message rather than at a byte.
-fn rewrite(
-    c: &palpate::record::read::Contents,
-    path: &Path,
-    keep: impl Fn(&palpate::record::read::MessageRec) -> bool,
-) {
-    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
-    let mut w = mcap::WriteOptions::new()
-        .profile(&c.profile)
-        .create(f)
-        .unwrap();
-    let mut schema = BTreeMap::new();
-    for (id, s) in &c.schemas {
-        schema.insert(*id, w.add_schema(&s.name, &s.encoding, &s.data).unwrap());
-    }
-    let mut channel = BTreeMap::new();
-    for (id, ch) in &c.channels {
-        let sid = schema.get(&ch.schema_id).copied().unwrap_or(0);
-        channel.insert(
-            *id,
-            w.add_channel(sid, &ch.topic, &ch.encoding, &ch.metadata)
-                .unwrap(),
-        );
-    }
-    for m in c.messages.iter().filter(|m| keep(m)) {
-        let header = mcap::records::MessageHeader {
-            channel_id: channel[&m.channel],
-            sequence: m.sequence,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-        };
-        w.write_to_known_channel(&header, &m.data).unwrap();
-    }
-    for a in &c.attachments {
-        w.attach(&mcap::Attachment {
-            log_time: a.log_time,
-            create_time: a.create_time,
-            name: a.name.clone(),
-            media_type: a.media_type.clone(),
-            data: std::borrow::Cow::Borrowed(&a.data),
-        })
-        .unwrap();
-    }
-    for (name, map) in &c.metadata {
-        w.write_metadata(&mcap::records::Metadata {
-            name: name.clone(),
-            metadata: map.clone(),
-        })
-        .unwrap();
-    }
-    w.finish().unwrap();
-}
-
 /// A recording that ends between a tick's loop event (recorded when the loop takes
 /// it) and that tick's clock and wrenches (written after its step), as a killed
-/// writer or `mcap recover` can leave it, is not damaged: it replays and verifies.
+/// writer or `mcap recover` can leave it (written here by `mcap recover`'s own
+/// writer), is not damaged: it replays and verifies.
 /// (`replay` once refused it: "a loop event has tick 445, but the file holds the
 /// outputs of at most 444 ticks".)
 #[test]
 fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("phantom.mcap");
-    write_rosbag(&bag, 0.4);
-    let out = dir.path().join("run.mcap");
-    ok(&palpate(&[
-        "replay",
-        bag.to_str().unwrap(),
-        "--scene",
-        "launch_configs/scenes/box_rig.yaml",
-        "--map",
-        "/phantom/pose=probe",
-        "--record",
-        out.to_str().unwrap(),
-    ]));
+    let (_, out) = replay_rosbag(dir.path(), 0.4, "run.mcap");
     let c = read_file(&out).unwrap();
     let ev_id = c.channel_id("/palpate/loop/events").unwrap();
     let last = c
@@ -526,9 +467,10 @@ fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
         .unwrap();
     // Every message of the last event's tick and after, except loop events, gone.
     let cut = dir.path().join("cut.mcap");
-    rewrite(&c, &cut, |m| {
-        m.channel == ev_id || (m.sequence as u64) < last
-    });
+    let mut kept = c.clone();
+    kept.messages
+        .retain(|m| m.channel == ev_id || (m.sequence as u64) < last);
+    palpate::record::recover::write_contents(&kept, &cut).unwrap();
     let f = read_file(&cut).unwrap();
     let clock = f.channel_id("/clock").unwrap();
     let ticks = f.messages.iter().filter(|m| m.channel == clock).count() as u64;

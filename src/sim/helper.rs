@@ -37,6 +37,44 @@ struct Inner {
     panicked: AtomicBool,
 }
 
+impl Inner {
+    /// Takes a posted job (`POSTED` to `RUNNING`, so that the helper and the caller
+    /// never both take it) and runs it, recording a panic; false when none was
+    /// posted or the other side took it.
+    fn take_and_run(&self) -> bool {
+        if self.state.load(Ordering::Acquire) != POSTED
+            || self
+                .state
+                .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
+                .is_err()
+        {
+            return false;
+        }
+        let job = self.job.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(JobPtr(p)) = job {
+            // SAFETY: `join` posted this pointer and waits (for DONE, or runs it
+            // itself) before the closure goes out of scope.
+            let f = unsafe { &*p };
+            if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err() {
+                self.panicked.store(true, Ordering::Release);
+            }
+        }
+        true
+    }
+}
+
+/// One round of a spin-wait: a spin hint, and every [`YIELD_EVERY`] rounds the core
+/// given away (on a loaded machine the thread waited for may need this very core).
+#[inline]
+fn spin(spins: &mut u32) {
+    *spins = spins.wrapping_add(1);
+    if spins.is_multiple_of(YIELD_EVERY) {
+        std::thread::yield_now();
+    } else {
+        std::hint::spin_loop();
+    }
+}
+
 /// The helper thread. Cloning a simulation shares it; `join` calls are serialised.
 pub struct Helper {
     inner: Arc<Inner>,
@@ -69,35 +107,13 @@ impl Helper {
                     if me.stop.load(Ordering::Acquire) {
                         return;
                     }
-                    if me.state.load(Ordering::Acquire) == POSTED
-                        && me
-                            .state
-                            .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
-                            .is_ok()
-                    {
-                        let job = me.job.lock().unwrap_or_else(|e| e.into_inner()).take();
-                        if let Some(JobPtr(p)) = job {
-                            // SAFETY: `join` posted this pointer and waits for DONE
-                            // before the closure goes out of scope.
-                            let f = unsafe { &*p };
-                            if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err() {
-                                me.panicked.store(true, Ordering::Release);
-                            }
-                        }
+                    if me.take_and_run() {
                         me.state.store(DONE, Ordering::Release);
                         last = Instant::now();
                         continue;
                     }
                     if last.elapsed() < SPIN {
-                        // Spinning, but giving the core away now and then: on a
-                        // loaded machine the thread that would post the next job
-                        // may be waiting for this very core.
-                        spins = spins.wrapping_add(1);
-                        if spins.is_multiple_of(YIELD_EVERY) {
-                            std::thread::yield_now();
-                        } else {
-                            std::hint::spin_loop();
-                        }
+                        spin(&mut spins);
                     } else {
                         std::thread::park_timeout(Duration::from_millis(5));
                     }
@@ -133,33 +149,13 @@ impl Helper {
             fn drop(&mut self) {
                 // The helper has not started the job (it may not have a core): run
                 // it here rather than wait for it.
-                if self
-                    .0
-                    .state
-                    .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
-                    .is_ok()
-                {
-                    let job = self.0.job.lock().unwrap_or_else(|e| e.into_inner()).take();
-                    if let Some(JobPtr(p)) = job {
-                        // SAFETY: posted above by `join`, whose closure is alive.
-                        let f = unsafe { &*p };
-                        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err() {
-                            self.0.panicked.store(true, Ordering::Release);
-                        }
-                    }
+                if self.0.take_and_run() {
                     self.0.state.store(IDLE, Ordering::Release);
                     return;
                 }
                 let mut spins = 0u32;
                 while self.0.state.load(Ordering::Acquire) != DONE {
-                    // As the helper's spin: yield now and then, so that a helper
-                    // descheduled on a loaded machine gets the core back.
-                    spins = spins.wrapping_add(1);
-                    if spins.is_multiple_of(YIELD_EVERY) {
-                        std::thread::yield_now();
-                    } else {
-                        std::hint::spin_loop();
-                    }
+                    spin(&mut spins);
                 }
                 self.0.state.store(IDLE, Ordering::Release);
             }

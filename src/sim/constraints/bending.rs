@@ -89,14 +89,10 @@ pub fn bending_block(
         // cos(angle) = d.r / |d| >= k, compared squared (no square root, no division)
         // for the springs within bounds; exactly once one may be violated.
         let dr = d.dot(&r);
-        let k = cos0 - SLACK;
-        if k > 0.0 && dr >= 0.0 && dr * dr >= k * k * len2 {
+        if within(dr, len2, cos0 - SLACK) {
             continue;
         }
         let len = len2.sqrt();
-        if dr >= k * len {
-            continue;
-        }
         let dn = d / len;
         let cosd = dr / len;
         st.violated += 1;
@@ -128,6 +124,15 @@ pub fn bending_block(
         }
     }
     st
+}
+
+/// The bend test of a spring with `dr = d . r` (its vector on its unit rest
+/// direction) and `len2 = |d|^2` against `k = cos(delta0) - SLACK`: within the limit
+/// when `dr >= k |d|`, decided squared (no square root) for most springs. The sweep
+/// and the quick check ([`super::Limits`]) both decide by it.
+#[inline(always)]
+pub fn within(dr: f64, len2: f64, k: f64) -> bool {
+    (k > 0.0 && dr >= 0.0 && dr * dr >= k * k * len2) || dr >= k * len2.sqrt()
 }
 
 /// The best-fit rotation `R` taking rest offsets to current offsets, from the polar

@@ -48,13 +48,10 @@ pub fn length_block(
         // Squared lengths against squared bounds: no square root for the springs
         // within bounds (most of them, most of the time).
         let len2 = d.norm_squared();
-        let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
-        let target = if len2 > up * up {
-            l0 * hi
-        } else if down > 0.0 && len2 < down * down {
-            l0 * lo
-        } else {
-            continue;
+        let target = match outside(len2, l0, hi, lo) {
+            Some(true) => l0 * hi,
+            Some(false) => l0 * lo,
+            None => continue,
         };
         let len = len2.sqrt();
         let (wi, wj) = (w[gi], w[gj]);
@@ -77,6 +74,22 @@ pub fn length_block(
         }
     }
     st
+}
+
+/// The length test of a spring of squared length `len2` and rest length `l0`
+/// against `L0 hi` and `L0 lo` (`hi = 1 + tau0`, `lo = 1 - tau0`), with the
+/// [`SLACK`]: `Some(true)` too long, `Some(false)` too short, `None` within. The
+/// sweep and the quick check ([`super::Limits`]) both decide by it.
+#[inline(always)]
+pub fn outside(len2: f64, l0: f64, hi: f64, lo: f64) -> Option<bool> {
+    let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
+    if len2 > up * up {
+        Some(true)
+    } else if down > 0.0 && len2 < down * down {
+        Some(false)
+    } else {
+        None
+    }
 }
 
 /// Largest strain `|L - L0| / L0` over all springs.

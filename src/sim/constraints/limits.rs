@@ -3,9 +3,12 @@
 //! correct. With a FEM material at small strain they almost never do, and one pass
 //! that reads each spring's ends once costs less than two sweeps that each read
 //! them; when the check finds a spring that may be violated, the sweeps run as
-//! always. The check uses the sweeps' own tests, computed the same way, so the
+//! always. The check calls the sweeps' own tests ([`super::length::outside`],
+//! [`super::bending::within`]), so the
 //! positions after the round are the same bit for bit with or without it.
 
+use super::bending::within;
+use super::length::outside;
 use super::{BendLimit, BendingMode, LengthLimit, SLACK};
 use crate::mesh::Vec3;
 use crate::model::Springs;
@@ -55,8 +58,7 @@ impl Limits {
             let d = x[i] - x[j];
             let len2 = d.norm_squared();
             // The length sweep's test (it skips nothing before it).
-            let (up, down) = (l0 * hi * (1.0 + SLACK), l0 * lo * (1.0 - SLACK));
-            if len2 > up * up || (down > 0.0 && len2 < down * down) {
+            if outside(len2, l0, hi, lo).is_some() {
                 return false;
             }
             // The bending sweep's tests, after its skips.
@@ -67,14 +69,9 @@ impl Limits {
                 Some(m) => m * r0,
                 None => *r0,
             };
-            let dr = d.dot(&r);
-            if k > 0.0 && dr >= 0.0 && dr * dr >= k * k * len2 {
-                continue;
+            if !within(d.dot(&r), len2, k) {
+                return false;
             }
-            if dr >= k * len2.sqrt() {
-                continue;
-            }
-            return false;
         }
         true
     }

@@ -38,9 +38,6 @@ from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl.types import array, float64, int32, int64, sequence, uint8, uint32, uint64  # noqa: E402
-from cyclonedds.pub import DataWriter  # noqa: E402
-from cyclonedds.sub import DataReader  # noqa: E402
-from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
@@ -152,31 +149,14 @@ def check(ok, what):
 server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 dp = DomainParticipant(0)
 qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
-endpoints = {}
-seq = [0]
+clients = {}
 
 
 def call(srv, req_type, resp_type, req, seconds=8):
-    """Calls /palpate/palpate/<srv> and returns the reply with the request's id."""
-    if srv not in endpoints:
-        endpoints[srv] = (
-            DataWriter(dp, Topic(dp, f"rq/palpate/palpate/{srv}Request", req_type), qos=qos),
-            DataReader(dp, Topic(dp, f"rr/palpate/palpate/{srv}Reply", resp_type), qos=qos),
-        )
-    w, r = endpoints[srv]
-    req.guid = [7, 7, 7, 7, 1, 2, 3, 4]
-    t0 = time.time()
-    while time.time() - t0 < seconds:
-        seq[0] += 1
-        req.seq_low = seq[0]
-        w.write(req)
-        t1 = time.time()
-        while time.time() - t1 < 0.5:
-            for resp in r.take(N=10):
-                if resp.seq_low == req.seq_low:
-                    return resp
-            time.sleep(0.01)
-    return None
+    """Calls /palpate/palpate/<srv> once and returns its reply (None without one)."""
+    if srv not in clients:
+        clients[srv] = rt.ServiceClient(dp, f"palpate/palpate/{srv}", req_type, resp_type, qos, [7, 7, 7, 7, 1, 2, 3, 4])
+    return clients[srv].call(req, seconds)
 
 
 def double(v):

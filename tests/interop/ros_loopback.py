@@ -185,19 +185,8 @@ check({"achieved_rate_hz", "step_time_median_us", "step_time_max_us", "deadline_
 
 # 5. Services: pause holds the state, reset returns it to rest.
 def call(name, req_type, resp_type, req):
-    w = DataWriter(dp, Topic(dp, f"rq/palpate/{name}Request", req_type), qos=rel_qos)
-    r = DataReader(dp, Topic(dp, f"rr/palpate/{name}Reply", resp_type), qos=rel_qos)
-    t0 = time.time()
-    while time.time() - t0 < 5:
-        req.seq_low += 1
-        w.write(req)
-        t1 = time.time()
-        while time.time() - t1 < 0.5:
-            for resp in r.take(N=10):
-                if resp.seq_low == req.seq_low:
-                    return resp
-            time.sleep(0.01)
-    return None
+    """Calls /palpate/<name> once, as rclpy would, and returns its reply."""
+    return rt.ServiceClient(dp, f"palpate/{name}", req_type, resp_type, rel_qos, req.guid).call(req, seconds=5)
 
 
 resp = call("pause", rt.SetBool_Request, rt.SetBool_Response, rt.SetBool_Request(guid=[1, 2, 3, 4, 5, 6, 7, 8], data=True))

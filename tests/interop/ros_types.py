@@ -264,3 +264,49 @@ def use_loopback_config():
     cfg.write(LOOPBACK_CONFIG)
     cfg.close()
     os.environ["CYCLONEDDS_URI"] = "file://" + cfg.name
+
+
+class ServiceClient:
+    """A ROS 2 service client as rclpy's is: wait for the service, send the request
+    once, wait for the reply carrying its sequence number.
+
+    It never sends a request twice. A client that resent after a slow reply (the first
+    call to a service on a loaded machine can take over a second while discovery
+    completes) would have a set-parameters or a reset carried out twice; rclpy does
+    not resend, so neither does this."""
+
+    def __init__(self, dp, name, req_type, resp_type, qos, guid):
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        self.writer = DataWriter(dp, Topic(dp, f"rq/{name}Request", req_type), qos=qos)
+        self.reader = DataReader(dp, Topic(dp, f"rr/{name}Reply", resp_type), qos=qos)
+        self.guid, self.seq = list(guid), 0
+
+    def wait_for_service(self, seconds):
+        """True once the server's request reader and reply writer are both matched,
+        plus a short settle so that the server has matched this side too."""
+        t0 = time.time()
+        while time.time() - t0 < seconds:
+            if self.writer.get_matched_subscriptions() and self.reader.get_matched_publications():
+                time.sleep(0.2)
+                return True
+            time.sleep(0.01)
+        return False
+
+    def call(self, req, seconds=8):
+        """The reply to `req`, or None when the service is not there or does not
+        answer within `seconds`."""
+        t0 = time.time()
+        if not self.wait_for_service(seconds):
+            return None
+        self.seq += 1
+        req.guid, req.seq_low = self.guid, self.seq
+        self.writer.write(req)
+        while time.time() - t0 < seconds:
+            for resp in self.reader.take(N=10):
+                if resp.seq_low == self.seq:
+                    return resp
+            time.sleep(0.01)
+        return None

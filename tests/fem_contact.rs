@@ -148,10 +148,10 @@ fn backward_euler_press_on_the_image_mesh_is_steady() {
 /// iterations, the seed's damping and limits on), the ball 5 mm deep, gravity off,
 /// the force averaged over the last 0.3 s of the hold. The static FEM reference with
 /// the same contact on this mesh has no lateral force (1e-12 N of 0.34 N); the
-/// simulation's is 0.47 % of the normal force (0.94 % without the limits, 0.31 % at
-/// 8 substeps and 6 iterations), with fx = fy: the bias of the contact's
-/// Gauss-Seidel order (nodes in index order, x fastest). The aim is 0.2 %,
-/// not met yet; this guards the present 0.47 % against getting worse.
+/// simulation's is 0.03 % of the normal force, within the aim of 0.2 %.
+/// Before the contact's triangle pass went from the tool outward, alternating the
+/// direction among triangles at one distance (it went in index order, and reversing
+/// that order flipped the sign of the lateral force), it was 0.47 %.
 #[test]
 fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
     let o: Vec<String> = vec!["gravity=[0, 0, 0]".into(), "mesh.box.split=five".into()];
@@ -178,7 +178,7 @@ fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
     );
     assert!(f[2] > 0.05, "the ball presses: {f:?}");
     assert!(
-        lateral <= 6e-3,
+        lateral <= 2e-3,
         "lateral {:.3} % of the normal force",
         lateral * 100.0
     );

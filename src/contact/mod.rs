@@ -21,7 +21,10 @@
 //!   pushed out by the depth along the tool normal, the correction shared by the
 //!   barycentric weights: `dx_k = w_k b_k dlambda n`,
 //!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
-//!   exactly the depth for `a = 0`.
+//!   exactly the depth for `a = 0`. The triangles are taken one after another
+//!   (Gauss-Seidel) from the tool outward, by their rest centroids' distance to the
+//!   tool's origin; those at one distance, forward in one substep and backward in
+//!   the next, so that the pass's order does not push a symmetric press sideways.
 //! - **Friction** (optional, node and triangle contacts): the contact point's
 //!   displacement relative to the tool's surface point over the substep, tangential
 //!   part `t`: if `|t| < mu_s d` (`d` the normal correction) it is cancelled (stick),
@@ -156,6 +159,9 @@ pub struct Tool {
     cand_nodes: Vec<u32>,
     node_lambda: Vec<f64>,
     cand_tris: Vec<u32>,
+    /// Where each group of `cand_tris` at one distance from the tool starts, then
+    /// their end (see [`ContactWorld::prepare`]).
+    tri_groups: Vec<u32>,
     tri_lambda: Vec<f64>,
     reaction: Reaction,
     step_force: Vec3,
@@ -190,6 +196,7 @@ impl Tool {
             cand_nodes: Vec::new(),
             node_lambda: Vec::new(),
             cand_tris: Vec::new(),
+            tri_groups: Vec::new(),
             tri_lambda: Vec::new(),
             reaction: Reaction::default(),
             step_force: Vec3::zeros(),
@@ -307,6 +314,10 @@ impl Tool {
     }
 }
 
+/// Relative difference of squared distances under which two triangles are at one
+/// distance from a tool (one group of the triangle pass).
+const TIE: f64 = 1e-9;
+
 /// The tools and the surface acceleration structure.
 #[derive(Debug, Clone)]
 pub struct ContactWorld {
@@ -319,6 +330,13 @@ pub struct ContactWorld {
     stamp_id: u32,
     inside: Vec<u32>,
     inside_id: u32,
+    /// Each surface triangle's centroid at rest (the triangle pass's order).
+    rest_centroids: Vec<Vec3>,
+    /// Substeps prepared since the start or the last [`ContactWorld::restart`] (its
+    /// parity sets the direction within the triangle pass's groups).
+    substeps_seen: u64,
+    /// The candidate triangles with their distance keys (scratch of the sort).
+    keyed: Vec<(f64, u32)>,
     default_max_push: f64,
     deep_threshold: f64,
     /// Penetration below which a contact counts as satisfied (1e-9 of the mean edge),
@@ -354,6 +372,12 @@ impl ContactWorld {
             stamp_id: 0,
             inside: vec![0; x0.len()],
             inside_id: 0,
+            rest_centroids: surface
+                .iter()
+                .map(|f| f.iter().map(|&v| x0[v as usize]).sum::<Vec3>() / 3.0)
+                .collect(),
+            substeps_seen: 0,
+            keyed: Vec::new(),
             default_max_push: 0.5 * mean_edge,
             deep_threshold: mean_edge,
             slack: 1e-9 * mean_edge,
@@ -388,6 +412,12 @@ impl ContactWorld {
         b
     }
 
+    /// Back to the start of a run (with the body back at rest): the triangle pass's
+    /// alternation starts over, so that a run after a reset repeats a fresh one.
+    pub fn restart(&mut self) {
+        self.substeps_seen = 0;
+    }
+
     /// Starts a step: clears the per-step accumulators.
     pub fn begin_step(&mut self) {
         for t in &mut self.tools {
@@ -402,11 +432,13 @@ impl ContactWorld {
     /// Broad phase for substep `s` of `n`: interpolates each tool's pose and collects
     /// candidate nodes and triangles from the predicted positions `x`.
     pub fn prepare(&mut self, x: &[Vec3], inv_mass: &[f64], s: u32, n: u32) {
+        self.substeps_seen = self.substeps_seen.wrapping_add(1);
         for t in &mut self.tools {
             t.sub_prev = t.pose_start.lerp_slerp(&t.pose, s as f64 / n as f64);
             t.sub_pose = t.pose_start.lerp_slerp(&t.pose, (s + 1) as f64 / n as f64);
             t.cand_nodes.clear();
             t.cand_tris.clear();
+            t.tri_groups.clear();
             t.reaction.impulse = Vec3::zeros();
             t.reaction.angular = Vec3::zeros();
         }
@@ -450,6 +482,39 @@ impl ContactWorld {
                     }
                 }
             });
+            // The triangle pass is Gauss-Seidel, so its order matters. It goes from
+            // the tool outward (the distance of each triangle's rest centroid to
+            // the tool's origin), an order set by the geometry, not by how the mesh
+            // was numbered; triangles at the same distance (a mirror pair, a ring
+            // around a symmetric press) form a group taken forward in one substep
+            // and backward in the next. In index order a straight press on a
+            // mirror-symmetric block got a lateral force of 0.47 % of the normal
+            // one (reversing the order flipped its sign); in this order 0.03 %.
+            // Rest centroids, not deformed ones: with the deformed ones, two
+            // triangles at nearly one distance swapped places from substep to
+            // substep and a held tool's force chattered by 15 % tick to tick. (A
+            // Jacobi pass, order-free, was tried too: at 2 substeps its force on
+            // a 1 mm press varied by 34 % tick to tick.)
+            let centre = t.sub_pose.translation.vector;
+            let keyed = &mut self.keyed;
+            keyed.clear();
+            keyed.extend(ct.iter().map(|&tri| {
+                (
+                    (self.rest_centroids[tri as usize] - centre).norm_squared(),
+                    tri,
+                )
+            }));
+            keyed.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            ct.clear();
+            let mut first = 0.0;
+            for (k, &(d, tri)) in keyed.iter().enumerate() {
+                ct.push(tri);
+                if k == 0 || d - first > TIE * first {
+                    t.tri_groups.push(k as u32);
+                    first = d;
+                }
+            }
+            t.tri_groups.push(ct.len() as u32);
             t.node_lambda.clear();
             t.node_lambda.resize(t.cand_nodes.len(), 0.0);
             t.tri_lambda.clear();
@@ -529,7 +594,13 @@ impl ContactWorld {
                     .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
             }
             if !t.is_mesh {
-                for (slot, &tri) in t.cand_tris.iter().enumerate() {
+                let backward = self.substeps_seen.is_multiple_of(2);
+                let order = t.tri_groups.windows(2).flat_map(|g| {
+                    let (a, b) = (g[0] as usize, g[1] as usize);
+                    (0..b - a).map(move |j| if backward { b - 1 - j } else { a + j })
+                });
+                for slot in order {
+                    let tri = t.cand_tris[slot];
                     let f = self.tris[tri as usize];
                     if f.iter().any(|&v| self.inside[v as usize] == self.inside_id) {
                         continue;

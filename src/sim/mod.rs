@@ -257,6 +257,7 @@ impl Simulation {
         if let Some(f) = self.fem.as_mut() {
             f.reset();
         }
+        self.contact.restart();
         self.wake();
     }
 

@@ -57,12 +57,17 @@ impl Limits {
             let (i, j) = (i as usize, j as usize);
             let d = x[i] - x[j];
             let len2 = d.norm_squared();
-            // The length sweep's test (it skips nothing before it).
+            // Both sweeps skip a spring whose ends are both fixed or coincide (the
+            // length sweep after its test, the bending sweep before).
+            if w[i] + w[j] == 0.0 || len2 <= 0.0 {
+                continue;
+            }
+            // The length sweep's test.
             if outside(len2, l0, hi, lo).is_some() {
                 return false;
             }
-            // The bending sweep's tests, after its skips.
-            if !bend || w[i] + w[j] == 0.0 || len2 <= 0.0 {
+            // The bending sweep's test.
+            if !bend {
                 continue;
             }
             let r = match rot {

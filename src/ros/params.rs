@@ -15,18 +15,28 @@
 //! parameter, as `ros2 param set` types `6000`), then sent to the loop, which checks
 //! it against the session, applies it between two ticks as a loop event and records
 //! it; the reply carries the loop's verdict (`successful`, or the reason).
+//!
+//! Each accepted set is then published on `/parameter_events`
+//! (`rcl_interfaces/msg/ParameterEvent`, the parameters that changed, the node's
+//! full name, the wall-clock stamp), as rclpy does, so `ros2 param` watchers, rqt
+//! and a rosbag2 recording see the change. QoS as rclpy's parameter events: reliable,
+//! volatile, the last 1000.
 
 use crate::session::params::{Kind, Param};
 use ros2_client::parameters::raw::{
-    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterValue, SetParametersResult,
+    FloatingPointRange, IntegerRange, Parameter, ParameterDescriptor, ParameterEvent,
+    ParameterValue, SetParametersResult,
 };
+use ros2_client::qos::{Durability, History, QosProfile, WhenFull};
 use ros2_client::rcl_interfaces::{
     DescribeParametersRequest, DescribeParametersResponse, GetParameterTypesRequest,
     GetParameterTypesResponse, GetParametersRequest, GetParametersResponse, ListParametersRequest,
     ListParametersResponse, ListParametersResult, SetParametersAtomicallyResponse,
     SetParametersRequest, SetParametersResponse,
 };
-use ros2_client::{Message, Name, Node, Server, ServiceMapping, ServiceTypeName};
+use ros2_client::{
+    Message, MessageTypeName, Name, Node, Publisher, Server, ServiceMapping, ServiceTypeName,
+};
 use std::sync::{Arc, Mutex};
 
 /// `rcl_interfaces/msg/ParameterType` codes.
@@ -244,6 +254,23 @@ pub fn serve(
         "set_parameters_atomically",
         "SetParametersAtomically",
     )?;
+    let events_qos = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Fail)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 1000 });
+    let events_topic = node
+        .create_topic(
+            &Name::new("/", "parameter_events")
+                .map_err(|e| anyhow::anyhow!("topic /parameter_events: {e:?}"))?,
+            MessageTypeName::new("rcl_interfaces", "ParameterEvent"),
+            &events_qos,
+        )
+        .map_err(|e| anyhow::anyhow!("topic /parameter_events: {e:?}"))?;
+    let events: Events = Arc::new((
+        node.create_publisher(&events_topic, Some(events_qos.clone()))
+            .map_err(|e| anyhow::anyhow!("publisher /parameter_events: {e:?}"))?,
+        node_fqn.to_string(),
+    ));
     let snapshot = |t: &Table| t.lock().map(|v| v.clone()).unwrap_or_default();
     {
         let t = table.clone();
@@ -326,13 +353,13 @@ pub fn serve(
         });
     }
     {
-        let (t, tx) = (table.clone(), to_loop.clone());
+        let (t, tx, ev) = (table.clone(), to_loop.clone(), events.clone());
         rt.spawn(async move {
             loop {
                 let Ok((id, req)) = set_s.async_receive_request().await else {
                     continue;
                 };
-                let results = set(&t, &tx, &req, false).await;
+                let results = set(&t, &tx, &ev, &req, false).await;
                 let _ = set_s
                     .async_send_response(id, SetParametersResponse { results })
                     .await;
@@ -340,13 +367,13 @@ pub fn serve(
         });
     }
     {
-        let (t, tx) = (table, to_loop);
+        let (t, tx, ev) = (table, to_loop, events);
         rt.spawn(async move {
             loop {
                 let Ok((id, req)) = atomic_s.async_receive_request().await else {
                     continue;
                 };
-                let results = set(&t, &tx, &req, true).await;
+                let results = set(&t, &tx, &ev, &req, true).await;
                 // The first refusal with a reason of its own (not "not set: another
                 // parameter ... was refused").
                 let first_own = results
@@ -373,6 +400,7 @@ pub fn serve(
 async fn set(
     table: &Table,
     to_loop: &std::sync::mpsc::Sender<SetRequest>,
+    events: &Events,
     req: &SetParametersRequest,
     atomic: bool,
 ) -> Vec<SetParametersResult> {
@@ -419,6 +447,7 @@ async fn set(
             }
         })
         .collect();
+    let mut changed = Vec::new();
     if let Ok(mut t) = table.lock() {
         for ((name, value), r) in to_send.iter().zip(
             results
@@ -430,9 +459,29 @@ async fn set(
             if r.successful {
                 if let Some(p) = t.iter_mut().find(|p| p.name == *name) {
                     p.value = *value;
+                    changed.push(Parameter {
+                        name: p.name.clone(),
+                        value: value_of(p),
+                    });
                 }
             }
         }
     }
+    if !changed.is_empty() {
+        let (publisher, node) = &**events;
+        let event = ParameterEvent {
+            stamp: ros2_client::builtin_interfaces::Time::now(),
+            node: node.clone(),
+            new_parameters: Vec::new(),
+            changed_parameters: changed,
+            deleted_parameters: Vec::new(),
+        };
+        if let Err(e) = publisher.publish(event) {
+            eprintln!("palpate: /parameter_events not published: {e:?}");
+        }
+    }
     results
 }
+
+/// The `/parameter_events` publisher and the node's full name that its events carry.
+type Events = Arc<(Publisher<ParameterEvent>, String)>;

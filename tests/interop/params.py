@@ -13,7 +13,10 @@ id in front). In `.ci/run`, loopback only, inside `unshare -n`.
    set` types one) and the constraint iterations; `get` reads the new values;
 5. a value out of range, a read-only parameter, a wrong type and an unknown name are
    refused, each with its reason; an atomic set with one bad value sets nothing;
-6. the recording holds each accepted set as a loop event (`PARAMETER`, name and
+6. each accepted set is published on `/parameter_events` (`rt/parameter_events`,
+   `rcl_interfaces::msg::dds_::ParameterEvent_`) with the values that changed and
+   the node's full name, and a refused one is not;
+7. the recording holds each accepted set as a loop event (`PARAMETER`, name and
    value), and `palpate replay --verify` reproduces the session bit for bit.
 
 Prints "params: N passed, M failed".
@@ -38,6 +41,8 @@ from cyclonedds.core import Policy, Qos  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl.types import array, float64, int32, int64, sequence, uint8, uint32, uint64  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
 from cyclonedds.util import duration  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
@@ -65,6 +70,15 @@ class ParameterValue(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterVa
 class Parameter(IdlStruct, typename="rcl_interfaces::msg::dds_::Parameter_"):
     name: str = ""
     value: ParameterValue = field(default_factory=ParameterValue)
+
+
+@dataclass
+class ParameterEvent(IdlStruct, typename="rcl_interfaces::msg::dds_::ParameterEvent_"):
+    stamp: rt.Time = field(default_factory=rt.Time)
+    node: str = ""
+    new_parameters: sequence[Parameter] = field(default_factory=list)
+    changed_parameters: sequence[Parameter] = field(default_factory=list)
+    deleted_parameters: sequence[Parameter] = field(default_factory=list)
 
 
 @dataclass
@@ -188,7 +202,8 @@ check(len(vals) == 3 and vals[0].type == DOUBLE and vals[0].double_value == 5000
 ty = call("get_parameter_types", TypesReq, TypesResp, TypesReq(names=["material.poisson_ratio", "solver.substeps", "nope"]))
 check(ty is not None and list(ty.types) == [DOUBLE, INTEGER, NOT_SET], f"get_parameter_types ({list(ty.types) if ty else None})")
 
-# 4. set, then get
+# 4. set, then get (and watch /parameter_events as `ros2 param` and rqt do)
+events_reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent), qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1000)))
 time.sleep(1.0)
 s = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.young_modulus", double(6000.0)), Parameter("constraints.iterations", integer(6))]))
 res = list(s.results) if s else []
@@ -217,6 +232,12 @@ a = call("set_parameters_atomically", AtomicReq, AtomicResp, AtomicReq(parameter
 g = call("get_parameters", GetReq, GetResp, GetReq(names=["material.drag"]))
 check(a is not None and not a.result.successful and "[0, 0.49]" in a.result.reason and g is not None and g.values[0].double_value == 20.0, f"an atomic set with a bad value sets nothing ({a.result.reason if a else None}; drag still {g.values[0].double_value if g else None})")
 
+# 6. the parameter events: one per accepted set, none for the refused ones
+time.sleep(0.5)
+pev = [e for e in events_reader.take(N=100) if isinstance(e, ParameterEvent)]
+seen = [[(p.name, p.value.double_value if p.value.type == DOUBLE else p.value.integer_value) for p in e.changed_parameters] for e in pev]
+check(seen == [[("material.young_modulus", 6000.0), ("constraints.iterations", 6)], [("material.young_modulus", 7000.0)]] and all(e.node == "/palpate/palpate" and not e.new_parameters and not e.deleted_parameters and e.stamp.sec > 1.7e9 for e in pev),
+      f"/parameter_events: an event per accepted set, with the changed values, the node's name and a wall-clock stamp ({seen}, {[e.node for e in pev]})")
 _out, err = server.communicate(timeout=60)
 check(server.returncode == 0, f"the server exits cleanly (rc {server.returncode})")
 if server.returncode != 0:

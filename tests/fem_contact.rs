@@ -90,6 +90,24 @@ fn ball_press_matches_static_fem_with_contact() {
     close("backward Euler", implicit, reference, 0.05);
 }
 
+/// The ball's force against depth, 0.5, 1.5 and 3 mm into the top centre (symplectic
+/// Euler, 8 substeps, 6 iterations: converged, 20 iterations give the same), against
+/// the static reference with the same contact. Measured: -3.3, -13.8 and -6.2 % (1 mm,
+/// above: -2.8 %); at 2 substeps and 2 iterations -13.4 % (the force varying by 23 %
+/// tick to tick at that depth), -14.8 and -6.2 %. At 1.5 mm the
+/// simulation is 14 % under the reference (the aim is 5 %), the depth at
+/// which the ring of nodes 5 mm from the centre comes into contact; at 2 mm the
+/// reference's active set does not settle in 60 rounds (0.13 mm of penetration
+/// left), so that depth is not compared. This guards the figures against getting
+/// worse (15 %) while the cause is open.
+#[test]
+fn ball_press_force_against_depth() {
+    for depth in [0.0005, 0.0015, 0.003] {
+        let (reference, explicit) = press(&ball(depth), &EXPLICIT[..]);
+        close(&format!("{} mm", depth * 1e3), explicit, reference, 0.15);
+    }
+}
+
 /// Backward Euler pressing the ball 2 mm into the top of the image-derived mesh
 /// (`organ_probe.yaml`, frictionless, gravity off; `bench model --case organ_press`)
 /// at one and at three Newton iterations: the force is steady over the last 50 steps

@@ -32,6 +32,19 @@ fn fails_with(out: &std::process::Output, needles: &[&str]) -> String {
     err
 }
 
+/// `palpate mesh from-image IMAGE --label 1 --out DIR/o.msh`.
+fn from_image_label_1(image: &Path, dir: &Path) -> std::process::Output {
+    palpate(&[
+        "mesh",
+        "from-image",
+        image.to_str().unwrap(),
+        "--label",
+        "1",
+        "--out",
+        dir.join("o.msh").to_str().unwrap(),
+    ])
+}
+
 // ---- 1. Gmsh counts ---------------------------------------------------------------
 
 const GMSH_HEAD: &str = "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n";
@@ -183,15 +196,7 @@ fn vtu_and_vti_with_an_offset_past_the_data_panicked_in_vtkio() {
     );
     let f = dir.path().join("offset.vti");
     write(&f, vti.as_bytes());
-    let out = palpate(&[
-        "mesh",
-        "from-image",
-        f.to_str().unwrap(),
-        "--label",
-        "1",
-        "--out",
-        dir.path().join("o.msh").to_str().unwrap(),
-    ]);
+    let out = from_image_label_1(&f, dir.path());
     fails_with(&out, &["offset.vti", "malformed"]);
 }
 
@@ -628,15 +633,7 @@ fn vtu_and_vti_compression_header_declaring_a_terabyte_aborted_vtkio() {
     };
     let f = dir.path().join("tera.vti");
     write(&f, vti(tera).as_bytes());
-    let out = palpate(&[
-        "mesh",
-        "from-image",
-        f.to_str().unwrap(),
-        "--label",
-        "1",
-        "--out",
-        dir.path().join("o.msh").to_str().unwrap(),
-    ]);
+    let out = from_image_label_1(&f, dir.path());
     fails_with(
         &out,
         &[

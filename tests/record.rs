@@ -123,12 +123,18 @@ fn write_rosbag(path: &Path, seconds: f64) -> usize {
 }
 
 /// Replays a rosbag of `seconds` of phantom poses on `box_rig` with `--record`
-/// into `dir/name`; returns the replay's report and the recording's path.
-fn replay_rosbag(dir: &Path, seconds: f64, name: &str) -> (serde_json::Value, std::path::PathBuf) {
+/// into `dir/name` and the `extra` arguments; returns the replay's report, the
+/// recording's path and the number of poses in the bag.
+fn replay_rosbag(
+    dir: &Path,
+    seconds: f64,
+    name: &str,
+    extra: &[&str],
+) -> (serde_json::Value, std::path::PathBuf, usize) {
     let bag = dir.join("phantom.mcap");
-    write_rosbag(&bag, seconds);
+    let n = write_rosbag(&bag, seconds);
     let out = dir.join(name);
-    let r = ok(&palpate(&[
+    let mut args = vec![
         "replay",
         bag.to_str().unwrap(),
         "--scene",
@@ -137,26 +143,16 @@ fn replay_rosbag(dir: &Path, seconds: f64, name: &str) -> (serde_json::Value, st
         "/phantom/pose=probe",
         "--record",
         out.to_str().unwrap(),
-    ]));
-    (r, out)
+    ];
+    args.extend_from_slice(extra);
+    let r = ok(&palpate(&args));
+    (r, out, n)
 }
 
 #[test]
 fn a_rosbag_of_poses_drives_a_scene_and_its_recording_verifies_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("phantom.mcap");
-    let n = write_rosbag(&bag, 0.8);
-    let out = dir.path().join("run.mcap");
-    let r = ok(&palpate(&[
-        "replay",
-        bag.to_str().unwrap(),
-        "--scene",
-        "launch_configs/scenes/box_rig.yaml",
-        "--map",
-        "/phantom/pose=probe",
-        "--record",
-        out.to_str().unwrap(),
-    ]));
+    let (r, out, n) = replay_rosbag(dir.path(), 0.8, "run.mcap", &[]);
     assert!(r["max_force"].as_f64().unwrap() > 0.02, "{r}");
     let c = read_file(&out).unwrap();
     assert!(c.complete);
@@ -343,21 +339,7 @@ fn a_writer_that_falls_behind_drops_outputs_never_inputs_and_counts_them() {
 #[test]
 fn a_rosbag_replay_with_a_changed_key_records_the_scene_as_run() {
     let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("phantom.mcap");
-    write_rosbag(&bag, 0.3);
-    let out = dir.path().join("run.mcap");
-    ok(&palpate(&[
-        "replay",
-        bag.to_str().unwrap(),
-        "--scene",
-        "launch_configs/scenes/box_rig.yaml",
-        "--map",
-        "/phantom/pose=probe",
-        "--set",
-        "solver.substeps=3",
-        "--record",
-        out.to_str().unwrap(),
-    ]));
+    let (_, out, _) = replay_rosbag(dir.path(), 0.3, "run.mcap", &["--set", "solver.substeps=3"]);
     let c = read_file(&out).unwrap();
     let scene = String::from_utf8(c.attachments[0].data.clone()).unwrap();
     assert!(scene.contains("substeps: 3"), "{scene}");
@@ -395,7 +377,7 @@ fn a_fem_recording_replays_bit_for_bit() {
 #[test]
 fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() {
     let dir = tempfile::tempdir().unwrap();
-    let (_, out) = replay_rosbag(dir.path(), 0.6, "coupled.mcap");
+    let (_, out, _) = replay_rosbag(dir.path(), 0.6, "coupled.mcap", &[]);
     let c = read_file(&out).unwrap();
     let meta = c.metadata("palpate").unwrap();
     assert_eq!(meta.get("coupled").map(String::as_str), Some("1"));
@@ -451,7 +433,7 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
 #[test]
 fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
     let dir = tempfile::tempdir().unwrap();
-    let (_, out) = replay_rosbag(dir.path(), 0.4, "run.mcap");
+    let (_, out, _) = replay_rosbag(dir.path(), 0.4, "run.mcap", &[]);
     let c = read_file(&out).unwrap();
     let ev_id = c.channel_id("/palpate/loop/events").unwrap();
     let last = c

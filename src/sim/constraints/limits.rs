@@ -40,19 +40,17 @@ impl Limits {
             Some(l) => (1.0 + l.tau0, 1.0 - l.tau0),
             None => (f64::INFINITY, 0.0),
         };
-        let (k, rot) = match self.bending {
-            Some(b) => (
+        // The bending sweep's threshold and, in the corotated mode, its rotation.
+        let bend = self.bending.map(|b| {
+            (
                 b.delta0.cos() - SLACK,
                 (b.mode == BendingMode::Corotated).then_some(rotation),
-            ),
-            None => (f64::NAN, None),
-        };
-        let bend = self.bending.is_some();
-        for (((&[i, j], &l0), r0), _) in springs.ends[range.clone()]
+            )
+        });
+        for ((&[i, j], &l0), r0) in springs.ends[range.clone()]
             .iter()
             .zip(&springs.rest_length[range.clone()])
-            .zip(&springs.rest_dir[range.clone()])
-            .zip(range)
+            .zip(&springs.rest_dir[range])
         {
             let (i, j) = (i as usize, j as usize);
             let d = x[i] - x[j];
@@ -67,15 +65,14 @@ impl Limits {
                 return false;
             }
             // The bending sweep's test.
-            if !bend {
-                continue;
-            }
-            let r = match rot {
-                Some(m) => m * r0,
-                None => *r0,
-            };
-            if !within(d.dot(&r), len2, k) {
-                return false;
+            if let Some((k, rot)) = bend {
+                let r = match rot {
+                    Some(m) => m * r0,
+                    None => *r0,
+                };
+                if !within(d.dot(&r), len2, k) {
+                    return false;
+                }
             }
         }
         true

@@ -13,6 +13,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;
 use palpate::scene;
 use palpate::sim::constraints::{bending_sweep, length_sweep};
+use palpate::sim::fem::neo_hookean::force_blocks;
 use palpate::sim::fem::{force_range, FemModel, FemTets};
 use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
 use std::hint::black_box;
@@ -149,6 +150,16 @@ fn bench_kernels(c: &mut Criterion) {
                 &x,
                 &mut f,
             )
+        })
+    });
+    // The same forces through the lane kernel, over the two halves as the step
+    // runs it.
+    let (ba, bb) = tets.blocks.split_at(tets.blocks_a);
+    let (ta, tb) = m.tets.nodes.split_at(m.tets.nodes.len() / 2);
+    g.bench_function("neo_hookean_lanes", |b| {
+        b.iter(|| {
+            force_blocks(&coef, ta, ba, &x, &mut f);
+            force_blocks(&coef, tb, bb, &x, &mut f);
         })
     });
     g.finish();

@@ -1,7 +1,7 @@
 //! Element kernels in blocks of [`LANES`] elements, computed lane by lane.
 //!
-//! The explicit step's hot passes (the stable Neo-Hookean forces, the spring
-//! damping) gather each block's nodes into arrays of `LANES` values per quantity,
+//! The explicit step's hottest pass, the stable Neo-Hookean forces, gathers each
+//! block's nodes into arrays of `LANES` values per quantity,
 //! do the arithmetic on those arrays with plain loops over the lanes (which the
 //! compiler turns into vector instructions: 8 doubles per AVX-512 instruction, 4
 //! per AVX2 one), and scatter the forces back element by element, in element order.

@@ -268,7 +268,9 @@ pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f6
     }
 }
 
-/// Accumulates the elastic forces of a range of tetrahedra into `f`; `rot` and `r`
+/// Accumulates the elastic forces of a range of tetrahedra into `f`, tet by tet (the
+/// explicit step's stable Neo-Hookean forces go through the lane kernel
+/// [`neo_hookean::force_blocks`] instead); `rot` and `r`
 /// are those tets' slices of [`FemTets::rotation`] (updated) and [`FemTets::r`].
 /// When `IMPLICIT` it also stores each tet's rotation in `r` (for
 /// [`stiffness_product`]) and returns their energy; else it leaves `r` alone and
@@ -286,10 +288,6 @@ pub fn force_range<const IMPLICIT: bool>(
     f: &mut [Vec3],
 ) -> f64 {
     let (dm_inv, vol) = fem;
-    if !IMPLICIT && model == FemModel::NeoHookean {
-        neo_hookean::force_lanes(c, tets, dm_inv, vol, x, f);
-        return 0.0;
-    }
     let mut energy = 0.0;
     for (k, ((t, bm), &v0)) in tets.iter().zip(dm_inv).zip(vol).enumerate() {
         let fm = deformation(t, x, bm);
@@ -400,9 +398,8 @@ mod tests {
         assert!(energy_density(FemModel::NeoHookean, &c, &Matrix3::identity()).abs() < 1e-9);
     }
 
-    /// The lane kernel of the explicit step (blocks of 8, a partial last block, from
-    /// per-tet data and from the step's blocks) gives the forces of the per-tet
-    /// formula: the same to round-off, and the two feeds the same bit for bit.
+    /// The lane kernel of the explicit step (a block of 8 and a partial last block)
+    /// gives the forces of the per-tet formula, to round-off.
     #[test]
     fn neo_hookean_lane_kernel_matches_the_per_tet_forces() {
         let m = FemMaterial {
@@ -447,20 +444,17 @@ mod tests {
                 want[t[0] as usize] -= h.column(a);
             }
         }
-        let mut got = vec![Vec3::zeros(); x.len()];
-        neo_hookean::force_lanes(&c, &tets, &dm, &vol, &x, &mut got);
-        let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
-        assert!(scale > 0.0);
-        for (g, w) in got.iter().zip(&want) {
-            assert!((g - w).norm() <= 1e-12 * scale, "{g} vs {w}");
-        }
         let blocks: Vec<TetBlock> = dm
             .chunks(LANES)
             .zip(vol.chunks(LANES))
             .map(|(d, v)| TetBlock::new(d, v))
             .collect();
-        let mut again = vec![Vec3::zeros(); x.len()];
-        neo_hookean::force_blocks(&c, &tets, &blocks, &x, &mut again);
-        assert_eq!(got, again);
+        let mut got = vec![Vec3::zeros(); x.len()];
+        neo_hookean::force_blocks(&c, &tets, &blocks, &x, &mut got);
+        let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).norm() <= 1e-12 * scale, "{g} vs {w}");
+        }
     }
 }

@@ -64,49 +64,22 @@ simd! {
         x: &[Vec3],
         f: &mut [Vec3],
     ) {
-        run(c, tets, |k, _| blocks[k / LANES], x, f)
-    }
-}
-
-simd! {
-    /// [`force_blocks`] for tets whose `Dm^-1` and `V0` come as one per tet (any
-    /// range of them).
-    pub fn force_lanes(
-        c: &Coefficients,
-        tets: &[[u32; 4]],
-        dm_inv: &[Matrix3<f64>],
-        vol: &[f64],
-        x: &[Vec3],
-        f: &mut [Vec3],
-    ) {
-        run(c, tets, |k0, k1| TetBlock::new(&dm_inv[k0..k1], &vol[k0..k1]), x, f)
-    }
-}
-
-/// The loop of [`force_blocks`]: `block(k0, k1)` gives the data of `tets[k0..k1]`.
-#[inline(always)]
-fn run(
-    c: &Coefficients,
-    tets: &[[u32; 4]],
-    block: impl Fn(usize, usize) -> TetBlock,
-    x: &[Vec3],
-    f: &mut [Vec3],
-) {
-    let nt = tets.len();
-    if nt == 0 {
-        return;
-    }
-    let mut stage = [[[Lanes::ZERO; 3]; 4]; 2];
-    gather(&mut stage[0], &tets[..LANES.min(nt)], x);
-    let (mut k0, mut i) = (0, 0);
-    while k0 < nt {
-        let k1 = (k0 + LANES).min(nt);
-        if k1 < nt {
-            gather(&mut stage[1 - i], &tets[k1..(k1 + LANES).min(nt)], x);
+        let nt = tets.len();
+        if nt == 0 {
+            return;
         }
-        forces(c, &stage[i], &block(k0, k1), &tets[k0..k1], f);
-        k0 = k1;
-        i = 1 - i;
+        let mut stage = [[[Lanes::ZERO; 3]; 4]; 2];
+        gather(&mut stage[0], &tets[..LANES.min(nt)], x);
+        let (mut k0, mut i) = (0, 0);
+        while k0 < nt {
+            let k1 = (k0 + LANES).min(nt);
+            if k1 < nt {
+                gather(&mut stage[1 - i], &tets[k1..(k1 + LANES).min(nt)], x);
+            }
+            forces(c, &stage[i], &blocks[k0 / LANES], &tets[k0..k1], f);
+            k0 = k1;
+            i = 1 - i;
+        }
     }
 }
 

@@ -1,6 +1,7 @@
 //! Contact against a physics reference: the static linear FEM solution with the
 //! same frictionless contact ([`StaticFem::solve_contact`]: nodes held on the tool's
-//! surface, triangles between them pushed out) against the explicit step's contact
+//! surface, triangles between them pushed out; for the ball's deeper presses also
+//! the corotated energy's converged statics, [`StaticFem::nonlinear`]) against the explicit step's contact
 //! and backward Euler's contact inside the solve, on the common block at small
 //! strain (corotated FEM, which is linear FEM there; no strain or bend limits, which
 //! are guards, not physics).
@@ -11,7 +12,7 @@
 //! was half the explicit force at 1 mm (the ball sank between the nodes).
 
 use palpate::bench::accuracy::run;
-use palpate::bench::model_error::press_reference;
+use palpate::bench::model_error::{press_reference, press_reference_nonlinear};
 use palpate::scene;
 
 const EXPLICIT: [&str; 2] = ["solver.substeps=8", "constraints.iterations=6"];
@@ -26,6 +27,21 @@ const IMPLICIT: [&str; 5] = [
 /// The reference's and the simulation's force on the tool (N) at the end of a press
 /// ramped over 0.3 s and held 0.1 s.
 fn press(tool: &str, setting: &[&str]) -> ([f64; 3], [f64; 3]) {
+    let sc = block(tool, setting);
+    let r = press_reference(&sc, 0.4).expect("an FEM material");
+    assert!(r.penetration < 1e-9, "reference converged: {r:?}");
+    (r.force.into(), simulate(sc))
+}
+
+/// The simulation's force on the tool (N) after 0.4 s.
+fn simulate(mut sc: scene::Scenario) -> [f64; 3] {
+    let out = run(&mut sc, 0.4);
+    assert!(out.stable);
+    out.force_vec.into()
+}
+
+/// The common block, corotated, gravity off, no limits, with `tool` and `setting`.
+fn block(tool: &str, setting: &[&str]) -> scene::Scenario {
     let mut o: Vec<String> = vec![
         "material.model=corotated".into(),
         "gravity=[0, 0, 0]".into(),
@@ -35,13 +51,8 @@ fn press(tool: &str, setting: &[&str]) -> ([f64; 3], [f64; 3]) {
     ];
     o.extend(setting.iter().map(|s| s.to_string()));
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut sc = scene::load_with(root.join("launch_configs/scenes/common_block.yaml"), &o)
-        .expect("the common block loads");
-    let r = press_reference(&sc, 0.4).expect("an FEM material");
-    assert!(r.penetration < 1e-9, "reference converged: {r:?}");
-    let out = run(&mut sc, 0.4);
-    assert!(out.stable);
-    (r.force.into(), out.force_vec.into())
+    scene::load_with(root.join("launch_configs/scenes/common_block.yaml"), &o)
+        .expect("the common block loads")
 }
 
 fn ball(depth: f64) -> String {
@@ -90,21 +101,54 @@ fn ball_press_matches_static_fem_with_contact() {
     close("backward Euler", implicit, reference, 0.05);
 }
 
-/// The ball's force against depth, 0.5, 1.5 and 3 mm into the top centre (symplectic
-/// Euler, 8 substeps, 6 iterations: converged, 20 iterations give the same), against
-/// the static reference with the same contact. Measured: -3.3, -13.8 and -6.2 % (1 mm,
-/// above: -2.8 %); at 2 substeps and 2 iterations -13.4 % (the force varying by 23 %
-/// tick to tick at that depth), -14.8 and -6.2 %. At 1.5 mm the
-/// simulation is 14 % under the reference (the aim is 5 %), the depth at
-/// which the ring of nodes 5 mm from the centre comes into contact; at 2 mm the
-/// reference's active set does not settle in 60 rounds (0.13 mm of penetration
-/// left), so that depth is not compared. This guards the figures against getting
-/// worse (15 %) while the cause is open.
+/// The ball's force against depth, 0.5, 1.5 and 2 mm into the top centre
+/// (symplectic Euler, 8 substeps, 6 iterations: converged, 20 iterations give the
+/// same), against two static references with the same contact: linear FEM, and the
+/// corotated energy's own converged statics ([`StaticFem::nonlinear`], a
+/// quasi-Newton solve on that energy). Measured: against the nonlinear statics
+/// -0.3 % at every depth (3 mm too, -0.2 %, a 100 s solve left out here); against
+/// linear FEM -3.3, -4.3 and -7.4 % (3 mm: -9.7 %), the same as the nonlinear
+/// statics' own difference from linear FEM (-3.0, -4.0, -7.1 %): the ball's
+/// few contact nodes take local strains of 10 to 40 %, and the gap is the
+/// material's geometric nonlinearity, not the step's contact. So the force is held
+/// to 2 % of the nonlinear statics, and to linear FEM at the 5 % up to
+/// 1.5 mm and at 10 % at 2 mm. (Until the reference kept the triangle points the
+/// ball pushed in the last round, its active set did not settle at 2 mm, and at
+/// 1.5 mm it stopped on a wrong set 10 % over the converged one: the -13.8 % this
+/// test once reported.)
 #[test]
 fn ball_press_force_against_depth() {
-    for depth in [0.0005, 0.0015, 0.003] {
-        let (reference, explicit) = press(&ball(depth), &EXPLICIT[..]);
-        close(&format!("{} mm", depth * 1e3), explicit, reference, 0.15);
+    for (depth, linear_tol) in [(0.0005, 0.05), (0.0015, 0.05), (0.002, 0.10)] {
+        let what = format!("{} mm", depth * 1e3);
+        let sc = block(&ball(depth), &EXPLICIT[..]);
+        let linear = press_reference(&sc, 0.4).expect("an FEM material");
+        assert!(
+            linear.penetration < 1e-9,
+            "{what}: linear reference converged: {linear:?}"
+        );
+        let nonlinear = (depth < 0.0018).then(|| {
+            let nl = press_reference_nonlinear(&sc, 0.4).expect("an FEM material");
+            assert!(
+                nl.penetration < 1e-9,
+                "{what}: nonlinear reference converged: {nl:?}"
+            );
+            nl.force.into()
+        });
+        let explicit = simulate(sc);
+        close(
+            &format!("{what} against linear FEM"),
+            explicit,
+            linear.force.into(),
+            linear_tol,
+        );
+        if let Some(nl) = nonlinear {
+            close(
+                &format!("{what} against the corotated statics"),
+                explicit,
+                nl,
+                0.02,
+            );
+        }
     }
 }
 

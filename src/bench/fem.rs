@@ -1,5 +1,5 @@
-//! A small static linear-elastic FEM solver on the same tetrahedral mesh, the
-//! numerical reference of the accuracy harness.
+//! A small static FEM solver on the same tetrahedral mesh, the physics reference
+//! of the accuracy harness: linear elasticity, or a material's own energy.
 //!
 //! Linear (constant-strain) tetrahedra, isotropic material `(E, nu)`, small strain.
 //! Element stiffness `K_e = V B^T D B` (`B` the 6 x 12 strain-displacement matrix from
@@ -25,8 +25,23 @@
 //! minus the sum of the held nodes' normal forces. A triangle the tool penetrates
 //! between nodes (none of its corners held) is pushed at its deepest point by a
 //! stiff spring whose force carries over from round to round (augmented Lagrangian,
-//! [`crate::sim::cg::Pushed`]), until its penetration is gone too. This is
-//! Palpate's contact ([`crate::contact`]: nodes, then triangles) solved exactly.
+//! [`crate::sim::cg::Pushed`]), until its penetration is gone too; a triangle
+//! point the tool pushed in the last round stays in the set wherever it is now, as
+//! a held node does, until the tool would have to pull it (else a point pushed
+//! exactly onto the surface dropped out, the body sprang back, and on the ball
+//! 1.5 mm deep the set stopped on a wrong answer 10 % over the converged one, and
+//! at 2 mm never settled). This is Palpate's contact ([`crate::contact`]: nodes,
+//! then triangles) solved exactly.
+//!
+//! ## A nonlinear energy ([`StaticFem::nonlinear`])
+//! The same rounds with the residual `f + f_int(X + u)` of a material of
+//! [`crate::sim::fem`] and, as each round's system matrix, the warped stiffness at
+//! the current rotations: quasi-Newton on that energy, run until a round moves no
+//! node by more than 1e-8 of the largest displacement. For the corotated energy
+//! (whose exact tangent the warped stiffness is, but for the rotations' derivative)
+//! the ball's press converges in 20 to 400 rounds; for stable Neo-Hookean at 30 %
+//! local strain the rounds oscillate (its tangent is stiffer than linear
+//! elasticity's there) and do not settle: check `penetration` and `rounds`.
 
 use crate::mesh::{tet_volume, TetMesh, Vec3};
 use nalgebra::{Matrix3, SMatrix, SVector};
@@ -34,13 +49,30 @@ use nalgebra::{Matrix3, SMatrix, SVector};
 type M12 = SMatrix<f64, 12, 12>;
 type V12 = SVector<f64, 12>;
 
-/// A static linear-elastic problem on a mesh.
+/// A static elastic problem on a mesh: linear, or a finite-element energy of
+/// [`crate::sim::fem`] ([`StaticFem::nonlinear`]).
 pub struct StaticFem {
     ke: Vec<M12>,
     tets: Vec<[u32; 4]>,
     fixed: Vec<bool>,
     /// Jacobi weights: `1 / K_ii` per degree of freedom, 0 at fixed nodes.
     jacobi: Vec<Vec3>,
+    /// The energy, when not linear elasticity.
+    nonlinear: Option<Nonlinear>,
+}
+
+/// A finite-element energy with its per-tet precomputation (the simulation's own,
+/// [`crate::sim::fem::FemTets`]: the same discretisation).
+struct Nonlinear {
+    material: crate::sim::fem::FemMaterial,
+    fem: crate::sim::fem::FemTets,
+}
+
+/// The state of a nonlinear solve: the tets' rotations at the current positions
+/// (warm starts of the polar decomposition, and the warped stiffness's frame).
+struct Tangent {
+    rot: Vec<[f64; 4]>,
+    r: Vec<Matrix3<f64>>,
 }
 
 /// The result of a solve.
@@ -115,6 +147,85 @@ impl StaticFem {
             tets: mesh.tets.clone(),
             fixed: fixed.to_vec(),
             jacobi,
+            nonlinear: None,
+        }
+    }
+
+    /// The static problem of `material`'s own energy (corotated or stable
+    /// Neo-Hookean) on the model's mesh, for [`StaticFem::solve_contact`]: each
+    /// round's residual is `f + f_int(X + u)` with the energy's forces, and its
+    /// system matrix the warped stiffness at the current rotations
+    /// ([`crate::sim::fem::stiffness_product`]; the Jacobi weights of the linear
+    /// problem). That is a quasi-Newton method on the energy; with enough rounds it
+    /// converges to the energy's equilibrium with the contact, the converged
+    /// nonlinear statics of the material.
+    pub fn nonlinear(
+        model: &crate::model::Model,
+        material: crate::sim::fem::FemMaterial,
+    ) -> StaticFem {
+        let mut s = StaticFem::new(
+            &model.mesh,
+            material.young_modulus,
+            material.poisson_ratio,
+            &model.fixed,
+        );
+        s.tets = model.tets.nodes.clone();
+        s.nonlinear = Some(Nonlinear {
+            material,
+            fem: crate::sim::fem::FemTets::prepare(model),
+        });
+        s
+    }
+
+    /// `b = f + f_int(x)` (linear: `f - K u`) with the fixed nodes' rows zeroed;
+    /// for an energy also the rotations at `x` into `tan`.
+    fn residual(&self, f: &[Vec3], x: &[Vec3], u: &[Vec3], tan: &mut Tangent, b: &mut [Vec3]) {
+        match &self.nonlinear {
+            None => {
+                self.apply(u, b);
+                for (bi, fi) in b.iter_mut().zip(f) {
+                    *bi = fi - *bi;
+                }
+            }
+            Some(nl) => {
+                b.copy_from_slice(f);
+                crate::sim::fem::force_range::<true>(
+                    nl.material.model,
+                    &nl.material.coefficients(),
+                    &self.tets,
+                    (&nl.fem.dm_inv, &nl.fem.volume),
+                    &mut tan.rot,
+                    &mut tan.r,
+                    x,
+                    b,
+                );
+            }
+        }
+        for (bi, &fx) in b.iter_mut().zip(&self.fixed) {
+            if fx {
+                *bi = Vec3::zeros();
+            }
+        }
+    }
+
+    /// `out = A p`, the system matrix of a round: `K` (linear), or the warped
+    /// stiffness at the rotations of `tan`; the fixed nodes' rows zeroed.
+    fn tangent_apply(&self, tan: &Tangent, p: &[Vec3], out: &mut [Vec3]) {
+        let Some(nl) = &self.nonlinear else {
+            return self.apply(p, out);
+        };
+        out.iter_mut().for_each(|v| *v = Vec3::zeros());
+        crate::sim::fem::stiffness_product(
+            nl.material.lame(),
+            &self.tets,
+            (&nl.fem.dm_inv, &nl.fem.volume, &tan.r),
+            p,
+            out,
+        );
+        for (o, f) in out.iter_mut().zip(&self.fixed) {
+            if *f {
+                *o = Vec3::zeros();
+            }
         }
     }
 
@@ -198,9 +309,16 @@ impl StaticFem {
         let mut x = x0.to_vec();
         let mut d = vec![Vec3::zeros(); n];
         let mut b = vec![Vec3::zeros(); n];
-        let mut ku = vec![Vec3::zeros(); n];
+        let nt = self.tets.len();
+        let mut tan = Tangent {
+            rot: vec![[1.0, 0.0, 0.0, 0.0]; nt],
+            r: vec![Matrix3::identity(); nt],
+        };
+        // The last round's largest correction, against the largest displacement (an
+        // energy's rounds are quasi-Newton steps: done when they no longer move it).
+        let mut step = f64::INFINITY;
         let (mut kept, mut contacts, mut solved) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut tris, mut tris_solved) = (Vec::new(), Vec::new());
+        let (mut tris, mut tris_solved, mut kept_tris) = (Vec::new(), Vec::new(), Vec::new());
         let (mut lambda, mut lambda_tri) = (Vec::new(), Vec::<f64>::new());
         // The triangle points' springs: ten times the mean stiffness of a node.
         let free: Vec<f64> = self
@@ -224,7 +342,7 @@ impl StaticFem {
             }
             world.prepare(&x, inv_mass, 0, 1);
             world.node_contacts(&x, &kept, &mut contacts);
-            world.tri_contacts(&x, &contacts, &[], &mut tris);
+            world.tri_contacts(&x, &contacts, &kept_tris, &mut tris);
             penetration = contacts
                 .iter()
                 .map(|c| c.depth)
@@ -232,22 +350,21 @@ impl StaticFem {
                 .fold(0.0, f64::max);
             let pulling = lambda.iter().any(|l: &f64| *l < 0.0);
             scale = scale.max(penetration);
-            if round > 0 && !pulling && penetration <= 1e-9 * scale.max(1e-12) {
+            let settled = self.nonlinear.is_none() || step <= 1e-8;
+            if round > 0 && !pulling && settled && penetration <= 1e-9 * scale.max(1e-12) {
                 break;
             }
             // An active set that cycles among nodes carrying next to no force: stop
             // once the force holds still to 1e-6 and the penetration is 1e-3 of the
             // largest seen.
             if round > 2
+                && settled
                 && (force - last_force).norm() <= 1e-6 * force.norm()
                 && penetration <= 1e-3 * scale
             {
                 break;
             }
-            self.apply(&u, &mut ku);
-            for (((bi, fi), kui), &fx) in b.iter_mut().zip(f).zip(&ku).zip(&self.fixed) {
-                *bi = if fx { Vec3::zeros() } else { fi - kui };
-            }
+            self.residual(f, &x, &u, &mut tan, &mut b);
             let held: Vec<Held> = contacts
                 .iter()
                 .map(|c| Held {
@@ -268,7 +385,7 @@ impl StaticFem {
                 })
                 .collect();
             cg::solve_constrained(
-                |p, ap| self.apply(p, ap),
+                |p, ap| self.tangent_apply(&tan, p, ap),
                 &self.jacobi,
                 &b,
                 (&held, &pushed),
@@ -282,11 +399,19 @@ impl StaticFem {
             for (ui, di) in u.iter_mut().zip(&d) {
                 *ui += di;
             }
+            let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
+            step = d.iter().map(|v| v.norm()).fold(0.0, f64::max) / umax.max(1e-300);
             kept = contacts
                 .iter()
                 .zip(&lambda)
                 .filter(|(_, l)| **l > 0.0)
                 .map(|(c, _)| *c)
+                .collect();
+            kept_tris = tris
+                .iter()
+                .zip(&lambda_tri)
+                .filter(|(_, l)| **l > 0.0)
+                .map(|(t, _)| *t)
                 .collect();
             preload = tris
                 .iter()

@@ -467,6 +467,24 @@ fn cases(quick: bool, only: &[String]) -> anyhow::Result<Vec<&'static str>> {
 /// The static linear FEM reference of a press: the scene's tools at their poses at
 /// `t_end`, frictionless, on the same mesh, no body force.
 pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem::ContactSolution> {
+    press_reference_of(base, t_end, false)
+}
+
+/// [`press_reference`] with the scene's own FEM energy in place of linear
+/// elasticity ([`StaticFem::nonlinear`]): the converged nonlinear statics of the
+/// press, at most 400 rounds.
+pub fn press_reference_nonlinear(
+    base: &Scenario,
+    t_end: f64,
+) -> anyhow::Result<super::fem::ContactSolution> {
+    press_reference_of(base, t_end, true)
+}
+
+fn press_reference_of(
+    base: &Scenario,
+    t_end: f64,
+    nonlinear: bool,
+) -> anyhow::Result<super::fem::ContactSolution> {
     let m = &base.sim.model;
     let mut world = base.sim.contact.clone();
     for (tool, tr) in world.tools.iter_mut().zip(&base.trajectories) {
@@ -479,9 +497,16 @@ pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem
             "the press reference needs the scene's E and nu: load it with an FEM material"
         );
     };
-    let fem = StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed);
+    let (fem, rounds) = if nonlinear {
+        (StaticFem::nonlinear(m, mat), 400)
+    } else {
+        (
+            StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed),
+            60,
+        )
+    };
     let f = vec![Vec3::zeros(); m.mesh.nodes.len()];
-    Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 60))
+    Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, rounds))
 }
 
 /// The number of rows [`run_all`] makes (for a progress bar).

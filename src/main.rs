@@ -785,14 +785,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(press::count(quick, refine) as u64);
                     let rows = press::run_all(&root, &out, quick, refine, &b)?;
                     b.finish_and_clear();
-                    outln!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting");
+                    outln!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting (its last step's force, lateral over normal, and spread: standard deviation over mean in the last 50 ms)");
                     outln!(
-                        "{:>8} {:>7} {:>8} {:>10} {:>9} {:>10} {:>9} {:>8}",
-                        "cell mm", "tets", "depth mm", "FEM+c N", "Hertz N", "Palpate N", "lateral", "step ms"
+                        "{:>8} {:>7} {:>8} {:>10} {:>9} {:>10} {:>9} {:>9} {:>8}",
+                        "cell mm", "tets", "depth mm", "FEM+c N", "Hertz N", "Palpate N", "lateral", "spread", "step ms"
                     );
                     for r in &rows {
                         outln!(
-                            "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.3}",
+                            "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.2}% {:>8.3}",
                             r.cell * 1e3,
                             r.tets,
                             r.depth * 1e3,
@@ -800,6 +800,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             r.hertz,
                             r.palpate,
                             100.0 * r.lateral,
+                            100.0 * r.spread,
                             r.step_ms
                         );
                     }

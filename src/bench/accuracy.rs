@@ -69,12 +69,20 @@ pub struct Outcome {
     pub sim: f64,
     /// Median step (ms).
     pub step_ms: f64,
+    /// The first tool's normal force over the run's last 50 steps: its standard
+    /// deviation relative to its mean (tick-to-tick chatter a hand would feel;
+    /// NaN without a tool).
+    pub force_spread: f64,
 }
+
+/// Steps at the end of a run over which [`Outcome::force_spread`] is taken.
+const SPREAD_STEPS: usize = 50;
 
 /// Runs a scene for `sim_time` simulated seconds, driving its tools, timing each step.
 pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
+    let mut forces = Vec::with_capacity(SPREAD_STEPS);
     let t0 = Instant::now();
     let mut stable = true;
     for _ in 0..steps {
@@ -82,6 +90,12 @@ pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
         let t = Instant::now();
         let info = sc.sim.step();
         times.push(t.elapsed().as_secs_f64());
+        if let Some(t) = sc.sim.contact.tools.first() {
+            if forces.len() == SPREAD_STEPS {
+                forces.remove(0);
+            }
+            forces.push(t.output.force[2]);
+        }
         if info.quarantined > 0 || !sc.sim.state.is_finite() {
             stable = false;
             break;
@@ -109,7 +123,20 @@ pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
         wall,
         sim: sc.sim.state.time,
         step_ms: times.get(times.len() / 2).copied().unwrap_or(0.0) * 1e3,
+        force_spread: spread(&forces),
     }
+}
+
+/// The standard deviation of `v` relative to the magnitude of its mean (NaN when
+/// empty).
+fn spread(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|f| (f - mean).powi(2)).sum::<f64>() / n;
+    var.sqrt() / mean.abs()
 }
 
 fn rms_err(x: &[Vec3], xr: &[Vec3], x0: &[Vec3]) -> f64 {

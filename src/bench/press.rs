@@ -12,7 +12,9 @@
 //! - `Palpate`: the recommended 1 kHz material (stable Neo-Hookean, symplectic
 //!   Euler, the scene's damping and limits), the ball ramped to its depth over
 //!   0.3 s and held 0.1 s; 2 substeps on the 5 mm mesh and 4 on the 2.5 mm one
-//!   (the explicit step's limit halves with the cell).
+//!   (the explicit step's limit halves with the cell); its force is the last
+//!   step's, beside its spread over the last 50 ms (standard deviation over mean:
+//!   the tick-to-tick chatter a hand would feel).
 //!
 //! The mesh's share of the error is the reference on the 5 mm mesh against the
 //! reference on the finest; the model's share is Palpate against the reference on
@@ -42,6 +44,9 @@ pub struct PressRow {
     pub palpate: f64,
     /// Palpate's lateral over normal force.
     pub lateral: f64,
+    /// Palpate's normal force over the last 50 ms of the hold: standard deviation
+    /// over mean ([`super::accuracy::Outcome::force_spread`]).
+    pub spread: f64,
     /// Palpate's median step (ms per simulated ms).
     pub step_ms: f64,
 }
@@ -104,16 +109,17 @@ pub fn run_all(
             ));
             let mut sc = load(root, k, depth, substeps, 0.75 * t_end)?;
             let r = press_reference(&sc, t_end)?;
-            let (palpate, lateral, step_ms) = if sim {
+            let (palpate, lateral, spread, step_ms) = if sim {
                 let o = run(&mut sc, t_end);
                 let f = o.force_vec;
                 (
                     if o.stable { o.force } else { f64::NAN },
                     (f.x * f.x + f.y * f.y).sqrt() / f.z.abs(),
+                    o.force_spread,
                     o.step_ms,
                 )
             } else {
-                (f64::NAN, f64::NAN, f64::NAN)
+                (f64::NAN, f64::NAN, f64::NAN, f64::NAN)
             };
             rows.push(PressRow {
                 cell: 0.005 / k as f64,
@@ -123,6 +129,7 @@ pub fn run_all(
                 hertz: 4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * depth.powf(1.5),
                 palpate,
                 lateral,
+                spread,
                 step_ms,
             });
             progress.inc(1);
@@ -131,7 +138,7 @@ pub fn run_all(
     std::fs::create_dir_all(out)?;
     let mut w = Table::create(
         &out.join("press.csv"),
-        "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,step_ms",
+        "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,palpate_force_spread,step_ms",
     )?;
     for r in &rows {
         w.row([
@@ -142,6 +149,7 @@ pub fn run_all(
             format!("{:.6}", r.hertz),
             format!("{:.6}", r.palpate),
             format!("{:.4e}", r.lateral),
+            format!("{:.4e}", r.spread),
             format!("{:.4}", r.step_ms),
         ])?;
     }

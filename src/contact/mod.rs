@@ -15,9 +15,11 @@
 //!   on the tool surface (`PointQuery::project_point`). With compliance `a` this is
 //!   an XPBD constraint `C = -depth`, `dlambda = (depth - a~ lambda) / (w + a~)`,
 //!   `a~ = a / h^2`, `dx = w dlambda n`; `a = 0` is a hard contact.
-//! - **Triangle contacts**: a candidate triangle none of whose corners is inside,
-//!   but which the tool still penetrates (a needle tip or a box edge between nodes),
-//!   is found with parry's `contact` query. Its deepest point `p = sum b_k x_k` is
+//! - **Triangle contacts**: a candidate triangle that the tool still penetrates
+//!   (a needle tip or a box edge between nodes, a ball's curve next to the node it
+//!   holds) is found with parry's `contact` query, unless its deepest point is a
+//!   corner the node pass found inside (that node's contact already; see
+//!   "Triangles next to a node in contact"). Its deepest point `p = sum b_k x_k` is
 //!   pushed out by the depth along the tool normal, the correction shared by the
 //!   barycentric weights: `dx_k = w_k b_k dlambda n`,
 //!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
@@ -33,6 +35,26 @@
 //! - Each correction is limited to `max_push` per iteration, so a tool teleported
 //!   deep into the organ pushes the tissue out over several steps instead of in one
 //!   explosive jump; such a step is counted in `deep_penetration_steps`.
+//!
+//! ## Triangles next to a node in contact
+//! The triangle pass once skipped every triangle with a corner inside the tool.
+//! Under a ball smaller than two cells (the 8 mm ball on the 5 mm common block) at
+//! 0.5 to 1 mm deep, only the centre node touches; with its triangles skipped, the
+//! ball could sink into the faces around it, nothing held the node at the ball's
+//! apex, and at 2 substeps (h = 0.5 ms) the node slid and bounced on the ball: the
+//! force varied by 25 to 34 % (standard deviation) from tick to tick, from 0.002 to
+//! 0.083 N at 1 mm, and any compliance above zero settled it on the ball's side,
+//! 30 % under the static reference. Pushing those faces too (as the static
+//! reference and the implicit solve do, [`ContactWorld::tri_contacts`]) makes the
+//! force steady (standard deviations of 0.07 and 0.11 %), 6.0 and 0.9 % under the
+//! static linear reference (`tests/fem_contact.rs`). The six-tet block's deeper
+//! presses, where several nodes touch, are unchanged. On the five-tet split at
+//! 5 mm, where the strain limit (`tau0` 0.2) is reached under the ball, the limit
+//! and the contact now work against each other more: 0.39 N where the same
+//! material without limits, converged, gives 0.352 N (before: 0.30 N; 0.330 N at 8
+//! substeps); with `tau0` 0.4, which the press does not reach, 0.355 N, steady,
+//! where the old rule chattered by 14 %. The lateral force of that press is 0.38 %
+//! of the normal force (before: 0.03 %), the two sweeps' remaining order bias.
 //!
 //! ## Tool force
 //! A correction `dx` of a node of mass `m` in a substep of length `h` is the effect
@@ -602,9 +624,6 @@ impl ContactWorld {
                 for slot in order {
                     let tri = t.cand_tris[slot];
                     let f = self.tris[tri as usize];
-                    if f.iter().any(|&v| self.inside[v as usize] == self.inside_id) {
-                        continue;
-                    }
                     let Some([a, b, c]) = corners_within(x, f, &reach) else {
                         continue;
                     };
@@ -615,6 +634,14 @@ impl ContactWorld {
                         continue;
                     }
                     let bary = barycentric(&a, &b, &c, &on_tri);
+                    // A deepest point at a corner the node pass found inside is that
+                    // node's contact already; anywhere else on the triangle it is not
+                    // (module docs, "Triangles next to a node in contact").
+                    if (0..3).any(|k| {
+                        bary[k] > 1.0 - 1e-9 && self.inside[f[k] as usize] == self.inside_id
+                    }) {
+                        continue;
+                    }
                     let ws: f64 = (0..3)
                         .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
                         .sum();

@@ -40,7 +40,22 @@ fn simulate(mut sc: scene::Scenario) -> [f64; 3] {
     out.force_vec.into()
 }
 
-/// The common block, corotated, gravity off, no limits, with `tool` and `setting`.
+/// The first tool's normal force (N) at each of the steps `from..steps` of a run of
+/// `steps` steps.
+fn normal_forces(sc: &mut scene::Scenario, steps: usize, from: usize) -> Vec<f64> {
+    let mut f = Vec::new();
+    for step in 0..steps {
+        sc.drive_tools();
+        sc.sim.step();
+        if step >= from {
+            f.push(sc.sim.contact.tools[0].output.force[2]);
+        }
+    }
+    f
+}
+
+/// The common block, corotated (unless `setting` names another material), gravity
+/// off, no limits, with `tool` and `setting`.
 fn block(tool: &str, setting: &[&str]) -> scene::Scenario {
     let mut o: Vec<String> = vec![
         "material.model=corotated".into(),
@@ -115,7 +130,8 @@ fn ball_press_matches_static_fem_with_contact() {
 /// 1.5 mm and at 10 % at 2 mm. (Until the reference kept the triangle points the
 /// ball pushed in the last round, its active set did not settle at 2 mm, and at
 /// 1.5 mm it stopped on a wrong set 10 % over the converged one: the -13.8 % this
-/// test once reported.)
+/// test once reported.) The recommended material, stable Neo-Hookean, against its
+/// own converged statics at 0.5 and 1.5 mm: -0.31 and -0.35 %.
 #[test]
 fn ball_press_force_against_depth() {
     for (depth, linear_tol) in [(0.0005, 0.05), (0.0015, 0.05), (0.002, 0.10)] {
@@ -149,6 +165,23 @@ fn ball_press_force_against_depth() {
                 0.02,
             );
         }
+        if depth < 0.0018 {
+            // The recommended material, stable Neo-Hookean, against its own statics.
+            let mut o = vec!["material.model=neo_hookean"];
+            o.extend(EXPLICIT);
+            let sc = block(&ball(depth), &o);
+            let nl = press_reference_nonlinear(&sc, 0.4).expect("an FEM material");
+            assert!(
+                nl.penetration < 1e-9,
+                "{what}: Neo-Hookean reference converged: {nl:?}"
+            );
+            close(
+                &format!("{what} against the Neo-Hookean statics"),
+                simulate(sc),
+                nl.force.into(),
+                0.02,
+            );
+        }
     }
 }
 
@@ -176,14 +209,7 @@ fn backward_euler_press_on_the_image_mesh_is_steady() {
         let mut sc = scene::load_with(root.join("launch_configs/scenes/organ_probe.yaml"), &o)
             .expect("the organ scene loads");
         let reference = press_reference(&sc, 0.6).expect("an FEM material").force.z;
-        let mut forces = Vec::new();
-        for step in 0..600 {
-            sc.drive_tools();
-            sc.sim.step();
-            if step >= 550 {
-                forces.push(sc.sim.contact.tools[0].output.force[2]);
-            }
-        }
+        let forces = normal_forces(&mut sc, 600, 550);
         let mean = forces.iter().sum::<f64>() / forces.len() as f64;
         let (lo, hi) = forces
             .iter()
@@ -277,14 +303,7 @@ fn a_light_press_is_steady() {
             reference.penetration < 1e-9,
             "reference converged: {reference:?}"
         );
-        let mut f = Vec::new();
-        for step in 0..500 {
-            sc.drive_tools();
-            sc.sim.step();
-            if step >= 400 {
-                f.push(sc.sim.contact.tools[0].output.force[2]);
-            }
-        }
+        let f = normal_forces(&mut sc, 500, 400);
         let mean = f.iter().sum::<f64>() / f.len() as f64;
         let sd = (f.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
         let want = reference.force.z;

@@ -39,9 +39,12 @@
 //! the current rotations: quasi-Newton on that energy, run until a round moves no
 //! node by more than 1e-8 of the largest displacement. For the corotated energy
 //! (whose exact tangent the warped stiffness is, but for the rotations' derivative)
-//! the ball's press converges in 20 to 400 rounds; for stable Neo-Hookean at 30 %
-//! local strain the rounds oscillate (its tangent is stiffer than linear
-//! elasticity's there) and do not settle: check `penetration` and `rounds`.
+//! the ball's press on the common block converges in 18 to 400 rounds from 0.5 to
+//! 3 mm. Stable Neo-Hookean stiffens in compression; with the small-strain `mu`
+//! and `lambda` its rounds overshot and oscillated without settling, so its
+//! tangent takes the energy's own `mu'` and `lambda'` (larger): 52 rounds at
+//! 1.5 mm. At 5 mm its triangle set still cycles (400 rounds, 0.25 mm of
+//! penetration left): check `penetration` and `rounds`.
 
 use crate::mesh::{tet_volume, TetMesh, Vec3};
 use nalgebra::{Matrix3, SMatrix, SVector};
@@ -215,8 +218,17 @@ impl StaticFem {
             return self.apply(p, out);
         };
         out.iter_mut().for_each(|v| *v = Vec3::zeros());
+        // Stable Neo-Hookean stiffens in compression, and with the small-strain
+        // tangent the rounds overshoot and oscillate; its energy's own `mu'` and
+        // `lambda'` (larger than `mu` and `lambda`) give a tangent at least as stiff
+        // there, whose rounds approach from one side.
+        let c = nl.material.coefficients();
+        let lame = match nl.material.model {
+            crate::sim::fem::FemModel::NeoHookean => (c.mu, c.lambda),
+            crate::sim::fem::FemModel::Corotated => nl.material.lame(),
+        };
         crate::sim::fem::stiffness_product(
-            nl.material.lame(),
+            lame,
             &self.tets,
             (&nl.fem.dm_inv, &nl.fem.volume, &tan.r),
             p,
@@ -407,18 +419,9 @@ impl StaticFem {
                 .filter(|(_, l)| **l > 0.0)
                 .map(|(c, _)| *c)
                 .collect();
-            kept_tris = tris
-                .iter()
-                .zip(&lambda_tri)
-                .filter(|(_, l)| **l > 0.0)
-                .map(|(t, _)| *t)
-                .collect();
-            preload = tris
-                .iter()
-                .zip(&lambda_tri)
-                .filter(|(_, l)| **l > 0.0)
-                .map(|(t, l)| (t.nodes, *l))
-                .collect();
+            let pushed = tris.iter().zip(&lambda_tri).filter(|(_, l)| **l > 0.0);
+            kept_tris = pushed.clone().map(|(t, _)| *t).collect();
+            preload = pushed.map(|(t, l)| (t.nodes, *l)).collect();
             std::mem::swap(&mut solved, &mut contacts);
             std::mem::swap(&mut tris_solved, &mut tris);
             last_force = force;

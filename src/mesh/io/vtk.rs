@@ -26,28 +26,18 @@ fn vtk_err(path: &Path, e: impl std::fmt::Display) -> MeshError {
 /// bytes can expand to, before `vtkio` allocates it.
 pub const MAX_DECOMPRESSED_BYTES: u64 = 1 << 32;
 
-/// Standard base64 (padding stops it); `None` on any other byte.
+/// Standard base64, as VTK writes it, without insisting on padding; `None` on any
+/// other byte.
 fn base64_decode(text: &[u8]) -> Option<Vec<u8>> {
-    let mut out = Vec::with_capacity(text.len() / 4 * 3);
-    let (mut acc, mut bits) = (0u32, 0u32);
-    for &c in text {
-        let v = match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            b'=' => break,
-            _ => return None,
-        };
-        acc = (acc << 6) | v as u32;
-        bits += 6;
-        if bits >= 8 {
-            bits -= 8;
-            out.push((acc >> bits) as u8);
-        }
-    }
-    Some(out)
+    use base64::engine::{DecodePaddingMode, GeneralPurpose, GeneralPurposeConfig};
+    use base64::Engine;
+    const VTK: GeneralPurpose = GeneralPurpose::new(
+        &base64::alphabet::STANDARD,
+        GeneralPurposeConfig::new()
+            .with_decode_padding_mode(DecodePaddingMode::Indifferent)
+            .with_decode_allow_trailing_bits(true),
+    );
+    VTK.decode(text).ok()
 }
 
 /// The value of attribute `name` in the tag text `tag` (`name="value"`).

@@ -129,7 +129,7 @@ fn ball_press_matches_static_fem_with_contact() {
 /// to 2 % of the nonlinear statics, and to linear FEM at the 5 % up to
 /// 1.5 mm and at 10 % at 2 mm. (Until the reference kept the triangle points the
 /// ball pushed in the last round, its active set did not settle at 2 mm, and at
-/// 1.5 mm it stopped on a wrong set 10 % over the converged one: the -13.8 % this
+/// 1.5 mm it stopped on a wrong set 11 % over the converged one: the -13.8 % this
 /// test once reported.) The recommended material, stable Neo-Hookean, against its
 /// own converged statics at 0.5 and 1.5 mm: -0.31 and -0.35 %.
 #[test]

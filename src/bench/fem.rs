@@ -29,7 +29,7 @@
 //! point the tool pushed in the last round stays in the set wherever it is now, as
 //! a held node does, until the tool would have to pull it (else a point pushed
 //! exactly onto the surface dropped out, the body sprang back, and on the ball
-//! 1.5 mm deep the set stopped on a wrong answer 10 % over the converged one, and
+//! 1.5 mm deep the set stopped on a wrong answer 11 % over the converged one, and
 //! at 2 mm never settled). This is Palpate's contact ([`crate::contact`]: nodes,
 //! then triangles) solved exactly.
 //!

@@ -11,7 +11,7 @@
 //! nodes alone); before the reference pushed the triangles next to a held node, it
 //! was half the explicit force at 1 mm (the ball sank between the nodes).
 
-use palpate::bench::accuracy::run;
+use palpate::bench::accuracy::{run, spread};
 use palpate::bench::model_error::{press_reference, press_reference_nonlinear};
 use palpate::scene;
 
@@ -305,19 +305,19 @@ fn a_light_press_is_steady() {
         );
         let f = normal_forces(&mut sc, 500, 400);
         let mean = f.iter().sum::<f64>() / f.len() as f64;
-        let sd = (f.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / f.len() as f64).sqrt();
+        let sd = spread(&f);
         let want = reference.force.z;
         eprintln!(
             "{} mm: {mean:.5} N (sd {:.3} %) against {want:.5} N ({:+.2} %)",
             depth * 1e3,
-            100.0 * sd / mean,
+            100.0 * sd,
             100.0 * (mean / want - 1.0)
         );
         assert!(
-            sd <= 0.01 * mean,
+            mean > 0.0 && sd <= 0.01,
             "{} mm: the force's sd is {:.2} % of {mean} N",
             depth * 1e3,
-            100.0 * sd / mean
+            100.0 * sd
         );
         assert!(
             (mean / want - 1.0).abs() <= 0.1,

@@ -82,7 +82,7 @@ const SPREAD_STEPS: usize = 50;
 pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
     let steps = (sim_time / sc.sim.params.dt).round() as usize;
     let mut times = Vec::with_capacity(steps);
-    let mut forces = Vec::with_capacity(SPREAD_STEPS);
+    let mut forces = Vec::with_capacity(steps);
     let t0 = Instant::now();
     let mut stable = true;
     for _ in 0..steps {
@@ -91,9 +91,6 @@ pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
         let info = sc.sim.step();
         times.push(t.elapsed().as_secs_f64());
         if let Some(t) = sc.sim.contact.tools.first() {
-            if forces.len() == SPREAD_STEPS {
-                forces.remove(0);
-            }
             forces.push(t.output.force[2]);
         }
         if info.quarantined > 0 || !sc.sim.state.is_finite() {
@@ -123,13 +120,13 @@ pub fn run(sc: &mut Scenario, sim_time: f64) -> Outcome {
         wall,
         sim: sc.sim.state.time,
         step_ms: times.get(times.len() / 2).copied().unwrap_or(0.0) * 1e3,
-        force_spread: spread(&forces),
+        force_spread: spread(&forces[forces.len().saturating_sub(SPREAD_STEPS)..]),
     }
 }
 
 /// The standard deviation of `v` relative to the magnitude of its mean (NaN when
 /// empty).
-fn spread(v: &[f64]) -> f64 {
+pub fn spread(v: &[f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

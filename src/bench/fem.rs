@@ -68,7 +68,15 @@ pub struct StaticFem {
 /// [`crate::sim::fem::FemTets`]: the same discretisation).
 struct Nonlinear {
     material: crate::sim::fem::FemMaterial,
+    /// The model's tetrahedra, in the order of `fem` (`StaticFem::tets` stays in
+    /// the mesh's order, that of the linear element matrices).
+    tets: Vec<[u32; 4]>,
     fem: crate::sim::fem::FemTets,
+    /// The Lame parameters of the rounds' warped stiffness: the small-strain ones
+    /// for corotated; stable Neo-Hookean's own `mu'` and `lambda'`, larger, since it
+    /// stiffens in compression and with the small-strain tangent the rounds
+    /// overshot and oscillated, while with these they approach from one side.
+    tangent_lame: (f64, f64),
 }
 
 /// The state of a nonlinear solve: the tets' rotations at the current positions
@@ -172,10 +180,15 @@ impl StaticFem {
             material.poisson_ratio,
             &model.fixed,
         );
-        s.tets = model.tets.nodes.clone();
+        let c = material.coefficients();
         s.nonlinear = Some(Nonlinear {
             material,
+            tets: model.tets.nodes.clone(),
             fem: crate::sim::fem::FemTets::prepare(model),
+            tangent_lame: match material.model {
+                crate::sim::fem::FemModel::NeoHookean => (c.mu, c.lambda),
+                crate::sim::fem::FemModel::Corotated => material.lame(),
+            },
         });
         s
     }
@@ -195,7 +208,7 @@ impl StaticFem {
                 crate::sim::fem::force_range::<true>(
                     nl.material.model,
                     &nl.material.coefficients(),
-                    &self.tets,
+                    &nl.tets,
                     (&nl.fem.dm_inv, &nl.fem.volume),
                     &mut tan.rot,
                     &mut tan.r,
@@ -218,18 +231,9 @@ impl StaticFem {
             return self.apply(p, out);
         };
         out.iter_mut().for_each(|v| *v = Vec3::zeros());
-        // Stable Neo-Hookean stiffens in compression, and with the small-strain
-        // tangent the rounds overshoot and oscillate; its energy's own `mu'` and
-        // `lambda'` (larger than `mu` and `lambda`) give a tangent at least as stiff
-        // there, whose rounds approach from one side.
-        let c = nl.material.coefficients();
-        let lame = match nl.material.model {
-            crate::sim::fem::FemModel::NeoHookean => (c.mu, c.lambda),
-            crate::sim::fem::FemModel::Corotated => nl.material.lame(),
-        };
         crate::sim::fem::stiffness_product(
-            lame,
-            &self.tets,
+            nl.tangent_lame,
+            &nl.tets,
             (&nl.fem.dm_inv, &nl.fem.volume, &tan.r),
             p,
             out,
@@ -321,7 +325,7 @@ impl StaticFem {
         let mut x = x0.to_vec();
         let mut d = vec![Vec3::zeros(); n];
         let mut b = vec![Vec3::zeros(); n];
-        let nt = self.tets.len();
+        let nt = self.nonlinear.as_ref().map_or(0, |nl| nl.tets.len());
         let mut tan = Tangent {
             rot: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],

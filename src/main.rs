@@ -265,6 +265,15 @@ enum McapCmd {
     },
 }
 
+/// `mesh from-image --mesher`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Mesher {
+    /// Isosurface stuffing of the smoothed label (BCC lattice, bounded angles).
+    Stuffing,
+    /// Kuhn split of the resampled voxels, Taubin-smoothed.
+    Voxels,
+}
+
 #[derive(Subcommand)]
 enum MeshCmd {
     /// Counts, volume, edge lengths and quality of a mesh file.
@@ -296,20 +305,38 @@ enum MeshCmd {
         out: PathBuf,
     },
     /// Turn one label of a segmented image (.nii, .nii.gz, .vti, .nrrd, .nhdr) into a
-    /// tetrahedral mesh, and print what was done and the mesh's quality.
+    /// tetrahedral mesh, and print each stage's volume and the mesh's quality.
+    ///
+    /// The default mesher, `stuffing`, smooths the label's indicator (Gaussian,
+    /// `--sigma` voxels), takes the level that keeps the label's volume and fills it
+    /// with a body-centred cubic lattice of the target edge, cut and warped to the
+    /// boundary (isosurface stuffing: dihedral angles within 10.7 to 164.8 degrees).
+    /// `voxels` splits the (resampled) voxels into Kuhn tetrahedra and smooths them.
     FromImage {
         /// The label map.
         image: PathBuf,
         /// The label to mesh.
         #[arg(long)]
         label: i64,
-        /// Target edge length in millimetres (resamples the image).
+        /// Target edge length in millimetres (default: the smallest voxel edge). For
+        /// stuffing, the lattice spacing (long edges; short edges are 0.87 of it),
+        /// free of the voxel grid; for voxels, the resampling block.
         #[arg(long, value_name = "MM")]
         target_edge: Option<f64>,
-        /// Keep only the largest connected component.
+        /// Keep only the largest connected component (the volume left out is reported).
         #[arg(long)]
         largest_component: bool,
-        /// Taubin smoothing iterations of the boundary.
+        /// The mesher.
+        #[arg(long, value_enum, default_value_t = Mesher::Stuffing)]
+        mesher: Mesher,
+        /// Stuffing: Gaussian smoothing of the label in voxels along each image axis (0: none).
+        #[arg(long, value_name = "VOXELS", default_value_t = 1.0)]
+        sigma: f64,
+        /// Stuffing: the level of the smoothed label (0 to 1) taken as the boundary
+        /// (default: the one that keeps the label's volume).
+        #[arg(long, value_name = "LEVEL")]
+        iso: Option<f64>,
+        /// Voxels: Taubin smoothing iterations of the boundary.
         #[arg(long, default_value_t = 8)]
         smooth: u32,
         /// Length unit of the image when the file does not say (mm, m, um).
@@ -992,6 +1019,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     label,
                     target_edge,
                     largest_component,
+                    mesher: method,
+                    sigma,
+                    iso,
                     smooth,
                     units,
                     out,
@@ -1014,6 +1044,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 target_edge: target_edge.map(|mm| mm * 1e-3),
                 largest_component,
                 smooth_iterations: smooth,
+                method: match method {
+                    Mesher::Stuffing => mesher::Method::Stuffing,
+                    Mesher::Voxels => mesher::Method::Voxels,
+                },
+                sigma,
+                iso,
             };
             let (m, rep) = mesher::mesh_label(&img, &opt)?;
             let t_mesh = t0.elapsed().as_secs_f64() - t_read;
@@ -1028,7 +1064,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             } else {
                 outln!("{}: {} x {} x {} voxels, label {label}: {} voxels, {:.4e} m^3 in {} component(s)", image.display(), img.dims[0], img.dims[1], img.dims[2], rep.label_voxels, rep.label_volume, rep.components);
-                outln!("  resampled by {}, {} voxels meshed ({} added by the manifold repair), {} smoothing moves rejected", rep.resample_factor, rep.meshed_voxels, rep.repaired_voxels, rep.rejected_moves);
+                for st in &rep.stages {
+                    outln!(
+                        "  {:<70} {:.4e} m^3 ({:+.2} %), {:.2} s",
+                        st.name,
+                        st.volume,
+                        100.0 * st.volume_error,
+                        st.seconds
+                    );
+                }
+                if rep.dropped_component_volume > 0.0 {
+                    outln!(
+                        "  left out with the smaller components: {:.4e} m^3",
+                        rep.dropped_component_volume
+                    );
+                }
+                if let Some(v) = &rep.voxels {
+                    outln!("  resampled by {}, {} voxels meshed ({} added by the manifold repair), {} smoothing moves rejected", v.resample_factor, v.meshed_voxels, v.repaired_voxels, v.rejected_moves);
+                }
+                if let Some(st) = &rep.stuffing {
+                    let l = &st.lattice;
+                    outln!("  lattice: {} vertices, {} cut edges, {} vertices warped to the surface, {} flat tetrahedra left out, {} removed where parts touched along an edge ({:.3e} m^3)", l.lattice_vertices, l.cut_edges, l.warped, l.flat_dropped, l.nonmanifold_removed, l.nonmanifold_removed_volume);
+                }
+                let d = &rep.surface_distance;
+                outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2}, mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max);
+                outln!(
+                    "  tetrahedra by smallest dihedral angle (10-degree bins from 0): {:?}",
+                    rep.min_dihedral_histogram
+                );
                 outln!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error);
                 outln!("  quality: min dihedral {:.2} deg, max aspect ratio {:.2}, inverted {}, surface Euler characteristic {}", q.min_dihedral_deg, q.max_aspect_ratio, q.inverted, q.euler_characteristic);
                 outln!(

@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, Rotation3};
 use palpate::mesh::image::{
     self,
-    mesher::{mesh_label, MeshOptions},
+    mesher::{mesh_label, MeshOptions, Method},
     ImageError,
 };
 use palpate::mesh::{quality, Vec3};
@@ -55,33 +55,41 @@ fn check(path: &Path, voxel_volume: f64, centre: Vec3) {
         path.display(),
         img.voxel_volume()
     );
-    let (m, rep) = mesh_label(
-        &img,
-        &MeshOptions {
-            label: 3,
-            target_edge: None,
-            largest_component: true,
-            smooth_iterations: 8,
-        },
-    )
-    .unwrap();
-    let q = quality::stats(&m);
-    assert_eq!(q.inverted, 0);
-    assert_eq!(q.euler_characteristic, 2);
-    assert!(q.min_dihedral_deg > 10.0, "{q:?}");
-    assert_eq!(rep.label_voxels, voxels(3));
-    assert!(
-        rep.volume_error.abs() < 0.03,
-        "{}: volume error {}",
-        path.display(),
-        rep.volume_error
-    );
-    let c: Vec3 = m.nodes.iter().sum::<Vec3>() / m.nodes.len() as f64;
-    assert!(
-        (c - centre).norm() < 0.05 * (voxel_volume.cbrt() * N as f64),
-        "{}: centre {c:?}, expected {centre:?}",
-        path.display()
-    );
+    for method in [Method::Stuffing, Method::Voxels] {
+        let (m, rep) = mesh_label(
+            &img,
+            &MeshOptions {
+                largest_component: true,
+                method,
+                ..MeshOptions::new(3)
+            },
+        )
+        .unwrap();
+        let q = quality::stats(&m);
+        assert_eq!(q.inverted, 0);
+        assert_eq!(q.euler_characteristic, 2);
+        assert!(q.min_dihedral_deg > 10.0, "{method:?}: {q:?}");
+        assert_eq!(rep.label_voxels, voxels(3));
+        // Stuffing chooses the level that keeps the volume; the voxels' smoothing
+        // restores it along the normals.
+        let tol = if method == Method::Stuffing {
+            0.005
+        } else {
+            0.03
+        };
+        assert!(
+            rep.volume_error.abs() < tol,
+            "{} {method:?}: volume error {}",
+            path.display(),
+            rep.volume_error
+        );
+        let c: Vec3 = m.nodes.iter().sum::<Vec3>() / m.nodes.len() as f64;
+        assert!(
+            (c - centre).norm() < 0.05 * (voxel_volume.cbrt() * N as f64),
+            "{} {method:?}: centre {c:?}, expected {centre:?}",
+            path.display()
+        );
+    }
 }
 
 fn nifti_bytes(linear: &Matrix3<f64>, origin: Vec3, sform: bool, data: &[u8]) -> Vec<u8> {
@@ -291,19 +299,38 @@ fn bad_images_give_clear_errors() {
     // Absent label: the error lists what is there.
     let ok = write(dir, "ok.nrrd", &nrrd(hdr, "raw", &labels()));
     let img = image::read(&ok, None).unwrap();
-    let e = mesh_label(
-        &img,
-        &MeshOptions {
-            label: 7,
-            target_edge: None,
-            largest_component: false,
-            smooth_iterations: 0,
-        },
-    )
-    .unwrap_err();
+    let e = mesh_label(&img, &MeshOptions::new(7)).unwrap_err();
     assert!(matches!(e, ImageError::LabelAbsent { label: 7, .. }), "{e}");
     assert!(
         e.to_string().contains("1 (") && e.to_string().contains("3 ("),
+        "{e}"
+    );
+    // Stuffing's own options, refused with the reason.
+    let refused = |opt: MeshOptions| mesh_label(&img, &opt).unwrap_err().to_string();
+    let e = refused(MeshOptions {
+        iso: Some(2.0),
+        ..MeshOptions::new(3)
+    });
+    assert!(e.contains("iso level 2 is outside (0, 1)"), "{e}");
+    let e = refused(MeshOptions {
+        sigma: f64::NAN,
+        ..MeshOptions::new(3)
+    });
+    assert!(e.contains("sigma NaN"), "{e}");
+    let e = refused(MeshOptions {
+        target_edge: Some(1e-7),
+        ..MeshOptions::new(3)
+    });
+    assert!(
+        e.contains("more than the limit") && e.contains("larger target edge"),
+        "{e}"
+    );
+    let e = refused(MeshOptions {
+        target_edge: Some(1.0),
+        ..MeshOptions::new(3)
+    });
+    assert!(
+        e.contains("leaves no tetrahedron") && e.contains("smaller target edge"),
         "{e}"
     );
     // Truncated data.
@@ -350,6 +377,9 @@ fn real(env: &str) -> PathBuf {
     p
 }
 
+/// Meshes a real label with both meshers. Stuffing must keep the volume to 0.5 %, keep
+/// Labelle and Shewchuk's angle bounds and put every surface node within 1.5 voxels
+/// of the label's boundary; the voxel method its own volume bound.
 fn check_real(
     path: &Path,
     label: i64,
@@ -357,28 +387,46 @@ fn check_real(
     max_volume_error: f64,
 ) -> palpate::mesh::quality::MeshStats {
     let img = image::read(path, None).unwrap();
-    let t0 = std::time::Instant::now();
-    let (m, rep) = mesh_label(
-        &img,
-        &MeshOptions {
-            label,
-            target_edge,
-            largest_component: true,
-            smooth_iterations: 8,
-        },
-    )
-    .unwrap();
-    let q = quality::stats(&m);
-    eprintln!("{} label {label}: {} tets, volume error {:+.2} %, min dihedral {:.1} deg, max aspect {:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, q.min_dihedral_deg, q.max_aspect_ratio, t0.elapsed().as_secs_f64());
-    assert_eq!(q.inverted, 0);
-    assert!(q.min_dihedral_deg > 5.0);
-    assert!(
-        rep.volume_error.abs() < max_volume_error,
-        "volume error {}",
-        rep.volume_error
-    );
-    assert!(q.tets > 1000 && q.tets < 200_000, "{} tets", q.tets);
-    q
+    let mut out = None;
+    for method in [Method::Voxels, Method::Stuffing] {
+        let t0 = std::time::Instant::now();
+        let (m, rep) = mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge,
+                largest_component: true,
+                method,
+                ..MeshOptions::new(label)
+            },
+        )
+        .unwrap();
+        let q = quality::stats(&m);
+        let d = &rep.surface_distance;
+        eprintln!("{} label {label} {method:?}: {} tets, volume error {:+.2} %, dihedral {:.1}..{:.1} deg, max aspect {:.2}, surface distance (voxels) label->mesh {:.2}/{:.2} mesh->label {:.2}/{:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, q.min_dihedral_deg, q.max_dihedral_deg, q.max_aspect_ratio, d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max, t0.elapsed().as_secs_f64());
+        assert_eq!(q.inverted, 0);
+        assert!(q.tets > 1000 && q.tets < 200_000, "{} tets", q.tets);
+        match method {
+            Method::Voxels => {
+                assert!(q.min_dihedral_deg > 5.0);
+                assert!(
+                    rep.volume_error.abs() < max_volume_error,
+                    "volume error {}",
+                    rep.volume_error
+                );
+            }
+            Method::Stuffing => {
+                assert!(
+                    q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8,
+                    "{q:?}"
+                );
+                assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
+                assert!(d.mesh_to_label_max < 1.5, "{d:?}");
+                assert!(d.mesh_to_label_mean < 0.4, "{d:?}");
+                out = Some(q);
+            }
+        }
+    }
+    out.unwrap()
 }
 
 #[test]
@@ -390,6 +438,8 @@ fn real_frog_tissues_vti() {
     for label in [2, 6, 8, 10] {
         check_real(&p, label, Some(3e-3), 0.05);
     }
+    // Thin and branching: the voxel method's repair adds 20 % here; stuffing keeps it.
+    check_real(&p, 15, Some(3e-3), 0.25);
 }
 
 #[test]
@@ -402,4 +452,84 @@ fn real_aal_atlas_nifti() {
     let q = check_real(&p, 37, None, 0.03);
     assert!(q.bounds_max[0] < 0.0, "{:?}", q.bounds_max);
     check_real(&p, 71, None, 0.03);
+}
+
+/// Stuffing on anisotropic voxels (0.5 x 0.5 x 1.5 mm) of a ball of radius 6 mm: the
+/// surface follows the true sphere to a fraction of a voxel, the tetrahedra are as
+/// long along the coarse axis as across it (the lattice ignores the voxel grid), and
+/// no Kuhn tetrahedron is left (every interior edge is a lattice edge, h or
+/// h sqrt(3)/2, none the Kuhn split's face or body diagonals).
+#[test]
+fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
+    let (n, sp, r) = ([40usize, 40, 14], [0.5e-3, 0.5e-3, 1.5e-3], 6e-3);
+    let centre = Vec3::new(10e-3, 10e-3, 10.5e-3);
+    let mut labels = vec![0i64; n[0] * n[1] * n[2]];
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                let p = Vec3::new(i as f64 * sp[0], j as f64 * sp[1], k as f64 * sp[2]);
+                if (p - centre).norm() <= r {
+                    labels[i + n[0] * (j + n[1] * k)] = 5;
+                }
+            }
+        }
+    }
+    let img = image::LabelImage {
+        dims: n,
+        labels,
+        linear: Matrix3::from_diagonal(&Vec3::new(sp[0], sp[1], sp[2])),
+        origin: Vec3::zeros(),
+        source: "anisotropic ball".into(),
+    };
+    let h = 1.2e-3;
+    let (m, rep) = mesh_label(
+        &img,
+        &MeshOptions {
+            target_edge: Some(h),
+            ..MeshOptions::new(5)
+        },
+    )
+    .unwrap();
+    let q = quality::stats(&m);
+    let dev: Vec<f64> = m
+        .surface_nodes
+        .iter()
+        .map(|&v| ((m.nodes[v as usize] - centre).norm() - r).abs())
+        .collect();
+    let mean = dev.iter().sum::<f64>() / dev.len() as f64;
+    let max = dev.iter().fold(0.0f64, |a, &b| a.max(b));
+    // Edge lengths by direction: mean |dx|, |dy|, |dz| over all edges.
+    let mut axis = Vec3::zeros();
+    let mut lattice_edges = 0usize;
+    let surface: std::collections::HashSet<u32> = m.surface_nodes.iter().copied().collect();
+    let mut interior = 0usize;
+    for [a, b] in &m.edges {
+        let d = m.nodes[*a as usize] - m.nodes[*b as usize];
+        axis += d.abs();
+        if !surface.contains(a) && !surface.contains(b) {
+            interior += 1;
+            let l = d.norm() / h;
+            if (l - 1.0).abs() < 1e-9 || (l - 0.75f64.sqrt()).abs() < 1e-9 {
+                lattice_edges += 1;
+            }
+        }
+    }
+    axis /= m.edges.len() as f64;
+    eprintln!(
+        "{} tets, volume error {:+.3} % (true sphere {:+.3} %), surface off the sphere mean {:.3} max {:.3} mm, mean |d| per axis {:.3?} mm, dihedral {:.1}..{:.1}, {rep:?}",
+        q.tets,
+        100.0 * rep.volume_error,
+        100.0 * (m.volume() / (4.0 / 3.0 * std::f64::consts::PI * r.powi(3)) - 1.0),
+        mean * 1e3,
+        max * 1e3,
+        (axis * 1e3).as_slice(),
+        q.min_dihedral_deg,
+        q.max_dihedral_deg
+    );
+    assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
+    assert!(mean < 0.15e-3 && max < 0.5e-3, "mean {mean} max {max}");
+    let (lo, hi) = (axis.min(), axis.max());
+    assert!(hi / lo < 1.1, "edge lengths by axis {axis:?}");
+    assert_eq!(lattice_edges, interior, "interior edges off the lattice");
+    assert!(q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8);
 }

@@ -122,6 +122,54 @@ pub fn stats(m: &TetMesh) -> MeshStats {
     }
 }
 
+/// Shape quality `6 sqrt(2) V / l_rms^3` of the tetrahedron `p` (signed volume `V`,
+/// root-mean-square edge `l_rms`): 1 for a regular tetrahedron, 0.66 for a Kuhn
+/// tetrahedron, 0 when flat, negative when inverted.
+pub fn shape_quality(p: &[crate::mesh::Vec3; 4]) -> f64 {
+    let v = tet_volume(&p[0], &p[1], &p[2], &p[3]);
+    let mut l2 = 0.0;
+    for a in 0..4 {
+        for b in a + 1..4 {
+            l2 += (p[a] - p[b]).norm_squared();
+        }
+    }
+    let l_rms = (l2 / 6.0).sqrt();
+    6.0 * 2f64.sqrt() * v / (l_rms * l_rms * l_rms)
+}
+
+/// The six dihedral angles (degrees) of the tetrahedron `p`.
+pub fn dihedral_angles(p: &[crate::mesh::Vec3; 4]) -> [f64; 6] {
+    let faces = [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]];
+    let mut normals = [nalgebra::Vector3::zeros(); 4];
+    for (k, f) in faces.iter().enumerate() {
+        normals[k] = (p[f[1]] - p[f[0]]).cross(&(p[f[2]] - p[f[0]])).normalize();
+    }
+    let mut out = [0.0; 6];
+    let mut e = 0;
+    for i in 0..4 {
+        for j in i + 1..4 {
+            out[e] = (-normals[i].dot(&normals[j]))
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
+            e += 1;
+        }
+    }
+    out
+}
+
+/// Tetrahedra per smallest dihedral angle, in bins of 10 degrees (`[0, 10)`, ...,
+/// `[60, 70]`; a regular tetrahedron's 70.53 falls in the last).
+pub fn min_dihedral_histogram(m: &TetMesh) -> Vec<usize> {
+    let mut h = vec![0usize; 7];
+    for t in &m.tets {
+        let a = dihedral_angles(&t.map(|v| m.nodes[v as usize]));
+        let min = a.iter().fold(180.0f64, |x, &y| x.min(y));
+        h[((min / 10.0) as usize).min(6)] += 1;
+    }
+    h
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,33 +24,97 @@
 //!    that of the voxels.
 //! 6. **Validate** through [`TetMesh::new`] (orientation, manifold surface).
 
+use super::levelset::LevelSet;
 use super::{ImageError, LabelImage};
 use crate::mesh::{tet_volume, TetMesh, Vec3};
 use serde::Serialize;
 use std::collections::VecDeque;
+use std::time::Instant;
+
+/// How the label becomes tetrahedra.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Isosurface stuffing of the smoothed label ([`super::stuffing`]): a BCC lattice
+    /// at the target edge, independent of the voxel grid, cut and warped to the
+    /// boundary, with bounded dihedral angles; the volume kept by the choice of level.
+    #[default]
+    Stuffing,
+    /// The voxels themselves: block-majority resampling, manifold repair, the Kuhn
+    /// split of every voxel and Taubin smoothing (the mesher before stuffing; its
+    /// tetrahedra are the split under which spring models shear).
+    Voxels,
+}
 
 /// Meshing options.
 #[derive(Debug, Clone)]
 pub struct MeshOptions {
     /// The label to mesh.
     pub label: i64,
-    /// Target edge length (m); `None` keeps the image's resolution.
+    /// Target edge length (m); `None` takes the smallest voxel edge.
     pub target_edge: Option<f64>,
     /// Keep only the largest connected component.
     pub largest_component: bool,
     /// Taubin iterations (each a lambda and a mu pass); 0 keeps the voxel boundary.
+    /// Voxel method only.
     pub smooth_iterations: u32,
+    /// The mesher.
+    pub method: Method,
+    /// Gaussian smoothing of the label's indicator, in voxels along each image axis
+    /// (stuffing only).
+    pub sigma: f64,
+    /// The level of the smoothed indicator taken as the boundary (stuffing only);
+    /// `None` chooses the one that keeps the label's volume.
+    pub iso: Option<f64>,
 }
 
-/// What the mesher did.
+impl MeshOptions {
+    /// Defaults for `label`: stuffing at the smallest voxel edge, sigma one voxel,
+    /// volume kept, every component.
+    pub fn new(label: i64) -> MeshOptions {
+        MeshOptions {
+            label,
+            target_edge: None,
+            largest_component: false,
+            smooth_iterations: 8,
+            method: Method::Stuffing,
+            sigma: 1.0,
+            iso: None,
+        }
+    }
+}
+
+/// One stage of the pipeline: the volume it leaves and its time.
 #[derive(Debug, Clone, Serialize)]
-pub struct MeshingReport {
-    /// Voxels carrying the label in the input image.
-    pub label_voxels: usize,
-    /// Volume (m^3) of the label voxels kept (all, or the largest component's).
-    pub label_volume: f64,
-    /// Connected components of the label (6-connectivity).
-    pub components: usize,
+pub struct Stage {
+    /// What the stage is.
+    pub name: String,
+    /// Volume (m^3) after it.
+    pub volume: f64,
+    /// `volume / label_volume - 1`.
+    pub volume_error: f64,
+    /// Seconds it took.
+    pub seconds: f64,
+}
+
+/// Distances between the mesh's surface and the label's voxel boundary (the faces
+/// between kept and other voxels), in units of the smallest voxel edge. A smooth
+/// surface through a staircase is a few tenths of a voxel from it on average.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SurfaceDistance {
+    /// Mean over the label's boundary faces (their centres) of the distance to the mesh surface.
+    pub label_to_mesh_mean: f64,
+    /// Largest of those.
+    pub label_to_mesh_max: f64,
+    /// Mean over the mesh's surface nodes of the distance to the label's boundary.
+    pub mesh_to_label_mean: f64,
+    /// Largest of those.
+    pub mesh_to_label_max: f64,
+}
+
+/// What the voxel method did.
+#[derive(Debug, Clone, Serialize)]
+pub struct VoxelReport {
     /// Resampling factor per axis.
     pub resample_factor: usize,
     /// Voxels meshed (after resampling, component selection and repair).
@@ -59,10 +123,52 @@ pub struct MeshingReport {
     pub repaired_voxels: usize,
     /// Surface node moves rejected by the quality guard during smoothing.
     pub rejected_moves: usize,
+}
+
+/// What stuffing did beyond the lattice: the level chosen.
+#[derive(Debug, Clone, Serialize)]
+pub struct StuffingSummary {
+    /// Gaussian sigma of the indicator (voxels).
+    pub sigma: f64,
+    /// Level of the smoothed indicator taken as the boundary.
+    pub iso: f64,
+    /// Whether the level was chosen to keep the volume (else given).
+    pub iso_chosen: bool,
+    /// Meshes built while choosing it.
+    pub passes: usize,
+    /// The lattice's own report, for the mesh kept.
+    pub lattice: super::stuffing::StuffingReport,
+}
+
+/// What the mesher did.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshingReport {
+    /// The mesher used.
+    pub method: Method,
+    /// Voxels carrying the label in the input image.
+    pub label_voxels: usize,
+    /// Volume (m^3) of the label voxels kept (all, or the largest component's).
+    pub label_volume: f64,
+    /// Connected components of the label (6-connectivity).
+    pub components: usize,
+    /// Volume (m^3) in the components left out by `largest_component` (0 otherwise).
+    pub dropped_component_volume: f64,
     /// Volume of the final mesh (m^3).
     pub mesh_volume: f64,
     /// `mesh_volume / label_volume - 1`.
     pub volume_error: f64,
+    /// The stages in order, each with the volume it left.
+    pub stages: Vec<Stage>,
+    /// Mesh surface against the label's boundary.
+    pub surface_distance: SurfaceDistance,
+    /// Tetrahedra per minimum dihedral angle: bin `b` counts `[10 b, 10 b + 10)` degrees.
+    pub min_dihedral_histogram: Vec<usize>,
+    /// The voxel method's figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub voxels: Option<VoxelReport>,
+    /// Stuffing's figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stuffing: Option<StuffingSummary>,
 }
 
 const KUHN: [[usize; 4]; 6] = [
@@ -75,6 +181,7 @@ const KUHN: [[usize; 4]; 6] = [
 ];
 
 /// A padded boolean voxel grid.
+#[derive(Clone)]
 struct Grid {
     n: [usize; 3],
     v: Vec<bool>,
@@ -124,6 +231,7 @@ pub fn mesh_label(
     img: &LabelImage,
     opt: &MeshOptions,
 ) -> Result<(TetMesh, MeshingReport), ImageError> {
+    let t0 = Instant::now();
     let [nx, ny, nz] = img.dims;
     let count = img.labels.iter().filter(|&&l| l == opt.label).count();
     if count == 0 {
@@ -168,6 +276,57 @@ pub fn mesh_label(
     drop(largest);
     let kept = fine.v.iter().filter(|&&v| v).count();
     let label_volume = kept as f64 * img.voxel_volume();
+    let mut stages = vec![Stage {
+        name: if opt.largest_component {
+            "label (largest component)".into()
+        } else {
+            "label".into()
+        },
+        volume: label_volume,
+        volume_error: 0.0,
+        seconds: t0.elapsed().as_secs_f64(),
+    }];
+    let (mesh, voxels, stuffing) = match opt.method {
+        Method::Voxels => {
+            let (m, r) = voxel_mesh(img, opt, fine.clone(), label_volume, &mut stages)?;
+            (m, Some(r), None)
+        }
+        Method::Stuffing => {
+            let (m, r) = stuffed_mesh(img, opt, &fine, kept, label_volume, &mut stages)?;
+            (m, None, Some(r))
+        }
+    };
+    let t = Instant::now();
+    let surface_distance = surface_distance(img, &fine, &mesh);
+    let mesh_volume = mesh.volume();
+    let report = MeshingReport {
+        method: opt.method,
+        label_voxels: count,
+        label_volume,
+        components,
+        dropped_component_volume: (count - kept) as f64 * img.voxel_volume(),
+        mesh_volume,
+        volume_error: mesh_volume / label_volume - 1.0,
+        stages,
+        surface_distance,
+        min_dihedral_histogram: crate::mesh::quality::min_dihedral_histogram(&mesh),
+        voxels,
+        stuffing,
+    };
+    tracing::debug!("surface distance in {:.2} s", t.elapsed().as_secs_f64());
+    Ok((mesh, report))
+}
+
+/// The voxel method: resample, repair, Kuhn split, smooth.
+fn voxel_mesh(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    fine: Grid,
+    label_volume: f64,
+    stages: &mut Vec<Stage>,
+) -> Result<(TetMesh, VoxelReport), ImageError> {
+    let t0 = Instant::now();
+    let [nx, ny, nz] = img.dims;
     // 2. Resampling factor.
     let min_edge = (0..3)
         .map(|c| img.linear.column(c).norm())
@@ -288,6 +447,22 @@ pub fn mesh_label(
         }
     }
     let mut mesh = TetMesh::new(nodes, tets, &format!("{} label {}", img.source, opt.label))?;
+    let mut stage = |name: &str, volume: f64, t: &mut Instant| {
+        stages.push(Stage {
+            name: name.into(),
+            volume,
+            volume_error: volume / label_volume - 1.0,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        *t = Instant::now();
+    };
+    let mut t = t0;
+    stage(
+        &format!("resampled by {f}, repaired (+{repaired} voxels)"),
+        (meshed * f * f * f) as f64 * img.voxel_volume(),
+        &mut t,
+    );
+    stage("Kuhn split of the voxels", mesh.volume(), &mut t);
     // 5. Taubin smoothing of the surface nodes.
     let rejected = smooth(&mut mesh, opt.smooth_iterations);
     let mesh = TetMesh::new(
@@ -295,19 +470,226 @@ pub fn mesh_label(
         mesh.tets,
         &format!("{} label {}", img.source, opt.label),
     )?;
-    let mesh_volume = mesh.volume();
-    let report = MeshingReport {
-        label_voxels: count,
-        label_volume,
-        components,
+    stage(
+        &format!("Taubin smoothing ({} iterations)", opt.smooth_iterations),
+        mesh.volume(),
+        &mut t,
+    );
+    let report = VoxelReport {
         resample_factor: f,
         meshed_voxels: meshed,
         repaired_voxels: repaired,
         rejected_moves: rejected,
-        mesh_volume,
-        volume_error: mesh_volume / label_volume - 1.0,
     };
     Ok((mesh, report))
+}
+
+/// Stuffing: the smoothed indicator's level set, meshed by a BCC lattice at the
+/// target edge; unless the level is given, it is chosen so the mesh's volume is the
+/// label's (a first guess from the sampled field, then secant steps on the mesh's own
+/// volume, within `[0.25, 0.75]`).
+fn stuffed_mesh(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    fine: &Grid,
+    kept: usize,
+    label_volume: f64,
+    stages: &mut Vec<Stage>,
+) -> Result<(TetMesh, StuffingSummary), ImageError> {
+    let mut t = Instant::now();
+    let [nx, ny, nz] = img.dims;
+    let mut mask = vec![false; nx * ny * nz];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                mask[i + nx * (j + ny * k)] = fine.v[fine.idx(i + 1, j + 1, k + 1)];
+            }
+        }
+    }
+    let sigma = if opt.sigma.is_finite() && opt.sigma >= 0.0 {
+        opt.sigma
+    } else {
+        return Err(super::fmt_err(
+            std::path::Path::new(&img.source),
+            format!(
+                "smoothing sigma {} is not a non-negative number of voxels",
+                opt.sigma
+            ),
+        ));
+    };
+    let mut ls = LevelSet::new(img, &mask, [sigma; 3]);
+    drop(mask);
+    let (first, chosen) = match opt.iso {
+        Some(iso) if iso > 0.0 && iso < 1.0 => (iso, false),
+        Some(iso) => {
+            return Err(super::fmt_err(
+                std::path::Path::new(&img.source),
+                format!("iso level {iso} is outside (0, 1)"),
+            ))
+        }
+        None => (ls.iso_for_count(kept).clamp(0.25, 0.75), true),
+    };
+    stages.push(Stage {
+        name: format!("level set (Gaussian sigma {sigma} voxels, sampled at iso {first:.4})"),
+        volume: ls.sampled_volume(first),
+        volume_error: ls.sampled_volume(first) / label_volume - 1.0,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    t = Instant::now();
+    let h = opt.target_edge.unwrap_or_else(|| {
+        (0..3)
+            .map(|c| img.linear.column(c).norm())
+            .fold(f64::INFINITY, f64::min)
+    });
+    let (lo, hi) = ls.bounds(img);
+    let name = format!("{} label {}", img.source, opt.label);
+    let mut build = |iso: f64| -> Result<(TetMesh, super::stuffing::StuffingReport), ImageError> {
+        ls.iso = iso;
+        let super::stuffing::Stuffed {
+            nodes,
+            tets,
+            report: rep,
+        } = super::stuffing::stuff(|p| ls.value(p), lo, hi, h)
+            .map_err(|e| super::fmt_err(std::path::Path::new(&img.source), e))?;
+        if tets.is_empty() {
+            return Err(super::fmt_err(
+                std::path::Path::new(&img.source),
+                format!(
+                    "label {} leaves no tetrahedron at a target edge of {:.3} mm (iso {iso:.3}): choose a smaller target edge",
+                    opt.label,
+                    h * 1e3
+                ),
+            ));
+        }
+        Ok((TetMesh::new(nodes, tets, &name)?, rep))
+    };
+    let (mut mesh, mut rep) = build(first)?;
+    let mut iso = first;
+    let mut passes = 1;
+    if chosen {
+        // Secant on v(iso) = mesh volume / label volume - 1 (decreasing in iso).
+        let err = |m: &TetMesh| m.volume() / label_volume - 1.0;
+        let (mut x0, mut e0) = (iso, err(&mesh));
+        let mut best = e0.abs();
+        let mut x1 = (iso + if e0 > 0.0 { 0.03 } else { -0.03 }).clamp(0.25, 0.75);
+        while best > 1e-3 && passes < 6 && x1 != x0 {
+            let (m, r) = build(x1)?;
+            passes += 1;
+            let e1 = err(&m);
+            if e1.abs() < best {
+                best = e1.abs();
+                mesh = m;
+                rep = r;
+                iso = x1;
+            }
+            if e1 == e0 {
+                break;
+            }
+            let x2 = (x1 - e1 * (x1 - x0) / (e1 - e0)).clamp(0.25, 0.75);
+            (x0, e0, x1) = (x1, e1, x2);
+        }
+    }
+    stages.push(Stage {
+        name: format!(
+            "isosurface stuffing (BCC lattice {:.3} mm, iso {iso:.4}, {passes} pass{})",
+            h * 1e3,
+            if passes == 1 { "" } else { "es" }
+        ),
+        volume: mesh.volume(),
+        volume_error: mesh.volume() / label_volume - 1.0,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    Ok((
+        mesh,
+        StuffingSummary {
+            sigma,
+            iso,
+            iso_chosen: chosen,
+            passes,
+            lattice: rep,
+        },
+    ))
+}
+
+/// [`SurfaceDistance`] between `mesh` and the boundary faces of the padded mask.
+fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDistance {
+    use nalgebra::{Isometry3, Point3};
+    use parry3d_f64::query::PointQuery;
+    use parry3d_f64::shape::TriMesh;
+    let unit = (0..3)
+        .map(|c| img.linear.column(c).norm())
+        .fold(f64::INFINITY, f64::min);
+    // Boundary faces of the label: between a kept voxel and one that is not.
+    let mut centres = Vec::new();
+    let mut verts: Vec<Point3<f64>> = Vec::new();
+    let mut tris: Vec<[u32; 3]> = Vec::new();
+    let [gx, gy, gz] = fine.n;
+    for k in 1..gz - 1 {
+        for j in 1..gy - 1 {
+            for i in 1..gx - 1 {
+                if !fine.v[fine.idx(i, j, k)] {
+                    continue;
+                }
+                for axis in 0..3 {
+                    for d in [-1i64, 1] {
+                        let mut q = [i as i64, j as i64, k as i64];
+                        q[axis] += d;
+                        if fine.v[fine.idx(q[0] as usize, q[1] as usize, q[2] as usize)] {
+                            continue;
+                        }
+                        // Image index of the voxel is (i, j, k) - 1; the face is half a
+                        // voxel along the axis.
+                        let mut c = [i as f64 - 1.0, j as f64 - 1.0, k as f64 - 1.0];
+                        c[axis] += 0.5 * d as f64;
+                        centres.push(img.world(c[0], c[1], c[2]));
+                        let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+                        let base = verts.len() as u32;
+                        for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
+                            let mut p = c;
+                            p[u] += du;
+                            p[w] += dw;
+                            verts.push(Point3::from(img.world(p[0], p[1], p[2])));
+                        }
+                        tris.push([base, base + 1, base + 2]);
+                        tris.push([base, base + 2, base + 3]);
+                    }
+                }
+            }
+        }
+    }
+    let surf: Vec<Point3<f64>> = mesh.nodes.iter().map(|p| Point3::from(*p)).collect();
+    let (Ok(mesh_tm), Ok(label_tm)) = (
+        TriMesh::new(surf, mesh.surface.clone()),
+        TriMesh::new(verts, tris),
+    ) else {
+        return SurfaceDistance::default();
+    };
+    let id = Isometry3::identity();
+    let stats = |d: Vec<f64>| {
+        let n = d.len().max(1) as f64;
+        (
+            d.iter().sum::<f64>() / n / unit,
+            d.iter().fold(0.0f64, |a, &b| a.max(b)) / unit,
+        )
+    };
+    let (lm, lx) = stats(
+        centres
+            .iter()
+            .map(|c| mesh_tm.distance_to_point(&id, &Point3::from(*c), false))
+            .collect(),
+    );
+    let (ml, mx) = stats(
+        mesh.surface_nodes
+            .iter()
+            .map(|&v| label_tm.distance_to_point(&id, &Point3::from(mesh.nodes[v as usize]), false))
+            .collect(),
+    );
+    SurfaceDistance {
+        label_to_mesh_mean: lm,
+        label_to_mesh_max: lx,
+        mesh_to_label_mean: ml,
+        mesh_to_label_max: mx,
+    }
 }
 
 /// Number of 6-connected components and the mask of the largest.
@@ -363,19 +745,6 @@ fn components(g: &Grid) -> (usize, Vec<bool>) {
 /// Smallest shape quality smoothing may leave.
 const MIN_QUALITY: f64 = 0.3;
 
-/// `6 sqrt(2) V / l_rms^3`: 1 for a regular tetrahedron, negative when inverted.
-fn shape_quality(p: &[Vec3; 4]) -> f64 {
-    let v = tet_volume(&p[0], &p[1], &p[2], &p[3]);
-    let mut l2 = 0.0;
-    for a in 0..4 {
-        for b in a + 1..4 {
-            l2 += (p[a] - p[b]).norm_squared();
-        }
-    }
-    let l_rms = (l2 / 6.0).sqrt();
-    6.0 * 2f64.sqrt() * v / (l_rms * l_rms * l_rms)
-}
-
 /// Taubin smoothing of the surface nodes with the quality guard; returns the number
 /// of rejected moves.
 fn smooth(mesh: &mut TetMesh, iterations: u32) -> usize {
@@ -409,7 +778,7 @@ fn smooth(mesh: &mut TetMesh, iterations: u32) -> usize {
         mesh.nodes[vi] = new;
         let ok = node_tets[vi].iter().all(|&t| {
             let p = mesh.tets[t as usize].map(|u| mesh.nodes[u as usize]);
-            shape_quality(&p) >= MIN_QUALITY
+            crate::mesh::quality::shape_quality(&p) >= MIN_QUALITY
         });
         if !ok {
             mesh.nodes[vi] = old;
@@ -513,18 +882,18 @@ mod tests {
     #[test]
     fn sphere_volume_and_validity() {
         let img = sphere(24, 10.0, [1.0, 1.0, 1.0]);
-        let opt = MeshOptions {
-            label: 3,
-            target_edge: None,
-            largest_component: false,
-            smooth_iterations: 8,
-        };
-        let (m, rep) = mesh_label(&img, &opt).unwrap();
-        assert_eq!(m.surface_euler_characteristic(), 2);
-        assert!(rep.volume_error.abs() < 0.03, "{rep:?}");
-        let q = crate::mesh::quality::stats(&m);
-        assert_eq!(q.inverted, 0);
-        assert!(q.min_dihedral_deg > 10.0, "{q:?}");
+        for method in [Method::Voxels, Method::Stuffing] {
+            let opt = MeshOptions {
+                method,
+                ..MeshOptions::new(3)
+            };
+            let (m, rep) = mesh_label(&img, &opt).unwrap();
+            assert_eq!(m.surface_euler_characteristic(), 2);
+            assert!(rep.volume_error.abs() < 0.03, "{rep:?}");
+            let q = crate::mesh::quality::stats(&m);
+            assert_eq!(q.inverted, 0);
+            assert!(q.min_dihedral_deg > 10.0, "{q:?}");
+        }
     }
 
     #[test]
@@ -542,31 +911,22 @@ mod tests {
         let (m, rep) = mesh_label(
             &img,
             &MeshOptions {
-                label: 1,
-                target_edge: None,
-                largest_component: false,
                 smooth_iterations: 0,
+                method: Method::Voxels,
+                ..MeshOptions::new(1)
             },
         )
         .unwrap();
-        assert!(rep.repaired_voxels > 0);
+        assert!(rep.voxels.unwrap().repaired_voxels > 0);
         assert_eq!(m.surface_euler_characteristic(), 2);
     }
 
     #[test]
     fn absent_label_lists_the_present_ones() {
         let img = sphere(8, 3.0, [1.0; 3]);
-        let e = mesh_label(
-            &img,
-            &MeshOptions {
-                label: 9,
-                target_edge: None,
-                largest_component: false,
-                smooth_iterations: 0,
-            },
-        )
-        .unwrap_err()
-        .to_string();
+        let e = mesh_label(&img, &MeshOptions::new(9))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("label 9 is absent") && e.contains("3 ("), "{e}");
     }
 }

@@ -17,9 +17,11 @@
 //!
 //! The mesher is in [`mesher`].
 
+pub mod levelset;
 pub mod mesher;
 mod nifti_reader;
 mod nrrd;
+pub mod stuffing;
 mod vti;
 
 use crate::mesh::Vec3;

@@ -1,0 +1,799 @@
+//! Isosurface stuffing (Labelle and Shewchuk 2007, "Isosurface Stuffing: Fast
+//! Tetrahedral Meshes with Good Dihedral Angles"): a tetrahedral mesh of `{phi > 0}`
+//! for any continuous `phi`, free of the voxel grid, with bounded dihedral angles.
+//!
+//! 1. **Lattice.** The body-centred cubic (BCC) lattice of spacing `h`: the corners of
+//!    a cubic grid and the centres of its cells. Each pair of cells sharing a face
+//!    gives four tetrahedra (the two centres and one edge of the shared face each),
+//!    so every BCC tetrahedron has two *long* edges of length `h` (centre to centre,
+//!    corner to corner, both along an axis) and four *short* edges of `h sqrt(3)/2`.
+//!    All its dihedral angles are 60 or 90 degrees.
+//! 2. **Signs and cut points.** `phi` at each lattice vertex gives a sign (`+` inside,
+//!    `-` outside, `0` on the surface); an edge whose ends have opposite signs holds a
+//!    cut point, the root of `phi` along it (Illinois regula falsi on `phi` itself,
+//!    not a linear guess).
+//! 3. **Warping.** A vertex whose cut point on some edge lies closer than
+//!    `alpha_long = 0.24511` (long edges) or `alpha_short = 0.41433` (short edges) of
+//!    that edge's length is moved onto the nearest such cut point and becomes `0`; the
+//!    cut points of its other edges disappear. This removes the slivers a cut point
+//!    next to a vertex would make.
+//! 4. **Stencils.** Each BCC tetrahedron with a `+` vertex becomes the tetrahedra of its
+//!    part inside: the whole tetrahedron (no `-`), one tetrahedron (one `+`), a
+//!    pyramid of two (`++0-`), or a prism of three (`++--` and `+++-`). A
+//!    quadrilateral face shared by two lattice tetrahedra is split the same way from
+//!    both sides: one whose `+` edge is short takes the diagonal from the cut point on
+//!    the face's long edge; one whose `+` edge is long follows the paper's *parity
+//!    rule* on lattice coordinates (exact integers, so warping cannot change it); the
+//!    free quadrilateral on the surface takes the diagonal that leaves the prism
+//!    splittable and the better worst element.
+//!
+//! With these parameters the paper proves every dihedral angle lies between 10.7 and
+//! 164.8 degrees for a smooth enough surface (sampled finely enough by `h`); the
+//! tests measure the angles of what is built. Where two parts of the body touch along
+//! one edge (a feature thinner than `h`), the tetrahedra on that edge's smaller side
+//! are removed so the surface is a 2-manifold, and reported.
+
+use crate::mesh::{tet_volume, Vec3};
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// Warp threshold on long (axis-aligned) lattice edges, as a fraction of the edge.
+pub const ALPHA_LONG: f64 = 0.24511;
+/// Warp threshold on short (diagonal) lattice edges.
+pub const ALPHA_SHORT: f64 = 0.41433;
+/// The most lattice vertices one call may make (64 Mi: 0.5 GiB of values).
+pub const MAX_LATTICE: usize = 1 << 26;
+
+/// What stuffing did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct StuffingReport {
+    /// Lattice spacing `h` (m): the long edge of a BCC tetrahedron.
+    pub spacing: f64,
+    /// Lattice vertices evaluated.
+    pub lattice_vertices: usize,
+    /// Lattice edges crossing the surface (cut points computed).
+    pub cut_edges: usize,
+    /// Lattice vertices moved onto the surface.
+    pub warped: usize,
+    /// Lattice tetrahedra with all four vertices on the surface, left out (slivers).
+    pub flat_dropped: usize,
+    /// Tetrahedra removed where parts touched along an edge only.
+    pub nonmanifold_removed: usize,
+    /// Volume (m^3) of those tetrahedra.
+    pub nonmanifold_removed_volume: f64,
+}
+
+/// Lattice geometry: corners `lo + h (i, j, k)` for `i <= nc`, centres at the cell
+/// midpoints for `i < nc`.
+struct Lattice {
+    lo: Vec3,
+    h: f64,
+    nc: [usize; 3],
+    corners: usize,
+}
+
+impl Lattice {
+    fn corner_id(&self, i: usize, j: usize, k: usize) -> u32 {
+        (i + (self.nc[0] + 1) * (j + (self.nc[1] + 1) * k)) as u32
+    }
+    fn centre_id(&self, i: usize, j: usize, k: usize) -> u32 {
+        (self.corners + i + self.nc[0] * (j + self.nc[1] * k)) as u32
+    }
+    /// Doubled integer coordinates (corners even, centres odd) and whether a corner.
+    fn coords(&self, id: u32) -> ([i64; 3], bool) {
+        let id = id as usize;
+        if id < self.corners {
+            let (a, b) = (self.nc[0] + 1, self.nc[1] + 1);
+            let c = [id % a, (id / a) % b, id / (a * b)];
+            (c.map(|x| 2 * x as i64), true)
+        } else {
+            let id = id - self.corners;
+            let (a, b) = (self.nc[0], self.nc[1]);
+            let c = [id % a, (id / a) % b, id / (a * b)];
+            (c.map(|x| 2 * x as i64 + 1), false)
+        }
+    }
+    fn position(&self, id: u32) -> Vec3 {
+        let (c, _) = self.coords(id);
+        self.lo + Vec3::new(c[0] as f64, c[1] as f64, c[2] as f64) * (self.h / 2.0)
+    }
+    /// The lattice neighbours of `id` (6 along the axes, 8 diagonal) and whether each
+    /// edge is long.
+    fn neighbours(&self, id: u32, out: &mut Vec<(u32, bool)>) {
+        out.clear();
+        let (c, corner) = self.coords(id);
+        let g = if corner {
+            c.map(|x| x / 2)
+        } else {
+            c.map(|x| (x - 1) / 2)
+        };
+        let lim = if corner {
+            self.nc.map(|n| n as i64 + 1)
+        } else {
+            self.nc.map(|n| n as i64)
+        };
+        for axis in 0..3 {
+            for d in [-1i64, 1] {
+                let mut q = g;
+                q[axis] += d;
+                if q[axis] < 0 || q[axis] >= lim[axis] {
+                    continue;
+                }
+                let q = q.map(|x| x as usize);
+                out.push((
+                    if corner {
+                        self.corner_id(q[0], q[1], q[2])
+                    } else {
+                        self.centre_id(q[0], q[1], q[2])
+                    },
+                    true,
+                ));
+            }
+        }
+        for b in 0..8usize {
+            let d = [b & 1, (b >> 1) & 1, (b >> 2) & 1].map(|x| x as i64);
+            if corner {
+                // Centres of the eight cells around the corner.
+                let q = [0, 1, 2].map(|a| g[a] - d[a]);
+                if (0..3).any(|a| q[a] < 0 || q[a] >= self.nc[a] as i64) {
+                    continue;
+                }
+                out.push((
+                    self.centre_id(q[0] as usize, q[1] as usize, q[2] as usize),
+                    false,
+                ));
+            } else {
+                let q = [0, 1, 2].map(|a| (g[a] + d[a]) as usize);
+                out.push((self.corner_id(q[0], q[1], q[2]), false));
+            }
+        }
+    }
+}
+
+fn edge_key(a: u32, b: u32) -> u64 {
+    let (a, b) = if a < b { (a, b) } else { (b, a) };
+    (a as u64) << 32 | b as u64
+}
+
+/// The root of `phi` on the segment from `a` (phi > 0) to `b` (phi < 0).
+fn root(phi: &impl Fn(&Vec3) -> f64, a: Vec3, fa: f64, b: Vec3, fb: f64) -> Vec3 {
+    // Illinois regula falsi on t in [0, 1].
+    let (mut t0, mut f0, mut t1, mut f1) = (0.0f64, fa, 1.0f64, fb);
+    let mut side = 0i32;
+    for _ in 0..60 {
+        let t = (t0 * f1 - t1 * f0) / (f1 - f0);
+        let f = phi(&(a + (b - a) * t));
+        if f == 0.0 || (t1 - t0).abs() < 1e-9 {
+            return a + (b - a) * t;
+        }
+        if (f > 0.0) == (f0 > 0.0) {
+            t0 = t;
+            f0 = f;
+            if side == -1 {
+                f1 /= 2.0;
+            }
+            side = -1;
+        } else {
+            t1 = t;
+            f1 = f;
+            if side == 1 {
+                f0 /= 2.0;
+            }
+            side = 1;
+        }
+    }
+    a + (b - a) * (t0 * f1 - t1 * f0) / (f1 - f0)
+}
+
+/// The mesh stuffing makes.
+#[derive(Debug, Clone)]
+pub struct Stuffed {
+    /// Node positions (m).
+    pub nodes: Vec<Vec3>,
+    /// Positively oriented tetrahedra.
+    pub tets: Vec<[u32; 4]>,
+    /// What was done.
+    pub report: StuffingReport,
+}
+
+/// Stuffs `{phi > 0}` inside the box `[lo, hi]` (where `phi` must be negative on and
+/// beyond the box's faces) with a BCC lattice of spacing `h`.
+pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<Stuffed, String> {
+    if !(h.is_finite() && h > 0.0) {
+        return Err(format!("lattice spacing {h} m is not a positive length"));
+    }
+    // The lattice is anchored at the world origin (corners at multiples of h), with
+    // one empty cell of margin all round.
+    let lo = (lo / h).map(|x| (x.floor() - 1.0) * h);
+    let ext = hi + Vec3::repeat(h) - lo;
+    let ncf = ext.map(|e| (e / h).ceil().max(1.0));
+    let verts = (ncf.x + 1.0) * (ncf.y + 1.0) * (ncf.z + 1.0) + ncf.x * ncf.y * ncf.z;
+    if !verts.is_finite() || verts > MAX_LATTICE as f64 {
+        return Err(format!(
+            "a lattice of spacing {:.3} mm over {:.1} x {:.1} x {:.1} mm needs {verts:.3e} vertices, more than the limit of {MAX_LATTICE}: choose a larger target edge",
+            h * 1e3,
+            ext.x * 1e3,
+            ext.y * 1e3,
+            ext.z * 1e3
+        ));
+    }
+    let nc = [ncf.x as usize, ncf.y as usize, ncf.z as usize];
+    let corners = (nc[0] + 1) * (nc[1] + 1) * (nc[2] + 1);
+    let lat = Lattice { lo, h, nc, corners };
+    let total = corners + nc[0] * nc[1] * nc[2];
+    // 2. Values and signs.
+    let value: Vec<f64> = (0..total as u32).map(|v| phi(&lat.position(v))).collect();
+    let mut sign: Vec<i8> = value
+        .iter()
+        .map(|&f| {
+            if f > 0.0 {
+                1
+            } else if f < 0.0 {
+                -1
+            } else {
+                0
+            }
+        })
+        .collect();
+    let mut cuts: HashMap<u64, Vec3> = HashMap::new();
+    let mut cut_edges = 0usize;
+    // 3. Warping, vertex by vertex (a warped vertex's value is 0 for those after it).
+    let mut warped: HashMap<u32, Vec3> = HashMap::new();
+    let mut nb = Vec::with_capacity(14);
+    for v in 0..total as u32 {
+        let sv = sign[v as usize];
+        if sv == 0 {
+            continue;
+        }
+        lat.neighbours(v, &mut nb);
+        let pv = lat.position(v);
+        let mut best: Option<(f64, Vec3)> = None;
+        for &(u, long) in &nb {
+            if sign[u as usize] != -sv {
+                continue;
+            }
+            let key = edge_key(v, u);
+            let pu = lat.position(u);
+            let c = *cuts.entry(key).or_insert_with(|| {
+                cut_edges += 1;
+                if sv > 0 {
+                    root(&phi, pv, value[v as usize], pu, value[u as usize])
+                } else {
+                    root(&phi, pu, value[u as usize], pv, value[v as usize])
+                }
+            });
+            let alpha = (c - pv).norm() / (pu - pv).norm();
+            let limit = if long { ALPHA_LONG } else { ALPHA_SHORT };
+            if alpha < limit && best.is_none_or(|(a, _)| alpha < a) {
+                best = Some((alpha, c));
+            }
+        }
+        if let Some((_, c)) = best {
+            warped.insert(v, c);
+            sign[v as usize] = 0;
+            for &(u, _) in &nb {
+                cuts.remove(&edge_key(v, u));
+            }
+        }
+    }
+    // 4. Stencils over every BCC tetrahedron.
+    let mut b = Builder {
+        lat: &lat,
+        sign: &sign,
+        warped: &warped,
+        cuts: &cuts,
+        node_of: HashMap::new(),
+        cut_of: HashMap::new(),
+        nodes: Vec::new(),
+        tets: Vec::new(),
+        phi: &phi,
+        flat: 0,
+    };
+    for k in 0..nc[2] {
+        for j in 0..nc[1] {
+            for i in 0..nc[0] {
+                let c0 = lat.centre_id(i, j, k);
+                let g = [i, j, k];
+                for axis in 0..3 {
+                    if g[axis] + 1 >= nc[axis] {
+                        continue;
+                    }
+                    let mut n = g;
+                    n[axis] += 1;
+                    let c1 = lat.centre_id(n[0], n[1], n[2]);
+                    // The shared face's corners, in cyclic order.
+                    let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+                    let ring: [u32; 4] = [(0, 0), (1, 0), (1, 1), (0, 1)].map(|(du, dw)| {
+                        let mut q = n;
+                        q[u] += du;
+                        q[w] += dw;
+                        lat.corner_id(q[0], q[1], q[2])
+                    });
+                    for m in 0..4 {
+                        b.tet([c0, c1, ring[m], ring[(m + 1) % 4]])?;
+                    }
+                }
+            }
+        }
+    }
+    let Builder {
+        mut nodes,
+        mut tets,
+        flat,
+        ..
+    } = b;
+    let (removed, removed_volume) = make_manifold(&mut nodes, &mut tets);
+    Ok(Stuffed {
+        nodes,
+        tets,
+        report: StuffingReport {
+            spacing: h,
+            lattice_vertices: total,
+            cut_edges,
+            warped: warped.len(),
+            flat_dropped: flat,
+            nonmanifold_removed: removed,
+            nonmanifold_removed_volume: removed_volume,
+        },
+    })
+}
+
+struct Builder<'a, F> {
+    lat: &'a Lattice,
+    sign: &'a [i8],
+    warped: &'a HashMap<u32, Vec3>,
+    cuts: &'a HashMap<u64, Vec3>,
+    node_of: HashMap<u32, u32>,
+    cut_of: HashMap<u64, u32>,
+    nodes: Vec<Vec3>,
+    tets: Vec<[u32; 4]>,
+    phi: &'a F,
+    flat: usize,
+}
+
+impl<F: Fn(&Vec3) -> f64> Builder<'_, F> {
+    fn pos(&self, v: u32) -> Vec3 {
+        self.warped
+            .get(&v)
+            .copied()
+            .unwrap_or_else(|| self.lat.position(v))
+    }
+    fn node(&mut self, v: u32) -> u32 {
+        if let Some(&n) = self.node_of.get(&v) {
+            return n;
+        }
+        let n = self.nodes.len() as u32;
+        let p = self.pos(v);
+        self.nodes.push(p);
+        self.node_of.insert(v, n);
+        n
+    }
+    fn cut(&mut self, a: u32, b: u32) -> Result<u32, String> {
+        let key = edge_key(a, b);
+        if let Some(&n) = self.cut_of.get(&key) {
+            return Ok(n);
+        }
+        let p = *self.cuts.get(&key).ok_or_else(|| {
+            format!("isosurface stuffing: no cut point on lattice edge {a}-{b} (internal error)")
+        })?;
+        let n = self.nodes.len() as u32;
+        self.nodes.push(p);
+        self.cut_of.insert(key, n);
+        Ok(n)
+    }
+
+    /// For the quadrilateral that face `(p, q, n)` (`p`, `q` inside, `n` outside) leaves
+    /// inside, whether its diagonal is `p - cut(q, n)` (else `q - cut(p, n)`). Slots
+    /// index `l`; slots 0, 1 are the centres and 2, 3 the corners, so a long edge joins
+    /// slots differing in the lowest bit only.
+    fn diag_first(&self, l: &[u32; 4], p: usize, q: usize, n: usize) -> bool {
+        let long = |a: usize, b: usize| a ^ b == 1;
+        if long(p, q) {
+            // Parity rule: the diagonal from lattice vertex P to the cut point C on the
+            // opposite short edge is taken when the number of axes with P > C is odd
+            // exactly when the inside edge joins corners.
+            let (cp, _) = self.lat.coords(l[p]);
+            let (cq, _) = self.lat.coords(l[q]);
+            let (cn, _) = self.lat.coords(l[n]);
+            let odd = (0..3).filter(|&a| 2 * cp[a] > cq[a] + cn[a]).count() % 2 == 1;
+            odd == (p >= 2)
+        } else {
+            // The diagonal ends at the cut point on the face's long edge.
+            !long(p, n)
+        }
+    }
+
+    fn emit(&mut self, t: [u32; 4]) {
+        let p = t.map(|v| self.nodes[v as usize]);
+        let mut t = t;
+        if tet_volume(&p[0], &p[1], &p[2], &p[3]) < 0.0 {
+            t.swap(2, 3);
+        }
+        self.tets.push(t);
+    }
+
+    /// Pyramid with apex `z` over the cyclic quadrilateral `q`, split by the diagonal
+    /// `q0 - q2` if `first`, else `q1 - q3`.
+    fn pyramid(&mut self, z: u32, q: [u32; 4], first: bool) {
+        if first {
+            self.emit([z, q[0], q[1], q[2]]);
+            self.emit([z, q[0], q[2], q[3]]);
+        } else {
+            self.emit([z, q[0], q[1], q[3]]);
+            self.emit([z, q[1], q[2], q[3]]);
+        }
+    }
+
+    /// Triangular prism `a` (bottom) to `b` (top), `a[i]` under `b[i]`. `rising[i]`
+    /// says whether the quadrilateral `(a_i, a_i+1, b_i+1, b_i)` is split by
+    /// `a_i - b_i+1` (else `a_i+1 - b_i`); not all three may be equal.
+    fn prism(&mut self, a: [u32; 3], b: [u32; 3], rising: [bool; 3]) {
+        for i in 0..3 {
+            let (prev, next) = ((i + 2) % 3, (i + 1) % 3);
+            if rising[i] && !rising[prev] {
+                // a_i carries two diagonals: the top triangle with it, then the
+                // pyramid over the opposite quadrilateral (a_next, a_prev, b_prev, b_next).
+                self.emit([a[i], b[0], b[1], b[2]]);
+                // Its diagonal: rising[next] is a_next - b_prev.
+                self.pyramid(a[i], [a[next], a[prev], b[prev], b[next]], rising[next]);
+                return;
+            }
+            if !rising[i] && rising[prev] {
+                // b_i carries a_next - b_i and a_prev - b_i.
+                self.emit([b[i], a[0], a[1], a[2]]);
+                self.pyramid(b[i], [a[next], a[prev], b[prev], b[next]], rising[next]);
+                return;
+            }
+        }
+        unreachable!("prism with cyclic diagonals {rising:?}");
+    }
+
+    /// The worst shape quality of a prism split (for choosing a free diagonal).
+    fn prism_quality(&self, a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> f64 {
+        let mut probe = Builder {
+            lat: self.lat,
+            sign: self.sign,
+            warped: self.warped,
+            cuts: self.cuts,
+            node_of: HashMap::new(),
+            cut_of: HashMap::new(),
+            nodes: self.nodes.clone(),
+            tets: Vec::new(),
+            phi: self.phi,
+            flat: 0,
+        };
+        probe.prism(a, b, rising);
+        probe
+            .tets
+            .iter()
+            .map(|t| crate::mesh::quality::shape_quality(&t.map(|v| probe.nodes[v as usize])))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// One BCC tetrahedron `l` (centres in slots 0, 1; corners in 2, 3).
+    fn tet(&mut self, l: [u32; 4]) -> Result<(), String> {
+        let s = l.map(|v| self.sign[v as usize]);
+        let ins: Vec<usize> = (0..4).filter(|&i| s[i] > 0).collect();
+        let zer: Vec<usize> = (0..4).filter(|&i| s[i] == 0).collect();
+        let outs: Vec<usize> = (0..4).filter(|&i| s[i] < 0).collect();
+        if ins.is_empty() {
+            // Nothing inside. A tetrahedron with all four vertices on the surface is
+            // left out too: four points on a smooth surface at mutual distances of
+            // about h are nearly coplanar (a sliver), and the body loses only that
+            // sliver.
+            self.flat += (zer.len() == 4) as usize;
+            return Ok(());
+        }
+        if outs.is_empty() {
+            let t = l.map(|v| self.node(v));
+            self.emit(t);
+            return Ok(());
+        }
+        match (ins.len(), zer.len(), outs.len()) {
+            (1, _, _) => {
+                let p = ins[0];
+                let mut t = [0u32; 4];
+                for i in 0..4 {
+                    t[i] = if s[i] < 0 {
+                        self.cut(l[i], l[p])?
+                    } else {
+                        self.node(l[i])
+                    };
+                }
+                self.emit(t);
+            }
+            (2, 1, 1) => {
+                let (p, q, z, n) = (ins[0], ins[1], zer[0], outs[0]);
+                let first = self.diag_first(&l, p, q, n);
+                let quad = [
+                    self.node(l[p]),
+                    self.node(l[q]),
+                    self.cut(l[q], l[n])?,
+                    self.cut(l[p], l[n])?,
+                ];
+                let z = self.node(l[z]);
+                self.pyramid(z, quad, first);
+            }
+            (2, 0, 2) => {
+                let (p, q, m, n) = (ins[0], ins[1], outs[0], outs[1]);
+                let r0 = self.diag_first(&l, p, q, m);
+                let r2 = !self.diag_first(&l, p, q, n);
+                let a = [
+                    self.node(l[p]),
+                    self.cut(l[p], l[m])?,
+                    self.cut(l[p], l[n])?,
+                ];
+                let b = [
+                    self.node(l[q]),
+                    self.cut(l[q], l[m])?,
+                    self.cut(l[q], l[n])?,
+                ];
+                // The cut quadrilateral (middle) is free: keep the split possible, and
+                // of two possible take the better worst element.
+                let r1 = if r0 == r2 {
+                    !r0
+                } else {
+                    let qa = self.prism_quality(a, b, [r0, true, r2]);
+                    let qb = self.prism_quality(a, b, [r0, false, r2]);
+                    qa >= qb
+                };
+                self.prism(a, b, [r0, r1, r2]);
+            }
+            (3, 0, 1) => {
+                let (x, y, w, n) = (ins[0], ins[1], ins[2], outs[0]);
+                let r = [
+                    self.diag_first(&l, x, y, n),
+                    self.diag_first(&l, y, w, n),
+                    self.diag_first(&l, w, x, n),
+                ];
+                if r[0] == r[1] && r[1] == r[2] {
+                    return Err(format!(
+                        "isosurface stuffing: lattice tetrahedron {l:?} has a prism with cyclic diagonals (internal error)"
+                    ));
+                }
+                let a = [self.node(l[x]), self.node(l[y]), self.node(l[w])];
+                let b = [
+                    self.cut(l[x], l[n])?,
+                    self.cut(l[y], l[n])?,
+                    self.cut(l[w], l[n])?,
+                ];
+                self.prism(a, b, r);
+            }
+            other => {
+                return Err(format!(
+                    "isosurface stuffing: unexpected sign pattern {other:?} (internal error)"
+                ))
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Removes, around every surface edge shared by more than two surface triangles, the
+/// tetrahedra of all but the largest face-connected fan, until the surface is a
+/// 2-manifold; drops the nodes left unused. Returns the count and volume removed.
+fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64) {
+    let (mut removed, mut volume) = (0usize, 0.0f64);
+    for _round in 0..32 {
+        let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
+        for t in tets.iter() {
+            for f in crate::mesh::tet_faces(*t) {
+                let mut key = f;
+                key.sort_unstable();
+                *faces.entry(key).or_insert(0) += 1;
+            }
+        }
+        let mut edge_count: HashMap<[u32; 2], u32> = HashMap::new();
+        for (f, &c) in &faces {
+            if c == 1 {
+                for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
+                    *edge_count.entry([a.min(b), a.max(b)]).or_insert(0) += 1;
+                }
+            }
+        }
+        let mut bad: Vec<[u32; 2]> = edge_count
+            .iter()
+            .filter(|(_, &c)| c > 2)
+            .map(|(e, _)| *e)
+            .collect();
+        if bad.is_empty() {
+            break;
+        }
+        bad.sort_unstable();
+        let mut drop = vec![false; tets.len()];
+        let mut around: HashMap<[u32; 2], Vec<usize>> = HashMap::new();
+        for (ti, t) in tets.iter().enumerate() {
+            for e in crate::mesh::tet_edges(*t) {
+                let key = [e[0].min(e[1]), e[0].max(e[1])];
+                if edge_count.get(&key).is_some_and(|&c| c > 2) {
+                    around.entry(key).or_default().push(ti);
+                }
+            }
+        }
+        for e in bad {
+            let ring = &around[&e];
+            // Fans: tetrahedra around the edge joined through a face holding it.
+            let mut fan = vec![usize::MAX; ring.len()];
+            let mut sizes = Vec::new();
+            for s in 0..ring.len() {
+                if fan[s] != usize::MAX {
+                    continue;
+                }
+                let id = sizes.len();
+                sizes.push(0usize);
+                let mut stack = vec![s];
+                fan[s] = id;
+                while let Some(x) = stack.pop() {
+                    sizes[id] += 1;
+                    let tx = tets[ring[x]];
+                    for (y, slot) in fan.iter_mut().enumerate() {
+                        if *slot != usize::MAX {
+                            continue;
+                        }
+                        let ty = tets[ring[y]];
+                        let shared = tx.iter().filter(|v| ty.contains(v)).count();
+                        if shared == 3 {
+                            *slot = id;
+                            stack.push(y);
+                        }
+                    }
+                }
+            }
+            let keep = (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap_or(0);
+            for (x, &f) in fan.iter().enumerate() {
+                if f != keep {
+                    drop[ring[x]] = true;
+                }
+            }
+        }
+        let mut kept = Vec::with_capacity(tets.len());
+        for (ti, t) in tets.iter().enumerate() {
+            if drop[ti] {
+                removed += 1;
+                let p = t.map(|v| nodes[v as usize]);
+                volume += tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
+            } else {
+                kept.push(*t);
+            }
+        }
+        *tets = kept;
+    }
+    // Renumber the nodes still used.
+    let mut map = vec![u32::MAX; nodes.len()];
+    let mut out = Vec::with_capacity(nodes.len());
+    for t in tets.iter_mut() {
+        for v in t.iter_mut() {
+            if map[*v as usize] == u32::MAX {
+                map[*v as usize] = out.len() as u32;
+                out.push(nodes[*v as usize]);
+            }
+            *v = map[*v as usize];
+        }
+    }
+    *nodes = out;
+    (removed, volume)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{quality, TetMesh};
+
+    fn ball(c: Vec3, r: f64) -> impl Fn(&Vec3) -> f64 {
+        move |p: &Vec3| r - (p - c).norm()
+    }
+
+    #[test]
+    fn a_ball_is_stuffed_with_good_angles_and_its_volume() {
+        let r = 10e-3;
+        let h = 2e-3;
+        // Offsets that place the sphere differently against the lattice.
+        for (i, c) in [
+            Vec3::zeros(),
+            Vec3::new(0.2e-3, 0.0, 0.0),
+            Vec3::new(0.37e-3, 0.11e-3, 0.93e-3),
+            Vec3::new(0.5e-3, 0.5e-3, 0.5e-3),
+            Vec3::new(1.21e-3, 0.77e-3, 0.05e-3),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let Stuffed {
+                nodes,
+                tets,
+                report: rep,
+            } = stuff(ball(c, r), Vec3::repeat(-r - h), Vec3::repeat(r + h), h).unwrap();
+            let m = TetMesh::new(nodes, tets, "ball").unwrap();
+            let q = quality::stats(&m);
+            let v = m.volume() / (4.0 / 3.0 * std::f64::consts::PI * r.powi(3)) - 1.0;
+            eprintln!(
+                "offset {i}: {} tets, volume {:+.3} %, dihedral {:.2}..{:.2} deg, warped {}, removed {}",
+                q.tets,
+                100.0 * v,
+                q.min_dihedral_deg,
+                q.max_dihedral_deg,
+                rep.warped,
+                rep.nonmanifold_removed
+            );
+            assert_eq!(rep.nonmanifold_removed, 0);
+            assert_eq!(q.euler_characteristic, 2);
+            // Labelle and Shewchuk's bounds for these alphas.
+            assert!(q.min_dihedral_deg >= 10.7, "{}", q.min_dihedral_deg);
+            assert!(q.max_dihedral_deg <= 164.8, "{}", q.max_dihedral_deg);
+            // A polyhedron inscribed in the sphere at h = r/5.
+            assert!(v < 0.0 && v > -0.03, "{v}");
+            // Every node on the surface lies on the sphere.
+            for &s in &m.surface_nodes {
+                let d = (m.nodes[s as usize] - c).norm() - r;
+                assert!(d.abs() < 1e-9, "surface node {s} off the sphere by {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_huge_lattice_is_refused() {
+        let e = stuff(|_| -1.0, Vec3::zeros(), Vec3::repeat(1.0), 1e-4).unwrap_err();
+        assert!(e.contains("more than the limit"), "{e}");
+    }
+
+    #[test]
+    fn random_balls_and_tori_keep_the_angle_bounds() {
+        // A fixed pseudo-random sequence: the same shapes every run.
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut dmin, mut dmax) = (90.0f64, 0.0f64);
+        for i in 0..24 {
+            let c = Vec3::new(rnd(), rnd(), rnd()) * 1e-3;
+            let Stuffed {
+                nodes: n,
+                tets: t,
+                report: rep,
+            } = if i % 3 == 2 {
+                let phi = move |p: &Vec3| {
+                    let q = p - c;
+                    let a = (q.x * q.x + q.y * q.y).sqrt() - 8e-3;
+                    3e-3 - (a * a + q.z * q.z).sqrt()
+                };
+                stuff(phi, Vec3::repeat(-13e-3), Vec3::repeat(13e-3), 1e-3).unwrap()
+            } else {
+                let r = 4e-3 + 8e-3 * rnd();
+                stuff(ball(c, r), Vec3::repeat(-13e-3), Vec3::repeat(13e-3), 1e-3).unwrap()
+            };
+            let m = TetMesh::new(n, t, "shape").unwrap();
+            let q = quality::stats(&m);
+            assert_eq!(q.euler_characteristic, if i % 3 == 2 { 0 } else { 2 });
+            assert_eq!(rep.nonmanifold_removed, 0);
+            dmin = dmin.min(q.min_dihedral_deg);
+            dmax = dmax.max(q.max_dihedral_deg);
+        }
+        eprintln!("dihedral angles {dmin:.2} .. {dmax:.2} deg");
+        assert!(dmin >= 10.7 && dmax <= 164.8, "{dmin} .. {dmax}");
+    }
+
+    #[test]
+    fn balls_that_nearly_touch_still_give_a_manifold() {
+        // Two balls whose gap sweeps through a lattice spacing: where they meet along
+        // a lattice edge only, the smaller side's tetrahedra there are removed.
+        let (r, h) = (4e-3, 1e-3);
+        let mut removed = 0;
+        for g in 0..40 {
+            let gap = -0.5e-3 + g as f64 * 0.05e-3;
+            let c1 = Vec3::new(0.13e-3, 0.29e-3, 0.41e-3);
+            let c2 = c1 + Vec3::new(2.0 * r + gap, 0.31e-3 * (g % 3) as f64, 0.0);
+            let phi = move |p: &Vec3| (r - (p - c1).norm()).max(r - (p - c2).norm());
+            let s = stuff(phi, Vec3::repeat(-6e-3), Vec3::new(16e-3, 6e-3, 6e-3), h).unwrap();
+            removed += s.report.nonmanifold_removed;
+            TetMesh::new(s.nodes, s.tets, "two balls").unwrap_or_else(|e| panic!("gap {gap}: {e}"));
+        }
+        eprintln!("removed {removed} tetrahedra over the sweep");
+        assert!(
+            removed > 0,
+            "the sweep never made parts touch along an edge"
+        );
+    }
+}

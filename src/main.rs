@@ -274,6 +274,15 @@ enum Mesher {
     Voxels,
 }
 
+/// `mesh from-image --thin-parts`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ThinPartsArg {
+    /// Mesh them as well as the target edge allows.
+    Keep,
+    /// Remove them before meshing and keep the volume of the rest.
+    Remove,
+}
+
 #[derive(Subcommand)]
 enum MeshCmd {
     /// Counts, volume, edge lengths and quality of a mesh file.
@@ -336,6 +345,10 @@ enum MeshCmd {
         /// (default: the one that keeps the label's volume).
         #[arg(long, value_name = "LEVEL")]
         iso: Option<f64>,
+        /// Parts of the label thinner than the target edge (found by an opening with a
+        /// ball of half the edge; their volume is always reported).
+        #[arg(long, value_enum, default_value_t = ThinPartsArg::Keep)]
+        thin_parts: ThinPartsArg,
         /// Voxels: Taubin smoothing iterations of the boundary.
         #[arg(long, default_value_t = 8)]
         smooth: u32,
@@ -1022,6 +1035,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     mesher: method,
                     sigma,
                     iso,
+                    thin_parts,
                     smooth,
                     units,
                     out,
@@ -1050,6 +1064,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 },
                 sigma,
                 iso,
+                thin_parts: match thin_parts {
+                    ThinPartsArg::Keep => mesher::ThinParts::Keep,
+                    ThinPartsArg::Remove => mesher::ThinParts::Remove,
+                },
             };
             let (m, rep) = mesher::mesh_label(&img, &opt)?;
             let t_mesh = t0.elapsed().as_secs_f64() - t_read;
@@ -1073,6 +1091,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         st.seconds
                     );
                 }
+                outln!(
+                    "  parts thinner than the target edge: {:.4e} m^3 ({:.2} % of the label), {}",
+                    rep.thin_volume,
+                    100.0 * rep.thin_volume / rep.label_volume,
+                    if rep.thin_removed {
+                        "removed"
+                    } else {
+                        "kept (--thin-parts remove removes them)"
+                    }
+                );
+                outln!("  gaps and cavities thinner than the target edge (the lattice closes them): {:.4e} m^3 ({:.2} % of the label)", rep.thin_gap_volume, 100.0 * rep.thin_gap_volume / rep.label_volume);
                 if rep.dropped_component_volume > 0.0 {
                     outln!(
                         "  left out with the smaller components: {:.4e} m^3",
@@ -1087,12 +1116,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     outln!("  lattice: {} vertices, {} cut edges, {} vertices warped to the surface, {} flat tetrahedra left out, {} removed where parts touched along an edge ({:.3e} m^3)", l.lattice_vertices, l.cut_edges, l.warped, l.flat_dropped, l.nonmanifold_removed, l.nonmanifold_removed_volume);
                 }
                 let d = &rep.surface_distance;
-                outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2}, mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max);
+                outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2} ({:.2} with the thin parts), mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max);
                 outln!(
                     "  tetrahedra by smallest dihedral angle (10-degree bins from 0): {:?}",
                     rep.min_dihedral_histogram
                 );
-                outln!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error);
+                outln!("  mesh: {} nodes, {} tetrahedra, {} surface triangles; volume {:.4e} m^3 ({:+.2} % of the volume meshed, {:+.2} % of the label)", q.nodes, q.tets, q.surface_triangles, rep.mesh_volume, 100.0 * rep.volume_error, 100.0 * rep.volume_error_vs_label);
                 outln!("  quality: min dihedral {:.2} deg, max aspect ratio {:.2}, inverted {}, surface Euler characteristic {}", q.min_dihedral_deg, q.max_aspect_ratio, q.inverted, q.euler_characteristic);
                 outln!(
                     "  read {t_read:.2} s, meshed {t_mesh:.2} s; wrote {}",

@@ -377,23 +377,28 @@ fn real(env: &str) -> PathBuf {
     p
 }
 
-/// Meshes a real label with both meshers. Stuffing must keep the volume to 0.5 %, keep
-/// Labelle and Shewchuk's angle bounds and put every surface node within 1.5 voxels
-/// of the label's boundary; the voxel method its own volume bound.
+/// Meshes a real label with the voxel method at the first target edge (its own
+/// volume bound) and with stuffing at every target edge, which must meet issue 13's
+/// aims: volume within 2 % of the label's (it keeps it to 0.5 %), the surface within
+/// a voxel of the label's boundary on average both ways and every surface node within
+/// two, dihedral angles within Labelle and Shewchuk's 10.7 to 164.8 degrees, aspect
+/// ratios at most 4.
 fn check_real(
     path: &Path,
     label: i64,
-    target_edge: Option<f64>,
+    edges_mm: &[Option<f64>],
     max_volume_error: f64,
 ) -> palpate::mesh::quality::MeshStats {
     let img = image::read(path, None).unwrap();
     let mut out = None;
-    for method in [Method::Voxels, Method::Stuffing] {
+    let runs = std::iter::once((Method::Voxels, edges_mm[0]))
+        .chain(edges_mm.iter().map(|&e| (Method::Stuffing, e)));
+    for (method, edge) in runs {
         let t0 = std::time::Instant::now();
         let (m, rep) = mesh_label(
             &img,
             &MeshOptions {
-                target_edge,
+                target_edge: edge.map(|mm| mm * 1e-3),
                 largest_component: true,
                 method,
                 ..MeshOptions::new(label)
@@ -402,9 +407,10 @@ fn check_real(
         .unwrap();
         let q = quality::stats(&m);
         let d = &rep.surface_distance;
-        eprintln!("{} label {label} {method:?}: {} tets, volume error {:+.2} %, dihedral {:.1}..{:.1} deg, max aspect {:.2}, surface distance (voxels) label->mesh {:.2}/{:.2} mesh->label {:.2}/{:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, q.min_dihedral_deg, q.max_dihedral_deg, q.max_aspect_ratio, d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max, t0.elapsed().as_secs_f64());
+        eprintln!("{} label {label} {method:?} edge {edge:?} mm: {} tets, volume error {:+.2} %, thin parts {:.2} %, dihedral {:.1}..{:.1} deg, max aspect {:.2}, surface distance (voxels) label->mesh {:.2}/{:.2} ({:.1} with thin parts and gaps) mesh->label {:.2}/{:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, 100.0 * rep.thin_volume / rep.label_volume, q.min_dihedral_deg, q.max_dihedral_deg, q.max_aspect_ratio, d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max, t0.elapsed().as_secs_f64());
         assert_eq!(q.inverted, 0);
-        assert!(q.tets > 1000 && q.tets < 200_000, "{} tets", q.tets);
+        assert_eq!(q.surface_triangles % 2, 0);
+        assert!(q.tets > 1000 && q.tets < 400_000, "{} tets", q.tets);
         match method {
             Method::Voxels => {
                 assert!(q.min_dihedral_deg > 5.0);
@@ -419,10 +425,12 @@ fn check_real(
                     q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8,
                     "{q:?}"
                 );
+                assert!(q.max_aspect_ratio <= 4.0, "{q:?}");
                 assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
-                assert!(d.mesh_to_label_max < 1.5, "{d:?}");
-                assert!(d.mesh_to_label_mean < 0.4, "{d:?}");
-                out = Some(q);
+                assert!(d.label_to_mesh_mean < 1.0, "{d:?}");
+                assert!(d.mesh_to_label_mean < 1.0, "{d:?}");
+                assert!(d.mesh_to_label_max < 2.0, "{d:?}");
+                out.get_or_insert(q);
             }
         }
     }
@@ -435,11 +443,13 @@ fn real_frog_tissues_vti() {
     let p = real("PALPATE_FROG_VTI");
     let img = image::read(&p, None).unwrap();
     assert_eq!(img.dims, [500, 470, 136]);
-    for label in [2, 6, 8, 10] {
-        check_real(&p, label, Some(3e-3), 0.05);
+    // Voxels of 1 x 1 x 1.5 mm; target edges of 2 to 4 times the smallest.
+    for label in [2, 6, 8] {
+        check_real(&p, label, &[Some(3.0), Some(2.0), Some(4.0)], 0.05);
     }
+    check_real(&p, 10, &[Some(3.0), Some(4.0)], 0.05);
     // Thin and branching: the voxel method's repair adds 20 % here; stuffing keeps it.
-    check_real(&p, 15, Some(3e-3), 0.25);
+    check_real(&p, 15, &[Some(3.0), Some(4.0)], 0.25);
 }
 
 #[test]
@@ -449,16 +459,18 @@ fn real_aal_atlas_nifti() {
     let img = image::read(&p, None).unwrap();
     assert_eq!(img.dims, [181, 217, 181]);
     // Left hippocampus (AAL 37) lies left of the midline (negative MNI x).
-    let q = check_real(&p, 37, None, 0.03);
+    // 1 mm voxels; target edges of 1, 2 and 4 mm.
+    let q = check_real(&p, 37, &[None, Some(2.0), Some(4.0)], 0.03);
     assert!(q.bounds_max[0] < 0.0, "{:?}", q.bounds_max);
-    check_real(&p, 71, None, 0.03);
+    check_real(&p, 71, &[None, Some(2.0), Some(4.0)], 0.03);
 }
 
 /// Stuffing on anisotropic voxels (0.5 x 0.5 x 1.5 mm) of a ball of radius 6 mm: the
 /// surface follows the true sphere to a fraction of a voxel, the tetrahedra are as
 /// long along the coarse axis as across it (the lattice ignores the voxel grid), and
-/// no Kuhn tetrahedron is left (every interior edge is a lattice edge, h or
-/// h sqrt(3)/2, none the Kuhn split's face or body diagonals).
+/// no Kuhn tetrahedron is left (the interior edges are lattice edges, h or
+/// h sqrt(3)/2, none the Kuhn split's face or body diagonals, but for the few nodes
+/// moved to improve an element).
 #[test]
 fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
     let (n, sp, r) = ([40usize, 40, 14], [0.5e-3, 0.5e-3, 1.5e-3], 6e-3);
@@ -530,6 +542,84 @@ fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
     assert!(mean < 0.15e-3 && max < 0.5e-3, "mean {mean} max {max}");
     let (lo, hi) = (axis.min(), axis.max());
     assert!(hi / lo < 1.1, "edge lengths by axis {axis:?}");
-    assert_eq!(lattice_edges, interior, "interior edges off the lattice");
+    // Only the few interior nodes moved to improve a bad element leave the lattice.
+    assert!(
+        lattice_edges as f64 >= 0.97 * interior as f64,
+        "{lattice_edges} of {interior} interior edges on the lattice"
+    );
     assert!(q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8);
+}
+
+/// A ball of radius 6 mm with a 1-voxel strand 6 mm long sticking out and a 1-voxel
+/// cavity inside, 0.5 mm voxels, target edge 1.5 mm: the strand is reported as a thin
+/// part (kept by default, removed on request with the rest's volume kept), the cavity
+/// as a thin gap, and the distances beyond them stay within the aims.
+#[test]
+fn thin_parts_and_gaps_are_reported_and_removed_on_request() {
+    use palpate::mesh::image::mesher::ThinParts;
+    let n = 40usize;
+    let sp = 0.5e-3;
+    let c = Vec3::repeat(9.75e-3);
+    let mut labels = vec![0i64; n * n * n];
+    let id = |i: usize, j: usize, k: usize| i + n * (j + n * k);
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = Vec3::new(i as f64, j as f64, k as f64) * sp;
+                if (p - c).norm() <= 6e-3 {
+                    labels[id(i, j, k)] = 2;
+                }
+            }
+        }
+    }
+    // The strand along +x from the sphere's surface, and the cavity at the centre.
+    for i in 31..38 {
+        labels[id(i, 19, 19)] = 2;
+    }
+    labels[id(19, 19, 19)] = 0;
+    let img = image::LabelImage {
+        dims: [n; 3],
+        labels,
+        linear: Matrix3::identity() * sp,
+        origin: Vec3::zeros(),
+        source: "ball with a strand".into(),
+    };
+    let run = |thin_parts| {
+        mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(1.5e-3),
+                thin_parts,
+                ..MeshOptions::new(2)
+            },
+        )
+        .unwrap()
+        .1
+    };
+    let voxel = sp.powi(3);
+    let keep = run(ThinParts::Keep);
+    let remove = run(ThinParts::Remove);
+    eprintln!("keep: {keep:?}\nremove: {remove:?}");
+    // The strand's outer voxels (beyond a voxel of the ball) are thin; the ball is not.
+    assert!(keep.thin_volume >= 4.0 * voxel && keep.thin_volume <= 12.0 * voxel);
+    assert!(!keep.thin_removed && remove.thin_removed);
+    assert_eq!(remove.dropped_component_volume, 0.0);
+    assert!(
+        (keep.thin_gap_volume - voxel).abs() < 1e-15,
+        "{}",
+        keep.thin_gap_volume
+    );
+    for r in [&keep, &remove] {
+        assert!(r.volume_error.abs() < 0.005, "{}", r.volume_error);
+        assert!(
+            r.surface_distance.label_to_mesh_max < 2.0,
+            "{:?}",
+            r.surface_distance
+        );
+    }
+    // Removing takes the strand out of the volume meshed.
+    let expected = -remove.thin_volume / remove.label_volume;
+    assert!((remove.volume_error_vs_label - expected).abs() < 0.005);
+    // Kept, the strand's faces are far from a mesh that cannot follow it.
+    assert!(keep.surface_distance.label_to_mesh_max_with_thin > 4.0);
 }

@@ -69,32 +69,11 @@ pub fn stats(m: &TetMesh) -> MeshStats {
         if vol <= 0.0 {
             inverted += 1;
         }
-        // Outward face normals, face k opposite vertex k.
-        let faces = [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]];
-        let mut normals = [nalgebra::Vector3::zeros(); 4];
-        let mut area = 0.0;
-        for (k, f) in faces.iter().enumerate() {
-            let n = (p[f[1]] - p[f[0]]).cross(&(p[f[2]] - p[f[0]]));
-            area += n.norm() / 2.0;
-            normals[k] = n.normalize();
+        for ang in dihedral_angles(&p) {
+            dmin = dmin.min(ang);
+            dmax = dmax.max(ang);
         }
-        // The dihedral angle at the edge shared by faces i and j.
-        for i in 0..4 {
-            for j in i + 1..4 {
-                let c = (-normals[i].dot(&normals[j])).clamp(-1.0, 1.0);
-                let ang = c.acos().to_degrees();
-                dmin = dmin.min(ang);
-                dmax = dmax.max(ang);
-            }
-        }
-        let mut lmax = 0.0f64;
-        for i in 0..4 {
-            for j in i + 1..4 {
-                lmax = lmax.max((p[i] - p[j]).norm());
-            }
-        }
-        let r_in = 3.0 * vol.abs() / area;
-        let ar = lmax / (2.0 * 6f64.sqrt() * r_in);
+        let ar = aspect_ratio(&p);
         amax = amax.max(ar);
         asum += ar;
     }
@@ -135,6 +114,23 @@ pub fn shape_quality(p: &[crate::mesh::Vec3; 4]) -> f64 {
     }
     let l_rms = (l2 / 6.0).sqrt();
     6.0 * 2f64.sqrt() * v / (l_rms * l_rms * l_rms)
+}
+
+/// Aspect ratio `l_max / (2 sqrt(6) r_in)` of the tetrahedron `p`, with the inradius
+/// `r_in = 3 |V| / (sum of face areas)`: 1 for a regular tetrahedron, infinite when flat.
+pub fn aspect_ratio(p: &[crate::mesh::Vec3; 4]) -> f64 {
+    let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
+    let mut area = 0.0;
+    for f in [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]] {
+        area += (p[f[1]] - p[f[0]]).cross(&(p[f[2]] - p[f[0]])).norm() / 2.0;
+    }
+    let mut lmax = 0.0f64;
+    for i in 0..4 {
+        for j in i + 1..4 {
+            lmax = lmax.max((p[i] - p[j]).norm());
+        }
+    }
+    lmax / (2.0 * 6f64.sqrt() * 3.0 * vol / area)
 }
 
 /// The six dihedral angles (degrees) of the tetrahedron `p`.

@@ -1,28 +1,45 @@
 //! From one label of a [`LabelImage`] to a conforming, simulation-ready tetrahedral
-//! mesh with a smoothed boundary.
+//! mesh, with a report of what each stage did to the volume.
+//!
+//! Common stages:
 //!
 //! 1. **Select** the label's voxels (an absent label is an error that lists the labels
 //!    present); optionally keep only the largest 6-connected component.
-//! 2. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
-//!    target edge over the smallest voxel edge, rounded) become one voxel when at least
-//!    half of the block carries the label.
-//! 3. **Repair** configurations whose boundary would not be a 2-manifold: in every
-//!    2 x 2 x 2 block both the voxels and the background must be 6-connected within the
-//!    block (this excludes the edge-diagonal and vertex-diagonal configurations of
-//!    well-composed images); a block that is not is filled. Repeated until none is left.
-//! 4. **Split** every voxel into the six Kuhn tetrahedra of its main diagonal. Every
-//!    voxel uses the same diagonal, so neighbouring voxels' faces conform.
-//! 5. **Smooth** the boundary in physical space with Taubin's lambda/mu filter
-//!    (`lambda = 0.5`, `mu = -0.53`, which removes the staircase without the shrinkage
-//!    of plain Laplacian smoothing), moving only surface nodes along the surface
-//!    neighbourhood average. A move is taken only if every tetrahedron around the
-//!    node keeps a shape quality `q = 6 sqrt(2) V / l_rms^3` of at least 0.3 (1 for a
-//!    regular tetrahedron, 0.66 for a Kuhn tetrahedron, 0 when flat), so smoothing
-//!    never inverts or flattens an element. Smoothing a convex staircase still shrinks
-//!    it a little, so the surface is then moved along its area-weighted vertex normals
-//!    by `(V_voxels - V) / A` (same guard, a few rounds) until the volume is back to
-//!    that of the voxels.
-//! 6. **Validate** through [`TetMesh::new`] (orientation, manifold surface).
+//! 2. **Thin parts** ([`super::morphology`]): the voxels an opening by a ball of half
+//!    the target edge removes (strands, sheets, spikes the mesh cannot resolve) and the
+//!    background gaps the same opening of the background removes (what the mesh
+//!    closes). Both are reported; [`ThinParts::Remove`] takes the thin parts out
+//!    before meshing.
+//!
+//! Then one of two meshers ([`Method`]):
+//!
+//! - **Stuffing** (the default): the smoothed indicator ([`super::levelset`]), its
+//!   level chosen so the mesh keeps the label's volume, meshed by isosurface stuffing
+//!   ([`super::stuffing`]) at the target edge.
+//! - **Voxels**, the earlier mesher:
+//!   1. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
+//!      target edge over the smallest voxel edge, rounded) become one voxel when at
+//!      least half of the block carries the label.
+//!   2. **Repair** configurations whose boundary would not be a 2-manifold: in every
+//!      2 x 2 x 2 block both the voxels and the background must be 6-connected within
+//!      the block (this excludes the edge-diagonal and vertex-diagonal configurations
+//!      of well-composed images); a block that is not is filled. Repeated until none
+//!      is left.
+//!   3. **Split** every voxel into the six Kuhn tetrahedra of its main diagonal. Every
+//!      voxel uses the same diagonal, so neighbouring voxels' faces conform.
+//!   4. **Smooth** the boundary in physical space with Taubin's lambda/mu filter
+//!      (`lambda = 0.5`, `mu = -0.53`, which removes the staircase without the
+//!      shrinkage of plain Laplacian smoothing), moving only surface nodes along the
+//!      surface neighbourhood average. A move is taken only if every tetrahedron
+//!      around the node keeps a shape quality `q = 6 sqrt(2) V / l_rms^3` of at least
+//!      0.3 (1 for a regular tetrahedron, 0.66 for a Kuhn tetrahedron, 0 when flat),
+//!      so smoothing never inverts or flattens an element. Smoothing a convex
+//!      staircase still shrinks it a little, so the surface is then moved along its
+//!      area-weighted vertex normals by `(V_voxels - V) / A` (same guard, a few
+//!      rounds) until the volume is back to that of the voxels.
+//!
+//! Last, **validate** through [`TetMesh::new`] (orientation, manifold surface) and
+//! measure the surface's distance to the label's voxel boundary both ways.
 
 use super::levelset::LevelSet;
 use super::{ImageError, LabelImage};
@@ -46,6 +63,19 @@ pub enum Method {
     Voxels,
 }
 
+/// What to do with parts of the label thinner than the target edge.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ThinParts {
+    /// Mesh them as well as the lattice can (it may lose them; stuffing's volume-keeping
+    /// level then moves the rest of the surface out a little to make up).
+    #[default]
+    Keep,
+    /// Remove them (an opening by a ball of half the target edge) before meshing, and
+    /// keep the volume of what is left.
+    Remove,
+}
+
 /// Meshing options.
 #[derive(Debug, Clone)]
 pub struct MeshOptions {
@@ -66,6 +96,8 @@ pub struct MeshOptions {
     /// The level of the smoothed indicator taken as the boundary (stuffing only);
     /// `None` chooses the one that keeps the label's volume.
     pub iso: Option<f64>,
+    /// Parts thinner than the target edge.
+    pub thin_parts: ThinParts,
 }
 
 impl MeshOptions {
@@ -80,6 +112,7 @@ impl MeshOptions {
             method: Method::Stuffing,
             sigma: 1.0,
             iso: None,
+            thin_parts: ThinParts::Keep,
         }
     }
 }
@@ -102,10 +135,14 @@ pub struct Stage {
 /// surface through a staircase is a few tenths of a voxel from it on average.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct SurfaceDistance {
-    /// Mean over the label's boundary faces (their centres) of the distance to the mesh surface.
+    /// Mean over the label's boundary faces (their centres) of the distance to the
+    /// mesh surface, leaving out the faces of kept parts thinner than the target edge
+    /// and the faces onto gaps thinner than it.
     pub label_to_mesh_mean: f64,
     /// Largest of those.
     pub label_to_mesh_max: f64,
+    /// Largest over all boundary faces, thin parts and gaps included.
+    pub label_to_mesh_max_with_thin: f64,
     /// Mean over the mesh's surface nodes of the distance to the label's boundary.
     pub mesh_to_label_mean: f64,
     /// Largest of those.
@@ -153,10 +190,21 @@ pub struct MeshingReport {
     pub components: usize,
     /// Volume (m^3) in the components left out by `largest_component` (0 otherwise).
     pub dropped_component_volume: f64,
+    /// Volume (m^3) of the parts thinner than the target edge (what an opening by a
+    /// ball of half the edge removes), removed or not.
+    pub thin_volume: f64,
+    /// Whether those parts were removed before meshing (`ThinParts::Remove`).
+    pub thin_removed: bool,
+    /// Volume (m^3) of the background gaps, cracks and cavities thinner than the target
+    /// edge (what an opening of the background removes): the lattice closes them.
+    pub thin_gap_volume: f64,
     /// Volume of the final mesh (m^3).
     pub mesh_volume: f64,
-    /// `mesh_volume / label_volume - 1`.
+    /// Against the volume meshed: `mesh_volume / (label_volume - removed thin
+    /// volume) - 1`.
     pub volume_error: f64,
+    /// `mesh_volume / label_volume - 1`.
+    pub volume_error_vs_label: f64,
     /// The stages in order, each with the volume it left.
     pub stages: Vec<Stage>,
     /// Mesh surface against the label's boundary.
@@ -286,27 +334,89 @@ pub fn mesh_label(
         volume_error: 0.0,
         seconds: t0.elapsed().as_secs_f64(),
     }];
+    // 1c. Parts thinner than the target edge: what an opening by a ball of half the
+    // edge removes.
+    let t = Instant::now();
+    let spacing = [0, 1, 2].map(|c| img.linear.column(c).norm());
+    let edge = opt
+        .target_edge
+        .filter(|e| e.is_finite() && *e > 0.0)
+        .unwrap_or_else(|| spacing.iter().copied().fold(f64::INFINITY, f64::min));
+    let image_mask = |g: &Grid| {
+        let mut m = vec![false; nx * ny * nz];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    m[i + nx * (j + ny * k)] = g.v[g.idx(i + 1, j + 1, k + 1)];
+                }
+            }
+        }
+        m
+    };
+    let super::morphology::Thin { parts: thin, gaps } =
+        super::morphology::thin_parts(&image_mask(&fine), img.dims, spacing, edge / 2.0);
+    let thin_gap_volume = gaps.iter().filter(|&&g| g).count() as f64 * img.voxel_volume();
+    let thin_voxels = thin.iter().filter(|&&t| t).count();
+    let thin_volume = thin_voxels as f64 * img.voxel_volume();
+    let thin_removed = opt.thin_parts == ThinParts::Remove && thin_voxels > 0;
+    let components_kept = kept;
+    let mut kept = kept;
+    if thin_removed {
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    if thin[i + nx * (j + ny * k)] {
+                        let id = fine.idx(i + 1, j + 1, k + 1);
+                        fine.v[id] = false;
+                    }
+                }
+            }
+        }
+        kept -= thin_voxels;
+        stages.push(Stage {
+            name: format!("parts thinner than {:.3} mm removed", edge * 1e3),
+            volume: label_volume - thin_volume,
+            volume_error: -thin_volume / label_volume,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+    }
+    let target_volume = kept as f64 * img.voxel_volume();
+    if kept == 0 {
+        return Err(super::fmt_err(
+            std::path::Path::new(&img.source),
+            format!(
+                "every part of label {} is thinner than the target edge {:.3} mm: choose a smaller target edge or --thin-parts keep",
+                opt.label,
+                edge * 1e3
+            ),
+        ));
+    }
     let (mesh, voxels, stuffing) = match opt.method {
         Method::Voxels => {
-            let (m, r) = voxel_mesh(img, opt, fine.clone(), label_volume, &mut stages)?;
+            let (m, r) = voxel_mesh(img, opt, fine.clone(), target_volume, &mut stages)?;
             (m, Some(r), None)
         }
         Method::Stuffing => {
-            let (m, r) = stuffed_mesh(img, opt, &fine, kept, label_volume, &mut stages)?;
+            let (m, r) = stuffed_mesh(img, opt, &fine, kept, target_volume, &mut stages)?;
             (m, None, Some(r))
         }
     };
     let t = Instant::now();
-    let surface_distance = surface_distance(img, &fine, &mesh);
+    let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
+    let surface_distance = surface_distance(img, &fine, thin_kept, &gaps, &mesh);
     let mesh_volume = mesh.volume();
     let report = MeshingReport {
         method: opt.method,
         label_voxels: count,
         label_volume,
         components,
-        dropped_component_volume: (count - kept) as f64 * img.voxel_volume(),
+        dropped_component_volume: (count - components_kept) as f64 * img.voxel_volume(),
+        thin_volume,
+        thin_removed,
+        thin_gap_volume,
         mesh_volume,
-        volume_error: mesh_volume / label_volume - 1.0,
+        volume_error: mesh_volume / target_volume - 1.0,
+        volume_error_vs_label: mesh_volume / label_volume - 1.0,
         stages,
         surface_distance,
         min_dihedral_histogram: crate::mesh::quality::min_dihedral_histogram(&mesh),
@@ -611,8 +721,16 @@ fn stuffed_mesh(
     ))
 }
 
-/// [`SurfaceDistance`] between `mesh` and the boundary faces of the padded mask.
-fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDistance {
+/// [`SurfaceDistance`] between `mesh` and the boundary faces of the padded mask;
+/// the faces of `thin` voxels (kept parts thinner than the target edge) and the faces
+/// onto thin `gaps` count only in `label_to_mesh_max_with_thin`.
+fn surface_distance(
+    img: &LabelImage,
+    fine: &Grid,
+    thin: Option<&[bool]>,
+    gaps: &[bool],
+    mesh: &TetMesh,
+) -> SurfaceDistance {
     use nalgebra::{Isometry3, Point3};
     use parry3d_f64::query::PointQuery;
     use parry3d_f64::shape::TriMesh;
@@ -621,6 +739,8 @@ fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDis
         .fold(f64::INFINITY, f64::min);
     // Boundary faces of the label: between a kept voxel and one that is not.
     let mut centres = Vec::new();
+    let mut in_thin = Vec::new();
+    let [nx, ny] = [img.dims[0], img.dims[1]];
     let mut verts: Vec<Point3<f64>> = Vec::new();
     let mut tris: Vec<[u32; 3]> = Vec::new();
     let [gx, gy, gz] = fine.n;
@@ -642,6 +762,14 @@ fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDis
                         let mut c = [i as f64 - 1.0, j as f64 - 1.0, k as f64 - 1.0];
                         c[axis] += 0.5 * d as f64;
                         centres.push(img.world(c[0], c[1], c[2]));
+                        let gap = (1..=img.dims[0]).contains(&(q[0] as usize))
+                            && (1..=img.dims[1]).contains(&(q[1] as usize))
+                            && (1..=img.dims[2]).contains(&(q[2] as usize))
+                            && gaps[(q[0] as usize - 1)
+                                + nx * ((q[1] as usize - 1) + ny * (q[2] as usize - 1))];
+                        in_thin.push(
+                            gap || thin.is_some_and(|t| t[(i - 1) + nx * ((j - 1) + ny * (k - 1))]),
+                        );
                         let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
                         let base = verts.len() as u32;
                         for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
@@ -672,10 +800,17 @@ fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDis
             d.iter().fold(0.0f64, |a, &b| a.max(b)) / unit,
         )
     };
+    let to_mesh: Vec<f64> = centres
+        .iter()
+        .map(|c| mesh_tm.distance_to_point(&id, &Point3::from(*c), false))
+        .collect();
+    let (_, with_thin) = stats(to_mesh.clone());
     let (lm, lx) = stats(
-        centres
+        to_mesh
             .iter()
-            .map(|c| mesh_tm.distance_to_point(&id, &Point3::from(*c), false))
+            .zip(&in_thin)
+            .filter(|(_, &t)| !t)
+            .map(|(d, _)| *d)
             .collect(),
     );
     let (ml, mx) = stats(
@@ -687,6 +822,7 @@ fn surface_distance(img: &LabelImage, fine: &Grid, mesh: &TetMesh) -> SurfaceDis
     SurfaceDistance {
         label_to_mesh_mean: lm,
         label_to_mesh_max: lx,
+        label_to_mesh_max_with_thin: with_thin,
         mesh_to_label_mean: ml,
         mesh_to_label_max: mx,
     }

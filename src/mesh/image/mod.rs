@@ -19,6 +19,7 @@
 
 pub mod levelset;
 pub mod mesher;
+pub mod morphology;
 mod nifti_reader;
 mod nrrd;
 pub mod stuffing;

@@ -41,6 +41,8 @@ use std::collections::HashMap;
 pub const ALPHA_LONG: f64 = 0.24511;
 /// Warp threshold on short (diagonal) lattice edges.
 pub const ALPHA_SHORT: f64 = 0.41433;
+/// Aspect ratio above which [`improve`] moves a tetrahedron's interior nodes.
+pub const TARGET_ASPECT: f64 = 3.0;
 /// The most lattice vertices one call may make (64 Mi: 0.5 GiB of values).
 pub const MAX_LATTICE: usize = 1 << 26;
 
@@ -61,6 +63,12 @@ pub struct StuffingReport {
     pub nonmanifold_removed: usize,
     /// Volume (m^3) of those tetrahedra.
     pub nonmanifold_removed_volume: f64,
+    /// Interior nodes moved to improve tetrahedra above the target aspect ratio.
+    pub improved_nodes: usize,
+    /// Largest aspect ratio before that.
+    pub worst_aspect_before: f64,
+    /// Largest aspect ratio after it.
+    pub worst_aspect_after: f64,
 }
 
 /// Lattice geometry: corners `lo + h (i, j, k)` for `i <= nc`, centres at the cell
@@ -323,6 +331,7 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
         ..
     } = b;
     let (removed, removed_volume) = make_manifold(&mut nodes, &mut tets);
+    let (improved, worst_before, worst_after) = improve(&mut nodes, &tets, h, TARGET_ASPECT, &phi);
     Ok(Stuffed {
         nodes,
         tets,
@@ -334,6 +343,9 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
             flat_dropped: flat,
             nonmanifold_removed: removed,
             nonmanifold_removed_volume: removed_volume,
+            improved_nodes: improved,
+            worst_aspect_before: worst_before,
+            worst_aspect_after: worst_after,
         },
     })
 }
@@ -567,6 +579,182 @@ impl<F: Fn(&Vec3) -> f64> Builder<'_, F> {
         }
         Ok(())
     }
+}
+
+/// Moves the nodes of tetrahedra whose aspect ratio exceeds `target`, one at a time,
+/// by a compass search (steps of h/4 down to h/32 along the axes and towards the
+/// centroid of the node's neighbours), keeping a move only when the worst aspect
+/// ratio of the tetrahedra around the node drops and none inverts. A surface node's
+/// candidate is first projected back onto `phi = 0` (Newton steps along the
+/// gradient), so the boundary stays on the level set. Returns the nodes moved and the
+/// worst aspect ratio before and after.
+fn improve(
+    nodes: &mut [Vec3],
+    tets: &[[u32; 4]],
+    h: f64,
+    target: f64,
+    phi: &impl Fn(&Vec3) -> f64,
+) -> (usize, f64, f64) {
+    use crate::mesh::quality::aspect_ratio;
+    let n = nodes.len();
+    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
+    for t in tets {
+        for f in crate::mesh::tet_faces(*t) {
+            let mut key = f;
+            key.sort_unstable();
+            *faces.entry(key).or_insert(0) += 1;
+        }
+    }
+    let mut surface = vec![false; n];
+    for (f, &c) in &faces {
+        if c == 1 {
+            for &v in f {
+                surface[v as usize] = true;
+            }
+        }
+    }
+    drop(faces);
+    // Node to tetrahedra (CSR).
+    let mut start = vec![0usize; n + 1];
+    for t in tets {
+        for &v in t {
+            start[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut around = vec![0u32; start[n]];
+    for (ti, t) in tets.iter().enumerate() {
+        for &v in t {
+            around[fill[v as usize]] = ti as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    let aspect = |nodes: &[Vec3], t: usize| aspect_ratio(&tets[t].map(|v| nodes[v as usize]));
+    let worst = |nodes: &[Vec3]| {
+        (0..tets.len())
+            .map(|t| aspect(nodes, t))
+            .fold(1.0f64, f64::max)
+    };
+    let before = worst(nodes);
+    let mut moved = vec![false; n];
+    for _round in 0..4 {
+        let mut work: Vec<u32> = Vec::new();
+        for (ti, t) in tets.iter().enumerate() {
+            if aspect(nodes, ti) > target {
+                work.extend(t.iter().copied());
+            }
+        }
+        work.sort_unstable();
+        work.dedup();
+        if work.is_empty() {
+            break;
+        }
+        let mut any = false;
+        for v in work {
+            let vi = v as usize;
+            let ring = &around[start[vi]..start[vi + 1]];
+            // The local objective at position p: the worst aspect ratio around v, or
+            // infinity if a tetrahedron would invert.
+            let score = |nodes: &mut [Vec3], p: Vec3| {
+                let keep = nodes[vi];
+                nodes[vi] = p;
+                let mut w = 1.0f64;
+                for &t in ring {
+                    let q = tets[t as usize].map(|u| nodes[u as usize]);
+                    if tet_volume(&q[0], &q[1], &q[2], &q[3]) <= 0.0 {
+                        w = f64::INFINITY;
+                        break;
+                    }
+                    w = w.max(aspect_ratio(&q));
+                }
+                nodes[vi] = keep;
+                w
+            };
+            let mut cur = score(nodes, nodes[vi]);
+            let mut centroid = Vec3::zeros();
+            let mut count = 0.0;
+            for &t in ring {
+                for &u in &tets[t as usize] {
+                    if u != v {
+                        centroid += nodes[u as usize];
+                        count += 1.0;
+                    }
+                }
+            }
+            centroid /= count;
+            let mut step = h / 4.0;
+            let mut evals = 0;
+            while step >= h / 32.0 && evals < 200 {
+                let p = nodes[vi];
+                let towards = (centroid - p).try_normalize(1e-30).unwrap_or(Vec3::x());
+                let dirs = [
+                    Vec3::x(),
+                    -Vec3::x(),
+                    Vec3::y(),
+                    -Vec3::y(),
+                    Vec3::z(),
+                    -Vec3::z(),
+                    towards,
+                ];
+                let mut best = (cur, p);
+                for d in dirs {
+                    let mut c = p + d * step;
+                    if surface[vi] {
+                        match project(phi, c, h) {
+                            Some(q) => c = q,
+                            None => continue,
+                        }
+                    }
+                    let s = score(nodes, c);
+                    evals += 1;
+                    if s < best.0 {
+                        best = (s, c);
+                    }
+                }
+                if best.0 < cur {
+                    cur = best.0;
+                    nodes[vi] = best.1;
+                    moved[vi] = true;
+                    any = true;
+                } else {
+                    step /= 2.0;
+                }
+            }
+        }
+        if !any {
+            break;
+        }
+    }
+    let after = worst(nodes);
+    (moved.iter().filter(|&&m| m).count(), before, after)
+}
+
+/// `p` moved onto `phi = 0` by Newton steps along the central-difference gradient;
+/// `None` if that does not converge to 1e-6 h within a fifth of `h`.
+fn project(phi: &impl Fn(&Vec3) -> f64, p: Vec3, h: f64) -> Option<Vec3> {
+    let e = 1e-3 * h;
+    let mut q = p;
+    for _ in 0..8 {
+        let f = phi(&q);
+        let g = Vec3::new(
+            phi(&(q + Vec3::x() * e)) - phi(&(q - Vec3::x() * e)),
+            phi(&(q + Vec3::y() * e)) - phi(&(q - Vec3::y() * e)),
+            phi(&(q + Vec3::z() * e)) - phi(&(q - Vec3::z() * e)),
+        ) / (2.0 * e);
+        let g2 = g.norm_squared();
+        if g2 < 1e-30 {
+            return None;
+        }
+        let d = g * (f / g2);
+        q -= d;
+        if d.norm() < 1e-6 * h {
+            return ((q - p).norm() < 0.2 * h).then_some(q);
+        }
+    }
+    None
 }
 
 /// Removes, around every surface edge shared by more than two surface triangles, the

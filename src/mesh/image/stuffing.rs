@@ -41,7 +41,7 @@ use std::collections::HashMap;
 pub const ALPHA_LONG: f64 = 0.24511;
 /// Warp threshold on short (diagonal) lattice edges.
 pub const ALPHA_SHORT: f64 = 0.41433;
-/// Aspect ratio above which [`improve`] moves a tetrahedron's interior nodes.
+/// Aspect ratio above which the improvement pass after stuffing moves a tetrahedron's nodes.
 pub const TARGET_ASPECT: f64 = 3.0;
 /// The most lattice vertices one call may make (64 Mi: 0.5 GiB of values).
 pub const MAX_LATTICE: usize = 1 << 26;

@@ -274,6 +274,10 @@ fn critical_table() -> [bool; 256] {
     t
 }
 
+/// The widest Gaussian stuffing accepts (voxels): wider would blur an organ away and
+/// grow the level set's grid by six sigma per axis.
+pub const MAX_SIGMA: f64 = 10.0;
+
 /// Meshes `opt.label` of `img`.
 pub fn mesh_label(
     img: &LabelImage,
@@ -281,6 +285,14 @@ pub fn mesh_label(
 ) -> Result<(TetMesh, MeshingReport), ImageError> {
     let t0 = Instant::now();
     let [nx, ny, nz] = img.dims;
+    if let Some(e) = opt.target_edge {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(super::fmt_err(
+                std::path::Path::new(&img.source),
+                format!("target edge {e} m is not a positive length"),
+            ));
+        }
+    }
     let count = img.labels.iter().filter(|&&l| l == opt.label).count();
     if count == 0 {
         let present: Vec<String> = img
@@ -616,13 +628,13 @@ fn stuffed_mesh(
             }
         }
     }
-    let sigma = if opt.sigma.is_finite() && opt.sigma >= 0.0 {
+    let sigma = if (0.0..=MAX_SIGMA).contains(&opt.sigma) {
         opt.sigma
     } else {
         return Err(super::fmt_err(
             std::path::Path::new(&img.source),
             format!(
-                "smoothing sigma {} is not a non-negative number of voxels",
+                "smoothing sigma {} is not between 0 and {MAX_SIGMA} voxels",
                 opt.sigma
             ),
         ));
@@ -683,7 +695,11 @@ fn stuffed_mesh(
         let mut best = e0.abs();
         let mut x1 = (iso + if e0 > 0.0 { 0.03 } else { -0.03 }).clamp(0.25, 0.75);
         while best > 1e-3 && passes < 6 && x1 != x0 {
-            let (m, r) = build(x1)?;
+            // A probe that fails (a thin label emptied at a high level) ends the search
+            // with the best mesh so far.
+            let Ok((m, r)) = build(x1) else {
+                break;
+            };
             passes += 1;
             let e1 = err(&m);
             if e1.abs() < best {

@@ -30,8 +30,8 @@
 //! With these parameters the paper proves every dihedral angle lies between 10.7 and
 //! 164.8 degrees for a smooth enough surface (sampled finely enough by `h`); the
 //! tests measure the angles of what is built. Where two parts of the body touch along
-//! one edge (a feature thinner than `h`), the tetrahedra on that edge's smaller side
-//! are removed so the surface is a 2-manifold, and reported.
+//! one edge or at one vertex only (a feature thinner than `h`), the tetrahedra on the
+//! smaller side are removed so the surface is a 2-manifold, and reported.
 
 use crate::mesh::{tet_volume, Vec3};
 use serde::Serialize;
@@ -43,7 +43,9 @@ pub const ALPHA_LONG: f64 = 0.24511;
 pub const ALPHA_SHORT: f64 = 0.41433;
 /// Aspect ratio above which the improvement pass after stuffing moves a tetrahedron's nodes.
 pub const TARGET_ASPECT: f64 = 3.0;
-/// The most lattice vertices one call may make (64 Mi: 0.5 GiB of values).
+/// The most lattice vertices one call may make (64 Mi: 0.5 GiB of values and as much
+/// of signs and ids). The tetrahedra made are bounded separately by
+/// [`crate::mesh::MAX_TETS`], checked as they are made.
 pub const MAX_LATTICE: usize = 1 << 26;
 
 /// What stuffing did.
@@ -53,7 +55,8 @@ pub struct StuffingReport {
     pub spacing: f64,
     /// Lattice vertices evaluated.
     pub lattice_vertices: usize,
-    /// Lattice edges crossing the surface (cut points computed).
+    /// Lattice edges crossing the surface whose cut point was computed (some are
+    /// dropped again when a vertex warps).
     pub cut_edges: usize,
     /// Lattice vertices moved onto the surface.
     pub warped: usize,
@@ -63,7 +66,8 @@ pub struct StuffingReport {
     pub nonmanifold_removed: usize,
     /// Volume (m^3) of those tetrahedra.
     pub nonmanifold_removed_volume: f64,
-    /// Interior nodes moved to improve tetrahedra above the target aspect ratio.
+    /// Nodes (interior, or surface nodes along the level set) moved to improve
+    /// tetrahedra above the target aspect ratio.
     pub improved_nodes: usize,
     /// Largest aspect ratio before that.
     pub worst_aspect_before: f64,
@@ -231,6 +235,13 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
     let total = corners + nc[0] * nc[1] * nc[2];
     // 2. Values and signs.
     let value: Vec<f64> = (0..total as u32).map(|v| phi(&lat.position(v))).collect();
+    if let Some(v) = value.iter().position(|f| !f.is_finite()) {
+        let p = lat.position(v as u32);
+        return Err(format!(
+            "the level set is {} at ({:.6}, {:.6}, {:.6}) m",
+            value[v], p.x, p.y, p.z
+        ));
+    }
     let mut sign: Vec<i8> = value
         .iter()
         .map(|&f| {
@@ -294,7 +305,6 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
         cut_of: HashMap::new(),
         nodes: Vec::new(),
         tets: Vec::new(),
-        phi: &phi,
         flat: 0,
     };
     for k in 0..nc[2] {
@@ -319,6 +329,13 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
                     });
                     for m in 0..4 {
                         b.tet([c0, c1, ring[m], ring[(m + 1) % 4]])?;
+                    }
+                    if b.tets.len() > crate::mesh::MAX_TETS {
+                        return Err(format!(
+                            "stuffing at a spacing of {:.3} mm makes more than {} tetrahedra: choose a larger target edge",
+                            h * 1e3,
+                            crate::mesh::MAX_TETS
+                        ));
                     }
                 }
             }
@@ -350,7 +367,7 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
     })
 }
 
-struct Builder<'a, F> {
+struct Builder<'a> {
     lat: &'a Lattice,
     sign: &'a [i8],
     warped: &'a HashMap<u32, Vec3>,
@@ -359,11 +376,10 @@ struct Builder<'a, F> {
     cut_of: HashMap<u64, u32>,
     nodes: Vec<Vec3>,
     tets: Vec<[u32; 4]>,
-    phi: &'a F,
     flat: usize,
 }
 
-impl<F: Fn(&Vec3) -> f64> Builder<'_, F> {
+impl Builder<'_> {
     fn pos(&self, v: u32) -> Vec3 {
         self.warped
             .get(&v)
@@ -424,61 +440,25 @@ impl<F: Fn(&Vec3) -> f64> Builder<'_, F> {
         self.tets.push(t);
     }
 
-    /// Pyramid with apex `z` over the cyclic quadrilateral `q`, split by the diagonal
-    /// `q0 - q2` if `first`, else `q1 - q3`.
+    /// Emits the tetrahedra of a pyramid ([`pyramid`]).
     fn pyramid(&mut self, z: u32, q: [u32; 4], first: bool) {
-        if first {
-            self.emit([z, q[0], q[1], q[2]]);
-            self.emit([z, q[0], q[2], q[3]]);
-        } else {
-            self.emit([z, q[0], q[1], q[3]]);
-            self.emit([z, q[1], q[2], q[3]]);
+        for t in pyramid(z, q, first) {
+            self.emit(t);
         }
     }
 
-    /// Triangular prism `a` (bottom) to `b` (top), `a[i]` under `b[i]`. `rising[i]`
-    /// says whether the quadrilateral `(a_i, a_i+1, b_i+1, b_i)` is split by
-    /// `a_i - b_i+1` (else `a_i+1 - b_i`); not all three may be equal.
+    /// Emits the tetrahedra of a prism ([`prism`]).
     fn prism(&mut self, a: [u32; 3], b: [u32; 3], rising: [bool; 3]) {
-        for i in 0..3 {
-            let (prev, next) = ((i + 2) % 3, (i + 1) % 3);
-            if rising[i] && !rising[prev] {
-                // a_i carries two diagonals: the top triangle with it, then the
-                // pyramid over the opposite quadrilateral (a_next, a_prev, b_prev, b_next).
-                self.emit([a[i], b[0], b[1], b[2]]);
-                // Its diagonal: rising[next] is a_next - b_prev.
-                self.pyramid(a[i], [a[next], a[prev], b[prev], b[next]], rising[next]);
-                return;
-            }
-            if !rising[i] && rising[prev] {
-                // b_i carries a_next - b_i and a_prev - b_i.
-                self.emit([b[i], a[0], a[1], a[2]]);
-                self.pyramid(b[i], [a[next], a[prev], b[prev], b[next]], rising[next]);
-                return;
-            }
+        for t in prism(a, b, rising) {
+            self.emit(t);
         }
-        unreachable!("prism with cyclic diagonals {rising:?}");
     }
 
     /// The worst shape quality of a prism split (for choosing a free diagonal).
     fn prism_quality(&self, a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> f64 {
-        let mut probe = Builder {
-            lat: self.lat,
-            sign: self.sign,
-            warped: self.warped,
-            cuts: self.cuts,
-            node_of: HashMap::new(),
-            cut_of: HashMap::new(),
-            nodes: self.nodes.clone(),
-            tets: Vec::new(),
-            phi: self.phi,
-            flat: 0,
-        };
-        probe.prism(a, b, rising);
-        probe
-            .tets
+        prism(a, b, rising)
             .iter()
-            .map(|t| crate::mesh::quality::shape_quality(&t.map(|v| probe.nodes[v as usize])))
+            .map(|t| crate::mesh::quality::shape_quality(&t.map(|v| self.nodes[v as usize])).abs())
             .fold(f64::INFINITY, f64::min)
     }
 
@@ -581,6 +561,41 @@ impl<F: Fn(&Vec3) -> f64> Builder<'_, F> {
     }
 }
 
+/// The two tetrahedra of the pyramid with apex `z` over the cyclic quadrilateral `q`,
+/// split by the diagonal `q0 - q2` if `first`, else `q1 - q3`.
+fn pyramid(z: u32, q: [u32; 4], first: bool) -> [[u32; 4]; 2] {
+    if first {
+        [[z, q[0], q[1], q[2]], [z, q[0], q[2], q[3]]]
+    } else {
+        [[z, q[0], q[1], q[3]], [z, q[1], q[2], q[3]]]
+    }
+}
+
+/// The three tetrahedra of the triangular prism `a` (bottom) to `b` (top), `a[i]`
+/// under `b[i]`. `rising[i]` says whether the quadrilateral `(a_i, a_i+1, b_i+1, b_i)`
+/// is split by `a_i - b_i+1` (else `a_i+1 - b_i`); not all three may be equal (the
+/// callers never ask for that: a cyclic prism has no split without a new point).
+fn prism(a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> [[u32; 4]; 3] {
+    for i in 0..3 {
+        let (prev, next) = ((i + 2) % 3, (i + 1) % 3);
+        // The opposite quadrilateral (a_next, a_prev, b_prev, b_next); rising[next] is
+        // its diagonal a_next - b_prev.
+        let base = [a[next], a[prev], b[prev], b[next]];
+        if rising[i] && !rising[prev] {
+            // a_i carries two diagonals: it takes the top triangle, then the pyramid
+            // over the opposite quadrilateral.
+            let [p, q] = pyramid(a[i], base, rising[next]);
+            return [[a[i], b[0], b[1], b[2]], p, q];
+        }
+        if !rising[i] && rising[prev] {
+            // b_i carries a_next - b_i and a_prev - b_i.
+            let [p, q] = pyramid(b[i], base, rising[next]);
+            return [[b[i], a[0], a[1], a[2]], p, q];
+        }
+    }
+    unreachable!("prism with cyclic diagonals {rising:?}");
+}
+
 /// Moves the nodes of tetrahedra whose aspect ratio exceeds `target`, one at a time,
 /// by a compass search (steps of h/4 down to h/32 along the axes and towards the
 /// centroid of the node's neighbours), keeping a move only when the worst aspect
@@ -674,6 +689,10 @@ fn improve(
                 w
             };
             let mut cur = score(nodes, nodes[vi]);
+            // No node goes further than a quarter of the spacing (surface) or half of
+            // it (interior) from where stuffing put it.
+            let origin = nodes[vi];
+            let reach = if surface[vi] { 0.25 * h } else { 0.5 * h };
             let mut centroid = Vec3::zeros();
             let mut count = 0.0;
             for &t in ring {
@@ -707,6 +726,9 @@ fn improve(
                             Some(q) => c = q,
                             None => continue,
                         }
+                    }
+                    if (c - origin).norm() > reach {
+                        continue;
                     }
                     let s = score(nodes, c);
                     evals += 1;
@@ -757,6 +779,64 @@ fn project(phi: &impl Fn(&Vec3) -> f64, p: Vec3, h: f64) -> Option<Vec3> {
     None
 }
 
+/// For every surface vertex whose tetrahedra form more than one face-connected fan
+/// (parts touching at that point only), marks the tetrahedra of all fans but the
+/// largest.
+fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bool> {
+    let mut drop = vec![false; tets.len()];
+    let mut on_surface: std::collections::HashSet<u32> = std::collections::HashSet::new();
+    for (f, &c) in faces {
+        if c == 1 {
+            on_surface.extend(f.iter().copied());
+        }
+    }
+    let mut around: HashMap<u32, Vec<usize>> = HashMap::new();
+    for (ti, t) in tets.iter().enumerate() {
+        for &v in t {
+            if on_surface.contains(&v) {
+                around.entry(v).or_default().push(ti);
+            }
+        }
+    }
+    let mut verts: Vec<u32> = around.keys().copied().collect();
+    verts.sort_unstable();
+    for v in verts {
+        let ring = &around[&v];
+        let mut fan = vec![usize::MAX; ring.len()];
+        let mut sizes = Vec::new();
+        for s in 0..ring.len() {
+            if fan[s] != usize::MAX {
+                continue;
+            }
+            let id = sizes.len();
+            sizes.push(0usize);
+            fan[s] = id;
+            let mut stack = vec![s];
+            while let Some(x) = stack.pop() {
+                sizes[id] += 1;
+                let tx = tets[ring[x]];
+                for y in 0..ring.len() {
+                    if fan[y] == usize::MAX
+                        && tx.iter().filter(|u| tets[ring[y]].contains(u)).count() == 3
+                    {
+                        fan[y] = id;
+                        stack.push(y);
+                    }
+                }
+            }
+        }
+        if sizes.len() > 1 {
+            let keep = (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap_or(0);
+            for (x, &f) in fan.iter().enumerate() {
+                if f != keep {
+                    drop[ring[x]] = true;
+                }
+            }
+        }
+    }
+    drop
+}
+
 /// Removes, around every surface edge shared by more than two surface triangles, the
 /// tetrahedra of all but the largest face-connected fan, until the surface is a
 /// 2-manifold; drops the nodes left unused. Returns the count and volume removed.
@@ -785,7 +865,24 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
             .map(|(e, _)| *e)
             .collect();
         if bad.is_empty() {
-            break;
+            // Edges are manifold; now vertices where parts touch at a point only: the
+            // tetrahedra around such a vertex fall into several face-connected fans.
+            let drop = pinched_vertices(tets, &faces);
+            if !drop.iter().any(|&d| d) {
+                break;
+            }
+            let mut kept = Vec::with_capacity(tets.len());
+            for (ti, t) in tets.iter().enumerate() {
+                if drop[ti] {
+                    removed += 1;
+                    let p = t.map(|v| nodes[v as usize]);
+                    volume += tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
+                } else {
+                    kept.push(*t);
+                }
+            }
+            *tets = kept;
+            continue;
         }
         bad.sort_unstable();
         let mut drop = vec![false; tets.len()];

@@ -779,6 +779,42 @@ fn project(phi: &impl Fn(&Vec3) -> f64, p: Vec3, h: f64) -> Option<Vec3> {
     None
 }
 
+/// Groups the tetrahedra `ring` (all those around one edge or vertex) into fans joined
+/// through shared faces, and marks in `drop` those of every fan but the largest.
+fn mark_small_fans(tets: &[[u32; 4]], ring: &[usize], drop: &mut [bool]) {
+    let mut fan = vec![usize::MAX; ring.len()];
+    let mut sizes = Vec::new();
+    for s in 0..ring.len() {
+        if fan[s] != usize::MAX {
+            continue;
+        }
+        let id = sizes.len();
+        sizes.push(0usize);
+        fan[s] = id;
+        let mut stack = vec![s];
+        while let Some(x) = stack.pop() {
+            sizes[id] += 1;
+            let tx = tets[ring[x]];
+            for y in 0..ring.len() {
+                if fan[y] == usize::MAX
+                    && tx.iter().filter(|u| tets[ring[y]].contains(u)).count() == 3
+                {
+                    fan[y] = id;
+                    stack.push(y);
+                }
+            }
+        }
+    }
+    if sizes.len() > 1 {
+        let keep = (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap_or(0);
+        for (x, &f) in fan.iter().enumerate() {
+            if f != keep {
+                drop[ring[x]] = true;
+            }
+        }
+    }
+}
+
 /// For every surface vertex whose tetrahedra form more than one face-connected fan
 /// (parts touching at that point only), marks the tetrahedra of all fans but the
 /// largest.
@@ -801,38 +837,7 @@ fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bo
     let mut verts: Vec<u32> = around.keys().copied().collect();
     verts.sort_unstable();
     for v in verts {
-        let ring = &around[&v];
-        let mut fan = vec![usize::MAX; ring.len()];
-        let mut sizes = Vec::new();
-        for s in 0..ring.len() {
-            if fan[s] != usize::MAX {
-                continue;
-            }
-            let id = sizes.len();
-            sizes.push(0usize);
-            fan[s] = id;
-            let mut stack = vec![s];
-            while let Some(x) = stack.pop() {
-                sizes[id] += 1;
-                let tx = tets[ring[x]];
-                for y in 0..ring.len() {
-                    if fan[y] == usize::MAX
-                        && tx.iter().filter(|u| tets[ring[y]].contains(u)).count() == 3
-                    {
-                        fan[y] = id;
-                        stack.push(y);
-                    }
-                }
-            }
-        }
-        if sizes.len() > 1 {
-            let keep = (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap_or(0);
-            for (x, &f) in fan.iter().enumerate() {
-                if f != keep {
-                    drop[ring[x]] = true;
-                }
-            }
-        }
+        mark_small_fans(tets, &around[&v], &mut drop);
     }
     drop
 }
@@ -864,73 +869,31 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
             .filter(|(_, &c)| c > 2)
             .map(|(e, _)| *e)
             .collect();
-        if bad.is_empty() {
+        let drop = if bad.is_empty() {
             // Edges are manifold; now vertices where parts touch at a point only: the
             // tetrahedra around such a vertex fall into several face-connected fans.
             let drop = pinched_vertices(tets, &faces);
             if !drop.iter().any(|&d| d) {
                 break;
             }
-            let mut kept = Vec::with_capacity(tets.len());
+            drop
+        } else {
+            bad.sort_unstable();
+            let mut drop = vec![false; tets.len()];
+            let mut around: HashMap<[u32; 2], Vec<usize>> = HashMap::new();
             for (ti, t) in tets.iter().enumerate() {
-                if drop[ti] {
-                    removed += 1;
-                    let p = t.map(|v| nodes[v as usize]);
-                    volume += tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
-                } else {
-                    kept.push(*t);
-                }
-            }
-            *tets = kept;
-            continue;
-        }
-        bad.sort_unstable();
-        let mut drop = vec![false; tets.len()];
-        let mut around: HashMap<[u32; 2], Vec<usize>> = HashMap::new();
-        for (ti, t) in tets.iter().enumerate() {
-            for e in crate::mesh::tet_edges(*t) {
-                let key = [e[0].min(e[1]), e[0].max(e[1])];
-                if edge_count.get(&key).is_some_and(|&c| c > 2) {
-                    around.entry(key).or_default().push(ti);
-                }
-            }
-        }
-        for e in bad {
-            let ring = &around[&e];
-            // Fans: tetrahedra around the edge joined through a face holding it.
-            let mut fan = vec![usize::MAX; ring.len()];
-            let mut sizes = Vec::new();
-            for s in 0..ring.len() {
-                if fan[s] != usize::MAX {
-                    continue;
-                }
-                let id = sizes.len();
-                sizes.push(0usize);
-                let mut stack = vec![s];
-                fan[s] = id;
-                while let Some(x) = stack.pop() {
-                    sizes[id] += 1;
-                    let tx = tets[ring[x]];
-                    for (y, slot) in fan.iter_mut().enumerate() {
-                        if *slot != usize::MAX {
-                            continue;
-                        }
-                        let ty = tets[ring[y]];
-                        let shared = tx.iter().filter(|v| ty.contains(v)).count();
-                        if shared == 3 {
-                            *slot = id;
-                            stack.push(y);
-                        }
+                for e in crate::mesh::tet_edges(*t) {
+                    let key = [e[0].min(e[1]), e[0].max(e[1])];
+                    if edge_count.get(&key).is_some_and(|&c| c > 2) {
+                        around.entry(key).or_default().push(ti);
                     }
                 }
             }
-            let keep = (0..sizes.len()).max_by_key(|&i| sizes[i]).unwrap_or(0);
-            for (x, &f) in fan.iter().enumerate() {
-                if f != keep {
-                    drop[ring[x]] = true;
-                }
+            for e in bad {
+                mark_small_fans(tets, &around[&e], &mut drop);
             }
-        }
+            drop
+        };
         let mut kept = Vec::with_capacity(tets.len());
         for (ti, t) in tets.iter().enumerate() {
             if drop[ti] {

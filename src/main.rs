@@ -1116,7 +1116,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     outln!("  lattice: {} vertices, {} cut edges, {} vertices warped to the surface, {} flat tetrahedra left out, {} removed where parts touched along an edge ({:.3e} m^3)", l.lattice_vertices, l.cut_edges, l.warped, l.flat_dropped, l.nonmanifold_removed, l.nonmanifold_removed_volume);
                 }
                 let d = &rep.surface_distance;
-                outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2} ({:.2} with the thin parts), mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max);
+                outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2} ({:.2} with the thin parts and gaps), mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max);
                 outln!(
                     "  tetrahedra by smallest dihedral angle (10-degree bins from 0): {:?}",
                     rep.min_dihedral_histogram

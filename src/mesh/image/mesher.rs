@@ -285,12 +285,21 @@ pub fn mesh_label(
 ) -> Result<(TetMesh, MeshingReport), ImageError> {
     let t0 = Instant::now();
     let [nx, ny, nz] = img.dims;
+    let refuse = |msg: String| Err(super::fmt_err(std::path::Path::new(&img.source), msg));
     if let Some(e) = opt.target_edge {
         if !(e.is_finite() && e > 0.0) {
-            return Err(super::fmt_err(
-                std::path::Path::new(&img.source),
-                format!("target edge {e} m is not a positive length"),
-            ));
+            return refuse(format!("target edge {e} m is not a positive length"));
+        }
+    }
+    if !(0.0..=MAX_SIGMA).contains(&opt.sigma) {
+        return refuse(format!(
+            "smoothing sigma {} is not between 0 and {MAX_SIGMA} voxels",
+            opt.sigma
+        ));
+    }
+    if let Some(iso) = opt.iso {
+        if !(iso > 0.0 && iso < 1.0) {
+            return refuse(format!("iso level {iso} is outside (0, 1)"));
         }
     }
     let count = img.labels.iter().filter(|&&l| l == opt.label).count();
@@ -349,24 +358,17 @@ pub fn mesh_label(
     // 1c. Parts thinner than the target edge: what an opening by a ball of half the
     // edge removes.
     let t = Instant::now();
-    let spacing = [0, 1, 2].map(|c| img.linear.column(c).norm());
-    let edge = opt
-        .target_edge
-        .filter(|e| e.is_finite() && *e > 0.0)
-        .unwrap_or_else(|| spacing.iter().copied().fold(f64::INFINITY, f64::min));
-    let image_mask = |g: &Grid| {
-        let mut m = vec![false; nx * ny * nz];
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    m[i + nx * (j + ny * k)] = g.v[g.idx(i + 1, j + 1, k + 1)];
-                }
+    let edge = opt.target_edge.unwrap_or_else(|| img.min_spacing());
+    let mut mask = vec![false; nx * ny * nz];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                mask[i + nx * (j + ny * k)] = fine.v[fine.idx(i + 1, j + 1, k + 1)];
             }
         }
-        m
-    };
+    }
     let super::morphology::Thin { parts: thin, gaps } =
-        super::morphology::thin_parts(&image_mask(&fine), img.dims, spacing, edge / 2.0);
+        super::morphology::thin_parts(&mask, img.dims, img.spacing(), edge / 2.0);
     let thin_gap_volume = gaps.iter().filter(|&&g| g).count() as f64 * img.voxel_volume();
     let thin_voxels = thin.iter().filter(|&&t| t).count();
     let thin_volume = thin_voxels as f64 * img.voxel_volume();
@@ -377,9 +379,11 @@ pub fn mesh_label(
         for k in 0..nz {
             for j in 0..ny {
                 for i in 0..nx {
-                    if thin[i + nx * (j + ny * k)] {
-                        let id = fine.idx(i + 1, j + 1, k + 1);
-                        fine.v[id] = false;
+                    let id = i + nx * (j + ny * k);
+                    if thin[id] {
+                        mask[id] = false;
+                        let g = fine.idx(i + 1, j + 1, k + 1);
+                        fine.v[g] = false;
                     }
                 }
             }
@@ -405,11 +409,11 @@ pub fn mesh_label(
     }
     let (mesh, voxels, stuffing) = match opt.method {
         Method::Voxels => {
-            let (m, r) = voxel_mesh(img, opt, fine.clone(), target_volume, &mut stages)?;
+            let (m, r) = voxel_mesh(img, opt, &fine, target_volume, &mut stages)?;
             (m, Some(r), None)
         }
         Method::Stuffing => {
-            let (m, r) = stuffed_mesh(img, opt, &fine, kept, target_volume, &mut stages)?;
+            let (m, r) = stuffed_mesh(img, opt, mask, edge, kept, target_volume, &mut stages)?;
             (m, None, Some(r))
         }
     };
@@ -443,20 +447,18 @@ pub fn mesh_label(
 fn voxel_mesh(
     img: &LabelImage,
     opt: &MeshOptions,
-    fine: Grid,
+    fine: &Grid,
     label_volume: f64,
     stages: &mut Vec<Stage>,
 ) -> Result<(TetMesh, VoxelReport), ImageError> {
     let t0 = Instant::now();
     let [nx, ny, nz] = img.dims;
     // 2. Resampling factor.
-    let min_edge = (0..3)
-        .map(|c| img.linear.column(c).norm())
-        .fold(f64::INFINITY, f64::min);
-    let f = match opt.target_edge {
-        Some(t) if t.is_finite() && t > 0.0 => ((t / min_edge).round() as usize).max(1),
-        _ => 1,
-    };
+    let min_edge = img.min_spacing();
+    // (The target edge was checked to be positive and finite.)
+    let f = opt
+        .target_edge
+        .map_or(1, |t| ((t / min_edge).round() as usize).max(1));
     let cd = [nx.div_ceil(f), ny.div_ceil(f), nz.div_ceil(f)];
     // Padded coarse grid (one empty layer all round).
     let mut g = Grid {
@@ -482,7 +484,6 @@ fn voxel_mesh(
             }
         }
     }
-    drop(fine);
     if !g.v.iter().any(|&v| v) {
         return Err(ImageError::LabelAbsent {
             path: img.source.clone(),
@@ -613,42 +614,18 @@ fn voxel_mesh(
 fn stuffed_mesh(
     img: &LabelImage,
     opt: &MeshOptions,
-    fine: &Grid,
+    mask: Vec<bool>,
+    h: f64,
     kept: usize,
     label_volume: f64,
     stages: &mut Vec<Stage>,
 ) -> Result<(TetMesh, StuffingSummary), ImageError> {
     let mut t = Instant::now();
-    let [nx, ny, nz] = img.dims;
-    let mut mask = vec![false; nx * ny * nz];
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                mask[i + nx * (j + ny * k)] = fine.v[fine.idx(i + 1, j + 1, k + 1)];
-            }
-        }
-    }
-    let sigma = if (0.0..=MAX_SIGMA).contains(&opt.sigma) {
-        opt.sigma
-    } else {
-        return Err(super::fmt_err(
-            std::path::Path::new(&img.source),
-            format!(
-                "smoothing sigma {} is not between 0 and {MAX_SIGMA} voxels",
-                opt.sigma
-            ),
-        ));
-    };
+    let sigma = opt.sigma;
     let mut ls = LevelSet::new(img, &mask, [sigma; 3]);
     drop(mask);
     let (first, chosen) = match opt.iso {
-        Some(iso) if iso > 0.0 && iso < 1.0 => (iso, false),
-        Some(iso) => {
-            return Err(super::fmt_err(
-                std::path::Path::new(&img.source),
-                format!("iso level {iso} is outside (0, 1)"),
-            ))
-        }
+        Some(iso) => (iso, false),
         None => (ls.iso_for_count(kept).clamp(0.25, 0.75), true),
     };
     stages.push(Stage {
@@ -658,11 +635,6 @@ fn stuffed_mesh(
         seconds: t.elapsed().as_secs_f64(),
     });
     t = Instant::now();
-    let h = opt.target_edge.unwrap_or_else(|| {
-        (0..3)
-            .map(|c| img.linear.column(c).norm())
-            .fold(f64::INFINITY, f64::min)
-    });
     let (lo, hi) = ls.bounds(img);
     let name = format!("{} label {}", img.source, opt.label);
     let mut build = |iso: f64| -> Result<(TetMesh, super::stuffing::StuffingReport), ImageError> {
@@ -750,9 +722,7 @@ fn surface_distance(
     use nalgebra::{Isometry3, Point3};
     use parry3d_f64::query::PointQuery;
     use parry3d_f64::shape::TriMesh;
-    let unit = (0..3)
-        .map(|c| img.linear.column(c).norm())
-        .fold(f64::INFINITY, f64::min);
+    let unit = img.min_spacing();
     // Boundary faces of the label: between a kept voxel and one that is not.
     let mut centres = Vec::new();
     let mut in_thin = Vec::new();

@@ -103,6 +103,16 @@ impl LabelImage {
         self.origin + self.linear * Vec3::new(i, j, k)
     }
 
+    /// Voxel edge lengths (m) along i, j, k.
+    pub fn spacing(&self) -> [f64; 3] {
+        [0, 1, 2].map(|c| self.linear.column(c).norm())
+    }
+
+    /// The smallest voxel edge (m).
+    pub fn min_spacing(&self) -> f64 {
+        self.spacing().into_iter().fold(f64::INFINITY, f64::min)
+    }
+
     /// Volume of one voxel (m^3).
     pub fn voxel_volume(&self) -> f64 {
         self.linear.determinant().abs()

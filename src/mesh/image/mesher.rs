@@ -274,6 +274,11 @@ fn critical_table() -> [bool; 256] {
     t
 }
 
+/// An error about `img` (named by its source) that says `msg`.
+fn image_error(img: &LabelImage, msg: impl Into<String>) -> ImageError {
+    super::fmt_err(std::path::Path::new(&img.source), msg)
+}
+
 /// The widest Gaussian stuffing accepts (voxels): wider would blur an organ away and
 /// grow the level set's grid by six sigma per axis.
 pub const MAX_SIGMA: f64 = 10.0;
@@ -285,7 +290,7 @@ pub fn mesh_label(
 ) -> Result<(TetMesh, MeshingReport), ImageError> {
     let t0 = Instant::now();
     let [nx, ny, nz] = img.dims;
-    let refuse = |msg: String| Err(super::fmt_err(std::path::Path::new(&img.source), msg));
+    let refuse = |msg: String| Err(image_error(img, msg));
     if let Some(e) = opt.target_edge {
         if !(e.is_finite() && e > 0.0) {
             return refuse(format!("target edge {e} m is not a positive length"));
@@ -398,13 +403,10 @@ pub fn mesh_label(
     }
     let target_volume = kept as f64 * img.voxel_volume();
     if kept == 0 {
-        return Err(super::fmt_err(
-            std::path::Path::new(&img.source),
-            format!(
-                "every part of label {} is thinner than the target edge {:.3} mm: choose a smaller target edge or --thin-parts keep",
-                opt.label,
-                edge * 1e3
-            ),
+        return refuse(format!(
+            "every part of label {} is thinner than the target edge {:.3} mm: choose a smaller target edge or --thin-parts keep",
+            opt.label,
+            edge * 1e3
         ));
     }
     let (mesh, voxels, stuffing) = match opt.method {
@@ -643,11 +645,10 @@ fn stuffed_mesh(
             nodes,
             tets,
             report: rep,
-        } = super::stuffing::stuff(|p| ls.value(p), lo, hi, h)
-            .map_err(|e| super::fmt_err(std::path::Path::new(&img.source), e))?;
+        } = super::stuffing::stuff(|p| ls.value(p), lo, hi, h).map_err(|e| image_error(img, e))?;
         if tets.is_empty() {
-            return Err(super::fmt_err(
-                std::path::Path::new(&img.source),
+            return Err(image_error(
+                img,
                 format!(
                     "label {} leaves no tetrahedron at a target edge of {:.3} mm (iso {iso:.3}): choose a smaller target edge",
                     opt.label,

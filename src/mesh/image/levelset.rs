@@ -46,25 +46,8 @@ impl LevelSet {
     /// Gaussian of `sigma` voxels per image axis (0 on an axis leaves it unsmoothed,
     /// the trilinear interpolant alone). `iso` starts at 1/2.
     pub fn new(img: &LabelImage, mask: &[bool], sigma: [f64; 3]) -> LevelSet {
-        let [nx, ny, nz] = img.dims;
-        // Bounding box of the mask.
-        let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    if mask[i + nx * (j + ny * k)] {
-                        for (c, x) in [i, j, k].into_iter().enumerate() {
-                            lo[c] = lo[c].min(x);
-                            hi[c] = hi[c].max(x);
-                        }
-                    }
-                }
-            }
-        }
-        if lo[0] == usize::MAX {
-            lo = [0; 3];
-            hi = [0; 3];
-        }
+        let [nx, ny, _] = img.dims;
+        let (lo, hi) = super::mask_bounds(mask, img.dims).unwrap_or(([0; 3], [0; 3]));
         let radius = sigma.map(|s| {
             if s > 0.0 {
                 (3.0 * s).ceil() as usize

@@ -173,6 +173,25 @@ impl LabelImage {
     }
 }
 
+/// The smallest and largest voxel index along each axis of the set voxels of `mask`
+/// (image `dims`, x fastest); `None` when none is set.
+pub fn mask_bounds(mask: &[bool], dims: [usize; 3]) -> Option<([usize; 3], [usize; 3])> {
+    let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                if mask[i + dims[0] * (j + dims[1] * k)] {
+                    for (c, x) in [i, j, k].into_iter().enumerate() {
+                        lo[c] = lo[c].min(x);
+                        hi[c] = hi[c].max(x);
+                    }
+                }
+            }
+        }
+    }
+    (lo[0] != usize::MAX).then_some((lo, hi))
+}
+
 /// Factor to metres of a length unit name (`m`, `mm`, `um`, `micron`; `None` for others).
 pub fn unit_factor(name: &str) -> Option<f64> {
     match name.trim().trim_matches('"').to_ascii_lowercase().as_str() {

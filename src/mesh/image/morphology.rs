@@ -111,20 +111,10 @@ pub struct Thin {
 pub fn thin_parts(mask: &[bool], dims: [usize; 3], spacing: [f64; 3], radius: f64) -> Thin {
     let mut thin = vec![false; mask.len()];
     let mut gaps = vec![false; mask.len()];
-    let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
-    for k in 0..dims[2] {
-        for j in 0..dims[1] {
-            for i in 0..dims[0] {
-                if mask[i + dims[0] * (j + dims[1] * k)] {
-                    for (c, v) in [i, j, k].into_iter().enumerate() {
-                        lo[c] = lo[c].min(v);
-                        hi[c] = hi[c].max(v);
-                    }
-                }
-            }
-        }
-    }
-    if lo[0] == usize::MAX || radius.is_nan() || radius <= 0.0 {
+    let Some((lo, hi)) = super::mask_bounds(mask, dims) else {
+        return Thin { parts: thin, gaps };
+    };
+    if radius.is_nan() || radius <= 0.0 {
         return Thin { parts: thin, gaps };
     }
     // Cropped grid with a margin of two voxels, image index = crop index + start. The

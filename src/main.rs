@@ -313,20 +313,26 @@ enum MeshCmd {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Turn one label of a segmented image (.nii, .nii.gz, .vti, .nrrd, .nhdr) into a
-    /// tetrahedral mesh, and print each stage's volume and the mesh's quality.
+    /// Turn one label of a segmented image (.nii, .nii.gz, .vti, .nrrd, .nhdr), or
+    /// several adjacent ones, into a tetrahedral mesh, and print each stage's volume
+    /// and the mesh's quality.
     ///
     /// The default mesher, `stuffing`, smooths the label's indicator (Gaussian,
     /// `--sigma` voxels), takes the level that keeps the label's volume and fills it
     /// with a body-centred cubic lattice of the target edge, cut and warped to the
     /// boundary (isosurface stuffing: dihedral angles within 10.7 to 164.8 degrees).
     /// `voxels` splits the (resampled) voxels into Kuhn tetrahedra and smooths them.
+    ///
+    /// Several labels (`--label 3,4`) are meshed as one: their union is stuffed, then
+    /// cut along the interfaces between them, so adjacent organs share conforming
+    /// faces. Every tetrahedron is tagged with its label (Gmsh physical group, VTU
+    /// `region` cell data), the tag a scene's `material.regions` refers to.
     FromImage {
         /// The label map.
         image: PathBuf,
-        /// The label to mesh.
-        #[arg(long)]
-        label: i64,
+        /// The label to mesh, or several, comma-separated (e.g. 3,4).
+        #[arg(long, value_delimiter = ',', required = true)]
+        label: Vec<i64>,
         /// Target edge length in millimetres (default: the smallest voxel edge). For
         /// stuffing, the lattice spacing (long edges; short edges are 0.87 of it),
         /// free of the voxel grid; for voxels, the resampling block.
@@ -981,6 +987,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if s.flipped_on_read {
                     outln!("  note: every tetrahedron had negative orientation in the file and was flipped on read");
                 }
+                for r in &s.regions {
+                    outln!(
+                        "  region {}: {} tets, volume {:.6e} m^3, {} surface triangles ({} on interfaces), dihedral min {:.2} deg, aspect max {:.3}{}",
+                        r.tag,
+                        r.tets,
+                        r.volume,
+                        r.surface_triangles,
+                        r.interface_triangles,
+                        r.min_dihedral_deg,
+                        r.max_aspect_ratio,
+                        match &r.not_manifold {
+                            None => String::new(),
+                            Some(e) => format!("; NOT a closed manifold: {e}"),
+                        }
+                    );
+                }
             }
         }
         Cmd::Mesh {
@@ -1054,7 +1076,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let img = image::read(&image, units_m)?;
             let t_read = t0.elapsed().as_secs_f64();
             let opt = mesher::MeshOptions {
-                label,
+                labels: label.clone(),
                 target_edge: target_edge.map(|mm| mm * 1e-3),
                 largest_component,
                 smooth_iterations: smooth,
@@ -1081,7 +1103,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     )?
                 );
             } else {
-                outln!("{}: {} x {} x {} voxels, label {label}: {} voxels, {:.4e} m^3 in {} component(s)", image.display(), img.dims[0], img.dims[1], img.dims[2], rep.label_voxels, rep.label_volume, rep.components);
+                let names: Vec<String> = label.iter().map(|l| l.to_string()).collect();
+                outln!(
+                    "{}: {} x {} x {} voxels, label{} {}: {} voxels, {:.4e} m^3 in {} component(s)",
+                    image.display(),
+                    img.dims[0],
+                    img.dims[1],
+                    img.dims[2],
+                    if label.len() > 1 { "s" } else { "" },
+                    names.join(","),
+                    rep.label_voxels,
+                    rep.label_volume,
+                    rep.components
+                );
                 for st in &rep.stages {
                     outln!(
                         "  {:<70} {:.4e} m^3 ({:+.2} %), {:.2} s",
@@ -1114,6 +1148,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if let Some(st) = &rep.stuffing {
                     let l = &st.lattice;
                     outln!("  lattice: {} vertices, {} cut edges, {} vertices warped to the surface, {} flat tetrahedra left out, {} removed where parts touched along an edge ({:.3e} m^3)", l.lattice_vertices, l.cut_edges, l.warped, l.flat_dropped, l.nonmanifold_removed, l.nonmanifold_removed_volume);
+                }
+                if let Some(c) = &rep.region_cut {
+                    outln!("  interfaces: {} nodes snapped ({} snaps refused), {} edges cut, {} tetrahedra cut, {} junctions of three or more labels; {} nodes moved by the improvement, worst aspect {:.2} -> {:.2}", c.snapped, c.snaps_refused, c.cut_edges, c.cut_tets, c.junction_tets, c.improved_nodes, c.worst_aspect_before, c.worst_aspect_after);
+                }
+                if let Some(d) = &rep.interface_distance {
+                    outln!("  interfaces to the voxel faces between the labels (voxels): label to mesh mean {:.2} max {:.2}, mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max);
+                }
+                for r in &rep.regions {
+                    outln!("  region {}: {} tetrahedra, {:.4e} m^3 ({:+.2} % of its voxels kept, {:.4e} m^3)", r.label, r.tets, r.mesh_volume, 100.0 * r.volume_error, r.label_volume);
+                }
+                for r in &q.regions {
+                    if let Some(e) = &r.not_manifold {
+                        outln!("  warning: region {} is not a closed manifold: {e}", r.tag);
+                    }
                 }
                 let d = &rep.surface_distance;
                 outln!("  surface to the label's voxel boundary (voxels): label to mesh mean {:.2} max {:.2} ({:.2} with the thin parts and gaps), mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max);

@@ -39,6 +39,85 @@ fn every_format_round_trips() {
 }
 
 #[test]
+fn regions_round_trip_through_every_format() {
+    // Tags by side (and an untagged slab): Gmsh physical groups, the TetGen
+    // attribute and the VTK `region` array all carry them back, in the mesh's order.
+    let dir = tempfile::tempdir().unwrap();
+    let m = small_blob();
+    let tags: Vec<u32> = m
+        .tets
+        .iter()
+        .map(|t| {
+            let x: f64 = t.iter().map(|&v| m.nodes[v as usize].x).sum::<f64>() / 4.0;
+            if x < -1e-3 {
+                3
+            } else if x > 1e-3 {
+                17
+            } else {
+                0
+            }
+        })
+        .collect();
+    assert!(tags.contains(&0) && tags.contains(&3) && tags.contains(&17));
+    let m = m.with_regions(tags, "blob").unwrap();
+    for (name, fmt) in [
+        ("a.msh", MeshFormat::Msh),
+        ("b.msh", MeshFormat::MshBinary),
+        ("c.node", MeshFormat::TetGen),
+        ("d.vtk", MeshFormat::Vtk),
+        ("e.vtu", MeshFormat::Vtu),
+    ] {
+        let p = dir.path().join(name);
+        io::write(&m, &p, Some(fmt)).unwrap();
+        let back = io::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        same(&m, &back);
+        assert_eq!(back.regions, m.regions, "{name}");
+    }
+    // An untagged mesh stays untagged (no physical groups, no region array).
+    let plain = small_blob();
+    let p = dir.path().join("plain.msh");
+    io::write(&plain, &p, None).unwrap();
+    assert!(!std::fs::read_to_string(&p)
+        .unwrap()
+        .contains("$PhysicalNames"));
+    assert!(!io::read(&p).unwrap().has_regions());
+    // The interfaces between regions, and each region as a mesh of its own.
+    let iface = m.interfaces();
+    assert!(iface.iter().any(|(_, r)| *r == [0, 3] || *r == [3, 0]));
+    let total: usize = [0, 3, 17]
+        .iter()
+        .map(|&t| m.region_mesh(t).map_or(0, |r| r.tets.len()))
+        .sum();
+    assert!(total <= m.tets.len());
+}
+
+#[test]
+fn a_bad_region_tag_is_an_error_that_names_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(
+        dir.path(),
+        "neg.msh",
+        "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Entities\n0 0 0 1\n1 0 0 0 1 1 1 1 -5 0\n$EndEntities\n$Nodes\n1 4 1 4\n3 1 0 4\n1\n2\n3\n4\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n$EndNodes\n$Elements\n1 1 1 1\n3 1 4 1\n1 1 2 3 4\n$EndElements\n",
+    );
+    let e = io::read(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("neg.msh:6") && e.contains("physical tag -5"),
+        "{e}"
+    );
+    let p = write(
+        dir.path(),
+        "t.node",
+        "4 3 0 0\n0 0 0 0\n1 1 0 0\n2 0 1 0\n3 0 0 1\n",
+    );
+    write(dir.path(), "t.ele", "1 4 1\n0 0 1 2 3 2.5\n");
+    let e = io::read(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("t.ele:2") && e.contains("region attribute 2.5"),
+        "{e}"
+    );
+}
+
+#[test]
 fn box_surface_is_closed_and_outward() {
     let m = small_box();
     assert_eq!(m.surface_euler_characteristic(), 2);

@@ -217,6 +217,12 @@ pub struct TetMesh {
     /// True when the source used the opposite orientation convention and every
     /// tetrahedron was flipped on read.
     pub flipped_on_read: bool,
+    /// The region tag of each tetrahedron, in [`TetMesh::tets`] order: the organ or
+    /// tissue it belongs to (a label value of the image it was meshed from, a Gmsh
+    /// physical group, a VTU `region` cell value). `0` means untagged; a mesh read
+    /// from a file without tags, or generated, is all `0`. Set with
+    /// [`TetMesh::with_regions`].
+    pub regions: Vec<u32>,
 }
 
 /// Signed volume of the tetrahedron `(a, b, c, d)`: `(b - a) x (c - a) . (d - a) / 6`.
@@ -383,12 +389,106 @@ impl TetMesh {
         surface_nodes.dedup();
         Ok(TetMesh {
             nodes,
+            regions: vec![0; tets.len()],
             tets,
             edges,
             surface,
             surface_nodes,
             flipped_on_read: flipped,
         })
+    }
+
+    /// The same mesh with these region tags, one per tetrahedron.
+    pub fn with_regions(
+        mut self,
+        regions: Vec<u32>,
+        source_name: &str,
+    ) -> Result<TetMesh, MeshError> {
+        if regions.len() != self.tets.len() {
+            return Err(MeshError::Parse {
+                path: source_name.to_string(),
+                line: 0,
+                msg: format!(
+                    "{} region tags for {} tetrahedra",
+                    regions.len(),
+                    self.tets.len()
+                ),
+            });
+        }
+        if let Some(i) = regions.iter().position(|&r| r > i32::MAX as u32) {
+            return Err(MeshError::Parse {
+                path: source_name.to_string(),
+                line: 0,
+                msg: format!(
+                    "tetrahedron {i} has region tag {}, above 2^31-1 (the largest Gmsh and VTK tag)",
+                    regions[i]
+                ),
+            });
+        }
+        self.regions = regions;
+        Ok(self)
+    }
+
+    /// The distinct region tags, ascending, each with its tetrahedron count.
+    pub fn region_counts(&self) -> Vec<(u32, usize)> {
+        let mut m = std::collections::BTreeMap::new();
+        for &r in &self.regions {
+            *m.entry(r).or_insert(0usize) += 1;
+        }
+        m.into_iter().collect()
+    }
+
+    /// True when some tetrahedron has a region tag other than `0`.
+    pub fn has_regions(&self) -> bool {
+        self.regions.iter().any(|&r| r != 0)
+    }
+
+    /// The interface triangles between regions: each face shared by two tetrahedra of
+    /// different tags, as `(face, [tag of the tet it faces out of, tag of the other])`,
+    /// oriented outward from the first tet.
+    pub fn interfaces(&self) -> Vec<([u32; 3], [u32; 2])> {
+        let mut faces: HashMap<[u32; 3], ([u32; 3], u32)> = HashMap::new();
+        let mut out = Vec::new();
+        for (t, &r) in self.tets.iter().zip(&self.regions) {
+            for f in tet_faces(*t) {
+                let mut key = f;
+                key.sort_unstable();
+                match faces.remove(&key) {
+                    Some((g, q)) if q != r => out.push((g, [q, r])),
+                    Some(_) => {}
+                    None => {
+                        faces.insert(key, (f, r));
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out
+    }
+
+    /// The tetrahedra of one region as a mesh of their own (nodes renumbered in
+    /// order of first use), or `Err` if they do not make a valid mesh (e.g. their
+    /// surface is not a closed manifold).
+    pub fn region_mesh(&self, tag: u32) -> Result<TetMesh, MeshError> {
+        let mut map = vec![u32::MAX; self.nodes.len()];
+        let mut nodes = Vec::new();
+        let mut tets = Vec::new();
+        for (t, _) in self
+            .tets
+            .iter()
+            .zip(&self.regions)
+            .filter(|(_, &r)| r == tag)
+        {
+            tets.push(t.map(|v| {
+                if map[v as usize] == u32::MAX {
+                    map[v as usize] = nodes.len() as u32;
+                    nodes.push(self.nodes[v as usize]);
+                }
+                map[v as usize]
+            }));
+        }
+        let n = tets.len();
+        TetMesh::new(nodes, tets, &format!("region {tag}"))?.with_regions(vec![tag; n], "region")
     }
 
     /// Sum of the tetrahedra's volumes (m^3).
@@ -446,11 +546,15 @@ impl TetMesh {
         f: impl Fn(&Vec3) -> Vec3,
         source_name: &str,
     ) -> Result<TetMesh, MeshError> {
-        TetMesh::new(
+        let m = TetMesh::new(
             self.nodes.iter().map(f).collect(),
             self.tets.clone(),
             source_name,
-        )
+        )?;
+        Ok(TetMesh {
+            regions: self.regions.clone(),
+            ..m
+        })
     }
 }
 

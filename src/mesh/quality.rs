@@ -51,6 +51,62 @@ pub struct MeshStats {
     pub inverted: usize,
     /// Whether the reader flipped every tetrahedron's orientation.
     pub flipped_on_read: bool,
+    /// Per region tag, when the mesh has regions ([`TetMesh::regions`]); empty
+    /// otherwise.
+    pub regions: Vec<RegionStats>,
+}
+
+/// The statistics of one region of a mesh.
+#[derive(Debug, Clone, Serialize)]
+pub struct RegionStats {
+    /// Region tag.
+    pub tag: u32,
+    /// Tetrahedra of the region.
+    pub tets: usize,
+    /// Its volume (m^3).
+    pub volume: f64,
+    /// Its surface triangles (its outer boundary and its interfaces).
+    pub surface_triangles: usize,
+    /// Interface triangles it shares with other regions.
+    pub interface_triangles: usize,
+    /// Whether its surface is a closed 2-manifold (its tets form a valid mesh of
+    /// their own); `Some(reason)` when not.
+    pub not_manifold: Option<String>,
+    /// Smallest dihedral angle of its tets (degrees).
+    pub min_dihedral_deg: f64,
+    /// Largest aspect ratio of its tets.
+    pub max_aspect_ratio: f64,
+}
+
+/// The per-region statistics of a mesh with regions.
+pub fn region_stats(m: &TetMesh) -> Vec<RegionStats> {
+    if !m.has_regions() {
+        return Vec::new();
+    }
+    let iface = m.interfaces();
+    m.region_counts()
+        .into_iter()
+        .map(|(tag, tets)| {
+            let (mut vol, mut dmin, mut amax) = (0.0, 180.0f64, 0.0f64);
+            for (t, _) in m.tets.iter().zip(&m.regions).filter(|(_, &r)| r == tag) {
+                let p = t.map(|v| m.nodes[v as usize]);
+                vol += tet_volume(&p[0], &p[1], &p[2], &p[3]);
+                dmin = dmin.min(dihedral_angles(&p).into_iter().fold(180.0, f64::min));
+                amax = amax.max(aspect_ratio(&p));
+            }
+            let sub = m.region_mesh(tag);
+            RegionStats {
+                tag,
+                tets,
+                volume: vol,
+                surface_triangles: sub.as_ref().map_or(0, |s| s.surface.len()),
+                interface_triangles: iface.iter().filter(|(_, r)| r.contains(&tag)).count(),
+                not_manifold: sub.err().map(|e| e.to_string()),
+                min_dihedral_deg: dmin,
+                max_aspect_ratio: amax,
+            }
+        })
+        .collect()
 }
 
 /// Computes [`MeshStats`].
@@ -98,6 +154,7 @@ pub fn stats(m: &TetMesh) -> MeshStats {
         mean_aspect_ratio: asum / m.tets.len().max(1) as f64,
         inverted,
         flipped_on_read: m.flipped_on_read,
+        regions: region_stats(m),
     }
 }
 

@@ -79,8 +79,9 @@ pub enum ThinParts {
 /// Meshing options.
 #[derive(Debug, Clone)]
 pub struct MeshOptions {
-    /// The label to mesh.
-    pub label: i64,
+    /// The labels to mesh: one, or several meshed together with shared, conforming
+    /// interfaces ([`super::regions`]), each tetrahedron tagged with its label.
+    pub labels: Vec<i64>,
     /// Target edge length (m); `None` takes the smallest voxel edge.
     pub target_edge: Option<f64>,
     /// Keep only the largest connected component.
@@ -104,8 +105,13 @@ impl MeshOptions {
     /// Defaults for `label`: stuffing at the smallest voxel edge, sigma one voxel,
     /// volume kept, every component.
     pub fn new(label: i64) -> MeshOptions {
+        MeshOptions::labels(vec![label])
+    }
+
+    /// Defaults for several labels meshed together.
+    pub fn labels(labels: Vec<i64>) -> MeshOptions {
         MeshOptions {
-            label,
+            labels,
             target_edge: None,
             largest_component: false,
             smooth_iterations: 8,
@@ -177,6 +183,21 @@ pub struct StuffingSummary {
     pub lattice: super::stuffing::StuffingReport,
 }
 
+/// One label of a mesh of several: its voxels and its region of the mesh.
+#[derive(Debug, Clone, Serialize)]
+pub struct RegionReport {
+    /// The label, which is the region's tag.
+    pub label: i64,
+    /// Volume (m^3) of its voxels kept (after the component and thin-part choices).
+    pub label_volume: f64,
+    /// Tetrahedra tagged with it.
+    pub tets: usize,
+    /// Their volume (m^3).
+    pub mesh_volume: f64,
+    /// `mesh_volume / label_volume - 1`.
+    pub volume_error: f64,
+}
+
 /// What the mesher did.
 #[derive(Debug, Clone, Serialize)]
 pub struct MeshingReport {
@@ -217,6 +238,31 @@ pub struct MeshingReport {
     /// Stuffing's figures.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stuffing: Option<StuffingSummary>,
+    /// Per label, when several were meshed together (empty for one).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub regions: Vec<RegionReport>,
+    /// The interface cut, when several labels were meshed together.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub region_cut: Option<super::regions::RegionCutReport>,
+    /// The mesh's interfaces against the voxel faces between the labels, when several
+    /// were meshed together.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interface_distance: Option<InterfaceDistance>,
+}
+
+/// Distances between the mesh's interface triangles (faces between tetrahedra of two
+/// labels) and the voxel faces between those labels, in units of the smallest voxel
+/// edge.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct InterfaceDistance {
+    /// Voxel interface faces (their centres) to the mesh's interfaces: mean.
+    pub label_to_mesh_mean: f64,
+    /// And max.
+    pub label_to_mesh_max: f64,
+    /// Mesh interface nodes to the voxel interface faces: mean.
+    pub mesh_to_label_mean: f64,
+    /// And max.
+    pub mesh_to_label_max: f64,
 }
 
 const KUHN: [[usize; 4]; 6] = [
@@ -283,7 +329,17 @@ fn image_error(img: &LabelImage, msg: impl Into<String>) -> ImageError {
 /// grow the level set's grid by six sigma per axis.
 pub const MAX_SIGMA: f64 = 10.0;
 
-/// Meshes `opt.label` of `img`.
+/// `label 3` or `labels 3,4`, as the mesh's source name and errors say it.
+fn labels_name(labels: &[i64]) -> String {
+    let v: Vec<String> = labels.iter().map(|l| l.to_string()).collect();
+    format!(
+        "label{} {}",
+        if v.len() > 1 { "s" } else { "" },
+        v.join(",")
+    )
+}
+
+/// Meshes `opt.labels` of `img` (one mesh; with several labels, one region each).
 pub fn mesh_label(
     img: &LabelImage,
     opt: &MeshOptions,
@@ -307,8 +363,32 @@ pub fn mesh_label(
             return refuse(format!("iso level {iso} is outside (0, 1)"));
         }
     }
-    let count = img.labels.iter().filter(|&&l| l == opt.label).count();
-    if count == 0 {
+    if opt.labels.is_empty() {
+        return refuse("no label to mesh".into());
+    }
+    for (k, &l) in opt.labels.iter().enumerate() {
+        if !(0..=i32::MAX as i64).contains(&l) {
+            return refuse(format!(
+                "label {l} cannot tag a region (tags are 0 to 2^31-1)"
+            ));
+        }
+        if opt.labels[..k].contains(&l) {
+            return refuse(format!("label {l} is given twice"));
+        }
+    }
+    if opt.labels.len() > 1 && opt.method == Method::Voxels {
+        return refuse(
+            "the voxel method meshes one label: several labels need --mesher stuffing".into(),
+        );
+    }
+    let selected = |l: i64| opt.labels.contains(&l);
+    let count = img.labels.iter().filter(|&&l| selected(l)).count();
+    let absent = opt
+        .labels
+        .iter()
+        .copied()
+        .find(|&l| !img.labels.contains(&l));
+    if let Some(missing) = absent {
         let present: Vec<String> = img
             .histogram()
             .iter()
@@ -318,7 +398,7 @@ pub fn mesh_label(
             .collect();
         return Err(ImageError::LabelAbsent {
             path: img.source.clone(),
-            label: opt.label,
+            label: missing,
             present: if present.is_empty() {
                 "none but 0".into()
             } else {
@@ -334,7 +414,7 @@ pub fn mesh_label(
     for k in 0..nz {
         for j in 0..ny {
             for i in 0..nx {
-                if img.at(i, j, k) == opt.label {
+                if selected(img.at(i, j, k)) {
                     let id = fine.idx(i + 1, j + 1, k + 1);
                     fine.v[id] = true;
                 }
@@ -404,8 +484,8 @@ pub fn mesh_label(
     let target_volume = kept as f64 * img.voxel_volume();
     if kept == 0 {
         return refuse(format!(
-            "every part of label {} is thinner than the target edge {:.3} mm: choose a smaller target edge or --thin-parts keep",
-            opt.label,
+            "every part of {} is thinner than the target edge {:.3} mm: choose a smaller target edge or --thin-parts keep",
+            labels_name(&opt.labels),
             edge * 1e3
         ));
     }
@@ -419,6 +499,22 @@ pub fn mesh_label(
             (m, None, Some(r))
         }
     };
+    // Regions: one label tags every tetrahedron; several are cut apart.
+    let (mesh, regions, region_cut) = if opt.labels.len() == 1 {
+        let n = mesh.tets.len();
+        let name = mesh_name(img, opt);
+        (
+            mesh.with_regions(vec![opt.labels[0] as u32; n], &name)?,
+            Vec::new(),
+            None,
+        )
+    } else {
+        let iso = stuffing.as_ref().map_or(0.5, |s| s.iso);
+        let (m, regions, cut) = cut_labels(img, opt, &fine, mesh, edge, iso, &mut stages)?;
+        (m, regions, Some(cut))
+    };
+    let interface_distance =
+        (opt.labels.len() > 1).then(|| interface_distance(img, opt, &fine, &mesh));
     let t = Instant::now();
     let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
     let surface_distance = surface_distance(img, &fine, thin_kept, &gaps, &mesh);
@@ -440,9 +536,180 @@ pub fn mesh_label(
         min_dihedral_histogram: crate::mesh::quality::min_dihedral_histogram(&mesh),
         voxels,
         stuffing,
+        regions,
+        region_cut,
+        interface_distance,
     };
     tracing::debug!("surface distance in {:.2} s", t.elapsed().as_secs_f64());
     Ok((mesh, report))
+}
+
+/// The mesh's source name: the image and its labels.
+fn mesh_name(img: &LabelImage, opt: &MeshOptions) -> String {
+    format!("{} {}", img.source, labels_name(&opt.labels))
+}
+
+/// Several labels: the stuffed union `mesh` cut along the interfaces between them
+/// ([`super::regions`]), each label's indicator smoothed as the union's was, and the
+/// per-label volumes against their voxels kept in `fine`.
+fn cut_labels(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    fine: &Grid,
+    mesh: TetMesh,
+    h: f64,
+    iso: f64,
+    stages: &mut Vec<Stage>,
+) -> Result<(TetMesh, Vec<RegionReport>, super::regions::RegionCutReport), ImageError> {
+    let t = Instant::now();
+    let [nx, ny, nz] = img.dims;
+    let mut sets = Vec::with_capacity(opt.labels.len());
+    let mut union = vec![false; nx * ny * nz];
+    let mut volumes = Vec::with_capacity(opt.labels.len());
+    for &l in &opt.labels {
+        let mut mask = vec![false; nx * ny * nz];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    if fine.v[fine.idx(i + 1, j + 1, k + 1)] && img.at(i, j, k) == l {
+                        mask[i + nx * (j + ny * k)] = true;
+                    }
+                }
+            }
+        }
+        volumes.push(mask.iter().filter(|&&m| m).count() as f64 * img.voxel_volume());
+        for (u, m) in union.iter_mut().zip(&mask) {
+            *u |= *m;
+        }
+        sets.push(LevelSet::new(img, &mask, [opt.sigma; 3]));
+    }
+    let mut whole = LevelSet::new(img, &union, [opt.sigma; 3]);
+    drop(union);
+    whole.iso = iso;
+    let s = |p: &Vec3, out: &mut [f64]| {
+        for (o, ls) in out.iter_mut().zip(&sets) {
+            *o = ls.smoothed(p);
+        }
+    };
+    let tags: Vec<u32> = opt.labels.iter().map(|&l| l as u32).collect();
+    let cut = super::regions::cut_regions(mesh.nodes, mesh.tets, &tags, &s, &|p| whole.value(p), h);
+    let name = mesh_name(img, opt);
+    let region_tags = cut.region.iter().map(|&k| tags[k]).collect();
+    let mesh = TetMesh::new(cut.nodes, cut.tets, &name)?.with_regions(region_tags, &name)?;
+    let mut regions: Vec<RegionReport> = opt
+        .labels
+        .iter()
+        .zip(&volumes)
+        .map(|(&label, &v)| RegionReport {
+            label,
+            label_volume: v,
+            tets: 0,
+            mesh_volume: 0.0,
+            volume_error: 0.0,
+        })
+        .collect();
+    for (tet, &k) in mesh.tets.iter().zip(&cut.region) {
+        let p = tet.map(|v| mesh.nodes[v as usize]);
+        regions[k].tets += 1;
+        regions[k].mesh_volume += tet_volume(&p[0], &p[1], &p[2], &p[3]);
+    }
+    for r in &mut regions {
+        r.volume_error = r.mesh_volume / r.label_volume - 1.0;
+    }
+    stages.push(Stage {
+        name: format!(
+            "cut along the label interfaces ({} snapped, {} tets cut, {} junctions)",
+            cut.report.snapped, cut.report.cut_tets, cut.report.junction_tets
+        ),
+        volume: mesh.volume(),
+        volume_error: mesh.volume() / volumes.iter().sum::<f64>() - 1.0,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    Ok((mesh, regions, cut.report))
+}
+
+/// [`InterfaceDistance`] between the mesh's interfaces and the voxel faces between two
+/// different labels of `opt.labels` (both voxels kept in `fine`).
+fn interface_distance(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    fine: &Grid,
+    mesh: &TetMesh,
+) -> InterfaceDistance {
+    use nalgebra::{Isometry3, Point3};
+    use parry3d_f64::query::PointQuery;
+    use parry3d_f64::shape::TriMesh;
+    let unit = img.min_spacing();
+    let [nx, ny, nz] = img.dims;
+    let label = |i: usize, j: usize, k: usize| -> Option<i64> {
+        let l = img.at(i, j, k);
+        (fine.v[fine.idx(i + 1, j + 1, k + 1)] && opt.labels.contains(&l)).then_some(l)
+    };
+    let (mut centres, mut verts, mut tris) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let Some(a) = label(i, j, k) else { continue };
+                for axis in 0..3 {
+                    let mut q = [i, j, k];
+                    q[axis] += 1;
+                    if q[axis] >= img.dims[axis] {
+                        continue;
+                    }
+                    match label(q[0], q[1], q[2]) {
+                        Some(b) if b != a => {}
+                        _ => continue,
+                    }
+                    let mut c = [i as f64, j as f64, k as f64];
+                    c[axis] += 0.5;
+                    centres.push(Point3::from(img.world(c[0], c[1], c[2])));
+                    let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+                    let base = verts.len() as u32;
+                    for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
+                        let mut p = c;
+                        p[u] += du;
+                        p[w] += dw;
+                        verts.push(Point3::from(img.world(p[0], p[1], p[2])));
+                    }
+                    tris.push([base, base + 1, base + 2]);
+                    tris.push([base, base + 2, base + 3]);
+                }
+            }
+        }
+    }
+    let faces: Vec<[u32; 3]> = mesh.interfaces().into_iter().map(|(f, _)| f).collect();
+    let mut on: Vec<u32> = faces.iter().flatten().copied().collect();
+    on.sort_unstable();
+    on.dedup();
+    let pts: Vec<Point3<f64>> = mesh.nodes.iter().map(|p| Point3::from(*p)).collect();
+    let (Ok(mesh_tm), Ok(label_tm)) = (TriMesh::new(pts, faces), TriMesh::new(verts, tris)) else {
+        return InterfaceDistance::default();
+    };
+    let id = Isometry3::identity();
+    let stats = |d: &mut dyn Iterator<Item = f64>| {
+        let (mut sum, mut max, mut n) = (0.0, 0.0f64, 0usize);
+        for x in d {
+            sum += x;
+            max = max.max(x);
+            n += 1;
+        }
+        (sum / n.max(1) as f64 / unit, max / unit)
+    };
+    let (lm, lx) = stats(
+        &mut centres
+            .iter()
+            .map(|c| mesh_tm.distance_to_point(&id, c, false)),
+    );
+    let (ml, mx) =
+        stats(&mut on.iter().map(|&v| {
+            label_tm.distance_to_point(&id, &Point3::from(mesh.nodes[v as usize]), false)
+        }));
+    InterfaceDistance {
+        label_to_mesh_mean: lm,
+        label_to_mesh_max: lx,
+        mesh_to_label_mean: ml,
+        mesh_to_label_max: mx,
+    }
 }
 
 /// The voxel method: resample, repair, Kuhn split, smooth.
@@ -489,10 +756,10 @@ fn voxel_mesh(
     if !g.v.iter().any(|&v| v) {
         return Err(ImageError::LabelAbsent {
             path: img.source.clone(),
-            label: opt.label,
+            label: opt.labels[0],
             present: format!(
                 "label {} vanishes at the target edge length (factor {f})",
-                opt.label
+                opt.labels[0]
             ),
         });
     }
@@ -571,7 +838,7 @@ fn voxel_mesh(
             }
         }
     }
-    let mut mesh = TetMesh::new(nodes, tets, &format!("{} label {}", img.source, opt.label))?;
+    let mut mesh = TetMesh::new(nodes, tets, &mesh_name(img, opt))?;
     let mut stage = |name: &str, volume: f64, t: &mut Instant| {
         stages.push(Stage {
             name: name.into(),
@@ -590,11 +857,7 @@ fn voxel_mesh(
     stage("Kuhn split of the voxels", mesh.volume(), &mut t);
     // 5. Taubin smoothing of the surface nodes.
     let rejected = smooth(&mut mesh, opt.smooth_iterations);
-    let mesh = TetMesh::new(
-        mesh.nodes,
-        mesh.tets,
-        &format!("{} label {}", img.source, opt.label),
-    )?;
+    let mesh = TetMesh::new(mesh.nodes, mesh.tets, &mesh_name(img, opt))?;
     stage(
         &format!("Taubin smoothing ({} iterations)", opt.smooth_iterations),
         mesh.volume(),
@@ -638,7 +901,7 @@ fn stuffed_mesh(
     });
     t = Instant::now();
     let (lo, hi) = ls.bounds(img);
-    let name = format!("{} label {}", img.source, opt.label);
+    let name = mesh_name(img, opt);
     let mut build = |iso: f64| -> Result<(TetMesh, super::stuffing::StuffingReport), ImageError> {
         ls.iso = iso;
         let super::stuffing::Stuffed {
@@ -650,8 +913,8 @@ fn stuffed_mesh(
             return Err(image_error(
                 img,
                 format!(
-                    "label {} leaves no tetrahedron at a target edge of {:.3} mm (iso {iso:.3}): choose a smaller target edge",
-                    opt.label,
+                    "{} leaves no tetrahedron at a target edge of {:.3} mm (iso {iso:.3}): choose a smaller target edge",
+                    labels_name(&opt.labels),
                     h * 1e3
                 ),
             ));

@@ -22,6 +22,7 @@ pub mod mesher;
 pub mod morphology;
 mod nifti_reader;
 mod nrrd;
+pub mod regions;
 pub mod stuffing;
 mod vti;
 

@@ -168,7 +168,13 @@ fn edge_key(a: u32, b: u32) -> u64 {
 }
 
 /// The root of `phi` on the segment from `a` (phi > 0) to `b` (phi < 0).
-fn root(phi: &impl Fn(&Vec3) -> f64, a: Vec3, fa: f64, b: Vec3, fb: f64) -> Vec3 {
+pub(super) fn root(
+    phi: &(impl Fn(&Vec3) -> f64 + ?Sized),
+    a: Vec3,
+    fa: f64,
+    b: Vec3,
+    fb: f64,
+) -> Vec3 {
     // Illinois regula falsi on t in [0, 1].
     let (mut t0, mut f0, mut t1, mut f1) = (0.0f64, fa, 1.0f64, fb);
     let mut side = 0i32;
@@ -348,7 +354,14 @@ pub fn stuff(phi: impl Fn(&Vec3) -> f64, lo: Vec3, hi: Vec3, h: f64) -> Result<S
         ..
     } = b;
     let (removed, removed_volume) = make_manifold(&mut nodes, &mut tets);
-    let (improved, worst_before, worst_after) = improve(&mut nodes, &tets, h, TARGET_ASPECT, &phi);
+    let (improved, worst_before, worst_after) =
+        improve(&mut nodes, &tets, h, TARGET_ASPECT, &|_, surface, c| {
+            if surface {
+                project(&phi, c, h).map_or(Place::Reject, Place::Bound)
+            } else {
+                Place::Free(c)
+            }
+        });
     Ok(Stuffed {
         nodes,
         tets,
@@ -596,19 +609,31 @@ fn prism(a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> [[u32; 4]; 3] {
     unreachable!("prism with cyclic diagonals {rising:?}");
 }
 
+/// Where [`improve`] may put a node's candidate position.
+pub(super) enum Place {
+    /// Here, anywhere within half the spacing of where the node started.
+    Free(Vec3),
+    /// Here, on a boundary (projected onto it), within a quarter of the spacing.
+    Bound(Vec3),
+    /// Nowhere: the candidate is dropped.
+    Reject,
+}
+
 /// Moves the nodes of tetrahedra whose aspect ratio exceeds `target`, one at a time,
 /// by a compass search (steps of h/4 down to h/32 along the axes and towards the
 /// centroid of the node's neighbours), keeping a move only when the worst aspect
-/// ratio of the tetrahedra around the node drops and none inverts. A surface node's
-/// candidate is first projected back onto `phi = 0` (Newton steps along the
-/// gradient), so the boundary stays on the level set. Returns the nodes moved and the
-/// worst aspect ratio before and after.
-fn improve(
+/// ratio of the tetrahedra around the node drops and none inverts. Each candidate
+/// goes through `place(node, on_surface, candidate)` first: stuffing projects a
+/// surface node's candidate back onto `phi = 0` (Newton steps along the gradient), so
+/// the boundary stays on the level set; the region cut also keeps interface nodes
+/// on their interface. Returns the nodes moved and the worst aspect ratio before and
+/// after.
+pub(super) fn improve(
     nodes: &mut [Vec3],
     tets: &[[u32; 4]],
     h: f64,
     target: f64,
-    phi: &impl Fn(&Vec3) -> f64,
+    place: &dyn Fn(usize, bool, Vec3) -> Place,
 ) -> (usize, f64, f64) {
     use crate::mesh::quality::aspect_ratio;
     let n = nodes.len();
@@ -689,10 +714,9 @@ fn improve(
                 w
             };
             let mut cur = score(nodes, nodes[vi]);
-            // No node goes further than a quarter of the spacing (surface) or half of
-            // it (interior) from where stuffing put it.
+            // No node goes further than a quarter of the spacing (on a boundary) or
+            // half of it (interior) from where stuffing put it.
             let origin = nodes[vi];
-            let reach = if surface[vi] { 0.25 * h } else { 0.5 * h };
             let mut centroid = Vec3::zeros();
             let mut count = 0.0;
             for &t in ring {
@@ -720,13 +744,11 @@ fn improve(
                 ];
                 let mut best = (cur, p);
                 for d in dirs {
-                    let mut c = p + d * step;
-                    if surface[vi] {
-                        match project(phi, c, h) {
-                            Some(q) => c = q,
-                            None => continue,
-                        }
-                    }
+                    let (c, reach) = match place(vi, surface[vi], p + d * step) {
+                        Place::Free(c) => (c, 0.5 * h),
+                        Place::Bound(c) => (c, 0.25 * h),
+                        Place::Reject => continue,
+                    };
                     if (c - origin).norm() > reach {
                         continue;
                     }
@@ -756,7 +778,7 @@ fn improve(
 
 /// `p` moved onto `phi = 0` by Newton steps along the central-difference gradient;
 /// `None` if that does not converge to 1e-6 h within a fifth of `h`.
-fn project(phi: &impl Fn(&Vec3) -> f64, p: Vec3, h: f64) -> Option<Vec3> {
+pub(super) fn project(phi: &(impl Fn(&Vec3) -> f64 + ?Sized), p: Vec3, h: f64) -> Option<Vec3> {
     let e = 1e-3 * h;
     let mut q = p;
     for _ in 0..8 {

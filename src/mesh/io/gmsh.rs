@@ -1,9 +1,15 @@
 //! Gmsh MSH 4.1, ASCII and binary.
 //!
-//! Read: `$MeshFormat`, `$Nodes` and `$Elements`; every other section (`$Entities`,
-//! `$PhysicalNames`, ...) is skipped. Node tags may be sparse; they are renumbered
-//! densely in file order. Element type 4 (4-node tetrahedron) is kept, others are
-//! skipped. Binary files must use 8-byte `size_t` (Gmsh's default); byte order is
+//! Read: `$MeshFormat`, `$Entities`, `$Nodes` and `$Elements`; every other section
+//! (`$PhysicalNames`, ...) is skipped. Node tags may be sparse; they are renumbered
+//! densely in file order. Element type 4 (4-node tetrahedron) is kept, in element
+//! tag order, others are skipped. Each tetrahedron's region
+//! ([`TetMesh::regions`]) is the first physical tag of its volume entity
+//! (`$Entities`), 0 where the entity has none.
+//!
+//! Write: one volume entity per region, each region with a physical group of its
+//! tag (named `region_<tag>`), so Gmsh, meshio and ParaView see the regions; a mesh
+//! without regions is one entity and no physical group. Binary files must use 8-byte `size_t` (Gmsh's default); byte order is
 //! detected from the file's endianness marker.
 //!
 //! Every count the file declares is checked, before anything is allocated for it,
@@ -169,7 +175,8 @@ pub fn parse(data: &[u8], path: &Path) -> Result<TetMesh, MeshError> {
     let mut seen_format = false;
     let mut nodes: Vec<Vec3> = Vec::new();
     let mut tag_index: HashMap<u64, u32> = HashMap::new();
-    let mut raw_tets: Vec<([u64; 4], usize)> = Vec::new();
+    let mut raw_tets: Vec<RawTet> = Vec::new();
+    let mut physical: HashMap<i32, u32> = HashMap::new();
     while let Some(l) = c.line() {
         let l = l.trim();
         if l.is_empty() {
@@ -224,6 +231,17 @@ pub fn parse(data: &[u8], path: &Path) -> Result<TetMesh, MeshError> {
                     return Err(c.err(format!("expected $EndNodes, found '{}'", end.trim())));
                 }
             }
+            "Entities" => {
+                physical = if binary {
+                    read_entities_binary(&mut c)?
+                } else {
+                    read_entities_ascii(&mut c)?
+                };
+                let end = c.expect_line("$EndEntities")?;
+                if end.trim() != "$EndEntities" {
+                    return Err(c.err(format!("expected $EndEntities, found '{}'", end.trim())));
+                }
+            }
             "Elements" => {
                 if binary {
                     read_elements_binary(&mut c, &mut raw_tets)?;
@@ -245,8 +263,17 @@ pub fn parse(data: &[u8], path: &Path) -> Result<TetMesh, MeshError> {
             "no $MeshFormat section: not a Gmsh file",
         ));
     }
+    raw_tets.sort_by_key(|r| r.tag);
     let mut tets = Vec::with_capacity(raw_tets.len());
-    for (t, line) in raw_tets {
+    let mut regions = Vec::with_capacity(raw_tets.len());
+    for RawTet {
+        nodes: t,
+        line,
+        entity,
+        ..
+    } in raw_tets
+    {
+        regions.push(physical.get(&entity).copied().unwrap_or(0));
         let mut out = [0u32; 4];
         for k in 0..4 {
             out[k] = *tag_index.get(&t[k]).ok_or_else(|| {
@@ -262,7 +289,116 @@ pub fn parse(data: &[u8], path: &Path) -> Result<TetMesh, MeshError> {
         }
         tets.push(out);
     }
-    TetMesh::new(nodes, tets, &path.display().to_string())
+    let name = path.display().to_string();
+    TetMesh::new(nodes, tets, &name)?.with_regions(regions, &name)
+}
+
+/// A tetrahedron as read: element tag, node tags, the line (or, in binary, the line
+/// of its block) and its volume entity.
+struct RawTet {
+    tag: u64,
+    nodes: [u64; 4],
+    line: usize,
+    entity: i32,
+}
+
+/// A physical tag as a region tag (positive, as Gmsh's volume groups are).
+/// `line` is where the entity was read (in binary, the section's line).
+fn region_of(c: &Cursor, line: usize, tag: i64) -> Result<u32, MeshError> {
+    u32::try_from(tag)
+        .ok()
+        .filter(|&t| t > 0 && t <= i32::MAX as u32)
+        .ok_or_else(|| {
+            parse_err(
+                c.path,
+                line,
+                format!("physical tag {tag} of a volume is not a positive 32-bit tag"),
+            )
+        })
+}
+
+/// `$Entities` in ASCII: the first physical tag of each volume entity.
+fn read_entities_ascii(c: &mut Cursor) -> Result<HashMap<i32, u32>, MeshError> {
+    let h = c.expect_line("the $Entities header")?;
+    let h: Vec<u64> = nums(c, h, 4, "numPoints numCurves numSurfaces numVolumes")?;
+    for _ in 0..h[0].saturating_add(h[1]).saturating_add(h[2]) {
+        c.expect_line("a point, curve or surface entity")?;
+    }
+    let mut out = HashMap::new();
+    for _ in 0..h[3] {
+        let l = c.expect_line("a volume entity")?;
+        let v: Vec<f64> = nums(
+            c,
+            l,
+            8,
+            "volumeTag minX minY minZ maxX maxY maxZ numPhysicalTags",
+        )?;
+        let n = v[7] as usize;
+        if v.len() < 8 + n {
+            return Err(c.err(format!(
+                "volume entity declares {n} physical tags, the line has fewer"
+            )));
+        }
+        if n > 0 {
+            out.insert(v[0] as i32, region_of(c, c.line_no() - 1, v[8] as i64)?);
+        }
+    }
+    Ok(out)
+}
+
+/// `$Entities` in binary: the first physical tag of each volume entity.
+fn read_entities_binary(c: &mut Cursor) -> Result<HashMap<i32, u32>, MeshError> {
+    let counts = [
+        c.u64("numPoints")?,
+        c.u64("numCurves")?,
+        c.u64("numSurfaces")?,
+        c.u64("numVolumes")?,
+    ];
+    let mut out = HashMap::new();
+    for (dim, &count) in counts.iter().enumerate() {
+        // Each entity takes at least its tag, a point or box and a count.
+        c.check_count(
+            "$Entities declares an entity count of",
+            count,
+            4 + 24 + 8,
+            |_, _, _| Ok(()),
+        )?;
+        for _ in 0..count {
+            let tag = c.i32("entity tag")?;
+            for _ in 0..if dim == 0 { 3 } else { 6 } {
+                c.f64("entity bounds")?;
+            }
+            let n = c.u64("numPhysicalTags")?;
+            c.check_count(
+                "an entity declares a physical tag count of",
+                n,
+                4,
+                |_, _, _| Ok(()),
+            )?;
+            let mut first = None;
+            for _ in 0..n {
+                let p = c.i32("physical tag")?;
+                first.get_or_insert(p);
+            }
+            if dim > 0 {
+                let b = c.u64("numBounding")?;
+                c.check_count(
+                    "an entity declares a bounding entity count of",
+                    b,
+                    4,
+                    |_, _, _| Ok(()),
+                )?;
+                for _ in 0..b {
+                    c.i32("bounding entity tag")?;
+                }
+            }
+            if let (3, Some(p)) = (dim, first) {
+                out.insert(tag, region_of(c, c.line_no(), p as i64)?);
+            }
+        }
+    }
+    c.line();
+    Ok(out)
 }
 
 fn read_nodes_ascii(
@@ -379,7 +515,7 @@ fn nodes_per_element(ty: i32) -> Option<usize> {
     })
 }
 
-fn read_elements_ascii(c: &mut Cursor, tets: &mut Vec<([u64; 4], usize)>) -> Result<(), MeshError> {
+fn read_elements_ascii(c: &mut Cursor, tets: &mut Vec<RawTet>) -> Result<(), MeshError> {
     let h = c.expect_line("the $Elements header")?;
     let h: Vec<u64> = nums(
         c,
@@ -396,28 +532,32 @@ fn read_elements_ascii(c: &mut Cursor, tets: &mut Vec<([u64; 4], usize)>) -> Res
             "entityDim entityTag elementType numElementsInBlock",
         )?;
         let (ty, count) = (b[2] as i32, b[3].max(0) as usize);
+        let entity = if b[0] == 3 { b[1] as i32 } else { 0 };
         for _ in 0..count {
             let l = c.expect_line("an element")?;
             if ty == 4 {
                 let v: Vec<u64> = nums(c, l, 5, "tag n1 n2 n3 n4")?;
-                tets.push(([v[1], v[2], v[3], v[4]], c.line_no() - 1));
+                tets.push(RawTet {
+                    tag: v[0],
+                    nodes: [v[1], v[2], v[3], v[4]],
+                    line: c.line_no() - 1,
+                    entity,
+                });
             }
         }
     }
     Ok(())
 }
 
-fn read_elements_binary(
-    c: &mut Cursor,
-    tets: &mut Vec<([u64; 4], usize)>,
-) -> Result<(), MeshError> {
+fn read_elements_binary(c: &mut Cursor, tets: &mut Vec<RawTet>) -> Result<(), MeshError> {
     let blocks = c.u64("numEntityBlocks")?;
     c.u64("numElements")?;
     c.u64("minElementTag")?;
     c.u64("maxElementTag")?;
     for _ in 0..blocks {
-        c.i32("entityDim")?;
-        c.i32("entityTag")?;
+        let dim = c.i32("entityDim")?;
+        let entity = c.i32("entityTag")?;
+        let entity = if dim == 3 { entity } else { 0 };
         let ty = c.i32("elementType")?;
         let count = c.u64("numElementsInBlock")? as usize;
         let k = nodes_per_element(ty)
@@ -430,7 +570,7 @@ fn read_elements_binary(
         )?;
         let line = c.line_no();
         for _ in 0..count {
-            c.u64("element tag")?;
+            let tag = c.u64("element tag")?;
             let mut t = [0u64; 4];
             for slot in t.iter_mut().take(k) {
                 *slot = c.u64("element node")?;
@@ -439,7 +579,12 @@ fn read_elements_binary(
                 c.u64("element node")?;
             }
             if ty == 4 {
-                tets.push((t, line));
+                tets.push(RawTet {
+                    tag,
+                    nodes: t,
+                    line,
+                    entity,
+                });
             }
         }
     }
@@ -447,22 +592,118 @@ fn read_elements_binary(
     Ok(())
 }
 
-/// Writes a Gmsh 4.1 file, ASCII or binary, with one volume entity holding the
-/// tetrahedra (node tags and element tags are 1-based).
+/// One volume entity of the written file: its tag, its region (0: none), the
+/// tetrahedra it holds (indices into the mesh) and their bounding box.
+struct Entity {
+    tag: i32,
+    region: u32,
+    tets: Vec<usize>,
+    bounds: [f64; 6],
+}
+
+/// The volume entities [`write`] writes: one per region, in ascending tag order
+/// (entity tag = region tag; an untagged part gets the tag after the largest).
+fn entities(mesh: &TetMesh) -> Vec<Entity> {
+    let counts = mesh.region_counts();
+    let spare = counts.iter().map(|c| c.0).max().unwrap_or(0) as i32 + 1;
+    let mut out: Vec<Entity> = counts
+        .iter()
+        .map(|&(r, n)| Entity {
+            tag: if r == 0 { spare } else { r as i32 },
+            region: r,
+            tets: Vec::with_capacity(n),
+            bounds: [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+        })
+        .collect();
+    for (i, (t, r)) in mesh.tets.iter().zip(&mesh.regions).enumerate() {
+        let e = &mut out[counts.binary_search_by_key(r, |c| c.0).unwrap_or(0)];
+        e.tets.push(i);
+        for &v in t {
+            let p = mesh.nodes[v as usize];
+            for k in 0..3 {
+                e.bounds[k] = e.bounds[k].min(p[k]);
+                e.bounds[k + 3] = e.bounds[k + 3].max(p[k]);
+            }
+        }
+    }
+    out
+}
+
+/// Writes a Gmsh 4.1 file, ASCII or binary: one volume entity per region, with a
+/// physical group per tagged region (node tags are 1-based; element tags are the
+/// tetrahedra's 1-based indices, so the file reads back in the mesh's order).
 pub fn write(mesh: &TetMesh, path: &Path, binary: bool) -> Result<(), MeshError> {
     let f = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
     let mut w = std::io::BufWriter::new(f);
     let n = mesh.nodes.len() as u64;
     let m = mesh.tets.len() as u64;
+    let ents = entities(mesh);
+    let tagged = mesh.has_regions();
+    let groups: Vec<&Entity> = ents.iter().filter(|e| e.region > 0).collect();
+    let first = ents[0].tag;
     let r: std::io::Result<()> = (|| {
         if binary {
             w.write_all(b"$MeshFormat\n4.1 1 8\n")?;
             w.write_all(&1i32.to_le_bytes())?;
-            w.write_all(b"\n$EndMeshFormat\n$Nodes\n")?;
+            w.write_all(b"\n$EndMeshFormat\n")?;
+        } else {
+            writeln!(w, "$MeshFormat\n4.1 0 8\n$EndMeshFormat")?;
+        }
+        if tagged {
+            // $PhysicalNames is ASCII in both forms of the format.
+            writeln!(w, "$PhysicalNames\n{}", groups.len())?;
+            for e in &groups {
+                writeln!(w, "3 {} \"region_{}\"", e.region, e.region)?;
+            }
+            writeln!(w, "$EndPhysicalNames\n$Entities")?;
+            if binary {
+                for v in [0u64, 0, 0, ents.len() as u64] {
+                    w.write_all(&v.to_le_bytes())?;
+                }
+                for e in &ents {
+                    w.write_all(&e.tag.to_le_bytes())?;
+                    for b in e.bounds {
+                        w.write_all(&b.to_le_bytes())?;
+                    }
+                    let np = (e.region > 0) as u64;
+                    w.write_all(&np.to_le_bytes())?;
+                    if np > 0 {
+                        w.write_all(&(e.region as i32).to_le_bytes())?;
+                    }
+                    w.write_all(&0u64.to_le_bytes())?;
+                }
+                w.write_all(b"\n")?;
+            } else {
+                writeln!(w, "0 0 0 {}", ents.len())?;
+                for e in &ents {
+                    let b = e.bounds;
+                    write!(
+                        w,
+                        "{} {:?} {:?} {:?} {:?} {:?} {:?}",
+                        e.tag, b[0], b[1], b[2], b[3], b[4], b[5]
+                    )?;
+                    if e.region > 0 {
+                        writeln!(w, " 1 {} 0", e.region)?;
+                    } else {
+                        writeln!(w, " 0 0")?;
+                    }
+                }
+            }
+            writeln!(w, "$EndEntities")?;
+        }
+        if binary {
+            w.write_all(b"$Nodes\n")?;
             for v in [1, n, 1, n] {
                 w.write_all(&v.to_le_bytes())?;
             }
-            for v in [3i32, 1, 0] {
+            for v in [3i32, first, 0] {
                 w.write_all(&v.to_le_bytes())?;
             }
             w.write_all(&n.to_le_bytes())?;
@@ -475,23 +716,24 @@ pub fn write(mesh: &TetMesh, path: &Path, binary: bool) -> Result<(), MeshError>
                 }
             }
             w.write_all(b"\n$EndNodes\n$Elements\n")?;
-            for v in [1, m, 1, m] {
+            for v in [ents.len() as u64, m, 1, m] {
                 w.write_all(&v.to_le_bytes())?;
             }
-            for v in [3i32, 1, 4] {
-                w.write_all(&v.to_le_bytes())?;
-            }
-            w.write_all(&m.to_le_bytes())?;
-            for (i, t) in mesh.tets.iter().enumerate() {
-                w.write_all(&(i as u64 + 1).to_le_bytes())?;
-                for &v in t {
-                    w.write_all(&(v as u64 + 1).to_le_bytes())?;
+            for e in &ents {
+                for v in [3i32, e.tag, 4] {
+                    w.write_all(&v.to_le_bytes())?;
+                }
+                w.write_all(&(e.tets.len() as u64).to_le_bytes())?;
+                for &i in &e.tets {
+                    w.write_all(&(i as u64 + 1).to_le_bytes())?;
+                    for &v in &mesh.tets[i] {
+                        w.write_all(&(v as u64 + 1).to_le_bytes())?;
+                    }
                 }
             }
             w.write_all(b"\n$EndElements\n")?;
         } else {
-            writeln!(w, "$MeshFormat\n4.1 0 8\n$EndMeshFormat")?;
-            writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
+            writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 {first} 0 {n}")?;
             for i in 1..=n {
                 writeln!(w, "{i}")?;
             }
@@ -499,17 +741,21 @@ pub fn write(mesh: &TetMesh, path: &Path, binary: bool) -> Result<(), MeshError>
                 // `{:?}` prints the shortest string that reads back to the same f64.
                 writeln!(w, "{:?} {:?} {:?}", p.x, p.y, p.z)?;
             }
-            writeln!(w, "$EndNodes\n$Elements\n1 {m} 1 {m}\n3 1 4 {m}")?;
-            for (i, t) in mesh.tets.iter().enumerate() {
-                writeln!(
-                    w,
-                    "{} {} {} {} {}",
-                    i + 1,
-                    t[0] + 1,
-                    t[1] + 1,
-                    t[2] + 1,
-                    t[3] + 1
-                )?;
+            writeln!(w, "$EndNodes\n$Elements\n{} {m} 1 {m}", ents.len())?;
+            for e in &ents {
+                writeln!(w, "3 {} 4 {}", e.tag, e.tets.len())?;
+                for &i in &e.tets {
+                    let t = mesh.tets[i];
+                    writeln!(
+                        w,
+                        "{} {} {} {} {}",
+                        i + 1,
+                        t[0] + 1,
+                        t[1] + 1,
+                        t[2] + 1,
+                        t[3] + 1
+                    )?;
+                }
             }
             writeln!(w, "$EndElements")?;
         }

@@ -8,7 +8,9 @@
 //! | `.vtu` (VTK XML unstructured grid, raw, base64 or zlib-compressed) | yes | yes |
 //!
 //! Every reader returns a validated [`TetMesh`]; every error names the file and, where
-//! it can, the line or element. Elements that are not 4-node tetrahedra (surface
+//! it can, the line or element. Region tags ([`TetMesh::regions`]) travel in every
+//! format: Gmsh physical groups, the TetGen region attribute, the VTK `region` cell
+//! array. Elements that are not 4-node tetrahedra (surface
 //! triangles, lines, points in a Gmsh file) are skipped.
 
 pub mod gmsh;

@@ -109,8 +109,25 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
             format!("header says {count} tetrahedra, file has {}", el.len() - 1),
         ));
     }
+    // TetGen's region attribute (`-A`): the first attribute of each tetrahedron.
+    let attrs: usize = match h.get(2) {
+        Some(_) => num(&ele_path, *hl, h.get(2), "number of attributes")?,
+        None => 0,
+    };
     let mut tets = Vec::with_capacity(count);
+    let mut regions = Vec::with_capacity(if attrs > 0 { count } else { 0 });
     for (ln, t) in &el[1..=count] {
+        if attrs > 0 {
+            let a: f64 = num(&ele_path, *ln, t.get(per + 1), "region attribute")?;
+            if !(a >= 0.0 && a <= i32::MAX as f64 && a.fract() == 0.0) {
+                return Err(parse_err(
+                    &ele_path,
+                    *ln,
+                    format!("region attribute {a} is not a whole number in 0..=2^31-1"),
+                ));
+            }
+            regions.push(a as u32);
+        }
         let mut tet = [0u32; 4];
         for (k, slot) in tet.iter_mut().enumerate() {
             let v: usize = num(&ele_path, *ln, t.get(k + 1), "node index")?;
@@ -132,10 +149,17 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
         }
         tets.push(tet);
     }
-    TetMesh::new(nodes, tets, &ele_path.display().to_string())
+    let name = ele_path.display().to_string();
+    let mesh = TetMesh::new(nodes, tets, &name)?;
+    if attrs > 0 {
+        mesh.with_regions(regions, &name)
+    } else {
+        Ok(mesh)
+    }
 }
 
-/// Writes `stem.node` and `stem.ele` (0-based, no attributes or markers).
+/// Writes `stem.node` and `stem.ele` (0-based, no boundary markers; the regions, if
+/// the mesh has them, as the one attribute of each tetrahedron, as TetGen's `-A`).
 pub fn write(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
     let np = path.with_extension("node");
     let ep = path.with_extension("ele");
@@ -155,9 +179,14 @@ pub fn write(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
         Ok(())
     })?;
     w(&ep, &|w| {
-        writeln!(w, "{} 4 0", mesh.tets.len())?;
-        for (i, t) in mesh.tets.iter().enumerate() {
-            writeln!(w, "{i} {} {} {} {}", t[0], t[1], t[2], t[3])?;
+        let tagged = mesh.has_regions();
+        writeln!(w, "{} 4 {}", mesh.tets.len(), tagged as u8)?;
+        for (i, (t, r)) in mesh.tets.iter().zip(&mesh.regions).enumerate() {
+            if tagged {
+                writeln!(w, "{i} {} {} {} {} {r}", t[0], t[1], t[2], t[3])?;
+            } else {
+                writeln!(w, "{i} {} {} {} {}", t[0], t[1], t[2], t[3])?;
+            }
         }
         Ok(())
     })

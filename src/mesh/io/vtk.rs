@@ -4,6 +4,11 @@
 //!
 //! [`write_vtu`] also writes point data (displacement, velocity, ...) so that any
 //! simulated frame can be opened in ParaView.
+//!
+//! Regions ([`TetMesh::regions`]) are the cell data array `region` (Int32), written
+//! whenever a mesh has them; on read, the first of the cell arrays `region`,
+//! `gmsh:physical` (meshio's name for Gmsh physical groups) and `CellEntityIds`
+//! (Slicer's and VTK's) that a file has.
 
 use super::{catch_panic, io_err};
 use crate::mesh::{MeshError, TetMesh, Vec3};
@@ -182,6 +187,8 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
     };
     let mut nodes: Vec<Vec3> = Vec::new();
     let mut tets: Vec<[u32; 4]> = Vec::new();
+    let mut regions: Vec<u32> = Vec::new();
+    let mut tagged = false;
     for piece in pieces {
         let piece = catch_panic(|| piece.into_loaded_piece_data(None))
             .map_err(panicked)?
@@ -198,6 +205,8 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
         }
         nodes.extend(pts.chunks_exact(3).map(|c| Vec3::new(c[0], c[1], c[2])));
         let types = &piece.cells.types;
+        let tags = region_array(&piece.data.cell, types.len()).map_err(|m| vtk_err(path, m))?;
+        tagged |= tags.is_some();
         let mut push = |ci: usize, verts: &[u64]| -> Result<(), MeshError> {
             if types.get(ci) == Some(&CellType::Tetra) {
                 if verts.len() != 4 {
@@ -212,6 +221,7 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
                         .map_err(|_| vtk_err(path, format!("cell {ci}: index too large")))?;
                 }
                 tets.push(t);
+                regions.push(tags.as_ref().map_or(0, |r| r[ci]));
             }
             Ok(())
         };
@@ -255,12 +265,76 @@ pub fn read(path: &Path) -> Result<TetMesh, MeshError> {
             }
         }
     }
-    TetMesh::new(nodes, tets, &path.display().to_string())
+    let name = path.display().to_string();
+    let mesh = TetMesh::new(nodes, tets, &name)?;
+    if tagged {
+        mesh.with_regions(regions, &name)
+    } else {
+        Ok(mesh)
+    }
+}
+
+/// The names a region array goes by, in the order they are looked for.
+pub const REGION_ARRAYS: [&str; 3] = ["region", "gmsh:physical", "CellEntityIds"];
+
+/// A piece's region tags, one per cell, from the first array of [`REGION_ARRAYS`] it
+/// has; `Err` if that array is not one whole non-negative number per cell.
+fn region_array(cell: &[Attribute], cells: usize) -> Result<Option<Vec<u32>>, String> {
+    for want in REGION_ARRAYS {
+        for a in cell {
+            let (name, data) = match a {
+                Attribute::DataArray(d) => (&d.name, &d.data),
+                Attribute::Field { .. } => continue,
+            };
+            if name != want {
+                continue;
+            }
+            let v: Vec<f64> = data
+                .clone()
+                .cast_into()
+                .ok_or_else(|| format!("cell array '{name}' is not numeric"))?;
+            if v.len() != cells {
+                return Err(format!(
+                    "cell array '{name}' has {} values for {cells} cells",
+                    v.len()
+                ));
+            }
+            return v
+                .iter()
+                .enumerate()
+                .map(|(i, &x)| {
+                    if x >= 0.0 && x <= u32::MAX as f64 && x.fract() == 0.0 {
+                        Ok(x as u32)
+                    } else {
+                        Err(format!(
+                            "cell array '{name}': cell {i} has region {x}, not a whole number >= 0"
+                        ))
+                    }
+                })
+                .collect::<Result<Vec<u32>, String>>()
+                .map(Some);
+        }
+    }
+    Ok(None)
 }
 
 /// Cell data of a `.vtu` file: a name, values per cell (1: scalar, 9: a tensor
 /// row by row) and the values, cell after cell.
 pub type CellField<'a> = (&'a str, usize, &'a [f64]);
+
+/// The `region` cell array of a mesh that has regions (none otherwise).
+fn region_cells(mesh: &TetMesh) -> Option<Attribute> {
+    mesh.has_regions().then(|| {
+        Attribute::DataArray(vtkio::model::DataArray {
+            name: REGION_ARRAYS[0].into(),
+            elem: ElementType::Scalars {
+                num_comp: 1,
+                lookup_table: None,
+            },
+            data: IOBuffer::I32(mesh.regions.iter().map(|&r| r as i32).collect()),
+        })
+    })
+}
 
 fn grid(mesh: &TetMesh, positions: &[Vec3], point_data: &[(&str, &[Vec3])], xml: bool) -> Vtk {
     grid_with(mesh, positions, point_data, &[], xml)
@@ -318,9 +392,9 @@ fn grid_with(
                 },
                 data: Attributes {
                     point,
-                    cell: cell_data
-                        .iter()
-                        .map(|(name, comps, v)| {
+                    cell: region_cells(mesh)
+                        .into_iter()
+                        .chain(cell_data.iter().map(|(name, comps, v)| {
                             Attribute::DataArray(vtkio::model::DataArray {
                                 name: name.to_string(),
                                 elem: if *comps == 9 {
@@ -333,7 +407,7 @@ fn grid_with(
                                 },
                                 data: IOBuffer::F64(v.to_vec()),
                             })
-                        })
+                        }))
                         .collect(),
                 },
             }))],

@@ -492,6 +492,151 @@ fn real_aal_atlas_nifti() {
     check_real(&p, 71, &[None, Some(2.0), Some(4.0)], 0.03);
 }
 
+/// Several labels meshed as one (issue 13, item 4) must share a conforming interface
+/// and keep each label's volume: the mesh is valid as a whole (no face has more than
+/// two tets, so no hanging node), each region is a valid, closed mesh of its own,
+/// every face between two tets of different regions is counted on both regions'
+/// surfaces and the regions' surfaces together are the outer surface plus each
+/// interface twice; each region's volume within 2 % of its voxels (it keeps them
+/// within 0.5 %), the interfaces within a voxel of the voxel faces between the labels
+/// on average both ways and every interface node within two, dihedral angles at
+/// least 10 degrees and aspect ratios at most 4 (the cut has no proven bound).
+fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
+    let img = image::read(path, None).unwrap();
+    for &edge in edges_mm {
+        let t0 = std::time::Instant::now();
+        let (m, rep) = mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(edge * 1e-3),
+                ..MeshOptions::labels(labels.to_vec())
+            },
+        )
+        .unwrap();
+        let q = quality::stats(&m);
+        let d = rep.interface_distance.clone().unwrap();
+        eprintln!(
+            "{} labels {labels:?} edge {edge} mm: {} tets in {:.2} s; {:?}; dihedral min {:.1} deg, aspect max {:.2}; interface distance (voxels) label->mesh {:.2}/{:.2} mesh->label {:.2}/{:.2}",
+            path.display(),
+            q.tets,
+            t0.elapsed().as_secs_f64(),
+            rep.regions.iter().map(|r| (r.label, r.tets, format!("{:+.3} %", 100.0 * r.volume_error))).collect::<Vec<_>>(),
+            q.min_dihedral_deg,
+            q.max_aspect_ratio,
+            d.label_to_mesh_mean,
+            d.label_to_mesh_max,
+            d.mesh_to_label_mean,
+            d.mesh_to_label_max
+        );
+        let tags: Vec<u32> = labels.iter().map(|&l| l as u32).collect();
+        assert_eq!(m.region_counts().iter().map(|r| r.0).collect::<Vec<_>>(), {
+            let mut t = tags.clone();
+            t.sort_unstable();
+            t
+        });
+        let iface = m.interfaces();
+        assert!(!iface.is_empty(), "no interface between {labels:?}");
+        let mut region_surfaces = 0;
+        for r in &q.regions {
+            assert!(
+                r.not_manifold.is_none(),
+                "region {}: {:?}",
+                r.tag,
+                r.not_manifold
+            );
+            let sub = m.region_mesh(r.tag).unwrap();
+            region_surfaces += sub.surface.len();
+            // Every interface face bounding this region is on its surface.
+            let mut faces: std::collections::HashSet<[u32; 3]> = std::collections::HashSet::new();
+            let back: Vec<u32> = {
+                // sub's nodes are the region's in order of first use: map them back.
+                let mut map = vec![u32::MAX; m.nodes.len()];
+                let mut order = Vec::new();
+                for (t, _) in m.tets.iter().zip(&m.regions).filter(|(_, &g)| g == r.tag) {
+                    for &v in t {
+                        if map[v as usize] == u32::MAX {
+                            map[v as usize] = order.len() as u32;
+                            order.push(v);
+                        }
+                    }
+                }
+                order
+            };
+            for f in &sub.surface {
+                let mut k = f.map(|v| back[v as usize]);
+                k.sort_unstable();
+                faces.insert(k);
+            }
+            for (f, pair) in &iface {
+                if pair.contains(&r.tag) {
+                    let mut k = *f;
+                    k.sort_unstable();
+                    assert!(
+                        faces.contains(&k),
+                        "interface face {f:?} not on region {}'s surface",
+                        r.tag
+                    );
+                }
+            }
+        }
+        assert_eq!(region_surfaces, m.surface.len() + 2 * iface.len());
+        for r in &rep.regions {
+            assert!(
+                r.volume_error.abs() < 0.005,
+                "label {}: {:+.3} %",
+                r.label,
+                100.0 * r.volume_error
+            );
+        }
+        assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
+        assert_eq!(q.inverted, 0);
+        assert!(q.min_dihedral_deg >= 10.0, "{q:?}");
+        assert!(q.max_aspect_ratio <= 4.0, "{q:?}");
+        assert!(
+            d.label_to_mesh_mean < 1.0 && d.mesh_to_label_mean < 1.0,
+            "{d:?}"
+        );
+        assert!(d.mesh_to_label_max < 2.0, "{d:?}");
+    }
+}
+
+#[test]
+#[ignore = "needs the AAL atlas: run by .ci/run (PALPATE_AAL_NII)"]
+fn real_aal_adjacent_labels_share_a_conforming_interface() {
+    let p = real("PALPATE_AAL_NII");
+    // Left superior (3) and middle (7) frontal gyri, which share 4,084 voxel faces,
+    // at 2 and 4 mm; and with the left supplementary motor area (23), where three
+    // meet, at 2 mm. (At 4 mm the three meet the aims but one: an interface node by
+    // the triple junction lies 2.1 voxels from the voxel faces between the labels.)
+    check_regions(&p, &[3, 7], &[2.0, 4.0]);
+    check_regions(&p, &[3, 7, 23], &[2.0]);
+}
+
+/// The bundled scene's label map (`launch_configs/meshes/liver_inclusion_label.nrrd`,
+/// a slab with an enclosed ball) meshes to the bundled mesh, whose two regions meet
+/// the same bounds.
+#[test]
+fn bundled_inclusion_label_map_meshes_to_the_bundled_mesh() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs/meshes");
+    let p = root.join("liver_inclusion_label.nrrd");
+    check_regions(&p, &[1, 2], &[3.0, 4.0]);
+    let img = image::read(&p, None).unwrap();
+    let (m, _) = mesh_label(
+        &img,
+        &MeshOptions {
+            target_edge: Some(4e-3),
+            ..MeshOptions::labels(vec![1, 2])
+        },
+    )
+    .unwrap();
+    let bundled = palpate::mesh::io::read(root.join("liver_inclusion.msh")).unwrap();
+    assert_eq!(
+        bundled.tets, m.tets,
+        "re-mesh launch_configs/meshes/liver_inclusion.msh (see liver_inclusion.yaml)"
+    );
+    assert_eq!(bundled.regions, m.regions);
+}
+
 /// Stuffing on anisotropic voxels (0.5 x 0.5 x 1.5 mm) of a ball of radius 6 mm: the
 /// surface follows the true sphere to a fraction of a voxel, the tetrahedra are as
 /// long along the coarse axis as across it (the lattice ignores the voxel grid), and

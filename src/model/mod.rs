@@ -176,6 +176,10 @@ pub struct Tets {
     /// Volume-spring multiplier of this tetrahedron (1 for a uniform `k3`; set from
     /// the bulk modulus by calibration otherwise).
     pub k3_scale: Vec<f64>,
+    /// Young's modulus of this tetrahedron as a multiple of the material's (1 unless
+    /// its region has a material of its own, `material.regions` of a scene). The FEM
+    /// energies and the springs' calibration are scaled by it.
+    pub stiffness: Vec<f64>,
 }
 
 /// The time-invariant part of a simulation.
@@ -208,6 +212,17 @@ pub enum ModelError {
     BadFixed(String),
 }
 
+/// Node masses lumped from the density `rho(t)` of each tetrahedron `t`.
+fn lumped(n: usize, tets: &[[u32; 4]], v0: &[f64], rho: impl Fn(usize) -> f64) -> Vec<f64> {
+    let mut m = vec![0.0; n];
+    for (k, (t, v)) in tets.iter().zip(v0).enumerate() {
+        for &i in t {
+            m[i as usize] += rho(k) * v / 4.0;
+        }
+    }
+    m
+}
+
 fn inv_mass_of(m: &[f64], fixed: &[bool], i: u32) -> f64 {
     if fixed[i as usize] {
         0.0
@@ -228,6 +243,7 @@ impl Model {
             nodes: mesh.tets.clone(),
             rest_volume: Vec::with_capacity(mesh.tets.len()),
             k3_scale: vec![1.0; mesh.tets.len()],
+            stiffness: vec![1.0; mesh.tets.len()],
         };
         for t in &mesh.tets {
             let p = t.map(|v| mesh.nodes[v as usize]);
@@ -238,15 +254,7 @@ impl Model {
             MassSpec::Density(rho) | MassSpec::PerNode(rho) if !(rho.is_finite() && rho > 0.0) => {
                 return Err(ModelError::BadMass(rho))
             }
-            MassSpec::Density(rho) => {
-                let mut m = vec![0.0; n];
-                for (t, v0) in tets.nodes.iter().zip(&tets.rest_volume) {
-                    for &v in t {
-                        m[v as usize] += rho * v0 / 4.0;
-                    }
-                }
-                m
-            }
+            MassSpec::Density(rho) => lumped(n, &tets.nodes, &tets.rest_volume, |_| rho),
             MassSpec::PerNode(m) => vec![m; n],
         };
         let mut fixed = vec![false; n];
@@ -254,11 +262,6 @@ impl Model {
             sel.apply(&mesh.nodes, &mut fixed)
                 .map_err(ModelError::BadFixed)?;
         }
-        let inv_mass = masses
-            .iter()
-            .zip(&fixed)
-            .map(|(m, &f)| if f { 0.0 } else { 1.0 / m })
-            .collect();
         let mut springs = Springs::default();
         for &[i, j] in &mesh.edges {
             let d = mesh.nodes[i as usize] - mesh.nodes[j as usize];
@@ -269,6 +272,48 @@ impl Model {
             springs.stiffness_scale.push(1.0);
         }
         springs.split_blocks(n);
+        let mut model = Model {
+            mesh,
+            mass: Vec::new(),
+            inv_mass: Vec::new(),
+            fixed,
+            springs,
+            tets,
+            total_mass: 0.0,
+        };
+        model.set_masses(masses);
+        Ok(model)
+    }
+
+    /// Lumps the node masses from a density per tetrahedron (kg/m^3; a region's
+    /// own density), as [`MassSpec::Density`] does from one:
+    /// `m_i = sum over tets containing i of rho_t V0 / 4`. `Err` names the first
+    /// density that is not a positive finite number.
+    pub fn set_tet_densities(&mut self, rho: &[f64]) -> Result<(), ModelError> {
+        if let Some(&r) = rho.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+            return Err(ModelError::BadMass(r));
+        }
+        let m = lumped(
+            self.mass.len(),
+            &self.tets.nodes,
+            &self.tets.rest_volume,
+            |t| rho[t],
+        );
+        self.set_masses(m);
+        Ok(())
+    }
+
+    /// Sets the node masses and what follows from them: inverse masses, the total,
+    /// and each spring's damping cap.
+    fn set_masses(&mut self, masses: Vec<f64>) {
+        let n = masses.len();
+        let fixed = &self.fixed;
+        self.inv_mass = masses
+            .iter()
+            .zip(fixed)
+            .map(|(m, &f)| if f { 0.0 } else { 1.0 / m })
+            .collect();
+        let springs = &mut self.springs;
         let mut degree = vec![0u32; n];
         for &[i, j] in &springs.ends {
             degree[i as usize] += 1;
@@ -278,8 +323,8 @@ impl Model {
             .ends
             .iter()
             .map(|&[i, j]| {
-                let d = inv_mass_of(&masses, &fixed, i) * degree[i as usize] as f64
-                    + inv_mass_of(&masses, &fixed, j) * degree[j as usize] as f64;
+                let d = inv_mass_of(&masses, fixed, i) * degree[i as usize] as f64
+                    + inv_mass_of(&masses, fixed, j) * degree[j as usize] as f64;
                 if d > 0.0 {
                     1.0 / d
                 } else {
@@ -287,16 +332,8 @@ impl Model {
                 }
             })
             .collect();
-        let total_mass = masses.iter().sum();
-        Ok(Model {
-            mesh,
-            mass: masses,
-            inv_mass,
-            fixed,
-            springs,
-            tets,
-            total_mass,
-        })
+        self.total_mass = masses.iter().sum();
+        self.mass = masses;
     }
 
     /// Number of nodes.

@@ -206,7 +206,7 @@ pub fn cauchy_stress(
     stress.clear();
     von_mises.clear();
     let c = material.coefficients();
-    for (t, dm_inv) in nodes.iter().zip(&tets.dm_inv) {
+    for ((t, dm_inv), &stiffness) in nodes.iter().zip(&tets.dm_inv).zip(&tets.stiffness) {
         let p = t.map(|k| x[k as usize]);
         let ds = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
         let f = ds * dm_inv;
@@ -214,6 +214,8 @@ pub fn cauchy_stress(
         // Converge the rotation from the identity (the loop warm-starts it instead).
         fem::extract_rotation(&f, &mut q, 100);
         let (pk1, _, _) = fem::stress::<false>(material.model, &c, &f, &mut q);
+        // A region's own Young's modulus scales its stress (same Poisson's ratio).
+        let pk1 = pk1 * stiffness;
         let j = f.determinant();
         let sig = if j != 0.0 {
             pk1 * f.transpose() / j

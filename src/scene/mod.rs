@@ -296,6 +296,28 @@ pub struct MaterialKey {
     /// Mass-proportional drag (1/time), off by default; not in the seed's model.
     #[serde(default)]
     pub drag: Option<f64>,
+    /// The materials of the mesh's regions, by region tag (the label a tetrahedron
+    /// was meshed from: a Gmsh physical group, a VTU `region` value): each its own
+    /// Young's modulus and, optionally, density. Regions not listed take the
+    /// material above. The model and Poisson's ratio are the material's, shared by
+    /// every region.
+    #[serde(default)]
+    pub regions: std::collections::BTreeMap<u32, RegionMaterialKey>,
+}
+
+/// One region's material (scene units).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionMaterialKey {
+    /// Young's modulus (force/length^2).
+    pub young_modulus: f64,
+    /// Density (mass/length^3), with `mass: {density: ..}`; default the scene's.
+    #[serde(default)]
+    pub density: Option<f64>,
+    /// Poisson's ratio: accepted only equal to the material's (the energies scale
+    /// per tetrahedron by Young's modulus, which keeps one ratio).
+    #[serde(default)]
+    pub poisson_ratio: Option<f64>,
 }
 
 /// Volume spring keys.
@@ -975,6 +997,7 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
     let mut model = Model::new(mesh, mass, &fixed).map_err(|e| c.err("fixed", e.to_string()))?;
     // Material.
     let mat = &file.material;
+    regions_si(&c, mat, mass, &u, &mut model)?;
     let f_l = u.factor(1, 0, -2); // force/length
     let calibrated = mat.young_modulus.is_some();
     let fem_model = match mat.model {
@@ -1085,8 +1108,14 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             // as energy K_extra / 2 dV^2 / V0, i.e. k3 = K_extra / V0.
             let k_extra = (e / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * e / 3.0).max(0.0);
             if k_extra > 0.0 {
-                for (s, v0) in model.tets.k3_scale.iter_mut().zip(&model.tets.rest_volume) {
-                    *s = k_extra / v0;
+                for ((s, v0), st) in model
+                    .tets
+                    .k3_scale
+                    .iter_mut()
+                    .zip(&model.tets.rest_volume)
+                    .zip(&model.tets.stiffness)
+                {
+                    *s = k_extra * st / v0;
                 }
                 let mult = match &mat.volume {
                     Some(v) => c.pos("material.volume.k3", v.k3.unwrap_or(1.0))?,
@@ -1354,7 +1383,14 @@ pub fn calibrate_springs(model: &mut Model, e: f64, method: Calibration) {
         index.insert((i, j), k);
     }
     let mut k = vec![0.0; model.springs.ends.len()];
-    for (t, &v0) in model.tets.nodes.iter().zip(&model.tets.rest_volume) {
+    for ((t, &v0), &st) in model
+        .tets
+        .nodes
+        .iter()
+        .zip(&model.tets.rest_volume)
+        .zip(&model.tets.stiffness)
+    {
+        let e = e * st;
         let l_eq = (6.0 * 2f64.sqrt() * v0).cbrt();
         for [a, b] in crate::mesh::tet_edges(*t) {
             let key = if a < b { (a, b) } else { (b, a) };
@@ -1368,6 +1404,93 @@ pub fn calibrate_springs(model: &mut Model, e: f64, method: Calibration) {
         }
     }
     model.springs.stiffness_scale = k;
+}
+
+/// Applies `material.regions` to the model: each listed region's Young's modulus as
+/// a multiple of the material's ([`crate::model::Tets::stiffness`]) and its density
+/// (the node masses lumped again), every key checked against the mesh's regions.
+fn regions_si(
+    c: &Ctx,
+    mat: &MaterialKey,
+    mass: MassSpec,
+    u: &Units,
+    model: &mut Model,
+) -> Result<(), SceneError> {
+    if mat.regions.is_empty() {
+        return Ok(());
+    }
+    let present: Vec<u32> = model.mesh.region_counts().iter().map(|r| r.0).collect();
+    let listed = || {
+        let v: Vec<String> = present.iter().map(|t| t.to_string()).collect();
+        v.join(", ")
+    };
+    let Some(e0) = mat.young_modulus else {
+        return Err(c.err(
+            "material.regions",
+            "needs material.young_modulus (the material of the regions not listed, and the one a runtime change scales)",
+        ));
+    };
+    let e0 = c.pos("material.young_modulus", e0)?;
+    let mut stiffness = std::collections::HashMap::new();
+    let mut density = std::collections::HashMap::new();
+    for (tag, r) in &mat.regions {
+        let key = format!("material.regions.{tag}");
+        if *tag == 0 || !present.contains(tag) {
+            return Err(c.err(
+                &key,
+                format!(
+                    "the mesh has no region {tag} (its regions: {})",
+                    if model.mesh.has_regions() {
+                        listed()
+                    } else {
+                        "none, every tetrahedron is untagged".into()
+                    }
+                ),
+            ));
+        }
+        stiffness.insert(
+            *tag,
+            c.pos(&format!("{key}.young_modulus"), r.young_modulus)? / e0,
+        );
+        if let Some(nu) = r.poisson_ratio {
+            if mat.poisson_ratio != Some(nu) {
+                return Err(c.err(
+                    &format!("{key}.poisson_ratio"),
+                    format!(
+                        "{nu} differs from material.poisson_ratio ({}): regions share the material's Poisson's ratio and differ in Young's modulus and density",
+                        mat.poisson_ratio.map_or("not set".into(), |v| v.to_string())
+                    ),
+                ));
+            }
+        }
+        if let Some(rho) = r.density {
+            let MassSpec::Density(_) = mass else {
+                return Err(c.err(
+                    &format!("{key}.density"),
+                    "needs mass: {density: ..} (the masses are per node otherwise)",
+                ));
+            };
+            density.insert(
+                *tag,
+                c.pos(&format!("{key}.density"), rho)? * u.factor(1, -3, 0),
+            );
+        }
+    }
+    for (s, r) in model.tets.stiffness.iter_mut().zip(&model.mesh.regions) {
+        *s = stiffness.get(r).copied().unwrap_or(1.0);
+    }
+    if let (false, MassSpec::Density(rho)) = (density.is_empty(), mass) {
+        let rho: Vec<f64> = model
+            .mesh
+            .regions
+            .iter()
+            .map(|r| density.get(r).copied().unwrap_or(rho))
+            .collect();
+        model
+            .set_tet_densities(&rho)
+            .map_err(|e| c.err("material.regions", e.to_string()))?;
+    }
+    Ok(())
 }
 
 /// Tool `key`'s coupling in SI, checked: the default for a streamed tool (none

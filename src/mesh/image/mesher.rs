@@ -259,7 +259,10 @@ pub struct InterfaceDistance {
     pub label_to_mesh_mean: f64,
     /// And max.
     pub label_to_mesh_max: f64,
-    /// Mesh interface nodes to the voxel interface faces: mean.
+    /// Mesh interface nodes to the voxel interface faces: mean. Nodes also on the
+    /// outer surface are left out: where an interface meets the outer surface the
+    /// voxel faces between the labels end at the voxels' staircase, and those nodes'
+    /// distance to the label is the outer surface's ([`SurfaceDistance`]).
     pub mesh_to_label_mean: f64,
     /// And max.
     pub mesh_to_label_max: f64,
@@ -586,14 +589,65 @@ fn cut_labels(
     let mut whole = LevelSet::new(img, &union, [opt.sigma; 3]);
     drop(union);
     whole.iso = iso;
-    let s = |p: &Vec3, out: &mut [f64]| {
-        for (o, ls) in out.iter_mut().zip(&sets) {
-            *o = ls.smoothed(p);
-        }
-    };
     let tags: Vec<u32> = opt.labels.iter().map(|&l| l as u32).collect();
-    let cut = super::regions::cut_regions(mesh.nodes, mesh.tets, &tags, &s, &|p| whole.value(p), h);
     let name = mesh_name(img, opt);
+    // One cut with the labels' indicators offset by `bias`: the mesh and each
+    // region's volume error against its voxels.
+    let run = |bias: &[f64]| {
+        let s = |p: &Vec3, out: &mut [f64]| {
+            for ((o, ls), b) in out.iter_mut().zip(&sets).zip(bias) {
+                *o = ls.smoothed(p) + b;
+            }
+        };
+        let cut = super::regions::cut_regions(
+            mesh.nodes.clone(),
+            mesh.tets.clone(),
+            &tags,
+            &s,
+            &|p| whole.value(p),
+            h,
+        );
+        let mut vol = vec![0.0; tags.len()];
+        for (tet, &k) in cut.tets.iter().zip(&cut.region) {
+            let p = tet.map(|v| cut.nodes[v as usize]);
+            vol[k] += tet_volume(&p[0], &p[1], &p[2], &p[3]);
+        }
+        let err: Vec<f64> = vol.iter().zip(&volumes).map(|(v, l)| v / l - 1.0).collect();
+        (cut, err)
+    };
+    // The interfaces keep each label's volume as the level keeps the union's: the
+    // indicators are offset, one secant per label on its own volume error (a small
+    // organ inside a large one loses volume to the chords of its curved interface
+    // otherwise, as the union's surface would at the 1/2 level).
+    let worst = |e: &[f64]| e.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let mut bias = vec![0.0; tags.len()];
+    let (mut cut, mut err) = run(&bias);
+    let mut passes = 1;
+    let (mut b0, mut e0) = (bias.clone(), err.clone());
+    let mut best = worst(&err);
+    let mut next: Vec<f64> = err.iter().map(|e| (-2.0 * e).clamp(-0.3, 0.3)).collect();
+    while best > 1e-3 && passes < 6 {
+        let (c1, e1) = run(&next);
+        passes += 1;
+        if worst(&e1) < best {
+            best = worst(&e1);
+            cut = c1;
+            err = e1.clone();
+            bias = next.clone();
+        }
+        let step: Vec<f64> = (0..tags.len())
+            .map(|k| {
+                let de = e1[k] - e0[k];
+                if de.abs() < 1e-12 {
+                    next[k]
+                } else {
+                    (next[k] - e1[k] * (next[k] - b0[k]) / de).clamp(-0.45, 0.45)
+                }
+            })
+            .collect();
+        (b0, e0) = (next, e1);
+        next = step;
+    }
     let region_tags = cut.region.iter().map(|&k| tags[k]).collect();
     let mesh = TetMesh::new(cut.nodes, cut.tets, &name)?.with_regions(region_tags, &name)?;
     let mut regions: Vec<RegionReport> = opt
@@ -613,19 +667,26 @@ fn cut_labels(
         regions[k].tets += 1;
         regions[k].mesh_volume += tet_volume(&p[0], &p[1], &p[2], &p[3]);
     }
+    let _ = err;
+    let mut report = cut.report;
+    report.bias = bias;
+    report.passes = passes;
     for r in &mut regions {
         r.volume_error = r.mesh_volume / r.label_volume - 1.0;
     }
     stages.push(Stage {
         name: format!(
-            "cut along the label interfaces ({} snapped, {} tets cut, {} junctions)",
-            cut.report.snapped, cut.report.cut_tets, cut.report.junction_tets
+            "cut along the label interfaces ({} snapped, {} tets cut, {} junctions, {passes} pass{})",
+            report.snapped,
+            report.cut_tets,
+            report.junction_tets,
+            if passes == 1 { "" } else { "es" }
         ),
         volume: mesh.volume(),
         volume_error: mesh.volume() / volumes.iter().sum::<f64>() - 1.0,
         seconds: t.elapsed().as_secs_f64(),
     });
-    Ok((mesh, regions, cut.report))
+    Ok((mesh, regions, report))
 }
 
 /// [`InterfaceDistance`] between the mesh's interfaces and the voxel faces between two
@@ -681,6 +742,7 @@ fn interface_distance(
     let mut on: Vec<u32> = faces.iter().flatten().copied().collect();
     on.sort_unstable();
     on.dedup();
+    on.retain(|v| mesh.surface_nodes.binary_search(v).is_err());
     let pts: Vec<Point3<f64>> = mesh.nodes.iter().map(|p| Point3::from(*p)).collect();
     let (Ok(mesh_tm), Ok(label_tm)) = (TriMesh::new(pts, faces), TriMesh::new(verts, tris)) else {
         return InterfaceDistance::default();

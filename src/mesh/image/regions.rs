@@ -71,6 +71,11 @@ pub struct RegionCutReport {
     pub worst_aspect_before: f64,
     /// Largest aspect ratio after the improvement pass.
     pub worst_aspect_after: f64,
+    /// The offsets added to the labels' indicators so that each region keeps its
+    /// label's volume (set by the mesher; 0 when the cut is run alone).
+    pub bias: Vec<f64>,
+    /// Cuts the mesher ran to choose them.
+    pub passes: usize,
 }
 
 /// A mesh cut into regions.

@@ -120,8 +120,13 @@ pub struct Coefficients {
 pub struct FemTets {
     /// `Dm^-1` of each tetrahedron.
     pub dm_inv: Vec<Matrix3<f64>>,
-    /// Rest volume `V0` (m^3).
+    /// Rest volume `V0` (m^3) times the tet's stiffness multiplier
+    /// ([`crate::model::Tets::stiffness`]): the weight of its energy density. With
+    /// regions of different Young's modulus (and the one Poisson's ratio) the energy
+    /// of a tet is `s V0 Psi(F; mu, lambda)`, the energy at `s mu, s lambda`.
     pub volume: Vec<f64>,
+    /// The stiffness multiplier of each tet (1 without regions).
+    pub stiffness: Vec<f64>,
     /// Per node, `sum over its tets of tr(K0_aa) / 3` per unit of `(mu, mu + lambda)`:
     /// `(sum V0 |g_a|^2, sum V0 |g_a|^2 / 3)`, the Jacobi preconditioner's share of
     /// the stiffness (a trace, so the same for every rotation).
@@ -180,14 +185,21 @@ impl FemTets {
         let nt = model.tets.nodes.len();
         let mut out = FemTets {
             dm_inv: Vec::with_capacity(nt),
-            volume: model.tets.rest_volume.clone(),
+            volume: model
+                .tets
+                .rest_volume
+                .iter()
+                .zip(&model.tets.stiffness)
+                .map(|(v, s)| v * s)
+                .collect(),
+            stiffness: model.tets.stiffness.clone(),
             diag_unit: vec![(0.0, 0.0); x.len()],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
             blocks: Vec::new(),
             blocks_a: 0,
         };
-        for (t, &v0) in model.tets.nodes.iter().zip(&model.tets.rest_volume) {
+        for (t, &v0) in model.tets.nodes.iter().zip(&out.volume) {
             let p = t.map(|k| x[k as usize]);
             let dm = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
             let inv = dm.try_inverse().unwrap_or_else(Matrix3::zeros);

@@ -140,6 +140,7 @@ mod tests {
             nodes: vec![[0, 1, 2, 3]],
             rest_volume: vec![0.1],
             k3_scale: vec![1.0],
+            stiffness: vec![1.0],
         };
         let k3 = 2.5;
         let mut f = vec![Vec3::zeros(); 4];
@@ -182,6 +183,7 @@ mod tests {
             nodes: vec![[0, 1, 2, 3]],
             rest_volume: vec![v + 5.0],
             k3_scale: vec![1.0],
+            stiffness: vec![1.0],
         };
         let mut f = vec![Vec3::zeros(); 4];
         volume_centroid_pass(1.0, &tets, &p, &mut f);

@@ -341,6 +341,14 @@ enum MeshCmd {
         /// Keep only the largest connected component (the volume left out is reported).
         #[arg(long)]
         largest_component: bool,
+        /// Leave out the connected components smaller than this (cubic millimetres;
+        /// the volume left out is reported).
+        #[arg(long, value_name = "MM3")]
+        min_component: Option<f64>,
+        /// Fill the holes: cavities of background the image's border does not reach
+        /// (6-connected), e.g. vessels left out of an organ's label (one label only).
+        #[arg(long)]
+        fill_holes: bool,
         /// The mesher.
         #[arg(long, value_enum, default_value_t = Mesher::Stuffing)]
         mesher: Mesher,
@@ -1054,6 +1062,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     label,
                     target_edge,
                     largest_component,
+                    min_component,
+                    fill_holes,
                     mesher: method,
                     sigma,
                     iso,
@@ -1079,6 +1089,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 labels: label.clone(),
                 target_edge: target_edge.map(|mm| mm * 1e-3),
                 largest_component,
+                min_component_volume: min_component.map(|mm3| mm3 * 1e-9),
+                fill_holes,
                 smooth_iterations: smooth,
                 method: match method {
                     Mesher::Stuffing => mesher::Method::Stuffing,
@@ -1138,8 +1150,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 outln!("  gaps and cavities thinner than the target edge (the lattice closes them): {:.4e} m^3 ({:.2} % of the label)", rep.thin_gap_volume, 100.0 * rep.thin_gap_volume / rep.label_volume);
                 if rep.dropped_component_volume > 0.0 {
                     outln!(
-                        "  left out with the smaller components: {:.4e} m^3",
-                        rep.dropped_component_volume
+                        "  left out with the smaller components: {:.4e} m^3 ({} of {} components kept)",
+                        rep.dropped_component_volume,
+                        rep.components_kept,
+                        rep.components
+                    );
+                }
+                if rep.holes_filled > 0 {
+                    outln!(
+                        "  holes filled: {} ({:.4e} m^3)",
+                        rep.holes_filled,
+                        rep.holes_filled_volume
                     );
                 }
                 if let Some(v) = &rep.voxels {

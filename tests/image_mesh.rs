@@ -808,3 +808,107 @@ fn real_ct_lung_tumour_nrrd() {
     let q = check_real_within(&p, 1, &[Some(2.0), Some(1.0), Some(3.0)], 1.0, 1.5);
     assert!(q.tets > 2000, "{q:?}");
 }
+
+/// A hollow ball (label 4, outer radius 8 voxels, a cavity of radius 4 inside) and a
+/// small separate cube of 3 x 3 x 3 voxels, 1 mm voxels: `--fill-holes` fills the
+/// cavity (its volume reported, the mesh then has the full ball's volume and one
+/// surface), `--min-component` leaves the cube out (its volume reported), and several
+/// labels with `--fill-holes` are refused.
+#[test]
+fn holes_are_filled_and_small_components_left_out_by_option() {
+    let n = 26;
+    let id = |i: usize, j: usize, k: usize| i + n * (j + n * k);
+    let mut labels = vec![0i64; n * n * n];
+    let c = 11.5;
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let d = Vec3::new(i as f64 - c, j as f64 - c, k as f64 - c).norm();
+                if (4.0..=8.0).contains(&d) {
+                    labels[id(i, j, k)] = 4;
+                }
+                if i >= 21 && j >= 21 && k >= 21 && i < 24 && j < 24 && k < 24 {
+                    labels[id(i, j, k)] = 4;
+                }
+            }
+        }
+    }
+    let cavity = (0..n * n * n)
+        .filter(|&v| {
+            let (i, j, k) = (v % n, (v / n) % n, v / (n * n));
+            Vec3::new(i as f64 - c, j as f64 - c, k as f64 - c).norm() < 4.0
+        })
+        .count();
+    let img = image::LabelImage {
+        dims: [n; 3],
+        labels,
+        linear: Matrix3::identity() * 1e-3,
+        origin: Vec3::zeros(),
+        source: "hollow ball".into(),
+    };
+    let run = |fill_holes, min_component_volume| {
+        mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(1.5e-3),
+                fill_holes,
+                min_component_volume,
+                ..MeshOptions::new(4)
+            },
+        )
+        .unwrap()
+    };
+    let (m0, r0) = run(false, None);
+    assert_eq!(
+        (r0.components, r0.components_kept, r0.holes_filled),
+        (2, 2, 0)
+    );
+    let (m1, r1) = run(true, Some(30e-9));
+    assert_eq!((r1.components_kept, r1.holes_filled), (1, 1));
+    assert!(
+        (r1.holes_filled_volume - cavity as f64 * 1e-9).abs() < 1e-15,
+        "{r1:?}"
+    );
+    assert!(
+        (r1.dropped_component_volume - 27e-9).abs() < 1e-15,
+        "{r1:?}"
+    );
+    // The filled ball: its full volume, one closed surface (the cavity's is gone).
+    let full = r1.label_volume + r1.holes_filled_volume;
+    assert!(
+        (m1.volume() / full - 1.0).abs() < 0.005,
+        "{} vs {full}",
+        m1.volume()
+    );
+    assert_eq!(m1.surface_euler_characteristic(), 2);
+    // Unfilled: two parts (the shell with its cavity, the cube).
+    assert!(m0.volume() < m1.volume());
+    assert_eq!(
+        quality::stats(&m0).euler_characteristic,
+        6,
+        "shell (2 + 2) and cube (2)"
+    );
+    let e = mesh_label(
+        &img,
+        &MeshOptions {
+            fill_holes: true,
+            ..MeshOptions::labels(vec![4, 0])
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--fill-holes") && e.contains("hollow ball"),
+        "{e}"
+    );
+    let e = mesh_label(
+        &img,
+        &MeshOptions {
+            min_component_volume: Some(1.0),
+            ..MeshOptions::new(4)
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("minimum volume"), "{e}");
+}

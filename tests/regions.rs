@@ -11,7 +11,13 @@ use std::path::Path;
 /// A 10 x 10 x 40 mm column, 2 x 2 x 8 cells of six tets, its lower half region 1
 /// and its upper half region 2, written to `dir/column.msh`.
 fn column(dir: &Path) {
-    let m = box_grid(Vec3::zeros(), Vec3::new(0.01, 0.01, 0.04), [2, 2, 8], CellSplit::Six).unwrap();
+    let m = box_grid(
+        Vec3::zeros(),
+        Vec3::new(0.01, 0.01, 0.04),
+        [2, 2, 8],
+        CellSplit::Six,
+    )
+    .unwrap();
     let tags = m
         .tets
         .iter()
@@ -81,7 +87,8 @@ fn a_two_material_column_sags_as_the_analytic_solution() {
     column(dir.path());
     let (g, h, l) = (0.981, 0.04, 0.02);
     let (e1, e2, r1, r2) = (5000.0, 20000.0, 1000.0, 500.0);
-    let exact = g * (r2 * (h - l) * l + r1 * l * l / 2.0) / e1 + g * r2 * (h - l) * (h - l) / (2.0 * e2);
+    let exact =
+        g * (r2 * (h - l) * l + r1 * l * l / 2.0) / e1 + g * r2 * (h - l) * (h - l) / (2.0 * e2);
     let (two, mass) = sag(
         &column_scene("  regions:\n    2: { young_modulus: 20000, density: 500 }"),
         dir.path(),
@@ -96,7 +103,10 @@ fn a_two_material_column_sags_as_the_analytic_solution() {
         uniform_exact * 1e3
     );
     assert!((two / exact - 1.0).abs() < 0.03, "{two} vs {exact}");
-    assert!((one / uniform_exact - 1.0).abs() < 0.03, "{one} vs {uniform_exact}");
+    assert!(
+        (one / uniform_exact - 1.0).abs() < 0.03,
+        "{one} vs {uniform_exact}"
+    );
     let v = 0.01 * 0.01 * 0.02;
     assert!((mass - (r1 + r2) * v).abs() < 1e-9 * mass, "{mass}");
     assert!((mass1 - 2.0 * r1 * v).abs() < 1e-9 * mass1, "{mass1}");
@@ -114,11 +124,17 @@ fn bad_region_materials_are_named() {
             .unwrap_or_default()
     };
     let e = err("  regions:\n    5: { young_modulus: 20000 }");
-    assert!(e.contains("material.regions.5") && e.contains("its regions: 1, 2"), "{e}");
+    assert!(
+        e.contains("material.regions.5") && e.contains("its regions: 1, 2"),
+        "{e}"
+    );
     let e = err("  regions:\n    2: { young_modulus: -3 }");
     assert!(e.contains("material.regions.2.young_modulus"), "{e}");
     let e = err("  regions:\n    2: { young_modulus: 20000, poisson_ratio: 0.3 }");
-    assert!(e.contains("material.regions.2.poisson_ratio") && e.contains("share"), "{e}");
+    assert!(
+        e.contains("material.regions.2.poisson_ratio") && e.contains("share"),
+        "{e}"
+    );
     let e = err("  regions:\n    2: { young_modulus: 20000, stiffness: 3 }");
     assert!(e.contains("stiffness"), "{e}");
     // A mesh without regions has none to name.
@@ -165,7 +181,10 @@ fn the_probe_force_shows_the_inclusion() {
         v.iter().sum::<f64>() / v.len() as f64
     };
     let (over, over0) = (window(&with, 0.006, 0.014), window(&without, 0.006, 0.014));
-    let (away, away0) = (window(&with, -0.024, -0.010), window(&without, -0.024, -0.010));
+    let (away, away0) = (
+        window(&with, -0.024, -0.010),
+        window(&without, -0.024, -0.010),
+    );
     eprintln!(
         "probe force over the inclusion {over:.4} N (uniform {over0:.4} N), away {away:.4} N (uniform {away0:.4} N)"
     );

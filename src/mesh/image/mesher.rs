@@ -86,6 +86,11 @@ pub struct MeshOptions {
     pub target_edge: Option<f64>,
     /// Keep only the largest connected component.
     pub largest_component: bool,
+    /// Leave out the components (6-connected) of less than this volume (m^3).
+    pub min_component_volume: Option<f64>,
+    /// Fill the holes: background not connected (6-connected) to the image's border,
+    /// i.e. cavities enclosed by the label (one label only).
+    pub fill_holes: bool,
     /// Taubin iterations (each a lambda and a mu pass); 0 keeps the voxel boundary.
     /// Voxel method only.
     pub smooth_iterations: u32,
@@ -114,6 +119,8 @@ impl MeshOptions {
             labels,
             target_edge: None,
             largest_component: false,
+            min_component_volume: None,
+            fill_holes: false,
             smooth_iterations: 8,
             method: Method::Stuffing,
             sigma: 1.0,
@@ -209,8 +216,15 @@ pub struct MeshingReport {
     pub label_volume: f64,
     /// Connected components of the label (6-connectivity).
     pub components: usize,
-    /// Volume (m^3) in the components left out by `largest_component` (0 otherwise).
+    /// Volume (m^3) in the components left out by `largest_component` or
+    /// `min_component_volume` (0 otherwise).
     pub dropped_component_volume: f64,
+    /// Components kept.
+    pub components_kept: usize,
+    /// Volume (m^3) of the holes filled (`fill_holes`), and how many there were.
+    pub holes_filled_volume: f64,
+    /// Holes (enclosed background components) filled.
+    pub holes_filled: usize,
     /// Volume (m^3) of the parts thinner than the target edge (what an opening by a
     /// ball of half the edge removes), removed or not.
     pub thin_volume: f64,
@@ -424,25 +438,78 @@ pub fn mesh_label(
             }
         }
     }
-    let (components, largest) = components(&fine);
-    if opt.largest_component {
-        for (v, c) in fine.v.iter_mut().zip(&largest) {
-            *v = *v && *c;
+    if opt.fill_holes && opt.labels.len() > 1 {
+        return refuse("--fill-holes fills the holes of one label: a cavity between several would belong to none of them".into());
+    }
+    if let Some(v) = opt.min_component_volume {
+        if !(v.is_finite() && v >= 0.0) {
+            return refuse(format!("minimum component volume {v} m^3 is not a volume"));
         }
     }
-    drop(largest);
+    let (comp, sizes) = component_ids(&fine);
+    let components = sizes.len();
+    let largest = (0..sizes.len()).max_by_key(|&c| sizes[c]).unwrap_or(0);
+    let min_voxels = opt
+        .min_component_volume
+        .map_or(0.0, |v| v / img.voxel_volume());
+    let keep: Vec<bool> = (0..sizes.len())
+        .map(|c| (!opt.largest_component || c == largest) && sizes[c] as f64 >= min_voxels)
+        .collect();
+    let components_kept = keep.iter().filter(|&&k| k).count();
+    if components_kept == 0 {
+        return refuse(format!(
+            "no component of {} holds the minimum volume of {:.4e} m^3 (the largest holds {:.4e} m^3)",
+            labels_name(&opt.labels),
+            opt.min_component_volume.unwrap_or(0.0),
+            sizes[largest] as f64 * img.voxel_volume()
+        ));
+    }
+    for (v, &c) in fine.v.iter_mut().zip(&comp) {
+        *v = *v && keep[c as usize];
+    }
+    drop(comp);
     let kept = fine.v.iter().filter(|&&v| v).count();
     let label_volume = kept as f64 * img.voxel_volume();
     let mut stages = vec![Stage {
-        name: if opt.largest_component {
-            "label (largest component)".into()
-        } else {
-            "label".into()
+        name: match (opt.largest_component, opt.min_component_volume) {
+            (true, _) => "label (largest component)".into(),
+            (false, Some(v)) => format!(
+                "label ({components_kept} of {components} components of {:.1} mm^3 or more)",
+                v * 1e9
+            ),
+            (false, None) => "label".into(),
         },
         volume: label_volume,
         volume_error: 0.0,
         seconds: t0.elapsed().as_secs_f64(),
     }];
+    // 1b'. Holes: background the padded border does not reach.
+    let (mut holes_filled, mut filled) = (0usize, 0usize);
+    if opt.fill_holes {
+        let t = Instant::now();
+        let bg = Grid {
+            n: fine.n,
+            v: fine.v.iter().map(|&v| !v).collect(),
+        };
+        let (ids, sizes) = component_ids(&bg);
+        // Index 0 is a padding corner: the outside.
+        let outside = ids[0];
+        holes_filled = sizes.len().saturating_sub(1);
+        for (v, &c) in fine.v.iter_mut().zip(&ids) {
+            if !*v && c != outside {
+                *v = true;
+                filled += 1;
+            }
+        }
+        stages.push(Stage {
+            name: format!("{holes_filled} holes filled (+{filled} voxels)"),
+            volume: (kept + filled) as f64 * img.voxel_volume(),
+            volume_error: filled as f64 / kept as f64,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+    }
+    let label_kept = kept;
+    let kept = kept + filled;
     // 1c. Parts thinner than the target edge: what an opening by a ball of half the
     // edge removes.
     let t = Instant::now();
@@ -461,7 +528,6 @@ pub fn mesh_label(
     let thin_voxels = thin.iter().filter(|&&t| t).count();
     let thin_volume = thin_voxels as f64 * img.voxel_volume();
     let thin_removed = opt.thin_parts == ThinParts::Remove && thin_voxels > 0;
-    let components_kept = kept;
     let mut kept = kept;
     if thin_removed {
         for k in 0..nz {
@@ -479,7 +545,7 @@ pub fn mesh_label(
         kept -= thin_voxels;
         stages.push(Stage {
             name: format!("parts thinner than {:.3} mm removed", edge * 1e3),
-            volume: label_volume - thin_volume,
+            volume: kept as f64 * img.voxel_volume(),
             volume_error: -thin_volume / label_volume,
             seconds: t.elapsed().as_secs_f64(),
         });
@@ -527,7 +593,10 @@ pub fn mesh_label(
         label_voxels: count,
         label_volume,
         components,
-        dropped_component_volume: (count - components_kept) as f64 * img.voxel_volume(),
+        dropped_component_volume: (count - label_kept) as f64 * img.voxel_volume(),
+        components_kept,
+        holes_filled_volume: filled as f64 * img.voxel_volume(),
+        holes_filled,
         thin_volume,
         thin_removed,
         thin_gap_volume,
@@ -1141,7 +1210,9 @@ fn surface_distance(
 }
 
 /// Number of 6-connected components and the mask of the largest.
-fn components(g: &Grid) -> (usize, Vec<bool>) {
+/// The 6-connected components of `g`'s true voxels: each voxel's component
+/// (`u32::MAX` for false voxels) and each component's voxel count.
+fn component_ids(g: &Grid) -> (Vec<u32>, Vec<usize>) {
     let mut comp = vec![u32::MAX; g.v.len()];
     let mut sizes = Vec::new();
     let mut queue = VecDeque::new();
@@ -1186,8 +1257,7 @@ fn components(g: &Grid) -> (usize, Vec<bool>) {
         }
         sizes.push(size);
     }
-    let best = (0..sizes.len()).max_by_key(|&c| sizes[c]).unwrap_or(0) as u32;
-    (sizes.len(), comp.iter().map(|&c| c == best).collect())
+    (comp, sizes)
 }
 
 /// Smallest shape quality smoothing may leave.

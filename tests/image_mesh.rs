@@ -912,3 +912,88 @@ fn holes_are_filled_and_small_components_left_out_by_option() {
     .to_string();
     assert!(e.contains("minimum volume"), "{e}");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 24, ..Default::default() })]
+    /// Random small label maps (blocks and balls of labels 1 to 3 over each other,
+    /// with salt noise) meshed as two or three labels at random settings: the mesher
+    /// answers with a mesh or an error, never a panic, and a mesh it returns is
+    /// valid, tagged only with the labels asked for, its regions' volumes adding up to
+    /// its own. (No volume bound here: a random label is mostly thinner than the
+    /// lattice; the real maps above hold the volumes.)
+    #[test]
+    fn random_label_maps_mesh_or_give_an_error(
+        seed in 0u64..u64::MAX,
+        three in proptest::bool::ANY,
+        edge in proptest::sample::select(vec![1.0e-3, 1.5e-3, 2.5e-3]),
+        largest in proptest::bool::ANY,
+        remove_thin in proptest::bool::ANY,
+        sigma in proptest::sample::select(vec![0.0, 0.5, 1.0, 2.0]),
+    ) {
+        let n = 12;
+        let mut rng = seed | 1;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        let mut labels = vec![0i64; n * n * n];
+        for _ in 0..1 + next() % 5 {
+            let l = 1 + (next() % 3) as i64;
+            let c = [0, 1, 2].map(|_| (next() % n as u64) as f64);
+            let r = 1.0 + (next() % 5) as f64;
+            let ball = next() % 2 == 0;
+            for k in 0..n {
+                for j in 0..n {
+                    for i in 0..n {
+                        let d = [i as f64 - c[0], j as f64 - c[1], k as f64 - c[2]];
+                        let inside = if ball {
+                            d.iter().map(|x| x * x).sum::<f64>() <= r * r
+                        } else {
+                            d.iter().all(|x| x.abs() <= r)
+                        };
+                        if inside {
+                            labels[i + n * (j + n * k)] = l;
+                        }
+                    }
+                }
+            }
+        }
+        for _ in 0..next() % 20 {
+            let v = (next() % (n * n * n) as u64) as usize;
+            labels[v] = (next() % 4) as i64;
+        }
+        let want: Vec<i64> = if three { vec![1, 2, 3] } else { vec![1, 2] };
+        let img = image::LabelImage {
+            dims: [n; 3],
+            labels,
+            linear: Matrix3::identity() * 1e-3,
+            origin: Vec3::new(-3e-3, 0.0, 1e-3),
+            source: format!("random {seed}"),
+        };
+        let opt = MeshOptions {
+            target_edge: Some(edge),
+            largest_component: largest,
+            sigma,
+            thin_parts: if remove_thin { image::mesher::ThinParts::Remove } else { image::mesher::ThinParts::Keep },
+            ..MeshOptions::labels(want.clone())
+        };
+        match mesh_label(&img, &opt) {
+            Err(e) => proptest::prop_assert!(!e.to_string().is_empty()),
+            Ok((m, rep)) => {
+                for (tag, _) in m.region_counts() {
+                    proptest::prop_assert!(want.contains(&(tag as i64)), "region {tag}");
+                }
+                let q = quality::stats(&m);
+                proptest::prop_assert_eq!(q.inverted, 0);
+                let sum: f64 = rep.regions.iter().map(|r| r.mesh_volume).sum();
+                proptest::prop_assert!((sum / m.volume() - 1.0).abs() < 1e-9, "{sum} vs {}", m.volume());
+                proptest::prop_assert_eq!(
+                    rep.regions.iter().map(|r| r.tets).sum::<usize>(),
+                    m.tets.len()
+                );
+            }
+        }
+    }
+}

@@ -338,6 +338,13 @@ enum MeshCmd {
         /// free of the voxel grid; for voxels, the resampling block.
         #[arg(long, value_name = "MM")]
         target_edge: Option<f64>,
+        /// Grade the mesh: keep the target edge at the surface and the interfaces, and
+        /// coarsen the interior by edge collapses up to this edge (millimetres; the
+        /// target grows by half the distance from the boundary). Fewer tetrahedra for
+        /// the same surface, or a fine target edge that keeps thin parts without
+        /// paying for it inside.
+        #[arg(long, value_name = "MM")]
+        max_edge: Option<f64>,
         /// Keep only the largest connected component (the volume left out is reported).
         #[arg(long)]
         largest_component: bool,
@@ -1062,6 +1069,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     label,
                     target_edge,
                     largest_component,
+                    max_edge,
                     min_component,
                     fill_holes,
                     mesher: method,
@@ -1090,6 +1098,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 target_edge: target_edge.map(|mm| mm * 1e-3),
                 largest_component,
                 min_component_volume: min_component.map(|mm3| mm3 * 1e-9),
+                max_edge: max_edge.map(|mm| mm * 1e-3),
                 fill_holes,
                 smooth_iterations: smooth,
                 method: match method {
@@ -1155,6 +1164,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         rep.components_kept,
                         rep.components
                     );
+                }
+                if let Some(g) = &rep.grading {
+                    outln!("  graded: boundary edge {:.3} mm, interior up to {:.3} mm: {} collapses ({} refused for quality, {} for the link condition), {} -> {} tetrahedra", g.h * 1e3, g.h_max * 1e3, g.collapses, g.refused_quality, g.refused_topology, g.tets_before, g.tets_after);
                 }
                 if rep.holes_filled > 0 {
                     outln!(

@@ -477,6 +477,26 @@ fn real_frog_tissues_vti() {
     // (At 4 mm, 12 % of it is thinner than the edge and a surface node lies 2.25
     // voxels from the label, beyond the aim: not checked there.)
     check_real(&p, 15, &[Some(3.0)], 0.25);
+    // Graded (3 mm at the surface, up to 9 mm inside): label 10 in a third of the
+    // tetrahedra, the same volume and quality bounds.
+    for label in [6, 10] {
+        let opt = |max_edge| MeshOptions {
+            target_edge: Some(3e-3),
+            largest_component: true,
+            max_edge,
+            ..MeshOptions::new(label)
+        };
+        let (u, _) = mesh_label(&img, &opt(None)).unwrap();
+        let (g, rep) = mesh_label(&img, &opt(Some(9e-3))).unwrap();
+        let q = quality::stats(&g);
+        eprintln!("frog label {label} graded 3 to 9 mm: {} tets (uniform {}), volume error {:+.3} %, dihedral min {:.1}, aspect max {:.2}", g.tets.len(), u.tets.len(), 100.0 * rep.volume_error, q.min_dihedral_deg, q.max_aspect_ratio);
+        assert!(g.tets.len() * 2 < u.tets.len());
+        assert!((g.volume() / u.volume() - 1.0).abs() < 1e-9);
+        assert!(
+            q.min_dihedral_deg >= 10.0 && q.max_aspect_ratio <= 4.0,
+            "{q:?}"
+        );
+    }
 }
 
 #[test]
@@ -995,5 +1015,73 @@ proptest::proptest! {
                 );
             }
         }
+    }
+}
+
+/// Grading (`max_edge`): the interior coarsened by edge collapses, the surface and
+/// the interfaces untouched. On the bundled two-label map at a 3 mm boundary edge
+/// and a 9 mm interior: at least twice fewer tetrahedra, the same surface (the same
+/// triangles at the same places), the same volume per region to 1e-9, dihedral
+/// angles of at least 10 degrees and aspect ratios of at most 4.
+#[test]
+fn grading_coarsens_the_interior_and_keeps_the_boundary() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("launch_configs/meshes/liver_inclusion_label.nrrd");
+    let img = image::read(&p, None).unwrap();
+    let run = |max_edge| {
+        mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(3e-3),
+                max_edge,
+                ..MeshOptions::labels(vec![1, 2])
+            },
+        )
+        .unwrap()
+    };
+    let (u, _) = run(None);
+    let (g, rep) = run(Some(9e-3));
+    let gr = rep.grading.clone().unwrap();
+    eprintln!("graded: {gr:?}");
+    assert!(
+        g.tets.len() * 2 < u.tets.len(),
+        "{} vs {}",
+        g.tets.len(),
+        u.tets.len()
+    );
+    assert_eq!(gr.tets_after, g.tets.len());
+    // The same surface: the same set of triangles, as point triples.
+    let tris = |m: &palpate::mesh::TetMesh| {
+        let mut v: Vec<[[u64; 3]; 3]> = m
+            .surface
+            .iter()
+            .map(|f| {
+                let mut t = f.map(|i| m.nodes[i as usize].map(|x| x.to_bits()).into());
+                t.sort_unstable();
+                t
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(tris(&u), tris(&g));
+    for tag in [1, 2] {
+        let (a, b) = (
+            u.region_mesh(tag).unwrap().volume(),
+            g.region_mesh(tag).unwrap().volume(),
+        );
+        assert!((a / b - 1.0).abs() < 1e-9, "region {tag}: {a} vs {b}");
+    }
+    assert_eq!(u.interfaces().len(), g.interfaces().len());
+    let q = quality::stats(&g);
+    assert!(
+        q.min_dihedral_deg >= 10.0 && q.max_aspect_ratio <= 4.0,
+        "{q:?}"
+    );
+    for r in &rep.regions {
+        assert_eq!(
+            r.tets,
+            g.regions.iter().filter(|&&t| t as i64 == r.label).count()
+        );
     }
 }

@@ -24,6 +24,7 @@
 //! Submodules: [`generate`] (box grids and an organ-like blob), [`io`] (Gmsh, TetGen,
 //! VTK readers and writers), [`quality`] (the statistics of `palpate mesh info`).
 
+pub mod coarsen;
 pub mod generate;
 pub mod image;
 pub mod io;

@@ -104,7 +104,13 @@ pub struct MeshOptions {
     pub iso: Option<f64>,
     /// Parts thinner than the target edge.
     pub thin_parts: ThinParts,
+    /// Grade the mesh: the interior coarsened up to this edge (m), the boundary and
+    /// interfaces kept at the target edge ([`crate::mesh::coarsen`]). `None`: uniform.
+    pub max_edge: Option<f64>,
 }
+
+/// Growth of the graded mesh's target edge per unit of distance from the boundary.
+pub const GRADING: f64 = 0.5;
 
 impl MeshOptions {
     /// Defaults for `label`: stuffing at the smallest voxel edge, sigma one voxel,
@@ -126,6 +132,7 @@ impl MeshOptions {
             sigma: 1.0,
             iso: None,
             thin_parts: ThinParts::Keep,
+            max_edge: None,
         }
     }
 }
@@ -258,6 +265,9 @@ pub struct MeshingReport {
     /// The interface cut, when several labels were meshed together.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub region_cut: Option<super::regions::RegionCutReport>,
+    /// The interior's grading (`max_edge`), when asked for.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grading: Option<crate::mesh::coarsen::CoarsenReport>,
     /// The mesh's interfaces against the voxel faces between the labels, when several
     /// were meshed together.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -378,6 +388,14 @@ pub fn mesh_label(
     if let Some(iso) = opt.iso {
         if !(iso > 0.0 && iso < 1.0) {
             return refuse(format!("iso level {iso} is outside (0, 1)"));
+        }
+    }
+    if let Some(e) = opt.max_edge {
+        if !(e.is_finite() && e > 0.0) {
+            return refuse(format!("max edge {e} m is not a positive length"));
+        }
+        if opt.method == Method::Voxels {
+            return refuse("grading (--max-edge) works on the stuffing mesher's output".into());
         }
     }
     if opt.labels.is_empty() {
@@ -582,6 +600,42 @@ pub fn mesh_label(
         let (m, regions, cut) = cut_labels(img, opt, &fine, mesh, edge, iso, &mut stages)?;
         (m, regions, Some(cut))
     };
+    let (mesh, grading) = match opt.max_edge {
+        Some(hm) if hm > edge => {
+            let t = Instant::now();
+            let locked = boundary_nodes(&mesh);
+            let (mut nodes, mut tets, mut tags) = (mesh.nodes, mesh.tets, mesh.regions);
+            let g = crate::mesh::coarsen::coarsen(
+                &mut nodes, &mut tets, &mut tags, &locked, edge, hm, GRADING,
+            );
+            let name = mesh_name(img, opt);
+            let m = TetMesh::new(nodes, tets, &name)?.with_regions(tags, &name)?;
+            stages.push(Stage {
+                name: format!(
+                    "graded: interior up to {:.3} mm ({} collapses, {} -> {} tets)",
+                    hm * 1e3,
+                    g.collapses,
+                    g.tets_before,
+                    g.tets_after
+                ),
+                volume: m.volume(),
+                volume_error: m.volume() / target_volume - 1.0,
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            (m, Some(g))
+        }
+        _ => (mesh, None),
+    };
+    let mut regions = regions;
+    if grading.is_some() {
+        let counts = mesh.region_counts();
+        for r in &mut regions {
+            r.tets = counts
+                .iter()
+                .find(|c| c.0 as i64 == r.label)
+                .map_or(0, |c| c.1);
+        }
+    }
     let interface_distance =
         (opt.labels.len() > 1).then(|| interface_distance(img, opt, &fine, &mesh));
     let t = Instant::now();
@@ -610,10 +664,26 @@ pub fn mesh_label(
         stuffing,
         regions,
         region_cut,
+        grading,
         interface_distance,
     };
     tracing::debug!("surface distance in {:.2} s", t.elapsed().as_secs_f64());
     Ok((mesh, report))
+}
+
+/// The nodes grading must not move: the surface's and those of the interfaces
+/// between regions.
+fn boundary_nodes(m: &TetMesh) -> Vec<bool> {
+    let mut out = vec![false; m.nodes.len()];
+    for &v in &m.surface_nodes {
+        out[v as usize] = true;
+    }
+    for (f, _) in m.interfaces() {
+        for v in f {
+            out[v as usize] = true;
+        }
+    }
+    out
 }
 
 /// The mesh's source name: the image and its labels.

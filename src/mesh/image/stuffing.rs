@@ -610,7 +610,7 @@ fn prism(a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> [[u32; 4]; 3] {
 }
 
 /// Where [`improve`] may put a node's candidate position.
-pub(super) enum Place {
+pub(crate) enum Place {
     /// Here, anywhere within half the spacing of where the node started.
     Free(Vec3),
     /// Here, on a boundary (projected onto it), within a quarter of the spacing.
@@ -628,7 +628,7 @@ pub(super) enum Place {
 /// the boundary stays on the level set; the region cut also keeps interface nodes
 /// on their interface. Returns the nodes moved and the worst aspect ratio before and
 /// after.
-pub(super) fn improve(
+pub(crate) fn improve(
     nodes: &mut [Vec3],
     tets: &[[u32; 4]],
     h: f64,

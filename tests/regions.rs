@@ -31,7 +31,7 @@ fn column(dir: &Path) {
         })
         .collect();
     let m = m.with_regions(tags, "column").unwrap();
-    io::write(&m, &dir.join("column.msh"), None).unwrap();
+    io::write(&m, dir.join("column.msh"), None).unwrap();
 }
 
 fn column_scene(regions: &str) -> String {

@@ -103,6 +103,24 @@ fn a_two_material_column_sags_as_the_analytic_solution() {
         uniform_exact * 1e3
     );
     assert!((two / exact - 1.0).abs() < 0.03, "{two} vs {exact}");
+    // The bench's linear FEM reference takes the regions too (same mesh, same sag).
+    let mut sc = scene::from_str(
+        &column_scene("  regions:\n    2: { young_modulus: 20000, density: 500 }"),
+        "column.yaml",
+        dir.path(),
+    )
+    .unwrap();
+    sc.sim.step();
+    let m = &sc.sim.model;
+    let sol = palpate::bench::fem::StaticFem::gravity_sag(m, e1, 0.0, Vec3::new(0.0, 0.0, -g));
+    let top: Vec<usize> = (0..m.mesh.nodes.len())
+        .filter(|&i| m.mesh.nodes[i].z > h - 1e-9)
+        .collect();
+    let fem = -top.iter().map(|&i| sol.u[i].z).sum::<f64>() / top.len() as f64;
+    assert!(
+        (fem / exact - 1.0).abs() < 0.03,
+        "FEM reference {fem} vs {exact}"
+    );
     assert!(
         (one / uniform_exact - 1.0).abs() < 0.03,
         "{one} vs {uniform_exact}"

@@ -100,6 +100,18 @@ pub struct FemSolution {
 impl StaticFem {
     /// Assembles the element matrices.
     pub fn new(mesh: &TetMesh, e: f64, nu: f64, fixed: &[bool]) -> StaticFem {
+        StaticFem::scaled(mesh, e, nu, fixed, None)
+    }
+
+    /// [`StaticFem::new`] with each tetrahedron's Young's modulus multiplied by
+    /// `stiffness[t]` (a model's regions, [`crate::model::Tets::stiffness`]).
+    pub fn scaled(
+        mesh: &TetMesh,
+        e: f64,
+        nu: f64,
+        fixed: &[bool],
+        stiffness: Option<&[f64]>,
+    ) -> StaticFem {
         let lambda = e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu));
         let mu = e / (2.0 * (1.0 + nu));
         let mut d = SMatrix::<f64, 6, 6>::zeros();
@@ -113,9 +125,9 @@ impl StaticFem {
         let n = mesh.nodes.len();
         let mut diag = vec![Vec3::zeros(); n];
         let mut ke = Vec::with_capacity(mesh.tets.len());
-        for t in &mesh.tets {
+        for (ti, t) in mesh.tets.iter().enumerate() {
             let p = t.map(|v| mesh.nodes[v as usize]);
-            let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]);
+            let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]) * stiffness.map_or(1.0, |s| s[ti]);
             // Shape-function gradients: rows of the inverse of [p1-p0, p2-p0, p3-p0]^T.
             let m = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
             let inv = m.try_inverse().unwrap_or_else(Matrix3::zeros);
@@ -174,11 +186,12 @@ impl StaticFem {
         model: &crate::model::Model,
         material: crate::sim::fem::FemMaterial,
     ) -> StaticFem {
-        let mut s = StaticFem::new(
+        let mut s = StaticFem::scaled(
             &model.mesh,
             material.young_modulus,
             material.poisson_ratio,
             &model.fixed,
+            Some(&model.tets.stiffness),
         );
         let c = material.coefficients();
         s.nonlinear = Some(Nonlinear {
@@ -456,7 +469,14 @@ impl StaticFem {
     /// 1e-10).
     pub fn gravity_sag(model: &crate::model::Model, e: f64, nu: f64, g: Vec3) -> FemSolution {
         let f: Vec<Vec3> = model.mass.iter().map(|m| g * *m).collect();
-        StaticFem::new(&model.mesh, e, nu, &model.fixed).solve(&f, 1e-10, 50_000)
+        StaticFem::scaled(
+            &model.mesh,
+            e,
+            nu,
+            &model.fixed,
+            Some(&model.tets.stiffness),
+        )
+        .solve(&f, 1e-10, 50_000)
     }
 }
 

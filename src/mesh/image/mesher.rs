@@ -464,6 +464,28 @@ pub fn mesh_label(
             return refuse(format!("minimum component volume {v} m^3 is not a volume"));
         }
     }
+    // 1b. Holes first (background the padded border does not reach, filled on
+    // request), so a small component inside a cavity is filled with it, not dropped
+    // and then filled; then the components of what there is.
+    let t = Instant::now();
+    let original = opt.fill_holes.then(|| fine.v.clone());
+    let mut holes_filled = 0usize;
+    if opt.fill_holes {
+        let bg = Grid {
+            n: fine.n,
+            v: fine.v.iter().map(|&v| !v).collect(),
+        };
+        let (ids, sizes) = component_ids(&bg);
+        // Index 0 is a padding corner: the outside.
+        let outside = ids[0];
+        holes_filled = sizes.len().saturating_sub(1);
+        for (v, &c) in fine.v.iter_mut().zip(&ids) {
+            if !*v && c != outside {
+                *v = true;
+            }
+        }
+    }
+    let t_holes = t.elapsed().as_secs_f64();
     let (comp, sizes) = component_ids(&fine);
     let components = sizes.len();
     let largest = (0..sizes.len()).max_by_key(|&c| sizes[c]).unwrap_or(0);
@@ -487,7 +509,14 @@ pub fn mesh_label(
     }
     drop(comp);
     let kept = fine.v.iter().filter(|&&v| v).count();
-    let label_volume = kept as f64 * img.voxel_volume();
+    // Of what is kept, the label's own voxels and the filled ones.
+    let label_kept = match &original {
+        Some(o) => fine.v.iter().zip(o).filter(|(&v, &o)| v && o).count(),
+        None => kept,
+    };
+    let filled = kept - label_kept;
+    drop(original);
+    let label_volume = label_kept as f64 * img.voxel_volume();
     let mut stages = vec![Stage {
         name: match (opt.largest_component, opt.min_component_volume) {
             (true, _) => "label (largest component)".into(),
@@ -499,35 +528,16 @@ pub fn mesh_label(
         },
         volume: label_volume,
         volume_error: 0.0,
-        seconds: t0.elapsed().as_secs_f64(),
+        seconds: t0.elapsed().as_secs_f64() - t_holes,
     }];
-    // 1b'. Holes: background the padded border does not reach.
-    let (mut holes_filled, mut filled) = (0usize, 0usize);
     if opt.fill_holes {
-        let t = Instant::now();
-        let bg = Grid {
-            n: fine.n,
-            v: fine.v.iter().map(|&v| !v).collect(),
-        };
-        let (ids, sizes) = component_ids(&bg);
-        // Index 0 is a padding corner: the outside.
-        let outside = ids[0];
-        holes_filled = sizes.len().saturating_sub(1);
-        for (v, &c) in fine.v.iter_mut().zip(&ids) {
-            if !*v && c != outside {
-                *v = true;
-                filled += 1;
-            }
-        }
         stages.push(Stage {
-            name: format!("{holes_filled} holes filled (+{filled} voxels)"),
-            volume: (kept + filled) as f64 * img.voxel_volume(),
-            volume_error: filled as f64 / kept as f64,
-            seconds: t.elapsed().as_secs_f64(),
+            name: format!("{holes_filled} holes filled (+{filled} voxels kept)"),
+            volume: kept as f64 * img.voxel_volume(),
+            volume_error: filled as f64 / label_kept as f64,
+            seconds: t_holes,
         });
     }
-    let label_kept = kept;
-    let kept = kept + filled;
     // 1c. Parts thinner than the target edge: what an opening by a ball of half the
     // edge removes.
     let t = Instant::now();
@@ -564,7 +574,7 @@ pub fn mesh_label(
         stages.push(Stage {
             name: format!("parts thinner than {:.3} mm removed", edge * 1e3),
             volume: kept as f64 * img.voxel_volume(),
-            volume_error: -thin_volume / label_volume,
+            volume_error: -(thin_voxels as f64) / (kept + thin_voxels) as f64,
             seconds: t.elapsed().as_secs_f64(),
         });
     }
@@ -728,14 +738,28 @@ fn cut_labels(
     let mut whole = LevelSet::new(img, &union, [opt.sigma; 3]);
     drop(union);
     whole.iso = iso;
+    if let Some(k) = volumes.iter().position(|&v| v == 0.0) {
+        return Err(image_error(
+            img,
+            format!(
+                "label {} keeps no voxels after the component and thin-part choices",
+                opt.labels[k]
+            ),
+        ));
+    }
     let tags: Vec<u32> = opt.labels.iter().map(|&l| l as u32).collect();
     let name = mesh_name(img, opt);
-    // One cut with the labels' indicators offset by `bias`: the mesh and each
-    // region's volume error against its voxels.
+    // The regions share the union mesh's volume (its surface is fixed): each aims at
+    // its label's share of it.
+    let share = mesh.volume() / volumes.iter().sum::<f64>();
+    let euler = mesh.surface_euler_characteristic();
+    // One cut with the labels' indicators weighted by `exp(bias)`: the mesh and each
+    // region's volume error against its share.
     let run = |bias: &[f64]| {
+        let w: Vec<f64> = bias.iter().map(|b| b.exp()).collect();
         let s = |p: &Vec3, out: &mut [f64]| {
-            for ((o, ls), b) in out.iter_mut().zip(&sets).zip(bias) {
-                *o = ls.smoothed(p) + b;
+            for ((o, ls), w) in out.iter_mut().zip(&sets).zip(&w) {
+                *o = ls.smoothed(p) * w;
             }
         };
         let cut = super::regions::cut_regions(
@@ -751,20 +775,41 @@ fn cut_labels(
             let p = tet.map(|v| cut.nodes[v as usize]);
             vol[k] += tet_volume(&p[0], &p[1], &p[2], &p[3]);
         }
-        let err: Vec<f64> = vol.iter().zip(&volumes).map(|(v, l)| v / l - 1.0).collect();
+        let err: Vec<f64> = vol
+            .iter()
+            .zip(&volumes)
+            .map(|(v, l)| v / (l * share) - 1.0)
+            .collect();
         (cut, err)
     };
-    // The interfaces keep each label's volume as the level keeps the union's: the
-    // indicators are offset, one secant per label on its own volume error (a small
-    // organ inside a large one loses volume to the chords of its curved interface
-    // otherwise, as the union's surface would at the 1/2 level).
-    let worst = |e: &[f64]| e.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    // The interfaces keep each label's volume as the level keeps the union's: each
+    // label's indicator is weighted, one secant per label on the log of its weight
+    // and its own volume error, the largest label's weight held at 1 (a common weight
+    // changes nothing). A small organ inside a large one loses volume to the chords of
+    // its curved interface otherwise, as the union's surface would at the 1/2 level. A
+    // weight, unlike an offset, cannot make a label win where its indicator is 0.
+    let reference = (0..tags.len())
+        .max_by(|&a, &b| volumes[a].total_cmp(&volumes[b]))
+        .unwrap_or(0);
+    let worst = |e: &[f64]| {
+        e.iter()
+            .enumerate()
+            .filter(|(k, _)| *k != reference)
+            .fold(0.0f64, |a, (_, x)| a.max(x.abs()))
+    };
     let mut bias = vec![0.0; tags.len()];
     let (mut cut, mut err) = run(&bias);
     let mut passes = 1;
     let (mut b0, mut e0) = (bias.clone(), err.clone());
     let mut best = worst(&err);
-    let mut next: Vec<f64> = err.iter().map(|e| (-2.0 * e).clamp(-0.3, 0.3)).collect();
+    let clamp = |k: usize, b: f64| {
+        if k == reference {
+            0.0
+        } else {
+            b.clamp(-1.5, 1.5)
+        }
+    };
+    let mut next: Vec<f64> = (0..tags.len()).map(|k| clamp(k, -4.0 * err[k])).collect();
     while best > 1e-3 && passes < 6 {
         let (c1, e1) = run(&next);
         passes += 1;
@@ -780,7 +825,7 @@ fn cut_labels(
                 if de.abs() < 1e-12 {
                     next[k]
                 } else {
-                    (next[k] - e1[k] * (next[k] - b0[k]) / de).clamp(-0.45, 0.45)
+                    clamp(k, next[k] - e1[k] * (next[k] - b0[k]) / de)
                 }
             })
             .collect();
@@ -789,6 +834,17 @@ fn cut_labels(
     }
     let region_tags = cut.region.iter().map(|&k| tags[k]).collect();
     let mesh = TetMesh::new(cut.nodes, cut.tets, &name)?.with_regions(region_tags, &name)?;
+    // The cut splits faces, never adds one: the outer surface keeps its topology (a
+    // pair of neighbours splitting a face two ways would leave a pocket).
+    if mesh.surface_euler_characteristic() != euler {
+        return Err(image_error(
+            img,
+            format!(
+                "the interface cut changed the surface's Euler characteristic from {euler} to {} (a bug: please report it with this image)",
+                mesh.surface_euler_characteristic()
+            ),
+        ));
+    }
     let mut regions: Vec<RegionReport> = opt
         .labels
         .iter()
@@ -828,6 +884,27 @@ fn cut_labels(
     Ok((mesh, regions, report))
 }
 
+/// The voxel face centred at fractional index `c`, normal to `axis`, as two
+/// triangles in world coordinates.
+fn voxel_face(
+    img: &LabelImage,
+    c: [f64; 3],
+    axis: usize,
+    verts: &mut Vec<nalgebra::Point3<f64>>,
+    tris: &mut Vec<[u32; 3]>,
+) {
+    let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
+    let base = verts.len() as u32;
+    for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
+        let mut p = c;
+        p[u] += du;
+        p[w] += dw;
+        verts.push(nalgebra::Point3::from(img.world(p[0], p[1], p[2])));
+    }
+    tris.push([base, base + 1, base + 2]);
+    tris.push([base, base + 2, base + 3]);
+}
+
 /// [`InterfaceDistance`] between the mesh's interfaces and the voxel faces between two
 /// different labels of `opt.labels` (both voxels kept in `fine`).
 fn interface_distance(
@@ -863,16 +940,7 @@ fn interface_distance(
                     let mut c = [i as f64, j as f64, k as f64];
                     c[axis] += 0.5;
                     centres.push(Point3::from(img.world(c[0], c[1], c[2])));
-                    let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
-                    let base = verts.len() as u32;
-                    for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
-                        let mut p = c;
-                        p[u] += du;
-                        p[w] += dw;
-                        verts.push(Point3::from(img.world(p[0], p[1], p[2])));
-                    }
-                    tris.push([base, base + 1, base + 2]);
-                    tris.push([base, base + 2, base + 3]);
+                    voxel_face(img, c, axis, &mut verts, &mut tris);
                 }
             }
         }
@@ -1221,16 +1289,7 @@ fn surface_distance(
                         in_thin.push(
                             gap || thin.is_some_and(|t| t[(i - 1) + nx * ((j - 1) + ny * (k - 1))]),
                         );
-                        let (u, w) = ((axis + 1) % 3, (axis + 2) % 3);
-                        let base = verts.len() as u32;
-                        for (du, dw) in [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)] {
-                            let mut p = c;
-                            p[u] += du;
-                            p[w] += dw;
-                            verts.push(Point3::from(img.world(p[0], p[1], p[2])));
-                        }
-                        tris.push([base, base + 1, base + 2]);
-                        tris.push([base, base + 2, base + 3]);
+                        voxel_face(img, c, axis, &mut verts, &mut tris);
                     }
                 }
             }

@@ -19,8 +19,8 @@
 //!    whose nearest cut lies within [`SNAP_ALPHA`] of the edge's length from it moves
 //!    onto that cut and becomes an interface node, unless a tetrahedron around it
 //!    would then exceed the aspect ratio [`SNAP_MAX_ASPECT`] (or invert). A node on
-//!    the outer surface snaps only along an edge to another surface node, so the outer
-//!    surface stays on its chords.
+//!    the outer surface snaps only along an edge of the outer surface, so the surface
+//!    stays on its chords.
 //! 3. **Cutting**: every edge still joining two different labels gets a node at its
 //!    cut, and each tetrahedron is split along the cut points into pieces of one
 //!    label: a tetrahedron and a pyramid or a prism, or two prisms. Quadrilaterals are
@@ -39,7 +39,7 @@
 //! the report gives the worst aspect ratio and the mesher reports the dihedral
 //! histogram, which the real-data tests bound.
 
-use super::stuffing::{improve, project, root, Place, TARGET_ASPECT};
+use super::stuffing::{improve, node_tets, project, root, surface_nodes, Place, TARGET_ASPECT};
 use crate::mesh::{tet_faces, tet_volume, Vec3};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -71,8 +71,8 @@ pub struct RegionCutReport {
     pub worst_aspect_before: f64,
     /// Largest aspect ratio after the improvement pass.
     pub worst_aspect_after: f64,
-    /// The offsets added to the labels' indicators so that each region keeps its
-    /// label's volume (set by the mesher; 0 when the cut is run alone).
+    /// The logarithms of the weights of the labels' indicators that keep each
+    /// region's volume (set by the mesher; 0 when the cut is run alone).
     pub bias: Vec<f64>,
     /// Cuts the mesher ran to choose them.
     pub passes: usize,
@@ -118,10 +118,8 @@ pub fn cut_regions(
     // 1. Labels at the nodes.
     let mut lab: Vec<usize> = nodes.iter().map(|p| top(p, &mut buf)).collect();
     if m < 2 || lab.iter().all(|&l| l == lab[0]) {
-        let region = tets
-            .iter()
-            .map(|t| top(&centroid(&nodes, t), &mut buf))
-            .collect();
+        // One label at every node: every tetrahedron is that label's.
+        let region = vec![lab[0]; tets.len()];
         return RegionMesh {
             nodes,
             tets,
@@ -132,6 +130,7 @@ pub fn cut_regions(
     let n = nodes.len();
     let (start, around) = node_tets(n, &tets);
     let surface = surface_nodes(n, &tets);
+    let surface_edges = surface_edges(&tets);
     let mut nbrs: Vec<Vec<u32>> = vec![Vec::new(); n];
     for t in &tets {
         for a in 0..4 {
@@ -185,7 +184,8 @@ pub fn cut_regions(
         let mut cands: Vec<(f64, Vec3)> = Vec::new();
         for &u in &nbrs[v] {
             let lu = lab[u as usize];
-            if lu == INTERFACE || lu == lab[v] || (surface[v] && !surface[u as usize]) {
+            let along_surface = surface_edges.contains(&[(v as u32).min(u), (v as u32).max(u)]);
+            if lu == INTERFACE || lu == lab[v] || (surface[v] && !along_surface) {
                 continue;
             }
             let c = cut(&nodes, &lab, v as u32, u, &mut buf);
@@ -487,6 +487,27 @@ fn prism(a: [u32; 3], b: [u32; 3]) -> [[u32; 4]; 3] {
     }
 }
 
+/// The edges of the boundary triangles, as `[low, high]`.
+fn surface_edges(tets: &[[u32; 4]]) -> std::collections::HashSet<[u32; 2]> {
+    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
+    for t in tets {
+        for f in tet_faces(*t) {
+            let mut key = f;
+            key.sort_unstable();
+            *faces.entry(key).or_insert(0) += 1;
+        }
+    }
+    let mut out = std::collections::HashSet::new();
+    for (f, c) in faces {
+        if c == 1 {
+            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
+                out.insert([a.min(b), a.max(b)]);
+            }
+        }
+    }
+    out
+}
+
 fn argmax(v: &[f64]) -> usize {
     let mut best = 0;
     for k in 1..v.len() {
@@ -499,49 +520,6 @@ fn argmax(v: &[f64]) -> usize {
 
 fn centroid(nodes: &[Vec3], t: &[u32; 4]) -> Vec3 {
     t.iter().map(|&v| nodes[v as usize]).sum::<Vec3>() / 4.0
-}
-
-/// Node to tetrahedra, as CSR `(start, list)`.
-fn node_tets(n: usize, tets: &[[u32; 4]]) -> (Vec<usize>, Vec<u32>) {
-    let mut start = vec![0usize; n + 1];
-    for t in tets {
-        for &v in t {
-            start[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..n {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut list = vec![0u32; start[n]];
-    for (ti, t) in tets.iter().enumerate() {
-        for &v in t {
-            list[fill[v as usize]] = ti as u32;
-            fill[v as usize] += 1;
-        }
-    }
-    (start, list)
-}
-
-/// Which nodes lie on the boundary of the tetrahedra.
-fn surface_nodes(n: usize, tets: &[[u32; 4]]) -> Vec<bool> {
-    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
-    for t in tets {
-        for f in tet_faces(*t) {
-            let mut key = f;
-            key.sort_unstable();
-            *faces.entry(key).or_insert(0) += 1;
-        }
-    }
-    let mut out = vec![false; n];
-    for (f, &c) in &faces {
-        if c == 1 {
-            for &v in f {
-                out[v as usize] = true;
-            }
-        }
-    }
-    out
 }
 
 #[cfg(test)]

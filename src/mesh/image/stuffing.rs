@@ -33,7 +33,7 @@
 //! one edge or at one vertex only (a feature thinner than `h`), the tetrahedra on the
 //! smaller side are removed so the surface is a 2-manifold, and reported.
 
-use crate::mesh::{tet_volume, Vec3};
+use crate::mesh::{tet_faces, tet_volume, Vec3};
 use serde::Serialize;
 use std::collections::HashMap;
 
@@ -609,6 +609,50 @@ fn prism(a: [u32; 3], b: [u32; 3], rising: [bool; 3]) -> [[u32; 4]; 3] {
     unreachable!("prism with cyclic diagonals {rising:?}");
 }
 
+/// Node to tetrahedra, as CSR `(start, list)`: the tets of node `v` are
+/// `list[start[v]..start[v + 1]]`.
+pub(crate) fn node_tets(n: usize, tets: &[[u32; 4]]) -> (Vec<usize>, Vec<u32>) {
+    let mut start = vec![0usize; n + 1];
+    for t in tets {
+        for &v in t {
+            start[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut list = vec![0u32; start[n]];
+    for (ti, t) in tets.iter().enumerate() {
+        for &v in t {
+            list[fill[v as usize]] = ti as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (start, list)
+}
+
+/// Which nodes lie on the boundary of the tetrahedra.
+pub(crate) fn surface_nodes(n: usize, tets: &[[u32; 4]]) -> Vec<bool> {
+    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
+    for t in tets {
+        for f in tet_faces(*t) {
+            let mut key = f;
+            key.sort_unstable();
+            *faces.entry(key).or_insert(0) += 1;
+        }
+    }
+    let mut out = vec![false; n];
+    for (f, &c) in &faces {
+        if c == 1 {
+            for &v in f {
+                out[v as usize] = true;
+            }
+        }
+    }
+    out
+}
+
 /// Where [`improve`] may put a node's candidate position.
 pub(crate) enum Place {
     /// Here, anywhere within half the spacing of where the node started.
@@ -637,41 +681,8 @@ pub(crate) fn improve(
 ) -> (usize, f64, f64) {
     use crate::mesh::quality::aspect_ratio;
     let n = nodes.len();
-    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
-    for t in tets {
-        for f in crate::mesh::tet_faces(*t) {
-            let mut key = f;
-            key.sort_unstable();
-            *faces.entry(key).or_insert(0) += 1;
-        }
-    }
-    let mut surface = vec![false; n];
-    for (f, &c) in &faces {
-        if c == 1 {
-            for &v in f {
-                surface[v as usize] = true;
-            }
-        }
-    }
-    drop(faces);
-    // Node to tetrahedra (CSR).
-    let mut start = vec![0usize; n + 1];
-    for t in tets {
-        for &v in t {
-            start[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..n {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut around = vec![0u32; start[n]];
-    for (ti, t) in tets.iter().enumerate() {
-        for &v in t {
-            around[fill[v as usize]] = ti as u32;
-            fill[v as usize] += 1;
-        }
-    }
+    let surface = surface_nodes(n, tets);
+    let (start, around) = node_tets(n, tets);
     let aspect = |nodes: &[Vec3], t: usize| aspect_ratio(&tets[t].map(|v| nodes[v as usize]));
     let worst = |nodes: &[Vec3]| {
         (0..tets.len())

@@ -327,20 +327,30 @@ fn read_entities_ascii(c: &mut Cursor) -> Result<HashMap<i32, u32>, MeshError> {
     let mut out = HashMap::new();
     for _ in 0..h[3] {
         let l = c.expect_line("a volume entity")?;
-        let v: Vec<f64> = nums(
-            c,
-            l,
-            8,
-            "volumeTag minX minY minZ maxX maxY maxZ numPhysicalTags",
-        )?;
-        let n = v[7] as usize;
-        if v.len() < 8 + n {
-            return Err(c.err(format!(
-                "volume entity declares {n} physical tags, the line has fewer"
+        let line = c.line_no() - 1;
+        let tok: Vec<&str> = l.split_whitespace().collect();
+        let bad = |what: &str| parse_err(c.path, line, format!("volume entity: {what}, in '{l}'"));
+        if tok.len() < 8 || tok[1..7].iter().any(|t| t.parse::<f64>().is_err()) {
+            return Err(bad(
+                "expected volumeTag minX minY minZ maxX maxY maxZ numPhysicalTags",
+            ));
+        }
+        let tag: i32 = tok[0]
+            .parse()
+            .map_err(|_| bad("the tag is not a 32-bit integer"))?;
+        let n: usize = tok[7]
+            .parse()
+            .map_err(|_| bad("numPhysicalTags is not a count"))?;
+        if tok.len() - 8 < n {
+            return Err(bad(&format!(
+                "it declares {n} physical tags, the line has fewer"
             )));
         }
         if n > 0 {
-            out.insert(v[0] as i32, region_of(c, c.line_no() - 1, v[8] as i64)?);
+            let p: i64 = tok[8]
+                .parse()
+                .map_err(|_| bad("a physical tag is not an integer"))?;
+            out.insert(tag, region_of(c, line, p)?);
         }
     }
     Ok(out)
@@ -602,10 +612,13 @@ struct Entity {
 }
 
 /// The volume entities [`write`] writes: one per region, in ascending tag order
-/// (entity tag = region tag; an untagged part gets the tag after the largest).
+/// (entity tag = region tag; an untagged part gets the smallest tag no region uses).
 fn entities(mesh: &TetMesh) -> Vec<Entity> {
     let counts = mesh.region_counts();
-    let spare = counts.iter().map(|c| c.0).max().unwrap_or(0) as i32 + 1;
+    // The untagged part's entity: the smallest tag no region uses.
+    let spare = (1..=i32::MAX)
+        .find(|t| counts.binary_search_by_key(&(*t as u32), |c| c.0).is_err())
+        .unwrap_or(1);
     let mut out: Vec<Entity> = counts
         .iter()
         .map(|&(r, n)| Entity {

@@ -1002,6 +1002,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if s.flipped_on_read {
                     outln!("  note: every tetrahedron had negative orientation in the file and was flipped on read");
                 }
+                if s.pinched_vertices > 0 {
+                    outln!(
+                        "  warning: the surface is pinched at {} vertices (not a 2-manifold there)",
+                        s.pinched_vertices
+                    );
+                }
                 for r in &s.regions {
                     outln!(
                         "  region {}: {} tets, volume {:.6e} m^3, {} surface triangles ({} on interfaces), dihedral min {:.2} deg, aspect max {:.3}{}",

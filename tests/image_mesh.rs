@@ -435,6 +435,9 @@ fn check_real_within(
         eprintln!("{} label {label} {method:?} edge {edge:?} mm: {} tets, volume error {:+.2} %, thin parts {:.2} %, dihedral {:.1}..{:.1} deg, max aspect {:.2}, surface distance (voxels) label->mesh {:.2}/{:.2} ({:.1} with thin parts and gaps) mesh->label {:.2}/{:.2}, {:.2} s", path.display(), q.tets, 100.0 * rep.volume_error, 100.0 * rep.thin_volume / rep.label_volume, q.min_dihedral_deg, q.max_dihedral_deg, q.max_aspect_ratio, d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max, t0.elapsed().as_secs_f64());
         assert_eq!(q.inverted, 0);
         assert_eq!(q.surface_triangles % 2, 0);
+        if method == Method::Stuffing {
+            assert_eq!(q.pinched_vertices, 0, "the surface is pinched");
+        }
         assert!(q.tets < 400_000, "{} tets", q.tets);
         match method {
             Method::Voxels => {
@@ -610,6 +613,7 @@ fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
         }
         assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
         assert_eq!(q.inverted, 0);
+        assert_eq!(q.pinched_vertices, 0);
         assert!(q.min_dihedral_deg >= 10.0, "{q:?}");
         assert!(q.max_aspect_ratio <= 4.0, "{q:?}");
         assert!(

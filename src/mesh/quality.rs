@@ -51,6 +51,10 @@ pub struct MeshStats {
     pub inverted: usize,
     /// Whether the reader flipped every tetrahedron's orientation.
     pub flipped_on_read: bool,
+    /// Surface vertices where the surface is pinched (the triangles around the vertex
+    /// form more than one cone: parts or a gap meeting at a point); 0 for a closed
+    /// 2-manifold surface.
+    pub pinched_vertices: usize,
     /// Per region tag, when the mesh has regions ([`TetMesh::regions`]); empty
     /// otherwise.
     pub regions: Vec<RegionStats>,
@@ -78,6 +82,38 @@ pub struct RegionStats {
     pub max_aspect_ratio: f64,
 }
 
+/// The surface vertices whose link in the surface (the edges opposite them in their
+/// triangles) is more than one cycle.
+pub fn pinched_vertices(m: &TetMesh) -> usize {
+    let mut link: std::collections::HashMap<u32, Vec<[u32; 2]>> = std::collections::HashMap::new();
+    for f in &m.surface {
+        for k in 0..3 {
+            link.entry(f[k])
+                .or_default()
+                .push([f[(k + 1) % 3], f[(k + 2) % 3]]);
+        }
+    }
+    link.values()
+        .filter(|edges| {
+            // A cycle through every link vertex: walk from one edge's end.
+            let mut next: std::collections::HashMap<u32, u32> = std::collections::HashMap::new();
+            for &[a, b] in edges.iter() {
+                next.insert(a, b);
+            }
+            let start = edges[0][0];
+            let (mut v, mut steps) = (start, 0usize);
+            while let Some(&w) = next.get(&v) {
+                v = w;
+                steps += 1;
+                if v == start || steps > edges.len() {
+                    break;
+                }
+            }
+            steps != edges.len()
+        })
+        .count()
+}
+
 /// The per-region statistics of a mesh with regions.
 pub fn region_stats(m: &TetMesh) -> Vec<RegionStats> {
     if !m.has_regions() {
@@ -101,7 +137,13 @@ pub fn region_stats(m: &TetMesh) -> Vec<RegionStats> {
                 volume: vol,
                 surface_triangles: sub.as_ref().map_or(0, |s| s.surface.len()),
                 interface_triangles: iface.iter().filter(|(_, r)| r.contains(&tag)).count(),
-                not_manifold: sub.err().map(|e| e.to_string()),
+                not_manifold: match sub {
+                    Err(e) => Some(e.to_string()),
+                    Ok(r) => match pinched_vertices(&r) {
+                        0 => None,
+                        k => Some(format!("its surface is pinched at {k} vertices")),
+                    },
+                },
                 min_dihedral_deg: dmin,
                 max_aspect_ratio: amax,
             }
@@ -154,6 +196,7 @@ pub fn stats(m: &TetMesh) -> MeshStats {
         mean_aspect_ratio: asum / m.tets.len().max(1) as f64,
         inverted,
         flipped_on_read: m.flipped_on_read,
+        pinched_vertices: pinched_vertices(m),
         regions: region_stats(m),
     }
 }

@@ -35,6 +35,9 @@
 //!    on their interface and outer-surface nodes on the union's level set; nodes on
 //!    both stay where they are.
 //!
+//! 5. **Manifold regions**: where a region touches itself at a vertex only, the
+//!    tetrahedra of its smaller fans there take their neighbours' region.
+//!
 //! The cut has no proven angle bound (lattice cleaving's proof needs the lattice);
 //! the report gives the worst aspect ratio and the mesher reports the dihedral
 //! histogram, which the real-data tests bound.
@@ -76,6 +79,9 @@ pub struct RegionCutReport {
     pub bias: Vec<f64>,
     /// Cuts the mesher ran to choose them.
     pub passes: usize,
+    /// Tetrahedra given the region of their neighbours where a region touched itself
+    /// at a vertex only.
+    pub retagged: usize,
 }
 
 /// A mesh cut into regions.
@@ -377,12 +383,167 @@ pub fn cut_regions(
     report.improved_nodes = improved;
     report.worst_aspect_before = before;
     report.worst_aspect_after = after;
+    report.retagged = unpinch(&out_tets, &mut region);
     RegionMesh {
         nodes,
         tets: out_tets,
         region,
         report,
     }
+}
+
+/// Makes every region's surface a 2-manifold: where a region touches itself at a
+/// vertex only (its tetrahedra around the vertex fall into several face-connected
+/// fans, or form one fan while its surface is pinched there), the tetrahedra of the
+/// smaller fans (or of the one fan) take the region of most of their face
+/// neighbours outside it. Returns the tetrahedra retagged. (Edges cannot be touched
+/// only: a tetrahedron's region is one of its nodes' labels or the cut's.)
+fn unpinch(tets: &[[u32; 4]], region: &mut [usize]) -> usize {
+    let mut retagged = 0;
+    // Face to its (one or two) tetrahedra.
+    let mut faces: HashMap<[u32; 3], [u32; 2]> = HashMap::with_capacity(tets.len() * 2);
+    for (ti, t) in tets.iter().enumerate() {
+        for f in tet_faces(*t) {
+            let mut k = f;
+            k.sort_unstable();
+            faces
+                .entry(k)
+                .and_modify(|e| e[1] = ti as u32)
+                .or_insert([ti as u32, u32::MAX]);
+        }
+    }
+    let neighbours = |t: usize| -> Vec<usize> {
+        tet_faces(tets[t])
+            .iter()
+            .filter_map(|f| {
+                let mut k = *f;
+                k.sort_unstable();
+                let e = faces[&k];
+                let o = if e[0] as usize == t { e[1] } else { e[0] };
+                (o != u32::MAX).then_some(o as usize)
+            })
+            .collect()
+    };
+    let (start, list) = node_tets(
+        tets.iter()
+            .flatten()
+            .map(|&v| v as usize + 1)
+            .max()
+            .unwrap_or(0),
+        tets,
+    );
+    for _round in 0..8 {
+        let mut changed = false;
+        for v in 0..start.len() - 1 {
+            let ring: Vec<usize> = list[start[v]..start[v + 1]]
+                .iter()
+                .map(|&t| t as usize)
+                .collect();
+            let mut rs: Vec<usize> = ring.iter().map(|&t| region[t]).collect();
+            rs.sort_unstable();
+            rs.dedup();
+            if rs.len() < 2 {
+                continue;
+            }
+            for r in rs {
+                let mine: Vec<usize> = ring.iter().copied().filter(|&t| region[t] == r).collect();
+                // Fans: face-connected through tets of r around v.
+                let mut fan = vec![usize::MAX; mine.len()];
+                let mut sizes = Vec::new();
+                for s0 in 0..mine.len() {
+                    if fan[s0] != usize::MAX {
+                        continue;
+                    }
+                    let id = sizes.len();
+                    sizes.push(0usize);
+                    fan[s0] = id;
+                    let mut stack = vec![s0];
+                    while let Some(x) = stack.pop() {
+                        sizes[id] += 1;
+                        for nb in neighbours(mine[x]) {
+                            if let Some(y) = mine.iter().position(|&t| t == nb) {
+                                if fan[y] == usize::MAX {
+                                    fan[y] = id;
+                                    stack.push(y);
+                                }
+                            }
+                        }
+                    }
+                }
+                // The region's surface around v: faces through v of r's tets whose
+                // other side is not r; its link must be one cycle.
+                let mut link: Vec<[u32; 2]> = Vec::new();
+                for &t in &mine {
+                    for f in tet_faces(tets[t]) {
+                        if !f.contains(&(v as u32)) {
+                            continue;
+                        }
+                        let mut k = f;
+                        k.sort_unstable();
+                        let e = faces[&k];
+                        let o = if e[0] as usize == t { e[1] } else { e[0] };
+                        if o == u32::MAX || region[o as usize] != r {
+                            let rest: Vec<u32> =
+                                f.iter().copied().filter(|&u| u != v as u32).collect();
+                            link.push([rest[0], rest[1]]);
+                        }
+                    }
+                }
+                let pinched = sizes.len() > 1 || (!link.is_empty() && link_cycles(&link) > 1);
+                if !pinched {
+                    continue;
+                }
+                let largest = (0..sizes.len()).max_by_key(|&f| sizes[f]).unwrap_or(0);
+                let drop: Vec<usize> = (0..mine.len())
+                    .filter(|&k| sizes.len() == 1 || fan[k] != largest)
+                    .map(|k| mine[k])
+                    .collect();
+                for t in drop {
+                    let mut count: HashMap<usize, usize> = HashMap::new();
+                    for nb in neighbours(t) {
+                        if region[nb] != r {
+                            *count.entry(region[nb]).or_insert(0) += 1;
+                        }
+                    }
+                    if let Some((&to, _)) = count
+                        .iter()
+                        .max_by_key(|(&k, &c)| (c, std::cmp::Reverse(k)))
+                    {
+                        region[t] = to;
+                        retagged += 1;
+                        changed = true;
+                    }
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    retagged
+}
+
+/// Connected components of the graph of `edges`.
+fn link_cycles(edges: &[[u32; 2]]) -> usize {
+    let mut nodes: Vec<u32> = edges.iter().flatten().copied().collect();
+    nodes.sort_unstable();
+    nodes.dedup();
+    let idx = |x: u32| nodes.binary_search(&x).unwrap_or(0);
+    let mut parent: Vec<usize> = (0..nodes.len()).collect();
+    fn find(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    for &[a, b] in edges {
+        let (ra, rb) = (find(&mut parent, idx(a)), find(&mut parent, idx(b)));
+        parent[ra] = rb;
+    }
+    (0..nodes.len())
+        .filter(|&i| find(&mut parent, i) == i)
+        .count()
 }
 
 fn labs_of(t: &[u32; 4], labs: &[usize; 4]) -> HashMap<u32, usize> {

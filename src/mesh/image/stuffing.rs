@@ -850,7 +850,8 @@ fn mark_small_fans(tets: &[[u32; 4]], ring: &[usize], drop: &mut [bool]) {
 
 /// For every surface vertex whose tetrahedra form more than one face-connected fan
 /// (parts touching at that point only), marks the tetrahedra of all fans but the
-/// largest.
+/// largest; where they form one fan but the surface is pinched at the vertex (its
+/// link in the surface is more than one cycle), marks them all.
 fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bool> {
     let mut drop = vec![false; tets.len()];
     let mut on_surface: std::collections::HashSet<u32> = std::collections::HashSet::new();
@@ -867,12 +868,64 @@ fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bo
             }
         }
     }
+    // The link of each surface vertex in the surface: the edges opposite it in its
+    // surface triangles. A manifold vertex's link is one cycle.
+    let mut link: HashMap<u32, Vec<[u32; 2]>> = HashMap::new();
+    for (f, &c) in faces {
+        if c == 1 {
+            for k in 0..3 {
+                link.entry(f[k])
+                    .or_default()
+                    .push([f[(k + 1) % 3], f[(k + 2) % 3]]);
+            }
+        }
+    }
     let mut verts: Vec<u32> = around.keys().copied().collect();
     verts.sort_unstable();
     for v in verts {
-        mark_small_fans(tets, &around[&v], &mut drop);
+        let ring = &around[&v];
+        let before = ring.iter().filter(|&&t| drop[t]).count();
+        mark_small_fans(tets, ring, &mut drop);
+        let fans_marked = ring.iter().filter(|&&t| drop[t]).count() > before;
+        // One fan of tetrahedra, but the surface pinched at v (its link two cycles
+        // or more: a gap narrowing to the point v): the tetrahedra around v go,
+        // which opens the gap there.
+        if !fans_marked && link.get(&v).is_some_and(|l| cycles(l) > 1) {
+            for &t in ring {
+                drop[t] = true;
+            }
+        }
     }
     drop
+}
+
+/// Connected components of the graph of `edges`.
+fn cycles(edges: &[[u32; 2]]) -> usize {
+    let mut parent: HashMap<u32, u32> = HashMap::new();
+    fn find(p: &mut HashMap<u32, u32>, x: u32) -> u32 {
+        let mut r = x;
+        while let Some(&q) = p.get(&r) {
+            if q == r {
+                break;
+            }
+            r = q;
+        }
+        p.insert(x, r);
+        r
+    }
+    for &[a, b] in edges {
+        parent.entry(a).or_insert(a);
+        parent.entry(b).or_insert(b);
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            parent.insert(ra, rb);
+        }
+    }
+    let keys: Vec<u32> = parent.keys().copied().collect();
+    let mut roots: Vec<u32> = keys.into_iter().map(|k| find(&mut parent, k)).collect();
+    roots.sort_unstable();
+    roots.dedup();
+    roots.len()
 }
 
 /// Removes, around every surface edge shared by more than two surface triangles, the

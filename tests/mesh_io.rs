@@ -20,10 +20,9 @@ fn same(a: &TetMesh, b: &TetMesh) {
     assert_eq!(a.surface, b.surface);
 }
 
-#[test]
-fn every_format_round_trips() {
+/// Writes `m` in every format and reads it back: the same mesh, regions included.
+fn round_trip_every_format(m: &TetMesh) {
     let dir = tempfile::tempdir().unwrap();
-    let m = small_blob();
     for (name, fmt) in [
         ("a.msh", MeshFormat::Msh),
         ("b.msh", MeshFormat::MshBinary),
@@ -32,10 +31,16 @@ fn every_format_round_trips() {
         ("e.vtu", MeshFormat::Vtu),
     ] {
         let p = dir.path().join(name);
-        io::write(&m, &p, Some(fmt)).unwrap();
+        io::write(m, &p, Some(fmt)).unwrap();
         let back = io::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
-        same(&m, &back);
+        same(m, &back);
+        assert_eq!(back.regions, m.regions, "{name}");
     }
+}
+
+#[test]
+fn every_format_round_trips() {
+    round_trip_every_format(&small_blob());
 }
 
 #[test]
@@ -60,19 +65,7 @@ fn regions_round_trip_through_every_format() {
         .collect();
     assert!(tags.contains(&0) && tags.contains(&3) && tags.contains(&17));
     let m = m.with_regions(tags, "blob").unwrap();
-    for (name, fmt) in [
-        ("a.msh", MeshFormat::Msh),
-        ("b.msh", MeshFormat::MshBinary),
-        ("c.node", MeshFormat::TetGen),
-        ("d.vtk", MeshFormat::Vtk),
-        ("e.vtu", MeshFormat::Vtu),
-    ] {
-        let p = dir.path().join(name);
-        io::write(&m, &p, Some(fmt)).unwrap();
-        let back = io::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
-        same(&m, &back);
-        assert_eq!(back.regions, m.regions, "{name}");
-    }
+    round_trip_every_format(&m);
     // An untagged mesh stays untagged (no physical groups, no region array).
     let plain = small_blob();
     let p = dir.path().join("plain.msh");

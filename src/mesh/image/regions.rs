@@ -42,7 +42,9 @@
 //! the report gives the worst aspect ratio and the mesher reports the dihedral
 //! histogram, which the real-data tests bound.
 
-use super::stuffing::{improve, node_tets, project, root, surface_nodes, Place, TARGET_ASPECT};
+use super::stuffing::{
+    cycles, improve, node_tets, project, root, surface_nodes, Place, TARGET_ASPECT,
+};
 use crate::mesh::{tet_faces, tet_volume, Vec3};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -489,7 +491,7 @@ fn unpinch(tets: &[[u32; 4]], region: &mut [usize]) -> usize {
                         }
                     }
                 }
-                let pinched = sizes.len() > 1 || (!link.is_empty() && link_cycles(&link) > 1);
+                let pinched = sizes.len() > 1 || (!link.is_empty() && cycles(&link) > 1);
                 if !pinched {
                     continue;
                 }
@@ -521,29 +523,6 @@ fn unpinch(tets: &[[u32; 4]], region: &mut [usize]) -> usize {
         }
     }
     retagged
-}
-
-/// Connected components of the graph of `edges`.
-fn link_cycles(edges: &[[u32; 2]]) -> usize {
-    let mut nodes: Vec<u32> = edges.iter().flatten().copied().collect();
-    nodes.sort_unstable();
-    nodes.dedup();
-    let idx = |x: u32| nodes.binary_search(&x).unwrap_or(0);
-    let mut parent: Vec<usize> = (0..nodes.len()).collect();
-    fn find(p: &mut [usize], mut x: usize) -> usize {
-        while p[x] != x {
-            p[x] = p[p[x]];
-            x = p[x];
-        }
-        x
-    }
-    for &[a, b] in edges {
-        let (ra, rb) = (find(&mut parent, idx(a)), find(&mut parent, idx(b)));
-        parent[ra] = rb;
-    }
-    (0..nodes.len())
-        .filter(|&i| find(&mut parent, i) == i)
-        .count()
 }
 
 fn labs_of(t: &[u32; 4], labs: &[usize; 4]) -> HashMap<u32, usize> {

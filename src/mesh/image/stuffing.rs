@@ -899,8 +899,8 @@ fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bo
     drop
 }
 
-/// Connected components of the graph of `edges`.
-fn cycles(edges: &[[u32; 2]]) -> usize {
+/// Connected components of the graph of `edges` (the cycles of a vertex's link).
+pub(crate) fn cycles(edges: &[[u32; 2]]) -> usize {
     let mut parent: HashMap<u32, u32> = HashMap::new();
     fn find(p: &mut HashMap<u32, u32>, x: u32) -> u32 {
         let mut r = x;

@@ -846,18 +846,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     let b = bar(press::count(quick, refine) as u64);
                     let rows = press::run_all(&root, &out, quick, refine, &b)?;
                     b.finish_and_clear();
-                    outln!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, Hertz, and Palpate's recommended setting (its last step's force, lateral over normal, and spread: standard deviation over mean in the last 50 ms)");
+                    outln!("\nthe ball's press (press.csv): static linear FEM with the same contact on each mesh, the Neo-Hookean statics with it (bundled mesh, not --quick), Hertz, and Palpate's recommended setting (its last step's force, lateral over normal, and spread: standard deviation over mean in the last 50 ms)");
                     outln!(
-                        "{:>8} {:>7} {:>8} {:>10} {:>9} {:>10} {:>9} {:>9} {:>8}",
-                        "cell mm", "tets", "depth mm", "FEM+c N", "Hertz N", "Palpate N", "lateral", "spread", "step ms"
+                        "{:>8} {:>7} {:>8} {:>10} {:>10} {:>9} {:>10} {:>9} {:>9} {:>8}",
+                        "cell mm", "tets", "depth mm", "FEM+c N", "NH+c N", "Hertz N", "Palpate N", "lateral", "spread", "step ms"
                     );
                     for r in &rows {
                         outln!(
-                            "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.2}% {:>8.3}",
+                            "{:>8.2} {:>7} {:>8.1} {:>10.4} {:>10.4} {:>9.4} {:>10.4} {:>8.2}% {:>8.2}% {:>8.3}",
                             r.cell * 1e3,
                             r.tets,
                             r.depth * 1e3,
                             r.reference,
+                            r.nonlinear,
                             r.hertz,
                             r.palpate,
                             100.0 * r.lateral,
@@ -1254,9 +1255,9 @@ fn model_error_table(
     use palpate::bench::model_error;
     let rows = model_error::run_all(root, out, quick, cases, &b)?;
     b.finish_and_clear();
-    outln!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for the presses: FEM+c) and converged Neo-Hookean statics on the same mesh, beside the numerical error; for the cantilever its tip against Euler-Bernoulli and against linear FEM on a 4x refined mesh (the mesh's own error)");
+    outln!("\nmodel error (model_error.csv): RMS of the displacement field against linear FEM (with the same contact for the presses: FEM+c) and converged Neo-Hookean statics on the same mesh (for the block's press solved with the same contact: NH+c), beside the numerical error; for the cantilever its tip against Euler-Bernoulli and against linear FEM on a 4x refined mesh (the mesh's own error)");
     outln!(
-        "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
+        "{:<14} {:<11} {:<32} {:>6} {:>8} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
         "case",
         "material",
         "setting",
@@ -1269,6 +1270,7 @@ fn model_error_table(
         "sag err",
         "force N",
         "FEM+c N",
+        "NH+c N",
         "Hertz N",
         "lateral",
         "FEM+c lat",
@@ -1287,7 +1289,7 @@ fn model_error_table(
     let n = |v: f64| cell(v, &|v| format!("{v:.4}"));
     for r in &rows {
         outln!(
-            "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
+            "{:<14} {:<11} {:<32} {:>6} {:>8.3} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
             r.case,
             r.material,
             r.setting,
@@ -1300,6 +1302,7 @@ fn model_error_table(
             pc(r.sag_err),
             n(r.force),
             n(r.ref_force),
+            n(r.nh_force),
             n(r.hertz),
             pc(r.lateral),
             pc(r.ref_lateral),

@@ -277,7 +277,7 @@ fn quick_benches_write_their_csv_and_plots() {
         (
             "press",
             vec!["press.csv", "press.svg", "press.png"],
-            "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n",
+            "cell_m,tets,depth_m,linear_fem_contact_n,neo_hookean_contact_n,hertz_n,palpate_n",
         ),
         (
             "speed",

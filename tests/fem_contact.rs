@@ -1,6 +1,6 @@
 //! Contact against a physics reference: the static linear FEM solution with the
-//! same frictionless contact ([`StaticFem::solve_contact`]: nodes held on the tool's
-//! surface, triangles between them pushed out; for the ball's deeper presses also
+//! same frictionless contact ([`StaticFem::solve_contact`]: no node inside the
+//! tool, nor a triangle's point between the nodes; for the ball's deeper presses also
 //! the corotated energy's converged statics, [`StaticFem::nonlinear`]) against the explicit step's contact
 //! and backward Euler's contact inside the solve, on the common block at small
 //! strain (corotated FEM, which is linear FEM there; no strain or bend limits, which
@@ -121,16 +121,14 @@ fn ball_press_matches_static_fem_with_contact() {
 /// same), against two static references with the same contact: linear FEM, and the
 /// corotated energy's own converged statics ([`StaticFem::nonlinear`], a
 /// quasi-Newton solve on that energy). Measured: against the nonlinear statics
-/// -0.3 % at every depth (3 mm too, -0.2 %, a 100 s solve left out here); against
-/// linear FEM -3.3, -4.3 and -7.4 % (3 mm: -9.7 %), the same as the nonlinear
-/// statics' own difference from linear FEM (-3.0, -4.0, -7.1 %): the ball's
-/// few contact nodes take local strains of 10 to 40 %, and the gap is the
-/// material's geometric nonlinearity, not the step's contact. So the force is held
-/// to 2 % of the nonlinear statics, and to linear FEM at the 5 % up to
-/// 1.5 mm and at 10 % at 2 mm. (Until the reference kept the triangle points the
-/// ball pushed in the last round, its active set did not settle at 2 mm, and at
-/// 1.5 mm it stopped on a wrong set 11 % over the converged one: the -13.8 % this
-/// test once reported.) The recommended material, stable Neo-Hookean, against its
+/// -0.30 and -0.33 % at 0.5 and 1.5 mm; against linear FEM -2.4, -4.8 and -5.9 %:
+/// the ball's few contact nodes take local strains of 10 to 40 %, and the gap is
+/// the material's geometric nonlinearity, not the step's contact. So the force is
+/// held to 2 % of the nonlinear statics, and to linear FEM at the 5 % up
+/// to 1.5 mm and at 10 % at 2 mm. (The references' active-set solve, before the
+/// augmented Lagrangian one of [`StaticFem::solve_contact`], once stopped on a
+/// wrong set at 1.5 mm, 11 % over the converged one: the -13.8 % this test once
+/// reported.) The recommended material, stable Neo-Hookean, against its
 /// own converged statics at 0.5 and 1.5 mm: -0.31 and -0.35 %.
 #[test]
 fn ball_press_force_against_depth() {
@@ -234,9 +232,12 @@ fn backward_euler_press_on_the_image_mesh_is_steady() {
 /// block (mirror-symmetric about the ball's axis, which the Kuhn split is not) at
 /// the recommended setting (stable Neo-Hookean, symplectic Euler, 2 substeps, 2
 /// iterations, the seed's damping and limits on), the ball 5 mm deep, gravity off,
-/// the force averaged over the last 0.3 s of the hold. The static FEM reference with
-/// the same contact on this mesh has no lateral force (1e-12 N of 0.34 N); the
-/// simulation's is 0.38 % of the normal force, over the aim of 0.2 %.
+/// the force averaged over the last 0.3 s of the hold. The static references with
+/// the same contact on this mesh have no lateral force (linear FEM 4e-14 N of
+/// 0.340 N, the Neo-Hookean statics 4e-14 N of 0.352 N); the simulation's is
+/// 0.47 % of the normal force, over the aim of 0.2 % (0.38 % with the old
+/// length limit of 0.2, which this press reached and which held the nodes under
+/// the ball; 0.63 % with no limits).
 /// Before the contact's triangle pass went from the tool outward, alternating the
 /// direction among triangles at one distance (it went in index order, and reversing
 /// that order flipped the sign of the lateral force), it was 0.47 %; with that order
@@ -276,12 +277,52 @@ fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
     );
 }
 
+/// The deep press: the ball 5 mm into the top centre (62 % of its radius; strains
+/// to about 30 % under it) at the bundled setting (stable Neo-Hookean, symplectic
+/// Euler, 2 substeps, 2 iterations, damping and limits on; gravity off), the ball
+/// ramped over 0.5 s and held 0.1 s, against the converged stable Neo-Hookean
+/// statics with the same contact ([`press_reference_nonlinear`], solved along the
+/// ball's path), on both splits. Measured: Kuhn six-tet 0.4011 N against 0.4010 N
+/// (+0.02 %), five-tet 0.3627 against 0.3519 N (+3.1 %: the length limit of 0.3 is
+/// reached there; without limits 0.3547 N, +0.8 %). Linear FEM gives 0.381 and
+/// 0.340 N: at this depth it is not the physics. Held to the 5 %. Until
+/// the reference's contact was solved by the augmented Lagrangian method it did
+/// not converge at this depth.
+#[test]
+fn a_deep_press_is_within_five_percent_of_the_neo_hookean_statics() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for split in ["six", "five"] {
+        let o: Vec<String> = vec![
+            "gravity=[0, 0, 0]".into(),
+            format!("mesh.box.split={split}"),
+        ];
+        let sc = scene::load_with(root.join("launch_configs/scenes/common_block.yaml"), &o)
+            .expect("the common block loads");
+        let nl = press_reference_nonlinear(&sc, 0.6).expect("an FEM material");
+        assert!(
+            nl.penetration < 1e-9,
+            "{split}: the Neo-Hookean statics converged: {} m left after {} steps",
+            nl.penetration,
+            nl.rounds
+        );
+        let mut sc = sc;
+        let out = run(&mut sc, 0.6);
+        assert!(out.stable, "{split}: stable");
+        close(
+            &format!("{split}-tet split, 5 mm, against the Neo-Hookean statics"),
+            out.force_vec.into(),
+            nl.force.into(),
+            0.05,
+        );
+    }
+}
+
 /// A light press at the recommended setting (stable Neo-Hookean, symplectic Euler,
 /// 2 substeps, 2 iterations, limits on; gravity off): the ball 0.5 and 1 mm into the
 /// top centre, where it touches only the centre node and the faces around it. Over
 /// the last 100 ms of the hold the force holds still (standard deviation under 1 %
 /// of its mean; measured 0.07 and 0.11 %) and its mean is within 10 % of the static
-/// linear FEM reference with the same contact (measured -6.0 and -0.9 %). While the
+/// linear FEM reference with the same contact (measured -5.2 and -1.7 %). While the
 /// triangle pass skipped every triangle with a corner inside the tool, the centre
 /// node slid and bounced on the ball at these depths: standard deviations of 25 and
 /// 34 %, the force at 1 mm ranging from 0.002 to 0.083 N tick to tick.

@@ -24,8 +24,12 @@ material:
   spring: { law: cubic_linear, k1: 1, k2: 2.0e5, dl_c: 1.0e-3 }
   damping: { b0: 0.002, b1: 0 }
   drag: 20
+# The length limit is a guard against blow-ups, not the material: at 0.3 (that of
+# the other bundled scenes) the ball's 5 mm press does not reach it on this split
+# (0.402 N against the converged Neo-Hookean statics' 0.401 N); at 0.2 it did and
+# added 4 % (0.418 N). On the five-tet split it is still reached there (+3 %).
 constraints:
-  length: { tau0: 0.2 }
+  length: { tau0: 0.3 }
   bending: { delta0_deg: 30, mode: world }
   iterations: 2
 solver: { dt: 0.001, substeps: 2 }

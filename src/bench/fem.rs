@@ -11,43 +11,50 @@
 //! Validated against Euler-Bernoulli for a slender cantilever (`tests/fem.rs`).
 //!
 //! ## With a rigid tool ([`StaticFem::solve_contact`])
-//! Frictionless node-to-surface contact, the standard contact of FE codes against
-//! a rigid body: a node may not be inside the tool, and a node on its surface feels
-//! only a normal push. Solved by an active set with the tool's exact geometry:
-//! each round takes `x = X + u`, holds every surface node inside the tool or pushed
-//! by it in the last round, moving it along the tool's outward normal onto the
-//! surface and leaving it free in the tangent plane
-//! ([`crate::sim::cg::solve_constrained`], on the residual `f - K u`), and lets go
-//! of a node the tool would have to pull. It stops when no node is inside
-//! (deeper than 1e-9 of the tool's push) and no held node pulls, or when the
-//! force holds still to 1e-6 with the penetration below 1e-3 of the push (an
-//! active set cycling among nodes that carry next to no force); the tool's force is
-//! minus the sum of the held nodes' normal forces. A triangle the tool penetrates
-//! between nodes (none of its corners held) is pushed at its deepest point by a
-//! stiff spring whose force carries over from round to round (augmented Lagrangian,
-//! [`crate::sim::cg::Pushed`]), until its penetration is gone too; a triangle
-//! point the tool pushed in the last round stays in the set wherever it is now, as
-//! a held node does, until the tool would have to pull it (else a point pushed
-//! exactly onto the surface dropped out, the body sprang back, and on the ball
-//! 1.5 mm deep the set stopped on a wrong answer 11 % over the converged one, and
-//! at 2 mm never settled). This is Palpate's contact ([`crate::contact`]: nodes,
-//! then triangles) solved exactly.
+//! Frictionless contact against a rigid body, the standard contact of FE codes:
+//! no point of the body's surface may be inside the tool. The constraints are
+//! `g >= 0`, `g` the depth of the tool at a point, with gradient `J = (w_k n^T)_k`
+//! (the point's barycentric weights on its corners, the tool's outward normal),
+//! at two kinds of point ([`crate::contact::ContactWorld::tri_gaps`]):
+//! - every surface node (weight 1 on itself);
+//! - each surface triangle's point deepest in the tool, where it is deeper than
+//!   the triangle's corners: the tool between the nodes, as a ball over a face.
+//!   A flat tool on a flat face is deepest at a corner or equally deep all over,
+//!   so there the nodes alone carry it, one constraint a node.
+//!
+//! Solved by the augmented Lagrangian method: with a multiplier `lambda >= 0` per
+//! point (a node, or a tool and triangle) and the penalty `kappa` (100 mean node
+//! stiffnesses), minimise
+//! `Pi(u) = W(u) - f . u + sum max(0, lambda + kappa g(u))^2 / (2 kappa)` by
+//! Newton's method (each step [`crate::sim::cg::solve_constrained`] with the points
+//! as [`crate::sim::cg::Pushed`] springs and, as the elastic part, the element
+//! stiffness or, for an energy, the warped stiffness below) and a backtracking
+//! line search on `Pi`; then set `lambda = max(0, lambda + kappa g)` and repeat,
+//! until no point is inside and every pushing one touches, to 1e-7 of the deepest
+//! penetration seen. The tool's force is minus the sum of `lambda n`. Each Newton
+//! solve is taken to a tenth of the distance the multipliers still leave
+//! (inexact), the last to 1e-9 of the largest displacement.
+//!
+//! An active-set method came before it: nodes inside held on the tool's surface,
+//! triangles between them pushed, one let go when its force turned to a pull. It
+//! had no merit function, and it cycled: on the common block's 5 mm ball press it
+//! alternated between two triangle sets (0.351 and 0.366 N) with 0.3 mm of
+//! penetration left after its 60 rounds, and reported 0.351 N, where the converged
+//! answer is 0.381 N; at 1 mm it stopped 0.9 % low (0.0502 against 0.0507 N).
 //!
 //! ## A nonlinear energy ([`StaticFem::nonlinear`])
-//! The same rounds with the residual `f + f_int(X + u)` of a material of
-//! [`crate::sim::fem`] and, as each round's system matrix, the warped stiffness at
-//! the current rotations: quasi-Newton on that energy, run until a round moves no
-//! node by more than 1e-8 of the largest displacement. For the corotated energy
-//! (whose exact tangent the warped stiffness is, but for the rotations' derivative)
-//! the ball's press on the common block converges in 18 to 400 rounds from 0.5 to
-//! 3 mm. Stable Neo-Hookean stiffens in compression; with the small-strain `mu`
-//! and `lambda` its rounds overshot and oscillated without settling, so its
-//! tangent takes the energy's own `mu'` and `lambda'` (larger): 52 rounds at
-//! 1.5 mm. At 5 mm its triangle set still cycles (400 rounds, 0.25 mm of
-//! penetration left): check `penetration` and `rounds`.
+//! The same rounds with `W` a material's energy of [`crate::sim::fem`] (its force
+//! `f_int(X + u)`) and, as each Newton step's matrix, the warped stiffness at the
+//! current rotations: quasi-Newton on that energy (for corotated the exact tangent
+//! but for the rotations' derivative). Stable Neo-Hookean stiffens in compression;
+//! with the small-strain `mu` and `lambda` its steps overshot, so its tangent takes
+//! the energy's own `mu'` and `lambda'` (larger). The press reference of a deep
+//! press follows the tool's path in steps, each from the last one's solution
+//! ([`crate::bench::model_error::press_reference_nonlinear`]).
 
 use crate::mesh::{tet_volume, TetMesh, Vec3};
 use nalgebra::{Matrix3, SMatrix, SVector};
+use std::collections::HashMap;
 
 type M12 = SMatrix<f64, 12, 12>;
 type V12 = SVector<f64, 12>;
@@ -206,15 +213,25 @@ impl StaticFem {
         s
     }
 
-    /// `b = f + f_int(x)` (linear: `f - K u`) with the fixed nodes' rows zeroed;
-    /// for an energy also the rotations at `x` into `tan`.
-    fn residual(&self, f: &[Vec3], x: &[Vec3], u: &[Vec3], tan: &mut Tangent, b: &mut [Vec3]) {
-        match &self.nonlinear {
+    /// `b = f + f_int(x)` (linear: `f - K u`) with the fixed nodes' rows zeroed,
+    /// and the elastic energy at `x`; for an energy also the rotations at `x` into
+    /// `tan`.
+    fn residual(
+        &self,
+        f: &[Vec3],
+        x: &[Vec3],
+        u: &[Vec3],
+        tan: &mut Tangent,
+        b: &mut [Vec3],
+    ) -> f64 {
+        let energy = match &self.nonlinear {
             None => {
                 self.apply(u, b);
+                let e = 0.5 * b.iter().zip(u).map(|(a, c)| a.dot(c)).sum::<f64>();
                 for (bi, fi) in b.iter_mut().zip(f) {
                     *bi = fi - *bi;
                 }
+                e
             }
             Some(nl) => {
                 b.copy_from_slice(f);
@@ -227,14 +244,15 @@ impl StaticFem {
                     &mut tan.r,
                     x,
                     b,
-                );
+                )
             }
-        }
+        };
         for (bi, &fx) in b.iter_mut().zip(&self.fixed) {
             if fx {
                 *bi = Vec3::zeros();
             }
         }
+        energy
     }
 
     /// `out = A p`, the system matrix of a round: `K` (linear), or the warped
@@ -304,6 +322,59 @@ impl StaticFem {
     }
 }
 
+/// Newton rounds of one multiplier update end when a step moves no node by more
+/// than this fraction of the largest displacement.
+const NEWTON_STEP: f64 = 1e-9;
+/// The multiplier updates end when no point is inside and every pushing one
+/// touches, to this fraction of the deepest penetration seen.
+const PENETRATION: f64 = 1e-7;
+/// The penalty, in mean stiffnesses of a node.
+const KAPPA: f64 = 100.0;
+/// At most this many multiplier updates.
+const OUTER_ROUNDS: usize = 40;
+
+/// The contact multipliers `lambda` (N), per tool and point (a node thrice, or a
+/// triangle's corners).
+type Multipliers = HashMap<(u32, [u32; 3]), f64>;
+
+/// The state of a solve with contact at one displacement (module docs).
+struct Evaluation {
+    x: Vec<Vec3>,
+    /// The triangles within reach and their signed depth.
+    contacts: Vec<crate::contact::TriContact>,
+    /// Each contact's push `max(0, lambda + kappa depth)` (N).
+    push: Vec<f64>,
+    /// `f + f_int`, fixed rows zeroed.
+    internal: Vec<Vec3>,
+    /// `internal` plus the pushes, fixed rows zeroed: minus the augmented
+    /// energy's gradient.
+    total: Vec<Vec3>,
+    /// The augmented energy (J).
+    merit: f64,
+}
+
+impl Evaluation {
+    /// `|total|`, the augmented energy's gradient.
+    fn force_norm(&self) -> f64 {
+        self.total
+            .iter()
+            .map(|v| v.norm_squared())
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    fn new(n: usize) -> Evaluation {
+        Evaluation {
+            x: vec![Vec3::zeros(); n],
+            contacts: Vec::new(),
+            push: Vec::new(),
+            internal: vec![Vec3::zeros(); n],
+            total: vec![Vec3::zeros(); n],
+            merit: 0.0,
+        }
+    }
+}
+
 /// The result of a solve with contact.
 #[derive(Debug, Clone)]
 pub struct ContactSolution {
@@ -311,18 +382,20 @@ pub struct ContactSolution {
     pub u: Vec<Vec3>,
     /// Force of the body on the tools, summed (N).
     pub force: Vec3,
-    /// Nodes held and triangle points pushed at the end.
+    /// Triangles pushing at the end.
     pub held: usize,
-    /// Active-set rounds.
+    /// Newton steps, over every multiplier update.
     pub rounds: usize,
     /// Deepest remaining penetration (m).
+    ///
+    /// A solve that ran out of steps leaves it above zero: check it.
     pub penetration: f64,
 }
 
 impl StaticFem {
     /// Solves `K u = f` with the tools of `world` at their poses (module docs):
     /// `x0` the rest positions, `inv_mass` zero at the fixed nodes; CG to `tol` per
-    /// round, at most `max_rounds` rounds.
+    /// Newton step, at most `max_rounds` steps.
     pub fn solve_contact(
         &self,
         f: &[Vec3],
@@ -332,136 +405,231 @@ impl StaticFem {
         tol: f64,
         max_rounds: usize,
     ) -> ContactSolution {
-        use crate::sim::cg::{self, Held};
+        let u = vec![Vec3::zeros(); x0.len()];
+        self.solve_contact_from(u, f, x0, world, inv_mass, tol, max_rounds)
+    }
+
+    /// [`StaticFem::solve_contact`] starting from the displacement `u` (a warm
+    /// start: the solution at a shallower pose of the tools, for a load path).
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve_contact_from(
+        &self,
+        mut u: Vec<Vec3>,
+        f: &[Vec3],
+        x0: &[Vec3],
+        world: &mut crate::contact::ContactWorld,
+        inv_mass: &[f64],
+        tol: f64,
+        max_rounds: usize,
+    ) -> ContactSolution {
+        use crate::sim::cg;
         let n = x0.len();
-        let mut u = vec![Vec3::zeros(); n];
-        let mut x = x0.to_vec();
-        let mut d = vec![Vec3::zeros(); n];
-        let mut b = vec![Vec3::zeros(); n];
+        assert_eq!(u.len(), n, "one displacement per node");
         let nt = self.nonlinear.as_ref().map_or(0, |nl| nl.tets.len());
         let mut tan = Tangent {
             rot: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
         };
-        // The last round's largest correction, against the largest displacement (an
-        // energy's rounds are quasi-Newton steps: done when they no longer move it).
-        let mut step = f64::INFINITY;
-        let (mut kept, mut contacts, mut solved) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut tris, mut tris_solved, mut kept_tris) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut lambda, mut lambda_tri) = (Vec::new(), Vec::<f64>::new());
-        // The triangle points' springs: ten times the mean stiffness of a node.
+        // The penalty: ten times the mean stiffness of a node.
         let free: Vec<f64> = self
             .jacobi
             .iter()
             .filter(|w| w.x > 0.0)
             .map(|w| 1.0 / w.x)
             .collect();
-        let kappa = 10.0 * free.iter().sum::<f64>() / free.len().max(1) as f64;
-        // Each triangle's force from the last round (the augmented Lagrangian).
-        let mut preload: std::collections::HashMap<[u32; 3], f64> = Default::default();
+        let kappa = KAPPA * free.iter().sum::<f64>() / free.len().max(1) as f64;
+        // The multipliers, per tool and triangle.
+        let mut lambda = Multipliers::new();
+        let mut ev = Evaluation::new(n);
+        let mut trial = Evaluation::new(n);
+        let (mut d, mut ut) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n]);
+        let (mut held_l, mut pushed_l) = (Vec::new(), Vec::new());
         let (mut s, mut hs) = (cg::Scratch::default(), cg::HeldScratch::default());
         let mut rounds = 0;
-        let mut penetration = f64::INFINITY;
         let mut scale = 0.0f64;
-        let (mut force, mut last_force) = (Vec3::zeros(), Vec3::zeros());
-        for round in 0..max_rounds {
-            rounds = round + 1;
-            for ((xi, x0i), ui) in x.iter_mut().zip(x0).zip(&u) {
-                *xi = x0i + ui;
-            }
-            world.prepare(&x, inv_mass, 0, 1);
-            world.node_contacts(&x, &kept, &mut contacts);
-            world.tri_contacts(&x, &contacts, &kept_tris, &mut tris);
-            penetration = contacts
-                .iter()
-                .map(|c| c.depth)
-                .chain(tris.iter().map(|t| t.depth))
-                .fold(0.0, f64::max);
-            let pulling = lambda.iter().any(|l: &f64| *l < 0.0);
-            scale = scale.max(penetration);
-            let settled = self.nonlinear.is_none() || step <= 1e-8;
-            if round > 0 && !pulling && settled && penetration <= 1e-9 * scale.max(1e-12) {
-                break;
-            }
-            // An active set that cycles among nodes carrying next to no force: stop
-            // once the force holds still to 1e-6 and the penetration is 1e-3 of the
-            // largest seen.
-            if round > 2
-                && settled
-                && (force - last_force).norm() <= 1e-6 * force.norm()
-                && penetration <= 1e-3 * scale
-            {
-                break;
-            }
-            self.residual(f, &x, &u, &mut tan, &mut b);
-            let held: Vec<Held> = contacts
-                .iter()
-                .map(|c| Held {
-                    node: c.node,
-                    normal: c.normal,
-                    depth: c.depth,
-                })
-                .collect();
-            let pushed: Vec<cg::Pushed> = tris
-                .iter()
-                .map(|t| cg::Pushed {
-                    nodes: t.nodes,
-                    weights: t.weights,
-                    normal: t.normal,
-                    depth: t.depth,
-                    stiffness: kappa,
-                    preload: preload.get(&t.nodes).copied().unwrap_or(0.0),
-                })
-                .collect();
-            cg::solve_constrained(
-                |p, ap| self.tangent_apply(&tan, p, ap),
-                &self.jacobi,
-                &b,
-                (&held, &pushed),
-                &mut d,
-                (&mut lambda, &mut lambda_tri),
-                tol,
-                50_000,
-                &mut s,
-                &mut hs,
+        let mut penetration = f64::INFINITY;
+        'outer: for _ in 0..OUTER_ROUNDS {
+            // The farthest a triangle with a multiplier may be and still push.
+            let gap = lambda.values().fold(0.0f64, |g, l| g.max(l / kappa));
+            self.evaluate(
+                &u,
+                f,
+                x0,
+                world,
+                inv_mass,
+                (&lambda, kappa, gap),
+                &mut tan,
+                &mut ev,
             );
-            for (ui, di) in u.iter_mut().zip(&d) {
-                *ui += di;
+            scale = ev.contacts.iter().map(|c| c.depth).fold(scale, f64::max);
+            // Newton on the augmented energy, a line search on it.
+            loop {
+                if rounds >= max_rounds {
+                    break 'outer;
+                }
+                rounds += 1;
+                let pushed: Vec<cg::Pushed> = ev
+                    .contacts
+                    .iter()
+                    .zip(&ev.push)
+                    .filter(|(_, p)| **p > 0.0)
+                    .map(|(c, _)| cg::Pushed {
+                        nodes: c.nodes,
+                        weights: c.weights,
+                        normal: c.normal,
+                        depth: c.depth,
+                        stiffness: kappa,
+                        preload: lambda.get(&(c.tool, c.nodes)).copied().unwrap_or(0.0),
+                    })
+                    .collect();
+                cg::solve_constrained(
+                    |p, ap| self.tangent_apply(&tan, p, ap),
+                    &self.jacobi,
+                    &ev.internal,
+                    (&[], &pushed),
+                    &mut d,
+                    (&mut held_l, &mut pushed_l),
+                    tol,
+                    50_000,
+                    &mut s,
+                    &mut hs,
+                );
+                // The slope of the augmented energy along d: minus its force's work.
+                let slope = -ev
+                    .total
+                    .iter()
+                    .zip(&d)
+                    .map(|(r, di)| r.dot(di))
+                    .sum::<f64>();
+                // Not a descent direction (or NaN): no step to take.
+                if slope.is_nan() || slope >= 0.0 {
+                    break;
+                }
+                let mut alpha = 1.0;
+                let mut accepted = false;
+                let mut trial_tan = Tangent {
+                    rot: tan.rot.clone(),
+                    r: tan.r.clone(),
+                };
+                for _ in 0..40 {
+                    for ((t, ui), di) in ut.iter_mut().zip(&u).zip(&d) {
+                        *t = ui + di * alpha;
+                    }
+                    self.evaluate(
+                        &ut,
+                        f,
+                        x0,
+                        world,
+                        inv_mass,
+                        (&lambda, kappa, gap),
+                        &mut trial_tan,
+                        &mut trial,
+                    );
+                    // Near the solution the energy's decrease is below its
+                    // round-off: a full step that lowers the force is taken too.
+                    let flat = (trial.merit - ev.merit).abs() <= 1e-12 * ev.merit.abs();
+                    let lower = alpha == 1.0 && flat && trial.force_norm() < ev.force_norm();
+                    if trial.merit <= ev.merit + 1e-4 * alpha * slope || lower {
+                        accepted = true;
+                        break;
+                    }
+                    alpha *= 0.5;
+                }
+                if !accepted {
+                    break;
+                }
+                std::mem::swap(&mut u, &mut ut);
+                std::mem::swap(&mut ev, &mut trial);
+                tan = trial_tan;
+                let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
+                let moved = alpha * d.iter().map(|v| v.norm()).fold(0.0, f64::max);
+                // Inexact: to a tenth of the distance the multipliers leave.
+                let pen = ev
+                    .contacts
+                    .iter()
+                    .zip(&ev.push)
+                    .map(|(c, p)| if *p > 0.0 { c.depth.abs() } else { c.depth })
+                    .fold(0.0, f64::max);
+                if moved <= (NEWTON_STEP * umax).max(0.1 * pen) {
+                    break;
+                }
             }
-            let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
-            step = d.iter().map(|v| v.norm()).fold(0.0, f64::max) / umax.max(1e-300);
-            kept = contacts
+            // The multipliers take the springs' forces (Uzawa).
+            lambda.clear();
+            for (c, &p) in ev.contacts.iter().zip(&ev.push) {
+                if p > 0.0 {
+                    *lambda.entry((c.tool, c.nodes)).or_insert(0.0) = p;
+                }
+            }
+            // Done when no triangle is inside and every pushing one touches (its
+            // multiplier would not change).
+            penetration = ev.contacts.iter().map(|c| c.depth).fold(0.0, f64::max);
+            let off = ev
+                .contacts
                 .iter()
-                .zip(&lambda)
-                .filter(|(_, l)| **l > 0.0)
-                .map(|(c, _)| *c)
-                .collect();
-            let pushed = tris.iter().zip(&lambda_tri).filter(|(_, l)| **l > 0.0);
-            kept_tris = pushed.clone().map(|(t, _)| *t).collect();
-            preload = pushed.map(|(t, l)| (t.nodes, *l)).collect();
-            std::mem::swap(&mut solved, &mut contacts);
-            std::mem::swap(&mut tris_solved, &mut tris);
-            last_force = force;
-            force = solved
-                .iter()
-                .zip(&lambda)
-                .map(|(c, l)| -c.normal * *l)
-                .chain(
-                    tris_solved
-                        .iter()
-                        .zip(&lambda_tri)
-                        .map(|(t, l)| -t.normal * *l),
-                )
-                .sum();
+                .zip(&ev.push)
+                .filter(|(_, p)| **p > 0.0)
+                .map(|(c, _)| c.depth.abs())
+                .fold(penetration, f64::max);
+            scale = scale.max(off);
+            if off <= PENETRATION * scale.max(1e-12) {
+                break;
+            }
         }
-        // `force`: that of the last solve, each held node pushed by lambda along n.
+        let force: Vec3 = ev
+            .contacts
+            .iter()
+            .zip(&ev.push)
+            .map(|(c, p)| -c.normal * *p)
+            .sum();
         ContactSolution {
             u,
             force,
-            held: solved.len() + tris_solved.len(),
+            held: ev.push.iter().filter(|p| **p > 0.0).count(),
             rounds,
             penetration,
         }
+    }
+
+    /// The augmented energy at `u` and its force (module docs) into `ev`; the
+    /// rotations of `tan` updated.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &self,
+        u: &[Vec3],
+        f: &[Vec3],
+        x0: &[Vec3],
+        world: &mut crate::contact::ContactWorld,
+        inv_mass: &[f64],
+        (lambda, kappa, gap): (&Multipliers, f64, f64),
+        tan: &mut Tangent,
+        ev: &mut Evaluation,
+    ) {
+        for ((xi, x0i), ui) in ev.x.iter_mut().zip(x0).zip(u) {
+            *xi = x0i + ui;
+        }
+        world.prepare(&ev.x, inv_mass, 0, 1);
+        world.tri_gaps(&ev.x, gap, &mut ev.contacts);
+        let x = std::mem::take(&mut ev.x);
+        let elastic = self.residual(f, &x, u, tan, &mut ev.internal);
+        ev.x = x;
+        let work: f64 = f.iter().zip(u).map(|(a, b)| a.dot(b)).sum();
+        ev.push.clear();
+        ev.total.copy_from_slice(&ev.internal);
+        let mut contact = 0.0;
+        for c in &ev.contacts {
+            let l = lambda.get(&(c.tool, c.nodes)).copied().unwrap_or(0.0);
+            let p = (l + kappa * c.depth).max(0.0);
+            contact += p * p / (2.0 * kappa);
+            ev.push.push(p);
+            for k in 0..3 {
+                let i = c.nodes[k] as usize;
+                if !self.fixed[i] {
+                    ev.total[i] += c.normal * (p * c.weights[k]);
+                }
+            }
+        }
+        ev.merit = elastic - work + contact;
     }
 
     /// The static displacement of a model's mesh under its own weight: lumped gravity

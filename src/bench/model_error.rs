@@ -45,9 +45,9 @@
 //!   in steps of 10 ms with 4 quasi-Newton iterations and CG to 1e-9, run to rest
 //!   (drag on), i.e. the
 //!   minimum of that energy under gravity: converged nonlinear statics (contact in
-//!   the solve, [`crate::sim::implicit`]; for `block_press`, symplectic Euler at 16
-//!   substeps and 10 iterations, since the implicit solve holds nodes but not the
-//!   triangles a ball penetrates between them);
+//!   the solve, [`crate::sim::implicit`]; for `block_press` the static solve
+//!   with the same contact, [`press_reference_nonlinear`]; for `organ_press`,
+//!   symplectic Euler at 16 substeps and 10 iterations);
 //! - numerical error: against the same material run to rest by its converged
 //!   setting (FEM: the same as above with its own energy; springs: 16 substeps and
 //!   10 constraint iterations).
@@ -99,6 +99,9 @@ pub struct ModelRow {
     pub hertz: f64,
     /// The press cases: the static linear FEM reference's force with the same contact (N).
     pub ref_force: f64,
+    /// `block_press`: the Neo-Hookean statics' force with the same contact (N); NaN
+    /// otherwise.
+    pub nh_force: f64,
     /// The press cases: lateral over normal tool force.
     pub lateral: f64,
     /// The press cases: the static reference's lateral over normal force (0 on a
@@ -337,7 +340,23 @@ pub fn run_all(
         let mut sc = load(root, case, "springs", &EXPLICIT_CONVERGED)?;
         converged.insert("springs", run(&mut sc, steps).x);
         let disp = |x: &[Vec3]| -> Vec<Vec3> { x.iter().zip(&x0).map(|(a, b)| a - b).collect() };
-        let nh = disp(&converged["neo_hookean"]);
+        // The ball's press: the Neo-Hookean statics with the same contact, solved.
+        let mut nh_force = f64::NAN;
+        let nh = if case == "block_press" {
+            progress.set_message(format!("{case}: Neo-Hookean statics"));
+            let r = press_reference_nonlinear(&load(root, case, "neo_hookean", &[])?, steps)?;
+            if r.penetration > 1e-9 {
+                anyhow::bail!(
+                    "{case}: the Neo-Hookean press reference did not converge ({:.3e} m of penetration left after {} steps)",
+                    r.penetration,
+                    r.rounds
+                );
+            }
+            nh_force = r.force.z;
+            r.u
+        } else {
+            disp(&converged["neo_hookean"])
+        };
         for (material, label, set) in settings(quick, case) {
             progress.set_message(format!("{case}: {material}, {label}"));
             let mut sc = load(root, case, material, &set)?;
@@ -362,6 +381,7 @@ pub fn run_all(
                 analytic_dz,
                 refined_dz,
                 ref_force: if press { ref_force } else { f64::NAN },
+                nh_force,
                 force: if press { r.force } else { f64::NAN },
                 // Hertz only where the body is nearly a half-space under the ball.
                 hertz: if case == "block_press" {
@@ -382,7 +402,7 @@ pub fn run_all(
     std::fs::create_dir_all(out)?;
     let mut w = Table::create(
         &out.join("model_error.csv"),
-        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,probe_dz_m,euler_bernoulli_dz_m,refined_linear_fem_dz_m,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal,linear_fem_contact_lateral_over_normal",
+        "case,material,setting,stable,step_ms,num_err,err_vs_linear_fem,err_vs_neo_hookean_statics,drift_vs_linear_fem,sag_err_vs_linear_fem,probe_dz_m,euler_bernoulli_dz_m,refined_linear_fem_dz_m,tool_force_n,linear_fem_contact_force_n,hertz_n,lateral_over_normal,linear_fem_contact_lateral_over_normal,neo_hookean_statics_contact_force_n",
     )?;
     for r in &rows {
         w.row([
@@ -404,6 +424,7 @@ pub fn run_all(
             format!("{:.5}", r.hertz),
             format!("{:.4e}", r.lateral),
             format!("{:.4e}", r.ref_lateral),
+            format!("{:.5}", r.nh_force),
         ])?;
     }
     w.finish()?;
@@ -472,7 +493,7 @@ pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem
 
 /// [`press_reference`] with the scene's own FEM energy in place of linear
 /// elasticity ([`StaticFem::nonlinear`]): the converged nonlinear statics of the
-/// press, at most 400 rounds.
+/// press, at most 400 Newton steps at each of the load path's poses.
 pub fn press_reference_nonlinear(
     base: &Scenario,
     t_end: f64,
@@ -486,28 +507,60 @@ fn press_reference_of(
     nonlinear: bool,
 ) -> anyhow::Result<super::fem::ContactSolution> {
     let m = &base.sim.model;
-    let mut world = base.sim.contact.clone();
-    for (tool, tr) in world.tools.iter_mut().zip(&base.trajectories) {
-        if let Some(tr) = tr {
-            tool.teleport(tr.at(t_end));
-        }
-    }
     let Some(mat) = base.sim.params.fem else {
         anyhow::bail!(
             "the press reference needs the scene's E and nu: load it with an FEM material"
         );
     };
-    let (fem, rounds) = if nonlinear {
-        (StaticFem::nonlinear(m, mat), 400)
-    } else {
-        (
-            StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed),
-            60,
-        )
+    let mut world = base.sim.contact.clone();
+    let pose_at = |world: &mut crate::contact::ContactWorld, t: f64| {
+        for (tool, tr) in world.tools.iter_mut().zip(&base.trajectories) {
+            if let Some(tr) = tr {
+                tool.teleport(tr.at(t));
+            }
+        }
     };
     let f = vec![Vec3::zeros(); m.mesh.nodes.len()];
-    Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, rounds))
+    if !nonlinear {
+        pose_at(&mut world, t_end);
+        let fem = StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed);
+        return Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400));
+    }
+    // A load path: the tools' poses at PATH_STEPS times up to `t_end`, each solve
+    // starting from the last one's displacement. Jumping from rest to a deep press,
+    // the first rounds push the contact nodes centimetres at once, the tangent is
+    // far from the energy's, and at 5 mm the triangle set cycled without settling.
+    let fem = StaticFem::nonlinear(m, mat);
+    let mut u = vec![Vec3::zeros(); m.mesh.nodes.len()];
+    let mut rounds = 0;
+    let mut last = None;
+    let mut at = None;
+    for k in 1..=PATH_STEPS {
+        let t = t_end * k as f64 / PATH_STEPS as f64;
+        let poses: Vec<_> = base
+            .trajectories
+            .iter()
+            .map(|tr| tr.as_ref().map(|tr| tr.at(t)))
+            .collect();
+        if at.as_ref() == Some(&poses) {
+            continue;
+        }
+        at = Some(poses);
+        pose_at(&mut world, t);
+        let mut s =
+            fem.solve_contact_from(u, &f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400);
+        rounds += s.rounds;
+        u = std::mem::take(&mut s.u);
+        last = Some(s);
+    }
+    let mut s = last.expect("at least one step");
+    s.u = u;
+    s.rounds = rounds;
+    Ok(s)
 }
+
+/// The poses of the nonlinear press reference's load path.
+const PATH_STEPS: usize = 8;
 
 /// The number of rows [`run_all`] makes (for a progress bar).
 pub fn count(quick: bool, only: &[String]) -> usize {

@@ -8,6 +8,11 @@
 //! a depth there), each row one mesh and depth:
 //! - `linear FEM + contact`: the static reference on that mesh
 //!   ([`super::fem::StaticFem::solve_contact`], frictionless);
+//! - `Neo-Hookean + contact`: the converged nonlinear statics of the material
+//!   Palpate runs, with the same contact, on the 5 mm mesh
+//!   ([`super::model_error::press_reference_nonlinear`]; not in `--quick`): the
+//!   reference at depth, where the contact nodes take strains of 10 to 40 % and
+//!   linear FEM is no longer the physics;
 //! - `Hertz`: `4/3 E/(1 - nu^2) sqrt(R) d^1.5`, a half-space at small depth;
 //! - `Palpate`: the recommended 1 kHz material (stable Neo-Hookean, symplectic
 //!   Euler, the scene's damping and limits), the ball ramped to its depth over
@@ -21,7 +26,7 @@
 //! the same mesh.
 
 use super::accuracy::run;
-use super::model_error::press_reference;
+use super::model_error::{press_reference, press_reference_nonlinear};
 use super::plot::{loglog, Series};
 use super::table::Table;
 use crate::scene::{self, Scenario};
@@ -38,6 +43,9 @@ pub struct PressRow {
     pub depth: f64,
     /// Static linear FEM with the same contact (N).
     pub reference: f64,
+    /// The material's converged nonlinear statics with the same contact (N; NaN
+    /// where not run).
+    pub nonlinear: f64,
     /// Hertz's force (N).
     pub hertz: f64,
     /// Palpate's normal force (N; NaN where not run).
@@ -109,6 +117,21 @@ pub fn run_all(
             ));
             let mut sc = load(root, k, depth, substeps, 0.75 * t_end)?;
             let r = press_reference(&sc, t_end)?;
+            // The nonlinear statics take a minute or two a depth: the bundled mesh.
+            let nonlinear = if k == 1 && !quick {
+                let nl = press_reference_nonlinear(&sc, t_end)?;
+                if nl.penetration > 1e-9 {
+                    anyhow::bail!(
+                        "the Neo-Hookean press reference at {} mm did not converge: {:.3e} m of penetration left after {} steps",
+                        depth * 1e3,
+                        nl.penetration,
+                        nl.rounds
+                    );
+                }
+                nl.force.z
+            } else {
+                f64::NAN
+            };
             let (palpate, lateral, spread, step_ms) = if sim {
                 let o = run(&mut sc, t_end);
                 let f = o.force_vec;
@@ -126,6 +149,7 @@ pub fn run_all(
                 tets: sc.sim.model.tets.nodes.len(),
                 depth,
                 reference: r.force.z,
+                nonlinear,
                 hertz: 4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * depth.powf(1.5),
                 palpate,
                 lateral,
@@ -138,7 +162,7 @@ pub fn run_all(
     std::fs::create_dir_all(out)?;
     let mut w = Table::create(
         &out.join("press.csv"),
-        "cell_m,tets,depth_m,linear_fem_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,palpate_force_spread,step_ms",
+        "cell_m,tets,depth_m,linear_fem_contact_n,neo_hookean_contact_n,hertz_n,palpate_n,palpate_lateral_over_normal,palpate_force_spread,step_ms",
     )?;
     for r in &rows {
         w.row([
@@ -146,6 +170,7 @@ pub fn run_all(
             r.tets.to_string(),
             r.depth.to_string(),
             format!("{:.6}", r.reference),
+            format!("{:.6}", r.nonlinear),
             format!("{:.6}", r.hertz),
             format!("{:.6}", r.palpate),
             format!("{:.4e}", r.lateral),
@@ -173,6 +198,18 @@ pub fn run_all(
                 .map(|r| (r.depth * 1e3, r.reference))
                 .collect(),
         });
+        let nonlinear: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(on)
+            .filter(|r| r.nonlinear.is_finite())
+            .map(|r| (r.depth * 1e3, r.nonlinear))
+            .collect();
+        if !nonlinear.is_empty() {
+            series.push(Series {
+                name: format!("Neo-Hookean statics + contact, {:.2} mm cells", cell * 1e3),
+                points: nonlinear,
+            });
+        }
         if sim {
             series.push(Series {
                 name: format!("Palpate neo_hookean, {:.2} mm cells", cell * 1e3),

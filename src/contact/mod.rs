@@ -46,7 +46,7 @@
 //! 0.083 N at 1 mm, and any compliance above zero settled it on the ball's side,
 //! 30 % under the static reference. Pushing those faces too (as the static
 //! reference and the implicit solve do, [`ContactWorld::tri_contacts`]) makes the
-//! force steady (standard deviations of 0.07 and 0.11 %), 6.0 and 0.9 % under the
+//! force steady (standard deviations of 0.07 and 0.11 %), 5.2 and 1.7 % under the
 //! static linear reference (`tests/fem_contact.rs`). The six-tet block's deeper
 //! presses, where several nodes touch, are unchanged. On the five-tet split at
 //! 5 mm, where the strain limit (`tau0` 0.2) is reached under the ball, the limit
@@ -824,6 +824,83 @@ impl ContactWorld {
         }
     }
 
+    /// The static reference's contact points ([`crate::bench::fem`]) within `gap` of
+    /// a tool (after [`ContactWorld::prepare`]), each with the tool's outward normal
+    /// and its signed depth (negative outside, down to `-gap`):
+    /// - every candidate node, as a [`TriContact`] whose corners are that node
+    ///   thrice, with weights `(1, 0, 0)`;
+    /// - every surface triangle's point deepest in the tool where that point is
+    ///   deeper than the triangle's corners (the tool between the nodes: a ball
+    ///   over a face), with its barycentric weights.
+    ///
+    /// A flat tool on a flat face is deepest at a corner or equally deep all over,
+    /// so it gets node points only: one constraint a node, none twice.
+    pub fn tri_gaps(&self, x: &[Vec3], gap: f64, out: &mut Vec<TriContact>) {
+        out.clear();
+        for (ti, t) in self.tools.iter().enumerate() {
+            if !t.active || t.is_mesh {
+                continue;
+            }
+            let reach = t.aabb(&t.sub_pose, gap);
+            let depth_of = |p: &Vec3| -> Option<(Vec3, f64)> {
+                if !reach.contains(p) || !p.iter().all(|c| c.is_finite()) {
+                    return None;
+                }
+                let q = Point3::from(*p);
+                let (point, inside) = t.projection(&t.sub_pose, &q);
+                let delta = point - q;
+                let dist = delta.norm();
+                if dist <= 0.0 {
+                    return None;
+                }
+                let (n, d) = if inside {
+                    (delta / dist, dist)
+                } else {
+                    (-delta / dist, -dist)
+                };
+                (d > -gap).then_some((n, d))
+            };
+            for &v in &t.cand_nodes {
+                if let Some((normal, depth)) = depth_of(&x[v as usize]) {
+                    out.push(TriContact {
+                        tool: ti as u32,
+                        nodes: [v; 3],
+                        weights: [1.0, 0.0, 0.0],
+                        normal,
+                        depth,
+                    });
+                }
+            }
+            for &tri in &t.cand_tris {
+                let f = self.tris[tri as usize];
+                let Some([a, b, c]) = corners_within(x, f, &reach) else {
+                    continue;
+                };
+                let Some((depth, normal, on_tri, _)) = tri_gap(t, &a, &b, &c, gap) else {
+                    continue;
+                };
+                let weights = barycentric(&a, &b, &c, &on_tri);
+                if weights.iter().any(|w| *w > 1.0 - 1e-9) {
+                    continue;
+                }
+                let corner = [a, b, c]
+                    .iter()
+                    .map(|p| depth_of(p).map_or(-gap, |(_, d)| d))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                if depth <= corner + 1e-6 * corner.abs().max(depth.abs()) + self.slack {
+                    continue;
+                }
+                out.push(TriContact {
+                    tool: ti as u32,
+                    nodes: f,
+                    weights,
+                    normal,
+                    depth,
+                });
+            }
+        }
+    }
+
     /// Adds the forces of the implicit solve's triangle contacts: `lambda[k]` (N)
     /// pushed the point of `contacts[k]` along its normal.
     pub fn add_pushed_forces(&mut self, contacts: &[TriContact], lambda: &[f64], x: &[Vec3]) {
@@ -933,6 +1010,18 @@ fn corners_within(x: &[Vec3], f: [u32; 3], reach: &Aabb) -> Option<[Vec3; 3]> {
 /// A ball is handled exactly and cheaply (closest point of the triangle to its
 /// centre); other convex shapes go through parry's `contact` query (GJK/EPA).
 fn tri_penetration(t: &Tool, a: &Vec3, b: &Vec3, c: &Vec3) -> Option<(f64, Vec3, Vec3, Vec3)> {
+    tri_gap(t, a, b, c, 0.0)
+}
+
+/// [`tri_penetration`], also for a triangle up to `prediction` outside the tool
+/// (then the depth is negative, minus the gap).
+fn tri_gap(
+    t: &Tool,
+    a: &Vec3,
+    b: &Vec3,
+    c: &Vec3,
+    prediction: f64,
+) -> Option<(f64, Vec3, Vec3, Vec3)> {
     let tri = Triangle::new(Point3::from(*a), Point3::from(*b), Point3::from(*c));
     if let Some(ball) = t.shape.as_ball() {
         let centre = Point3::from(t.sub_pose.translation.vector);
@@ -941,7 +1030,7 @@ fn tri_penetration(t: &Tool, a: &Vec3, b: &Vec3, c: &Vec3) -> Option<(f64, Vec3,
             .point;
         let d = q - centre;
         let dist = d.norm();
-        if dist >= ball.radius || dist <= 0.0 {
+        if dist >= ball.radius + prediction || dist <= 0.0 {
             return None;
         }
         let n = d / dist;
@@ -952,9 +1041,15 @@ fn tri_penetration(t: &Tool, a: &Vec3, b: &Vec3, c: &Vec3) -> Option<(f64, Vec3,
             centre.coords + n * ball.radius,
         ));
     }
-    let ct = parry3d_f64::query::contact(&t.sub_pose, &*t.shape, &Isometry3::identity(), &tri, 0.0)
-        .ok()??;
-    (ct.dist < 0.0).then(|| {
+    let ct = parry3d_f64::query::contact(
+        &t.sub_pose,
+        &*t.shape,
+        &Isometry3::identity(),
+        &tri,
+        prediction,
+    )
+    .ok()??;
+    (ct.dist < prediction).then(|| {
         (
             -ct.dist,
             ct.normal1.into_inner(),

@@ -56,9 +56,11 @@
 //! ([`Simulation::implicit_contact_velocities`]). Without these a point pushed
 //! exactly onto the surface dropped out of the next round and the body sprang back
 //! into the tool: on the image mesh the ball's force alternated step by step between
-//! 0.0006 and 0.0126 N (the static reference: 0.0037 N; now a steady 0.0031 N), and
-//! on the block the straight press had a lateral force of 8.5 % of the normal one
-//! (now 1 %, and 0.350 N against the reference's 0.351 N).
+//! 0.0006 and 0.0126 N (the static reference, converged: 0.0033 N; now a steady
+//! 0.0031 N), and on the block the straight press had a lateral force of 8.5 % of
+//! the normal one (now 1 %; 0.350 N against the 0.351 N of the reference's old
+//! active-set solve, which stopped short: converged, linear FEM gives 0.381 N and the
+//! Neo-Hookean statics 0.401 N).
 
 use super::cg::{Held, Pushed};
 use super::Simulation;

@@ -340,7 +340,7 @@ type Multipliers = HashMap<(u32, [u32; 3]), f64>;
 /// The state of a solve with contact at one displacement (module docs).
 struct Evaluation {
     x: Vec<Vec3>,
-    /// The triangles within reach and their signed depth.
+    /// The contact points within reach and their signed depth.
     contacts: Vec<crate::contact::TriContact>,
     /// Each contact's push `max(0, lambda + kappa depth)` (N).
     push: Vec<f64>,
@@ -354,6 +354,16 @@ struct Evaluation {
 }
 
 impl Evaluation {
+    /// How far the multipliers still are from the solution: the deepest point
+    /// inside the tool, or the farthest pushing point off its surface (m).
+    fn off(&self) -> f64 {
+        self.contacts
+            .iter()
+            .zip(&self.push)
+            .map(|(c, p)| if *p > 0.0 { c.depth.abs() } else { c.depth })
+            .fold(0.0, f64::max)
+    }
+
     /// `|total|`, the augmented energy's gradient.
     fn force_norm(&self) -> f64 {
         self.total
@@ -382,7 +392,7 @@ pub struct ContactSolution {
     pub u: Vec<Vec3>,
     /// Force of the body on the tools, summed (N).
     pub force: Vec3,
-    /// Triangles pushing at the end.
+    /// Contact points pushing at the end.
     pub held: usize,
     /// Newton steps, over every multiplier update.
     pub rounds: usize,
@@ -430,7 +440,7 @@ impl StaticFem {
             rot: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
         };
-        // The penalty: ten times the mean stiffness of a node.
+        // The penalty: KAPPA mean stiffnesses of a node.
         let free: Vec<f64> = self
             .jacobi
             .iter()
@@ -438,10 +448,14 @@ impl StaticFem {
             .map(|w| 1.0 / w.x)
             .collect();
         let kappa = KAPPA * free.iter().sum::<f64>() / free.len().max(1) as f64;
-        // The multipliers, per tool and triangle.
+        // The multipliers, per tool and point.
         let mut lambda = Multipliers::new();
         let mut ev = Evaluation::new(n);
         let mut trial = Evaluation::new(n);
+        let mut trial_tan = Tangent {
+            rot: tan.rot.clone(),
+            r: tan.r.clone(),
+        };
         let (mut d, mut ut) = (vec![Vec3::zeros(); n], vec![Vec3::zeros(); n]);
         let (mut held_l, mut pushed_l) = (Vec::new(), Vec::new());
         let (mut s, mut hs) = (cg::Scratch::default(), cg::HeldScratch::default());
@@ -507,10 +521,8 @@ impl StaticFem {
                 }
                 let mut alpha = 1.0;
                 let mut accepted = false;
-                let mut trial_tan = Tangent {
-                    rot: tan.rot.clone(),
-                    r: tan.r.clone(),
-                };
+                trial_tan.rot.clone_from(&tan.rot);
+                trial_tan.r.clone_from(&tan.r);
                 for _ in 0..40 {
                     for ((t, ui), di) in ut.iter_mut().zip(&u).zip(&d) {
                         *t = ui + di * alpha;
@@ -540,17 +552,11 @@ impl StaticFem {
                 }
                 std::mem::swap(&mut u, &mut ut);
                 std::mem::swap(&mut ev, &mut trial);
-                tan = trial_tan;
+                std::mem::swap(&mut tan, &mut trial_tan);
                 let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
                 let moved = alpha * d.iter().map(|v| v.norm()).fold(0.0, f64::max);
                 // Inexact: to a tenth of the distance the multipliers leave.
-                let pen = ev
-                    .contacts
-                    .iter()
-                    .zip(&ev.push)
-                    .map(|(c, p)| if *p > 0.0 { c.depth.abs() } else { c.depth })
-                    .fold(0.0, f64::max);
-                if moved <= (NEWTON_STEP * umax).max(0.1 * pen) {
+                if moved <= (NEWTON_STEP * umax).max(0.1 * ev.off()) {
                     break;
                 }
             }
@@ -561,16 +567,10 @@ impl StaticFem {
                     *lambda.entry((c.tool, c.nodes)).or_insert(0.0) = p;
                 }
             }
-            // Done when no triangle is inside and every pushing one touches (its
+            // Done when no point is inside and every pushing one touches (its
             // multiplier would not change).
             penetration = ev.contacts.iter().map(|c| c.depth).fold(0.0, f64::max);
-            let off = ev
-                .contacts
-                .iter()
-                .zip(&ev.push)
-                .filter(|(_, p)| **p > 0.0)
-                .map(|(c, _)| c.depth.abs())
-                .fold(penetration, f64::max);
+            let off = ev.off();
             scale = scale.max(off);
             if off <= PENETRATION * scale.max(1e-12) {
                 break;
@@ -610,9 +610,7 @@ impl StaticFem {
         }
         world.prepare(&ev.x, inv_mass, 0, 1);
         world.tri_gaps(&ev.x, gap, &mut ev.contacts);
-        let x = std::mem::take(&mut ev.x);
-        let elastic = self.residual(f, &x, u, tan, &mut ev.internal);
-        ev.x = x;
+        let elastic = self.residual(f, &ev.x, u, tan, &mut ev.internal);
         let work: f64 = f.iter().zip(u).map(|(a, b)| a.dot(b)).sum();
         ev.push.clear();
         ev.total.copy_from_slice(&ev.internal);

@@ -344,14 +344,8 @@ pub fn run_all(
         let mut nh_force = f64::NAN;
         let nh = if case == "block_press" {
             progress.set_message(format!("{case}: Neo-Hookean statics"));
-            let r = press_reference_nonlinear(&load(root, case, "neo_hookean", &[])?, steps)?;
-            if r.penetration > 1e-9 {
-                anyhow::bail!(
-                    "{case}: the Neo-Hookean press reference did not converge ({:.3e} m of penetration left after {} steps)",
-                    r.penetration,
-                    r.rounds
-                );
-            }
+            let r = press_reference_nonlinear(&load(root, case, "neo_hookean", &[])?, steps)
+                .map_err(|e| anyhow::anyhow!("{case}: {e}"))?;
             nh_force = r.force.z;
             r.u
         } else {
@@ -493,7 +487,8 @@ pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem
 
 /// [`press_reference`] with the scene's own FEM energy in place of linear
 /// elasticity ([`StaticFem::nonlinear`]): the converged nonlinear statics of the
-/// press, at most 400 Newton steps at each of the load path's poses.
+/// press, at most 400 Newton steps at each of the load path's poses; an error
+/// when that leaves more than 1e-9 m of penetration.
 pub fn press_reference_nonlinear(
     base: &Scenario,
     t_end: f64,
@@ -513,50 +508,58 @@ fn press_reference_of(
         );
     };
     let mut world = base.sim.contact.clone();
-    let pose_at = |world: &mut crate::contact::ContactWorld, t: f64| {
-        for (tool, tr) in world.tools.iter_mut().zip(&base.trajectories) {
-            if let Some(tr) = tr {
-                tool.teleport(tr.at(t));
+    // The tools' poses at time `t` (none for a tool without a trajectory).
+    let poses_at = |t: f64| -> Vec<_> {
+        base.trajectories
+            .iter()
+            .map(|tr| tr.as_ref().map(|tr| tr.at(t)))
+            .collect()
+    };
+    let teleport = |world: &mut crate::contact::ContactWorld, poses: &[Option<_>]| {
+        for (tool, pose) in world.tools.iter_mut().zip(poses) {
+            if let Some(pose) = pose {
+                tool.teleport(*pose);
             }
         }
     };
     let f = vec![Vec3::zeros(); m.mesh.nodes.len()];
     if !nonlinear {
-        pose_at(&mut world, t_end);
+        teleport(&mut world, &poses_at(t_end));
         let fem = StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed);
         return Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400));
     }
-    // A load path: the tools' poses at PATH_STEPS times up to `t_end`, each solve
-    // starting from the last one's displacement. Jumping from rest to a deep press,
-    // the first rounds push the contact nodes centimetres at once, the tangent is
-    // far from the energy's, and at 5 mm the triangle set cycled without settling.
+    // A load path: the tools' poses at PATH_STEPS times up to `t_end` (a pose
+    // repeated is skipped), each solve starting from the last one's displacement.
+    // It came in when the reference's contact was an active set, which at 5 mm,
+    // jumping from rest, cycled without settling; the augmented Lagrangian solve
+    // was measured with it only.
     let fem = StaticFem::nonlinear(m, mat);
     let mut u = vec![Vec3::zeros(); m.mesh.nodes.len()];
-    let mut rounds = 0;
-    let mut last = None;
-    let mut at = None;
+    let (mut rounds, mut penetration, mut force) = (0, 0.0, Vec3::zeros());
+    let (mut held, mut at) = (0, None);
     for k in 1..=PATH_STEPS {
-        let t = t_end * k as f64 / PATH_STEPS as f64;
-        let poses: Vec<_> = base
-            .trajectories
-            .iter()
-            .map(|tr| tr.as_ref().map(|tr| tr.at(t)))
-            .collect();
+        let poses = poses_at(t_end * k as f64 / PATH_STEPS as f64);
         if at.as_ref() == Some(&poses) {
             continue;
         }
+        teleport(&mut world, &poses);
         at = Some(poses);
-        pose_at(&mut world, t);
-        let mut s =
-            fem.solve_contact_from(u, &f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400);
-        rounds += s.rounds;
-        u = std::mem::take(&mut s.u);
-        last = Some(s);
+        let s = fem.solve_contact_from(u, &f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400);
+        (u, rounds) = (s.u, rounds + s.rounds);
+        (penetration, force, held) = (s.penetration, s.force, s.held);
     }
-    let mut s = last.expect("at least one step");
-    s.u = u;
-    s.rounds = rounds;
-    Ok(s)
+    if penetration > 1e-9 {
+        anyhow::bail!(
+            "the Neo-Hookean press reference did not converge: {penetration:.3e} m of penetration left after {rounds} Newton steps"
+        );
+    }
+    Ok(super::fem::ContactSolution {
+        u,
+        force,
+        held,
+        rounds,
+        penetration,
+    })
 }
 
 /// The poses of the nonlinear press reference's load path.

@@ -119,15 +119,8 @@ pub fn run_all(
             let r = press_reference(&sc, t_end)?;
             // The nonlinear statics take a minute or two a depth: the bundled mesh.
             let nonlinear = if k == 1 && !quick {
-                let nl = press_reference_nonlinear(&sc, t_end)?;
-                if nl.penetration > 1e-9 {
-                    anyhow::bail!(
-                        "the Neo-Hookean press reference at {} mm did not converge: {:.3e} m of penetration left after {} steps",
-                        depth * 1e3,
-                        nl.penetration,
-                        nl.rounds
-                    );
-                }
+                let nl = press_reference_nonlinear(&sc, t_end)
+                    .map_err(|e| anyhow::anyhow!("{} mm deep: {e}", depth * 1e3))?;
                 nl.force.z
             } else {
                 f64::NAN

@@ -690,21 +690,10 @@ impl ContactWorld {
     /// only when it was `kept` (its normal of the last round, also used where `p`
     /// lies on the surface, where the projection gives no direction); else `None`.
     fn signed_contact(&self, t: &Tool, p: &Vec3, kept: Option<Vec3>) -> Option<(Vec3, f64)> {
-        let q = Point3::from(*p);
-        let (point, inside) = t.projection(&t.sub_pose, &q);
-        if !inside && kept.is_none() {
-            return None;
-        }
-        let delta = point - q;
-        let dist = delta.norm();
-        if dist > self.slack {
-            Some(if inside {
-                (delta / dist, dist)
-            } else {
-                (-delta / dist, -dist)
-            })
-        } else {
-            kept.map(|n| (n, 0.0))
+        match signed_projection(t, p, self.slack) {
+            Some((n, depth)) if depth > 0.0 || kept.is_some() => Some((n, depth)),
+            Some(_) => None,
+            None => kept.map(|n| (n, 0.0)),
         }
     }
 
@@ -846,19 +835,7 @@ impl ContactWorld {
                 if !reach.contains(p) || !p.iter().all(|c| c.is_finite()) {
                     return None;
                 }
-                let q = Point3::from(*p);
-                let (point, inside) = t.projection(&t.sub_pose, &q);
-                let delta = point - q;
-                let dist = delta.norm();
-                if dist <= 0.0 {
-                    return None;
-                }
-                let (n, d) = if inside {
-                    (delta / dist, dist)
-                } else {
-                    (-delta / dist, -dist)
-                };
-                (d > -gap).then_some((n, d))
+                signed_projection(t, p, 0.0).filter(|(_, d)| *d > -gap)
             };
             for &v in &t.cand_nodes {
                 if let Some((normal, depth)) = depth_of(&x[v as usize]) {
@@ -992,6 +969,24 @@ impl ContactWorld {
     pub fn total_tool_force(&self) -> Vec3 {
         self.tools.iter().map(|t| Vec3::from(t.output.force)).sum()
     }
+}
+
+/// The unit normal out of tool `t` (at its substep pose) at point `p`, and the
+/// motion along it that takes `p` to the tool's surface: positive inside, negative
+/// outside. `None` within `min_dist` of the surface, where the projection gives no
+/// direction.
+fn signed_projection(t: &Tool, p: &Vec3, min_dist: f64) -> Option<(Vec3, f64)> {
+    let q = Point3::from(*p);
+    let (point, inside) = t.projection(&t.sub_pose, &q);
+    let delta = point - q;
+    let dist = delta.norm();
+    (dist > min_dist).then(|| {
+        if inside {
+            (delta / dist, dist)
+        } else {
+            (-delta / dist, -dist)
+        }
+    })
 }
 
 /// The corners of triangle `f` at `x`, if all are finite and its box meets `reach`

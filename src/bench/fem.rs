@@ -31,9 +31,16 @@
 //! stiffness or, for an energy, the warped stiffness below) and a backtracking
 //! line search on `Pi`; then set `lambda = max(0, lambda + kappa g)` and repeat,
 //! until no point is inside and every pushing one touches, to 1e-7 of the deepest
-//! penetration seen. The tool's force is minus the sum of `lambda n`. Each Newton
-//! solve is taken to a tenth of the distance the multipliers still leave
-//! (inexact), the last to 1e-9 of the largest displacement.
+//! penetration seen, with the body in equilibrium. The tool's force is minus the
+//! sum of `lambda n`. Each Newton loop is taken to a tenth of the distance the
+//! multipliers still leave (inexact), the last to a step of 1e-9 of the largest
+//! displacement. Each step's CG stops at a relative residual of 0.1 (inexact
+//! Newton), and at the caller's tolerance once such a step fails or is that short:
+//! the stiff contact springs dominate a step's residual, so a loose step's length
+//! says little of the soft modes' balance. The force left unbalanced is reported
+//! ([`ContactSolution::residual`]). A solve with every CG to 1e-10 once stopped on
+//! the plate press with 3e-4 N unbalanced, 0.5 % of its force (0.0573 N, converged
+//! 0.0576 N), and took five times as long on the ball's.
 //!
 //! An active-set method came before it: nodes inside held on the tool's surface,
 //! triangles between them pushed, one let go when its force turned to a pull. It
@@ -322,6 +329,15 @@ impl StaticFem {
     }
 }
 
+/// The relative CG residual of a Newton step (the forcing term of an inexact
+/// Newton method) until a step fails (no descent, or the line search finds no
+/// lower energy); then the caller's tolerance. A step's direction need not be
+/// exact: the stops below, on the step's length and on the penetration, decide
+/// how accurate the solution is. On the common block's 5 mm ball press (six-tet)
+/// the linear reference took 75 s with every step's CG to 1e-10 (125 steps of
+/// about 500 CG iterations each), 14 s at 1e-2 and 7.4 s at 0.1 (157 steps); the
+/// Neo-Hookean statics 99 s and 15 s; the same forces to 1e-7.
+const NEWTON_FORCING: f64 = 0.1;
 /// Newton rounds of one multiplier update end when a step moves no node by more
 /// than this fraction of the largest displacement.
 const NEWTON_STEP: f64 = 1e-9;
@@ -400,12 +416,16 @@ pub struct ContactSolution {
     ///
     /// A solve that ran out of steps leaves it above zero: check it.
     pub penetration: f64,
+    /// The force left unbalanced at the end, `|f + f_int + contact|` over the
+    /// free nodes (N): check it against `force`.
+    pub residual: f64,
 }
 
 impl StaticFem {
     /// Solves `K u = f` with the tools of `world` at their poses (module docs):
-    /// `x0` the rest positions, `inv_mass` zero at the fixed nodes; CG to `tol` per
-    /// Newton step, at most `max_rounds` steps.
+    /// `x0` the rest positions, `inv_mass` zero at the fixed nodes; each Newton
+    /// step's CG to the relative residual [`NEWTON_FORCING`], to `tol` once such a
+    /// step fails; at most `max_rounds` steps.
     pub fn solve_contact(
         &self,
         f: &[Vec3],
@@ -476,7 +496,13 @@ impl StaticFem {
                 &mut ev,
             );
             scale = ev.contacts.iter().map(|c| c.depth).fold(scale, f64::max);
-            // Newton on the augmented energy, a line search on it.
+            // Newton on the augmented energy, a line search on it; each step's CG
+            // to NEWTON_FORCING, and to `tol` once a loose step fails.
+            let mut forcing = NEWTON_FORCING.max(tol);
+            // Whether this update's Newton loop ended at equilibrium (a step of
+            // NEWTON_STEP, or no better step found at `tol`), not at the
+            // multipliers' distance.
+            let mut equilibrium = false;
             loop {
                 if rounds >= max_rounds {
                     break 'outer;
@@ -503,7 +529,7 @@ impl StaticFem {
                     (&[], &pushed),
                     &mut d,
                     (&mut held_l, &mut pushed_l),
-                    tol,
+                    forcing,
                     50_000,
                     &mut s,
                     &mut hs,
@@ -517,6 +543,11 @@ impl StaticFem {
                     .sum::<f64>();
                 // Not a descent direction (or NaN): no step to take.
                 if slope.is_nan() || slope >= 0.0 {
+                    if forcing > tol {
+                        forcing = tol;
+                        continue;
+                    }
+                    equilibrium = true;
                     break;
                 }
                 let mut alpha = 1.0;
@@ -548,6 +579,11 @@ impl StaticFem {
                     alpha *= 0.5;
                 }
                 if !accepted {
+                    if forcing > tol {
+                        forcing = tol;
+                        continue;
+                    }
+                    equilibrium = true;
                     break;
                 }
                 std::mem::swap(&mut u, &mut ut);
@@ -556,7 +592,18 @@ impl StaticFem {
                 let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
                 let moved = alpha * d.iter().map(|v| v.norm()).fold(0.0, f64::max);
                 // Inexact: to a tenth of the distance the multipliers leave.
-                if moved <= (NEWTON_STEP * umax).max(0.1 * ev.off()) {
+                if moved <= NEWTON_STEP * umax {
+                    // A loose step's length says little of the soft modes'
+                    // balance (the stiff contact springs dominate its residual):
+                    // equilibrium is a short step at `tol`.
+                    if forcing > tol {
+                        forcing = tol;
+                        continue;
+                    }
+                    equilibrium = true;
+                    break;
+                }
+                if moved <= 0.1 * ev.off() {
                     break;
                 }
             }
@@ -568,11 +615,13 @@ impl StaticFem {
                 }
             }
             // Done when no point is inside and every pushing one touches (its
-            // multiplier would not change).
+            // multiplier would not change), and the last Newton loop ended at
+            // equilibrium (a loose loop that ended with the points in place has
+            // not balanced the body's interior).
             penetration = ev.contacts.iter().map(|c| c.depth).fold(0.0, f64::max);
             let off = ev.off();
             scale = scale.max(off);
-            if off <= PENETRATION * scale.max(1e-12) {
+            if equilibrium && off <= PENETRATION * scale.max(1e-12) {
                 break;
             }
         }
@@ -588,6 +637,7 @@ impl StaticFem {
             held: ev.push.iter().filter(|p| **p > 0.0).count(),
             rounds,
             penetration,
+            residual: ev.force_norm(),
         }
     }
 

@@ -480,15 +480,17 @@ fn cases(quick: bool, only: &[String]) -> anyhow::Result<Vec<&'static str>> {
 }
 
 /// The static linear FEM reference of a press: the scene's tools at their poses at
-/// `t_end`, frictionless, on the same mesh, no body force.
+/// `t_end`, frictionless, on the same mesh, no body force; at most 400 Newton
+/// steps, an error unless converged (1e-9 m of penetration, an unbalanced force of
+/// 1e-4 of the tool's).
 pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem::ContactSolution> {
     press_reference_of(base, t_end, false)
 }
 
 /// [`press_reference`] with the scene's own FEM energy in place of linear
 /// elasticity ([`StaticFem::nonlinear`]): the converged nonlinear statics of the
-/// press, at most 400 Newton steps at each of the load path's poses; an error
-/// when that leaves more than 1e-9 m of penetration.
+/// press, at most 400 Newton steps at each of the load path's poses; the same
+/// error unless converged.
 pub fn press_reference_nonlinear(
     base: &Scenario,
     t_end: f64,
@@ -526,7 +528,8 @@ fn press_reference_of(
     if !nonlinear {
         teleport(&mut world, &poses_at(t_end));
         let fem = StaticFem::new(&m.mesh, mat.young_modulus, mat.poisson_ratio, &m.fixed);
-        return Ok(fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400));
+        let s = fem.solve_contact(&f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400);
+        return converged("linear", s);
     }
     // A load path: the tools' poses at PATH_STEPS times up to `t_end` (a pose
     // repeated is skipped), each solve starting from the last one's displacement.
@@ -535,7 +538,7 @@ fn press_reference_of(
     // was measured with it only.
     let fem = StaticFem::nonlinear(m, mat);
     let mut u = vec![Vec3::zeros(); m.mesh.nodes.len()];
-    let (mut rounds, mut penetration, mut force) = (0, 0.0, Vec3::zeros());
+    let (mut rounds, mut penetration, mut force, mut residual) = (0, 0.0, Vec3::zeros(), 0.0);
     let (mut held, mut at) = (0, None);
     for k in 1..=PATH_STEPS {
         let poses = poses_at(t_end * k as f64 / PATH_STEPS as f64);
@@ -546,20 +549,35 @@ fn press_reference_of(
         at = Some(poses);
         let s = fem.solve_contact_from(u, &f, &m.mesh.nodes, &mut world, &m.inv_mass, 1e-10, 400);
         (u, rounds) = (s.u, rounds + s.rounds);
-        (penetration, force, held) = (s.penetration, s.force, s.held);
+        (penetration, force, held, residual) = (s.penetration, s.force, s.held, s.residual);
     }
-    if penetration > 1e-9 {
-        anyhow::bail!(
-            "the Neo-Hookean press reference did not converge: {penetration:.3e} m of penetration left after {rounds} Newton steps"
-        );
-    }
-    Ok(super::fem::ContactSolution {
+    let s = super::fem::ContactSolution {
         u,
         force,
         held,
         rounds,
         penetration,
-    })
+        residual,
+    };
+    converged("nonlinear", s)
+}
+
+/// `s`, or an error when it did not converge: more than 1e-9 m of penetration
+/// left, or an unbalanced force over 1e-4 of the tool's.
+fn converged(
+    what: &str,
+    s: super::fem::ContactSolution,
+) -> anyhow::Result<super::fem::ContactSolution> {
+    if s.penetration > 1e-9 || s.residual > 1e-4 * s.force.norm() {
+        anyhow::bail!(
+            "the {what} press reference did not converge: {:.3e} m of penetration and {:.3e} N of unbalanced force (of {:.3e} N on the tool) left after {} Newton steps",
+            s.penetration,
+            s.residual,
+            s.force.norm(),
+            s.rounds
+        );
+    }
+    Ok(s)
 }
 
 /// The poses of the nonlinear press reference's load path.

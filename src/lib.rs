@@ -15,17 +15,19 @@
 //! sim    -> the step: forces, integration, constraints, contact response (no I/O)
 //! scene  -> YAML scene files -> a ready Simulation (units converted to SI)
 //! haptic -> virtual coupling: the simulated tool, gains from the device limits
+//! msgs   -> ROS 2 message structs, their .msg schemas and CDR bytes (plain data)
 //! session-> one tick of a session: the loop's decisions as events, outputs as messages
-//! ros    -> message structs, schemas and CDR; the ROS 2 node around the loop
 //! record -> MCAP recordings: writer thread, reading, recover, info
 //! live   -> the live view for Foxglove: a WebSocket server (the Foxglove SDK), no DDS
+//! ros    -> the ROS 2 node around the loop (DDS), its parameter services
 //! replay -> a recording run again (verify bit for bit), republished, or a rosbag2 log
 //! app    -> the command-line jobs (simulate) used by `main`; bench -> the harness
 //! ```
 //!
 //! The physics (`mesh`, `model`, `contact`, `sim`) has no middleware dependency, so
-//! it can be tested, benchmarked and replayed on its own; `session` and `record` use
-//! only the plain message structs of `ros::msgs`, never DDS.
+//! it can be tested, benchmarked and replayed on its own; `session`, `record` and
+//! `live` use only the plain message structs of `msgs`, never DDS, and only `ros`
+//! (with `replay`'s republisher and the latency bench, which run a node) does.
 
 #![warn(missing_docs)]
 
@@ -36,6 +38,7 @@ pub mod haptic;
 pub mod live;
 pub mod mesh;
 pub mod model;
+pub mod msgs;
 pub mod record;
 pub mod replay;
 pub mod ros;

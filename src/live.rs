@@ -6,7 +6,7 @@
 //! publishes over DDS for viewers, under the same topic names and ROS 2 types as the
 //! recording ([`crate::record::topic_name`], [`crate::record::topic_type`]): each
 //! channel's message encoding is `cdr` and its schema the `ros2msg` text rosbag2
-//! writes ([`crate::ros::schema::definition`]), so Foxglove decodes them natively, as
+//! writes ([`crate::msgs::schema::definition`]), so Foxglove decodes them natively, as
 //! it does a recording or a ROS 2 bridge:
 //!
 //! - `<ns>/mesh/marker` (`visualization_msgs/msg/Marker`, the surface) and
@@ -32,12 +32,12 @@
 //! The SDK's server runs on a tokio runtime of its own (one worker), separate from
 //! the DDS node's.
 
-use crate::record::{topic_name, topic_type, Topic};
-use crate::ros::msgs::{
+use crate::msgs::schema::{definition, to_cdr, UnknownType};
+use crate::msgs::{
     ContactState, DeformedMesh, DiagnosticArray, Marker, MarkerArray, MeshTopology, TfMessage,
     WrenchStamped,
 };
-use crate::ros::schema::{definition, to_cdr, UnknownType};
+use crate::record::{topic_name, topic_type, Topic};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 use std::net::SocketAddr;

@@ -7,7 +7,7 @@ mod common;
 use common::*;
 use nalgebra::Vector3;
 use palpate::haptic::coupling::{CouplingSpec, DeviceLimits, Gains};
-use palpate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
+use palpate::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
 use palpate::session::{Event, Session};
 
 fn pose_at(z: f64, t: f64) -> PoseStamped {

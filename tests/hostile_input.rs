@@ -542,8 +542,8 @@ fn loop_statistics_grew_by_16_bytes_a_tick() {
 
 #[test]
 fn cdr_samples_decode_as_the_node_reads_them_and_bad_ones_name_the_reader() {
-    use palpate::ros::msgs::{PoseStamped, SetBoolRequest, TriggerRequest};
-    use palpate::ros::schema::to_cdr;
+    use palpate::msgs::schema::to_cdr;
+    use palpate::msgs::{PoseStamped, SetBoolRequest, TriggerRequest};
     use palpate::ros::wire::{decode_pose, decode_request, ServiceMapping};
     let mut pose = PoseStamped::default();
     pose.header.frame_id = "world".into();

@@ -2,7 +2,7 @@
 //! client receives is tested by `tests/interop/foxglove.py`.
 
 use palpate::live::{parse_addr, Channel, LiveError, LiveMsg, LiveView, DEFAULT_ADDR};
-use palpate::ros::msgs::{MeshTopology, WrenchStamped};
+use palpate::msgs::{MeshTopology, WrenchStamped};
 use std::net::SocketAddr;
 
 #[test]

@@ -3,7 +3,7 @@
 //! field names, in order, and the kind of each field (array, string, bool, number,
 //! nested message) must match.
 
-use palpate::ros::msgs::{ContactState, DeformedMesh, LoopEvent, MeshTopology, ToolContact};
+use palpate::msgs::{ContactState, DeformedMesh, LoopEvent, MeshTopology, ToolContact};
 use serde_json::Value;
 use std::path::Path;
 

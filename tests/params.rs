@@ -128,8 +128,8 @@ fn a_set_between_ticks_replays_bit_for_bit_and_takes_effect_from_its_tick() {
 
 #[test]
 fn loop_events_recorded_before_parameters_still_decode() {
-    use palpate::ros::msgs::{LoopEvent, PoseStamped};
-    use palpate::ros::schema::to_cdr;
+    use palpate::msgs::schema::to_cdr;
+    use palpate::msgs::{LoopEvent, PoseStamped};
     /// `palpate_msgs/msg/LoopEvent` before `PARAMETER` (no `parameter`, `value`).
     #[derive(serde::Serialize)]
     struct Before {

@@ -6,9 +6,9 @@
 
 mod common;
 use common::*;
+use palpate::msgs::schema::{definition, from_cdr, to_cdr};
+use palpate::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
 use palpate::record::read::read_file;
-use palpate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
-use palpate::ros::schema::{definition, from_cdr, to_cdr};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -164,7 +164,7 @@ fn a_rosbag_of_poses_drives_a_scene_and_its_recording_verifies_and_recovers() {
         n
     );
     let ev_id = c.channel_id("/palpate/loop/events").unwrap();
-    let events: Vec<palpate::ros::msgs::LoopEvent> = c
+    let events: Vec<palpate::msgs::LoopEvent> = c
         .messages
         .iter()
         .filter(|m| m.channel == ev_id)
@@ -388,7 +388,7 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
         .iter()
         .filter(|m| m.channel == wid)
         .map(|m| {
-            from_cdr::<palpate::ros::msgs::WrenchStamped>(&m.data)
+            from_cdr::<palpate::msgs::WrenchStamped>(&m.data)
                 .unwrap()
                 .wrench
                 .force
@@ -440,11 +440,7 @@ fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
         .messages
         .iter()
         .filter(|m| m.channel == ev_id)
-        .map(|m| {
-            from_cdr::<palpate::ros::msgs::LoopEvent>(&m.data)
-                .unwrap()
-                .tick
-        })
+        .map(|m| from_cdr::<palpate::msgs::LoopEvent>(&m.data).unwrap().tick)
         .max()
         .unwrap();
     // Every message of the last event's tick and after, except loop events, gone.

@@ -4,7 +4,7 @@
 //! pose (then validated and encoded for the recording, as the input task does);
 //! 1-3 the `reset` request (`std_srvs/Trigger`) and 4-6 the `pause` request
 //! (`std_srvs/SetBool`), under the enhanced, cyclone and basic service mappings.
-use palpate::ros::msgs::{SetBoolRequest, TriggerRequest};
+use palpate::msgs::{SetBoolRequest, TriggerRequest};
 use palpate::ros::wire::ServiceMapping;
 use palpate::ros::wire::{decode_pose, decode_request};
 
@@ -26,7 +26,7 @@ fn main() {
                         [p.x, p.y, p.z],
                         [q.x, q.y, q.z, q.w],
                     );
-                    let _ = palpate::ros::schema::to_cdr(&msg);
+                    let _ = palpate::msgs::schema::to_cdr(&msg);
                 }
             }
             k @ 1..=3 => {

@@ -11,10 +11,10 @@
 //! algorithm), then the contact points and the force arrows on top, a caption and a
 //! colour bar. Written as PNG through plotters' bitmap backend.
 
+use crate::msgs::schema::from_cdr;
+use crate::msgs::{ColorRGBA, Marker, MarkerArray, MeshTopology, Point};
 use crate::record::read::{read_file, Contents};
 use crate::record::{self, Topic, METADATA_NAME};
-use crate::ros::msgs::{ColorRGBA, Marker, MarkerArray, MeshTopology, Point};
-use crate::ros::schema::from_cdr;
 use crate::session::{viridis, DISPLACEMENT_COLOUR_FRACTION};
 use anyhow::{bail, Context};
 use nalgebra::{UnitQuaternion, Vector3};

@@ -47,7 +47,7 @@
 
 use super::plot::{heatmap, lines, Series};
 use super::table::Table;
-use crate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
+use crate::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
 use crate::scene;
 use crate::session::{Event, Session};
 use nalgebra::Vector3;

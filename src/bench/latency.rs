@@ -17,7 +17,7 @@
 //! this machine's at that time, the echo the yardstick.
 
 use super::table::Table;
-use crate::ros::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time, WrenchStamped};
+use crate::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time, WrenchStamped};
 use crate::ros::node::{open_node, serve, spin, LoopStats, ServeOptions};
 use ros2_client::qos::{Durability, History, QosProfile};
 use ros2_client::{MessageTypeName, Name};

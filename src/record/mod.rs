@@ -41,11 +41,11 @@ pub mod info;
 pub mod read;
 pub mod recover;
 
-use crate::ros::msgs::{
+use crate::msgs::schema::{definition, to_cdr};
+use crate::msgs::{
     Clock, ContactState, DeformedMesh, DiagnosticArray, LoopEvent, Marker, MarkerArray,
     MeshTopology, PoseStamped, TfMessage, WrenchStamped,
 };
-use crate::ros::schema::{definition, to_cdr};
 use crate::session::Session;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
@@ -107,7 +107,7 @@ pub enum RecordError {
     },
     /// A type has no schema.
     #[error(transparent)]
-    Schema(#[from] crate::ros::schema::UnknownType),
+    Schema(#[from] crate::msgs::schema::UnknownType),
 }
 
 /// What a recording says about the session beyond the scene.

@@ -22,16 +22,16 @@
 pub mod export;
 pub mod publish;
 
+use crate::msgs::schema::{from_cdr, to_cdr};
+use crate::msgs::{
+    Clock, ContactState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped, TfMessage,
+    WrenchStamped,
+};
 use crate::record::read::{read_file, Contents};
 use crate::record::{
     self, wall_ns, Payload, Recorder, RecordingInfo, Topic, FILE_PREFIX, METADATA_NAME,
     SCENE_PREFIX,
 };
-use crate::ros::msgs::{
-    Clock, ContactState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped, TfMessage,
-    WrenchStamped,
-};
-use crate::ros::schema::{from_cdr, to_cdr};
 use crate::scene::{self, Scenario};
 use crate::session::{Event, Session};
 use std::collections::BTreeMap;

@@ -3,11 +3,11 @@
 //! node) consumes them as it would the rig's. A rosbag2 log's PoseStamped topics are
 //! published on the tools' topics given by `--map /topic=tool`.
 
+use crate::msgs::schema::from_cdr;
+use crate::msgs::{Clock, PoseStamped};
 use crate::record::read::read_file;
 use crate::record::{self, Topic, METADATA_NAME};
-use crate::ros::msgs::{Clock, PoseStamped};
 use crate::ros::node::{open_node, spin};
-use crate::ros::schema::from_cdr;
 use ros2_client::{
     qos::{Durability, History, QosProfile},
     MessageTypeName, Name, Publisher,

@@ -1,16 +1,24 @@
-//! The ROS 2 side of Palpate (`palpate serve`): messages mirroring their `.msg`
-//! definitions, their schemas and CDR bytes (shared with the recordings), and the node
-//! that streams tool poses in and wrenches out around a fixed-rate physics loop
-//! running on its own OS thread.
+//! The ROS 2 node of Palpate (`palpate serve`): tool poses in and wrenches out
+//! over DDS (`ros2-client` on RustDDS) around a fixed-rate physics loop running on
+//! its own OS thread, with the ROS 2 parameter services.
 //!
-//! `msgs` and `schema` are plain data (serde); only `node` and `publish` talk DDS;
-//! `stats` holds the loop's fixed-size timing statistics.
-//! `wire` decodes the samples the node subscribes to, as its readers do (for the
-//! fuzz target and tests).
+//! The messages it sends are the plain structs of [`crate::msgs`], shared with the
+//! recordings and the live view; only this module (and `replay`'s republisher,
+//! through [`node::open_node`]) talks DDS. `stats` holds the loop's fixed-size
+//! timing statistics; `wire` decodes the samples the node subscribes to, as its
+//! readers do (for the fuzz target and tests); `params` the node's parameters.
 
-pub mod msgs;
+/// `eprintln!` that never stops the server: a closed or broken stderr (the status
+/// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
+macro_rules! status {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 pub mod node;
 pub mod params;
-pub mod schema;
+mod serve_loop;
 pub mod stats;
 pub mod wire;

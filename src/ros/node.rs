@@ -6,7 +6,9 @@
 //!    not drive it). Each tick drains every tool's pose subscription to its latest
 //!    valid pose (non-blocking), steps the simulation, and hands each tool's wrench
 //!    to the publisher thread through a bounded queue that never blocks the loop (a
-//!    full queue drops the message and counts it).
+//!    full queue drops the message and counts it). Its phases (pace, inputs,
+//!    step, haptic model, publish and record, report, schedule) are in
+//!    [`super::serve_loop`], which talks no DDS.
 //! 2. **The publisher**: publishes what the loop hands it.
 //! 3. **tokio** runs the ROS 2 node's spinner (discovery, graph events) and waits for
 //!    Ctrl-C.
@@ -71,26 +73,18 @@
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
-/// `eprintln!` that never stops the server: a closed or broken stderr (the status
-/// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
-macro_rules! status {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($t)*);
-    }};
-}
-
-use super::msgs::{
-    ContactState, DeformedMesh, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Marker,
-    MarkerArray, MeshTopology, PoseStamped, TfMessage, Time, WrenchStamped,
-};
-use super::stats::{Histogram, Spread};
+use super::serve_loop::{run_loop, LoopIo};
+use super::stats::Histogram;
 use crate::contact::pose::validate_pose;
 use crate::haptic::local::LocalModel;
-use crate::live::{Channel, Frame, LiveMsg, LiveView};
+use crate::live::LiveView;
+use crate::msgs::{
+    ContactState, DeformedMesh, DiagnosticArray, Header, Marker, MarkerArray, MeshTopology,
+    PoseStamped, TfMessage, WrenchStamped,
+};
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
-use crate::session::{Event, Session};
+use crate::session::Session;
 use nalgebra::Vector3;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
@@ -100,7 +94,7 @@ use ros2_client::{
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::mpsc::sync_channel;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -240,7 +234,7 @@ pub struct LoopStats {
 /// other threads of the machine cannot preempt a tick; needs root or CAP_SYS_NICE
 /// (in a container: `--cap-add SYS_NICE`). Returns whether it was granted; without
 /// it the loop runs at normal priority and may miss deadlines on a busy machine.
-fn set_realtime_priority() -> bool {
+pub(super) fn set_realtime_priority() -> bool {
     #[cfg(target_os = "linux")]
     {
         let param = libc::sched_param { sched_priority: 50 };
@@ -258,19 +252,19 @@ fn set_realtime_priority() -> bool {
 /// The latest valid pose of a streamed tool, filled by its input task and taken by
 /// the loop with `try_lock` (the loop never waits on DDS).
 #[derive(Default)]
-struct Slot {
-    latest: Option<PoseStamped>,
+pub(super) struct Slot {
+    pub latest: Option<PoseStamped>,
     /// When the input task stored `latest` (the DDS receive stage ends).
-    received_at: Option<Instant>,
-    invalid: u64,
+    pub received_at: Option<Instant>,
+    pub invalid: u64,
 }
 
 /// What the loop leaves the haptic thread after each step: per tool, its local
 /// model and when it was made.
-type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant)>>>;
+pub(super) type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant)>>>;
 
 /// Stiffness cap of direct rendering's local model (N/m): a desktop device's.
-const LOCAL_K_MAX: f64 = 1000.0;
+pub(super) const LOCAL_K_MAX: f64 = 1000.0;
 
 /// The haptic thread: at `rate` Hz, answers every pose that has arrived since its
 /// last tick (each tool's own queue, filled by its input task) with the force of
@@ -333,7 +327,7 @@ fn haptic_thread(
                         stamp: st,
                         frame_id: names[k].clone(),
                     },
-                    wrench: super::msgs::Wrench {
+                    wrench: crate::msgs::Wrench {
                         force: [f.x, f.y, f.z].into(),
                         torque: [0.0; 3].into(),
                     },
@@ -351,10 +345,10 @@ fn haptic_thread(
     )
 }
 
-type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
+pub(super) type Slots = Vec<Option<Arc<std::sync::Mutex<Slot>>>>;
 
 /// A command from a service to the loop, with where to send the answer.
-enum Command {
+pub(super) enum Command {
     Reset(tokio::sync::oneshot::Sender<String>),
     Pause(bool, tokio::sync::oneshot::Sender<String>),
 }
@@ -363,7 +357,7 @@ enum Command {
 async fn ask_loop(
     tx: &std::sync::mpsc::Sender<Command>,
     command: impl FnOnce(tokio::sync::oneshot::Sender<String>) -> Command,
-) -> super::msgs::TriggerResponse {
+) -> crate::msgs::TriggerResponse {
     let (ack, done) = tokio::sync::oneshot::channel();
     let message = if tx.send(command(ack)).is_ok() {
         tokio::time::timeout(Duration::from_secs(2), done)
@@ -373,13 +367,13 @@ async fn ask_loop(
     } else {
         None
     };
-    super::msgs::TriggerResponse {
+    crate::msgs::TriggerResponse {
         success: message.is_some(),
         message: message.unwrap_or_else(|| "the loop did not answer".into()),
     }
 }
 
-enum Out {
+pub(super) enum Out {
     /// A tool's wrench and when the loop handed it over.
     Wrench(usize, WrenchStamped, Instant),
     Mesh(Box<(DeformedMesh, Marker, ContactState, MarkerArray, TfMessage)>),
@@ -654,7 +648,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         Name::new(&base_ns, base).map_err(|e| anyhow::anyhow!("service {base_ns}/{base}: {e:?}"))
     };
     let reset_server = node
-        .create_server::<super::msgs::TriggerRequest, super::msgs::TriggerResponse>(
+        .create_server::<crate::msgs::TriggerRequest, crate::msgs::TriggerResponse>(
             opt.service_mapping,
             &svc_name("reset")?,
             &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
@@ -663,7 +657,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         )
         .map_err(|e| anyhow::anyhow!("reset service: {e:?}"))?;
     let pause_server = node
-        .create_server::<super::msgs::SetBoolRequest, super::msgs::SetBoolResponse>(
+        .create_server::<crate::msgs::SetBoolRequest, crate::msgs::SetBoolResponse>(
             opt.service_mapping,
             &svc_name("pause")?,
             &ros2_client::ServiceTypeName::new("std_srvs", "SetBool"),
@@ -909,418 +903,4 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     rt.shutdown_timeout(Duration::from_millis(200));
     drop(context);
     Ok(stats)
-}
-
-/// What the loop talks to: pose slots, the publisher queue, service commands and the
-/// recorder.
-struct LoopIo {
-    slots: Slots,
-    tx: std::sync::mpsc::SyncSender<Out>,
-    commands: std::sync::mpsc::Receiver<Command>,
-    /// Parameter sets from the parameter services.
-    params: std::sync::mpsc::Receiver<super::params::SetRequest>,
-    recorder: Option<Recorder>,
-    /// With --haptic-rate: where the loop leaves each tool's local model.
-    models: Option<Models>,
-    /// Tools whose wrenches the haptic thread sends (the loop only records them).
-    haptic_tools: Vec<bool>,
-    /// With `--foxglove`: the live view's queue.
-    live: Option<LiveView>,
-}
-
-/// Applies an event and records it (inputs are never dropped).
-fn decide(s: &mut Session, rec: &Option<Recorder>, e: Event) {
-    s.apply(&e);
-    if let Some(r) = rec {
-        let now = wall_ns();
-        r.input(
-            Topic::Events,
-            now,
-            now,
-            Payload::Event(e.to_msg(s.tick + 1, &s.names)),
-        );
-    }
-}
-
-fn run_loop(
-    mut s: Session,
-    io: LoopIo,
-    duration: Option<f64>,
-    stop: Arc<AtomicBool>,
-    mesh_every: u64,
-    rate: f64,
-) -> LoopStats {
-    let LoopIo {
-        slots,
-        tx,
-        commands,
-        params,
-        recorder: rec,
-        models,
-        haptic_tools,
-        live,
-    } = io;
-    let period = Duration::from_secs_f64(s.sc.sim.params.dt);
-    let n = s.names.len();
-    let timeouts: Vec<f64> =
-        s.sc.pose_timeouts
-            .iter()
-            .map(|t| t.unwrap_or(0.5))
-            .collect();
-    let mut last_pose_at: Vec<Option<Instant>> = vec![None; n];
-    let mut st = LoopStats {
-        realtime: set_realtime_priority(),
-        ..Default::default()
-    };
-    // Fixed-size statistics, allocated here once: the session's step times, this
-    // second's, and the spread of the tick periods (the first period, from start-up,
-    // left out).
-    let mut step_times = Histogram::new();
-    // Stage: from a pose's arrival (the input task) to the tick that takes it.
-    let mut wait_times = Histogram::new();
-    let mut second_waits = Histogram::new();
-    let mut second_steps = Histogram::new();
-    let mut periods = Spread::default();
-    let mut first_period = true;
-    let start = Instant::now();
-    let mut next = start + period;
-    let mut last_tick = start;
-    let mut second_start = start;
-    let mut last_misses = 0u64;
-    let mut rec_error_reported = false;
-    loop {
-        if stop.load(Ordering::Relaxed)
-            || duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d)
-        {
-            break;
-        }
-        // Wait for the deadline: sleep to 200 us before it, then spin.
-        let now = Instant::now();
-        if next > now + Duration::from_micros(200) {
-            std::thread::sleep(next - now - Duration::from_micros(200));
-        }
-        while Instant::now() < next {
-            std::hint::spin_loop();
-        }
-        let tick_at = Instant::now();
-        if !std::mem::take(&mut first_period) {
-            periods.add((tick_at - last_tick).as_secs_f64());
-        }
-        last_tick = tick_at;
-        // Inputs: the latest valid pose of each streamed tool (never waits). What the
-        // loop decides from them (and from the clock and the services) are events,
-        // applied and recorded with this tick.
-        for (k, slot) in slots.iter().enumerate() {
-            let Some(slot) = slot else { continue };
-            let mut latest = None;
-            let mut received_at = None;
-            if let Ok(mut sl) = slot.try_lock() {
-                latest = sl.latest.take();
-                received_at = sl.received_at.take();
-                st.poses_invalid += sl.invalid;
-                sl.invalid = 0;
-            }
-            if let Some(msg) = latest {
-                st.poses_received += 1;
-                if let Some(at) = received_at {
-                    let ns = tick_at.saturating_duration_since(at).as_nanos() as u64;
-                    wait_times.record(ns);
-                    second_waits.record(ns);
-                }
-                decide(&mut s, &rec, Event::Pose(k, msg));
-                last_pose_at[k] = Some(tick_at);
-            } else if let Some(t) = last_pose_at[k] {
-                if s.sc.sim.contact.tools[k].active && (tick_at - t).as_secs_f64() > timeouts[k] {
-                    decide(&mut s, &rec, Event::Retract(k));
-                    st.retractions += 1;
-                    tracing::warn!(tool = %s.names[k], "no pose for {} s: tool retracted", timeouts[k]);
-                }
-            }
-        }
-        while let Ok(c) = commands.try_recv() {
-            match c {
-                Command::Reset(ack) => {
-                    decide(&mut s, &rec, Event::Reset);
-                    let _ = ack.send(format!("reset to rest at tick {}", st.ticks));
-                }
-                Command::Pause(p, ack) => {
-                    decide(&mut s, &rec, Event::Pause(p));
-                    let _ = ack.send(if p {
-                        format!("paused at tick {}", st.ticks)
-                    } else {
-                        format!("resumed at tick {}", st.ticks)
-                    });
-                }
-            }
-        }
-        // Parameter sets: checked against the session, applied and recorded as
-        // events; all or none of an atomic set.
-        while let Ok((sets, atomic, ack)) = params.try_recv() {
-            let mut verdicts: Vec<Result<(), String>> = sets
-                .iter()
-                .map(|(name, v)| {
-                    crate::session::params::check(&s, name, *v).map_err(|e| e.to_string())
-                })
-                .collect();
-            if atomic && verdicts.iter().any(Result::is_err) {
-                for v in &mut verdicts {
-                    if v.is_ok() {
-                        *v =
-                            Err("not set: another parameter of this atomic set was refused".into());
-                    }
-                }
-            }
-            for ((name, value), v) in sets.into_iter().zip(&verdicts) {
-                if v.is_ok() {
-                    decide(&mut s, &rec, Event::Param(name, value));
-                }
-            }
-            let _ = ack.send(verdicts);
-        }
-        s.step();
-        let done = Instant::now();
-        // The haptic thread's models, refreshed each step (never waits: if the
-        // thread holds the lock, it keeps the last ones one more tick).
-        if let Some(m) = &models {
-            if let Ok(mut m) = m.try_lock() {
-                for (k, slot) in m.iter_mut().enumerate() {
-                    *slot = (s.local_model(k, LOCAL_K_MAX), done);
-                }
-            }
-        }
-        let step_ns = (done - tick_at).as_nanos().min(u64::MAX as u128) as u64;
-        step_times.record(step_ns);
-        second_steps.record(step_ns);
-        st.ticks += 1;
-        let tick = s.tick;
-        let wall = if rec.is_some() || live.is_some() {
-            wall_ns()
-        } else {
-            0
-        };
-        for (k, &by_haptic) in haptic_tools.iter().enumerate() {
-            let msg = s.wrench(k);
-            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Wrench(k))) {
-                lv.offer(wall, LiveMsg::Wrench(k, msg.clone()));
-            }
-            if let Some(r) = &rec {
-                r.output(
-                    Topic::Wrench(k),
-                    wall,
-                    wall,
-                    tick,
-                    Payload::Wrench(msg.clone()),
-                );
-            }
-            if by_haptic {
-                continue;
-            }
-            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Wrench(k, msg, Instant::now())) {
-                st.outputs_dropped += 1;
-            }
-        }
-        if let Some(r) = &rec {
-            r.output(Topic::Clock, wall, wall, tick, Payload::Clock(s.clock()));
-        }
-        if tick.is_multiple_of(mesh_every) {
-            let (state, contacts) = (s.mesh_state(), s.contacts());
-            let (marker, tools, tf) = (s.marker(), s.tool_markers(), s.tf());
-            // The live view gets copies of what its subscribers asked for.
-            if let Some(lv) = live.as_ref().filter(|lv| lv.wants_frame()) {
-                let f = Frame {
-                    state: lv.wants(Channel::MeshState).then(|| state.clone()),
-                    marker: lv.wants(Channel::Marker).then(|| marker.clone()),
-                    contacts: lv.wants(Channel::Contacts).then(|| contacts.clone()),
-                    tools: lv.wants(Channel::ToolMarkers).then(|| tools.clone()),
-                    tf: lv.wants(Channel::Tf).then(|| tf.clone()),
-                };
-                lv.offer(wall, LiveMsg::Frame(Box::new(f)));
-            }
-            if let Some(r) = &rec {
-                r.output(
-                    Topic::MeshState,
-                    wall,
-                    wall,
-                    tick,
-                    Payload::Mesh(state.clone()),
-                );
-                r.output(
-                    Topic::Contacts,
-                    wall,
-                    wall,
-                    tick,
-                    Payload::Contacts(contacts.clone()),
-                );
-                r.viewer_outputs(&s, wall, tick);
-            }
-            let b = Box::new((state, marker, contacts, tools, tf));
-            if let Err(TrySendError::Full(_)) = tx.try_send(Out::Mesh(b)) {
-                st.outputs_dropped += 1;
-            }
-        }
-        let per_second = (rate.round() as u64).max(1);
-        if st.ticks.is_multiple_of(per_second) {
-            // This second's steps (the ticks since the last report).
-            let med = second_steps.quantile(0.5) as f64 * 1e-3;
-            let max = second_steps.max() as f64 * 1e-3;
-            second_steps.clear();
-            let achieved = per_second as f64 / (tick_at - second_start).as_secs_f64().max(1e-9);
-            second_start = tick_at;
-            let strain =
-                crate::sim::constraints::max_strain(&s.sc.sim.model.springs, &s.sc.sim.state.x);
-            let energy = s.sc.sim.energy();
-            let kv = |k: &str, v: String| KeyValue {
-                key: k.into(),
-                value: v,
-            };
-            let rec_error = rec.as_ref().and_then(|r| r.error());
-            let level = if rec_error.is_some() {
-                2
-            } else if st.deadline_misses > last_misses {
-                1
-            } else {
-                0
-            };
-            let mut values = vec![
-                kv("achieved_rate_hz", format!("{achieved:.1}")),
-                kv("step_time_median_us", format!("{med:.1}")),
-                kv("step_time_max_us", format!("{max:.1}")),
-                kv(
-                    "pose_wait_median_us",
-                    format!("{:.1}", second_waits.quantile(0.5) as f64 * 1e-3),
-                ),
-                kv("deadline_misses", st.deadline_misses.to_string()),
-                kv("max_strain", format!("{strain:.5}")),
-                kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
-                kv("total_energy_j", format!("{:.6e}", energy.total())),
-                kv("dropped_inputs", st.poses_invalid.to_string()),
-                kv("dropped_outputs", st.outputs_dropped.to_string()),
-                kv("retractions", st.retractions.to_string()),
-            ];
-            second_waits.clear();
-            // Each coupled tool: how far the simulated tool is from the device,
-            // Colgate's margin of its gains, and the ticks its output was saturated.
-            for k in 0..n {
-                if let Some(c) = s.coupling(k) {
-                    let o = c.output.offset;
-                    let name = &s.names[k];
-                    values.push(kv(
-                        &format!("{name}_coupling_offset_mm"),
-                        format!("{:.3} {:.3} {:.3}", o[0] * 1e3, o[1] * 1e3, o[2] * 1e3),
-                    ));
-                    values.push(kv(
-                        &format!("{name}_coupling_angle_deg"),
-                        format!("{:.3}", c.output.angle.to_degrees()),
-                    ));
-                    values.push(kv(
-                        &format!("{name}_passivity_margin_ns_per_m"),
-                        format!("{:.4}", c.gains.passivity_margin()),
-                    ));
-                    values.push(kv(
-                        &format!("{name}_saturated_ticks"),
-                        c.saturated_ticks.to_string(),
-                    ));
-                }
-            }
-            if let Some(lv) = &live {
-                values.push(kv("foxglove_dropped", lv.dropped().to_string()));
-            }
-            if let Some(r) = &rec {
-                values.push(kv("recording_decimated", r.decimated().to_string()));
-                values.push(kv("recording_error", rec_error.clone().unwrap_or_default()));
-            }
-            let status = DiagnosticStatus {
-                level,
-                name: "palpate: loop".into(),
-                message: match (&rec_error, level) {
-                    (Some(e), _) => format!("recording stopped: {e}"),
-                    (None, 0) => "ok".into(),
-                    _ => format!(
-                        "{} deadline misses in the last second",
-                        st.deadline_misses - last_misses
-                    ),
-                },
-                hardware_id: s.sc.name.clone(),
-                values,
-            };
-            if let (Some(e), false) = (&rec_error, rec_error_reported) {
-                status!("palpate: recording stopped ({e}); still simulating");
-                rec_error_reported = true;
-            }
-            last_misses = st.deadline_misses;
-            let forces: Vec<String> =
-                s.sc.sim
-                    .contact
-                    .tools
-                    .iter()
-                    .enumerate()
-                    .map(|(k, t)| match s.coupling(k) {
-                        Some(c) => format!(
-                            "{} fz {:+.4} N coupled, offset {:.2} mm ({} contacts)",
-                            t.name,
-                            s.wrench(k).wrench.force.z,
-                            Vector3::from(c.output.offset).norm() * 1e3,
-                            t.output.contact_points
-                        ),
-                        None => format!(
-                            "{} fz {:+.4} N ({} contacts)",
-                            t.name,
-                            if t.active {
-                                t.output.filtered_force[2]
-                            } else {
-                                0.0
-                            },
-                            t.output.contact_points
-                        ),
-                    })
-                    .collect();
-            status!("palpate: t {:.1} s, {achieved:.0} Hz, step {med:.0} us (max {max:.0}), misses {}, {}", s.sc.sim.state.time, st.deadline_misses, forces.join(", "));
-            let diag = DiagnosticArray {
-                header: Header {
-                    stamp: Time::from_secs(s.sc.sim.state.time),
-                    frame_id: "world".into(),
-                },
-                status: vec![status],
-            };
-            if let Some(r) = &rec {
-                r.output(
-                    Topic::Diagnostics,
-                    wall,
-                    wall,
-                    tick,
-                    Payload::Diagnostics(diag.clone()),
-                );
-            }
-            if let Some(lv) = live.as_ref().filter(|lv| lv.wants(Channel::Diagnostics)) {
-                lv.offer(wall, LiveMsg::Diagnostics(diag.clone()));
-            }
-            let _ = tx.try_send(Out::Diagnostics(diag));
-        }
-        if done > next + period {
-            st.deadline_misses += 1;
-        }
-        // Keep the schedule (a late tick is caught up by the next ones, so the rate
-        // holds); only when more than 10 periods behind, resynchronise rather than
-        // burst.
-        next += period;
-        if done > next + 10 * period {
-            next = done + period;
-        }
-    }
-    st.seconds = start.elapsed().as_secs_f64();
-    if let Some(lv) = live {
-        st.foxglove_dropped = lv.dropped();
-        lv.finish();
-    }
-    st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
-    let us = |ns: u64| ns as f64 * 1e-3;
-    st.step_us_median = us(step_times.quantile(0.5));
-    st.step_us_p99 = us(step_times.quantile(0.99));
-    st.step_us_max = us(step_times.max());
-    st.stage_wait_us_median = us(wait_times.quantile(0.5));
-    st.stage_wait_us_p99 = us(wait_times.quantile(0.99));
-    if periods.len() > 1 {
-        st.period_jitter_us = periods.std_dev() * 1e6;
-    }
-    st
 }

@@ -21,7 +21,7 @@
 //! keeps the head); here the request is decoded from what follows the header, as the
 //! mapping means. The deserializer and the types are the node's own either way.
 
-use super::msgs::PoseStamped;
+use crate::msgs::PoseStamped;
 use ros2_client::dds::rustdds;
 pub use ros2_client::ServiceMapping;
 use rustdds::no_key::DeserializerAdapter;

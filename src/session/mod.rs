@@ -35,7 +35,7 @@ use crate::contact::pose::validate_pose;
 use crate::haptic::coupling::{Coupling, Gains};
 use crate::haptic::local::LocalModel;
 use crate::mesh::Vec3;
-use crate::ros::msgs::{
+use crate::msgs::{
     Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MarkerArray,
     MeshTopology, Point, Pose, PoseStamped, Quaternion, TfMessage, Time, ToolContact, Transform,
     TransformStamped, Vector3, Wrench, WrenchStamped,

@@ -216,7 +216,7 @@ pub fn from_cdr<T: DeserializeOwned>(data: &[u8]) -> Result<T, CdrError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::msgs::{PoseStamped, WrenchStamped};
+    use crate::msgs::{PoseStamped, WrenchStamped};
 
     #[test]
     fn pose_stamped_as_rosbag2_writes_it() {

@@ -2,6 +2,13 @@
 //! field for field (CDR is positional, so the order of the fields is the wire format).
 //! The standard ones mirror `builtin_interfaces`, `std_msgs` and `geometry_msgs`;
 //! Palpate's own mirror `msg/msg/*.msg` (checked field for field by `tests/msgs.rs`).
+//!
+//! Plain data, below everything that sends or stores a message: the session's
+//! outputs ([`crate::session`]), the recordings ([`crate::record`]), the live view
+//! ([`crate::live`]) and the ROS 2 node ([`crate::ros`]) all use these structs, and
+//! [`schema`] gives their `.msg` definitions and CDR bytes. Nothing here talks DDS.
+
+pub mod schema;
 
 use serde::{Deserialize, Serialize};
 
@@ -432,7 +439,7 @@ impl LoopEvent {
 
     /// Decodes a recorded loop event, also one recorded before `PARAMETER` existed
     /// (without the `parameter` and `value` fields at the end).
-    pub fn from_cdr(data: &[u8]) -> Result<LoopEvent, super::schema::CdrError> {
+    pub fn from_cdr(data: &[u8]) -> Result<LoopEvent, schema::CdrError> {
         /// The layout of the recordings before `PARAMETER`.
         #[derive(Deserialize)]
         struct Before {
@@ -441,8 +448,8 @@ impl LoopEvent {
             tool: String,
             pose: PoseStamped,
         }
-        super::schema::from_cdr::<LoopEvent>(data).or_else(|e| {
-            let b: Before = super::schema::from_cdr(data).map_err(|_| e)?;
+        schema::from_cdr::<LoopEvent>(data).or_else(|e| {
+            let b: Before = schema::from_cdr(data).map_err(|_| e)?;
             Ok(LoopEvent {
                 tick: b.tick,
                 kind: b.kind,

@@ -563,3 +563,118 @@ fn tool_forces(s: &Session) -> String {
             .collect();
     forces.join(", ")
 }
+
+#[cfg(test)]
+mod tests {
+    //! The loop driven without DDS: its inputs are the slots and channels that the
+    //! node's tasks fill, its outputs the queue that the publisher thread empties.
+    use super::*;
+    use crate::msgs::{Point, Pose, PoseStamped, Quaternion};
+    use crate::ros::node::Slot;
+    use std::sync::mpsc::{channel, sync_channel};
+    use std::sync::Mutex;
+
+    /// On `box_rig` (one streamed, coupled probe): a pose left in the probe's slot
+    /// comes back as its wrench with the pose's stamp, a reset from the services
+    /// is applied and answered at the first tick, the mesh goes out every
+    /// `mesh_every` ticks and the diagnostics every `rate` ticks, and when no pose
+    /// follows for the scene's `pose_timeout` (0.5 s) the probe is retracted, once.
+    #[test]
+    fn the_phases_take_a_pose_and_a_reset_and_put_out_wrenches_meshes_and_diagnostics() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let sc = crate::scene::load(root.join("launch_configs/scenes/box_rig.yaml"))
+            .expect("box_rig loads");
+        let s = Session::new(sc);
+        assert_eq!(s.names.len(), 1, "box_rig has one tool");
+        let slot = Arc::new(Mutex::new(Slot::default()));
+        let stamp = Time {
+            sec: 42,
+            nanosec: 7,
+        };
+        {
+            let mut sl = slot.lock().expect("the slot");
+            sl.latest = Some(PoseStamped {
+                header: Header {
+                    stamp,
+                    frame_id: "world".into(),
+                },
+                pose: Pose {
+                    position: Point {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.5,
+                    },
+                    orientation: Quaternion {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.0,
+                        w: 1.0,
+                    },
+                },
+            });
+            sl.received_at = Some(Instant::now());
+            sl.invalid = 2;
+        }
+        let (tx, rx) = sync_channel(100_000);
+        let (ctx, commands) = channel();
+        let (_ptx, params) = channel();
+        let (ack, answer) = tokio::sync::oneshot::channel();
+        ctx.send(Command::Reset(ack)).expect("the command queue");
+        let io = LoopIo {
+            slots: vec![Some(slot)],
+            tx,
+            commands,
+            params,
+            recorder: None,
+            models: None,
+            haptic_tools: vec![false],
+            live: None,
+        };
+        let (mesh_every, rate) = (10, 100.0);
+        let st = run_loop(
+            s,
+            io,
+            Some(0.8),
+            Arc::new(AtomicBool::new(false)),
+            mesh_every,
+            rate,
+        );
+        assert!(st.ticks >= 600, "ran for 0.8 s: {} ticks", st.ticks);
+        assert_eq!(st.poses_received, 1);
+        assert_eq!(
+            st.poses_invalid, 2,
+            "the input task's count of invalid poses"
+        );
+        assert_eq!(
+            st.retractions, 1,
+            "retracted once after 0.5 s without a pose"
+        );
+        assert_eq!(
+            answer.blocking_recv().expect("the reset is answered"),
+            "reset to rest at tick 0"
+        );
+        let (mut wrenches, mut meshes, mut diagnostics) = (0u64, 0u64, 0u64);
+        for out in rx.try_iter() {
+            match out {
+                Out::Wrench(k, w, _) => {
+                    assert_eq!(k, 0);
+                    assert_eq!(w.header.stamp, stamp, "the wrench answers the pose");
+                    wrenches += 1;
+                }
+                Out::Mesh(_) => meshes += 1,
+                Out::Diagnostics(d) => {
+                    assert_eq!(d.status[0].hardware_id, "box_rig");
+                    diagnostics += 1;
+                }
+            }
+        }
+        assert_eq!(wrenches, st.ticks, "a wrench every tick");
+        assert_eq!(meshes, st.ticks / mesh_every, "the mesh every 10 ticks");
+        assert_eq!(
+            diagnostics,
+            st.ticks / 100,
+            "the diagnostics every 100 ticks"
+        );
+        assert_eq!(st.outputs_dropped, 0);
+    }
+}

@@ -235,16 +235,12 @@ fn backward_euler_press_on_the_image_mesh_is_steady() {
 /// the force averaged over the last 0.3 s of the hold. The static references with
 /// the same contact on this mesh have no lateral force (linear FEM 4e-14 N of
 /// 0.340 N, the Neo-Hookean statics 4e-14 N of 0.352 N); the simulation's is
-/// 0.47 % of the normal force, over the aim of 0.2 % (0.38 % with the old
-/// length limit of 0.2, which this press reached and which held the nodes under
-/// the ball; 0.63 % with no limits).
-/// Before the contact's triangle pass went from the tool outward, alternating the
-/// direction among triangles at one distance (it went in index order, and reversing
-/// that order flipped the sign of the lateral force), it was 0.47 %; with that order
-/// and the triangles next to a held node skipped it was 0.03 %, but a light press
-/// chattered (`a_light_press_is_steady`). Pushing those triangles too, the two
-/// sweeps of the recommended setting leave this much of the order's bias (at 8
-/// substeps and 6 iterations: 0.00 %). Guarded at 0.5 %.
+/// 0.000 % of the normal force since the contact's triangles at one distance from
+/// the tool are solved together (`contact::solve_group`). Held to the aim
+/// of 0.2 %. Before, the triangle pass went in index order (0.47 %; reversing that
+/// order flipped the sign), then from the tool outward taking each group of
+/// triangles at one distance forward in one substep and backward in the next
+/// (0.47 % at this setting, 0.00 % at 8 substeps and 6 iterations).
 #[test]
 fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
     let o: Vec<String> = vec!["gravity=[0, 0, 0]".into(), "mesh.box.split=five".into()];
@@ -265,14 +261,14 @@ fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
     let f = sum.map(|v| v / n as f64);
     let lateral = f[0].hypot(f[1]) / f[2].abs();
     eprintln!(
-        "five-tet press: normal {:.5} N, lateral {:.3} % of it",
+        "five-tet press: normal {:.5} N, lateral {:.5} % of it",
         f[2],
         lateral * 100.0
     );
     assert!(f[2] > 0.05, "the ball presses: {f:?}");
     assert!(
-        lateral <= 5e-3,
-        "lateral {:.3} % of the normal force",
+        lateral <= 2e-3,
+        "lateral {:.5} % of the normal force",
         lateral * 100.0
     );
 }
@@ -282,9 +278,10 @@ fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
 /// Euler, 2 substeps, 2 iterations, damping and limits on; gravity off), the ball
 /// ramped over 0.5 s and held 0.1 s, against the converged stable Neo-Hookean
 /// statics with the same contact ([`press_reference_nonlinear`], solved along the
-/// ball's path), on both splits. Measured: Kuhn six-tet 0.4011 N against 0.4010 N
-/// (+0.02 %), five-tet 0.3627 against 0.3519 N (+3.1 %: the length limit of 0.3 is
-/// reached there; without limits 0.3547 N, +0.8 %). Linear FEM gives 0.381 and
+/// ball's path), on both splits. Measured: Kuhn six-tet 0.4022 N against 0.4010 N
+/// (+0.30 %), five-tet 0.3607 against 0.3519 N (+2.5 %: the length limit of 0.3 is
+/// reached there). Before the contact's triangles were anchored and solved in
+/// groups (`contact` module docs): +0.02 % and +3.1 %. Linear FEM gives 0.381 and
 /// 0.340 N: at this depth it is not the physics. Held to the 5 %. Until
 /// the reference's contact was solved by the augmented Lagrangian method it did
 /// not converge at this depth.
@@ -319,13 +316,15 @@ fn a_deep_press_is_within_five_percent_of_the_neo_hookean_statics() {
 
 /// A light press at the recommended setting (stable Neo-Hookean, symplectic Euler,
 /// 2 substeps, 2 iterations, limits on; gravity off): the ball 0.5 and 1 mm into the
-/// top centre, where it touches only the centre node and the faces around it. Over
-/// the last 100 ms of the hold the force holds still (standard deviation under 1 %
-/// of its mean; measured 0.07 and 0.11 %) and its mean is within 10 % of the static
-/// linear FEM reference with the same contact (measured -5.2 and -1.7 %). While the
-/// triangle pass skipped every triangle with a corner inside the tool, the centre
-/// node slid and bounced on the ball at these depths: standard deviations of 25 and
-/// 34 %, the force at 1 mm ranging from 0.002 to 0.083 N tick to tick.
+/// top centre, where it touches the faces around the centre node (the node itself
+/// stays 38 um off the ball at 0.5 mm). Over the last 100 ms of the hold the force
+/// holds still (standard deviation under 1 % of its mean; measured 0.07 and 0.11 %)
+/// and its mean is within the 5 % of the static linear FEM reference with
+/// the same contact (measured -4.5 and -0.04 %; -5.2 and -1.7 % before the
+/// triangle contacts were anchored, `contact` module docs). While the triangle
+/// pass skipped every triangle with a corner inside the tool, the centre node slid
+/// and bounced on the ball at these depths: standard deviations of 25 and 34 %, the
+/// force at 1 mm ranging from 0.002 to 0.083 N tick to tick.
 #[test]
 fn a_light_press_is_steady() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -361,7 +360,7 @@ fn a_light_press_is_steady() {
             100.0 * sd
         );
         assert!(
-            (mean / want - 1.0).abs() <= 0.1,
+            (mean / want - 1.0).abs() <= 0.05,
             "{} mm: {mean} N against the reference's {want} N",
             depth * 1e3
         );

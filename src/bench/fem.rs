@@ -658,7 +658,7 @@ impl StaticFem {
         for ((xi, x0i), ui) in ev.x.iter_mut().zip(x0).zip(u) {
             *xi = x0i + ui;
         }
-        world.prepare(&ev.x, inv_mass, 0, 1);
+        world.prepare(&ev.x, &ev.x, inv_mass, 0, 1);
         world.tri_gaps(&ev.x, gap, &mut ev.contacts);
         let elastic = self.residual(f, &ev.x, u, tan, &mut ev.internal);
         let work: f64 = f.iter().zip(u).map(|(a, b)| a.dot(b)).sum();

@@ -19,14 +19,31 @@
 //!   (a needle tip or a box edge between nodes, a ball's curve next to the node it
 //!   holds) is found with parry's `contact` query, unless its deepest point is a
 //!   corner the node pass found inside (that node's contact already; see
-//!   "Triangles next to a node in contact"). Its deepest point `p = sum b_k x_k` is
-//!   pushed out by the depth along the tool normal, the correction shared by the
+//!   "Triangles next to a node in contact"). Its point `p = sum b_k x_k` is pushed
+//!   out by the depth along the tool normal, the correction shared by the
 //!   barycentric weights: `dx_k = w_k b_k dlambda n`,
 //!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
-//!   exactly the depth for `a = 0`. The triangles are taken one after another
-//!   (Gauss-Seidel) from the tool outward, by their rest centroids' distance to the
-//!   tool's origin; those at one distance, forward in one substep and backward in
-//!   the next, so that the pass's order does not push a symmetric press sideways.
+//!   exactly the depth for `a = 0`. Which point: the triangle's point nearest the
+//!   tool at the start of the substep (its *anchor*, found in the broad phase for
+//!   every candidate within the tool's margin), while that material point is inside
+//!   the tool; else the deepest point of the predicted triangle. See "Anchored
+//!   triangle contacts".
+//! - **The triangle pass's order.** The pass is Gauss-Seidel across groups and
+//!   order-free within one: the triangles go from the tool outward, by their rest
+//!   centroids' distance to the tool's origin, and the triangles at one distance (a
+//!   mirror pair, a ring around a symmetric press) form a group whose pushes are
+//!   solved together (`solve_group`: the group's contacts linearised at its start,
+//!   `A dlambda = depth`, `dlambda >= 0`, by projected Gauss-Seidel on that small
+//!   system to convergence), so no triangle of a group goes first. On a mesh with no
+//!   such ties every group is one triangle and the pass is the plain Gauss-Seidel
+//!   sweep. History: in index order a straight press on the mirror-symmetric
+//!   five-tet block was pushed sideways by 0.47 % of the normal force (reversing
+//!   the order flipped the sign); taking each group forward in one substep and
+//!   backward in the next left 0.47 % at the recommended setting (0.00 % at 8
+//!   substeps and 6 iterations); solved together, 0.000 %. Averaging the group's
+//!   moves per node (Jacobi) also removed it but left the points inside, +8 % of
+//!   force at 8 substeps; summing them (Jacobi without averaging) pushed shared
+//!   corners twice, +6.9 % on the five-tet deep press.
 //! - **Friction** (optional, node and triangle contacts): the contact point's
 //!   displacement relative to the tool's surface point over the substep, tangential
 //!   part `t`: if `|t| < mu_s d` (`d` the normal correction) it is cancelled (stick),
@@ -48,13 +65,30 @@
 //! reference and the implicit solve do, [`ContactWorld::tri_contacts`]) makes the
 //! force steady (standard deviations of 0.07 and 0.11 %), 5.2 and 1.7 % under the
 //! static linear reference (`tests/fem_contact.rs`). The six-tet block's deeper
-//! presses, where several nodes touch, are unchanged. On the five-tet split at
-//! 5 mm, where the strain limit (`tau0` 0.2) is reached under the ball, the limit
-//! and the contact now work against each other more: 0.39 N where the same
-//! material without limits, converged, gives 0.352 N (before: 0.30 N; 0.330 N at 8
-//! substeps); with `tau0` 0.4, which the press does not reach, 0.355 N, steady,
-//! where the old rule chattered by 14 %. The lateral force of that press is 0.38 %
-//! of the normal force (before: 0.03 %), the two sweeps' remaining order bias.
+//! presses, where several nodes touch, are unchanged. (The figures of that change;
+//! those of today are in "Anchored triangle contacts".)
+//!
+//! ## Anchored triangle contacts
+//! The constraints act on the predicted positions `x + h v + h^2 F / m`: at rest
+//! against a tool, every substep the prediction carries the contact points into the
+//! tool by `h^2 F / m` (about 20 um for the ball's light press at 2 substeps) and
+//! the pass pushes them out. A node goes straight back to where it was (it moves
+//! along the tool's normal), so the rest state is the static one. A triangle did
+//! not: its deepest point on the predicted triangle, which the prediction has
+//! tilted, is not the point that touches at rest, and the push with that point's
+//! weights left the rest state a little off the static one, by an amount growing
+//! as `h^2` (the ball 0.5 and 1 mm into the common block: 5.6 and 2.9 % under the
+//! Neo-Hookean statics at 2 substeps, 0.2 to 0.3 % at 8). With the anchor, the
+//! point that touched at the start of the substep is the one pushed back, and the
+//! rest state no longer depends on `h` once every contact of it is anchored: at 4
+//! and at 8 substeps the same 0.02132 and 0.05122 N (the statics 0.0213 and
+//! 0.0512 N). At 2 substeps two triangles that touch the ball only after the
+//! prediction still take the deepest point: 0.5 mm 4.5 % and 1 mm 0.04 % under the
+//! linear reference (5.2 and 1.7 % before), 5.0 and 1.1 % under the Neo-Hookean
+//! statics. Letting a push made earlier in the substep be taken back when its
+//! triangle came clear (the accumulated multiplier clamped at zero, as contact
+//! solvers do) changed nothing here. The deep presses at 5 mm: +0.30 % on the Kuhn
+//! split, +2.5 % on the five-tet split (`tests/fem_contact.rs`).
 //!
 //! ## Tool force
 //! A correction `dx` of a node of mass `m` in a substep of length `h` is the effect
@@ -185,6 +219,9 @@ pub struct Tool {
     /// their end (see [`ContactWorld::prepare`]).
     tri_groups: Vec<u32>,
     tri_lambda: Vec<f64>,
+    /// Per candidate triangle, the barycentric weights of its point nearest the
+    /// tool at the start of the substep, if within the tool's margin.
+    tri_anchor: Vec<Option<[f64; 3]>>,
     reaction: Reaction,
     step_force: Vec3,
     step_torque: Vec3,
@@ -220,6 +257,7 @@ impl Tool {
             cand_tris: Vec::new(),
             tri_groups: Vec::new(),
             tri_lambda: Vec::new(),
+            tri_anchor: Vec::new(),
             reaction: Reaction::default(),
             step_force: Vec3::zeros(),
             step_torque: Vec3::zeros(),
@@ -354,9 +392,13 @@ pub struct ContactWorld {
     inside_id: u32,
     /// Each surface triangle's centroid at rest (the triangle pass's order).
     rest_centroids: Vec<Vec3>,
-    /// Substeps prepared since the start or the last [`ContactWorld::restart`] (its
-    /// parity sets the direction within the triangle pass's groups).
-    substeps_seen: u64,
+    /// Per node, the sum of the moves of the triangle pass's current group and
+    /// whether it has one (scratch, zero between groups).
+    acc: Vec<(Vec3, bool)>,
+    /// The nodes `acc` holds moves for.
+    touched: Vec<u32>,
+    /// The triangle pass's current group (scratch).
+    group: Vec<TriPush>,
     /// The candidate triangles with their distance keys (scratch of the sort).
     keyed: Vec<(f64, u32)>,
     default_max_push: f64,
@@ -398,7 +440,9 @@ impl ContactWorld {
                 .iter()
                 .map(|f| f.iter().map(|&v| x0[v as usize]).sum::<Vec3>() / 3.0)
                 .collect(),
-            substeps_seen: 0,
+            acc: vec![(Vec3::zeros(), false); x0.len()],
+            touched: Vec::new(),
+            group: Vec::new(),
             keyed: Vec::new(),
             default_max_push: 0.5 * mean_edge,
             deep_threshold: mean_edge,
@@ -434,12 +478,6 @@ impl ContactWorld {
         b
     }
 
-    /// Back to the start of a run (with the body back at rest): the triangle pass's
-    /// alternation starts over, so that a run after a reset repeats a fresh one.
-    pub fn restart(&mut self) {
-        self.substeps_seen = 0;
-    }
-
     /// Starts a step: clears the per-step accumulators.
     pub fn begin_step(&mut self) {
         for t in &mut self.tools {
@@ -453,8 +491,7 @@ impl ContactWorld {
 
     /// Broad phase for substep `s` of `n`: interpolates each tool's pose and collects
     /// candidate nodes and triangles from the predicted positions `x`.
-    pub fn prepare(&mut self, x: &[Vec3], inv_mass: &[f64], s: u32, n: u32) {
-        self.substeps_seen = self.substeps_seen.wrapping_add(1);
+    pub fn prepare(&mut self, x: &[Vec3], x_before: &[Vec3], inv_mass: &[f64], s: u32, n: u32) {
         for t in &mut self.tools {
             t.sub_prev = t.pose_start.lerp_slerp(&t.pose, s as f64 / n as f64);
             t.sub_pose = t.pose_start.lerp_slerp(&t.pose, (s + 1) as f64 / n as f64);
@@ -504,19 +541,14 @@ impl ContactWorld {
                     }
                 }
             });
-            // The triangle pass is Gauss-Seidel, so its order matters. It goes from
-            // the tool outward (the distance of each triangle's rest centroid to
-            // the tool's origin), an order set by the geometry, not by how the mesh
-            // was numbered; triangles at the same distance (a mirror pair, a ring
-            // around a symmetric press) form a group taken forward in one substep
-            // and backward in the next. In index order a straight press on a
-            // mirror-symmetric block got a lateral force of 0.47 % of the normal
-            // one (reversing the order flipped its sign); in this order 0.03 %.
-            // Rest centroids, not deformed ones: with the deformed ones, two
-            // triangles at nearly one distance swapped places from substep to
-            // substep and a held tool's force chattered by 15 % tick to tick. (A
-            // Jacobi pass, order-free, was tried too: at 2 substeps its force on
-            // a 1 mm press varied by 34 % tick to tick.)
+            // The triangle pass goes from the tool outward (the distance of each
+            // triangle's rest centroid to the tool's origin), an order set by the
+            // geometry, not by how the mesh was numbered; triangles at the same
+            // distance form a group solved together (module docs, "The triangle
+            // pass's order"). Rest centroids, not deformed ones: with the deformed
+            // ones, two triangles at nearly one distance swapped places from
+            // substep to substep and a held tool's force chattered by 15 % tick to
+            // tick.
             let centre = t.sub_pose.translation.vector;
             let keyed = &mut self.keyed;
             keyed.clear();
@@ -528,12 +560,14 @@ impl ContactWorld {
             }));
             keyed.sort_unstable_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
             ct.clear();
-            let mut first = 0.0;
+            // (A tie of more than GROUP_SOLVE_MAX triangles is cut into groups of
+            // that many, taken one after another.)
+            let (mut first, mut start) = (0.0, 0);
             for (k, &(d, tri)) in keyed.iter().enumerate() {
                 ct.push(tri);
-                if k == 0 || d - first > TIE * first {
+                if k == 0 || d - first > TIE * first || k - start == GROUP_SOLVE_MAX {
                     t.tri_groups.push(k as u32);
-                    first = d;
+                    (first, start) = (d, k);
                 }
             }
             t.tri_groups.push(ct.len() as u32);
@@ -541,6 +575,21 @@ impl ContactWorld {
             t.node_lambda.resize(t.cand_nodes.len(), 0.0);
             t.tri_lambda.clear();
             t.tri_lambda.resize(t.cand_tris.len(), 0.0);
+            // Each candidate's anchor: its point nearest the tool at the start of
+            // the substep (module docs, "Anchored triangle contacts").
+            let prediction = t.params.margin.max(self.default_max_push);
+            t.tri_anchor.clear();
+            for &tri in &t.cand_tris {
+                let f = self.tris[tri as usize];
+                let c = f.map(|v| x_before[v as usize]);
+                let anchor = if c.iter().all(|p| p.iter().all(|v| v.is_finite())) {
+                    tri_gap(t, &c[0], &c[1], &c[2], prediction)
+                        .map(|(_, _, on_tri, _)| barycentric(&c[0], &c[1], &c[2], &on_tri))
+                } else {
+                    None
+                };
+                t.tri_anchor.push(anchor);
+            }
         }
         self.boxes = boxes;
     }
@@ -616,67 +665,114 @@ impl ContactWorld {
                     .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
             }
             if !t.is_mesh {
-                let backward = self.substeps_seen.is_multiple_of(2);
-                let order = t.tri_groups.windows(2).flat_map(|g| {
-                    let (a, b) = (g[0] as usize, g[1] as usize);
-                    (0..b - a).map(move |j| if backward { b - 1 - j } else { a + j })
-                });
-                for slot in order {
-                    let tri = t.cand_tris[slot];
-                    let f = self.tris[tri as usize];
-                    let Some([a, b, c]) = corners_within(x, f, &reach) else {
-                        continue;
-                    };
-                    let Some((depth, n, on_tri, on_tool)) = tri_penetration(t, &a, &b, &c) else {
-                        continue;
-                    };
-                    if depth <= slack {
+                let (acc, touched, group) = (&mut self.acc, &mut self.touched, &mut self.group);
+                for g in t.tri_groups.windows(2) {
+                    // The group's triangles that the tool penetrates, from the
+                    // positions at the group's start.
+                    group.clear();
+                    for slot in g[0] as usize..g[1] as usize {
+                        let tri = t.cand_tris[slot];
+                        let f = self.tris[tri as usize];
+                        let Some([a, b, c]) = corners_within(x, f, &reach) else {
+                            continue;
+                        };
+                        let anchored = t.tri_anchor[slot].and_then(|w| {
+                            let p = a * w[0] + b * w[1] + c * w[2];
+                            let q = t.inside(&t.sub_pose, &Point3::from(p))?;
+                            let delta = q.coords - p;
+                            let depth = delta.norm();
+                            (depth > 0.0).then(|| (depth, delta / depth, w, q.coords))
+                        });
+                        let (depth, n, bary, on_tool) = match anchored {
+                            Some(v) => v,
+                            None => {
+                                let Some((depth, n, on_tri, on_tool)) =
+                                    tri_penetration(t, &a, &b, &c)
+                                else {
+                                    continue;
+                                };
+                                (depth, n, barycentric(&a, &b, &c, &on_tri), on_tool)
+                            }
+                        };
+                        if depth <= slack {
+                            continue;
+                        }
+                        // A deepest point at a corner the node pass found inside is
+                        // that node's contact already; anywhere else on the triangle
+                        // it is not (module docs, "Triangles next to a node in
+                        // contact").
+                        if (0..3).any(|k| {
+                            bary[k] > 1.0 - 1e-9 && self.inside[f[k] as usize] == self.inside_id
+                        }) {
+                            continue;
+                        }
+                        let ws: f64 = (0..3)
+                            .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
+                            .sum();
+                        if ws <= 0.0 {
+                            continue;
+                        }
+                        violated += 1;
+                        points += 1;
+                        if depth > deep_threshold {
+                            t.deep = true;
+                        }
+                        group.push(TriPush {
+                            slot: slot as u32,
+                            f,
+                            bary,
+                            n,
+                            depth,
+                            ws,
+                            on_tool,
+                            dl: 0.0,
+                        });
+                    }
+                    if group.is_empty() {
                         continue;
                     }
-                    let bary = barycentric(&a, &b, &c, &on_tri);
-                    // A deepest point at a corner the node pass found inside is that
-                    // node's contact already; anywhere else on the triangle it is not
-                    // (module docs, "Triangles next to a node in contact").
-                    if (0..3).any(|k| {
-                        bary[k] > 1.0 - 1e-9 && self.inside[f[k] as usize] == self.inside_id
-                    }) {
-                        continue;
+                    solve_group(group, inv_mass, alpha, &t.tri_lambda);
+                    for p in group.iter() {
+                        let (f, bary, n, ws, dl) = (p.f, p.bary, p.n, p.ws, p.dl);
+                        t.tri_lambda[p.slot as usize] += dl;
+                        // Displacement of the contact point p = sum b_k x_k, then
+                        // shared among the corners: dx_k = w_k b_k / ws * D, so p
+                        // moves by D (alone in its group, exactly the depth).
+                        let mut disp = n * (dl * ws);
+                        if let Some(fr) = t.params.friction {
+                            let d = disp.norm();
+                            let p_now: Vec3 = (0..3).map(|k| x[f[k] as usize] * bary[k]).sum();
+                            let p_before: Vec3 =
+                                (0..3).map(|k| x_before[f[k] as usize] * bary[k]).sum();
+                            let q = Point3::from(p.on_tool);
+                            let tool_disp = q.coords
+                                - t.sub_prev
+                                    .transform_point(&inv_sub.transform_point(&q))
+                                    .coords;
+                            disp -= friction_correction(
+                                fr,
+                                (p_now + disp - p_before) - tool_disp,
+                                &n,
+                                d,
+                            );
+                        }
+                        for k in 0..3 {
+                            let vi = f[k] as usize;
+                            let e = &mut acc[vi];
+                            if !e.1 {
+                                touched.push(vi as u32);
+                                e.1 = true;
+                            }
+                            e.0 += disp * (inv_mass[vi] * bary[k] / ws);
+                        }
                     }
-                    let ws: f64 = (0..3)
-                        .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
-                        .sum();
-                    if ws <= 0.0 {
-                        continue;
-                    }
-                    violated += 1;
-                    points += 1;
-                    if depth > deep_threshold {
-                        t.deep = true;
-                    }
-                    let dl = (depth - alpha * t.tri_lambda[slot]) / (ws + alpha);
-                    t.tri_lambda[slot] += dl;
-                    // Displacement of the contact point p = sum b_k x_k, then shared
-                    // among the corners: dx_k = w_k b_k / ws * D, so p moves by D.
-                    let mut disp = n * (dl * ws);
-                    if let Some(fr) = t.params.friction {
-                        let d = disp.norm();
-                        let p_now: Vec3 = (0..3).map(|k| x[f[k] as usize] * bary[k]).sum();
-                        let p_before: Vec3 =
-                            (0..3).map(|k| x_before[f[k] as usize] * bary[k]).sum();
-                        let q = Point3::from(on_tool);
-                        let tool_disp = q.coords
-                            - t.sub_prev
-                                .transform_point(&inv_sub.transform_point(&q))
-                                .coords;
-                        disp -=
-                            friction_correction(fr, (p_now + disp - p_before) - tool_disp, &n, d);
-                    }
-                    for k in 0..3 {
-                        let vi = f[k] as usize;
-                        let dx = disp * (inv_mass[vi] * bary[k] / ws);
+                    for &v in touched.iter() {
+                        let vi = v as usize;
+                        let (dx, _) = std::mem::take(&mut acc[vi]);
                         t.reaction
                             .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
                     }
+                    touched.clear();
                 }
             }
             t.contact_points = t.contact_points.max(points);
@@ -1054,6 +1150,90 @@ fn tri_gap(
     })
 }
 
+/// A triangle of the triangle pass's current group that the tool penetrates: its
+/// corners, the deepest point's barycentric weights, the tool's outward normal,
+/// the depth, `sum w_k b_k^2`, the tool's surface point, and the solved push
+/// `dl` (the multiplier's increment).
+#[derive(Debug, Clone, Copy)]
+struct TriPush {
+    slot: u32,
+    f: [u32; 3],
+    bary: [f64; 3],
+    n: Vec3,
+    depth: f64,
+    ws: f64,
+    on_tool: Vec3,
+    dl: f64,
+}
+
+/// The most triangles solved together: a larger tie is cut into groups of this
+/// many ([`ContactWorld::prepare`]).
+const GROUP_SOLVE_MAX: usize = 16;
+
+/// The pushes `dl` of one group of the triangle pass, solved together so that
+/// their order does not matter: the frictionless contacts of the group's points,
+/// linearised at the group's start, `A dl = depth - a~ lambda` with `dl >= 0`,
+/// where `A_ij = n_i . n_j sum_(shared corners v) w_v b_iv b_jv + a~ delta_ij`
+/// (for `dl_j` pushing point `j`, `dx_v = w_v b_jv dl_j n_j`, point `i` moves along
+/// `n_i` by `sum_j A_ij dl_j`). A lone triangle gets `dl = (depth - a~ lambda) /
+/// (ws + a~)`, the Gauss-Seidel push; a group (a mirror pair, a ring around a
+/// symmetric press) is solved by projected Gauss-Seidel on its small system,
+/// iterated until it no longer changes (1e-13 of the largest push, at most 200
+/// rounds), a solution that does not depend on the order in which the group's
+/// triangles are taken. Friction then acts per triangle on that push.
+fn solve_group(group: &mut [TriPush], inv_mass: &[f64], alpha: f64, lambda: &[f64]) {
+    let m = group.len();
+    let rhs = |p: &TriPush| p.depth - alpha * lambda[p.slot as usize];
+    debug_assert!(m <= GROUP_SOLVE_MAX);
+    if m == 1 {
+        for p in group.iter_mut() {
+            p.dl = rhs(p) / (p.ws + alpha);
+        }
+        return;
+    }
+    let mut a = [[0.0f64; GROUP_SOLVE_MAX]; GROUP_SOLVE_MAX];
+    for i in 0..m {
+        for j in i..m {
+            let (pi, pj) = (&group[i], &group[j]);
+            let mut s = 0.0;
+            for k in 0..3 {
+                for l in 0..3 {
+                    if pi.f[k] == pj.f[l] {
+                        s += inv_mass[pi.f[k] as usize] * pi.bary[k] * pj.bary[l];
+                    }
+                }
+            }
+            let v = s * pi.n.dot(&pj.n);
+            a[i][j] = v;
+            a[j][i] = v;
+        }
+        a[i][i] += alpha;
+    }
+    let b: [f64; GROUP_SOLVE_MAX] =
+        std::array::from_fn(|i| if i < m { rhs(&group[i]) } else { 0.0 });
+    let mut dl = [0.0f64; GROUP_SOLVE_MAX];
+    for _ in 0..200 {
+        let (mut change, mut largest) = (0.0f64, 0.0f64);
+        for i in 0..m {
+            let r = b[i]
+                - (0..m)
+                    .filter(|&j| j != i)
+                    .map(|j| a[i][j] * dl[j])
+                    .sum::<f64>();
+            let new = (r / a[i][i]).max(0.0);
+            change = change.max((new - dl[i]).abs());
+            largest = largest.max(new);
+            dl[i] = new;
+        }
+        if change <= 1e-13 * largest {
+            break;
+        }
+    }
+    for (p, &d) in group.iter_mut().zip(&dl) {
+        p.dl = d;
+    }
+}
+
 /// The tangential correction Coulomb friction asks for: `rel` is the contact point's
 /// displacement relative to the tool over the substep, `n` the contact normal and `d`
 /// the normal correction. Static (stick) when the slip is below `mu_s d`: the whole
@@ -1089,4 +1269,92 @@ fn barycentric(a: &Vec3, b: &Vec3, c: &Vec3, p: &Vec3) -> [f64; 3] {
     let v = ((d11 * d20 - d01 * d21) / den).max(0.0).min(1.0);
     let w = ((d00 * d21 - d01 * d20) / den).max(0.0).min(1.0 - v);
     [1.0 - v - w, v, w]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three triangles of one group sharing corners (a fan around node 0), pushed
+    /// along different normals: the solved pushes leave every point on the surface
+    /// (or untouched with a zero push) and do not depend on the group's order.
+    #[test]
+    fn a_group_is_solved_the_same_in_any_order() {
+        let inv_mass = [1.0, 2.0, 1.0, 0.5, 1.0];
+        let push = |slot: u32, f: [u32; 3], bary: [f64; 3], n: Vec3, depth: f64| TriPush {
+            slot,
+            f,
+            bary,
+            n: n.normalize(),
+            depth,
+            ws: (0..3)
+                .map(|k| inv_mass[f[k] as usize] * bary[k] * bary[k])
+                .sum(),
+            on_tool: Vec3::zeros(),
+            dl: 0.0,
+        };
+        let group = [
+            push(
+                0,
+                [0, 1, 2],
+                [0.6, 0.2, 0.2],
+                Vec3::new(0.1, 0.0, 1.0),
+                1e-4,
+            ),
+            push(
+                1,
+                [0, 2, 3],
+                [0.5, 0.3, 0.2],
+                Vec3::new(-0.1, 0.1, 1.0),
+                2e-4,
+            ),
+            push(
+                2,
+                [0, 3, 4],
+                [0.7, 0.1, 0.2],
+                Vec3::new(0.0, -0.1, 1.0),
+                1e-6,
+            ),
+        ];
+        let lambda = [0.0; 3];
+        let mut forward = group;
+        solve_group(&mut forward, &inv_mass, 0.0, &lambda);
+        let mut backward = [group[2], group[1], group[0]];
+        solve_group(&mut backward, &inv_mass, 0.0, &lambda);
+        for (i, p) in forward.iter().enumerate() {
+            let q = backward.iter().find(|q| q.slot == p.slot).unwrap();
+            assert!(
+                (p.dl - q.dl).abs() <= 1e-12 * p.dl.abs().max(1e-300),
+                "{i}: {p:?} {q:?}"
+            );
+            assert!(p.dl >= 0.0);
+        }
+        // Each point's motion along its normal, from every push of the group.
+        for p in &forward {
+            let moved: f64 = forward
+                .iter()
+                .map(|q| {
+                    let mut s = 0.0;
+                    for k in 0..3 {
+                        for l in 0..3 {
+                            if p.f[k] == q.f[l] {
+                                s += inv_mass[p.f[k] as usize] * p.bary[k] * q.bary[l];
+                            }
+                        }
+                    }
+                    s * p.n.dot(&q.n) * q.dl
+                })
+                .sum();
+            if p.dl > 0.0 {
+                assert!(
+                    (moved - p.depth).abs() <= 1e-9 * p.depth,
+                    "{p:?}: moved {moved}"
+                );
+            } else {
+                assert!(moved >= p.depth * (1.0 - 1e-9), "{p:?}: moved {moved}");
+            }
+        }
+        // The shallow third point is carried out by its neighbours' pushes.
+        assert_eq!(forward[2].dl, 0.0);
+    }
 }

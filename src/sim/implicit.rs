@@ -194,7 +194,7 @@ impl Simulation {
         };
         if tools {
             self.contact
-                .prepare(&ws.xhat, &self.model.inv_mass, s, n_sub);
+                .prepare(&ws.xhat, &ws.xhat, &self.model.inv_mass, s, n_sub);
         }
         // The contacts kept from the last substep: those their tool pushed.
         let mut solved_contacts = false;

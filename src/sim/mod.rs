@@ -257,7 +257,6 @@ impl Simulation {
         if let Some(f) = self.fem.as_mut() {
             f.reset();
         }
-        self.contact.restart();
         self.wake();
     }
 

@@ -11,8 +11,13 @@ pub struct ToolContact;
 impl ToolContact {
     /// Once per substep: the broad phase.
     pub fn prepare(&self, cx: &mut super::Sweep) {
-        cx.contact
-            .prepare(cx.x, &cx.model.inv_mass, cx.substep, cx.substeps);
+        cx.contact.prepare(
+            cx.x,
+            cx.x_before,
+            &cx.model.inv_mass,
+            cx.substep,
+            cx.substeps,
+        );
     }
 
     /// One sweep: projects every contact; returns how many were violated.

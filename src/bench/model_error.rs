@@ -25,7 +25,10 @@
 //!   with the scene's ball
 //!   (radius 6 mm) pressed 2 mm into its top, frictionless, gravity off. The scene's
 //!   own setting (8 substeps, for its shortest edges of 0.95 mm) is among the
-//!   settings;
+//!   settings. The press runs 1.2 s: it creeps after its 0.4 s ramp, and at 0.6 s
+//!   every explicit setting, its converged run included, was still 5 % over the
+//!   Neo-Hookean statics with contact (which then read as 0.09 % of numerical
+//!   error);
 //! - `cantilever`: a slender beam (100 x 10 x 10 mm, 20 x 2 x 2 cells of 5 mm, Kuhn
 //!   split; E = 500 kPa, nu = 0.45, `cantilever.yaml`) fixed at one end, under a
 //!   tenth of gravity (tip deflection 3 % of its length: small strain), run 1 s;
@@ -45,9 +48,9 @@
 //!   in steps of 10 ms with 4 quasi-Newton iterations and CG to 1e-9, run to rest
 //!   (drag on), i.e. the
 //!   minimum of that energy under gravity: converged nonlinear statics (contact in
-//!   the solve, [`crate::sim::implicit`]; for `block_press` the static solve
-//!   with the same contact, [`press_reference_nonlinear`]; for `organ_press`,
-//!   symplectic Euler at 16 substeps and 10 iterations);
+//!   the solve, [`crate::sim::implicit`]; for the presses, `block_press` and
+//!   `organ_press`, the static solve with the same contact,
+//!   [`press_reference_nonlinear`]);
 //! - numerical error: against the same material run to rest by its converged
 //!   setting (FEM: the same as above with its own energy; springs: 16 substeps and
 //!   10 constraint iterations).
@@ -285,6 +288,10 @@ pub fn run_all(
             (true, _) => 0.04,
             // The beam's slowest mode (3.6 Hz) settles in about a second.
             (false, "cantilever") => 1.0,
+            // The image mesh's press creeps after the ramp (0.4 s): at 0.6 s its
+            // force was still 5 % over the Neo-Hookean statics with contact, at
+            // 0.9 s 0.2 %, at 1.2 s 0.05 % (`palpate simulate`, 8 substeps).
+            (false, "organ_press") => 1.2,
             _ => 0.6,
         };
         progress.set_message(format!("{case}: references"));
@@ -340,9 +347,9 @@ pub fn run_all(
         let mut sc = load(root, case, "springs", &EXPLICIT_CONVERGED)?;
         converged.insert("springs", run(&mut sc, steps).x);
         let disp = |x: &[Vec3]| -> Vec<Vec3> { x.iter().zip(&x0).map(|(a, b)| a - b).collect() };
-        // The ball's press: the Neo-Hookean statics with the same contact, solved.
+        // The ball's presses: the Neo-Hookean statics with the same contact, solved.
         let mut nh_force = f64::NAN;
-        let nh = if case == "block_press" {
+        let nh = if press {
             progress.set_message(format!("{case}: Neo-Hookean statics"));
             let r = press_reference_nonlinear(&load(root, case, "neo_hookean", &[])?, steps)
                 .map_err(|e| anyhow::anyhow!("{case}: {e}"))?;

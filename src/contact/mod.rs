@@ -25,9 +25,9 @@
 //!   `dlambda = (depth - a~ lambda) / (sum w_l b_l^2 + a~)`, so that `p` moves by
 //!   exactly the depth for `a = 0`. Which point: the triangle's point nearest the
 //!   tool at the start of the substep (its *anchor*, found in the broad phase for
-//!   every candidate within the tool's margin), while that material point is inside
-//!   the tool; else the deepest point of the predicted triangle. See "Anchored
-//!   triangle contacts".
+//!   every candidate within the tool's margin), while that material point is deeper
+//!   in the tool than the slack; else the deepest point of the predicted triangle.
+//!   See "Anchored triangle contacts".
 //! - **The triangle pass's order.** The pass is Gauss-Seidel across groups and
 //!   order-free within one: the triangles go from the tool outward, by their rest
 //!   centroids' distance to the tool's origin, and the triangles at one distance (a
@@ -681,7 +681,7 @@ impl ContactWorld {
                             let q = t.inside(&t.sub_pose, &Point3::from(p))?;
                             let delta = q.coords - p;
                             let depth = delta.norm();
-                            (depth > 0.0).then(|| (depth, delta / depth, w, q.coords))
+                            (depth > slack).then(|| (depth, delta / depth, w, q.coords))
                         });
                         let (depth, n, bary, on_tool) = match anchored {
                             Some(v) => v,

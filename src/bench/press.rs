@@ -24,6 +24,11 @@
 //! The mesh's share of the error is the reference on the 5 mm mesh against the
 //! reference on the finest; the model's share is Palpate against the reference on
 //! the same mesh.
+//!
+//! A reference that does not converge (`press_reference`'s stop: 1e-9 m of
+//! penetration, an unbalanced force of 1e-4 of the tool's) is said on stderr,
+//! with its mesh and depth, and left out of its row (NaN) and the plot; the study
+//! goes on, so an hour of references is not lost to one of them.
 
 use super::accuracy::run;
 use super::model_error::{press_reference, press_reference_nonlinear};
@@ -116,12 +121,26 @@ pub fn run_all(
                 depth * 1e3
             ));
             let mut sc = load(root, k, depth, substeps, 0.75 * t_end)?;
-            let r = press_reference(&sc, t_end)?;
+            // A reference that does not converge is reported and left out (NaN),
+            // not the end of the study: the rows already solved are written.
+            let where_ = |what: &str, e: &dyn std::fmt::Display| {
+                progress.suspend(|| {
+                    eprintln!(
+                        "{} mm cells, {} mm deep: {what} left out: {e}",
+                        5.0 / k as f64,
+                        depth * 1e3
+                    )
+                });
+                f64::NAN
+            };
+            let reference = press_reference(&sc, t_end)
+                .map(|r| r.force.z)
+                .unwrap_or_else(|e| where_("the linear reference", &e));
             // The nonlinear statics take a minute or two a depth: the bundled mesh.
             let nonlinear = if k == 1 && !quick {
-                let nl = press_reference_nonlinear(&sc, t_end)
-                    .map_err(|e| anyhow::anyhow!("{} mm deep: {e}", depth * 1e3))?;
-                nl.force.z
+                press_reference_nonlinear(&sc, t_end)
+                    .map(|r| r.force.z)
+                    .unwrap_or_else(|e| where_("the Neo-Hookean statics", &e))
             } else {
                 f64::NAN
             };
@@ -141,7 +160,7 @@ pub fn run_all(
                 cell: 0.005 / k as f64,
                 tets: sc.sim.model.tets.nodes.len(),
                 depth,
-                reference: r.force.z,
+                reference,
                 nonlinear,
                 hertz: 4.0 / 3.0 * e / (1.0 - nu * nu) * radius.sqrt() * depth.powf(1.5),
                 palpate,
@@ -188,6 +207,7 @@ pub fn run_all(
             points: rows
                 .iter()
                 .filter(on)
+                .filter(|r| r.reference.is_finite())
                 .map(|r| (r.depth * 1e3, r.reference))
                 .collect(),
         });

@@ -1170,6 +1170,21 @@ struct TriPush {
 /// many ([`ContactWorld::prepare`]).
 const GROUP_SOLVE_MAX: usize = 16;
 
+/// How far a unit push `dl` of `q` moves `p`'s point along `p`'s normal:
+/// `n_p . n_q sum_(shared corners v) w_v b_pv b_qv` (an entry of `solve_group`'s
+/// matrix).
+fn coupling(p: &TriPush, q: &TriPush, inv_mass: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for k in 0..3 {
+        for l in 0..3 {
+            if p.f[k] == q.f[l] {
+                s += inv_mass[p.f[k] as usize] * p.bary[k] * q.bary[l];
+            }
+        }
+    }
+    s * p.n.dot(&q.n)
+}
+
 /// The pushes `dl` of one group of the triangle pass, solved together so that
 /// their order does not matter: the frictionless contacts of the group's points,
 /// linearised at the group's start, `A dl = depth - a~ lambda` with `dl >= 0`,
@@ -1194,16 +1209,7 @@ fn solve_group(group: &mut [TriPush], inv_mass: &[f64], alpha: f64, lambda: &[f6
     let mut a = [[0.0f64; GROUP_SOLVE_MAX]; GROUP_SOLVE_MAX];
     for i in 0..m {
         for j in i..m {
-            let (pi, pj) = (&group[i], &group[j]);
-            let mut s = 0.0;
-            for k in 0..3 {
-                for l in 0..3 {
-                    if pi.f[k] == pj.f[l] {
-                        s += inv_mass[pi.f[k] as usize] * pi.bary[k] * pj.bary[l];
-                    }
-                }
-            }
-            let v = s * pi.n.dot(&pj.n);
+            let v = coupling(&group[i], &group[j], inv_mass);
             a[i][j] = v;
             a[j][i] = v;
         }
@@ -1333,17 +1339,7 @@ mod tests {
         for p in &forward {
             let moved: f64 = forward
                 .iter()
-                .map(|q| {
-                    let mut s = 0.0;
-                    for k in 0..3 {
-                        for l in 0..3 {
-                            if p.f[k] == q.f[l] {
-                                s += inv_mass[p.f[k] as usize] * p.bary[k] * q.bary[l];
-                            }
-                        }
-                    }
-                    s * p.n.dot(&q.n) * q.dl
-                })
+                .map(|q| coupling(p, q, &inv_mass) * q.dl)
                 .sum();
             if p.dl > 0.0 {
                 assert!(

@@ -15,7 +15,10 @@ use palpate::scene;
 use palpate::sim::constraints::{bending_sweep, length_sweep};
 use palpate::sim::fem::neo_hookean::force_blocks;
 use palpate::sim::fem::{force_range, FemModel, FemTets};
-use palpate::sim::forces::{spring_pass, volume_gradient_pass, CubicLinearLaw, Damping};
+use palpate::sim::forces::damping::linear_range;
+use palpate::sim::forces::{
+    spring_pass, spring_range, volume_gradient_pass, CubicLinearLaw, Damping, ZeroLaw,
+};
 use std::hint::black_box;
 use std::path::Path;
 
@@ -114,6 +117,15 @@ fn bench_kernels(c: &mut Criterion) {
         });
         g.bench_with_input(BenchmarkId::new("springs_damped", name), &(), |b, _| {
             b.iter(|| spring_pass::<_, true>(law, d, 1e-3, &m.springs, &x, &v, &mut f))
+        });
+        // A FEM material's springs only damp: the general damping pass (square root,
+        // speed-dependent coefficient) against the linear one (b1 = 0).
+        let ns = m.springs.ends.len();
+        g.bench_with_input(BenchmarkId::new("damping_general", name), &(), |b, _| {
+            b.iter(|| spring_range::<_, true>(ZeroLaw, d, 1e-3, &m.springs, 0..ns, &x, &v, &mut f))
+        });
+        g.bench_with_input(BenchmarkId::new("damping_linear", name), &(), |b, _| {
+            b.iter(|| linear_range(d.b0, 1e-3, &m.springs, 0..ns, &x, &v, &mut f))
         });
         g.bench_with_input(BenchmarkId::new("volume_gradient", name), &(), |b, _| {
             b.iter(|| volume_gradient_pass(1.0, &m.tets, &x, &mut f))

@@ -189,10 +189,14 @@ pub struct Simulation {
     support_step: Vec3,
     quiet_steps: u32,
     asleep: bool,
-    /// Whether the last substep's first sweep found the limits held: then the next
-    /// substep first tries the quick check ([`constraints::Limits`]), which only
-    /// decides whether the limit sweeps run, never what they do.
-    limits_quiet: bool,
+    /// The springs near the limits, with the proof that the others hold while each
+    /// node stays within its room ([`constraints::NearSet`]): the check and the
+    /// limit sweeps then read only the near springs. Made for this model; a model
+    /// changed in place after the first step (as with the FEM term's per-tet data)
+    /// is not seen.
+    near: Option<constraints::NearSet>,
+    /// Whether the near set is used (on; off only to check that it changes nothing).
+    near_on: bool,
     /// The support reaction of the last step (N).
     pub support_reaction: Vec3,
     /// Per-stage wall times, accumulated when `Some` (off by default: then the step
@@ -244,7 +248,8 @@ impl Simulation {
             support: Vec3::zeros(),
             support_step: Vec3::zeros(),
             quiet_steps: 0,
-            limits_quiet: true,
+            near: None,
+            near_on: true,
             asleep: false,
             support_reaction: Vec3::zeros(),
             profile: None,
@@ -257,7 +262,16 @@ impl Simulation {
         if let Some(f) = self.fem.as_mut() {
             f.reset();
         }
+        self.near = None;
         self.wake();
+    }
+
+    /// Uses the near set of the limits or not ([`constraints::NearSet`]): off, the
+    /// check and the limit sweeps read every spring, with the same result bit for
+    /// bit (tested); only slower. For tests and measurements.
+    pub fn use_near_set(&mut self, on: bool) {
+        self.near_on = on;
+        self.near = None;
     }
 
     /// Wakes a sleeping body.
@@ -563,7 +577,8 @@ impl Simulation {
             support,
             support_step,
             profile,
-            limits_quiet,
+            near,
+            near_on,
             ..
         } = self;
         if plan.constraints.is_empty() {
@@ -587,28 +602,42 @@ impl Simulation {
             h,
             substep: s,
             substeps: n_sub,
+            near: None,
         };
         for c in &plan.constraints {
             timed(profile, c.prepare_stage(), || c.prepare(&mut cx));
         }
-        // 4. Sweeps. The limits come first in the plan, so when the quick check
-        // finds them held at the start of the first round, their sweeps would move
-        // nothing and are skipped (timed under the length stage).
+        // 4. Sweeps. The limits come first in the plan, so when the check finds them
+        // held at the start of a round, their sweeps would move nothing and are
+        // skipped (timed under the length stage). The near set makes the check and
+        // the sweeps read only the springs near a limit; the first round makes it
+        // again from a full pass when it has aged or grown.
         let limits = plan.limits();
+        let mut first = false;
+        if let Some(l) = limits {
+            first = timed(profile, Stage::Length, || {
+                let (sp, w, x, rot) = (&model.springs, &model.inv_mass, &*cx.x, &*cx.rotation);
+                match near.as_mut() {
+                    _ if !*near_on => l.hold(sp, 0..sp.ends.len(), w, x, rot),
+                    Some(n) if n.fresh() && n.usable(&l, rot) => {
+                        n.age += 1;
+                        l.hold_near(n, sp, w, x, rot)
+                    }
+                    _ => constraints::NearSet::classify(near, l, sp, w, x, rot),
+                }
+            });
+        }
+        cx.near = match (limits, near.as_ref()) {
+            (Some(l), Some(n)) if n.usable(&l, cx.rotation) => Some(n),
+            _ => None,
+        };
         let mut converged = false;
         for it in 0..plan.iterations {
-            let quick = match limits {
-                // Only in the first round: in later ones the tools have just moved
-                // nodes, and a check that fails halfway costs more than it saves.
-                Some(l) if it == 0 && *limits_quiet => timed(profile, Stage::Length, || {
+            let quick = match (limits, cx.near) {
+                _ if it == 0 => first,
+                (Some(l), Some(n)) => timed(profile, Stage::Length, || {
                     let (sp, w, x, rot) = (&model.springs, &model.inv_mass, &*cx.x, &*cx.rotation);
-                    let ns = sp.ends.len();
-                    let (a, b) = both(
-                        pool,
-                        || l.hold(sp, 0..ns / 2, w, x, rot),
-                        || l.hold(sp, ns / 2..ns, w, x, rot),
-                    );
-                    a && b
+                    l.hold_near(n, sp, w, x, rot)
                 }),
                 _ => false,
             };
@@ -625,7 +654,6 @@ impl Simulation {
             }
             if it == 0 {
                 info.limits_before += limit_violated;
-                *limits_quiet = limit_violated == 0;
             }
             info.sweeps += 1;
             if it == 0 {

@@ -2,6 +2,7 @@
 //! direction (in the world frame, or rotated by the body's best-fit rotation) is
 //! at most `delta0`, the seed's bend limit.
 
+use super::limits::{visit, NearSet};
 use super::{SweepStats, SLACK};
 use crate::mesh::Vec3;
 use crate::model::Springs;
@@ -45,11 +46,14 @@ pub fn bending_sweep(
         mass,
         x,
         support,
+        None,
     )
 }
 
 /// [`bending_sweep`] over the springs of `range`, on positions from node `offset`
-/// on (see [`length_block`]).
+/// on, visiting only those a [`NearSet`] says may need it (see [`length_block`]).
+///
+/// [`length_block`]: super::length_block
 #[allow(clippy::too_many_arguments)]
 pub fn bending_block(
     delta0: f64,
@@ -61,25 +65,25 @@ pub fn bending_block(
     mass: &[f64],
     x: &mut [Vec3],
     support: &mut Vec3,
+    near: Option<&NearSet>,
 ) -> SweepStats {
     let mut st = SweepStats::default();
     let cos0 = delta0.cos();
     let (c0, s0) = (delta0.cos(), delta0.sin());
-    for (&[i, j], r0) in springs.ends[range.clone()]
-        .iter()
-        .zip(&springs.rest_dir[range])
-    {
+    let (ends, rest_dir) = (&springs.ends, &springs.rest_dir);
+    visit(range, near, offset, x, |s, x| {
+        let ([i, j], r0) = (ends[s], &rest_dir[s]);
         let (gi, gj) = (i as usize, j as usize);
         let (wi, wj) = (w[gi], w[gj]);
         let (i, j) = (gi - offset, gj - offset);
         let ws = wi + wj;
         if ws == 0.0 {
-            continue;
+            return None;
         }
         let d = x[i] - x[j];
         let len2 = d.norm_squared();
         if len2 <= 0.0 {
-            continue;
+            return None;
         }
         // The rest direction is unit and a rotation keeps it unit.
         let r = match rotation {
@@ -90,7 +94,7 @@ pub fn bending_block(
         // for the springs within bounds; exactly once one may be violated.
         let dr = d.dot(&r);
         if within(dr, len2, cos0 - SLACK) {
-            continue;
+            return None;
         }
         let len = len2.sqrt();
         let dn = d / len;
@@ -122,7 +126,8 @@ pub fn bending_block(
         } else if wj == 0.0 {
             *support += di * mass[gi];
         }
-    }
+        Some((i, j))
+    });
     st
 }
 
@@ -213,8 +218,9 @@ impl BendLimit {
         let m = cx.model;
         let (sp, w, mass) = (&m.springs, &m.inv_mass, &m.mass);
         let rot = (self.mode == BendingMode::Corotated).then_some(&*cx.rotation);
+        let near = cx.near;
         crate::sim::helper::sweep_in_blocks(cx.pool, sp, cx.x, cx.support, |range, offset, x, s| {
-            bending_block(delta0, rot, sp, range, offset, w, mass, x, s)
+            bending_block(delta0, rot, sp, range, offset, w, mass, x, s, near)
         })
     }
 }

@@ -1,6 +1,7 @@
 //! The length constraint (MODEL.md 3.1): the strain limit `|L - L0| / L0 <= tau0`
 //! on every spring, the seed's guard against over-stretch and collapse.
 
+use super::limits::{visit, NearSet};
 use super::{SweepStats, SLACK};
 use crate::mesh::Vec3;
 use crate::model::Springs;
@@ -17,13 +18,24 @@ pub fn length_sweep(
     x: &mut [Vec3],
     support: &mut Vec3,
 ) -> SweepStats {
-    length_block(tau0, springs, 0..springs.ends.len(), 0, w, mass, x, support)
+    length_block(
+        tau0,
+        springs,
+        0..springs.ends.len(),
+        0,
+        w,
+        mass,
+        x,
+        support,
+        None,
+    )
 }
 
 /// [`length_sweep`] over the springs of `range`, whose nodes all lie in `x`, which
 /// holds the nodes from `offset` on (node `k` is `x[k - offset]`). The step sweeps
 /// the two halves of [`Springs::blocks`] side by side on two slices of the
-/// positions, then the springs between them.
+/// positions, then the springs between them. With a [`NearSet`] it visits only the
+/// springs that may need it ([`super::limits::visit`]): the same result.
 #[allow(clippy::too_many_arguments)]
 pub fn length_block(
     tau0: f64,
@@ -34,14 +46,14 @@ pub fn length_block(
     mass: &[f64],
     x: &mut [Vec3],
     support: &mut Vec3,
+    near: Option<&NearSet>,
 ) -> SweepStats {
     let mut st = SweepStats::default();
     let hi = 1.0 + tau0;
     let lo = 1.0 - tau0;
-    for (&[i, j], &l0) in springs.ends[range.clone()]
-        .iter()
-        .zip(&springs.rest_length[range])
-    {
+    let (ends, rest) = (&springs.ends, &springs.rest_length);
+    visit(range, near, offset, x, |s, x| {
+        let ([i, j], l0) = (ends[s], rest[s]);
         let (gi, gj) = (i as usize, j as usize);
         let (i, j) = (gi - offset, gj - offset);
         let d = x[i] - x[j];
@@ -51,14 +63,14 @@ pub fn length_block(
         let target = match outside(len2, l0, hi, lo) {
             Some(true) => l0 * hi,
             Some(false) => l0 * lo,
-            None => continue,
+            None => return None,
         };
         let len = len2.sqrt();
         let (wi, wj) = (w[gi], w[gj]);
         let (mi, mj) = (mass[gi], mass[gj]);
         let ws = wi + wj;
         if ws == 0.0 || len <= 0.0 {
-            continue;
+            return None;
         }
         st.violated += 1;
         // Move so that the new length is `target`: total correction (len - target) along n.
@@ -72,7 +84,8 @@ pub fn length_block(
         } else if wj == 0.0 {
             *support += di * mi;
         }
-    }
+        Some((i, j))
+    });
     st
 }
 
@@ -116,8 +129,9 @@ impl LengthLimit {
         let tau0 = self.tau0;
         let m = cx.model;
         let (sp, w, mass) = (&m.springs, &m.inv_mass, &m.mass);
+        let near = cx.near;
         crate::sim::helper::sweep_in_blocks(cx.pool, sp, cx.x, cx.support, |range, offset, x, s| {
-            length_block(tau0, sp, range, offset, w, mass, x, s)
+            length_block(tau0, sp, range, offset, w, mass, x, s, near)
         })
     }
 }

@@ -26,7 +26,7 @@ pub use bending::{
 };
 pub use contact::ToolContact;
 pub use length::{length_block, length_sweep, max_strain, LengthLimit};
-pub use limits::Limits;
+pub use limits::{Limits, NearSet};
 
 use super::plan::Stage;
 use crate::contact::ContactWorld;
@@ -60,6 +60,9 @@ pub struct Sweep<'a> {
     pub substep: u32,
     /// Substeps per step.
     pub substeps: u32,
+    /// The springs near the limits, when a near set covers this substep (the limit
+    /// sweeps then visit only those, with the same result).
+    pub near: Option<&'a limits::NearSet>,
 }
 
 /// A position constraint of a plan, swept in the order of the plan's list.

@@ -34,6 +34,14 @@
 //! tissue for nothing and give the energy back on release: `palpate bench haptic`
 //! measured it injecting energy, which is why it is not used.
 //!
+//! ## Tuned while running
+//! The node's ROS 2 parameters (`tools.<name>.coupling.*`,
+//! [`crate::session::params`]) change `K`, `B`, `zeta`, `K_r` and `B_r` between
+//! ticks ([`Tuning`], [`Gains::retuned`]): the world damping is chosen again from
+//! them, the device's `b`, `T`, limits and the tool's mass stay. A tuning is taken
+//! only within `K <= K_max`, `K_r <= K_max,r` and Colgate's bound, strict
+//! ([`Gains::check_tuning`]): `K T / 2 + B < b`, `K_r T / 2 + B_r < b_r`.
+//!
 //! ## The simulated tool, once per tick of length `h` (before the tissue's step)
 //! Backward Euler in the coupling, the tissue's force `F_c` of the last step
 //! explicit (the usual one-step lag of a coupled tool):
@@ -196,6 +204,29 @@ pub struct Gains {
     pub max_force_rate: f64,
     /// Torque limit (N m).
     pub max_torque: f64,
+    /// The device's stiffness limit `K_max` (N/m): the stiffness may be tuned up to it.
+    pub max_stiffness: f64,
+    /// The device's rotational stiffness limit `K_max,r` (N m/rad).
+    pub max_angular_stiffness: f64,
+    /// Damping ratio `zeta` the world damping is chosen for.
+    pub damping_ratio: f64,
+}
+
+/// The gains a user tunes on a running coupling (the node's ROS 2 parameters
+/// `tools.<name>.coupling.*`): the world damping follows from them
+/// ([`Gains::retuned`]), the rest stays the device's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tuning {
+    /// Coupling stiffness `K` (N/m).
+    pub stiffness: f64,
+    /// Coupling damping `B` (N s/m).
+    pub damping: f64,
+    /// Damping ratio `zeta` of the simulated tool.
+    pub damping_ratio: f64,
+    /// Rotational stiffness `K_r` (N m/rad).
+    pub angular_stiffness: f64,
+    /// Rotational damping `B_r` (N m s/rad).
+    pub angular_damping: f64,
 }
 
 impl Gains {
@@ -261,7 +292,92 @@ impl Gains {
             max_force: f_max,
             max_force_rate: rate,
             max_torque: d.max_torque,
+            max_stiffness: k_max,
+            max_angular_stiffness: kr_max,
+            damping_ratio: zeta,
         })
+    }
+
+    /// The gains a user tunes, as they are.
+    pub fn tuning(&self) -> Tuning {
+        Tuning {
+            stiffness: self.stiffness,
+            damping: self.damping,
+            damping_ratio: self.damping_ratio,
+            angular_stiffness: self.angular_stiffness,
+            angular_damping: self.angular_damping,
+        }
+    }
+
+    /// Whether `t` keeps the device's limits: each gain finite and non-negative, the
+    /// stiffnesses within `K_max` and `K_max,r`, and Colgate's bound
+    /// `b > K T / 2 + B` (and `b_r > K_r T / 2 + B_r`) strict. The error names the
+    /// key and the numbers of the bound.
+    pub fn check_tuning(&self, t: &Tuning) -> Result<(), GainError> {
+        let nonneg = |key: &'static str, v: f64, max: f64| {
+            if v.is_finite() && (0.0..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(GainError {
+                    key,
+                    msg: format!("must be a finite number in [0, {max}], got {v}"),
+                })
+            }
+        };
+        nonneg("stiffness", t.stiffness, self.max_stiffness)?;
+        nonneg("damping", t.damping, f64::INFINITY)?;
+        nonneg("damping_ratio", t.damping_ratio, f64::INFINITY)?;
+        nonneg(
+            "angular_stiffness",
+            t.angular_stiffness,
+            self.max_angular_stiffness,
+        )?;
+        nonneg("angular_damping", t.angular_damping, f64::INFINITY)?;
+        let tt = self.sample_period;
+        let (b, used) = (self.device_damping, 0.5 * t.stiffness * tt + t.damping);
+        if used >= b {
+            return Err(GainError {
+                key: "stiffness, damping",
+                msg: format!(
+                    "not passive: stiffness * T / 2 + damping = {:.6} N s/m must stay below the device's damping b = {b:.6} N s/m (Colgate; stiffness {} N/m, damping {} N s/m, T = {tt} s)",
+                    used, t.stiffness, t.damping
+                ),
+            });
+        }
+        let (br, used_r) = (
+            self.angular_device_damping,
+            0.5 * t.angular_stiffness * tt + t.angular_damping,
+        );
+        if used_r >= br {
+            return Err(GainError {
+                key: "angular_stiffness, angular_damping",
+                msg: format!(
+                    "not passive: angular_stiffness * T / 2 + angular_damping = {used_r:.6e} N m s/rad must stay below the device's rotational damping b_r = {br:.6e} N m s/rad (Colgate; angular_stiffness {} N m/rad, angular_damping {} N m s/rad, T = {tt} s)",
+                    t.angular_stiffness, t.angular_damping
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// These gains with `t` in place of the tuned ones and the world damping chosen
+    /// again for them (`B_w = max(0, 2 zeta sqrt(K m) - B)`, the same in rotation).
+    /// Applies `t` as given: [`Gains::check_tuning`] says whether it keeps the
+    /// device's limits.
+    pub fn retuned(&self, t: &Tuning) -> Gains {
+        let zeta = t.damping_ratio;
+        Gains {
+            stiffness: t.stiffness,
+            damping: t.damping,
+            damping_ratio: zeta,
+            angular_stiffness: t.angular_stiffness,
+            angular_damping: t.angular_damping,
+            world_damping: (2.0 * zeta * (t.stiffness * self.mass).sqrt() - t.damping).max(0.0),
+            angular_world_damping: (2.0 * zeta * (t.angular_stiffness * self.inertia).sqrt()
+                - t.angular_damping)
+                .max(0.0),
+            ..*self
+        }
     }
 
     /// The world damping `B_w` (N s/m): with the defaults (`K` = 500 N/m, 20 g,
@@ -484,5 +600,47 @@ mod tests {
         assert!(!cut && v == Vec3::new(0.5, 0.0, 0.0));
         let (v, cut) = saturate(Vec3::zeros(), Vec3::zeros(), 0.0, 0.0);
         assert!(!cut && v == Vec3::zeros());
+    }
+
+    #[test]
+    fn the_chosen_gains_are_their_own_tuning_and_keep_the_bound() {
+        let g = Gains::choose(&CouplingSpec::default(), 0.008, 1e-3).unwrap();
+        // Retuned to what they are: the same gains, bit for bit.
+        assert_eq!(g.retuned(&g.tuning()), g);
+        g.check_tuning(&g.tuning()).unwrap();
+        // Defaults: b = K_max T / 2 = 0.5 N s/m, K = 500 N/m, B = 0.125 N s/m. The
+        // device's K_max with that B breaks Colgate's bound: refused, with numbers.
+        let t = Tuning {
+            stiffness: 1000.0,
+            ..g.tuning()
+        };
+        let e = g.check_tuning(&t).unwrap_err();
+        assert_eq!(e.key, "stiffness, damping");
+        assert!(
+            e.msg.contains("not passive") && e.msg.contains("b = 0.500000"),
+            "{e}"
+        );
+        // Without the damping it is passive (0.5 K_max T = b exactly is not: strict).
+        let t0 = Tuning { damping: 0.0, ..t };
+        assert!(g.check_tuning(&t0).is_err());
+        let t1 = Tuning {
+            stiffness: 900.0,
+            damping: 0.0,
+            ..t
+        };
+        g.check_tuning(&t1).unwrap();
+        // Above K_max: refused whatever the damping.
+        let e = g
+            .check_tuning(&Tuning {
+                stiffness: 1000.5,
+                damping: 0.0,
+                ..t
+            })
+            .unwrap_err();
+        assert_eq!(e.key, "stiffness");
+        // The world damping follows: 2 zeta sqrt(K m) - B.
+        let r = g.retuned(&t1);
+        assert_eq!(r.world_damping, 2.0 * 0.3 * (900.0f64 * 0.02).sqrt());
+        assert!(r.passivity_margin() > 0.0);
     }
 }

@@ -64,6 +64,8 @@ pub fn node_params(rate: f64, mesh_rate: f64) -> Vec<Param> {
         min: 0.0,
         max: f64::MAX,
         read_only: true,
+        exclusive_min: false,
+        constraints: String::new(),
         value,
     };
     vec![
@@ -134,7 +136,7 @@ fn descriptor(p: &Param) -> ParameterDescriptor {
         additional_constraints: if p.read_only {
             "read-only: set with the command line and restart".into()
         } else {
-            String::new()
+            p.constraints.clone()
         },
         read_only: p.read_only,
         dynamic_typing: false,

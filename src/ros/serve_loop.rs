@@ -231,8 +231,9 @@ impl Loop {
     }
 
     /// Inputs: the services' commands, each answered once applied, and the
-    /// parameter sets, checked against the session and applied as events (all or
-    /// none of an atomic set).
+    /// parameter sets, checked against the session as a whole
+    /// ([`crate::session::params::check_all`]) and applied as events (all or none
+    /// of an atomic set).
     fn take_requests(&mut self) {
         while let Ok(c) = self.io.commands.try_recv() {
             let ticks = self.st.ticks;
@@ -252,12 +253,13 @@ impl Loop {
             }
         }
         while let Ok((sets, atomic, ack)) = self.io.params.try_recv() {
-            let mut verdicts: Vec<Result<(), String>> = sets
-                .iter()
-                .map(|(name, v)| {
-                    crate::session::params::check(&self.s, name, *v).map_err(|e| e.to_string())
-                })
-                .collect();
+            // Checked together: a bound two parameters share (a coupling's
+            // passivity) holds for the set as a whole, in its order.
+            let mut verdicts: Vec<Result<(), String>> =
+                crate::session::params::check_all(&self.s, &sets, atomic)
+                    .into_iter()
+                    .map(|r| r.map_err(|e| e.to_string()))
+                    .collect();
             if atomic && verdicts.iter().any(Result::is_err) {
                 for v in &mut verdicts {
                     if v.is_ok() {

@@ -18,10 +18,18 @@ id in front). In `.ci/run`, loopback only, inside `unshare -n`.
    the node's full name, and a refused one is not;
 7. the recording holds each accepted set as a loop event (`PARAMETER`, name and
    value), and `palpate replay --verify` reproduces the session bit for bit.
+8. `serve --scene box_rig --set material.model=springs` (a streamed, coupled probe,
+   springs calibrated from Young's modulus): the spring law's constants and the
+   coupling's gains are listed and described (range, the passivity bound in
+   `additional_constraints`); a stiffness that breaks Colgate's bound and a spring
+   constant where the law is undefined are refused with the reason; an atomic set
+   that raises the stiffness and drops the damping to a passive end state is
+   taken; the sets are recorded and replayed bit for bit.
 
 Prints "params: N passed, M failed".
 """
 import json
+import math
 import os
 import subprocess
 import sys
@@ -264,6 +272,50 @@ if x.returncode == 0:
     with open(os.path.join(csvd, "events.csv"), newline="") as f:
         rows = [r for r in csv.DictReader(f, strict=True) if r["kind"] == "parameter"]
 check([(r["parameter"], float(r["value"])) for r in rows] == [(p, v) for _t, p, v in events], f"mcap export --csv: the sets in events.csv ({[(r['tick'], r['parameter'], r['value']) for r in rows]})")
+
+# 8. The spring law and the coupling's gains, on box_rig with the springs material.
+REC2 = os.path.join(TMP, "rig.mcap")
+RIG = os.path.join(ROOT, "launch_configs", "scenes", "box_rig.yaml")
+clients.clear()
+rig = subprocess.Popen([BIN, "serve", "--scene", RIG, "--set", "material.model=springs", "--duration", "8", "--record", REC2], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+K, B = "tools.probe.coupling.stiffness", "tools.probe.coupling.damping"
+lst = call("list_parameters", ListReq, ListResp, ListReq())
+names = set(lst.result.names) if lst else set()
+want = {K, B, "tools.probe.coupling.damping_ratio", "tools.probe.coupling.angular_stiffness", "tools.probe.coupling.angular_damping", "material.spring.k2_over_k1", "material.spring.dl_c"}
+check(want <= names and "material.spring.k1" not in names, f"list_parameters: the coupling's gains and the calibrated law's constants ({sorted(n for n in names if 'coupling' in n or 'spring' in n)})")
+d = call("describe_parameters", DescReq, DescResp, DescReq(names=[K, "material.spring.dl_c"]))
+ds = {x.name: x for x in d.descriptors} if d else {}
+k, dl = ds.get(K), ds.get("material.spring.dl_c")
+check(k is not None and k.type == DOUBLE and [(r.from_value, r.to_value) for r in k.floating_point_range] == [(0.0, 1000.0)] and "b = 0.5 N s/m" in k.additional_constraints and "N/m" in k.description,
+      f"describe: the stiffness in [0, K_max = 1000] N/m, the passivity bound in additional_constraints ({k.additional_constraints if k else None})")
+check(dl is not None and [(r.from_value, r.to_value) for r in dl.floating_point_range] == [(0.0, math.inf)] and "> 0" in dl.additional_constraints, f"describe: dl_c in [0, inf] and > 0 ({dl})")
+g = call("get_parameters", GetReq, GetResp, GetReq(names=[K, B]))
+check(g is not None and [v.double_value for v in g.values] == [500.0, 0.125], f"get_parameters: the gains chosen from the device's limits ({[v.double_value for v in g.values] if g else None})")
+bad = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter(K, double(1000.0)), Parameter("material.spring.dl_c", double(0.0))]))
+reasons = [r.reason for r in bad.results] if bad else []
+for r in reasons:
+    print("     refused:", r)
+check(len(reasons) == 2 and not any(r.successful for r in bad.results) and "not passive" in reasons[0] and "b = 0.500000 N s/m" in reasons[0] and "(0, inf]" in reasons[1],
+      "a stiffness that breaks the passivity bound and dl_c = 0 are refused with the reason")
+a = call("set_parameters_atomically", AtomicReq, AtomicResp, AtomicReq(parameters=[Parameter(K, double(900.0)), Parameter(B, double(0.0))]))
+s3 = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.spring.dl_c", double(5e-4))]))
+g = call("get_parameters", GetReq, GetResp, GetReq(names=[K, B, "material.spring.dl_c"]))
+check(a is not None and a.result.successful and s3 is not None and s3.results[0].successful and g is not None and [v.double_value for v in g.values] == [900.0, 0.0, 5e-4],
+      f"an atomic set raising K to 900 N/m and B to 0 (passive at the end) is taken, and dl_c = 0.5 mm ({a.result.reason if a else None}; {[v.double_value for v in g.values] if g else None})")
+_out, err = rig.communicate(timeout=60)
+check(rig.returncode == 0, f"the box_rig server exits cleanly (rc {rig.returncode})")
+if rig.returncode != 0:
+    print(err[-3000:])
+events = []
+with open(REC2, "rb") as f:
+    for _s, ch, _m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/palpate/loop/events"]):
+        if msg.kind == 5:
+            events.append((msg.tick, msg.parameter, msg.value))
+check([(p, v) for _t, p, v in events] == [(K, 900.0), (B, 0.0), ("material.spring.dl_c", 5e-4)] and events[0][0] == events[1][0],
+      f"the recording holds the coupling and spring sets as loop events, the atomic pair at one tick ({events})")
+v = subprocess.run([BIN, "replay", REC2, "--verify"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+rep = json.loads(v.stdout) if v.returncode == 0 else {}
+check(v.returncode == 0 and rep.get("compared_by_topic", {}).get("/palpate/mesh/state", 0) > 100, f"replay --verify: bit for bit with the coupling and spring sets ({v.stderr.strip()[-300:] if v.returncode else rep.get('compared_by_topic')})")
 
 print(f"params: {len(passed)} passed, {len(failures)} failed")
 sys.exit(1 if failures else 0)

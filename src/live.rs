@@ -25,9 +25,22 @@
 //! [`LiveView::offer`], a `try_send` into a bounded queue ([`QUEUE`]): when the
 //! queue is full the message is dropped and counted ([`LiveView::dropped`], in the
 //! node's `diagnostics` as `foxglove_dropped`). The live view's thread encodes each
-//! message to CDR and logs it on its channel; the SDK queues it per client and, for
-//! a client that reads too slowly, drops the oldest (its documented buffering), so
-//! neither a slow client nor a stalled socket reaches back into the loop.
+//! message to CDR and logs it on its channel ([`LiveView::logged`],
+//! `foxglove_logged`); the SDK queues it per client, [`CLIENT_BACKLOG`] messages
+//! deep, so neither a slow client nor a stalled socket reaches back into the loop.
+//!
+//! ## What the SDK drops, and what of it is counted
+//! For a client that reads too slowly the SDK drops the oldest messages of its
+//! queue to make room (its documented buffering). The `foxglove` crate (0.30) keeps
+//! no count of them and gives no way to see a client's queue: its sink discards the
+//! result of the lossy send, and the only trace is an `info` log, "outbox for client
+//! ADDR full", at most once every 30 s for the whole process (one throttle shared by
+//! every client and server). [`SdkDropReports`], a `tracing` layer that `palpate`
+//! installs, counts those log lines ([`LiveView::outbox_full`],
+//! `foxglove_outbox_full`). So: 0 means the SDK dropped nothing; `n > 0` means it
+//! dropped messages in at least `n` distinct 30-s spans, of one client or several;
+//! how many messages, and whose, is not known. Without the layer (the library used
+//! without it) the count is `None`, not 0.
 //!
 //! The SDK's server runs on a tokio runtime of its own (one worker), separate from
 //! the DDS node's.
@@ -45,12 +58,18 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::Duration;
+use tracing_subscriber::layer::{Context as LayerContext, Filter, Layer};
 
 /// Where `--foxglove` serves when given no address: loopback, Foxglove's usual port.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 
 /// Depth of the queue from the loop to the live view's thread (messages).
 pub const QUEUE: usize = 256;
+
+/// Depth of each client's queue in the SDK (messages; the SDK's default, stated
+/// here so that the figure the docs give is the one in use): a client this far
+/// behind loses its oldest messages.
+pub const CLIENT_BACKLOG: usize = 1024;
 
 /// How often the live view's thread refreshes which channels have subscribers, and
 /// resends the topology to a new subscriber, when no message arrives meanwhile.
@@ -184,11 +203,112 @@ impl ServerListener for TopologyListener {
     }
 }
 
+/// The SDK's "outbox for client ... full" reports seen so far in this process.
+static OUTBOX_FULL: AtomicU64 = AtomicU64::new(0);
+/// Whether an [`SdkDropReports`] layer is installed (else nothing is counted).
+static WATCHING: AtomicBool = AtomicBool::new(false);
+
+/// A `tracing` layer that counts the Foxglove SDK's reports of a client's full
+/// queue (see the module docs for what they do and do not tell). Install it with
+/// [`SdkDropReports::layer`] beside the program's own log layer: it has its own
+/// filter (the SDK's `info` events), so it sees them whatever the log shows.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SdkDropReports;
+
+impl SdkDropReports {
+    /// The layer with its filter: `foxglove` events at `info` and above.
+    pub fn layer<S>() -> impl Layer<S>
+    where
+        S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+    {
+        SdkDropReports.with_filter(SdkEvents)
+    }
+
+    /// Reports counted so far in this process; `None` without the layer.
+    pub fn count() -> Option<u64> {
+        WATCHING
+            .load(Ordering::Relaxed)
+            .then(|| OUTBOX_FULL.load(Ordering::Relaxed))
+    }
+}
+
+/// The text of the SDK's report (foxglove 0.30, `websocket::connected_client::send_lossy`).
+const OUTBOX_FULL_PREFIX: &str = "outbox for client ";
+
+/// Finds the report in an event's message.
+struct MessageIs(bool);
+
+impl tracing::field::Visit for MessageIs {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            let m = format!("{value:?}");
+            self.0 |= m.starts_with(OUTBOX_FULL_PREFIX) && m.ends_with(" full");
+        }
+    }
+    fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+        if field.name() == "message" {
+            self.0 |= value.starts_with(OUTBOX_FULL_PREFIX) && value.ends_with(" full");
+        }
+    }
+}
+
+impl<S: tracing::Subscriber> Layer<S> for SdkDropReports {
+    fn on_register_dispatch(&self, _subscriber: &tracing::Dispatch) {
+        WATCHING.store(true, Ordering::Relaxed);
+    }
+
+    fn on_layer(&mut self, _subscriber: &mut S) {
+        WATCHING.store(true, Ordering::Relaxed);
+    }
+
+    fn on_event(&self, event: &tracing::Event<'_>, _ctx: LayerContext<'_, S>) {
+        let mut v = MessageIs(false);
+        event.record(&mut v);
+        if v.0 {
+            OUTBOX_FULL.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The filter of [`SdkDropReports`]: the `foxglove` crate's events at `info` and up.
+struct SdkEvents;
+
+impl<S> Filter<S> for SdkEvents {
+    fn enabled(&self, meta: &tracing::Metadata<'_>, _cx: &LayerContext<'_, S>) -> bool {
+        is_sdk(meta)
+    }
+
+    fn callsite_enabled(
+        &self,
+        meta: &'static tracing::Metadata<'static>,
+    ) -> tracing::subscriber::Interest {
+        if is_sdk(meta) {
+            tracing::subscriber::Interest::always()
+        } else {
+            tracing::subscriber::Interest::never()
+        }
+    }
+
+    fn max_level_hint(&self) -> Option<tracing::level_filters::LevelFilter> {
+        Some(tracing::level_filters::LevelFilter::INFO)
+    }
+}
+
+fn is_sdk(meta: &tracing::Metadata<'_>) -> bool {
+    let t = meta.target();
+    meta.is_event()
+        && *meta.level() <= tracing::Level::INFO
+        && (t == "foxglove" || t.starts_with("foxglove::"))
+}
+
 /// The running live view: the loop's end of it.
 pub struct LiveView {
     tx: Option<SyncSender<(u64, LiveMsg)>>,
     wanted: Arc<[AtomicBool]>,
     dropped: Arc<AtomicU64>,
+    logged: Arc<AtomicU64>,
+    /// The SDK's reports counted before this view started.
+    reports_before: Option<u64>,
     addr: SocketAddr,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -247,6 +367,7 @@ impl LiveView {
                     .name("palpate")
                     .context(&ctx)
                     .listener(listener)
+                    .message_backlog_size(CLIENT_BACKLOG)
                     .bind(addr.ip().to_string(), addr.port())
                     .start(),
             )
@@ -259,10 +380,12 @@ impl LiveView {
             .map(|_| AtomicBool::new(false))
             .collect();
         let dropped = Arc::new(AtomicU64::new(0));
+        let logged = Arc::new(AtomicU64::new(0));
         let (tx, rx) = sync_channel(QUEUE);
         let feeder = Feeder {
             _ctx: ctx,
             channels,
+            logged: logged.clone(),
             wanted: wanted.clone(),
             resend,
             topology: to_cdr(&topology),
@@ -285,6 +408,8 @@ impl LiveView {
             tx: Some(tx),
             wanted,
             dropped,
+            logged,
+            reports_before: SdkDropReports::count(),
             addr: bound,
             thread: Some(thread),
         })
@@ -335,9 +460,25 @@ impl LiveView {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Stops the server (its clients are disconnected) and the thread.
-    pub fn finish(mut self) {
+    /// Messages handed to the SDK so far: logged on a channel some client was
+    /// subscribed to (each then queued once per subscribed client).
+    pub fn logged(&self) -> u64 {
+        self.logged.load(Ordering::Relaxed)
+    }
+
+    /// The SDK's reports of a client's full queue since this view started (see the
+    /// module docs: 0 when the SDK dropped nothing, otherwise at least one per 30 s
+    /// with drops; not a count of messages). `None` when no [`SdkDropReports`]
+    /// layer is installed.
+    pub fn outbox_full(&self) -> Option<u64> {
+        SdkDropReports::count().map(|n| n - self.reports_before.unwrap_or(0))
+    }
+
+    /// Stops the server (its clients are disconnected) and the thread; returns
+    /// [`LiveView::outbox_full`] as of then.
+    pub fn finish(mut self) -> Option<u64> {
         self.shutdown();
+        self.outbox_full()
     }
 
     fn shutdown(&mut self) {
@@ -360,6 +501,8 @@ struct Feeder {
     /// must live as long as the server).
     _ctx: Arc<Context>,
     channels: Vec<Arc<RawChannel>>,
+    /// Messages logged on a channel with subscribers.
+    logged: Arc<AtomicU64>,
     wanted: Arc<[AtomicBool]>,
     resend: Arc<AtomicBool>,
     topology: Vec<u8>,
@@ -396,6 +539,7 @@ impl Feeder {
         };
         if ch.has_sinks() {
             ch.log_with_meta(&to_cdr(msg), PartialMetadata::with_log_time(t));
+            self.logged.fetch_add(1, Ordering::Relaxed);
         }
     }
 

@@ -273,9 +273,18 @@ fn main() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
         tracing_subscriber::EnvFilter::new("error,palpate=warn,rustdds::network::udp_listener=off")
     });
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+    // Beside the log, each with its own filter: the count of the Foxglove SDK's
+    // reports of a client's full queue (palpate::live, `foxglove_outbox_full`).
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_filter(filter),
+        )
+        .with(palpate::live::SdkDropReports::layer())
         .init();
     let cli = Cli::parse();
     if let Err(e) = run(cli) {

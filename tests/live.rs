@@ -53,3 +53,41 @@ fn starts_on_loopback_wants_nothing_unsubscribed_and_names_a_taken_port() {
     assert!(e.to_string().contains(&addr.to_string()), "{e}");
     lv.finish();
 }
+
+/// The SDK's report of a client's full queue (foxglove 0.30's words, its target)
+/// is counted by the layer `palpate` installs, and nothing else is; a live view
+/// counts from its start.
+#[test]
+fn the_sdks_full_queue_reports_are_counted() {
+    use palpate::live::SdkDropReports;
+    use tracing_subscriber::layer::SubscriberExt;
+    let subscriber = tracing_subscriber::registry().with(SdkDropReports::layer());
+    tracing::subscriber::with_default(subscriber, || {
+        let names = vec!["probe".to_string()];
+        let lv = LiveView::start(
+            "127.0.0.1:0".parse().unwrap(),
+            "/palpate",
+            &names,
+            MeshTopology::default(),
+        )
+        .unwrap();
+        assert_eq!(lv.outbox_full(), Some(0));
+        let before = SdkDropReports::count().unwrap();
+        tracing::info!(
+            target: "foxglove::websocket::connected_client::send_lossy",
+            "outbox for client {} full",
+            "127.0.0.1:40000"
+        );
+        // Other events of the SDK, and the same words from elsewhere, are not.
+        tracing::info!(target: "foxglove::websocket::server", "client 127.0.0.1:40000 connected");
+        tracing::warn!(target: "palpate", "outbox for client 127.0.0.1:40000 full");
+        tracing::debug!(
+            target: "foxglove::websocket::connected_client::send_lossy",
+            "outbox for client 127.0.0.1:40000 full"
+        );
+        assert_eq!(SdkDropReports::count(), Some(before + 1));
+        assert_eq!(lv.outbox_full(), Some(1));
+        assert_eq!(lv.logged(), 0, "no client, nothing handed to the SDK");
+        assert_eq!(lv.finish(), Some(1));
+    });
+}

@@ -47,7 +47,10 @@
 //! With `--foxglove [ADDR]` the loop also feeds the live view ([`crate::live`]): a
 //! Foxglove WebSocket server with the same viewer channels, wrenches and diagnostics.
 //! The loop builds only what a WebSocket client is subscribed to and offers it
-//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`).
+//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`);
+//! the SDK's own drops from a slow client's queue are not counted by the SDK, and
+//! are reported as the number of its "outbox full" reports (`foxglove_outbox_full`,
+//! see [`crate::live`] for what that does and does not say).
 //!
 //! ROS 2 parameters ([`super::params`]): the six `rcl_interfaces` services of the
 //! node, mapped as the other services are; a set reaches the loop through a channel
@@ -202,6 +205,13 @@ pub struct LoopStats {
     pub outputs_dropped: u64,
     /// With `--foxglove`: messages dropped because the live view's queue was full.
     pub foxglove_dropped: u64,
+    /// With `--foxglove`: messages handed to the Foxglove SDK (logged on a channel
+    /// with subscribers).
+    pub foxglove_logged: u64,
+    /// With `--foxglove`: the SDK's reports of a client's full queue (it then
+    /// drops that client's oldest messages; at most one report per 30 s, so not a
+    /// count of messages: [`crate::live`]); `None` when not watched.
+    pub foxglove_outbox_full: Option<u64>,
     /// Whether the loop thread got real-time (SCHED_FIFO) priority.
     pub realtime: bool,
     /// The recording, with `--record`.

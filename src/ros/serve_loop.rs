@@ -445,6 +445,12 @@ impl Loop {
         }
         if let Some(lv) = live {
             values.push(kv("foxglove_dropped", lv.dropped().to_string()));
+            values.push(kv("foxglove_logged", lv.logged().to_string()));
+            values.push(kv(
+                "foxglove_outbox_full",
+                lv.outbox_full()
+                    .map_or("not watched".into(), |n| n.to_string()),
+            ));
         }
         if let Some(r) = rec {
             values.push(kv("recording_decimated", r.decimated().to_string()));
@@ -504,7 +510,9 @@ impl Loop {
         st.seconds = pacer.start.elapsed().as_secs_f64();
         if let Some(lv) = self.io.live {
             st.foxglove_dropped = lv.dropped();
-            lv.finish();
+            st.foxglove_logged = lv.logged();
+            // Counted once the server has stopped, its clients' last moments too.
+            st.foxglove_outbox_full = lv.finish();
         }
         st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
         let us = |ns: u64| ns as f64 * 1e-3;

@@ -240,7 +240,8 @@ async def main():
     tf = dec["/tf"][-1][1]
     check(any(m.ns == "tools" for m in tools.markers) and any(x.child_frame_id == "probe" for x in tf.transforms), "tools/markers has the probe's shape, /tf its frame")
     keys = {kv.key: kv.value for _s, d in dec["/palpate/diagnostics"] for st in d.status for kv in st.values}
-    check("foxglove_dropped" in keys, f"diagnostics count the live view's drops (foxglove_dropped = {keys.get('foxglove_dropped')})")
+    check("foxglove_dropped" in keys and int(keys.get("foxglove_logged", "0")) > 0 and keys.get("foxglove_outbox_full", "").isdigit(),
+          f"diagnostics count the live view's drops (foxglove_dropped = {keys.get('foxglove_dropped')}), the messages handed to the SDK (foxglove_logged = {keys.get('foxglove_logged')}) and the SDK's full-queue reports (foxglove_outbox_full = {keys.get('foxglove_outbox_full')})")
 
     try:
         await ws.close()
@@ -260,6 +261,10 @@ async def main():
         st = {}
     took = time.monotonic() - stop_at
     check(proc.returncode == 0 and "foxglove_dropped" in st and took < 10, f"Ctrl-C ends serve with exit 0 in {took:.1f} s, a client that stopped reading still connected (exit {proc.returncode}; stats foxglove_dropped {st.get('foxglove_dropped')}, ticks {st.get('ticks')})")
+    # The stalled client's queue in the SDK filled: the SDK dropped its oldest
+    # messages and said so (it gives no count; see src/live.rs).
+    check(isinstance(st.get("foxglove_outbox_full"), int) and st["foxglove_outbox_full"] >= 1 and st.get("foxglove_logged", 0) > 1000,
+          f"the SDK's drops from the stalled client's full queue are reported (foxglove_outbox_full {st.get('foxglove_outbox_full')}, foxglove_logged {st.get('foxglove_logged')})")
     await stalled.close()
     if proc.returncode != 0:
         print(err)

@@ -55,7 +55,9 @@
 //! ROS 2 parameters ([`super::params`]): the six `rcl_interfaces` services of the
 //! node, mapped as the other services are; a set reaches the loop through a channel
 //! it drains each tick, is checked against the session and applied as a loop event
-//! ([`crate::session::params`]).
+//! ([`crate::session::params`]). `/parameter_events` carries one startup event with
+//! every parameter (`new_parameters`, written once a first subscriber has matched or
+//! after [`super::params::STARTUP_WAIT`]) and then each accepted change.
 //!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
@@ -679,7 +681,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let rt = spin(&mut node)?;
     // ROS 2 parameters: the session's, and the node's read-only rates.
     let (param_tx, param_rx) = std::sync::mpsc::channel::<super::params::SetRequest>();
-    {
+    let params_startup = {
         let mut table = crate::session::params::list(&session);
         table.extend(super::params::node_params(opt.rate, opt.mesh_rate));
         table.sort_by(|a, b| a.name.cmp(&b.name));
@@ -690,8 +692,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             &format!("{base_ns}/palpate"),
             Arc::new(std::sync::Mutex::new(table)),
             param_tx,
-        )?;
-    }
+        )?
+    };
     // Services: each request goes to the loop, which answers once it has acted.
     {
         let tx = cmd_tx.clone();
@@ -866,6 +868,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
+    // The parameters' startup event, once a subscriber of /parameter_events has
+    // matched (or after a bounded wait), while the loop runs.
+    params_startup.announce(&node, &rt, || looper.is_finished());
     let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;

@@ -21,6 +21,18 @@
 //! full name, the wall-clock stamp), as rclpy does, so `ros2 param` watchers, rqt
 //! and a rosbag2 recording see the change. QoS as rclpy's parameter events: reliable,
 //! volatile, the last 1000.
+//!
+//! At startup, as rclpy does when a node declares its parameters, one event lists
+//! every parameter with its value in `new_parameters` ([`Startup::announce`]). A
+//! volatile sample reaches only the readers matched when it is written, and RustDDS
+//! matches a reader only once discovery with its participant is done (rclpy on
+//! Cyclone DDS matches at once the readers its participant already knows), so the
+//! node writes the startup event [`STARTUP_GRACE`] after the first subscriber of
+//! `/parameter_events` has matched (time for the subscriber's side to match the
+//! writer: a Cyclone DDS volatile reader drops a sample from a writer it has not
+//! yet discovered), or after [`STARTUP_WAIT`] without one: a subscriber that was
+//! there before the node started gets it. A later one does not, as with rclpy.
+//! The changes are published after it, in order.
 
 use crate::session::params::{Kind, Param};
 use ros2_client::parameters::raw::{
@@ -38,6 +50,16 @@ use ros2_client::{
     Message, MessageTypeName, Name, Node, Publisher, Server, ServiceMapping, ServiceTypeName,
 };
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// How long the node waits at most, at startup, for a first subscriber of
+/// `/parameter_events` before it writes the startup event anyway.
+pub const STARTUP_WAIT: Duration = Duration::from_secs(2);
+
+/// How long after the first subscriber has matched the startup event is written:
+/// the subscriber's side discovers the writer on its own time, and a volatile
+/// reader (Cyclone DDS's) drops a sample from a writer it has not yet matched.
+pub const STARTUP_GRACE: Duration = Duration::from_millis(500);
 
 /// `rcl_interfaces/msg/ParameterType` codes.
 const NOT_SET: u8 = 0;
@@ -220,7 +242,8 @@ fn server<Q: Message + Clone + 'static, P: Message + Clone + 'static>(
 }
 
 /// Creates the six services of `node` (fully qualified name `node_fqn`) and spawns
-/// their tasks on `rt`; sets go to the loop through `to_loop`.
+/// their tasks on `rt`; sets go to the loop through `to_loop`. Returns the startup
+/// event, for the node to [`Startup::announce`] once it is up.
 pub fn serve(
     node: &mut Node,
     rt: &tokio::runtime::Runtime,
@@ -228,7 +251,7 @@ pub fn serve(
     node_fqn: &str,
     table: Table,
     to_loop: std::sync::mpsc::Sender<SetRequest>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Startup> {
     let list_s: Server<ListParametersRequest, ListParametersResponse> =
         server(node, mapping, node_fqn, "list_parameters", "ListParameters")?;
     let get_s: Server<GetParametersRequest, GetParametersResponse> =
@@ -268,12 +291,39 @@ pub fn serve(
             &events_qos,
         )
         .map_err(|e| anyhow::anyhow!("topic /parameter_events: {e:?}"))?;
-    let events: Events = Arc::new((
+    let publisher = Arc::new(
         node.create_publisher(&events_topic, Some(events_qos.clone()))
             .map_err(|e| anyhow::anyhow!("publisher /parameter_events: {e:?}"))?,
-        node_fqn.to_string(),
-    ));
-    let snapshot = |t: &Table| t.lock().map(|v| v.clone()).unwrap_or_default();
+    );
+    // The changes go out in order, after the startup event.
+    let (changes, mut to_publish) = tokio::sync::mpsc::unbounded_channel::<ParameterEvent>();
+    let (done, mut started) = tokio::sync::watch::channel(false);
+    {
+        let publisher = publisher.clone();
+        rt.spawn(async move {
+            // Err: the startup event was dropped unsent; the changes go out anyway.
+            let _ = started.wait_for(|s| *s).await;
+            while let Some(event) = to_publish.recv().await {
+                if let Err(e) = publisher.publish(event) {
+                    eprintln!("palpate: /parameter_events not published: {e:?}");
+                }
+            }
+        });
+    }
+    let events: Events = Arc::new((changes, node_fqn.to_string()));
+    let startup = Startup {
+        publisher,
+        node: node_fqn.to_string(),
+        params: snapshot_of(&table)
+            .iter()
+            .map(|p| Parameter {
+                name: p.name.clone(),
+                value: value_of(p),
+            })
+            .collect(),
+        done,
+    };
+    let snapshot = snapshot_of;
     {
         let t = table.clone();
         rt.spawn(async move {
@@ -394,7 +444,63 @@ pub fn serve(
             }
         });
     }
-    Ok(())
+    Ok(startup)
+}
+
+fn snapshot_of(t: &Table) -> Vec<Param> {
+    t.lock().map(|v| v.clone()).unwrap_or_default()
+}
+
+/// The startup event: every parameter with its value at startup, in
+/// `new_parameters`.
+pub struct Startup {
+    publisher: Arc<Publisher<ParameterEvent>>,
+    node: String,
+    params: Vec<Parameter>,
+    done: tokio::sync::watch::Sender<bool>,
+}
+
+impl Startup {
+    /// Writes the startup event on `/parameter_events` [`STARTUP_GRACE`] after a
+    /// first subscriber has matched, or after [`STARTUP_WAIT`] (sooner when `give_up` says so: the loop
+    /// has ended), then lets the changes follow. `node` is the node that made the
+    /// services (its spinner tracks the matches). Returns whether a subscriber had
+    /// matched.
+    pub fn announce(
+        self,
+        node: &Node,
+        rt: &tokio::runtime::Runtime,
+        give_up: impl Fn() -> bool,
+    ) -> bool {
+        let deadline = Instant::now() + STARTUP_WAIT;
+        let matched = rt.block_on(async {
+            let mut wait = std::pin::pin!(self.publisher.wait_for_subscription(node));
+            loop {
+                if tokio::time::timeout(Duration::from_millis(20), &mut wait)
+                    .await
+                    .is_ok()
+                {
+                    tokio::time::sleep(STARTUP_GRACE).await;
+                    return true;
+                }
+                if Instant::now() >= deadline || give_up() {
+                    return false;
+                }
+            }
+        });
+        let event = ParameterEvent {
+            stamp: ros2_client::builtin_interfaces::Time::now(),
+            node: self.node.clone(),
+            new_parameters: self.params,
+            changed_parameters: Vec::new(),
+            deleted_parameters: Vec::new(),
+        };
+        if let Err(e) = self.publisher.publish(event) {
+            eprintln!("palpate: /parameter_events (startup) not published: {e:?}");
+        }
+        let _ = self.done.send(true);
+        matched
+    }
 }
 
 /// One verdict per parameter of `req`: refused here (unknown, read-only, wrong type)
@@ -470,7 +576,7 @@ async fn set(
         }
     }
     if !changed.is_empty() {
-        let (publisher, node) = &**events;
+        let (to_publish, node) = &**events;
         let event = ParameterEvent {
             stamp: ros2_client::builtin_interfaces::Time::now(),
             node: node.clone(),
@@ -478,12 +584,11 @@ async fn set(
             changed_parameters: changed,
             deleted_parameters: Vec::new(),
         };
-        if let Err(e) = publisher.publish(event) {
-            eprintln!("palpate: /parameter_events not published: {e:?}");
-        }
+        let _ = to_publish.send(event);
     }
     results
 }
 
-/// The `/parameter_events` publisher and the node's full name that its events carry.
-type Events = Arc<(Publisher<ParameterEvent>, String)>;
+/// Where the changes go to be published on `/parameter_events` (in order, after the
+/// startup event), and the node's full name that its events carry.
+type Events = Arc<(tokio::sync::mpsc::UnboundedSender<ParameterEvent>, String)>;

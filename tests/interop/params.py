@@ -13,11 +13,14 @@ id in front). In `.ci/run`, loopback only, inside `unshare -n`.
    set` types one) and the constraint iterations; `get` reads the new values;
 5. a value out of range, a read-only parameter, a wrong type and an unknown name are
    refused, each with its reason; an atomic set with one bad value sets nothing;
-6. each accepted set is published on `/parameter_events` (`rt/parameter_events`,
-   `rcl_interfaces::msg::dds_::ParameterEvent_`) with the values that changed and
-   the node's full name, and a refused one is not;
+6. `/parameter_events` (`rt/parameter_events`,
+   `rcl_interfaces::msg::dds_::ParameterEvent_`): first the startup event, as rclpy
+   writes it when a node declares its parameters, every parameter with its value in
+   `new_parameters` (the subscriber is made before the node starts: a volatile
+   sample reaches only readers matched when it is written); then each accepted set
+   with the values that changed and the node's full name, and a refused one not;
 7. the recording holds each accepted set as a loop event (`PARAMETER`, name and
-   value), and `palpate replay --verify` reproduces the session bit for bit.
+   value), and `palpate replay --verify` reproduces the session bit for bit;
 8. `serve --scene box_rig --set material.model=springs` (a streamed, coupled probe,
    springs calibrated from Young's modulus): the spring law's constants and the
    coupling's gains are listed and described (range, the passivity bound in
@@ -168,10 +171,14 @@ def check(ok, what):
     (passed if ok else failures).append(what)
 
 
-server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 dp = DomainParticipant(0)
 qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
 clients = {}
+# Watch /parameter_events as `ros2 param` and rqt do, from before the node starts
+# (rclpy's parameter events QoS: reliable, volatile, keep last 1000).
+events_qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.Durability.Volatile, Policy.History.KeepLast(1000))
+events_reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent), qos=events_qos)
+server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def call(srv, req_type, resp_type, req, seconds=8):
@@ -210,9 +217,19 @@ check(len(vals) == 3 and vals[0].type == DOUBLE and vals[0].double_value == 5000
 ty = call("get_parameter_types", TypesReq, TypesResp, TypesReq(names=["material.poisson_ratio", "solver.substeps", "nope"]))
 check(ty is not None and list(ty.types) == [DOUBLE, INTEGER, NOT_SET], f"get_parameter_types ({list(ty.types) if ty else None})")
 
-# 4. set, then get (and watch /parameter_events as `ros2 param` and rqt do)
-events_reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent), qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1000)))
-time.sleep(1.0)
+# The startup event: every parameter with the value `get` gives.
+pev = []
+end = time.monotonic() + 5
+while time.monotonic() < end and not pev:
+    pev = [e for e in events_reader.take(N=100) if isinstance(e, ParameterEvent)]
+    time.sleep(0.05)
+everything = call("get_parameters", GetReq, GetResp, GetReq(names=names))
+want_new = [(n, (v.type, v.double_value, v.integer_value)) for n, v in zip(names, everything.values if everything else [])]
+got_new = [(p.name, (p.value.type, p.value.double_value, p.value.integer_value)) for p in pev[0].new_parameters] if pev else []
+check(len(pev) == 1 and sorted(got_new) == sorted(want_new) and len(got_new) == len(names) and not pev[0].changed_parameters and not pev[0].deleted_parameters and pev[0].node == "/palpate/palpate" and pev[0].stamp.sec > 1.7e9,
+      f"/parameter_events at startup: one event listing all {len(got_new)} parameters in new_parameters with their values ({len(pev)} events; {got_new[:3]}...)")
+
+# 4. set, then get
 s = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.young_modulus", double(6000.0)), Parameter("constraints.iterations", integer(6))]))
 res = list(s.results) if s else []
 check(len(res) == 2 and all(r.successful for r in res), f"set_parameters: Young's modulus 6000 Pa and 6 iterations accepted ({res})")

@@ -9,9 +9,9 @@
 //! its `Spinner`), so rclpy on Cyclone DDS cannot call it, and its descriptors carry
 //! no description, range or read-only flag. The node turns it off and serves these.
 //!
-//! The parameters are [`crate::session::params`]'s (material, damping, constraints,
-//! substeps, each tool's contact settings) and the node's read-only `rate` and
-//! `mesh_rate`. A set is checked here for its type (an integer is taken for a double
+//! The parameters are [`crate::session::params`]'s (material, the springs law's
+//! constants, damping, constraints, substeps, each tool's contact settings and a
+//! coupled tool's gains) and the node's read-only `rate` and `mesh_rate`. A set is checked here for its type (an integer is taken for a double
 //! parameter, as `ros2 param set` types `6000`), then sent to the loop, which checks
 //! it against the session, applies it between two ticks as a loop event and records
 //! it; the reply carries the loop's verdict (`successful`, or the reason).

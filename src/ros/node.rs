@@ -47,12 +47,17 @@
 //! With `--foxglove [ADDR]` the loop also feeds the live view ([`crate::live`]): a
 //! Foxglove WebSocket server with the same viewer channels, wrenches and diagnostics.
 //! The loop builds only what a WebSocket client is subscribed to and offers it
-//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`).
+//! through a bounded queue it never waits on (drops counted as `foxglove_dropped`);
+//! the SDK's own drops from a slow client's queue are not counted by the SDK, and
+//! are reported as the number of its "outbox full" reports (`foxglove_outbox_full`,
+//! see [`crate::live`] for what that does and does not say).
 //!
 //! ROS 2 parameters ([`super::params`]): the six `rcl_interfaces` services of the
 //! node, mapped as the other services are; a set reaches the loop through a channel
 //! it drains each tick, is checked against the session and applied as a loop event
-//! ([`crate::session::params`]).
+//! ([`crate::session::params`]). `/parameter_events` carries one startup event with
+//! every parameter (`new_parameters`, written once a first subscriber has matched or
+//! after [`super::params::STARTUP_WAIT`]) and then each accepted change.
 //!
 //! Services (std_srvs, request/reply mapped as `--service-mapping` says, default
 //! `cyclone`, as rmw_cyclonedds does; `enhanced` for Fast DDS): `reset`
@@ -202,6 +207,13 @@ pub struct LoopStats {
     pub outputs_dropped: u64,
     /// With `--foxglove`: messages dropped because the live view's queue was full.
     pub foxglove_dropped: u64,
+    /// With `--foxglove`: messages handed to the Foxglove SDK (logged on a channel
+    /// with subscribers).
+    pub foxglove_logged: u64,
+    /// With `--foxglove`: the SDK's reports of a client's full queue (it then
+    /// drops that client's oldest messages; at most one report per 30 s, so not a
+    /// count of messages: [`crate::live`]); `None` when not watched.
+    pub foxglove_outbox_full: Option<u64>,
     /// Whether the loop thread got real-time (SCHED_FIFO) priority.
     pub realtime: bool,
     /// The recording, with `--record`.
@@ -669,7 +681,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let rt = spin(&mut node)?;
     // ROS 2 parameters: the session's, and the node's read-only rates.
     let (param_tx, param_rx) = std::sync::mpsc::channel::<super::params::SetRequest>();
-    {
+    let params_startup = {
         let mut table = crate::session::params::list(&session);
         table.extend(super::params::node_params(opt.rate, opt.mesh_rate));
         table.sort_by(|a, b| a.name.cmp(&b.name));
@@ -680,8 +692,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             &format!("{base_ns}/palpate"),
             Arc::new(std::sync::Mutex::new(table)),
             param_tx,
-        )?;
-    }
+        )?
+    };
     // Services: each request goes to the loop, which answers once it has acted.
     {
         let tx = cmd_tx.clone();
@@ -856,6 +868,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
+    // The parameters' startup event, once a subscriber of /parameter_events has
+    // matched (or after a bounded wait), while the loop runs.
+    params_startup.announce(&node, &rt, || looper.is_finished());
     let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;

@@ -231,8 +231,9 @@ impl Loop {
     }
 
     /// Inputs: the services' commands, each answered once applied, and the
-    /// parameter sets, checked against the session and applied as events (all or
-    /// none of an atomic set).
+    /// parameter sets, checked against the session as a whole
+    /// ([`crate::session::params::check_all`]) and applied as events (all or none
+    /// of an atomic set).
     fn take_requests(&mut self) {
         while let Ok(c) = self.io.commands.try_recv() {
             let ticks = self.st.ticks;
@@ -252,12 +253,13 @@ impl Loop {
             }
         }
         while let Ok((sets, atomic, ack)) = self.io.params.try_recv() {
-            let mut verdicts: Vec<Result<(), String>> = sets
-                .iter()
-                .map(|(name, v)| {
-                    crate::session::params::check(&self.s, name, *v).map_err(|e| e.to_string())
-                })
-                .collect();
+            // Checked together: a bound two parameters share (a coupling's
+            // passivity) holds for the set as a whole, in its order.
+            let mut verdicts: Vec<Result<(), String>> =
+                crate::session::params::check_all(&self.s, &sets, atomic)
+                    .into_iter()
+                    .map(|r| r.map_err(|e| e.to_string()))
+                    .collect();
             if atomic && verdicts.iter().any(Result::is_err) {
                 for v in &mut verdicts {
                     if v.is_ok() {
@@ -443,6 +445,12 @@ impl Loop {
         }
         if let Some(lv) = live {
             values.push(kv("foxglove_dropped", lv.dropped().to_string()));
+            values.push(kv("foxglove_logged", lv.logged().to_string()));
+            values.push(kv(
+                "foxglove_outbox_full",
+                lv.outbox_full()
+                    .map_or("not watched".into(), |n| n.to_string()),
+            ));
         }
         if let Some(r) = rec {
             values.push(kv("recording_decimated", r.decimated().to_string()));
@@ -502,7 +510,9 @@ impl Loop {
         st.seconds = pacer.start.elapsed().as_secs_f64();
         if let Some(lv) = self.io.live {
             st.foxglove_dropped = lv.dropped();
-            lv.finish();
+            st.foxglove_logged = lv.logged();
+            // Counted once the server has stopped, its clients' last moments too.
+            st.foxglove_outbox_full = lv.finish();
         }
         st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
         let us = |ns: u64| ns as f64 * 1e-3;

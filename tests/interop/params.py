@@ -13,15 +13,26 @@ id in front). In `.ci/run`, loopback only, inside `unshare -n`.
    set` types one) and the constraint iterations; `get` reads the new values;
 5. a value out of range, a read-only parameter, a wrong type and an unknown name are
    refused, each with its reason; an atomic set with one bad value sets nothing;
-6. each accepted set is published on `/parameter_events` (`rt/parameter_events`,
-   `rcl_interfaces::msg::dds_::ParameterEvent_`) with the values that changed and
-   the node's full name, and a refused one is not;
+6. `/parameter_events` (`rt/parameter_events`,
+   `rcl_interfaces::msg::dds_::ParameterEvent_`): first the startup event, as rclpy
+   writes it when a node declares its parameters, every parameter with its value in
+   `new_parameters` (the subscriber is made before the node starts: a volatile
+   sample reaches only readers matched when it is written); then each accepted set
+   with the values that changed and the node's full name, and a refused one not;
 7. the recording holds each accepted set as a loop event (`PARAMETER`, name and
-   value), and `palpate replay --verify` reproduces the session bit for bit.
+   value), and `palpate replay --verify` reproduces the session bit for bit;
+8. `serve --scene box_rig --set material.model=springs` (a streamed, coupled probe,
+   springs calibrated from Young's modulus): the spring law's constants and the
+   coupling's gains are listed and described (range, the passivity bound in
+   `additional_constraints`); a stiffness that breaks Colgate's bound and a spring
+   constant where the law is undefined are refused with the reason; an atomic set
+   that raises the stiffness and drops the damping to a passive end state is
+   taken; the sets are recorded and replayed bit for bit.
 
 Prints "params: N passed, M failed".
 """
 import json
+import math
 import os
 import subprocess
 import sys
@@ -160,10 +171,14 @@ def check(ok, what):
     (passed if ok else failures).append(what)
 
 
-server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 dp = DomainParticipant(0)
 qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
 clients = {}
+# Watch /parameter_events as `ros2 param` and rqt do, from before the node starts
+# (rclpy's parameter events QoS: reliable, volatile, keep last 1000).
+events_qos = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.Durability.Volatile, Policy.History.KeepLast(1000))
+events_reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent), qos=events_qos)
+server = subprocess.Popen([BIN, "serve", "--scene", SCENE, "--duration", "12", "--record", REC], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def call(srv, req_type, resp_type, req, seconds=8):
@@ -202,9 +217,19 @@ check(len(vals) == 3 and vals[0].type == DOUBLE and vals[0].double_value == 5000
 ty = call("get_parameter_types", TypesReq, TypesResp, TypesReq(names=["material.poisson_ratio", "solver.substeps", "nope"]))
 check(ty is not None and list(ty.types) == [DOUBLE, INTEGER, NOT_SET], f"get_parameter_types ({list(ty.types) if ty else None})")
 
-# 4. set, then get (and watch /parameter_events as `ros2 param` and rqt do)
-events_reader = DataReader(dp, Topic(dp, "rt/parameter_events", ParameterEvent), qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1000)))
-time.sleep(1.0)
+# The startup event: every parameter with the value `get` gives.
+pev = []
+end = time.monotonic() + 5
+while time.monotonic() < end and not pev:
+    pev = [e for e in events_reader.take(N=100) if isinstance(e, ParameterEvent)]
+    time.sleep(0.05)
+everything = call("get_parameters", GetReq, GetResp, GetReq(names=names))
+want_new = [(n, (v.type, v.double_value, v.integer_value)) for n, v in zip(names, everything.values if everything else [])]
+got_new = [(p.name, (p.value.type, p.value.double_value, p.value.integer_value)) for p in pev[0].new_parameters] if pev else []
+check(len(pev) == 1 and sorted(got_new) == sorted(want_new) and len(got_new) == len(names) and not pev[0].changed_parameters and not pev[0].deleted_parameters and pev[0].node == "/palpate/palpate" and pev[0].stamp.sec > 1.7e9,
+      f"/parameter_events at startup: one event listing all {len(got_new)} parameters in new_parameters with their values ({len(pev)} events; {got_new[:3]}...)")
+
+# 4. set, then get
 s = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.young_modulus", double(6000.0)), Parameter("constraints.iterations", integer(6))]))
 res = list(s.results) if s else []
 check(len(res) == 2 and all(r.successful for r in res), f"set_parameters: Young's modulus 6000 Pa and 6 iterations accepted ({res})")
@@ -264,6 +289,50 @@ if x.returncode == 0:
     with open(os.path.join(csvd, "events.csv"), newline="") as f:
         rows = [r for r in csv.DictReader(f, strict=True) if r["kind"] == "parameter"]
 check([(r["parameter"], float(r["value"])) for r in rows] == [(p, v) for _t, p, v in events], f"mcap export --csv: the sets in events.csv ({[(r['tick'], r['parameter'], r['value']) for r in rows]})")
+
+# 8. The spring law and the coupling's gains, on box_rig with the springs material.
+REC2 = os.path.join(TMP, "rig.mcap")
+RIG = os.path.join(ROOT, "launch_configs", "scenes", "box_rig.yaml")
+clients.clear()
+rig = subprocess.Popen([BIN, "serve", "--scene", RIG, "--set", "material.model=springs", "--duration", "8", "--record", REC2], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+K, B = "tools.probe.coupling.stiffness", "tools.probe.coupling.damping"
+lst = call("list_parameters", ListReq, ListResp, ListReq())
+names = set(lst.result.names) if lst else set()
+want = {K, B, "tools.probe.coupling.damping_ratio", "tools.probe.coupling.angular_stiffness", "tools.probe.coupling.angular_damping", "material.spring.k2_over_k1", "material.spring.dl_c"}
+check(want <= names and "material.spring.k1" not in names, f"list_parameters: the coupling's gains and the calibrated law's constants ({sorted(n for n in names if 'coupling' in n or 'spring' in n)})")
+d = call("describe_parameters", DescReq, DescResp, DescReq(names=[K, "material.spring.dl_c"]))
+ds = {x.name: x for x in d.descriptors} if d else {}
+k, dl = ds.get(K), ds.get("material.spring.dl_c")
+check(k is not None and k.type == DOUBLE and [(r.from_value, r.to_value) for r in k.floating_point_range] == [(0.0, 1000.0)] and "b = 0.5 N s/m" in k.additional_constraints and "N/m" in k.description,
+      f"describe: the stiffness in [0, K_max = 1000] N/m, the passivity bound in additional_constraints ({k.additional_constraints if k else None})")
+check(dl is not None and [(r.from_value, r.to_value) for r in dl.floating_point_range] == [(0.0, math.inf)] and "> 0" in dl.additional_constraints, f"describe: dl_c in [0, inf] and > 0 ({dl})")
+g = call("get_parameters", GetReq, GetResp, GetReq(names=[K, B]))
+check(g is not None and [v.double_value for v in g.values] == [500.0, 0.125], f"get_parameters: the gains chosen from the device's limits ({[v.double_value for v in g.values] if g else None})")
+bad = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter(K, double(1000.0)), Parameter("material.spring.dl_c", double(0.0))]))
+reasons = [r.reason for r in bad.results] if bad else []
+for r in reasons:
+    print("     refused:", r)
+check(len(reasons) == 2 and not any(r.successful for r in bad.results) and "not passive" in reasons[0] and "b = 0.500000 N s/m" in reasons[0] and "(0, inf]" in reasons[1],
+      "a stiffness that breaks the passivity bound and dl_c = 0 are refused with the reason")
+a = call("set_parameters_atomically", AtomicReq, AtomicResp, AtomicReq(parameters=[Parameter(K, double(900.0)), Parameter(B, double(0.0))]))
+s3 = call("set_parameters", SetReq, SetResp, SetReq(parameters=[Parameter("material.spring.dl_c", double(5e-4))]))
+g = call("get_parameters", GetReq, GetResp, GetReq(names=[K, B, "material.spring.dl_c"]))
+check(a is not None and a.result.successful and s3 is not None and s3.results[0].successful and g is not None and [v.double_value for v in g.values] == [900.0, 0.0, 5e-4],
+      f"an atomic set raising K to 900 N/m and B to 0 (passive at the end) is taken, and dl_c = 0.5 mm ({a.result.reason if a else None}; {[v.double_value for v in g.values] if g else None})")
+_out, err = rig.communicate(timeout=60)
+check(rig.returncode == 0, f"the box_rig server exits cleanly (rc {rig.returncode})")
+if rig.returncode != 0:
+    print(err[-3000:])
+events = []
+with open(REC2, "rb") as f:
+    for _s, ch, _m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/palpate/loop/events"]):
+        if msg.kind == 5:
+            events.append((msg.tick, msg.parameter, msg.value))
+check([(p, v) for _t, p, v in events] == [(K, 900.0), (B, 0.0), ("material.spring.dl_c", 5e-4)] and events[0][0] == events[1][0],
+      f"the recording holds the coupling and spring sets as loop events, the atomic pair at one tick ({events})")
+v = subprocess.run([BIN, "replay", REC2, "--verify"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+rep = json.loads(v.stdout) if v.returncode == 0 else {}
+check(v.returncode == 0 and rep.get("compared_by_topic", {}).get("/palpate/mesh/state", 0) > 100, f"replay --verify: bit for bit with the coupling and spring sets ({v.stderr.strip()[-300:] if v.returncode else rep.get('compared_by_topic')})")
 
 print(f"params: {len(passed)} passed, {len(failures)} failed")
 sys.exit(1 if failures else 0)

@@ -159,6 +159,10 @@ fn timed<R>(profile: &mut Option<StageTimes>, stage: Stage, f: impl FnOnce() -> 
     }
 }
 
+/// Substeps under which a near set that has to be replaced counts as short-lived
+/// (see `Simulation::near_wait`).
+const NEAR_SHORT: u32 = 8;
+
 /// A model, its parameters, its state and its tools: the unit the step advances.
 #[derive(Debug, Clone)]
 pub struct Simulation {
@@ -197,6 +201,12 @@ pub struct Simulation {
     near: Option<constraints::NearSet>,
     /// Whether the near set is used (on; off only to check that it changes nothing).
     near_on: bool,
+    /// Substeps left before the near set may be made again, and the current
+    /// back-off: a set replaced within [`NEAR_SHORT`] substeps of being made (a body
+    /// in fast motion: a falling block, a fast tool) is not made again for 1, 2, 4,
+    /// ... 64 substeps, so that fast motion pays for no more full passes than it
+    /// saves; meanwhile the check and the sweeps read every spring.
+    near_wait: (u32, u32),
     /// The support reaction of the last step (N).
     pub support_reaction: Vec3,
     /// Per-stage wall times, accumulated when `Some` (off by default: then the step
@@ -250,6 +260,7 @@ impl Simulation {
             quiet_steps: 0,
             near: None,
             near_on: true,
+            near_wait: (0, 0),
             asleep: false,
             support_reaction: Vec3::zeros(),
             profile: None,
@@ -263,6 +274,7 @@ impl Simulation {
             f.reset();
         }
         self.near = None;
+        self.near_wait = (0, 0);
         self.wake();
     }
 
@@ -272,6 +284,7 @@ impl Simulation {
     pub fn use_near_set(&mut self, on: bool) {
         self.near_on = on;
         self.near = None;
+        self.near_wait = (0, 0);
     }
 
     /// Wakes a sleeping body.
@@ -579,6 +592,7 @@ impl Simulation {
             profile,
             near,
             near_on,
+            near_wait,
             ..
         } = self;
         if plan.constraints.is_empty() {
@@ -617,13 +631,30 @@ impl Simulation {
         if let Some(l) = limits {
             first = timed(profile, Stage::Length, || {
                 let (sp, w, x, rot) = (&model.springs, &model.inv_mass, &*cx.x, &*cx.rotation);
+                let (wait, backoff) = near_wait;
+                let full = |l: &constraints::Limits| l.hold(sp, 0..sp.ends.len(), w, x, rot);
                 match near.as_mut() {
-                    _ if !*near_on => l.hold(sp, 0..sp.ends.len(), w, x, rot),
+                    _ if !*near_on => full(&l),
                     Some(n) if n.fresh() && n.usable(&l, rot) => {
                         n.age += 1;
                         l.hold_near(n, sp, w, x, rot)
                     }
-                    _ => constraints::NearSet::classify(near, l, sp, w, x, rot),
+                    Some(n) if *wait > 0 || (!n.retired() && n.age < NEAR_SHORT) => {
+                        if *wait == 0 {
+                            *backoff = (*backoff * 2).clamp(1, 64);
+                            *wait = *backoff;
+                        }
+                        *wait -= 1;
+                        n.retire();
+                        full(&l)
+                    }
+                    Some(n) => {
+                        if !n.retired() {
+                            *backoff = 0;
+                        }
+                        constraints::NearSet::classify(near, l, sp, w, x, rot)
+                    }
+                    None => constraints::NearSet::classify(near, l, sp, w, x, rot),
                 }
             });
         }

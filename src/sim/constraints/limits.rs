@@ -25,8 +25,8 @@
 //! most `a + b`, and the bend test's `g = d . r - k L` (`k` the cosine of the bend
 //! limit less the slack, `r` the unit rest direction) by at most `(a + b)(1 + k)`,
 //! plus `(L + a + b) |R - R_ref|_F` in the corotated mode (`r = R r0`). Each far
-//! spring has a margin `mu`: with `a + b <= 2 mu` it stays within half of its
-//! distance to each limit (`up - L`, `L - down`, `g`; the other half is left to
+//! spring has a margin `mu`: with `a + b <= 2 mu` it stays within [`KEEP`] of its
+//! distance to each limit (`up - L`, `L - down`, `g`; the rest is left to
 //! round-off), for rotations within `psi` of the pass's. A node's room is the least
 //! `mu` of its far springs, so `a + b <= rho_i + rho_j <= 2 mu`. A spring is near
 //! when it is not within its limits or `mu` is under [`NEAR_MARGIN`] of the shortest
@@ -110,6 +110,11 @@ impl Limits {
 /// near (it would give its nodes too little room to be worth proving).
 pub const NEAR_MARGIN: f64 = 0.002;
 
+/// The share of a far spring's distance to its limits that its nodes' rooms may
+/// use; the rest (a thousandth, against round-off of about 1e-16 of a length) is
+/// kept.
+pub const KEEP: f64 = 0.999;
+
 /// Substeps a near set lives before it is made again (its repairs only ever add
 /// near springs; a new pass takes back those that are far again).
 pub const NEAR_LIFE: u32 = 256;
@@ -139,6 +144,8 @@ pub struct NearSet {
     springs_of: Vec<u32>,
     /// Substeps since it was made.
     pub age: u32,
+    /// Set aside (it proves nothing until made again).
+    retired: bool,
 }
 
 impl Clone for NearSet {
@@ -154,6 +161,7 @@ impl Clone for NearSet {
             first: self.first.clone(),
             springs_of: self.springs_of.clone(),
             age: self.age,
+            retired: self.retired,
         }
     }
 }
@@ -220,6 +228,7 @@ impl NearSet {
         set.limits = limits;
         set.rotation = *rotation;
         set.age = 0;
+        set.retired = false;
         set.x_ref.clear();
         set.x_ref.extend_from_slice(x);
         let inf = f64::INFINITY.to_bits();
@@ -250,19 +259,20 @@ impl NearSet {
                 let len = len2.sqrt();
                 if limits.length.is_some() {
                     let (up, down) = (l0 * t.hi * (1.0 + SLACK), l0 * t.lo * (1.0 - SLACK));
-                    // Half the distance to each bound, shared by the two ends.
-                    mu = mu.min(0.25 * (up - len));
+                    // The distance to each bound, shared by the two ends, less
+                    // a thousandth for round-off.
+                    mu = mu.min(KEEP * 0.5 * (up - len));
                     if down > 0.0 {
-                        mu = mu.min(0.25 * (len - down));
+                        mu = mu.min(KEEP * 0.5 * (len - down));
                     }
                 }
                 if let Some((k, corot)) = t.bend {
                     let r0 = springs.rest_dir[s];
                     let r = if corot { rotation * r0 } else { r0 };
                     let g = d.dot(&r) - k * len;
-                    // (1 + k) 2 mu + (L + 2 mu) psi <= g / 2.
+                    // (1 + k) 2 mu + (L + 2 mu) psi <= KEEP g.
                     let psi = if corot { ROTATION_BUDGET } else { 0.0 };
-                    mu = mu.min((0.5 * g - len * psi) / (2.0 * (1.0 + k) + 2.0 * psi));
+                    mu = mu.min((KEEP * g - len * psi) / (2.0 * (1.0 + k) + 2.0 * psi));
                 }
             }
             // A NaN margin (a non-finite position) is near too.
@@ -312,13 +322,26 @@ impl NearSet {
             first,
             springs_of,
             age: 0,
+            retired: false,
         }
+    }
+
+    /// Sets it aside: it proves nothing until [`NearSet::classify`] makes it again
+    /// (keeping its storage).
+    pub fn retire(&mut self) {
+        self.retired = true;
+    }
+
+    /// Whether it is set aside.
+    pub fn retired(&self) -> bool {
+        self.retired
     }
 
     /// Whether the set can prove anything for `limits` at `rotation` (the limits it
     /// was made for, the rotation within its budget).
     pub fn usable(&self, limits: &Limits, rotation: &Matrix3<f64>) -> bool {
-        *limits == self.limits
+        !self.retired
+            && *limits == self.limits
             && match self.limits.bending {
                 Some(b) if b.mode == BendingMode::Corotated => {
                     (rotation - self.rotation).norm() <= ROTATION_BUDGET

@@ -488,8 +488,9 @@ fn cases(quick: bool, only: &[String]) -> anyhow::Result<Vec<&'static str>> {
 
 /// The static linear FEM reference of a press: the scene's tools at their poses at
 /// `t_end`, frictionless, on the same mesh, no body force; at most 400 Newton
-/// steps, an error unless converged (1e-9 m of penetration, an unbalanced force of
-/// 1e-4 of the tool's).
+/// steps, an error unless converged (a penetration of 1e-4 of the largest
+/// displacement, [`penetration_stop`], and an unbalanced force of 1e-4 of the
+/// tool's).
 pub fn press_reference(base: &Scenario, t_end: f64) -> anyhow::Result<super::fem::ContactSolution> {
     press_reference_of(base, t_end, false)
 }
@@ -569,15 +570,16 @@ fn press_reference_of(
     converged("nonlinear", s)
 }
 
-/// `s`, or an error when it did not converge: more than 1e-9 m of penetration
-/// left, or an unbalanced force over 1e-4 of the tool's.
+/// `s`, or an error when it did not converge: a penetration left over
+/// [`penetration_stop`], or an unbalanced force over 1e-4 of the tool's.
 fn converged(
     what: &str,
     s: super::fem::ContactSolution,
 ) -> anyhow::Result<super::fem::ContactSolution> {
-    if s.penetration > 1e-9 || s.residual > 1e-4 * s.force.norm() {
+    let stop = penetration_stop(&s.u);
+    if s.penetration > stop || s.residual > 1e-4 * s.force.norm() {
         anyhow::bail!(
-            "the {what} press reference did not converge: {:.3e} m of penetration and {:.3e} N of unbalanced force (of {:.3e} N on the tool) left after {} Newton steps",
+            "the {what} press reference did not converge: {:.3e} m of penetration (stop {stop:.3e} m) and {:.3e} N of unbalanced force (of {:.3e} N on the tool) left after {} Newton steps",
             s.penetration,
             s.residual,
             s.force.norm(),
@@ -585,6 +587,17 @@ fn converged(
         );
     }
     Ok(s)
+}
+
+/// The penetration a converged press reference may leave: 1e-4 of its largest
+/// displacement, and at least 1e-9 m. The tool's force stiffens about as `dF/dd
+/// ~ F/d` with the depth `d`, so a penetration `p` is a relative force error of
+/// about `p / d`: the same 1e-4 as the unbalanced-force stop, at any depth and
+/// mesh (a fixed 1e-9 m stopped a 2.5 mm mesh's press with 3e-8 m, a
+/// force error of about 1e-5, left after 400 Newton steps).
+pub fn penetration_stop(u: &[Vec3]) -> f64 {
+    let umax = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    (1e-4 * umax).max(1e-9)
 }
 
 /// The poses of the nonlinear press reference's load path.

@@ -25,8 +25,8 @@
 //! reference on the finest; the model's share is Palpate against the reference on
 //! the same mesh.
 //!
-//! A reference that does not converge (`press_reference`'s stop: 1e-9 m of
-//! penetration, an unbalanced force of 1e-4 of the tool's) is said on stderr,
+//! A reference that does not converge (`press_reference`'s stop: a penetration
+//! of 1e-4 of the largest displacement, an unbalanced force of 1e-4 of the tool's) is said on stderr,
 //! with its mesh and depth, and left out of its row (NaN) and the plot; the study
 //! goes on, so an hour of references is not lost to one of them.
 

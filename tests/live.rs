@@ -5,6 +5,18 @@ use palpate::live::{parse_addr, Channel, LiveError, LiveMsg, LiveView, DEFAULT_A
 use palpate::msgs::{MeshTopology, WrenchStamped};
 use std::net::SocketAddr;
 
+/// A live view on a free loopback port with one tool, `probe`.
+fn loopback_view() -> LiveView {
+    let names = vec!["probe".to_string()];
+    LiveView::start(
+        "127.0.0.1:0".parse().unwrap(),
+        "/palpate",
+        &names,
+        MeshTopology::default(),
+    )
+    .unwrap()
+}
+
 #[test]
 fn addresses_of_foxglove_flag() {
     assert_eq!(
@@ -27,14 +39,7 @@ fn addresses_of_foxglove_flag() {
 
 #[test]
 fn starts_on_loopback_wants_nothing_unsubscribed_and_names_a_taken_port() {
-    let names = vec!["probe".to_string()];
-    let lv = LiveView::start(
-        "127.0.0.1:0".parse().unwrap(),
-        "/palpate",
-        &names,
-        MeshTopology::default(),
-    )
-    .unwrap();
+    let lv = loopback_view();
     let addr = lv.addr();
     assert!(addr.ip().is_loopback() && addr.port() != 0, "{addr}");
     // No client: the loop builds nothing for it.
@@ -46,9 +51,14 @@ fn starts_on_loopback_wants_nothing_unsubscribed_and_names_a_taken_port() {
     assert!(lv.offer(0, LiveMsg::Wrench(0, WrenchStamped::default())));
     assert_eq!(lv.dropped(), 0);
     // A second server on the same port: refused, naming the address.
-    let e = LiveView::start(addr, "/palpate", &names, MeshTopology::default())
-        .err()
-        .expect("the port is taken");
+    let e = LiveView::start(
+        addr,
+        "/palpate",
+        &["probe".to_string()],
+        MeshTopology::default(),
+    )
+    .err()
+    .expect("the port is taken");
     assert!(matches!(e, LiveError::Server { .. }), "{e}");
     assert!(e.to_string().contains(&addr.to_string()), "{e}");
     lv.finish();
@@ -63,14 +73,7 @@ fn the_sdks_full_queue_reports_are_counted() {
     use tracing_subscriber::layer::SubscriberExt;
     let subscriber = tracing_subscriber::registry().with(SdkDropReports::layer());
     tracing::subscriber::with_default(subscriber, || {
-        let names = vec!["probe".to_string()];
-        let lv = LiveView::start(
-            "127.0.0.1:0".parse().unwrap(),
-            "/palpate",
-            &names,
-            MeshTopology::default(),
-        )
-        .unwrap();
+        let lv = loopback_view();
         assert_eq!(lv.outbox_full(), Some(0));
         let before = SdkDropReports::count().unwrap();
         tracing::info!(

@@ -63,21 +63,13 @@ impl Limits {
         x: &[Vec3],
         rotation: &Matrix3<f64>,
     ) -> bool {
-        let (hi, lo) = match self.length {
-            Some(l) => (1.0 + l.tau0, 1.0 - l.tau0),
-            None => (f64::INFINITY, 0.0),
-        };
-        // The bending sweep's threshold and, in the corotated mode, its rotation.
-        let bend = self.bending.map(|b| {
-            (
-                b.delta0.cos() - SLACK,
-                (b.mode == BendingMode::Corotated).then_some(rotation),
-            )
-        });
-        for ((&[i, j], &l0), r0) in springs.ends[range.clone()]
+        let t = Tests::of(self);
+        for (s, &[i, j]) in springs
+            .ends
             .iter()
-            .zip(&springs.rest_length[range.clone()])
-            .zip(&springs.rest_dir[range])
+            .enumerate()
+            .take(range.end)
+            .skip(range.start)
         {
             let (i, j) = (i as usize, j as usize);
             let d = x[i] - x[j];
@@ -87,19 +79,8 @@ impl Limits {
             if w[i] + w[j] == 0.0 || len2 <= 0.0 {
                 continue;
             }
-            // The length sweep's test.
-            if outside(len2, l0, hi, lo).is_some() {
+            if !t.within(springs, s, &d, len2, rotation) {
                 return false;
-            }
-            // The bending sweep's test.
-            if let Some((k, rot)) = bend {
-                let r = match rot {
-                    Some(m) => m * r0,
-                    None => *r0,
-                };
-                if !within(d.dot(&r), len2, k) {
-                    return false;
-                }
             }
         }
         true
@@ -142,6 +123,8 @@ pub struct NearSet {
     /// Node to springs: `springs_of[first[i]..first[i + 1]]` are node `i`'s.
     first: Vec<u32>,
     springs_of: Vec<u32>,
+    /// The shortest rest length (m), for the near margin.
+    shortest: f64,
     /// Substeps since it was made.
     pub age: u32,
     /// Set aside (it proves nothing until made again).
@@ -160,6 +143,7 @@ impl Clone for NearSet {
             near_count: AtomicUsize::new(self.near_count.load(Relaxed)),
             first: self.first.clone(),
             springs_of: self.springs_of.clone(),
+            shortest: self.shortest,
             age: self.age,
             retired: self.retired,
         }
@@ -234,11 +218,7 @@ impl NearSet {
         let inf = f64::INFINITY.to_bits();
         set.room2.iter().for_each(|r| r.store(inf, Relaxed));
         set.near.iter().for_each(|b| b.store(0, Relaxed));
-        let shortest = springs
-            .rest_length
-            .iter()
-            .fold(f64::INFINITY, |a, &b| a.min(b));
-        let floor = NEAR_MARGIN * shortest;
+        let floor = NEAR_MARGIN * set.shortest;
         let t = Tests::of(&limits);
         let (mut all, mut count) = (true, 0);
         for (s, (&[i, j], &l0)) in springs.ends.iter().zip(&springs.rest_length).enumerate() {
@@ -321,6 +301,10 @@ impl NearSet {
             near_count: AtomicUsize::new(0),
             first,
             springs_of,
+            shortest: springs
+                .rest_length
+                .iter()
+                .fold(f64::INFINITY, |a, &b| a.min(b)),
             age: 0,
             retired: false,
         }

@@ -12,6 +12,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ToolContact.msg"
   "msg/ContactState.msg"
   "msg/LoopEvent.msg"
+  "msg/ToolCoupling.msg"
+  "msg/CouplingState.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -11,8 +11,9 @@
 //!
 //! - `<ns>/mesh/marker` (`visualization_msgs/msg/Marker`, the surface) and
 //!   `<ns>/tools/markers` (`MarkerArray`: tool shapes, contact points, force arrows),
-//!   `/tf` (`tf2_msgs/msg/TFMessage`), `<ns>/mesh/state` and `<ns>/contacts`, at the
-//!   mesh rate;
+//!   `/tf` (`tf2_msgs/msg/TFMessage`), `<ns>/mesh/state`, `<ns>/contacts` and
+//!   `<ns>/coupling` (`palpate_msgs/msg/CouplingState`, when a tool is coupled), at
+//!   the mesh rate;
 //! - `<ns>/tool/<name>/wrench` (`geometry_msgs/msg/WrenchStamped`) every tick;
 //! - `<ns>/diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz;
 //! - `<ns>/mesh/topology` (`palpate_msgs/msg/MeshTopology`), sent again whenever a
@@ -47,8 +48,8 @@
 
 use crate::msgs::schema::{definition, to_cdr, UnknownType};
 use crate::msgs::{
-    ContactState, DeformedMesh, DiagnosticArray, Marker, MarkerArray, MeshTopology, TfMessage,
-    WrenchStamped,
+    ContactState, CouplingState, DeformedMesh, DiagnosticArray, Marker, MarkerArray, MeshTopology,
+    TfMessage, WrenchStamped,
 };
 use crate::record::{topic_name, topic_type, Topic};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
@@ -132,6 +133,8 @@ pub enum Channel {
     ToolMarkers,
     /// `/tf`.
     Tf,
+    /// `coupling`.
+    Coupling,
     /// `diagnostics`.
     Diagnostics,
     /// Tool `k`'s `wrench`.
@@ -152,6 +155,8 @@ pub struct Frame {
     pub tools: Option<MarkerArray>,
     /// `/tf`.
     pub tf: Option<TfMessage>,
+    /// `coupling`.
+    pub coupling: Option<CouplingState>,
 }
 
 /// A message from the loop to the live view, with its log time (ns since the epoch).
@@ -174,7 +179,8 @@ const TOOL_MARKERS: usize = 3;
 const TF: usize = 4;
 const DIAGNOSTICS: usize = 5;
 const TOPOLOGY: usize = 6;
-const FIXED: usize = 7;
+const COUPLING: usize = 7;
+const FIXED: usize = 8;
 
 fn index(c: Channel) -> usize {
     match c {
@@ -183,6 +189,7 @@ fn index(c: Channel) -> usize {
         Channel::Contacts => CONTACTS,
         Channel::ToolMarkers => TOOL_MARKERS,
         Channel::Tf => TF,
+        Channel::Coupling => COUPLING,
         Channel::Diagnostics => DIAGNOSTICS,
         Channel::Wrench(k) => FIXED + k,
     }
@@ -333,6 +340,7 @@ impl LiveView {
             Topic::Tf,
             Topic::Diagnostics,
             Topic::Topology,
+            Topic::Coupling,
         ];
         topics.extend((0..names.len()).map(Topic::Wrench));
         let mut channels = Vec::with_capacity(topics.len());
@@ -436,6 +444,7 @@ impl LiveView {
             Channel::Contacts,
             Channel::ToolMarkers,
             Channel::Tf,
+            Channel::Coupling,
         ]
         .into_iter()
         .any(|c| self.wants(c))
@@ -553,6 +562,7 @@ impl Feeder {
                 self.put(CONTACTS, t, f.contacts.as_ref());
                 self.put(TOOL_MARKERS, t, f.tools.as_ref());
                 self.put(TF, t, f.tf.as_ref());
+                self.put(COUPLING, t, f.coupling.as_ref());
             }
         }
     }

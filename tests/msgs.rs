@@ -3,7 +3,9 @@
 //! field names, in order, and the kind of each field (array, string, bool, number,
 //! nested message) must match.
 
-use palpate::msgs::{ContactState, DeformedMesh, LoopEvent, MeshTopology, ToolContact};
+use palpate::msgs::{
+    ContactState, CouplingState, DeformedMesh, LoopEvent, MeshTopology, ToolContact, ToolCoupling,
+};
 use serde_json::Value;
 use std::path::Path;
 
@@ -100,6 +102,14 @@ fn palpate_msgs_match_their_msg_files() {
         "LoopEvent",
         serde_json::to_value(LoopEvent::default()).unwrap(),
     );
+    check(
+        "ToolCoupling",
+        serde_json::to_value(ToolCoupling::default()).unwrap(),
+    );
+    check(
+        "CouplingState",
+        serde_json::to_value(CouplingState::default()).unwrap(),
+    );
     // Every .msg file of the package is covered, and listed in CMakeLists.txt.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("msg");
     let cmake = std::fs::read_to_string(dir.join("CMakeLists.txt")).unwrap();
@@ -112,7 +122,9 @@ fn palpate_msgs_match_their_msg_files() {
                 "MeshTopology.msg",
                 "ToolContact.msg",
                 "ContactState.msg",
-                "LoopEvent.msg"
+                "LoopEvent.msg",
+                "ToolCoupling.msg",
+                "CouplingState.msg"
             ]
             .contains(&f.as_str()),
             "{f} has no Rust struct"
@@ -123,7 +135,7 @@ fn palpate_msgs_match_their_msg_files() {
         );
         n += 1;
     }
-    assert_eq!(n, 5);
+    assert_eq!(n, 7);
     let pkg = std::fs::read_to_string(dir.join("package.xml")).unwrap();
     assert!(pkg.contains("<name>palpate_msgs</name>") && pkg.contains("rosidl_interface_packages"));
 }

@@ -400,9 +400,76 @@ fn a_recording_with_a_coupled_tool_verifies_and_a_changed_coupling_is_located() 
         "{:?}",
         &fz[fz.len() - 3..]
     );
+    // The coupling's state at the mesh rate: the device where the poses put it, the
+    // simulated tool offset from it, the force sent equal to the tick's wrench, the
+    // gains passive; and `/tf` has the device's frame beside the tool's.
+    let cid = c
+        .channel_id("/palpate/coupling")
+        .expect("a coupling channel");
+    let wrench_at: BTreeMap<u32, palpate::msgs::WrenchStamped> = c
+        .messages
+        .iter()
+        .filter(|m| m.channel == wid)
+        .map(|m| (m.sequence, from_cdr(&m.data).unwrap()))
+        .collect();
+    let tf_id = c.channel_id("/tf").unwrap();
+    let tf_at: BTreeMap<u32, palpate::msgs::TfMessage> = c
+        .messages
+        .iter()
+        .filter(|m| m.channel == tf_id)
+        .map(|m| (m.sequence, from_cdr(&m.data).unwrap()))
+        .collect();
+    let (mut states, mut held, mut max_offset) = (0, 0, 0.0f64);
+    for m in c.messages.iter().filter(|m| m.channel == cid) {
+        let cs: palpate::msgs::CouplingState = from_cdr(&m.data).unwrap();
+        assert_eq!(cs.tick as u32, m.sequence);
+        assert_eq!(cs.tools.len(), 1);
+        let t = &cs.tools[0];
+        assert_eq!(t.name, "probe");
+        assert!(t.passivity_margin > 0.0 && t.stiffness > 0.0, "{t:?}");
+        let w = &wrench_at[&m.sequence].wrench.force;
+        assert_eq!((t.force.x, t.force.y, t.force.z), (w.x, w.y, w.z));
+        let frames: Vec<&str> = tf_at[&m.sequence]
+            .transforms
+            .iter()
+            .map(|f| f.child_frame_id.as_str())
+            .collect();
+        if t.has_device {
+            held += 1;
+            let (d, p) = (&t.device_pose.position, &t.tool_pose.position);
+            let off = [p.x - d.x, p.y - d.y, p.z - d.z];
+            assert!(
+                (off[0] - t.offset.x).abs()
+                    + (off[1] - t.offset.y).abs()
+                    + (off[2] - t.offset.z).abs()
+                    < 1e-12,
+                "{t:?}"
+            );
+            max_offset = max_offset.max(off.iter().map(|v| v * v).sum::<f64>().sqrt());
+            assert_eq!(frames, ["probe", "probe_device"]);
+            let dev = &tf_at[&m.sequence].transforms[1].transform.translation;
+            assert_eq!((dev.x, dev.y, dev.z), (d.x, d.y, d.z));
+        }
+        states += 1;
+    }
+    let mid = c.channel_id("/palpate/mesh/state").unwrap();
+    assert_eq!(
+        states,
+        c.messages.iter().filter(|m| m.channel == mid).count()
+    );
+    assert!(held > states / 2, "{held} of {states}");
+    // Pressed, the tissue holds the simulated tool back from the device.
+    assert!(max_offset > 1e-5, "{max_offset}");
     let v = ok(&palpate(&["replay", out.to_str().unwrap(), "--verify"]));
     assert!(
         v["divergence"].is_null() && v["compared"].as_u64().unwrap() > 600,
+        "{v}"
+    );
+    assert!(
+        v["compared_by_topic"]["/palpate/coupling"]
+            .as_u64()
+            .unwrap()
+            >= states as u64,
         "{v}"
     );
     // The simulated tool one gram heavier: the wrench diverges, and is named.

@@ -368,6 +368,52 @@ pub struct ContactState {
     pub tools: Vec<ToolContact>,
 }
 
+/// `palpate_msgs/msg/ToolCoupling` (`msg/msg/ToolCoupling.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ToolCoupling {
+    /// Tool name.
+    pub name: String,
+    /// Whether a device pose is held.
+    pub has_device: bool,
+    /// The device's last pose.
+    pub device_pose: Pose,
+    /// The simulated tool's pose.
+    pub tool_pose: Pose,
+    /// Simulated tool minus device position (m).
+    pub offset: Vector3,
+    /// Angle between the simulated tool and the device (rad).
+    pub angle: f64,
+    /// Force on the device after the limits (N).
+    pub force: Vector3,
+    /// Torque on the device about its origin after the limits (N m).
+    pub torque: Vector3,
+    /// The spring-damper's force before the limits (N).
+    pub raw_force: Vector3,
+    /// Whether a limit cut the output at this tick.
+    pub saturated: bool,
+    /// Ticks so far whose output a limit cut.
+    pub saturated_ticks: u64,
+    /// Coupling stiffness (N/m).
+    pub stiffness: f64,
+    /// Coupling damping (N s/m).
+    pub damping: f64,
+    /// `b - K T / 2 - B` (N s/m).
+    pub passivity_margin: f64,
+    /// The angular margin (N m s/rad).
+    pub angular_passivity_margin: f64,
+}
+
+/// `palpate_msgs/msg/CouplingState` (`msg/msg/CouplingState.msg`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CouplingState {
+    /// Header.
+    pub header: Header,
+    /// Loop tick.
+    pub tick: u64,
+    /// The coupled tools.
+    pub tools: Vec<ToolCoupling>,
+}
+
 /// `std_srvs/srv/Trigger` request (an empty message carries one placeholder byte).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TriggerRequest {

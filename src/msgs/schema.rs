@@ -47,6 +47,8 @@ pub fn msg_text(name: &str) -> Option<&'static str> {
         "palpate_msgs/ToolContact" => include_str!("../../msg/msg/ToolContact.msg"),
         "palpate_msgs/ContactState" => include_str!("../../msg/msg/ContactState.msg"),
         "palpate_msgs/LoopEvent" => include_str!("../../msg/msg/LoopEvent.msg"),
+        "palpate_msgs/ToolCoupling" => include_str!("../../msg/msg/ToolCoupling.msg"),
+        "palpate_msgs/CouplingState" => include_str!("../../msg/msg/CouplingState.msg"),
         _ => return None,
     })
 }
@@ -239,6 +241,7 @@ mod tests {
             "palpate_msgs/msg/MeshTopology",
             "palpate_msgs/msg/ContactState",
             "palpate_msgs/msg/LoopEvent",
+            "palpate_msgs/msg/CouplingState",
             "visualization_msgs/msg/Marker",
             "visualization_msgs/msg/MarkerArray",
             "tf2_msgs/msg/TFMessage",
@@ -249,6 +252,9 @@ mod tests {
         assert!(definition("palpate_msgs/msg/ContactState")
             .unwrap()
             .contains("MSG: palpate_msgs/ToolContact\n"));
+        assert!(definition("palpate_msgs/msg/CouplingState")
+            .unwrap()
+            .contains("MSG: palpate_msgs/ToolCoupling\n"));
         let tf = definition("tf2_msgs/msg/TFMessage").unwrap();
         for d in [
             "MSG: geometry_msgs/TransformStamped\n",

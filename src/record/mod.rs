@@ -23,6 +23,7 @@
 //! | `/clock` | `rosgraph_msgs/msg/Clock` | every tick |
 //! | `/palpate/mesh/state` | `palpate_msgs/msg/DeformedMesh` | at the mesh rate |
 //! | `/palpate/contacts` | `palpate_msgs/msg/ContactState` | at the mesh rate |
+//! | `/palpate/coupling` | `palpate_msgs/msg/CouplingState` | at the mesh rate, when a tool is coupled |
 //! | `/palpate/mesh/topology` | `palpate_msgs/msg/MeshTopology` | once |
 //! | `/palpate/diagnostics` | `diagnostic_msgs/msg/DiagnosticArray` | once a second (serve) |
 //! | `/palpate/mesh/marker` | `visualization_msgs/msg/Marker` | at the mesh rate, unless left out |
@@ -43,8 +44,8 @@ pub mod recover;
 
 use crate::msgs::schema::{definition, to_cdr};
 use crate::msgs::{
-    Clock, ContactState, DeformedMesh, DiagnosticArray, LoopEvent, Marker, MarkerArray,
-    MeshTopology, PoseStamped, TfMessage, WrenchStamped,
+    Clock, ContactState, CouplingState, DeformedMesh, DiagnosticArray, LoopEvent, Marker,
+    MarkerArray, MeshTopology, PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::session::Session;
 use mcap::records::MessageHeader;
@@ -144,6 +145,8 @@ pub enum Topic {
     Topology,
     /// Contact summary.
     Contacts,
+    /// The virtual couplings' state.
+    Coupling,
     /// Loop diagnostics.
     Diagnostics,
     /// Loop events.
@@ -171,6 +174,8 @@ pub enum Payload {
     Topology(MeshTopology),
     /// Contacts.
     Contacts(ContactState),
+    /// Couplings.
+    Coupling(CouplingState),
     /// Diagnostics.
     Diagnostics(DiagnosticArray),
     /// A loop event.
@@ -192,6 +197,7 @@ impl Payload {
             Payload::Mesh(m) => to_cdr(m),
             Payload::Topology(m) => to_cdr(m),
             Payload::Contacts(m) => to_cdr(m),
+            Payload::Coupling(m) => to_cdr(m),
             Payload::Diagnostics(m) => to_cdr(m),
             Payload::Event(m) => to_cdr(m),
             Payload::Marker(m) => to_cdr(m),
@@ -207,6 +213,7 @@ impl Payload {
                 64 + 4 * (m.surface_triangles.len() + m.tetrahedra.len() + m.rest_positions.len())
             }
             Payload::Contacts(m) => 64 + 96 * m.tools.len(),
+            Payload::Coupling(m) => 64 + 320 * m.tools.len(),
             Payload::Diagnostics(m) => 64 + 512 * m.status.len(),
             Payload::Marker(m) => 256 + 24 * m.points.len() + 16 * m.colors.len(),
             Payload::ToolMarkers(m) => m.markers.iter().map(|m| 256 + 24 * m.points.len()).sum(),
@@ -327,6 +334,7 @@ pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
         Topic::MeshState => format!("{ns}/mesh/state"),
         Topic::Topology => format!("{ns}/mesh/topology"),
         Topic::Contacts => format!("{ns}/contacts"),
+        Topic::Coupling => format!("{ns}/coupling"),
         Topic::Diagnostics => format!("{ns}/diagnostics"),
         Topic::Events => format!("{ns}/loop/events"),
         Topic::Marker => format!("{ns}/mesh/marker"),
@@ -344,6 +352,7 @@ pub fn topic_type(t: Topic) -> &'static str {
         Topic::MeshState => "palpate_msgs/msg/DeformedMesh",
         Topic::Topology => "palpate_msgs/msg/MeshTopology",
         Topic::Contacts => "palpate_msgs/msg/ContactState",
+        Topic::Coupling => "palpate_msgs/msg/CouplingState",
         Topic::Diagnostics => "diagnostic_msgs/msg/DiagnosticArray",
         Topic::Events => "palpate_msgs/msg/LoopEvent",
         Topic::Marker => "visualization_msgs/msg/Marker",
@@ -456,6 +465,9 @@ impl Recorder {
             Topic::Contacts,
             Topic::Topology,
         ]);
+        if session.any_coupled() {
+            topics.push(Topic::Coupling);
+        }
         if info.command == "serve" {
             topics.push(Topic::Diagnostics);
         }
@@ -624,8 +636,8 @@ impl Recorder {
     }
 
     /// Records the outputs of `s`'s last tick, stamped `log_time`: every tool's
-    /// wrench and the clock, and every `mesh_every` ticks the mesh state and the
-    /// contacts. For headless runs and replays; the node builds each message once for
+    /// wrench and the clock, and every `mesh_every` ticks the mesh state, the
+    /// contacts, the couplings (when a tool is coupled) and the viewer topics. For headless runs and replays; the node builds each message once for
     /// its publisher and its recording, so it records them itself.
     pub fn tick_outputs(&self, s: &Session, log_time: u64, mesh_every: u64) {
         let (lt, tick) = (log_time, s.tick);
@@ -648,6 +660,15 @@ impl Recorder {
                 tick,
                 Payload::Contacts(s.contacts()),
             );
+            if s.any_coupled() {
+                self.output(
+                    Topic::Coupling,
+                    lt,
+                    lt,
+                    tick,
+                    Payload::Coupling(s.coupling_state()),
+                );
+            }
             self.viewer_outputs(s, lt, tick);
         }
     }

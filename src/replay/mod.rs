@@ -24,8 +24,8 @@ pub mod publish;
 
 use crate::msgs::schema::{from_cdr, to_cdr};
 use crate::msgs::{
-    Clock, ContactState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped, TfMessage,
-    WrenchStamped,
+    Clock, ContactState, CouplingState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped,
+    TfMessage, WrenchStamped,
 };
 use crate::record::read::{read_file, Contents};
 use crate::record::{
@@ -630,6 +630,7 @@ pub fn replay_with(
             Topic::Clock,
             Topic::MeshState,
             Topic::Contacts,
+            Topic::Coupling,
             Topic::Marker,
             Topic::ToolMarkers,
             Topic::Tf,
@@ -742,6 +743,9 @@ pub fn replay_with(
                     Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
                     Topic::MeshState => (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>),
                     Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
+                    Topic::Coupling => {
+                        (to_cdr(&session.coupling_state()), diff_as::<CouplingState>)
+                    }
                     Topic::Marker => (to_cdr(&session.marker()), diff_as::<Marker>),
                     Topic::ToolMarkers => (to_cdr(&session.tool_markers()), diff_as::<MarkerArray>),
                     Topic::Tf => (to_cdr(&session.tf()), diff_as::<TfMessage>),

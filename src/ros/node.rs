@@ -28,7 +28,11 @@
 //!   reliable, keep last 1, volatile; with them, for viewers, `tools/markers`
 //!   (`visualization_msgs/msg/MarkerArray`: tool shapes, contact points, force
 //!   arrows) and `/tf` (`tf2_msgs/msg/TFMessage`, each active tool's frame in
-//!   `world`), as [`crate::session`] builds them;
+//!   `world`, and a coupled tool's device as `<tool>_device`), as
+//!   [`crate::session`] builds them; and when a tool is coupled, `coupling`
+//!   (`palpate_msgs/msg/CouplingState`: per coupled tool the device's and the
+//!   simulated tool's poses, their offset, the force before and after the limits,
+//!   the gains and passivity margins), same QoS and rate;
 //! - out `mesh/topology` (`palpate_msgs/msg/MeshTopology`) once: reliable, keep last 1,
 //!   transient-local, so a late joiner gets it;
 //! - out `diagnostics` (`diagnostic_msgs/msg/DiagnosticArray`) at 1 Hz: achieved
@@ -84,8 +88,8 @@ use crate::contact::pose::validate_pose;
 use crate::haptic::local::LocalModel;
 use crate::live::LiveView;
 use crate::msgs::{
-    ContactState, DeformedMesh, DiagnosticArray, Header, Marker, MarkerArray, MeshTopology,
-    PoseStamped, TfMessage, WrenchStamped,
+    ContactState, CouplingState, DeformedMesh, DiagnosticArray, Header, Marker, MarkerArray,
+    MeshTopology, PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
@@ -388,8 +392,19 @@ async fn ask_loop(
 pub(super) enum Out {
     /// A tool's wrench and when the loop handed it over.
     Wrench(usize, WrenchStamped, Instant),
-    Mesh(Box<(DeformedMesh, Marker, ContactState, MarkerArray, TfMessage)>),
+    Mesh(Box<MeshOut>),
     Diagnostics(DiagnosticArray),
+}
+
+/// What the loop hands the publisher at the mesh rate.
+pub(super) struct MeshOut {
+    pub state: DeformedMesh,
+    pub marker: Marker,
+    pub contacts: ContactState,
+    pub tools: MarkerArray,
+    pub tf: TfMessage,
+    /// When a tool is coupled.
+    pub coupling: Option<CouplingState>,
 }
 
 struct Outputs {
@@ -400,6 +415,8 @@ struct Outputs {
     diagnostics: Publisher<DiagnosticArray>,
     tool_markers: Publisher<MarkerArray>,
     tf: Publisher<TfMessage>,
+    /// When a tool is coupled.
+    coupling: Option<Publisher<CouplingState>>,
 }
 
 /// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
@@ -542,6 +559,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         .reliability_reliable(WhenFull::Fail)
         .history(History::KeepLast { depth: 1 })
         .durability(Durability::TransientLocal);
+    let sc_name = sc.name.clone();
+    let session = Session::new(sc);
     let mesh_ns = format!("{}/mesh", ns.trim_end_matches('/'));
     let base_ns = ns.trim_end_matches('/').to_string();
     let t_state = topic(
@@ -580,6 +599,16 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         &wrench_qos,
     )?;
     let t_tf = topic("/", "tf", "tf2_msgs", "TFMessage", &wrench_qos)?;
+    let t_coupling = match session.any_coupled() {
+        true => Some(topic(
+            &base_ns,
+            "coupling",
+            "palpate_msgs",
+            "CouplingState",
+            &wrench_qos,
+        )?),
+        false => None,
+    };
     let t_diag = topic(
         &base_ns,
         "diagnostics",
@@ -607,12 +636,17 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         tf: node
             .create_publisher(&t_tf, Some(wrench_qos.clone()))
             .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        coupling: match &t_coupling {
+            Some(t) => Some(
+                node.create_publisher(t, Some(wrench_qos.clone()))
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            ),
+            None => None,
+        },
     };
     let topology_pub: Publisher<MeshTopology> = node
         .create_publisher(&t_topology, Some(latched))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let sc_name = sc.name.clone();
-    let session = Session::new(sc);
     let topology = session.topology();
     let live = match opt.foxglove {
         Some(addr) => {
@@ -798,12 +832,15 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         }
                     }
                     Out::Mesh(b) => {
-                        let (state, marker, contacts, tools, tf) = *b;
-                        let _ = outputs.state.publish(state);
-                        let _ = outputs.marker.publish(marker);
-                        let _ = outputs.contacts.publish(contacts);
-                        let _ = outputs.tool_markers.publish(tools);
-                        let _ = outputs.tf.publish(tf);
+                        let m = *b;
+                        let _ = outputs.state.publish(m.state);
+                        let _ = outputs.marker.publish(m.marker);
+                        let _ = outputs.contacts.publish(m.contacts);
+                        let _ = outputs.tool_markers.publish(m.tools);
+                        let _ = outputs.tf.publish(m.tf);
+                        if let (Some(p), Some(c)) = (&outputs.coupling, m.coupling) {
+                            let _ = p.publish(c);
+                        }
                     }
                     Out::Diagnostics(d) => {
                         let _ = outputs.diagnostics.publish(d);

@@ -21,7 +21,9 @@
 //! that the node's DDS tasks fill ([`super::node`]), and hands its outputs to a
 //! bounded queue that the publisher thread empties.
 
-use super::node::{set_realtime_priority, Command, LoopStats, Models, Out, Slots, LOCAL_K_MAX};
+use super::node::{
+    set_realtime_priority, Command, LoopStats, MeshOut, Models, Out, Slots, LOCAL_K_MAX,
+};
 use super::stats::{Histogram, Spread};
 use crate::live::{Channel, Frame, LiveMsg, LiveView};
 use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
@@ -343,6 +345,7 @@ impl Loop {
         }
         let (state, contacts) = (s.mesh_state(), s.contacts());
         let (marker, tools, tf) = (s.marker(), s.tool_markers(), s.tf());
+        let coupling = s.any_coupled().then(|| s.coupling_state());
         // The live view gets copies of what its subscribers asked for.
         if let Some(lv) = live.as_ref().filter(|lv| lv.wants_frame()) {
             let f = Frame {
@@ -351,6 +354,10 @@ impl Loop {
                 contacts: lv.wants(Channel::Contacts).then(|| contacts.clone()),
                 tools: lv.wants(Channel::ToolMarkers).then(|| tools.clone()),
                 tf: lv.wants(Channel::Tf).then(|| tf.clone()),
+                coupling: coupling
+                    .as_ref()
+                    .filter(|_| lv.wants(Channel::Coupling))
+                    .cloned(),
             };
             lv.offer(wall, LiveMsg::Frame(Box::new(f)));
         }
@@ -369,9 +376,25 @@ impl Loop {
                 tick,
                 Payload::Contacts(contacts.clone()),
             );
+            if let Some(c) = &coupling {
+                r.output(
+                    Topic::Coupling,
+                    wall,
+                    wall,
+                    tick,
+                    Payload::Coupling(c.clone()),
+                );
+            }
             r.viewer_outputs(s, wall, tick);
         }
-        let b = Box::new((state, marker, contacts, tools, tf));
+        let b = Box::new(MeshOut {
+            state,
+            marker,
+            contacts,
+            tools,
+            tf,
+            coupling,
+        });
         if let Err(TrySendError::Full(_)) = io.tx.try_send(Out::Mesh(b)) {
             st.outputs_dropped += 1;
         }

@@ -21,7 +21,9 @@
 //! the force of the tissue on it (`ARROW` from the tool's origin,
 //! [`FORCE_ARROW_M_PER_N`] metres per newton, ns `forces`), a retracted tool's,
 //! an empty list's and a zero force's marker sent as `DELETE`; [`Session::tf`] is
-//! each active tool's frame (named as the tool) in `world`, for `/tf`.
+//! each active tool's frame (named as the tool) in `world`, for `/tf`, and for a
+//! coupled tool holding a device pose the device's frame too (`<tool>_device`), so
+//! a viewer shows where the hand is beside where the tissue stopped the tool.
 //!
 //! ## A coupled tool ([`crate::haptic::coupling`])
 //! A streamed tool is coupled unless its scene says otherwise. Its poses are the
@@ -29,16 +31,18 @@
 //! coupling and the tissue's force of the last step, and the tissue's step sees the
 //! simulated tool's pose; after the step the device is sent the coupling's force
 //! ([`Session::wrench`]), not the tissue's. All of it is a function of the events,
-//! so it replays bit for bit.
+//! so it replays bit for bit. [`Session::coupling_state`] reports each coupling
+//! (device and simulated tool poses, offset, output before and after its limits,
+//! passivity margins) at the mesh rate.
 
 use crate::contact::pose::validate_pose;
 use crate::haptic::coupling::{Coupling, Gains};
 use crate::haptic::local::LocalModel;
 use crate::mesh::Vec3;
 use crate::msgs::{
-    Clock, ColorRGBA, ContactState, DeformedMesh, Header, LoopEvent, Marker, MarkerArray,
-    MeshTopology, Point, Pose, PoseStamped, Quaternion, TfMessage, Time, ToolContact, Transform,
-    TransformStamped, Vector3, Wrench, WrenchStamped,
+    Clock, ColorRGBA, ContactState, CouplingState, DeformedMesh, Header, LoopEvent, Marker,
+    MarkerArray, MeshTopology, Point, Pose, PoseStamped, Quaternion, TfMessage, Time, ToolContact,
+    ToolCoupling, Transform, TransformStamped, Vector3, Wrench, WrenchStamped,
 };
 use crate::scene::Scenario;
 
@@ -608,32 +612,76 @@ impl Session {
         MarkerArray { markers }
     }
 
-    /// Each active tool's frame (named as the tool) in `world`, for `/tf`.
+    /// Each active tool's frame (named as the tool) in `world`, and after it, for a
+    /// coupled tool holding a device pose, the device's frame (`<tool>_device`), for
+    /// `/tf`.
     pub fn tf(&self) -> TfMessage {
-        TfMessage {
-            transforms: self
-                .sc
-                .sim
-                .contact
-                .tools
-                .iter()
-                .filter(|t| t.active)
-                .map(|t| {
-                    let p = pose_msg(t.pose());
-                    TransformStamped {
-                        header: self.header(),
-                        child_frame_id: t.name.clone(),
-                        transform: Transform {
-                            translation: Vector3 {
-                                x: p.position.x,
-                                y: p.position.y,
-                                z: p.position.z,
-                            },
-                            rotation: p.orientation,
-                        },
-                    }
+        let frame = |child: String, p: &nalgebra::Isometry3<f64>| {
+            let p = pose_msg(p);
+            TransformStamped {
+                header: self.header(),
+                child_frame_id: child,
+                transform: Transform {
+                    translation: Vector3 {
+                        x: p.position.x,
+                        y: p.position.y,
+                        z: p.position.z,
+                    },
+                    rotation: p.orientation,
+                },
+            }
+        };
+        let mut transforms = Vec::new();
+        for (t, c) in self.sc.sim.contact.tools.iter().zip(&self.couplings) {
+            if !t.active {
+                continue;
+            }
+            transforms.push(frame(t.name.clone(), t.pose()));
+            if let Some(c) = c.as_ref().filter(|c| c.has_device()) {
+                transforms.push(frame(format!("{}_device", t.name), c.device_pose()));
+            }
+        }
+        TfMessage { transforms }
+    }
+
+    /// Whether any tool is coupled (then [`Session::coupling_state`] has something
+    /// to say).
+    pub fn any_coupled(&self) -> bool {
+        self.couplings.iter().any(Option::is_some)
+    }
+
+    /// The state of every coupled tool's virtual coupling after the last tick.
+    pub fn coupling_state(&self) -> CouplingState {
+        let tools = self
+            .couplings
+            .iter()
+            .zip(&self.names)
+            .filter_map(|(c, name)| {
+                let c = c.as_ref()?;
+                let o = &c.output;
+                Some(ToolCoupling {
+                    name: name.clone(),
+                    has_device: c.has_device(),
+                    device_pose: pose_msg(c.device_pose()),
+                    tool_pose: pose_msg(c.tool_pose()),
+                    offset: o.offset.into(),
+                    angle: o.angle,
+                    force: o.force.into(),
+                    torque: o.torque.into(),
+                    raw_force: o.raw_force.into(),
+                    saturated: o.saturated,
+                    saturated_ticks: c.saturated_ticks,
+                    stiffness: c.gains.stiffness,
+                    damping: c.gains.damping,
+                    passivity_margin: c.gains.passivity_margin(),
+                    angular_passivity_margin: c.gains.angular_passivity_margin(),
                 })
-                .collect(),
+            })
+            .collect();
+        CouplingState {
+            header: self.header(),
+            tick: self.tick,
+            tools,
         }
     }
 

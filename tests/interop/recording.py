@@ -81,9 +81,15 @@ def read_rosbags(path):
 
 
 # 1. Independent readers.
-TOPICS = ["/palpate/tool/probe/pose", "/palpate/loop/events", "/palpate/tool/probe/wrench", "/clock", "/palpate/mesh/state", "/palpate/contacts", "/palpate/mesh/topology", "/palpate/diagnostics"]
-counts, kept = read_mcap(REC, keep=["/palpate/tool/probe/pose", "/palpate/loop/events", "/palpate/tool/probe/wrench"])
+TOPICS = ["/palpate/tool/probe/pose", "/palpate/loop/events", "/palpate/tool/probe/wrench", "/clock", "/palpate/mesh/state", "/palpate/contacts", "/palpate/coupling", "/palpate/mesh/topology", "/palpate/diagnostics"]
+counts, kept = read_mcap(REC, keep=["/palpate/tool/probe/pose", "/palpate/loop/events", "/palpate/tool/probe/wrench", "/palpate/coupling"])
 check(all(counts[t] > 0 for t in TOPICS), f"mcap-ros2-support decodes every channel ({dict(counts)})")
+# The coupling's state, one per mesh state; while the device is held, the offset is
+# the simulated probe's position minus the device's.
+coup = [m for _, m in kept["/palpate/coupling"]]
+held = [t for m in coup for t in m.tools if t.name == "probe" and t.has_device]
+off_ok = all(abs((t.tool_pose.position.z - t.device_pose.position.z) - t.offset.z) < 1e-12 for t in held)
+check(counts["/palpate/coupling"] == counts["/palpate/mesh/state"] and held and off_ok and max(t.force.z for t in held) > 0.02, f"/palpate/coupling: one per mesh state ({len(coup)}), {len(held)} with the device held, offset = tool - device, largest force on the device {max((t.force.z for t in held), default=0):.3f} N")
 rb = read_rosbags(REC)
 check(rb == counts, "rosbags decodes every channel, with the same counts")
 size = os.path.getsize(REC)

@@ -169,12 +169,29 @@ check(marker is not None and marker.type == 11 and topo is not None and len(mark
 # The viewer topics, read while the probe streams (so it is not retracted).
 r_tools = DataReader(dp, Topic(dp, "rt/palpate/tools/markers", rt.MarkerArray), qos=rel_qos)
 r_tf = DataReader(dp, Topic(dp, "rt/tf", rt.TFMessage), qos=rel_qos)
+r_coupling = DataReader(dp, Topic(dp, "rt/palpate/coupling", rt.CouplingState), qos=rel_qos)
 clock = run(writer_be, lambda t: 1e-3, 0.5, clock)
 tools = (r_tools.take(N=10) or [None])[-1]
 shapes = [m for m in (tools.markers if tools else []) if m.ns == "tools" and m.type == 11]
 check(bool(shapes) and {m.ns for m in tools.markers} == {"tools", "contacts", "forces"} and all(m.header.frame_id == "world" for m in tools.markers), "tools/markers decodes: the probe's shape (a TRIANGLE_LIST), contacts and force markers in world")
 tf = (r_tf.take(N=10) or [None])[-1]
-check(tf is not None and [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [("world", "probe")], f"/tf decodes: the probe's frame in world ({[(t.header.frame_id, t.child_frame_id) for t in tf.transforms] if tf else None})")
+frames = [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] if tf else None
+check(frames == [("world", "probe"), ("world", "probe_device")], f"/tf decodes: the simulated probe's frame and its device's in world ({frames})")
+# The coupling's state: the device where this client put it (1 mm deep, held for
+# 0.5 s), the simulated probe held above it by the tissue, the force on the device
+# upward, the gains passive; the device's frame on /tf at the device pose.
+cs = (r_coupling.take(N=10) or [None])[-1]
+cp = cs.tools[0] if cs and cs.tools else None
+if cp is not None:
+    d, p = cp.device_pose.position, cp.tool_pose.position
+    want = (X, Y, TOP + R - 1e-3)
+    check(cp.name == "probe" and cp.has_device and (d.x, d.y, d.z) == want, f"coupling decodes: the device at the pose sent ({(d.x, d.y, d.z)} against {want})")
+    check(p.z > d.z and abs((p.z - d.z) - cp.offset.z) < 1e-12 and cp.force.z > 0.0, f"coupling: the tissue holds the simulated probe {cp.offset.z * 1e6:.1f} um above the device, force on the device {cp.force.z:.4f} N upward")
+    check(cp.stiffness > 0.0 and cp.passivity_margin > 0.0, f"coupling: gains K {cp.stiffness:.1f} N/m, passivity margin {cp.passivity_margin:.4f} N s/m")
+    dev = [t for t in tf.transforms if t.child_frame_id == "probe_device"] if tf else []
+    check(bool(dev) and (dev[0].transform.translation.x, dev[0].transform.translation.y, dev[0].transform.translation.z) == want, "/tf: probe_device at the device pose")
+else:
+    check(False, "coupling decodes (nothing read on rt/palpate/coupling)")
 state = first("rt/palpate/mesh/state", rt.DeformedMesh, rel_qos)
 check(state is not None and len(state.positions) == 3 * 726, "mesh/state decodes")
 contacts = first("rt/palpate/contacts", rt.ContactState, rel_qos)

@@ -200,6 +200,32 @@ class ContactState(IdlStruct, typename="palpate_msgs::msg::dds_::ContactState_")
     tools: sequence[ToolContact] = field(default_factory=list)
 
 
+@dataclass
+class ToolCoupling(IdlStruct, typename="palpate_msgs::msg::dds_::ToolCoupling_"):
+    name: str = ""
+    has_device: bool = False
+    device_pose: Pose = field(default_factory=Pose)
+    tool_pose: Pose = field(default_factory=Pose)
+    offset: Vector3 = field(default_factory=Vector3)
+    angle: float64 = 0.0
+    force: Vector3 = field(default_factory=Vector3)
+    torque: Vector3 = field(default_factory=Vector3)
+    raw_force: Vector3 = field(default_factory=Vector3)
+    saturated: bool = False
+    saturated_ticks: uint64 = 0
+    stiffness: float64 = 0.0
+    damping: float64 = 0.0
+    passivity_margin: float64 = 0.0
+    angular_passivity_margin: float64 = 0.0
+
+
+@dataclass
+class CouplingState(IdlStruct, typename="palpate_msgs::msg::dds_::CouplingState_"):
+    header: Header = field(default_factory=Header)
+    tick: uint64 = 0
+    tools: sequence[ToolCoupling] = field(default_factory=list)
+
+
 # Services as rmw_cyclonedds puts them on the wire: each request and reply starts with
 # a header (the last 8 bytes of the client GUID, the sequence number in two halves).
 @dataclass

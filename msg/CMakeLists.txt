@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LoopEvent.msg"
   "msg/ToolCoupling.msg"
   "msg/CouplingState.msg"
+  "msg/HapticAnswer.msg"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -4,7 +4,8 @@
 //! nested message) must match.
 
 use palpate::msgs::{
-    ContactState, CouplingState, DeformedMesh, LoopEvent, MeshTopology, ToolContact, ToolCoupling,
+    ContactState, CouplingState, DeformedMesh, HapticAnswer, LoopEvent, MeshTopology, ToolContact,
+    ToolCoupling,
 };
 use serde_json::Value;
 use std::path::Path;
@@ -110,6 +111,10 @@ fn palpate_msgs_match_their_msg_files() {
         "CouplingState",
         serde_json::to_value(CouplingState::default()).unwrap(),
     );
+    check(
+        "HapticAnswer",
+        serde_json::to_value(HapticAnswer::default()).unwrap(),
+    );
     // Every .msg file of the package is covered, and listed in CMakeLists.txt.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("msg");
     let cmake = std::fs::read_to_string(dir.join("CMakeLists.txt")).unwrap();
@@ -124,7 +129,8 @@ fn palpate_msgs_match_their_msg_files() {
                 "ContactState.msg",
                 "LoopEvent.msg",
                 "ToolCoupling.msg",
-                "CouplingState.msg"
+                "CouplingState.msg",
+                "HapticAnswer.msg"
             ]
             .contains(&f.as_str()),
             "{f} has no Rust struct"
@@ -135,7 +141,7 @@ fn palpate_msgs_match_their_msg_files() {
         );
         n += 1;
     }
-    assert_eq!(n, 7);
+    assert_eq!(n, 8);
     let pkg = std::fs::read_to_string(dir.join("package.xml")).unwrap();
     assert!(pkg.contains("<name>palpate_msgs</name>") && pkg.contains("rosidl_interface_packages"));
 }

@@ -277,6 +277,7 @@ fn a_writer_that_falls_behind_drops_outputs_never_inputs_and_counts_them() {
         wall_clock: true,
         extra: Default::default(),
         viewer: true,
+        haptic: false,
     };
     let rec = Recorder::start(&path, &s, &info).unwrap();
     // A backlog of one mesh state at most: the loop outruns the writer.
@@ -528,4 +529,114 @@ fn a_recording_ending_between_a_loop_event_and_its_ticks_outputs_verifies() {
         v["divergence"].is_null() && v["compared"].as_u64().unwrap() > 100,
         "{v}"
     );
+}
+
+/// The haptic thread's answers (`serve --haptic-rate`) are recorded with what each
+/// was computed from, and `replay --verify` computes every one again from the model
+/// of its tick: a recording made as the node makes it verifies, answer by answer;
+/// one answer's force changed by 0.1 % is found and named.
+#[test]
+fn a_haptic_recording_verifies_each_answer_and_a_changed_answer_is_located() {
+    use palpate::haptic::local::{Answerer, LOCAL_K_MAX};
+    use palpate::record::{Payload, Recorder, RecordingInfo, Topic};
+    use palpate::session::{Event, Session};
+    let dir = tempfile::tempdir().unwrap();
+    let pose_at = |t: f64| {
+        // Down 3 mm into box_rig's block over 0.3 s, then held.
+        let z = 0.028 - 0.003 * (t / 0.3).min(1.0);
+        PoseStamped {
+            header: Header {
+                stamp: Time::from_secs(t),
+                frame_id: "world".into(),
+            },
+            pose: Pose {
+                position: Point {
+                    x: 0.02,
+                    y: 0.02,
+                    z,
+                },
+                orientation: Quaternion::default(),
+            },
+        }
+    };
+    let record = |name: &str, tamper: Option<usize>| {
+        let path = dir.path().join(name);
+        let mut s = Session::new(palpate::scene::load(scene("box_rig")).unwrap());
+        let info = RecordingInfo {
+            command: "serve".into(),
+            namespace: "/palpate".into(),
+            mesh_every: 20,
+            scene_path: scene("box_rig"),
+            wall_clock: true,
+            extra: Default::default(),
+            viewer: false,
+            haptic: true,
+        };
+        let rec = Recorder::start(&path, &s, &info).unwrap();
+        let (mut answerer, mut n, mut fmax) = (Answerer::default(), 0, 0.0f64);
+        // Before the first step the thread answers from no model: no force.
+        for q in 0..2 {
+            let a = answerer.answer(
+                &palpate::haptic::local::LocalModel::default(),
+                0,
+                1e-4,
+                &pose_at(q as f64 * 2.5e-4),
+                "probe",
+            );
+            assert_eq!(a.wrench.force.z, 0.0);
+            rec.input(Topic::Haptic(0), 0, 0, Payload::Haptic(a));
+            n += 1;
+        }
+        for tick in 1..=500u64 {
+            let t = tick as f64 * 1e-3;
+            let p = pose_at(t);
+            rec.input(Topic::Pose(0), tick, tick, Payload::Pose(p.clone()));
+            let e = Event::Pose(0, p);
+            s.apply(&e);
+            rec.input(
+                Topic::Events,
+                tick,
+                tick,
+                Payload::Event(e.to_msg(tick, &s.names)),
+            );
+            s.step();
+            rec.tick_outputs(&s, tick, info.mesh_every);
+            let model = (s.local_model(0, LOCAL_K_MAX), s.tick);
+            // Between this step and the next the haptic thread answers four poses,
+            // a quarter of a tick apart, from this step's model.
+            for q in 0..4 {
+                let tau = 1e-5 + q as f64 * 2.5e-4;
+                let mut a = answerer.answer(&model.0, model.1, tau, &pose_at(t + tau), "probe");
+                if tamper == Some(n) {
+                    a.wrench.force.z *= 1.001;
+                }
+                fmax = fmax.max(a.wrench.force.z);
+                rec.input(Topic::Haptic(0), tick, tick, Payload::Haptic(a));
+                n += 1;
+            }
+        }
+        let st = rec.finish(BTreeMap::new());
+        assert!(st.error.is_none(), "{:?}", st.error);
+        (path, n, fmax)
+    };
+    let (path, n, fmax) = record("haptic.mcap", None);
+    // The answers render the tissue: the coupling pulls the device up.
+    assert!(fmax > 0.05, "{fmax}");
+    let v = ok(&palpate(&["replay", path.to_str().unwrap(), "--verify"]));
+    assert!(v["divergence"].is_null(), "{v}");
+    assert_eq!(
+        v["compared_by_topic"]["/palpate/tool/probe/haptic"], n as u64,
+        "{v}"
+    );
+    let (path, _, _) = record("changed.mcap", Some(1502));
+    let o = palpate(&["replay", path.to_str().unwrap(), "--verify"]);
+    assert!(!o.status.success());
+    let d: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        d["divergence"]["topic"], "/palpate/tool/probe/haptic",
+        "{d}"
+    );
+    assert_eq!(d["divergence"]["field"], "wrench.force.z", "{d}");
+    // Answer 1502, the first of tick 376 (two at tick 0, then four a tick).
+    assert_eq!(d["divergence"]["tick"], 376, "{d}");
 }

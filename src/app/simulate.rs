@@ -182,6 +182,7 @@ pub fn run(sc: &mut Scenario, opt: &SimulateOptions) -> anyhow::Result<Report> {
                 wall_clock: false,
                 extra: Default::default(),
                 viewer: !opt.no_viewer_topics,
+                haptic: false,
             };
             let r =
                 Recorder::start(path, &s, &info).map_err(|e| anyhow::anyhow!("--record: {e}"))?;

@@ -13,7 +13,13 @@
 //!   `F(x_d) = F0 - k n (n . (x_d - x0))`, never pulling (`n . F >= 0`). `k` is the
 //!   secant stiffness of a Hertz-like contact, `F ~ d^1.5` so `dF/dd = 1.5 F / d`,
 //!   `d` the tool's depth into the undeformed surface, capped at `k_max`.
+//!
+//! [`Answerer`] turns one pose into the answer the haptic thread sends and records
+//! ([`HapticAnswer`]: the wrench with the model's tick, its age, the device's
+//! position and velocity), so that a replay can compute every answer again from the
+//! recording and compare it bit for bit.
 
+use crate::msgs::{HapticAnswer, Header, Point, PoseStamped, Wrench};
 use nalgebra::Vector3;
 
 type Vec3 = Vector3<f64>;
@@ -67,6 +73,83 @@ impl LocalModel {
         } else {
             f
         }
+    }
+}
+
+/// Stiffness cap of direct rendering's local model (N/m): a desktop device's.
+pub const LOCAL_K_MAX: f64 = 1000.0;
+
+/// Poses further apart than this (s, by their stamps) give the device no velocity.
+pub const VELOCITY_GAP: f64 = 0.1;
+
+/// One tool's answers, in the order of its poses: keeps the last answered position
+/// and stamp for the device's velocity.
+#[derive(Debug, Clone, Default)]
+pub struct Answerer {
+    last: Option<(Vec3, f64)>,
+}
+
+impl Answerer {
+    /// The device's velocity at position `x` and stamp time `t` (s): the backward
+    /// difference to the previous answered pose (zero for the first, for a stamp
+    /// not after it, or after a gap of [`VELOCITY_GAP`] or more); remembers `(x, t)`.
+    pub fn velocity(&mut self, x: Vec3, t: f64) -> Vec3 {
+        let v = match self.last {
+            Some((x0, t0)) if t > t0 && t - t0 < VELOCITY_GAP => (x - x0) / (t - t0),
+            _ => Vec3::zeros(),
+        };
+        self.last = Some((x, t));
+        v
+    }
+
+    /// The answer of `model` (left by the step of `tick`, `tau` seconds old) to the
+    /// pose `msg` of tool `name`: the force at the pose's position and the device's
+    /// velocity, stamped with the pose.
+    pub fn answer(
+        &mut self,
+        model: &LocalModel,
+        tick: u64,
+        tau: f64,
+        msg: &PoseStamped,
+        name: &str,
+    ) -> HapticAnswer {
+        let p = msg.pose.position;
+        let x = Vec3::new(p.x, p.y, p.z);
+        let st = msg.header.stamp;
+        let v = self.velocity(x, st.sec as f64 + st.nanosec as f64 * 1e-9);
+        answer_at(model, tick, tau, msg.header.stamp, name, x, v)
+    }
+}
+
+/// The answer of `model` (of `tick`, `tau` seconds old) for a device at `x` moving
+/// at `v`, stamped `stamp`.
+pub fn answer_at(
+    model: &LocalModel,
+    tick: u64,
+    tau: f64,
+    stamp: crate::msgs::Time,
+    name: &str,
+    x: Vec3,
+    v: Vec3,
+) -> HapticAnswer {
+    let f = model.force(&x, &v, tau);
+    HapticAnswer {
+        header: Header {
+            stamp,
+            frame_id: name.to_string(),
+        },
+        tick,
+        tau,
+        position: Point {
+            x: x.x,
+            y: x.y,
+            z: x.z,
+        },
+        velocity: [v.x, v.y, v.z].into(),
+        wrench: Wrench {
+            force: [f.x, f.y, f.z].into(),
+            torque: [0.0; 3].into(),
+        },
     }
 }
 

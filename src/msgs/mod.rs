@@ -414,6 +414,34 @@ pub struct CouplingState {
     pub tools: Vec<ToolCoupling>,
 }
 
+/// `palpate_msgs/msg/HapticAnswer` (`msg/msg/HapticAnswer.msg`): one wrench of the
+/// haptic thread and what it was computed from.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HapticAnswer {
+    /// The pose's stamp; the tool's name as frame.
+    pub header: Header,
+    /// Tick of the step whose local model answered (0: none yet).
+    pub tick: u64,
+    /// Age of that model when it answered (s).
+    pub tau: f64,
+    /// The device's position (m).
+    pub position: Point,
+    /// The device's velocity (m/s).
+    pub velocity: Vector3,
+    /// The wrench sent.
+    pub wrench: Wrench,
+}
+
+impl HapticAnswer {
+    /// The wrench it sends.
+    pub fn wrench_stamped(&self) -> WrenchStamped {
+        WrenchStamped {
+            header: self.header.clone(),
+            wrench: self.wrench,
+        }
+    }
+}
+
 /// `std_srvs/srv/Trigger` request (an empty message carries one placeholder byte).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TriggerRequest {

@@ -49,6 +49,7 @@ pub fn msg_text(name: &str) -> Option<&'static str> {
         "palpate_msgs/LoopEvent" => include_str!("../../msg/msg/LoopEvent.msg"),
         "palpate_msgs/ToolCoupling" => include_str!("../../msg/msg/ToolCoupling.msg"),
         "palpate_msgs/CouplingState" => include_str!("../../msg/msg/CouplingState.msg"),
+        "palpate_msgs/HapticAnswer" => include_str!("../../msg/msg/HapticAnswer.msg"),
         _ => return None,
     })
 }
@@ -242,6 +243,7 @@ mod tests {
             "palpate_msgs/msg/ContactState",
             "palpate_msgs/msg/LoopEvent",
             "palpate_msgs/msg/CouplingState",
+            "palpate_msgs/msg/HapticAnswer",
             "visualization_msgs/msg/Marker",
             "visualization_msgs/msg/MarkerArray",
             "tf2_msgs/msg/TFMessage",

@@ -20,6 +20,7 @@
 //! | `/palpate/tool/<name>/pose` | `geometry_msgs/msg/PoseStamped` | every pose received (log time: receipt, publish time: its stamp) |
 //! | `/palpate/loop/events` | `palpate_msgs/msg/LoopEvent` | the loop took a pose, retracted a tool, reset, paused, set a parameter |
 //! | `/palpate/tool/<name>/wrench` | `geometry_msgs/msg/WrenchStamped` | every tick |
+//! | `/palpate/tool/<name>/haptic` | `palpate_msgs/msg/HapticAnswer` | with `serve --haptic-rate`: every answer of the haptic thread (the wrench it sent and what it computed it from), never dropped |
 //! | `/clock` | `rosgraph_msgs/msg/Clock` | every tick |
 //! | `/palpate/mesh/state` | `palpate_msgs/msg/DeformedMesh` | at the mesh rate |
 //! | `/palpate/contacts` | `palpate_msgs/msg/ContactState` | at the mesh rate |
@@ -44,8 +45,8 @@ pub mod recover;
 
 use crate::msgs::schema::{definition, to_cdr};
 use crate::msgs::{
-    Clock, ContactState, CouplingState, DeformedMesh, DiagnosticArray, LoopEvent, Marker,
-    MarkerArray, MeshTopology, PoseStamped, TfMessage, WrenchStamped,
+    Clock, ContactState, CouplingState, DeformedMesh, DiagnosticArray, HapticAnswer, LoopEvent,
+    Marker, MarkerArray, MeshTopology, PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::session::Session;
 use mcap::records::MessageHeader;
@@ -128,6 +129,9 @@ pub struct RecordingInfo {
     pub extra: BTreeMap<String, String>,
     /// Whether to record the viewer topics (surface marker, tool markers, `/tf`).
     pub viewer: bool,
+    /// Whether a haptic thread answers the streamed tools' poses (its answers are
+    /// recorded on `tool/<name>/haptic`).
+    pub haptic: bool,
 }
 
 /// A recorded channel.
@@ -137,6 +141,8 @@ pub enum Topic {
     Pose(usize),
     /// Wrench of tool `k`.
     Wrench(usize),
+    /// The haptic thread's answers for tool `k`.
+    Haptic(usize),
     /// Simulated time.
     Clock,
     /// Node positions.
@@ -166,6 +172,8 @@ pub enum Payload {
     Pose(PoseStamped),
     /// A wrench.
     Wrench(WrenchStamped),
+    /// A haptic answer.
+    Haptic(HapticAnswer),
     /// The clock.
     Clock(Clock),
     /// Node positions.
@@ -193,6 +201,7 @@ impl Payload {
         match self {
             Payload::Pose(m) => to_cdr(m),
             Payload::Wrench(m) => to_cdr(m),
+            Payload::Haptic(m) => to_cdr(m),
             Payload::Clock(m) => to_cdr(m),
             Payload::Mesh(m) => to_cdr(m),
             Payload::Topology(m) => to_cdr(m),
@@ -330,6 +339,7 @@ pub fn topic_name(ns: &str, names: &[String], t: Topic) -> String {
     match t {
         Topic::Pose(k) => format!("{ns}/tool/{}/pose", names[k]),
         Topic::Wrench(k) => format!("{ns}/tool/{}/wrench", names[k]),
+        Topic::Haptic(k) => format!("{ns}/tool/{}/haptic", names[k]),
         Topic::Clock => "/clock".into(),
         Topic::MeshState => format!("{ns}/mesh/state"),
         Topic::Topology => format!("{ns}/mesh/topology"),
@@ -348,6 +358,7 @@ pub fn topic_type(t: Topic) -> &'static str {
     match t {
         Topic::Pose(_) => "geometry_msgs/msg/PoseStamped",
         Topic::Wrench(_) => "geometry_msgs/msg/WrenchStamped",
+        Topic::Haptic(_) => "palpate_msgs/msg/HapticAnswer",
         Topic::Clock => "rosgraph_msgs/msg/Clock",
         Topic::MeshState => "palpate_msgs/msg/DeformedMesh",
         Topic::Topology => "palpate_msgs/msg/MeshTopology",
@@ -387,6 +398,7 @@ pub fn session_metadata(s: &Session, info: &RecordingInfo, hash: &str) -> BTreeM
     put("integrator", format!("{:?}", p.integrator));
     put("mesh_every", info.mesh_every.to_string());
     put("viewer_topics", info.viewer.to_string());
+    put("haptic", info.haptic.to_string());
     put("tools", s.names.join(","));
     put(
         "streamed",
@@ -459,6 +471,11 @@ impl Recorder {
         for k in 0..names.len() {
             topics.push(Topic::Wrench(k));
         }
+        for k in 0..names.len() {
+            if info.haptic && session.streamed[k] {
+                topics.push(Topic::Haptic(k));
+            }
+        }
         topics.extend([
             Topic::Clock,
             Topic::MeshState,
@@ -492,6 +509,7 @@ impl Recorder {
                 Topic::Pose(_) => qos_yaml(false, false, 1),
                 Topic::Topology => qos_yaml(true, true, 1),
                 Topic::Events => qos_yaml(true, false, 1000),
+                Topic::Haptic(_) => qos_yaml(true, false, 1000),
                 Topic::Tf => qos_yaml(true, false, 100),
                 _ => qos_yaml(true, false, 1),
             };

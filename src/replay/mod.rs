@@ -22,10 +22,11 @@
 pub mod export;
 pub mod publish;
 
+use crate::haptic::local::{answer_at, Answerer, LocalModel, LOCAL_K_MAX};
 use crate::msgs::schema::{from_cdr, to_cdr};
 use crate::msgs::{
-    Clock, ContactState, CouplingState, DeformedMesh, LoopEvent, Marker, MarkerArray, PoseStamped,
-    TfMessage, WrenchStamped,
+    Clock, ContactState, CouplingState, DeformedMesh, HapticAnswer, LoopEvent, Marker, MarkerArray,
+    PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::record::read::{read_file, Contents};
 use crate::record::{
@@ -361,6 +362,99 @@ type Received = Vec<(usize, u64, PoseStamped)>;
 /// Finds the first differing field of two CDR messages: (field, recorded, replayed).
 type Differ = fn(&[u8], &[u8]) -> (String, String, String);
 
+/// The haptic thread's recorded answers (`tool/<name>/haptic`, from `serve
+/// --haptic-rate`), checked as the replay reaches the tick of the model each was
+/// computed from: the same model, the recorded age and position, and the velocity
+/// from the tool's previous answer must give the recorded answer, byte for byte.
+struct HapticAnswers<'a> {
+    tools: Vec<ToolAnswers<'a>>,
+}
+
+/// One tool's channel: its topic, the answers in recorded order (decoded, and their
+/// bytes), the next to check, and the velocity's memory.
+type ToolAnswers<'a> = (String, Vec<(HapticAnswer, &'a [u8])>, usize, Answerer);
+
+impl<'a> HapticAnswers<'a> {
+    /// The answers a recording holds, each with a tick within the file's `most`.
+    fn load(
+        c: &'a Contents,
+        ns: &str,
+        names: &[String],
+        most: u64,
+        path: &str,
+    ) -> Result<HapticAnswers<'a>, ReplayError> {
+        let mut tools = Vec::new();
+        for k in 0..names.len() {
+            let topic = record::topic_name(ns, names, Topic::Haptic(k));
+            let mut answers = Vec::new();
+            if let Some(id) = c.channel_id(&topic) {
+                for m in c.messages.iter().filter(|m| m.channel == id) {
+                    let what = format!("the message on {topic} at log time {}", m.log_time);
+                    let a: HapticAnswer = from_cdr(&m.data).map_err(|e| ReplayError::Invalid {
+                        path: path.into(),
+                        msg: format!("{what}: {e}"),
+                    })?;
+                    check_tick(a.tick, most, &what, path)?;
+                    answers.push((a, &m.data[..]));
+                }
+            }
+            tools.push((topic, answers, 0, Answerer::default()));
+        }
+        Ok(HapticAnswers { tools })
+    }
+
+    /// Checks every answer made from the model of `tick` (after that tick's step;
+    /// tick 0: before any, the thread's empty model); the first that differs.
+    fn check(
+        &mut self,
+        session: &Session,
+        tick: u64,
+        report: &mut ReplayReport,
+    ) -> Option<Divergence> {
+        for (k, (topic, answers, next, answerer)) in self.tools.iter_mut().enumerate() {
+            let model = if tick == 0 {
+                LocalModel::default()
+            } else {
+                session.local_model(k, LOCAL_K_MAX)
+            };
+            while let Some((a, bytes)) = answers.get(*next) {
+                if a.tick > tick {
+                    break;
+                }
+                *next += 1;
+                if a.tick < tick {
+                    return Some(Divergence {
+                        tick,
+                        topic: topic.clone(),
+                        field: "tick".into(),
+                        recorded: format!("{} (after an answer of tick {tick})", a.tick),
+                        replayed: "answers in the order of their models' ticks".into(),
+                    });
+                }
+                let p = a.position;
+                let x = nalgebra::Vector3::new(p.x, p.y, p.z);
+                let st = a.header.stamp;
+                let v = answerer.velocity(x, st.sec as f64 + st.nanosec as f64 * 1e-9);
+                let name = &session.names[k];
+                let replayed = to_cdr(&answer_at(&model, a.tick, a.tau, st, name, x, v));
+                report.compared += 1;
+                *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
+                if replayed != *bytes {
+                    let (field, recorded, replayed) = diff_as::<HapticAnswer>(bytes, &replayed);
+                    return Some(Divergence {
+                        tick,
+                        topic: topic.clone(),
+                        field,
+                        recorded,
+                        replayed,
+                    });
+                }
+            }
+        }
+        None
+    }
+}
+
 /// Poses of a foreign log turned into the loop's events.
 fn events_from_poses(
     c: &Contents,
@@ -638,6 +732,7 @@ pub fn replay_with(
         .map(|t| (t, record::topic_name(&ns, &names, t)))
         .collect();
     let mut recorded: BTreeMap<(usize, u64), &[u8]> = BTreeMap::new();
+    let mut haptic = HapticAnswers { tools: Vec::new() };
     let mut last_tick = events.keys().next_back().copied().unwrap_or(0);
     let clock_topic = record::topic_name(&ns, &names, Topic::Clock);
     if meta.is_some() && opt.scene.is_none() {
@@ -663,6 +758,7 @@ pub fn replay_with(
                     last_tick = last_tick.max(tick);
                 }
             }
+            haptic = HapticAnswers::load(&c, &ns, &names, most, &pstr)?;
         } else if let Some(id) = c.channel_id(&clock_topic) {
             // Without verifying, run as long as the recording did.
             for m in c.messages.iter().filter(|m| m.channel == id) {
@@ -690,6 +786,7 @@ pub fn replay_with(
                 wall_clock: false,
                 extra,
                 viewer: !opt.no_viewer_topics,
+                haptic: false,
             };
             if opt.scene.is_none() {
                 return Err(invalid("--record on a Palpate recording: the file is already one (replay it with --verify)".into()));
@@ -707,7 +804,13 @@ pub fn replay_with(
     }
     let log_time = |s: &Session| t0 + (s.sc.sim.state.time * 1e9).round() as u64;
     let mut divergence: Option<Divergence> = None;
+    if opt.verify {
+        divergence = haptic.check(&session, 0, &mut report);
+    }
     for tick in 1..=last_tick {
+        if divergence.is_some() {
+            break;
+        }
         if let Some(evs) = events.get(&tick) {
             for e in evs {
                 session.apply(e);
@@ -771,6 +874,9 @@ pub fn replay_with(
                     });
                     break;
                 }
+            }
+            if divergence.is_none() {
+                divergence = haptic.check(&session, tick, &mut report);
             }
             if divergence.is_some() {
                 report.ticks = tick;

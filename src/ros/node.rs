@@ -44,7 +44,9 @@
 //! With `--haptic-rate` a fourth thread, **the haptic thread**, answers every pose
 //! of a streamed tool at that rate from the local model the loop leaves after each
 //! step ([`crate::haptic::local`]), stamped with the pose; the loop then records
-//! its per-tick wrenches but does not publish them. The stages of the path from
+//! its per-tick wrenches but does not publish them, and the haptic thread records
+//! each answer with what it computed it from (`tool/<name>/haptic`), which `replay
+//! --verify` computes again. The stages of the path from
 //! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
 //! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
@@ -85,16 +87,15 @@
 use super::serve_loop::{run_loop, LoopIo};
 use super::stats::Histogram;
 use crate::contact::pose::validate_pose;
-use crate::haptic::local::LocalModel;
+use crate::haptic::local::{Answerer, LocalModel};
 use crate::live::LiveView;
 use crate::msgs::{
-    ContactState, CouplingState, DeformedMesh, DiagnosticArray, Header, Marker, MarkerArray,
-    MeshTopology, PoseStamped, TfMessage, WrenchStamped,
+    ContactState, CouplingState, DeformedMesh, DiagnosticArray, Marker, MarkerArray, MeshTopology,
+    PoseStamped, TfMessage, WrenchStamped,
 };
 use crate::record::{wall_ns, Payload, Recorder, RecordingInfo, RecordingStats, Topic};
 use crate::scene;
 use crate::session::Session;
-use nalgebra::Vector3;
 use ros2_client::dds::rustdds::DomainParticipantBuilder;
 use ros2_client::{
     qos::{Durability, History, QosProfile, WhenFull},
@@ -276,17 +277,16 @@ pub(super) struct Slot {
 }
 
 /// What the loop leaves the haptic thread after each step: per tool, its local
-/// model and when it was made.
-pub(super) type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant)>>>;
-
-/// Stiffness cap of direct rendering's local model (N/m): a desktop device's.
-pub(super) const LOCAL_K_MAX: f64 = 1000.0;
+/// model, when it was made and the tick of its step.
+pub(super) type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant, u64)>>>;
 
 /// The haptic thread: at `rate` Hz, answers every pose that has arrived since its
 /// last tick (each tool's own queue, filled by its input task) with the force of
 /// that tool's local model at the pose, stamped with the pose's stamp, and
 /// publishes it at once. The model is the last one the loop left; its age is the
-/// `tau` of [`LocalModel::force`]. Returns (ticks per second, poses answered, the
+/// `tau` of [`LocalModel::force`]. With a recording, each answer is recorded with
+/// what it was computed from ([`crate::msgs::HapticAnswer`], never dropped), which
+/// `replay --verify` computes again. Returns (ticks per second, poses answered, the
 /// histogram of arrival to publish).
 fn haptic_thread(
     rate: f64,
@@ -294,13 +294,14 @@ fn haptic_thread(
     poses: Vec<Option<std::sync::mpsc::Receiver<(PoseStamped, Instant)>>>,
     pubs: Vec<Option<Publisher<WrenchStamped>>>,
     models: Models,
+    recorder: Option<Recorder>,
     stop: Arc<AtomicBool>,
 ) -> (f64, u64, Histogram) {
     let period = Duration::from_secs_f64(1.0 / rate);
     let mut answer_times = Histogram::new();
     let n = names.len();
-    let mut local = vec![(LocalModel::default(), Instant::now()); n];
-    let mut last: Vec<Option<(Vector3<f64>, f64)>> = vec![None; n];
+    let mut local = vec![(LocalModel::default(), Instant::now(), 0); n];
+    let mut answerers = vec![Answerer::default(); n];
     let start = Instant::now();
     let mut next = start + period;
     let (mut ticks, mut answers) = (0u64, 0u64);
@@ -325,29 +326,14 @@ fn haptic_thread(
                 continue;
             };
             while let Ok((msg, arrived)) = rx.try_recv() {
-                let p = msg.pose.position;
-                let x = Vector3::new(p.x, p.y, p.z);
-                let st = msg.header.stamp;
-                let t = st.sec as f64 + st.nanosec as f64 * 1e-9;
-                // The device's velocity: the backward difference of its poses by
-                // their stamps (zero for the first, or for stamps out of order).
-                let v = match last[k] {
-                    Some((x0, t0)) if t > t0 && t - t0 < 0.1 => (x - x0) / (t - t0),
-                    _ => Vector3::zeros(),
-                };
-                last[k] = Some((x, t));
-                let (model, made) = &local[k];
-                let f = model.force(&x, &v, made.elapsed().as_secs_f64());
-                let w = WrenchStamped {
-                    header: Header {
-                        stamp: st,
-                        frame_id: names[k].clone(),
-                    },
-                    wrench: crate::msgs::Wrench {
-                        force: [f.x, f.y, f.z].into(),
-                        torque: [0.0; 3].into(),
-                    },
-                };
+                let (model, made, tick) = &local[k];
+                let tau = made.elapsed().as_secs_f64();
+                let a = answerers[k].answer(model, *tick, tau, &msg, &names[k]);
+                let w = a.wrench_stamped();
+                if let Some(r) = &recorder {
+                    let t = wall_ns();
+                    r.input(Topic::Haptic(k), t, t, Payload::Haptic(a));
+                }
                 answer_times.record(arrived.elapsed().as_nanos() as u64);
                 let _ = publisher.publish(w);
                 answers += 1;
@@ -678,6 +664,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 wall_clock: true,
                 extra: Default::default(),
                 viewer: !opt.no_viewer_topics,
+                haptic: opt.haptic_rate.is_some(),
             };
             let r = Recorder::start(path, &session, &info)
                 .map_err(|e| anyhow::anyhow!("--record: {e}"))?;
@@ -872,7 +859,8 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         Arc::new(std::sync::Mutex::new(vec![
             (
                 LocalModel::default(),
-                Instant::now()
+                Instant::now(),
+                0
             );
             names.len()
         ]))
@@ -882,10 +870,13 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let haptic_join = match (opt.haptic_rate, &models) {
         (Some(hz), Some(m)) => {
             let (m, hstop, names) = (m.clone(), hstop.clone(), names.clone());
+            let rec = recorder.clone();
             Some(
                 std::thread::Builder::new()
                     .name("palpate-haptic".into())
-                    .spawn(move || haptic_thread(hz, names, haptic_rx, haptic_pubs, m, hstop))?,
+                    .spawn(move || {
+                        haptic_thread(hz, names, haptic_rx, haptic_pubs, m, rec, hstop)
+                    })?,
             )
         }
         _ => None,

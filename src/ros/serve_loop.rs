@@ -21,10 +21,9 @@
 //! that the node's DDS tasks fill ([`super::node`]), and hands its outputs to a
 //! bounded queue that the publisher thread empties.
 
-use super::node::{
-    set_realtime_priority, Command, LoopStats, MeshOut, Models, Out, Slots, LOCAL_K_MAX,
-};
+use super::node::{set_realtime_priority, Command, LoopStats, MeshOut, Models, Out, Slots};
 use super::stats::{Histogram, Spread};
+use crate::haptic::local::LOCAL_K_MAX;
 use crate::live::{Channel, Frame, LiveMsg, LiveView};
 use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
 use crate::record::{wall_ns, Payload, Recorder, Topic};
@@ -296,7 +295,7 @@ impl Loop {
         if let Some(m) = &self.io.models {
             if let Ok(mut m) = m.try_lock() {
                 for (k, slot) in m.iter_mut().enumerate() {
-                    *slot = (self.s.local_model(k, LOCAL_K_MAX), done);
+                    *slot = (self.s.local_model(k, LOCAL_K_MAX), done, self.s.tick);
                 }
             }
         }

@@ -9,7 +9,11 @@ wrench comes back for (nearly) every pose (90 %: poses superseded in the reader'
 keep-last-1 queue go unanswered), each stamped with a pose that was sent,
 more of them than simulation steps, differing between steps; the force opposes the press and is what the
 coupling at that depth gives (the tissue is felt); the server's loop kept its
-1 kHz while the haptic thread ran at 4 kHz. Prints the round trip (median, p99).
+1 kHz while the haptic thread ran at 4 kHz. The session is recorded: every answer is
+in it (`/palpate/tool/probe/haptic`, read with `mcap-ros2-support`), each wrench the
+client got is the recorded answer to its pose, and `palpate replay --verify`
+computes every answer again from the model of its tick. Prints the round trip
+(median, p99).
 """
 import json
 import os
@@ -35,10 +39,13 @@ import palpate_bin  # noqa: E402
 BIN = palpate_bin.find()
 RATE = 4000.0
 SECONDS = 3.0
-stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
+TMP = tempfile.mkdtemp()
+stats_path = os.path.join(TMP, "stats.json")
+REC = os.path.join(TMP, "haptic.mcap")
 server = subprocess.Popen(
     [BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"),
-     "--haptic-rate", str(int(RATE)), "--duration", str(SECONDS + 12), "--stats", stats_path],
+     "--haptic-rate", str(int(RATE)), "--duration", str(SECONDS + 12), "--stats", stats_path,
+     "--record", REC],
     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 failures = []
@@ -140,6 +147,22 @@ check(len(answered) > 2 * steps_in_run, f"{len(answered)} answers against about 
 press = [fz for (_, key, fz) in sorted(answered, key=lambda x: x[1]) if 0.0251 < sent[key][1] < 0.0275]
 changed = sum(1 for a, b in zip(press, press[1:]) if a != b)
 check(changed > 0.9 * max(len(press) - 1, 1), f"during the press {changed} of {len(press) - 1} successive answers differ (between steps too)")
+# The recording: every answer, each wrench received the recorded answer to its pose,
+# and replay --verify computes them all again.
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+
+recorded = {}
+with open(REC, "rb") as f:
+    for _s, ch, _m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/palpate/tool/probe/haptic"]):
+        recorded[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg
+check(len(recorded) == stats["haptic_answers"], f"every answer is recorded ({len(recorded)} of {stats['haptic_answers']})")
+same = sum(1 for (_, key, fz) in answered if key in recorded and recorded[key].wrench.force.z == fz)
+check(same == len(answered), f"each wrench received is the recorded answer to its pose ({same} of {len(answered)})")
+rv = subprocess.run([BIN, "replay", REC, "--verify"], capture_output=True, text=True, timeout=120)
+rep = json.loads(rv.stdout) if rv.stdout.strip() else {}
+hv = rep.get("compared_by_topic", {}).get("/palpate/tool/probe/haptic", 0)
+check(rv.returncode == 0 and rep.get("divergence") is None and hv == len(recorded), f"replay --verify computes every answer again ({hv} compared; {rv.stderr.strip()[-200:]})")
 print(f"haptic thread {stats['haptic_rate_achieved']:.0f} Hz, loop {stats['achieved_rate']:.0f} Hz; arrival to publish: median {stats['stage_haptic_us_median']:.0f} us, p99 {stats['stage_haptic_us_p99']:.0f} us")
 if failures:
     print(f"{len(failures)} FAILED")

@@ -110,6 +110,12 @@ enum Cmd {
         /// to 4000 Hz), from the local model of the last step, instead of once a tick.
         #[arg(long)]
         haptic_rate: Option<f64>,
+        /// Start a tick's step as soon as a streamed pose arrives in its period
+        /// (its window opens at the last deadline), instead of at the deadline: the
+        /// pose waits microseconds, not half a period on average; still one step a
+        /// period.
+        #[arg(long)]
+        step_on_pose: bool,
         /// Service request/reply mapping: cyclone (rmw_cyclonedds), enhanced (Fast DDS) or basic.
         #[arg(long, default_value = "cyclone")]
         service_mapping: String,
@@ -212,7 +218,7 @@ enum Cmd {
     },
     /// The bench harness: accuracy against run time, model error, the press against FEM, stability map, speed sweep, cost of recording.
     Bench {
-        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the loop stepping on each pose, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -336,6 +342,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             stats,
             mesh_rate,
             haptic_rate,
+            step_on_pose,
             service_mapping,
             record,
             no_viewer_topics,
@@ -353,6 +360,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             opt.overrides = set;
             opt.mesh_rate = mesh_rate;
             opt.haptic_rate = haptic_rate;
+            opt.step_on_pose = step_on_pose;
             opt.service_mapping = match service_mapping.as_str() {
                 "cyclone" => ros2_client::ServiceMapping::Cyclone,
                 "enhanced" => ros2_client::ServiceMapping::Enhanced,

@@ -2,18 +2,20 @@
 //! server's stages (`latency.csv`).
 //!
 //! In one process, on the loopback interface only and a domain of its own (the
-//! environment's `ROS_DOMAIN_ID` plus 100, at most 232), three runs of `seconds`:
+//! environment's `ROS_DOMAIN_ID` plus 100, at most 232), four runs of `seconds`:
 //! 1. **echo**: a bare DDS echo (a node that answers each `PoseStamped` with a
 //!    `WrenchStamped` of the same stamp as soon as it takes it), for scale;
 //! 2. **loop**: `palpate serve` on box_rig at 1 kHz, poses at 1 kHz;
-//! 3. **haptic**: the same with `--haptic-rate 4000`, poses at 4 kHz.
+//! 3. **loop_step_on_pose**: the same with `--step-on-pose` (the tick starts when
+//!    the pose arrives);
+//! 4. **haptic**: the same as 2 with `--haptic-rate 4000`, poses at 4 kHz.
 //!
 //! A client node streams the poses (each with its own stamp, above the block then
 //! 2 mm in) and times each wrench that comes back with a stamp it sent. For the
 //! server runs the stages inside it come from its [`LoopStats`]: pose arrival to
 //! the tick that takes it, the step, the hand-off to the publisher thread and the
 //! DDS publish call (loop), or arrival to the haptic thread's publish (haptic).
-//! All three share the machine with whatever else runs on it: the numbers are
+//! All four share the machine with whatever else runs on it: the numbers are
 //! this machine's at that time, the echo the yardstick.
 
 use super::table::Table;
@@ -197,7 +199,7 @@ fn echo(domain: u16, ns: &str, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The three runs (see the module docs), `seconds` each.
+/// The four runs (see the module docs), `seconds` each.
 pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<LatencyRow>> {
     let base: u16 = std::env::var("ROS_DOMAIN_ID")
         .ok()
@@ -225,7 +227,11 @@ pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<Late
         });
     }
     // 2 and 3. The server, per tick and with the haptic thread.
-    for (run, haptic, rate) in [("loop", None, 1000.0), ("haptic", Some(4000.0), 4000.0)] {
+    for (run, haptic, rate, step_on_pose) in [
+        ("loop", None, 1000.0, false),
+        ("loop_step_on_pose", None, 1000.0, true),
+        ("haptic", Some(4000.0), 4000.0, false),
+    ] {
         let opt = ServeOptions {
             scene: root.join("launch_configs/scenes/box_rig.yaml"),
             rate: 1000.0,
@@ -238,6 +244,7 @@ pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<Late
             record: None,
             overrides: Vec::new(),
             haptic_rate: haptic,
+            step_on_pose,
             no_viewer_topics: false,
             foxglove: None,
         };

@@ -295,14 +295,14 @@ pub fn run(
             let rows = latency::run_all(&root, out, if quick { 2.0 } else { 10.0 })?;
             println!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
             println!(
-                "{:<7} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                "{:<17} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
                 "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic"
             );
             for r in &rows {
                 let s = r.server.clone().unwrap_or_default();
                 let pair = |a: f64, b: f64| format!("{a:.0}/{b:.0}");
                 println!(
-                    "{:<7} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                    "{:<17} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
                     r.run,
                     r.sent,
                     r.answered,

@@ -84,7 +84,7 @@
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
-use super::serve_loop::{run_loop, LoopIo};
+use super::serve_loop::{run_loop, Bell, LoopIo};
 use super::stats::Histogram;
 use crate::contact::pose::validate_pose;
 use crate::haptic::local::{Answerer, LocalModel};
@@ -137,6 +137,9 @@ pub struct ServeOptions {
     /// poses are answered by that thread from the local model of the last step
     /// ([`crate::haptic::local`]) instead of once per tick by the loop.
     pub haptic_rate: Option<f64>,
+    /// Start each tick's step when a streamed pose arrives within its period,
+    /// rather than at the deadline ([`super::serve_loop`], "pace").
+    pub step_on_pose: bool,
     /// Serve the viewer channels to Foxglove over WebSocket on this address
     /// ([`crate::live`]).
     pub foxglove: Option<std::net::SocketAddr>,
@@ -177,6 +180,7 @@ impl ServeOptions {
             overrides: Vec::new(),
             no_viewer_topics: false,
             haptic_rate: None,
+            step_on_pose: false,
             foxglove: None,
         })
     }
@@ -193,6 +197,9 @@ pub struct LoopStats {
     pub achieved_rate: f64,
     /// Ticks whose step ended after the next deadline.
     pub deadline_misses: u64,
+    /// With `--step-on-pose`: ticks started by a pose's arrival (the others
+    /// started at their deadline).
+    pub ticks_on_pose: u64,
     /// Median step time (us; from a fixed-size histogram, [`super::stats`], within
     /// 0.4 %).
     pub step_us_median: f64,
@@ -742,6 +749,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     // Each pose received is recorded as it came (valid or not), before the check.
     let mut slots: Slots = Vec::new();
     let mut haptic_rx = Vec::new();
+    let bell = opt.step_on_pose.then(|| Arc::new(Bell::default()));
     for (k, sub) in subs.into_iter().enumerate() {
         let Some(sub) = sub else {
             slots.push(None);
@@ -760,6 +768,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let slot = Arc::new(std::sync::Mutex::new(Slot::default()));
         slots.push(Some(slot.clone()));
         let recorder = recorder.clone();
+        let bell = bell.clone();
         rt.spawn(async move {
             use futures::StreamExt;
             let mut stream = std::pin::pin!(sub.async_stream());
@@ -780,6 +789,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 if let (Ok(_), Some(htx)) = (&v, &htx) {
                     let _ = htx.try_send((msg.clone(), Instant::now()));
                 }
+                let valid = v.is_ok();
                 if let Ok(mut s) = slot.lock() {
                     match v {
                         Ok(_) => {
@@ -788,6 +798,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         }
                         Err(_) => s.invalid += 1,
                     }
+                }
+                if let (true, Some(b)) = (valid, &bell) {
+                    b.ring();
                 }
             }
         });
@@ -893,6 +906,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 models,
                 haptic_tools,
                 live,
+                bell,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;

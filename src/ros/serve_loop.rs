@@ -2,6 +2,18 @@
 //!
 //! Each tick, on the loop's own OS thread ([`run_loop`]):
 //! 1. **pace** ([`Pacer::wait`]): sleep to 200 us before the deadline, then spin;
+//!    with `--step-on-pose`, the tick's window opens at the last deadline and the
+//!    tick starts as soon as a streamed pose arrives in it (the input tasks ring a
+//!    [`Bell`]), or at the deadline if none does: one step a period still, but a pose
+//!    that arrives mid-period waits microseconds for its step instead of the rest of
+//!    the period (half of it on average). A rig streaming at the loop's rate may
+//!    send each pose just after the tick of its period started (on the pose
+//!    before): that pose would wait for the next window every time. So when a tick
+//!    starts on the one pose of its period and that pose had waited for the window
+//!    to open, the schedule moves earlier by the wait, at most a twentieth of a
+//!    period a tick, until the windows open before the poses arrive; a rig faster
+//!    than the loop (several poses a period) never moves it, so the loop's rate
+//!    stays its own, and a rig at the loop's rate sets the phase;
 //! 2. **take inputs** ([`Loop::take_poses`], [`Loop::take_requests`]): the latest
 //!    valid pose of each streamed tool, a retraction when a tool's poses stopped,
 //!    the services' reset and pause, the parameter sets; each becomes a
@@ -31,7 +43,7 @@ use crate::session::{Event, Session};
 use nalgebra::Vector3;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::TrySendError;
-use std::sync::Arc;
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 /// What the loop talks to: pose slots, the publisher queue, service commands and the
@@ -49,7 +61,53 @@ pub(super) struct LoopIo {
     pub haptic_tools: Vec<bool>,
     /// With `--foxglove`: the live view's queue.
     pub live: Option<LiveView>,
+    /// With `--step-on-pose`: rung by the input tasks at each valid pose.
+    pub bell: Option<Arc<Bell>>,
 }
+
+/// Rung by the input tasks at each valid pose they hand the loop, so that the loop
+/// can start a tick on it (`--step-on-pose`).
+#[derive(Debug, Default)]
+pub(super) struct Bell {
+    /// How many times it has rung, and when last.
+    rings: Mutex<(u64, Option<Instant>)>,
+    cv: Condvar,
+}
+
+impl Bell {
+    /// A pose has arrived.
+    pub fn ring(&self) {
+        if let Ok(mut n) = self.rings.lock() {
+            *n = (n.0 + 1, Some(Instant::now()));
+        }
+        self.cv.notify_one();
+    }
+
+    /// Waits until the bell has rung more than `seen` times in all, or until
+    /// `until`; returns how many times it has rung, and when it last rang.
+    fn wait_past(&self, seen: u64, until: Instant) -> (u64, Option<Instant>) {
+        let Ok(mut n) = self.rings.lock() else {
+            return (seen, None);
+        };
+        while n.0 <= seen {
+            let now = Instant::now();
+            if now >= until {
+                break;
+            }
+            match self.cv.wait_timeout(n, until - now) {
+                Ok((g, _)) => n = g,
+                Err(_) => return (seen, None),
+            }
+        }
+        *n
+    }
+}
+
+/// With `--step-on-pose`, a tick started by the one pose of its period that had
+/// waited longer than this for the window to open moves the schedule earlier.
+const PHASE_MARGIN: Duration = Duration::from_micros(50);
+/// By at most this fraction of a period per tick.
+const PHASE_STEP: u32 = 20;
 
 /// Runs the loop until `stop` is set or `duration` (s) has passed; the mesh
 /// outputs every `mesh_every` ticks, the report every `rate` ticks.
@@ -61,7 +119,7 @@ pub(super) fn run_loop(
     mesh_every: u64,
     rate: f64,
 ) -> LoopStats {
-    let mut pacer = Pacer::new(Duration::from_secs_f64(s.sc.sim.params.dt));
+    let mut pacer = Pacer::new(Duration::from_secs_f64(s.sc.sim.params.dt), io.bell.clone());
     let mut l = Loop::new(s, io, mesh_every);
     let per_second = (rate.round() as u64).max(1);
     loop {
@@ -70,7 +128,8 @@ pub(super) fn run_loop(
         {
             break;
         }
-        let tick_at = pacer.wait();
+        let (tick_at, on_pose) = pacer.wait();
+        l.st.ticks_on_pose += on_pose as u64;
         l.take_poses(tick_at);
         l.take_requests();
         let done = l.step(tick_at);
@@ -94,10 +153,14 @@ struct Pacer {
     /// The tick periods (the first, from start-up, left out).
     periods: Spread,
     first_period: bool,
+    /// With `--step-on-pose`: the bell, and how often it had rung at the last tick
+    /// it started.
+    bell: Option<Arc<Bell>>,
+    seen: u64,
 }
 
 impl Pacer {
-    fn new(period: Duration) -> Pacer {
+    fn new(period: Duration, bell: Option<Arc<Bell>>) -> Pacer {
         let start = Instant::now();
         Pacer {
             period,
@@ -106,25 +169,55 @@ impl Pacer {
             last_tick: start,
             periods: Spread::default(),
             first_period: true,
+            bell,
+            seen: 0,
         }
     }
 
     /// Waits for the deadline (sleeps to 200 us before it, then spins) and
-    /// returns the tick's start.
-    fn wait(&mut self) -> Instant {
-        let now = Instant::now();
-        if self.next > now + Duration::from_micros(200) {
-            std::thread::sleep(self.next - now - Duration::from_micros(200));
+    /// returns the tick's start. With a bell: from the last deadline on, a pose
+    /// that has arrived since the last tick started (or arrives before 200 us to
+    /// the deadline) starts the tick at once; the second value says so.
+    fn wait(&mut self) -> (Instant, bool) {
+        let mut on_pose = false;
+        if let Some(bell) = &self.bell {
+            let open = self.next.checked_sub(self.period).unwrap_or(self.next);
+            let now = Instant::now();
+            if open > now {
+                std::thread::sleep(open - now);
+            }
+            let until = self
+                .next
+                .checked_sub(Duration::from_micros(200))
+                .unwrap_or(self.next);
+            let (rung, at) = bell.wait_past(self.seen, until);
+            if rung > self.seen {
+                // One pose a period (a rig at the loop's rate or slower) that had
+                // to wait for the window: the rig's phase is earlier than the
+                // schedule's, which moves towards it (module docs, "pace").
+                let waited = at.map(|a| Instant::now().saturating_duration_since(a));
+                if let Some(w) = waited.filter(|&w| rung == self.seen + 1 && w > PHASE_MARGIN) {
+                    self.next -= w.min(self.period / PHASE_STEP);
+                }
+                self.seen = rung;
+                on_pose = true;
+            }
         }
-        while Instant::now() < self.next {
-            std::hint::spin_loop();
+        if !on_pose {
+            let now = Instant::now();
+            if self.next > now + Duration::from_micros(200) {
+                std::thread::sleep(self.next - now - Duration::from_micros(200));
+            }
+            while Instant::now() < self.next {
+                std::hint::spin_loop();
+            }
         }
         let tick_at = Instant::now();
         if !std::mem::take(&mut self.first_period) {
             self.periods.add((tick_at - self.last_tick).as_secs_f64());
         }
         self.last_tick = tick_at;
-        tick_at
+        (tick_at, on_pose)
     }
 
     /// After a tick whose work ended at `done`: counts a deadline miss, and keeps
@@ -661,6 +754,7 @@ mod tests {
             models: None,
             haptic_tools: vec![false],
             live: None,
+            bell: None,
         };
         let (mesh_every, rate) = (10, 100.0);
         let st = run_loop(
@@ -708,5 +802,102 @@ mod tests {
             "the diagnostics every 100 ticks"
         );
         assert_eq!(st.outputs_dropped, 0);
+    }
+
+    /// With a bell (`--step-on-pose`): a pose rung before the tick's window opens
+    /// starts the tick when it opens (at the last deadline), long before its own
+    /// deadline; with no ring the tick waits for its deadline; a ring during the
+    /// window starts it then; and it is one tick a period whatever the rings.
+    /// (Orders of events, not timings: the period is 200 ms, the margins 100 ms.)
+    #[test]
+    fn a_pose_starts_the_tick_in_its_window_and_never_more_than_one_a_period() {
+        let period = Duration::from_millis(200);
+        let bell = Arc::new(Bell::default());
+        let mut p = Pacer::new(period, Some(bell.clone()));
+        // Tick 1: its window opens at start (the last deadline is the start).
+        bell.ring();
+        let (t1, on1) = p.wait();
+        assert!(on1 && t1 < p.start + period / 2, "{:?}", t1 - p.start);
+        p.keep(t1, &mut LoopStats::default());
+        // Tick 2: two rings at once (a burst) start one tick, at its window's
+        // opening (tick 1's deadline), not before.
+        bell.ring();
+        bell.ring();
+        let (t2, on2) = p.wait();
+        assert!(on2 && t2 >= p.start + period && t2 < p.start + period * 3 / 2);
+        p.keep(t2, &mut LoopStats::default());
+        // Tick 3: nothing rings: it waits for its deadline.
+        let (t3, on3) = p.wait();
+        assert!(!on3 && t3 >= p.start + period * 3);
+        p.keep(t3, &mut LoopStats::default());
+        // Tick 4: a ring 50 ms into its window starts it then.
+        let b = bell.clone();
+        let ringer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(50));
+            b.ring();
+        });
+        let (t4, on4) = p.wait();
+        ringer.join().unwrap();
+        assert!(on4 && t4 >= p.start + period * 3 && t4 < p.start + period * 7 / 2);
+        // Without a bell the pacer is the plain one.
+        let mut q = Pacer::new(period / 4, None);
+        let (t, on) = q.wait();
+        assert!(!on && t >= q.start + period / 4);
+    }
+
+    /// A rig at the loop's rate whose poses arrive just after each tick started
+    /// (the worst phase: each would wait most of a period for the next window):
+    /// the schedule moves towards the rig until the ticks start on the poses'
+    /// arrival, a twentieth of a period a tick. A faster rig (several poses a
+    /// period) never moves it. (Orders of events on a 40 ms period, not timings.)
+    #[test]
+    fn the_schedule_locks_to_a_rig_at_its_rate_but_not_to_a_faster_one() {
+        let period = Duration::from_millis(40);
+        let bell = Arc::new(Bell::default());
+        let mut p = Pacer::new(period, Some(bell.clone()));
+        let start = p.start;
+        // A pose already waiting starts the first tick at once; then one pose a
+        // period, 30 % into each period of the schedule as it started, each just
+        // after its period's tick has started on the one before.
+        bell.ring();
+        let (b, stop) = (bell.clone(), Arc::new(AtomicBool::new(false)));
+        let s2 = stop.clone();
+        let rig = std::thread::spawn(move || {
+            let mut k = 0u32;
+            while !s2.load(Ordering::Relaxed) {
+                let at = start + period * k + period * 3 / 10;
+                if let Some(d) = at.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+                b.ring();
+                k += 1;
+            }
+        });
+        let mut late = Vec::new();
+        for _ in 0..40 {
+            let (t, _) = p.wait();
+            // How long the last pose waited for this tick.
+            let (_, at) = bell.wait_past(0, Instant::now());
+            late.push(t.saturating_duration_since(at.unwrap_or(t)));
+            p.keep(t, &mut LoopStats::default());
+        }
+        stop.store(true, Ordering::Relaxed);
+        rig.join().unwrap();
+        // At first a pose waits 70 % of a period; the last ticks start on arrival.
+        assert!(late[3] > period / 2, "{late:?}");
+        assert!(late[30..].iter().all(|&w| w < period / 10), "{late:?}");
+        // Four poses a period: the schedule keeps its own phase.
+        let mut q = Pacer::new(period, Some(bell.clone()));
+        let deadline0 = q.next;
+        for k in 0..10u32 {
+            for _ in 0..4 {
+                bell.ring();
+            }
+            let (t, on) = q.wait();
+            assert!(on);
+            q.keep(t, &mut LoopStats::default());
+            assert_eq!(q.next, deadline0 + period * (k + 1));
+            std::thread::sleep(period / 2);
+        }
     }
 }

@@ -34,7 +34,7 @@ import palpate_bin  # noqa: E402
 SCENE = os.environ.get("PALPATE_LATENCY_SCENE", "launch_configs/scenes/seed_rig.yaml")
 BIN = palpate_bin.find()
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
-server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, SCENE), "--duration", str(SECONDS + 6), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, SCENE), "--duration", str(SECONDS + 6), "--stats", stats_path] + os.environ.get("PALPATE_LATENCY_ARGS", "").split(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 dp = DomainParticipant(0)
 w = DataWriter(dp, Topic(dp, "rt/palpate/tool/probe/pose", rt.PoseStamped), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1)))
 r = DataReader(dp, Topic(dp, "rt/palpate/tool/probe/wrench", rt.WrenchStamped), qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1000)))

@@ -197,6 +197,16 @@ pub struct LoopStats {
     pub achieved_rate: f64,
     /// Ticks whose step ended after the next deadline.
     pub deadline_misses: u64,
+    /// Of the deadline misses, those within 10 ticks after a stall
+    /// ([`super::serve_loop`], "Stalls").
+    pub deadline_misses_stalled: u64,
+    /// Ticks whose thread was off its CPU (preempted, or the VM stopped) for half a
+    /// period or more.
+    pub stalls: u64,
+    /// The longest such time off the CPU in one tick (us).
+    pub stall_max_us: f64,
+    /// The machine's steal time over the run, all CPUs (ms; `/proc/stat`).
+    pub steal_ms: f64,
     /// With `--step-on-pose`: ticks started by a pose's arrival (the others
     /// started at their deadline).
     pub ticks_on_pose: u64,
@@ -209,6 +219,8 @@ pub struct LoopStats {
     pub step_us_max: f64,
     /// Standard deviation of the tick period (us).
     pub period_jitter_us: f64,
+    /// 99th percentile of a period's distance from the nominal period (us).
+    pub period_jitter_us_p99: f64,
     /// Poses received and used.
     pub poses_received: u64,
     /// Poses dropped as invalid (NaN, infinite, non-unit quaternion).

@@ -29,6 +29,18 @@
 //! 7. **keep the schedule** ([`Pacer::keep`]): count a deadline miss, set the next
 //!    deadline.
 //!
+//! **Stalls.** A virtual machine stops its guest for tens of milliseconds now and
+//! then, and a busy machine preempts the loop's thread; either misses deadlines
+//! that no change to Palpate would save. Each tick compares the wall time of its
+//! work (inputs to publish) with the CPU time the thread spent on it
+//! (`CLOCK_THREAD_CPUTIME_ID`), plus how late the thread woke for its deadline:
+//! a tick whose thread was off its CPU for half a period or more is a stall
+//! (counted, the longest kept), and a deadline missed within 10 ticks after a
+//! stall (the catch-up of the schedule that the stall put behind) is counted as
+//! the stall's, `deadline_misses_stalled`, apart from those of the loop's own work.
+//! The machine's steal time over the run (`/proc/stat`, what the hypervisor took
+//! from this VM's CPUs) is reported beside them.
+//!
 //! Nothing here talks DDS: the loop reads its inputs from mutex slots and channels
 //! that the node's DDS tasks fill ([`super::node`]), and hands its outputs to a
 //! bounded queue that the publisher thread empties.
@@ -103,6 +115,9 @@ impl Bell {
     }
 }
 
+/// A deadline miss this many ticks or fewer after a stall is the stall's.
+const STALL_REACH: u32 = 10;
+
 /// With `--step-on-pose`, a tick started by the one pose of its period that had
 /// waited longer than this for the window to open moves the schedule earlier.
 const PHASE_MARGIN: Duration = Duration::from_micros(50);
@@ -120,6 +135,7 @@ pub(super) fn run_loop(
     rate: f64,
 ) -> LoopStats {
     let mut pacer = Pacer::new(Duration::from_secs_f64(s.sc.sim.params.dt), io.bell.clone());
+    let steal0 = steal_ticks();
     let mut l = Loop::new(s, io, mesh_every);
     let per_second = (rate.round() as u64).max(1);
     loop {
@@ -128,7 +144,8 @@ pub(super) fn run_loop(
         {
             break;
         }
-        let (tick_at, on_pose) = pacer.wait();
+        let (tick_at, on_pose, woke_late) = pacer.wait();
+        let cpu_at = thread_cpu();
         l.st.ticks_on_pose += on_pose as u64;
         l.take_poses(tick_at);
         l.take_requests();
@@ -138,9 +155,58 @@ pub(super) fn run_loop(
         if l.st.ticks.is_multiple_of(per_second) {
             l.report(tick_at, per_second);
         }
-        pacer.keep(done, &mut l.st);
+        // Off the CPU during the tick: its wall time beyond the thread's CPU time.
+        let off = Instant::now()
+            .saturating_duration_since(tick_at)
+            .saturating_sub(thread_cpu().saturating_sub(cpu_at))
+            + woke_late;
+        pacer.keep(done, off, &mut l.st);
     }
-    l.finish(&pacer)
+    let mut st = l.finish(&pacer);
+    if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
+        st.steal_ms = b.saturating_sub(a) as f64 * 1e3 / clock_ticks_per_second();
+    }
+    st
+}
+
+/// CPU time the calling thread has used (zero where the clock is missing).
+fn thread_cpu() -> Duration {
+    #[cfg(target_os = "linux")]
+    {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: ts is a valid timespec to write; the clock id is a constant.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return Duration::new(
+                ts.tv_sec.max(0) as u64,
+                ts.tv_nsec.clamp(0, 999_999_999) as u32,
+            );
+        }
+    }
+    Duration::ZERO
+}
+
+/// The machine's steal time so far (clock ticks, all CPUs: the eighth number of
+/// `/proc/stat`'s `cpu` line), where the kernel reports it.
+fn steal_ticks() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    let line = text.lines().find(|l| l.starts_with("cpu "))?;
+    line.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// `/proc/stat`'s clock ticks per second.
+fn clock_ticks_per_second() -> f64 {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: sysconf has no preconditions.
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+        if hz > 0 {
+            return hz as f64;
+        }
+    }
+    100.0
 }
 
 /// The loop's clock: its schedule of deadlines and the spread of its periods.
@@ -152,11 +218,15 @@ struct Pacer {
     last_tick: Instant,
     /// The tick periods (the first, from start-up, left out).
     periods: Spread,
+    /// Each period's distance from the nominal one (ns).
+    jitter: Histogram,
     first_period: bool,
     /// With `--step-on-pose`: the bell, and how often it had rung at the last tick
     /// it started.
     bell: Option<Arc<Bell>>,
     seen: u64,
+    /// Ticks since the thread was last off its CPU for half a period or more.
+    since_stall: u32,
 }
 
 impl Pacer {
@@ -168,17 +238,20 @@ impl Pacer {
             next: start + period,
             last_tick: start,
             periods: Spread::default(),
+            jitter: Histogram::new(),
             first_period: true,
             bell,
             seen: 0,
+            since_stall: u32::MAX,
         }
     }
 
     /// Waits for the deadline (sleeps to 200 us before it, then spins) and
     /// returns the tick's start. With a bell: from the last deadline on, a pose
     /// that has arrived since the last tick started (or arrives before 200 us to
-    /// the deadline) starts the tick at once; the second value says so.
-    fn wait(&mut self) -> (Instant, bool) {
+    /// the deadline) starts the tick at once; the second value says so. The third
+    /// is how late the thread woke for a tick started at its deadline.
+    fn wait(&mut self) -> (Instant, bool, Duration) {
         let mut on_pose = false;
         if let Some(bell) = &self.bell {
             let open = self.next.checked_sub(self.period).unwrap_or(self.next);
@@ -213,19 +286,39 @@ impl Pacer {
             }
         }
         let tick_at = Instant::now();
+        let woke_late = if on_pose {
+            Duration::ZERO
+        } else {
+            tick_at.saturating_duration_since(self.next)
+        };
         if !std::mem::take(&mut self.first_period) {
-            self.periods.add((tick_at - self.last_tick).as_secs_f64());
+            let t = tick_at - self.last_tick;
+            self.periods.add(t.as_secs_f64());
+            self.jitter
+                .record(t.abs_diff(self.period).as_nanos().min(u64::MAX as u128) as u64);
         }
         self.last_tick = tick_at;
-        (tick_at, on_pose)
+        (tick_at, on_pose, woke_late)
     }
 
-    /// After a tick whose work ended at `done`: counts a deadline miss, and keeps
-    /// the schedule (a late tick is caught up by the next ones, so the rate holds;
-    /// only when more than 10 periods behind, resynchronises rather than bursts).
-    fn keep(&mut self, done: Instant, st: &mut LoopStats) {
+    /// After a tick whose work ended at `done`, its thread `off` its CPU for that
+    /// long: counts a stall and a deadline miss (the stall's when within 10 ticks
+    /// of one, module docs), and keeps the schedule (a late tick is caught up by
+    /// the next ones, so the rate holds; only when more than 10 periods behind,
+    /// resynchronises rather than bursts).
+    fn keep(&mut self, done: Instant, off: Duration, st: &mut LoopStats) {
+        if off >= self.period / 2 {
+            st.stalls += 1;
+            st.stall_max_us = st.stall_max_us.max(off.as_secs_f64() * 1e6);
+            self.since_stall = 0;
+        } else {
+            self.since_stall = self.since_stall.saturating_add(1);
+        }
         if done > self.next + self.period {
             st.deadline_misses += 1;
+            if self.since_stall <= STALL_REACH {
+                st.deadline_misses_stalled += 1;
+            }
         }
         self.next += self.period;
         if done > self.next + 10 * self.period {
@@ -527,6 +620,11 @@ impl Loop {
             kv("step_time_max_us", format!("{max:.1}")),
             kv("pose_wait_median_us", format!("{wait_med:.1}")),
             kv("deadline_misses", st.deadline_misses.to_string()),
+            kv(
+                "deadline_misses_stalled",
+                st.deadline_misses_stalled.to_string(),
+            ),
+            kv("stalls", st.stalls.to_string()),
             kv("max_strain", format!("{strain:.5}")),
             kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
             kv("total_energy_j", format!("{:.6e}", energy.total())),
@@ -638,6 +736,7 @@ impl Loop {
         st.stage_wait_us_p99 = us(self.wait_times.quantile(0.99));
         if pacer.periods.len() > 1 {
             st.period_jitter_us = pacer.periods.std_dev() * 1e6;
+            st.period_jitter_us_p99 = us(pacer.jitter.quantile(0.99));
         }
         st
     }
@@ -816,32 +915,32 @@ mod tests {
         let mut p = Pacer::new(period, Some(bell.clone()));
         // Tick 1: its window opens at start (the last deadline is the start).
         bell.ring();
-        let (t1, on1) = p.wait();
+        let (t1, on1, _) = p.wait();
         assert!(on1 && t1 < p.start + period / 2, "{:?}", t1 - p.start);
-        p.keep(t1, &mut LoopStats::default());
+        p.keep(t1, Duration::ZERO, &mut LoopStats::default());
         // Tick 2: two rings at once (a burst) start one tick, at its window's
         // opening (tick 1's deadline), not before.
         bell.ring();
         bell.ring();
-        let (t2, on2) = p.wait();
+        let (t2, on2, _) = p.wait();
         assert!(on2 && t2 >= p.start + period && t2 < p.start + period * 3 / 2);
-        p.keep(t2, &mut LoopStats::default());
+        p.keep(t2, Duration::ZERO, &mut LoopStats::default());
         // Tick 3: nothing rings: it waits for its deadline.
-        let (t3, on3) = p.wait();
+        let (t3, on3, _) = p.wait();
         assert!(!on3 && t3 >= p.start + period * 3);
-        p.keep(t3, &mut LoopStats::default());
+        p.keep(t3, Duration::ZERO, &mut LoopStats::default());
         // Tick 4: a ring 50 ms into its window starts it then.
         let b = bell.clone();
         let ringer = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(50));
             b.ring();
         });
-        let (t4, on4) = p.wait();
+        let (t4, on4, _) = p.wait();
         ringer.join().unwrap();
         assert!(on4 && t4 >= p.start + period * 3 && t4 < p.start + period * 7 / 2);
         // Without a bell the pacer is the plain one.
         let mut q = Pacer::new(period / 4, None);
-        let (t, on) = q.wait();
+        let (t, on, _) = q.wait();
         assert!(!on && t >= q.start + period / 4);
     }
 
@@ -875,11 +974,11 @@ mod tests {
         });
         let mut late = Vec::new();
         for _ in 0..40 {
-            let (t, _) = p.wait();
+            let (t, _, _) = p.wait();
             // How long the last pose waited for this tick.
             let (_, at) = bell.wait_past(0, Instant::now());
             late.push(t.saturating_duration_since(at.unwrap_or(t)));
-            p.keep(t, &mut LoopStats::default());
+            p.keep(t, Duration::ZERO, &mut LoopStats::default());
         }
         stop.store(true, Ordering::Relaxed);
         rig.join().unwrap();
@@ -893,11 +992,32 @@ mod tests {
             for _ in 0..4 {
                 bell.ring();
             }
-            let (t, on) = q.wait();
+            let (t, on, _) = q.wait();
             assert!(on);
-            q.keep(t, &mut LoopStats::default());
+            q.keep(t, Duration::ZERO, &mut LoopStats::default());
             assert_eq!(q.next, deadline0 + period * (k + 1));
             std::thread::sleep(period / 2);
         }
+    }
+
+    /// A tick off its CPU for half a period or more is a stall; the misses of the
+    /// 10 ticks after it are the stall's, later ones the loop's own.
+    #[test]
+    fn misses_after_a_stall_are_the_stalls_and_later_ones_the_loops() {
+        let period = Duration::from_millis(1);
+        let mut p = Pacer::new(period, None);
+        let mut st = LoopStats::default();
+        // A miss with no stall before it: the loop's own.
+        let late = |p: &Pacer| p.next + period * 2;
+        p.keep(late(&p), Duration::ZERO, &mut st);
+        // A stall of 3 periods, and a miss in each of the 12 ticks from it.
+        p.keep(late(&p), period * 3, &mut st);
+        for _ in 0..11 {
+            p.keep(late(&p), period / 4, &mut st);
+        }
+        assert_eq!((st.stalls, st.deadline_misses), (1, 13));
+        // The stall's tick and the 10 after it.
+        assert_eq!(st.deadline_misses_stalled, 11);
+        assert_eq!(st.stall_max_us, 3000.0);
     }
 }

@@ -76,7 +76,8 @@
 //! (the tool's name, the frame whose origin the torque is taken about).
 //!
 //! A pose with NaN or infinite numbers, or a quaternion further than 1 % from unit,
-//! is dropped and counted; it never reaches the physics. A streamed tool whose poses
+//! is dropped and counted; it never reaches the physics. A sample the reader cannot
+//! decode (malformed or truncated CDR) is dropped and counted as undecodable. A streamed tool whose poses
 //! stop for longer than its `pose_timeout` (default 0.5 s) is retracted (no contact,
 //! zero force) until poses come back.
 //!
@@ -225,6 +226,9 @@ pub struct LoopStats {
     pub poses_received: u64,
     /// Poses dropped as invalid (NaN, infinite, non-unit quaternion).
     pub poses_invalid: u64,
+    /// Pose samples the DDS reader could not decode (malformed or truncated CDR, a
+    /// wrong encapsulation header), dropped.
+    pub poses_undecodable: u64,
     /// Times a tool was retracted for lack of poses.
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
@@ -293,6 +297,9 @@ pub(super) struct Slot {
     /// When the input task stored `latest` (the DDS receive stage ends).
     pub received_at: Option<Instant>,
     pub invalid: u64,
+    /// Samples the reader could not decode (malformed or truncated CDR, a wrong
+    /// encapsulation header) since the loop last looked.
+    pub undecodable: u64,
 }
 
 /// What the loop leaves the haptic thread after each step: per tool, its local
@@ -781,11 +788,27 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         slots.push(Some(slot.clone()));
         let recorder = recorder.clone();
         let bell = bell.clone();
+        let tool_name = session.names[k].clone();
         rt.spawn(async move {
             use futures::StreamExt;
+            let mut warned = false;
+            let tool_name = tool_name;
             let mut stream = std::pin::pin!(sub.async_stream());
             while let Some(r) = stream.next().await {
-                let Ok((msg, _info)) = r else { continue };
+                let msg = match r {
+                    Ok((msg, _info)) => msg,
+                    Err(e) => {
+                        // Counted for the loop; logged at most once a tool.
+                        if let Ok(mut s) = slot.lock() {
+                            if s.undecodable == 0 && !warned {
+                                tracing::warn!(tool = %tool_name, "a pose sample could not be decoded (counted as undecodable_inputs): {e:?}");
+                                warned = true;
+                            }
+                            s.undecodable += 1;
+                        }
+                        continue;
+                    }
+                };
                 if let Some(rec) = &recorder {
                     let st = msg.header.stamp;
                     let publish = st.sec.max(0) as u64 * 1_000_000_000 + st.nanosec as u64;

@@ -396,6 +396,8 @@ impl Loop {
                 received_at = sl.received_at.take();
                 self.st.poses_invalid += sl.invalid;
                 sl.invalid = 0;
+                self.st.poses_undecodable += sl.undecodable;
+                sl.undecodable = 0;
             }
             if let Some(msg) = latest {
                 self.st.poses_received += 1;
@@ -629,6 +631,7 @@ impl Loop {
             kv("kinetic_energy_j", format!("{:.6e}", energy.kinetic)),
             kv("total_energy_j", format!("{:.6e}", energy.total())),
             kv("dropped_inputs", st.poses_invalid.to_string()),
+            kv("undecodable_inputs", st.poses_undecodable.to_string()),
             kv("dropped_outputs", st.outputs_dropped.to_string()),
             kv("retractions", st.retractions.to_string()),
         ];

@@ -147,6 +147,43 @@ time.sleep(0.1)
 drain()
 check(len(recv) > n_before + 50, "the server keeps publishing while it drops bad poses")
 
+# 3b. Samples that do not decode as a PoseStamped, from look-alike types of the same
+#     DDS name (a truncated one, and one whose frame_id length runs past the data),
+#     each on a participant of its own: counted, never taken, the loop goes on.
+from dataclasses import dataclass  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import int32, uint32  # noqa: E402
+
+
+@dataclass
+class ShortPose(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    sec: int32 = 0
+
+
+@dataclass
+class LongString(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    sec: int32 = 0
+    nanosec: uint32 = 0
+    frame_id_length: uint32 = 0xFFFFFFF0
+
+
+odd = []
+for ty, sample in ((ShortPose, ShortPose(sec=5)), (LongString, LongString(sec=5))):
+    pdp = DomainParticipant(0)
+    odd.append((pdp, DataWriter(pdp, Topic(pdp, "rt/palpate/tool/probe/pose", ty), qos=best_effort), sample))
+time.sleep(1.0)  # discovery of the new writers
+n_before = len(recv)
+for k in range(100):
+    for _, wr, sample in odd:
+        wr.write(sample)
+    publish(writer_be, 0.0, clock + k * 1e-3)
+    drain()
+    time.sleep(1e-3)
+clock += 0.1
+time.sleep(0.1)
+drain()
+check(len(recv) > n_before + 50, "the server keeps publishing beside samples it cannot decode")
+
 # 4. The other topics: marker, contacts, diagnostics decode; a late joiner (a reader
 #    created now, long after the server published it once) gets the topology.
 def first(topic_name, ty, qos, seconds=3.0):
@@ -237,6 +274,7 @@ check(server.returncode == 0, f"the server exits cleanly (rc {server.returncode}
 stats = json.load(open(stats_path))
 print("server loop:", json.dumps(stats), flush=True)
 check(stats["poses_invalid"] >= 150, f"bad poses dropped and counted ({stats['poses_invalid']})")
+check(stats["poses_undecodable"] >= 150, f"undecodable samples (truncated, a string past the data) dropped and counted ({stats['poses_undecodable']} of 200 sent)")
 check(stats["retractions"] >= 1, f"retraction counted ({stats['retractions']})")
 check(stats["poses_received"] > 1000, f"poses consumed ({stats['poses_received']})")
 if failures:

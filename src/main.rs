@@ -106,8 +106,9 @@ enum Cmd {
         /// Rate of mesh/state, mesh/marker and contacts (Hz).
         #[arg(long, default_value_t = 60.0)]
         mesh_rate: f64,
-        /// Answer each streamed tool's poses from a haptic thread at this rate (1000
-        /// to 4000 Hz), from the local model of the last step, instead of once a tick.
+        /// Answer each streamed tool's poses from a haptic thread, each as it arrives,
+        /// from the local model of the last step (refreshed at least at this rate,
+        /// 1000 to 4000 Hz), instead of once a tick.
         #[arg(long)]
         haptic_rate: Option<f64>,
         /// Start a tick's step as soon as a streamed pose arrives in its period

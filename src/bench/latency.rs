@@ -2,9 +2,10 @@
 //! server's stages (`latency.csv`).
 //!
 //! In one process, on the loopback interface only and a domain of its own (the
-//! environment's `ROS_DOMAIN_ID` plus 100, at most 232), four runs of `seconds`:
-//! 1. **echo**: a bare DDS echo (a node that answers each `PoseStamped` with a
-//!    `WrenchStamped` of the same stamp as soon as it takes it), for scale;
+//! environment's `ROS_DOMAIN_ID` plus 100, at most 232), five runs of `seconds`:
+//! 1. **echo** and **echo_4k**: a bare DDS echo (a node that answers each
+//!    `PoseStamped` with a `WrenchStamped` of the same stamp as soon as it takes
+//!    it), for scale, with poses at 1 and at 4 kHz;
 //! 2. **loop**: `palpate serve` on box_rig at 1 kHz, poses at 1 kHz;
 //! 3. **loop_step_on_pose**: the same with `--step-on-pose` (the tick starts when
 //!    the pose arrives);
@@ -15,7 +16,7 @@
 //! server runs the stages inside it come from its [`LoopStats`]: pose arrival to
 //! the tick that takes it, the step, the hand-off to the publisher thread and the
 //! DDS publish call (loop), or arrival to the haptic thread's publish (haptic).
-//! All four share the machine with whatever else runs on it: the numbers are
+//! All five share the machine with whatever else runs on it: the numbers are
 //! this machine's at that time, the echo the yardstick.
 
 use super::table::Table;
@@ -199,7 +200,7 @@ fn echo(domain: u16, ns: &str, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The four runs (see the module docs), `seconds` each.
+/// The five runs (see the module docs), `seconds` each.
 pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<LatencyRow>> {
     let base: u16 = std::env::var("ROS_DOMAIN_ID")
         .ok()
@@ -207,18 +208,18 @@ pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<Late
         .unwrap_or(0);
     let domain = (base + 100).min(232);
     let mut rows = Vec::new();
-    // 1. The bare echo.
-    {
+    // 1. The bare echo, at the loop's rate and at the haptic thread's.
+    for (run, rate) in [("echo", 1000.0), ("echo_4k", 4000.0)] {
         let stop = Arc::new(AtomicBool::new(false));
         let s2 = stop.clone();
         let h = std::thread::spawn(move || echo(domain, "/bench_echo", s2));
-        let r = client(domain, "/bench_echo", 1000.0, seconds);
+        let r = client(domain, "/bench_echo", rate, seconds);
         stop.store(true, Ordering::SeqCst);
         let _ = h.join();
         let (sent, mut rtt) = r?;
         rtt.sort_by(f64::total_cmp);
         rows.push(LatencyRow {
-            run: "echo",
+            run,
             sent,
             answered: rtt.len(),
             rtt_median_ms: quantile(&rtt, 0.5),

@@ -42,8 +42,8 @@
 //!   passivity margin and saturated ticks. Reliable, keep last 1, volatile.
 //!
 //! With `--haptic-rate` a fourth thread, **the haptic thread**, answers every pose
-//! of a streamed tool at that rate from the local model the loop leaves after each
-//! step ([`crate::haptic::local`]), stamped with the pose; the loop then records
+//! of a streamed tool as it arrives (and refreshes its models at least at that
+//! rate) from the local model the loop leaves after each step ([`crate::haptic::local`]), stamped with the pose; the loop then records
 //! its per-tick wrenches but does not publish them, and the haptic thread records
 //! each answer with what it computed it from (`tool/<name>/haptic`), which `replay
 //! --verify` computes again. The stages of the path from
@@ -306,14 +306,17 @@ pub(super) struct Slot {
 /// model, when it was made and the tick of its step.
 pub(super) type Models = Arc<std::sync::Mutex<Vec<(LocalModel, Instant, u64)>>>;
 
-/// The haptic thread: at `rate` Hz, answers every pose that has arrived since its
-/// last tick (each tool's own queue, filled by its input task) with the force of
-/// that tool's local model at the pose, stamped with the pose's stamp, and
-/// publishes it at once. The model is the last one the loop left; its age is the
-/// `tau` of [`LocalModel::force`]. With a recording, each answer is recorded with
-/// what it was computed from ([`crate::msgs::HapticAnswer`], never dropped), which
-/// `replay --verify` computes again. Returns (ticks per second, poses answered, the
+/// The haptic thread: answers every pose as it arrives (each tool's own queue,
+/// filled by its input task, which rings `bell`) with the force of that tool's
+/// local model at the pose, stamped with the pose's stamp, and publishes it at
+/// once; at least at `rate` Hz it looks for a newer model. It sleeps on the bell
+/// between poses rather than spinning a core, and a pose waits for no tick. The
+/// model is the last one the loop left; its age is the `tau` of
+/// [`LocalModel::force`]. With a recording, each answer is recorded with what it
+/// was computed from ([`crate::msgs::HapticAnswer`], never dropped), which `replay
+/// --verify` computes again. Returns (ticks per second, poses answered, the
 /// histogram of arrival to publish).
+#[allow(clippy::too_many_arguments)]
 fn haptic_thread(
     rate: f64,
     names: Vec<String>,
@@ -321,6 +324,7 @@ fn haptic_thread(
     pubs: Vec<Option<Publisher<WrenchStamped>>>,
     models: Models,
     recorder: Option<Recorder>,
+    bell: Arc<Bell>,
     stop: Arc<AtomicBool>,
 ) -> (f64, u64, Histogram) {
     let period = Duration::from_secs_f64(1.0 / rate);
@@ -330,20 +334,18 @@ fn haptic_thread(
     let mut answerers = vec![Answerer::default(); n];
     let start = Instant::now();
     let mut next = start + period;
-    let (mut ticks, mut answers) = (0u64, 0u64);
+    let (mut ticks, mut answers, mut seen) = (0u64, 0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
+        // A pose, or the tick: whichever comes first.
+        seen = bell.wait_past(seen, next).0;
         let now = Instant::now();
-        if next > now + Duration::from_micros(100) {
-            std::thread::sleep(next - now - Duration::from_micros(100));
+        if now >= next {
+            ticks += 1;
+            next += period;
+            if now > next + 10 * period {
+                next = now + period;
+            }
         }
-        while Instant::now() < next {
-            std::hint::spin_loop();
-        }
-        next += period;
-        if Instant::now() > next + 10 * period {
-            next = Instant::now() + period;
-        }
-        ticks += 1;
         if let Ok(m) = models.try_lock() {
             local.copy_from_slice(&m);
         }
@@ -769,6 +771,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let mut slots: Slots = Vec::new();
     let mut haptic_rx = Vec::new();
     let bell = opt.step_on_pose.then(|| Arc::new(Bell::default()));
+    let haptic_bell = haptic.then(|| Arc::new(Bell::default()));
     for (k, sub) in subs.into_iter().enumerate() {
         let Some(sub) = sub else {
             slots.push(None);
@@ -788,6 +791,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         slots.push(Some(slot.clone()));
         let recorder = recorder.clone();
         let bell = bell.clone();
+        let hbell = haptic_bell.clone();
         let tool_name = session.names[k].clone();
         rt.spawn(async move {
             use futures::StreamExt;
@@ -823,6 +827,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 let v = validate_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
                 if let (Ok(_), Some(htx)) = (&v, &htx) {
                     let _ = htx.try_send((msg.clone(), Instant::now()));
+                    if let Some(b) = &hbell {
+                        b.ring();
+                    }
                 }
                 let valid = v.is_ok();
                 if let Ok(mut s) = slot.lock() {
@@ -919,11 +926,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         (Some(hz), Some(m)) => {
             let (m, hstop, names) = (m.clone(), hstop.clone(), names.clone());
             let rec = recorder.clone();
+            let hb = haptic_bell.clone().unwrap_or_default();
             Some(
                 std::thread::Builder::new()
                     .name("palpate-haptic".into())
                     .spawn(move || {
-                        haptic_thread(hz, names, haptic_rx, haptic_pubs, m, rec, hstop)
+                        haptic_thread(hz, names, haptic_rx, haptic_pubs, m, rec, hb, hstop)
                     })?,
             )
         }

@@ -78,7 +78,8 @@ pub(super) struct LoopIo {
 }
 
 /// Rung by the input tasks at each valid pose they hand the loop, so that the loop
-/// can start a tick on it (`--step-on-pose`).
+/// can start a tick on it (`--step-on-pose`), or the haptic thread answer it at
+/// once (`--haptic-rate`).
 #[derive(Debug, Default)]
 pub(super) struct Bell {
     /// How many times it has rung, and when last.
@@ -97,7 +98,7 @@ impl Bell {
 
     /// Waits until the bell has rung more than `seen` times in all, or until
     /// `until`; returns how many times it has rung, and when it last rang.
-    fn wait_past(&self, seen: u64, until: Instant) -> (u64, Option<Instant>) {
+    pub fn wait_past(&self, seen: u64, until: Instant) -> (u64, Option<Instant>) {
         let Ok(mut n) = self.rings.lock() else {
             return (seen, None);
         };

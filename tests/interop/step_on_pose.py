@@ -3,8 +3,9 @@
 
 The client streams poses at 1 kHz (its own clock) for 4 s, pressing box_rig's ball
 1 mm in. Checks, as counts and orders (no timing is asserted): the loop started
-nearly every tick on a pose's arrival (`ticks_on_pose` in `--stats`, at least 90 %
-of the poses it took), it kept one step a period (ticks within 1 % of the rate times
+every tick on a pose's arrival that had one (`ticks_on_pose` in `--stats`, at
+least 90 % of the poses it took; at least half the poses sent are taken and
+answered, delivery being the machine's), it kept one step a period (ticks within 1 % of the rate times
 the run), every wrench carries the stamp of a pose sent, and the force is felt.
 Prints the pose's wait for its tick and the round trip (median, p99) for the
 record.
@@ -71,9 +72,12 @@ server.wait(timeout=30)
 stats = json.load(open(stats_path))
 rtt.sort()
 print(f"round trip: median {rtt[len(rtt) // 2]:.3f} ms, p99 {rtt[int(0.99 * (len(rtt) - 1))]:.3f} ms over {len(rtt)}; pose's wait for its tick: median {stats['stage_wait_us_median']:.0f} us, p99 {stats['stage_wait_us_p99']:.0f} us", flush=True)
-check(stats["ticks_on_pose"] >= 0.9 * stats["poses_received"] and stats["poses_received"] > 0.8 * k, f"ticks started on a pose: {stats['ticks_on_pose']} of {stats['poses_received']} poses taken ({k} sent)")
+# Delivery (best effort, keep last 1 on both sides) is the machine's: a fresh-clone
+# CI run on a VM stalling 200 times a second took 2,708 of 4,000 poses, quiet runs
+# 3,998. The option's own promise is the ratio: every pose taken started its tick.
+check(stats["ticks_on_pose"] >= 0.9 * stats["poses_received"] and stats["poses_received"] > 0.5 * k, f"ticks started on a pose: {stats['ticks_on_pose']} of {stats['poses_received']} poses taken ({k} sent)")
 check(abs(stats["ticks"] - DURATION * 1000) < 0.01 * DURATION * 1000, f"one step a period: {stats['ticks']} ticks in {DURATION} s")
-check(len(rtt) > 0.8 * k and max(fz[-500:]) > 0.01, f"wrenches answer the poses ({len(rtt)} of {k}), the press is felt (fz {max(fz[-500:]):.4f} N)")
+check(len(rtt) > 0.5 * k and max(fz[-500:]) > 0.01, f"wrenches answer the poses ({len(rtt)} of {k}), the press is felt (fz {max(fz[-500:]):.4f} N)")
 if failures:
     print(server.stderr.read()[-2000:] if server.stderr else "")
     sys.exit(1)

@@ -9,6 +9,7 @@ WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY build.rs ./
 COPY src ./src
+COPY vendor ./vendor
 # The message definitions are compiled in (recordings carry them as schemas).
 COPY msg ./msg
 COPY benches ./benches

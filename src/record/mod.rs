@@ -61,6 +61,15 @@ use std::time::{Duration, Instant};
 /// How often the writer closes its chunk and flushes: what a killed process loses.
 pub const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
 
+/// The uncompressed bytes after which the writer closes a chunk (the mcap crate's
+/// default is 1 MiB). Each chunk leaves an index entry (its offsets, times and one
+/// offset per channel in it, about half a kilobyte) in memory until the summary is
+/// written at the end, so a recording's memory grows with its chunks: with eight
+/// streamed tools (about 27 MB/s before compression) 1 MiB chunks came 27 times a
+/// second, about 1 MB of index a minute; at 4 MiB the flush interval sets the
+/// pace, 10 chunks a second (`palpate bench soak` measures what remains).
+pub const CHUNK_BYTES: u64 = 4 << 20;
+
 /// Name of the metadata record written at the start.
 pub const METADATA_NAME: &str = "palpate";
 /// Name of the metadata record written when the recording finishes cleanly.
@@ -257,8 +266,13 @@ pub struct RecordingStats {
     pub inputs: u64,
     /// Output messages dropped because the writer fell behind.
     pub outputs_decimated: u64,
+    /// The most bytes of outputs that waited for the writer at once (bounded by
+    /// [`Recorder::OUTPUT_BACKLOG_BYTES`]).
+    pub backlog_peak_bytes: u64,
     /// Size of the file (bytes).
     pub bytes: u64,
+    /// The messages' bytes before compression (what reading it back holds).
+    pub payload_bytes: u64,
     /// CPU time of the writer thread (s): serialising, compressing, writing.
     pub writer_cpu_s: f64,
     /// The first write error, if the recording stopped early.
@@ -268,6 +282,7 @@ pub struct RecordingStats {
 struct Inner {
     tx: Mutex<Option<Sender<Msg>>>,
     backlog: AtomicUsize,
+    backlog_peak: AtomicUsize,
     limit: AtomicUsize,
     decimated: AtomicU64,
     inputs: AtomicU64,
@@ -457,6 +472,7 @@ impl Recorder {
             .library(format!("palpate {version}"))
             .compression(Some(mcap::Compression::Zstd))
             .compression_threads(0)
+            .chunk_size(Some(CHUNK_BYTES))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_err)?;
         let names = &session.names;
@@ -570,6 +586,7 @@ impl Recorder {
         let inner = Arc::new(Inner {
             tx: Mutex::new(Some(tx)),
             backlog: AtomicUsize::new(0),
+            backlog_peak: AtomicUsize::new(0),
             limit: AtomicUsize::new(Self::OUTPUT_BACKLOG_BYTES),
             decimated: AtomicU64::new(0),
             inputs: AtomicU64::new(0),
@@ -636,7 +653,8 @@ impl Recorder {
             self.inner.decimated.fetch_add(1, Ordering::Relaxed);
             return false;
         }
-        self.inner.backlog.fetch_add(size, Ordering::Relaxed);
+        let now = self.inner.backlog.fetch_add(size, Ordering::Relaxed) + size;
+        self.inner.backlog_peak.fetch_max(now, Ordering::Relaxed);
         self.send(Msg::Item(Box::new(Item {
             topic,
             log_time,
@@ -829,6 +847,7 @@ fn writer_thread(
                 match w.write_to_known_channel(&header, &data) {
                     Ok(()) => {
                         st.messages += 1;
+                        st.payload_bytes += data.len() as u64;
                         dirty = true;
                     }
                     Err(e) => fail(error_chain(&e), &mut failed),
@@ -851,6 +870,7 @@ fn writer_thread(
     }
     st.inputs = inner.inputs.load(Ordering::Relaxed);
     st.outputs_decimated = inner.decimated.load(Ordering::Relaxed);
+    st.backlog_peak_bytes = inner.backlog_peak.load(Ordering::Relaxed) as u64;
     if failed.is_none() {
         let mut meta = closing.unwrap_or_default();
         meta.insert("messages".into(), st.messages.to_string());

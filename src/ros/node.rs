@@ -77,7 +77,10 @@
 //!
 //! A pose with NaN or infinite numbers, or a quaternion further than 1 % from unit,
 //! is dropped and counted; it never reaches the physics. A sample the reader cannot
-//! decode (malformed or truncated CDR) is dropped and counted as undecodable. A streamed tool whose poses
+//! decode (malformed or truncated CDR) is dropped and counted as undecodable; one
+//! whose `frame_id` is longer than [`MAX_FRAME_ID_BYTES`] as oversized, unrecorded;
+//! DDS drops a sample over 1 MiB before allocating it (`dds_oversized_samples`,
+//! `vendor/README.md`). A streamed tool whose poses
 //! stop for longer than its `pose_timeout` (default 0.5 s) is retracted (no contact,
 //! zero force) until poses come back.
 //!
@@ -229,6 +232,16 @@ pub struct LoopStats {
     /// Pose samples the DDS reader could not decode (malformed or truncated CDR, a
     /// wrong encapsulation header), dropped.
     pub poses_undecodable: u64,
+    /// Pose samples dropped as oversized: a `frame_id` longer than
+    /// [`MAX_FRAME_ID_BYTES`] (neither recorded nor used).
+    pub poses_oversized: u64,
+    /// Samples the DDS layer dropped, before allocating them, for announcing more
+    /// than 1 MiB in fragments (`vendor/README.md`; every reader of the process).
+    pub dds_oversized_samples: u64,
+    /// Service and parameter requests the loop acted on (each then answered;
+    /// whether the client takes its reply is DDS's business and costs the loop
+    /// nothing).
+    pub service_requests: u64,
     /// Times a tool was retracted for lack of poses.
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
@@ -300,7 +313,44 @@ pub(super) struct Slot {
     /// Samples the reader could not decode (malformed or truncated CDR, a wrong
     /// encapsulation header) since the loop last looked.
     pub undecodable: u64,
+    /// Samples dropped as oversized since the loop last looked.
+    pub oversized: u64,
 }
+
+/// The heap in use as the allocator counted it at the last [`trim_heap`] (bytes;
+/// 0 where it cannot tell).
+static HEAP_IN_USE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Returns the allocator's free pages to the system (glibc's `malloc_trim`, which
+/// since 2.8 also releases free pages inside each arena), then notes the bytes in
+/// use (`mallinfo2`, all arenas); nothing elsewhere. The resident size of a
+/// process that frees from one thread what another allocated climbs towards a
+/// plateau as its arenas fragment; the bytes in use are what it holds, the figure
+/// a leak would move ([`heap_in_use`]).
+pub fn trim_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: both only walk the allocator's own lists.
+    unsafe {
+        libc::malloc_trim(0);
+        let m = libc::mallinfo2();
+        HEAP_IN_USE.store((m.uordblks + m.hblkhd) as u64, Ordering::Relaxed);
+    }
+}
+
+/// The heap in use at the last [`trim_heap`] (every 10 s while serving; bytes,
+/// allocations and large mapped blocks), when the allocator can tell.
+pub fn heap_in_use() -> Option<u64> {
+    match HEAP_IN_USE.load(Ordering::Relaxed) {
+        0 => None,
+        n => Some(n),
+    }
+}
+
+/// The longest `frame_id` a pose may carry (bytes). A frame name is a few words;
+/// a pose with a longer one is dropped and counted before it is recorded, so that
+/// a peer cannot make the recording (which keeps every input) grow by megabytes a
+/// sample. DDS itself drops samples above 1 MiB (`vendor/README.md`).
+pub const MAX_FRAME_ID_BYTES: usize = 1024;
 
 /// What the loop leaves the haptic thread after each step: per tool, its local
 /// model, when it was made and the tick of its step.
@@ -795,7 +845,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let tool_name = session.names[k].clone();
         rt.spawn(async move {
             use futures::StreamExt;
-            let mut warned = false;
+            let (mut warned, mut warned_big) = (false, false);
             let tool_name = tool_name;
             let mut stream = std::pin::pin!(sub.async_stream());
             while let Some(r) = stream.next().await {
@@ -813,6 +863,16 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         continue;
                     }
                 };
+                if msg.header.frame_id.len() > MAX_FRAME_ID_BYTES {
+                    if let Ok(mut s) = slot.lock() {
+                        if s.oversized == 0 && !warned_big {
+                            tracing::warn!(tool = %tool_name, "a pose with a frame_id of {} bytes (more than {MAX_FRAME_ID_BYTES}) was dropped (counted as oversized_inputs)", msg.header.frame_id.len());
+                            warned_big = true;
+                        }
+                        s.oversized += 1;
+                    }
+                    continue;
+                }
                 if let Some(rec) = &recorder {
                     let st = msg.header.stamp;
                     let publish = st.sec.max(0) as u64 * 1_000_000_000 + st.nanosec as u64;
@@ -847,6 +907,17 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
             }
         });
     }
+    // Freed heap back to the system every 10 s, off the loop's thread: the bounded
+    // queues (the recording's output backlog, the publisher's) fill and drain,
+    // and the allocator would otherwise keep each peak for the rest of the session,
+    // so that the process's memory would track its worst moment, not its needs.
+    rt.spawn(async {
+        let mut every = tokio::time::interval(std::time::Duration::from_secs(10));
+        loop {
+            every.tick().await;
+            let _ = tokio::task::spawn_blocking(trim_heap).await;
+        }
+    });
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();

@@ -399,6 +399,8 @@ impl Loop {
                 sl.invalid = 0;
                 self.st.poses_undecodable += sl.undecodable;
                 sl.undecodable = 0;
+                self.st.poses_oversized += sl.oversized;
+                sl.oversized = 0;
             }
             if let Some(msg) = latest {
                 self.st.poses_received += 1;
@@ -426,6 +428,7 @@ impl Loop {
     /// of an atomic set).
     fn take_requests(&mut self) {
         while let Ok(c) = self.io.commands.try_recv() {
+            self.st.service_requests += 1;
             let ticks = self.st.ticks;
             match c {
                 Command::Reset(ack) => {
@@ -443,6 +446,7 @@ impl Loop {
             }
         }
         while let Ok((sets, atomic, ack)) = self.io.params.try_recv() {
+            self.st.service_requests += 1;
             // Checked together: a bound two parameters share (a coupling's
             // passivity) holds for the set as a whole, in its order.
             let mut verdicts: Vec<Result<(), String>> =
@@ -633,9 +637,21 @@ impl Loop {
             kv("total_energy_j", format!("{:.6e}", energy.total())),
             kv("dropped_inputs", st.poses_invalid.to_string()),
             kv("undecodable_inputs", st.poses_undecodable.to_string()),
+            kv("oversized_inputs", st.poses_oversized.to_string()),
+            kv(
+                "dds_oversized_samples",
+                ros2_client::dds::rustdds::oversized_samples_dropped().to_string(),
+            ),
             kv("dropped_outputs", st.outputs_dropped.to_string()),
             kv("retractions", st.retractions.to_string()),
+            kv("service_requests", st.service_requests.to_string()),
         ];
+        if let Some(b) = super::node::heap_in_use() {
+            values.push(kv(
+                "heap_in_use_mib",
+                format!("{:.3}", b as f64 / 1048576.0),
+            ));
+        }
         // Each coupled tool: how far the simulated tool is from the device,
         // Colgate's margin of its gains, and the ticks its output was saturated.
         for k in 0..s.names.len() {
@@ -732,6 +748,7 @@ impl Loop {
             st.foxglove_outbox_full = lv.finish();
         }
         st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
+        st.dds_oversized_samples = ros2_client::dds::rustdds::oversized_samples_dropped();
         let us = |ns: u64| ns as f64 * 1e-3;
         st.step_us_median = us(self.step_times.quantile(0.5));
         st.step_us_p99 = us(self.step_times.quantile(0.99));

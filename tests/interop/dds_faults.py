@@ -4,13 +4,19 @@
 While a steady Cyclone DDS rig streams poses at 1 kHz pressing box_rig's ball:
 1. 100 peers join and leave, one after another, each with a reader of the wrench
    and a writer of the pose, living 60 ms (each must get a wrench back: matched);
-2. a publisher floods the pose topic as fast as Python writes (9 to 21 kHz in runs
-   here; the issue's 50 kHz is beyond a Python writer on this machine) for 2 s.
+2. a publisher floods the pose topic at 50 kHz for 2 s (pre-packed samples through
+   the binding's C layer, `ros_types.RawWriter`);
+3. oversized samples: poses with a 4 MB frame_id (dropped by the patched RustDDS at
+   their first fragment, `vendor/README.md`) and with a 4 kB one (dropped by the
+   node before the recording);
+4. service clients that never take their replies (one whose reply reader is never
+   read, one with none), then a well-behaved client calling pause and resume.
 Checks, as counts (no timing is asserted): the loop kept its rate (at most 1 % of
 its ticks missed for its own work, the VM's stalls told apart; at least 90 % of its
-ticks run), the steady rig's wrenches kept coming through both, and the server's
-memory after the 100 peers grew by less than 20 MB (RustDDS forgets a peer when it
-leaves). Prints the numbers.
+ticks run), the steady rig's wrenches kept coming through all of it, the server's
+memory grew by less than 20 MB over each part (RustDDS forgets a peer when it
+leaves), each oversized sample was counted where it was dropped, and the
+well-behaved client was answered. Prints the numbers.
 """
 import json
 import os
@@ -30,11 +36,12 @@ from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
+from cyclonedds.util import duration  # noqa: E402
 
 import palpate_bin  # noqa: E402
 
 BIN = palpate_bin.find()
-DURATION = 30.0
+DURATION = 40.0
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(DURATION), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 failures = []
@@ -123,17 +130,74 @@ check(rss1 - rss0 < 20.0, f"the server's memory after 100 peers: {rss0:.1f} -> {
 fdp = DomainParticipant(0)
 fw = DataWriter(fdp, Topic(fdp, "rt/palpate/tool/probe/pose", rt.PoseStamped), qos=be)
 time.sleep(0.5)
+raw = rt.RawWriter(fw)
+flood = rt.pack_pose(4000, 0, 0.02, 0.02, 0.027)
 start, flooded = time.time(), 0
-msg = pose()
 while time.time() - start < 2.0:
-    fw.write(msg)
-    flooded += 1
+    # 50 samples a millisecond: 50 kHz.
+    for _ in range(50):
+        raw.write_bytes(flood, 4000, 0, (0.02, 0.02, 0.027))
+    flooded += 50
+    rt.wait_until(start + flooded / 50_000)
 rate = flooded / (time.time() - start)
 got_after = stream(1.0)
+check(rate >= 40_000, f"the flood reached {rate / 1000:.1f} kHz ({flooded} poses in 2 s; 50 kHz asked)")
 check(got_after > 500, f"after a flood of {flooded} poses ({rate / 1000:.0f} kHz) the steady rig's wrenches come ({got_after} in 1 s)")
+# 3. Oversized samples: 10 poses whose frame_id is 4 MB (DDS fragments them; the
+#    patched RustDDS drops each at its first fragment, before allocating it:
+#    dds_oversized_samples), then 200 whose frame_id is 4 kB (reassembled, then
+#    dropped by the node before the recording: oversized_inputs).
+odp = DomainParticipant(0)
+ow = DataWriter(odp, Topic(odp, "rt/palpate/tool/probe/pose", rt.PoseStamped), qos=be)
+time.sleep(0.5)
+rss2 = rss_mb()
+huge, big = pose(), pose()
+huge.header.frame_id = "x" * 4_000_000
+big.header.frame_id = "y" * 4000
+for _ in range(10):
+    ow.write(huge)
+    stream(0.1)
+for _ in range(200):
+    ow.write(big)
+    stream(0.005)
+got_big = stream(1.0)
+rss3 = rss_mb()
+check(rss3 - rss2 < 20.0, f"the server's memory after 10 samples of 4 MB and 200 of 4 kB: {rss2:.1f} -> {rss3:.1f} MB")
+check(got_big > 500, f"after the oversized samples the steady rig's wrenches come ({got_big} in 1 s)")
+# 4. Service clients that never take their replies: 300 pause(false) requests from
+#    a client whose reply reader (reliable, keep all) is never read, 100 from one
+#    with no reply reader at all; then a client as rclpy's is gets its answers.
+reliable = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
+deaf = []
+for with_reader in (True, False):
+    sdp = DomainParticipant(0)
+    rq = DataWriter(sdp, Topic(sdp, "rq/palpate/pauseRequest", rt.SetBool_Request), qos=reliable)
+    rr = DataReader(sdp, Topic(sdp, "rr/palpate/pauseReply", rt.SetBool_Response), qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepAll)) if with_reader else None
+    deaf.append((sdp, rq, rr))
+    t0 = time.time()
+    while time.time() - t0 < 10 and not rq.get_matched_subscriptions():
+        stream(0.01)
+    stream(0.3)
+    for i in range(300 if with_reader else 100):
+        rq.write(rt.SetBool_Request(guid=[9, 9, 9, 9, 0, 0, 0, 1 + int(with_reader)], seq_low=i + 1, data=False))
+        stream(0.002)
+stream(1.0)
+rss4 = rss_mb()
+answers = []
+client = rt.ServiceClient(dp, "palpate/pause", rt.SetBool_Request, rt.SetBool_Response, Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1)), [5, 5, 5, 5, 0, 0, 0, 1])
+for data in (True, False):
+    resp = client.call(rt.SetBool_Request(data=data), seconds=8)
+    answers.append(bool(resp and resp.success))
+    stream(0.2)
+check(answers == [True, True], f"after 400 replies never taken, a client's pause and resume are answered ({answers})")
+check(rss4 - rss3 < 20.0, f"the server's memory after them: {rss3:.1f} -> {rss4:.1f} MB")
+deaf.clear()
 server.wait(timeout=DURATION + 20)
 stats = json.load(open(stats_path))
-print(json.dumps({x: stats[x] for x in ("ticks", "achieved_rate", "deadline_misses", "deadline_misses_stalled", "stalls", "poses_received", "poses_undecodable")}))
+print(json.dumps({x: stats[x] for x in ("ticks", "achieved_rate", "deadline_misses", "deadline_misses_stalled", "stalls", "poses_received", "poses_undecodable", "poses_oversized", "dds_oversized_samples", "service_requests")}))
+check(stats["dds_oversized_samples"] >= 8, f"DDS dropped the 4 MB samples before allocating them, counted: {stats['dds_oversized_samples']} of 10")
+check(150 <= stats["poses_oversized"] <= 200, f"the node dropped the 4 kB poses, counted: {stats['poses_oversized']} of 200 (best effort may lose some)")
+check(stats["service_requests"] >= 12, f"the loop acted on the requests that reached it: {stats['service_requests']} (of 402; the server's request reader keeps the last 10 of a burst)")
 # The loop's own misses, apart from those the VM's stalls caused (serve_loop,
 # "Stalls"): a VM stalling hard (one run here: 7,840 of 7,924 misses after a stall,
 # 27,946 ticks in 30 s) must not fail a loop that kept up with its own work.

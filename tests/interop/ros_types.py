@@ -281,6 +281,64 @@ def wait_until(t):
         pass
 
 
+def pack_pose(sec, nanosec, x, y, z):
+    """A geometry_msgs/PoseStamped as Cyclone's Python binding serialises it (XCDR1
+    little endian), frame_id "world", identity orientation: the encapsulation
+    header, the stamp, the string (length with its NUL, then 6 bytes of padding to
+    the doubles' 8), position and orientation. `RawWriter` checks it against the
+    binding's own serialiser before using it."""
+    import struct
+
+    return b"\x00\x01\x00\x00" + struct.pack("<iII6s6x7d", sec, nanosec, 6, b"world\0", x, y, z, 0.0, 0.0, 0.0, 1.0)
+
+
+class RawWriter:
+    """Writes pre-serialised PoseStamped samples through the binding's C layer.
+
+    The binding serialises in Python (about 50 us a sample here): enough for 1 kHz,
+    most of a core at 8 kHz, and a flood tops out near 20 kHz. Packed by
+    `pack_pose` and handed to `ddspy_write`, a sample costs about 1 us. Falls back to
+    the public `write` where the binding has no C layer of that name."""
+
+    def __init__(self, writer):
+        self.writer = writer
+        try:
+            from cyclonedds._clayer import ddspy_write
+
+            self.raw = ddspy_write
+        except ImportError:
+            self.raw = None
+        probe = PoseStamped(header=Header(stamp=Time(sec=1234, nanosec=5678), frame_id="world"), pose=Pose(position=Point(0.01, -0.02, 0.03)))
+        assert pack_pose(1234, 5678, 0.01, -0.02, 0.03) == probe.serialize(), "pack_pose disagrees with the binding's serialiser"
+
+    def write_bytes(self, data, sec, nanosec, xyz):
+        """Writes `data` (from pack_pose(sec, nanosec, *xyz)) raw, or the same
+        sample through the public API."""
+        if self.raw is not None:
+            ret = self.raw(self.writer._ref, data)
+            if ret < 0:
+                raise RuntimeError(f"write failed ({ret})")
+        else:
+            self.writer.write(PoseStamped(header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id="world"), pose=Pose(position=Point(*xyz))))
+
+    def write(self, sec, nanosec, x, y, z):
+        self.write_bytes(pack_pose(sec, nanosec, x, y, z), sec, nanosec, (x, y, z))
+
+
+def take_count(reader, n=1000):
+    """Takes up to `n` samples from `reader` and returns how many held data, without
+    deserialising them (through the binding's C layer where it has one)."""
+    try:
+        from cyclonedds._clayer import ddspy_take
+        from cyclonedds.core import InstanceState, SampleState, ViewState
+    except ImportError:
+        return len(reader.take(N=n))
+    ret = ddspy_take(reader._ref, SampleState.Any | ViewState.Any | InstanceState.Any, n)
+    if isinstance(ret, int):
+        raise RuntimeError(f"take failed ({ret})")
+    return sum(1 for _, info in ret if info.valid_data)
+
+
 def use_loopback_config():
     """Points Cyclone DDS at LOOPBACK_CONFIG (call before importing cyclonedds.domain)."""
     import os

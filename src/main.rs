@@ -217,9 +217,9 @@ enum Cmd {
         #[command(subcommand)]
         cmd: McapCmd,
     },
-    /// The bench harness: accuracy against run time, model error, the press against FEM, stability map, speed sweep, cost of recording.
+    /// The bench harness: accuracy against run time, model error, the press against FEM, stability map, speed sweep, cost of recording, haptic rendering, latency over DDS, the soak.
     Bench {
-        /// haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the loop stepping on each pose, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+        /// soak (the server on box_8_probes for --minutes, eight probes streamed at 1 kHz by independent Cyclone DDS peers from Python's cyclonedds package, services called, a subscriber coming and going, recording on: memory and misses per minute, then the recording verified by replay), haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the loop stepping on each pose, the haptic thread, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
         kind: String,
         /// Output folder for CSV and plots.
         #[arg(long, default_value = "bench-out")]
@@ -237,6 +237,10 @@ enum Cmd {
         /// (1 to 3; each finer reference takes minutes a depth).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3))]
         refine: u32,
+        /// `soak`: how long the server runs under its peers (minutes; with --quick
+        /// half a minute).
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
     },
     /// Mesh tools.
     Mesh {
@@ -512,7 +516,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             quick,
             cases,
             refine,
-        } => cli::bench::run(&kind, &out, quick, &cases, refine)?,
+            minutes,
+        } => cli::bench::run(&kind, &out, quick, &cases, refine, minutes)?,
         Cmd::Mesh { cmd } => cli::mesh::run(cmd)?,
     }
     Ok(())

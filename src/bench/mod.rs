@@ -1,7 +1,8 @@
 //! The bench harness behind `palpate bench`: accuracy against run time, the
 //! stability map, the speed sweep, the cost of recording and haptic rendering
-//! (direct against virtual coupling with a simulated hand and device), and the
-//! pose-to-wrench latency over DDS with the server's stages. Each writes CSV and plots (SVG and PNG) into
+//! (direct against virtual coupling with a simulated hand and device), the
+//! pose-to-wrench latency over DDS with the server's stages, and the soak (the
+//! server for minutes or hours under DDS peers, its memory and misses sampled). Each writes CSV and plots (SVG and PNG) into
 //! an output folder; `--quick` runs one small point of each (for CI: it checks the
 //! harness works and asserts nothing about time).
 //!
@@ -16,6 +17,7 @@ pub mod model_error;
 pub mod plot;
 pub mod press;
 pub mod record;
+pub mod soak;
 pub mod speed;
 pub mod stability;
 pub mod table;

@@ -12,6 +12,7 @@ pub fn run(
     quick: bool,
     cases: &[String],
     refine: u32,
+    minutes: f64,
 ) -> anyhow::Result<()> {
     use palpate::bench::{accuracy, speed, stability};
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -293,15 +294,15 @@ pub fn run(
         "latency" => {
             use palpate::bench::latency;
             let rows = latency::run_all(&root, out, if quick { 2.0 } else { 10.0 })?;
-            println!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
-            println!(
+            outln!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
+            outln!(
                 "{:<17} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
                 "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic"
             );
             for r in &rows {
                 let s = r.server.clone().unwrap_or_default();
                 let pair = |a: f64, b: f64| format!("{a:.0}/{b:.0}");
-                println!(
+                outln!(
                     "{:<17} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
                     r.run,
                     r.sent,
@@ -321,13 +322,13 @@ pub fn run(
             let b = bar(haptic::count(quick) as u64);
             let rows = haptic::run_all(&root, out, quick, &b)?;
             b.finish_and_clear();
-            println!("press-slide-release on box_rig, simulated hand and device (haptic.csv)");
-            println!(
+            outln!("press-slide-release on box_rig, simulated hand and device (haptic.csv)");
+            outln!(
                 "{:<9} {:<7} {:>6} {:>6} {:>12} {:>12} {:>10} {:>9} {:>10} {:>9} {:>7}",
                 "render", "grip", "b Ns/m", "delay", "injected uJ", "final W mJ", "F error", "HF N", "mean F N", "max F N", "stable"
             );
             for r in &rows {
-                println!(
+                outln!(
                     "{:<9} {:<7} {:>6.2} {:>4.0}ms {:>12.3} {:>12.4} {:>10.4} {:>9.5} {:>10.4} {:>9.4} {:>7}",
                     r.mode,
                     r.grip,
@@ -343,8 +344,29 @@ pub fn run(
                 );
             }
         }
+        "soak" => {
+            use palpate::bench::soak;
+            let minutes = if quick { 0.5 } else { minutes };
+            let python = std::env::var("PALPATE_PYTHON").unwrap_or_else(|_| "python3".into());
+            eprintln!("soak: {minutes} min on {} with {} streamed probes; the recording is replayed afterwards", soak::SCENE, soak::TOOLS);
+            let r = soak::run(&root, out, minutes, &python)?;
+            outln!("soak of {} min, {} probes at 1 kHz, recording (soak.csv, soak_minutes.csv, soak.json)", r.minutes, r.tools);
+            outln!("loop        {} ticks, {:.2} Hz, {} deadline misses ({} after a stall, {} stalls)", r.ticks, r.achieved_rate, r.deadline_misses, r.deadline_misses_stalled, r.stalls);
+            let per: Vec<String> = r.per_minute.iter().map(|m| format!("{}({})", m.misses, m.misses_stalled)).collect();
+            outln!("per minute  misses (after a stall): {}", per.join(" "));
+            outln!("memory      RSS {:.1} MB at the start; {:.2} MB from {:.0} s, {:.2} MB in the last {:.0} s: {:+.2} % (medians without the visiting subscriber); at most {:.1} MB after start-up ({:+.2} %)", r.rss_mb_first, r.rss_mb_baseline, r.baseline_s, r.rss_mb_end, r.baseline_s, r.rss_growth_pct, r.rss_mb_peak_after, r.rss_peak_growth_pct);
+            outln!("heap        in use at least {:.2} MB after start-up, {:.2} MB in the last {:.0} s: {:+.2} %", r.heap_mb_baseline, r.heap_mb_end, r.baseline_s, r.heap_growth_pct);
+            outln!("inputs      {} poses sent, {} recorded ({} not delivered by DDS); {} inputs queued, {} in the file: {} lost", r.poses_sent, r.poses_recorded, r.poses_not_delivered, r.inputs_queued, r.inputs_recorded, r.inputs_lost);
+            outln!("outputs     {} wrenches received, {} dropped by the publisher, {} decimated by the recorder (its backlog at most {:.1} MB); recording {:.1} MB{}", r.wrenches_received, r.outputs_dropped, r.recording_decimated, r.recording_backlog_peak_bytes as f64 / 1e6, r.recording_bytes as f64 / 1e6, r.recording_error.as_ref().map(|e| format!(", stopped: {e}")).unwrap_or_default());
+            outln!("peers       {} of {} service calls answered; the subscriber came {} times, at least {} mesh states each", r.service_answered, r.service_calls, r.subscriber_visits, r.subscriber_min_mesh_state);
+            match &r.replay_divergence {
+                None if r.replay_skipped.is_some() => outln!("replay      not run: {}", r.replay_skipped.as_deref().unwrap_or_default()),
+                None => outln!("replay      verifies: {} ticks, {} outputs compared bit for bit ({:.0} s)", r.replay_ticks, r.replay_compared, r.replay_s),
+                Some(d) => outln!("replay      DIVERGES at {d}"),
+            }
+        }
         k => anyhow::bail!(
-            "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record, haptic or latency)"
+            "unknown bench '{k}' (expected accuracy, model, press, stability, speed, record, haptic, latency or soak)"
         ),
     }
     eprintln!("wrote CSV and plots to {}", out.display());

@@ -202,11 +202,7 @@ fn echo(domain: u16, ns: &str, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
 
 /// The five runs (see the module docs), `seconds` each.
 pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<LatencyRow>> {
-    let base: u16 = std::env::var("ROS_DOMAIN_ID")
-        .ok()
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap_or(0);
-    let domain = (base + 100).min(232);
+    let domain = super::domain();
     let mut rows = Vec::new();
     // 1. The bare echo, at the loop's rate and at the haptic thread's.
     for (run, rate) in [("echo", 1000.0), ("echo_4k", 4000.0)] {

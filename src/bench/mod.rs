@@ -21,3 +21,14 @@ pub mod soak;
 pub mod speed;
 pub mod stability;
 pub mod table;
+
+/// The DDS domain of the benches that serve over loopback (`latency`, `soak`): the
+/// environment's `ROS_DOMAIN_ID` plus 100, at most 232, so that they keep off a
+/// user's own domain.
+pub fn domain() -> u16 {
+    let base: u16 = std::env::var("ROS_DOMAIN_ID")
+        .ok()
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or(0);
+    (base + 100).min(232)
+}

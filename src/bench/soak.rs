@@ -342,15 +342,6 @@ fn mem_available() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// The domain of the soak: the environment's plus 100, at most 232.
-fn domain() -> u16 {
-    let base: u16 = std::env::var("ROS_DOMAIN_ID")
-        .ok()
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap_or(0);
-    (base + 100).min(232)
-}
-
 /// Runs a soak of `minutes` from the checkout at `root`, writing into `out`.
 /// `python` runs the peers (it needs the `cyclonedds` package).
 pub fn run(root: &Path, out: &Path, minutes: f64, python: &str) -> anyhow::Result<SoakReport> {
@@ -376,7 +367,7 @@ pub fn run(root: &Path, out: &Path, minutes: f64, python: &str) -> anyhow::Resul
     }
     let exe = std::env::current_exe().context("finding the palpate executable")?;
     let seconds = minutes * 60.0;
-    let dom = domain();
+    let dom = super::domain();
     let mcap = out.join("soak.mcap");
     let stats = out.join("soak_stats.json");
     let samples_path = out.join("soak_samples.jsonl");

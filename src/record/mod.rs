@@ -63,7 +63,7 @@ pub const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The uncompressed bytes after which the writer closes a chunk (the mcap crate's
 /// default is 1 MiB). Each chunk leaves an index entry (its offsets, times and one
-/// offset per channel in it, about half a kilobyte) in memory until the summary is
+/// offset per channel in it, about 1.1 KB with 21 channels) in memory until the summary is
 /// written at the end, so a recording's memory grows with its chunks: with eight
 /// streamed tools (about 27 MB/s before compression) 1 MiB chunks came 27 times a
 /// second, about 1 MB of index a minute; at 4 MiB the flush interval sets the

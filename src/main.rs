@@ -97,6 +97,13 @@ enum Cmd {
         /// Open DDS to the LAN (default: loopback only; also ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET).
         #[arg(long)]
         lan: bool,
+        /// Secure DDS (authentication, access control, encryption) with the SROS2
+        /// enclave in DIR (identity_ca.cert.pem, cert.pem, key.pem,
+        /// permissions_ca.cert.pem, governance.p7s, permissions.p7s). Without it,
+        /// ROS_SECURITY_ENABLE=true, ROS_SECURITY_KEYSTORE and
+        /// ROS_SECURITY_ENCLAVE_OVERRIDE choose one as rcl does.
+        #[arg(long, value_name = "DIR")]
+        security_enclave: Option<PathBuf>,
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
@@ -186,6 +193,13 @@ enum Cmd {
         /// With --publish: open DDS to the LAN (default: loopback only).
         #[arg(long)]
         lan: bool,
+        /// With --publish: secure DDS (authentication, access control, encryption) with the SROS2
+        /// enclave in DIR (identity_ca.cert.pem, cert.pem, key.pem,
+        /// permissions_ca.cert.pem, governance.p7s, permissions.p7s). Without it,
+        /// ROS_SECURITY_ENABLE=true, ROS_SECURITY_KEYSTORE and
+        /// ROS_SECURITY_ENCLAVE_OVERRIDE choose one as rcl does.
+        #[arg(long, value_name = "DIR")]
+        security_enclave: Option<PathBuf>,
         /// Write the JSON report here (it is also printed).
         #[arg(long)]
         report: Option<PathBuf>,
@@ -343,6 +357,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             rate,
             namespace,
             lan,
+            security_enclave,
             duration,
             stats,
             mesh_rate,
@@ -354,7 +369,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             set,
             foxglove,
         } => {
-            let mut opt = palpate::ros::node::ServeOptions::from_env(scene, rate, namespace, lan)?;
+            let mut opt = palpate::ros::node::ServeOptions::from_env(
+                scene,
+                rate,
+                namespace,
+                lan,
+                security_enclave.as_deref(),
+            )?;
             opt.foxglove = foxglove
                 .as_deref()
                 .map(palpate::live::parse_addr)
@@ -394,6 +415,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             no_clock,
             wait,
             lan,
+            security_enclave,
             report,
         } => {
             let map = map
@@ -404,18 +426,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         .ok_or_else(|| anyhow::anyhow!("--map {m}: expected /topic=tool"))
                 })
                 .collect::<anyhow::Result<Vec<_>>>()?;
+            if security_enclave.is_some() && !publish {
+                anyhow::bail!("--security-enclave secures the DDS of --publish; a replay without it uses no DDS");
+            }
             let text = if publish {
                 let base = palpate::ros::node::ServeOptions::from_env(
                     file.clone(),
                     1000.0,
                     namespace.clone(),
                     lan,
+                    security_enclave.as_deref(),
                 )?;
                 let opt = palpate::replay::publish::PublishOptions {
                     speed,
                     namespace,
                     domain_id: base.domain_id,
                     localhost_only: base.localhost_only,
+                    enclave: base.enclave,
                     clock: !no_clock,
                     map,
                     wait,

@@ -64,7 +64,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 /// Streams poses at `rate` for `seconds` on `ns`'s `tool/probe/pose` and times the
 /// wrenches on `tool/probe/wrench`.
 fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usize, Vec<f64>)> {
-    let (_ctx, mut node) = open_node(domain, true, "/palpate_bench", "latency_client")?;
+    let (_ctx, mut node) = open_node(domain, true, None, "/palpate_bench", "latency_client")?;
     let tns = format!("{ns}/tool/probe");
     let name = |b: &str| Name::new(&tns, b).map_err(|e| anyhow::anyhow!("{e:?}"));
     let pt = node
@@ -160,7 +160,7 @@ fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usi
 
 /// The bare echo on `ns` until `stop`.
 fn echo(domain: u16, ns: &str, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let (_ctx, mut node) = open_node(domain, true, ns, "echo")?;
+    let (_ctx, mut node) = open_node(domain, true, None, ns, "echo")?;
     let tns = format!("{ns}/tool/probe");
     let name = |b: &str| Name::new(&tns, b).map_err(|e| anyhow::anyhow!("{e:?}"));
     let pt = node
@@ -235,6 +235,7 @@ pub fn run_all(root: &Path, out: &Path, seconds: f64) -> anyhow::Result<Vec<Late
             namespace: "/bench_palpate".into(),
             domain_id: domain,
             localhost_only: true,
+            enclave: None,
             duration: Some(seconds + 4.0),
             mesh_rate: 60.0,
             service_mapping: ros2_client::ServiceMapping::Cyclone,

@@ -26,6 +26,8 @@ pub struct PublishOptions {
     pub domain_id: u16,
     /// Loopback only.
     pub localhost_only: bool,
+    /// DDS Security from this enclave ([`crate::ros::security`]).
+    pub enclave: Option<crate::ros::security::Enclave>,
     /// Publish `/clock` too.
     pub clock: bool,
     /// Topic to tool, for a log without Palpate metadata.
@@ -100,7 +102,13 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     if !routes.iter().any(|r| !r.2) {
         anyhow::bail!("{pstr}: no pose topic to publish (a rosbag2 log needs --map /topic=tool)");
     }
-    let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate_replay")?;
+    let (context, mut node) = open_node(
+        opt.domain_id,
+        opt.localhost_only,
+        opt.enclave.as_ref(),
+        &ns,
+        "palpate_replay",
+    )?;
     // Best effort, as a haptic device publishes; a deep history so that a burst
     // (a faster --speed, a stalled machine) is sent whole rather than overwritten.
     let pose_qos = QosProfile::publisher_default()

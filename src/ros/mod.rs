@@ -5,8 +5,9 @@
 //! The messages it sends are the plain structs of [`crate::msgs`], shared with the
 //! recordings and the live view; only this module (and `replay`'s republisher,
 //! through [`node::open_node`]) talks DDS. `stats` holds the loop's fixed-size
-//! timing statistics; `wire` decodes the samples the node subscribes to, as its
-//! readers do (for the fuzz target and tests); `params` the node's parameters.
+//! timing statistics; `security` finds the DDS Security enclave (SROS2 keystores);
+//! `wire` decodes the samples the node subscribes to, as its readers do (for the
+//! fuzz target and tests); `params` the node's parameters.
 
 /// `eprintln!` that never stops the server: a closed or broken stderr (the status
 /// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
@@ -19,6 +20,7 @@ macro_rules! status {
 
 pub mod node;
 pub mod params;
+pub mod security;
 mod serve_loop;
 pub mod stats;
 pub mod wire;

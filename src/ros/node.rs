@@ -88,6 +88,7 @@
 //! `ROS_AUTOMATIC_DISCOVERY_RANGE` is `SUBNET` (or `ROS_LOCALHOST_ONLY=0`, or the
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
+use super::security::Enclave;
 use super::serve_loop::{run_loop, Bell, LoopIo};
 use super::stats::Histogram;
 use crate::contact::pose::validate_pose;
@@ -125,6 +126,9 @@ pub struct ServeOptions {
     pub domain_id: u16,
     /// Restrict DDS to the loopback interface.
     pub localhost_only: bool,
+    /// Secure the participant with DDS Security from this enclave
+    /// ([`super::security`]; `--security-enclave` or the ROS 2 variables).
+    pub enclave: Option<Enclave>,
     /// Stop after this many seconds (None: until Ctrl-C).
     pub duration: Option<f64>,
     /// Rate of mesh/state, mesh/marker and contacts (Hz).
@@ -150,13 +154,20 @@ pub struct ServeOptions {
 }
 
 impl ServeOptions {
-    /// Domain and network exposure from the standard ROS 2 environment variables.
+    /// Domain, network exposure and DDS Security from the standard ROS 2
+    /// environment variables; `enclave` (`--security-enclave`) before the latter.
     pub fn from_env(
         scene: PathBuf,
         rate: f64,
         namespace: String,
         lan: bool,
+        enclave: Option<&std::path::Path>,
     ) -> anyhow::Result<ServeOptions> {
+        let (enclave, warning) =
+            super::security::resolve_from_env(enclave).map_err(anyhow::Error::msg)?;
+        if let Some(w) = warning {
+            status!("palpate: {w}");
+        }
         let domain_id = match std::env::var("ROS_DOMAIN_ID") {
             Ok(s) if !s.trim().is_empty() => s.trim().parse::<u16>().map_err(|_| {
                 anyhow::anyhow!("ROS_DOMAIN_ID='{s}' is not a domain number (0 to 232)")
@@ -177,6 +188,7 @@ impl ServeOptions {
             namespace,
             domain_id,
             localhost_only: !open,
+            enclave,
             duration: None,
             mesh_rate: 60.0,
             service_mapping: ros2_client::ServiceMapping::Cyclone,
@@ -263,6 +275,8 @@ pub struct LoopStats {
     pub haptic_rate_achieved: f64,
     /// With `--haptic-rate`: poses the haptic thread answered with a wrench.
     pub haptic_answers: u64,
+    /// The DDS Security enclave's folder, or `off`.
+    pub dds_security: String,
     /// Stage latency, pose arrival (the input task has it) to the tick that takes
     /// it: median (us).
     pub stage_wait_us_median: f64,
@@ -484,11 +498,13 @@ struct Outputs {
 }
 
 /// A ROS 2 node `name` in namespace `ns` on its own DDS participant, restricted to the
-/// loopback interface when `localhost_only`. Keep the context until the node and
+/// loopback interface when `localhost_only`, secured by DDS Security when an
+/// `enclave` is given ([`super::security`]). Keep the context until the node and
 /// everything made from it are gone: it owns the participant.
 pub fn open_node(
     domain_id: u16,
     localhost_only: bool,
+    enclave: Option<&Enclave>,
     ns: &str,
     name: &str,
 ) -> anyhow::Result<(Context, ros2_client::Node)> {
@@ -496,9 +512,16 @@ pub fn open_node(
     if localhost_only {
         dp = dp.with_only_networks([std::net::IpAddr::from([127, 0, 0, 1])]);
     }
-    let participant = dp
-        .build()
-        .map_err(|e| anyhow::anyhow!("DDS participant: {e:?}"))?;
+    if let Some(e) = enclave {
+        dp = dp.builtin_security(e.config_files());
+    }
+    let participant = dp.build().map_err(|e| match enclave {
+        Some(en) => anyhow::anyhow!(
+            "DDS participant with DDS Security from the enclave {}: {e:?}",
+            en.dir.display()
+        ),
+        None => anyhow::anyhow!("DDS participant: {e:?}"),
+    })?;
     let context = Context::from_domain_participant(participant)
         .map_err(|e| anyhow::anyhow!("ROS 2 context: {e:?}"))?;
     let node = context
@@ -545,7 +568,13 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     } else {
         format!("/{}", opt.namespace)
     };
-    let (context, mut node) = open_node(opt.domain_id, opt.localhost_only, &ns, "palpate")?;
+    let (context, mut node) = open_node(
+        opt.domain_id,
+        opt.localhost_only,
+        opt.enclave.as_ref(),
+        &ns,
+        "palpate",
+    )?;
     // Best effort matches every publisher; the reader keeps up to 100 samples so that
     // the input task sees (and a recording keeps) every pose, while the loop takes
     // only the latest.
@@ -965,14 +994,23 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         })?;
     let names = session.names.clone();
     tracing::info!(namespace = %ns, domain = opt.domain_id, localhost_only = opt.localhost_only, rate = opt.rate, tools = ?names, "palpate serving");
+    let dds_security = match &opt.enclave {
+        Some(e) => e.dir.display().to_string(),
+        None => "off".to_string(),
+    };
+    let dds_security_label = dds_security.clone();
     status!(
-        "palpate: serving {} on {ns} (domain {}, {}), {} Hz; tools: {}",
+        "palpate: serving {} on {ns} (domain {}, {}, {}), {} Hz; tools: {}",
         sc_name,
         opt.domain_id,
         if opt.localhost_only {
             "localhost only"
         } else {
             "LAN"
+        },
+        match &opt.enclave {
+            Some(e) => format!("DDS Security from the enclave {}", e.dir.display()),
+            None => "no DDS Security".to_string(),
         },
         opt.rate,
         names.join(", ")
@@ -1021,6 +1059,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 haptic_tools,
                 live,
                 bell,
+                dds_security,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;
@@ -1030,6 +1069,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     let mut stats = looper
         .join()
         .map_err(|_| anyhow::anyhow!("the loop thread panicked"))?;
+    stats.dds_security = dds_security_label;
     hstop.store(true, Ordering::SeqCst);
     if let Some(h) = haptic_join {
         let (rate, answers, times) = h

@@ -75,6 +75,8 @@ pub(super) struct LoopIo {
     pub live: Option<LiveView>,
     /// With `--step-on-pose`: rung by the input tasks at each valid pose.
     pub bell: Option<Arc<Bell>>,
+    /// The DDS Security enclave's folder, or `off` (for the diagnostics).
+    pub dds_security: String,
 }
 
 /// Rung by the input tasks at each valid pose they hand the loop, so that the loop
@@ -645,6 +647,7 @@ impl Loop {
             kv("dropped_outputs", st.outputs_dropped.to_string()),
             kv("retractions", st.retractions.to_string()),
             kv("service_requests", st.service_requests.to_string()),
+            kv("dds_security", self.io.dds_security.clone()),
         ];
         if let Some(b) = super::node::heap_in_use() {
             values.push(kv(
@@ -875,6 +878,7 @@ mod tests {
             haptic_tools: vec![false],
             live: None,
             bell: None,
+            dds_security: "off".into(),
         };
         let (mesh_every, rate) = (10, 100.0);
         let st = run_loop(

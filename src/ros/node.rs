@@ -80,7 +80,8 @@
 //! decode (malformed or truncated CDR) is dropped and counted as undecodable; one
 //! whose `frame_id` is longer than [`MAX_FRAME_ID_BYTES`] as oversized, unrecorded;
 //! DDS drops a sample over 1 MiB before allocating it (`dds_oversized_samples`,
-//! `vendor/README.md`). A streamed tool whose poses
+//! `vendor/README.md`). A service or parameter request that cannot be read is
+//! dropped unanswered and counted ([`count_unreadable_request`]). A streamed tool whose poses
 //! stop for longer than its `pose_timeout` (default 0.5 s) is retracted (no contact,
 //! zero force) until poses come back.
 //!
@@ -254,6 +255,10 @@ pub struct LoopStats {
     /// whether the client takes its reply is DDS's business and costs the loop
     /// nothing).
     pub service_requests: u64,
+    /// Service and parameter requests that could not be read (malformed or
+    /// truncated CDR, a request header the service mapping does not hold):
+    /// dropped unanswered ([`count_unreadable_request`]).
+    pub service_requests_undecodable: u64,
     /// Times a tool was retracted for lack of poses.
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
@@ -329,6 +334,25 @@ pub(super) struct Slot {
     pub undecodable: u64,
     /// Samples dropped as oversized since the loop last looked.
     pub oversized: u64,
+}
+
+/// Service and parameter requests this process's servers could not read.
+static REQUESTS_UNDECODABLE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// Counts a request that a service task could not read (the sample is consumed, no
+/// reply goes out: there is no request id to answer) and logs the first one of the
+/// process with the service's name and the reader's error; the task goes on to the
+/// next request.
+pub(super) fn count_unreadable_request(service: &str, e: &dyn std::fmt::Debug) {
+    use std::sync::atomic::Ordering::Relaxed;
+    if REQUESTS_UNDECODABLE.fetch_add(1, Relaxed) == 0 {
+        tracing::warn!(service, "a service request could not be read, dropped unanswered (counted as undecodable_requests): {e:?}");
+    }
+}
+
+/// Service and parameter requests this process could not read, so far.
+pub(super) fn unreadable_requests() -> u64 {
+    REQUESTS_UNDECODABLE.load(std::sync::atomic::Ordering::Relaxed)
 }
 
 /// The heap in use as the allocator counted it at the last [`trim_heap`] (bytes;
@@ -827,8 +851,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let tx = cmd_tx.clone();
         rt.spawn(async move {
             loop {
-                let Ok((id, _req)) = reset_server.async_receive_request().await else {
-                    continue;
+                let (id, _req) = match reset_server.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        count_unreadable_request("reset", &e);
+                        continue;
+                    }
                 };
                 let resp = ask_loop(&tx, Command::Reset).await;
                 let _ = reset_server.async_send_response(id, resp).await;
@@ -837,8 +865,12 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let tx = cmd_tx;
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = pause_server.async_receive_request().await else {
-                    continue;
+                let (id, req) = match pause_server.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        count_unreadable_request("pause", &e);
+                        continue;
+                    }
                 };
                 let resp = ask_loop(&tx, |ack| Command::Pause(req.data, ack)).await;
                 let _ = pause_server.async_send_response(id, resp).await;

@@ -328,8 +328,12 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = list_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match list_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("list_parameters", &e);
+                        continue;
+                    }
                 };
                 let result = list(&snapshot(&t), &req);
                 let _ = list_s
@@ -342,8 +346,12 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = get_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match get_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("get_parameters", &e);
+                        continue;
+                    }
                 };
                 let tab = snapshot(&t);
                 let values = req
@@ -364,8 +372,12 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = types_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match types_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("get_parameter_types", &e);
+                        continue;
+                    }
                 };
                 let tab = snapshot(&t);
                 let values = req
@@ -387,8 +399,12 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = describe_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match describe_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("describe_parameters", &e);
+                        continue;
+                    }
                 };
                 let tab = snapshot(&t);
                 // As rclpy: an unknown name is an error; the reply is then empty.
@@ -408,8 +424,12 @@ pub fn serve(
         let (t, tx, ev) = (table.clone(), to_loop.clone(), events.clone());
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = set_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match set_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("set_parameters", &e);
+                        continue;
+                    }
                 };
                 let results = set(&t, &tx, &ev, &req, false).await;
                 let _ = set_s
@@ -422,8 +442,12 @@ pub fn serve(
         let (t, tx, ev) = (table, to_loop, events);
         rt.spawn(async move {
             loop {
-                let Ok((id, req)) = atomic_s.async_receive_request().await else {
-                    continue;
+                let (id, req) = match atomic_s.async_receive_request().await {
+                    Ok(r) => r,
+                    Err(e) => {
+                        super::node::count_unreadable_request("set_parameters_atomically", &e);
+                        continue;
+                    }
                 };
                 let results = set(&t, &tx, &ev, &req, true).await;
                 // The first refusal with a reason of its own (not "not set: another

@@ -647,6 +647,10 @@ impl Loop {
             kv("dropped_outputs", st.outputs_dropped.to_string()),
             kv("retractions", st.retractions.to_string()),
             kv("service_requests", st.service_requests.to_string()),
+            kv(
+                "undecodable_requests",
+                super::node::unreadable_requests().to_string(),
+            ),
             kv("dds_security", self.io.dds_security.clone()),
         ];
         if let Some(b) = super::node::heap_in_use() {
@@ -752,6 +756,7 @@ impl Loop {
         }
         st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
         st.dds_oversized_samples = ros2_client::dds::rustdds::oversized_samples_dropped();
+        st.service_requests_undecodable = super::node::unreadable_requests();
         let us = |ns: u64| ns as f64 * 1e-3;
         st.step_us_median = us(self.step_times.quantile(0.5));
         st.step_us_p99 = us(self.step_times.quantile(0.99));

@@ -10,7 +10,9 @@ While a steady Cyclone DDS rig streams poses at 1 kHz pressing box_rig's ball:
    their first fragment, `vendor/README.md`) and with a 4 kB one (dropped by the
    node before the recording);
 4. service clients that never take their replies (one whose reply reader is never
-   read, one with none), then a well-behaved client calling pause and resume.
+   read, one with none), a client whose requests are truncated (4 bytes where the
+   request header alone takes 16: undecodable, dropped unanswered and counted),
+   then a well-behaved client calling pause and resume.
 Checks, as counts (no timing is asserted): the loop kept its rate (at most 1 % of
 its ticks missed for its own work, the VM's stalls told apart; at least 90 % of its
 ticks run), the steady rig's wrenches kept coming through all of it, the server's
@@ -19,6 +21,7 @@ leaves), each oversized sample was counted where it was dropped, and the
 well-behaved client was answered. Prints the numbers.
 """
 import json
+from dataclasses import dataclass, field
 import os
 import subprocess
 import sys
@@ -32,6 +35,8 @@ import ros_types as rt  # noqa: E402
 
 rt.use_loopback_config()
 from cyclonedds.core import Policy, Qos  # noqa: E402
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl.types import array, uint8  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
@@ -42,6 +47,7 @@ import palpate_bin  # noqa: E402
 
 BIN = palpate_bin.find()
 DURATION = 40.0
+TRUNCATED = 50
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(DURATION), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 failures = []
@@ -181,6 +187,23 @@ for with_reader in (True, False):
     for i in range(300 if with_reader else 100):
         rq.write(rt.SetBool_Request(guid=[9, 9, 9, 9, 0, 0, 0, 1 + int(with_reader)], seq_low=i + 1, data=False))
         stream(0.002)
+
+
+@dataclass
+class TruncatedSetBool(IdlStruct, typename="std_srvs::srv::dds_::SetBool_Request_"):
+    guid: array[uint8, 4] = field(default_factory=lambda: [7, 7, 7, 7])
+
+
+sdp = DomainParticipant(0)
+rq = DataWriter(sdp, Topic(sdp, "rq/palpate/pauseRequest", TruncatedSetBool), qos=reliable)
+deaf.append((sdp, rq, None))
+t0 = time.time()
+while time.time() - t0 < 10 and not rq.get_matched_subscriptions():
+    stream(0.01)
+stream(0.3)
+for _ in range(TRUNCATED):
+    rq.write(TruncatedSetBool())
+    stream(0.01)
 stream(1.0)
 rss4 = rss_mb()
 answers = []
@@ -189,14 +212,15 @@ for data in (True, False):
     resp = client.call(rt.SetBool_Request(data=data), seconds=8)
     answers.append(bool(resp and resp.success))
     stream(0.2)
-check(answers == [True, True], f"after 400 replies never taken, a client's pause and resume are answered ({answers})")
+check(answers == [True, True], f"after 400 replies never taken and {TRUNCATED} truncated requests, a client's pause and resume are answered ({answers})")
 check(rss4 - rss3 < 20.0, f"the server's memory after them: {rss3:.1f} -> {rss4:.1f} MB")
 deaf.clear()
 server.wait(timeout=DURATION + 20)
 stats = json.load(open(stats_path))
-print(json.dumps({x: stats[x] for x in ("ticks", "achieved_rate", "deadline_misses", "deadline_misses_stalled", "stalls", "poses_received", "poses_undecodable", "poses_oversized", "dds_oversized_samples", "service_requests")}))
+print(json.dumps({x: stats[x] for x in ("ticks", "achieved_rate", "deadline_misses", "deadline_misses_stalled", "stalls", "poses_received", "poses_undecodable", "poses_oversized", "dds_oversized_samples", "service_requests", "service_requests_undecodable")}))
 check(stats["dds_oversized_samples"] >= 8, f"DDS dropped the 4 MB samples before allocating them, counted: {stats['dds_oversized_samples']} of 10")
 check(150 <= stats["poses_oversized"] <= 200, f"the node dropped the 4 kB poses, counted: {stats['poses_oversized']} of 200 (best effort may lose some)")
+check(TRUNCATED - 5 <= stats["service_requests_undecodable"] <= TRUNCATED, f"the truncated requests were dropped and counted: {stats['service_requests_undecodable']} of {TRUNCATED}")
 check(stats["service_requests"] >= 12, f"the loop acted on the requests that reached it: {stats['service_requests']} (of 402; the server's request reader keeps the last 10 of a burst)")
 # The loop's own misses, apart from those the VM's stalls caused (serve_loop,
 # "Stalls"): a VM stalling hard (one run here: 7,840 of 7,924 misses after a stall,

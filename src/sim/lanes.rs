@@ -1,10 +1,15 @@
 //! Element kernels in blocks of [`LANES`] elements, computed lane by lane.
 //!
 //! The explicit step's hottest pass, the stable Neo-Hookean forces, gathers each
-//! block's nodes into arrays of `LANES` values per quantity,
-//! do the arithmetic on those arrays with plain loops over the lanes (which the
-//! compiler turns into vector instructions: 8 doubles per AVX-512 instruction, 4
-//! per AVX2 one), and scatter the forces back element by element, in element order.
+//! block's nodes into arrays of `LANES` values per quantity, does the arithmetic on
+//! those arrays with plain loops over the lanes (which the compiler turns into
+//! vector instructions), and scatters the forces back element by element, in element
+//! order. The lanes are `f32`: eight of them fill one AVX2 register (half an AVX-512
+//! one), so an AVX2 instruction does the work of eight elements, where in `f64` it
+//! did four and the kernel spilled its registers to the stack (the f64 kernel, for
+//! the record: 1,003 instructions a block of 8 on AVX2, 311 of them stack accesses;
+//! in `f32`, 609 and 130). What the rounding costs is in
+//! [`crate::sim::fem::neo_hookean::force_blocks`].
 //!
 //! [`simd`] compiles such a kernel for AVX-512, AVX2 and the baseline, and picks the
 //! best the CPU has at run time (the `multiversion` crate), so the binary stays
@@ -15,19 +20,19 @@
 //! copy of its first element and scatters only the real ones. A recording made on an
 //! AVX-512 machine replays bit for bit on one without.
 
-/// Elements per block: one AVX-512 register of `f64`.
+/// Elements per block: one AVX2 register of `f32`.
 pub const LANES: usize = 8;
 
-/// One `f64` per lane, aligned as one AVX-512 register; the arithmetic operators
-/// work lane by lane. Each operator is one loop over the lanes, so that after
+/// One `f32` per lane, aligned as one AVX2 register; the arithmetic operators work
+/// lane by lane. Each operator is one loop over the lanes, so that after
 /// inlining every operation is eight scalar operations side by side, which the
 /// compiler fuses into one vector instruction of the width the kernel is compiled
 /// for. (`wide` picks its width from the crate's compile-time target features, so
 /// inside a kernel compiled for AVX-512 at run time it would stay SSE2;
 /// `std::simd` needs a nightly compiler.)
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(C, align(64))]
-pub struct Lanes(pub [f64; LANES]);
+#[repr(C, align(32))]
+pub struct Lanes(pub [f32; LANES]);
 
 impl Lanes {
     /// Every lane zero.
@@ -35,13 +40,13 @@ impl Lanes {
 
     /// The same value in every lane.
     #[inline(always)]
-    pub fn splat(v: f64) -> Lanes {
+    pub fn splat(v: f32) -> Lanes {
         Lanes([v; LANES])
     }
 
     /// `f` of each lane.
     #[inline(always)]
-    pub fn map(self, f: impl Fn(f64) -> f64) -> Lanes {
+    pub fn map(self, f: impl Fn(f32) -> f32) -> Lanes {
         let mut o = self;
         for v in &mut o.0 {
             *v = f(*v);
@@ -51,7 +56,7 @@ impl Lanes {
 
     /// `f` of each pair of lanes.
     #[inline(always)]
-    pub fn zip(self, b: Lanes, f: impl Fn(f64, f64) -> f64) -> Lanes {
+    pub fn zip(self, b: Lanes, f: impl Fn(f32, f32) -> f32) -> Lanes {
         let mut o = self;
         for (v, w) in o.0.iter_mut().zip(b.0) {
             *v = f(*v, w);

@@ -145,8 +145,9 @@ pub struct FemTets {
     pub blocks_a: usize,
 }
 
-/// `Dm^-1` (row-major, `b[3 r + c]`) and `V0` of [`LANES`] tets, lane by lane; idle
-/// lanes of a last, partial block repeat its first tet.
+/// `Dm^-1` (row-major, `b[3 r + c]`) and `V0` of [`LANES`] tets, lane by lane, in
+/// `f32` (rounded from [`FemTets::dm_inv`] and [`FemTets::volume`]); idle lanes of
+/// a last, partial block repeat its first tet.
 #[derive(Debug, Clone, Copy)]
 pub struct TetBlock {
     /// `Dm^-1`.
@@ -167,10 +168,10 @@ impl TetBlock {
             let k = crate::sim::lanes::source(l, dm.len());
             for r in 0..3 {
                 for c in 0..3 {
-                    o.b[3 * r + c].0[l] = dm[k][(r, c)];
+                    o.b[3 * r + c].0[l] = dm[k][(r, c)] as f32;
                 }
             }
-            o.v0.0[l] = vol[k];
+            o.v0.0[l] = vol[k] as f32;
         }
         o
     }
@@ -410,8 +411,50 @@ mod tests {
         assert!(energy_density(FemModel::NeoHookean, &c, &Matrix3::identity()).abs() < 1e-9);
     }
 
-    /// The lane kernel of the explicit step (a block of 8 and a partial last block)
-    /// gives the forces of the per-tet formula, to round-off.
+    /// The forces of [`neo_hookean::force_blocks`] (`f32` lanes) and of the per-tet
+    /// formula (`f64`) on `tets` at `x`, and the largest of the latter.
+    fn lane_and_per_tet_forces(
+        c: &Coefficients,
+        rest: &[Vec3],
+        tets: &[[u32; 4]],
+        x: &[Vec3],
+    ) -> (Vec<Vec3>, Vec<Vec3>, f64) {
+        let mut dm = Vec::new();
+        let mut vol = Vec::new();
+        for t in tets {
+            let p = t.map(|k| rest[k as usize]);
+            let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+            dm.push(d.try_inverse().unwrap());
+            vol.push(d.determinant().abs() / 6.0);
+        }
+        let blocks: Vec<TetBlock> = dm
+            .chunks(LANES)
+            .zip(vol.chunks(LANES))
+            .map(|(d, v)| TetBlock::new(d, v))
+            .collect();
+        let mut want = vec![Vec3::zeros(); x.len()];
+        for ((t, b), &v0) in tets.iter().zip(&dm).zip(&vol) {
+            let f = deformation(t, x, b);
+            let (p, _, _) = stress::<false>(FemModel::NeoHookean, c, &f, &mut [1.0, 0.0, 0.0, 0.0]);
+            let h = p * b.transpose() * (-v0);
+            for a in 0..3 {
+                want[t[a + 1] as usize] += h.column(a);
+                want[t[0] as usize] -= h.column(a);
+            }
+        }
+        let mut got = vec![Vec3::zeros(); x.len()];
+        neo_hookean::force_blocks(c, tets, &blocks, x, &mut got);
+        let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        (got, want, scale)
+    }
+
+    /// The lane kernel of the explicit step (blocks of 8 and a partial last block,
+    /// in `f32`) gives the forces of the per-tet formula (`f64`) to `f32`'s
+    /// round-off, and forces that sum to zero to `f64`'s: 13 irregular tets strongly
+    /// deformed (within 1e-5 of the largest force), and the Kuhn tets of a 3 x 2 x 2
+    /// grid of 5 mm cells at a uniform strain of 1e-3 moved 0.3 m away (within 2e-4:
+    /// `F` is rounded to about 1e-7 in each entry, an absolute strain error).
     #[test]
     fn neo_hookean_lane_kernel_matches_the_per_tet_forces() {
         let m = FemMaterial {
@@ -420,7 +463,6 @@ mod tests {
             poisson_ratio: 0.45,
         };
         let c = m.coefficients();
-        // 13 tets (a full block and a partial one) on 20 nodes, strongly deformed.
         let rest: Vec<Vec3> = (0..20)
             .map(|i| {
                 let t = i as f64;
@@ -430,43 +472,40 @@ mod tests {
         let tets: Vec<[u32; 4]> = (0..13u32)
             .map(|k| [k, k + 1 + k % 3, k + 5, k + 7 - k % 2])
             .collect();
-        let x: Vec<Vec3> = rest
+        let strong: Vec<Vec3> = rest
             .iter()
             .enumerate()
             .map(|(i, p)| {
-                p * 1.1 + Vec3::new(0.2 * (i as f64).cos(), 0.1, -0.3 * (i as f64 * 0.3).sin())
+                let k = i as f64;
+                p * 1.1 + Vec3::new(0.2 * k.cos(), 0.1, -0.3 * (k * 0.3).sin())
             })
             .collect();
-        let mut dm = Vec::new();
-        let mut vol = Vec::new();
-        for t in &tets {
-            let p = t.map(|k| rest[k as usize]);
-            let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
-            dm.push(d.try_inverse().unwrap());
-            vol.push(d.determinant().abs() / 6.0);
-        }
-        let mut want = vec![Vec3::zeros(); x.len()];
-        for ((t, b), &v0) in tets.iter().zip(&dm).zip(&vol) {
-            let f = deformation(t, &x, b);
-            let (p, _, _) =
-                stress::<false>(FemModel::NeoHookean, &c, &f, &mut [1.0, 0.0, 0.0, 0.0]);
-            let h = p * b.transpose() * (-v0);
-            for a in 0..3 {
-                want[t[a + 1] as usize] += h.column(a);
-                want[t[0] as usize] -= h.column(a);
-            }
-        }
-        let blocks: Vec<TetBlock> = dm
-            .chunks(LANES)
-            .zip(vol.chunks(LANES))
-            .map(|(d, v)| TetBlock::new(d, v))
+        let grid = crate::mesh::generate::box_grid(
+            Vec3::zeros(),
+            Vec3::new(0.015, 0.01, 0.01),
+            [3, 2, 2],
+            crate::mesh::generate::CellSplit::Six,
+        )
+        .unwrap();
+        let strain = Matrix3::new(1e-3, 2e-4, 0.0, 0.0, -4e-4, 3e-4, 1e-4, 0.0, 6e-4);
+        let small: Vec<Vec3> = grid
+            .nodes
+            .iter()
+            .map(|p| p + strain * p + Vec3::new(0.3, -0.2, 0.1))
             .collect();
-        let mut got = vec![Vec3::zeros(); x.len()];
-        neo_hookean::force_blocks(&c, &tets, &blocks, &x, &mut got);
-        let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
-        assert!(scale > 0.0);
-        for (g, w) in got.iter().zip(&want) {
-            assert!((g - w).norm() <= 1e-12 * scale, "{g} vs {w}");
+        for (rest, tets, x, tol) in [
+            (&rest, &tets, strong, 1e-5),
+            (&grid.nodes, &grid.tets, small, 2e-4),
+        ] {
+            let (got, want, scale) = lane_and_per_tet_forces(&c, rest, tets, &x);
+            for (g, w) in got.iter().zip(&want) {
+                assert!(
+                    (g - w).norm() <= tol * scale,
+                    "{g} vs {w} (scale {scale:e})"
+                );
+            }
+            let sum: Vec3 = got.iter().sum();
+            assert!(sum.norm() <= 1e-12 * scale, "sum of the forces {sum}");
         }
     }
 }

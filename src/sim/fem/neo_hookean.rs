@@ -52,11 +52,19 @@ pub fn density(c: &Coefficients, ic: f64, j: f64) -> f64 {
 simd! {
     /// The explicit step's stable Neo-Hookean forces of the tetrahedra `tets` into
     /// `f`: `[f1 f2 f3] = -V0 P(F) Dm^-T`, `f0 = -(f1 + f2 + f3)`, in blocks of
-    /// [`LANES`] tets computed lane by lane ([`crate::sim::lanes`]), scattered in tet
-    /// order. `blocks[k]` holds `Dm^-1` and `V0` of `tets[LANES k ..]`. Each block's
-    /// corners are gathered one block ahead, into the other of two staging buffers,
-    /// so that the vector loads of a block never wait on the scalar stores that
-    /// gathered it.
+    /// [`LANES`] tets computed lane by lane in `f32` ([`crate::sim::lanes`]),
+    /// scattered in tet order (added to `f` in `f64`). `blocks[k]` holds `Dm^-1` and
+    /// `V0` of `tets[LANES k ..]`. Each block's edge vectors `x_a - x_0` are taken in
+    /// `f64`, rounded to `f32`, and gathered one block ahead, into the other of two
+    /// staging buffers, so that the vector loads of a block never wait on the scalar
+    /// stores that gathered it.
+    ///
+    /// What `f32` costs: the edge vectors and `Dm^-1` carry a relative rounding of
+    /// 6e-8, so `F` is off by about 1e-7 in each entry, an absolute strain error:
+    /// 1e-5 of the stress at the strain of 1 % a soft organ sags under its weight,
+    /// 0.1 % of it at a strain of 1e-4. The momentum stays exact as before (`f0` is
+    /// minus the sum of the others, the same `f64` values), and the result is the
+    /// same bit for bit on every instruction set (module docs of the lanes).
     pub fn force_blocks(
         c: &Coefficients,
         tets: &[[u32; 4]],
@@ -68,7 +76,8 @@ simd! {
         if nt == 0 {
             return;
         }
-        let mut stage = [[[Lanes::ZERO; 3]; 4]; 2];
+        let cc = [c.mu as f32, c.lambda as f32, c.alpha as f32];
+        let mut stage = [[Lanes::ZERO; 9]; 2];
         gather(&mut stage[0], &tets[..LANES.min(nt)], x);
         let (mut k0, mut i) = (0, 0);
         while k0 < nt {
@@ -76,40 +85,35 @@ simd! {
             if k1 < nt {
                 gather(&mut stage[1 - i], &tets[k1..(k1 + LANES).min(nt)], x);
             }
-            forces(c, &stage[i], &blocks[k0 / LANES], &tets[k0..k1], f);
+            forces(cc, &stage[i], &blocks[k0 / LANES], &tets[k0..k1], f);
             k0 = k1;
             i = 1 - i;
         }
     }
 }
 
-/// The corners `p[a][r]` of a block's tets, lane by lane (idle lanes repeat the
-/// first tet).
+/// The edge vectors `ds[3 r + col] = (x_{col+1} - x_0)[r]` of a block's tets, lane by
+/// lane, differences in `f64` rounded to `f32` (idle lanes repeat the first tet).
 #[inline(always)]
-fn gather(p: &mut [[Lanes; 3]; 4], tets: &[[u32; 4]], x: &[Vec3]) {
+fn gather(ds: &mut [Lanes; 9], tets: &[[u32; 4]], x: &[Vec3]) {
     for l in 0..LANES {
         let t = tets[source(l, tets.len())];
-        for (a, pa) in p.iter_mut().enumerate() {
-            let q = x[t[a] as usize];
+        let x0 = x[t[0] as usize];
+        for col in 0..3 {
+            let d = x[t[col + 1] as usize] - x0;
             for r in 0..3 {
-                pa[r].0[l] = q[r];
+                ds[3 * r + col].0[l] = d[r] as f32;
             }
         }
     }
 }
 
-/// The forces of a block's `tets.len()` tets, added into `f`.
+/// The forces of a block's `tets.len()` tets, added into `f`; `c` is `mu'`,
+/// `lambda'` and `alpha` in `f32`.
 #[inline(always)]
-fn forces(
-    c: &Coefficients,
-    p: &[[Lanes; 3]; 4],
-    blk: &TetBlock,
-    tets: &[[u32; 4]],
-    f: &mut [Vec3],
-) {
+fn forces(c: [f32; 3], ds: &[Lanes; 9], blk: &TetBlock, tets: &[[u32; 4]], f: &mut [Vec3]) {
     let b = &blk.b;
-    // Ds = [x1 - x0, x2 - x0, x3 - x0] (ds[3 r + col]), F = Ds Dm^-1.
-    let ds: [Lanes; 9] = array(|e| p[e % 3 + 1][e / 3] - p[0][e / 3]);
+    // F = Ds Dm^-1 (Ds = [x1 - x0, x2 - x0, x3 - x0], ds[3 r + col]).
     let fm: [Lanes; 9] = array(|e| {
         let (r, cc) = (e / 3, e % 3);
         dot3(
@@ -137,8 +141,8 @@ fn forces(
     }
     let j = dot3(fm[0], cof[0], fm[3], cof[3], fm[6], cof[6]);
     let one = Lanes::splat(1.0);
-    let sa = Lanes::splat(c.mu) * (one - one / (ic + one));
-    let sb = Lanes::splat(c.lambda) * (j - Lanes::splat(c.alpha));
+    let sa = Lanes::splat(c[0]) * (one - one / (ic + one));
+    let sb = Lanes::splat(c[1]) * (j - Lanes::splat(c[2]));
     let pm: [Lanes; 9] = array(|e| fm[e] * sa + cof[e] * sb);
     // H = -V0 P Dm^-T: its columns are the forces on corners 1 to 3.
     let nv = -blk.v0;
@@ -155,7 +159,13 @@ fn forces(
         d * nv
     });
     for (l, t) in tets.iter().enumerate() {
-        let col = |cc: usize| Vec3::new(hm[cc].0[l], hm[3 + cc].0[l], hm[6 + cc].0[l]);
+        let col = |cc: usize| {
+            Vec3::new(
+                f64::from(hm[cc].0[l]),
+                f64::from(hm[3 + cc].0[l]),
+                f64::from(hm[6 + cc].0[l]),
+            )
+        };
         let (f1, f2, f3) = (col(0), col(1), col(2));
         f[t[0] as usize] -= f1 + f2 + f3;
         f[t[1] as usize] += f1;

@@ -131,8 +131,16 @@ fn rigid_motion_gives_no_force() {
             .iter()
             .map(|v| v.norm())
             .fold(0.0, f64::max);
+        // The explicit Neo-Hookean forces come from the f32 lane kernel: F is
+        // rounded to about 1e-7 an entry, against the stretch's 1e-2 (the kernel's
+        // docs); the corotated ones are f64.
+        let tol = if model == FemModel::NeoHookean {
+            2e-5
+        } else {
+            1e-9
+        };
         assert!(
-            fmax < 1e-9 * fref,
+            fmax < tol * fref,
             "{model:?}: rigid motion force {fmax:e} (1 % stretch {fref:e})"
         );
         assert!(

@@ -350,6 +350,24 @@ pub(super) fn count_unreadable_request(service: &str, e: &dyn std::fmt::Debug) {
     }
 }
 
+/// The next request `server` can read: each one it cannot read is counted
+/// ([`count_unreadable_request`], under the name `service`) and skipped.
+pub(super) async fn next_request<Req, Resp>(
+    server: &ros2_client::Server<Req, Resp>,
+    service: &str,
+) -> (ros2_client::RmwRequestId, Req)
+where
+    Req: ros2_client::Message + 'static,
+    Resp: ros2_client::Message + 'static,
+{
+    loop {
+        match server.async_receive_request().await {
+            Ok(r) => return r,
+            Err(e) => count_unreadable_request(service, &e),
+        }
+    }
+}
+
 /// Service and parameter requests this process could not read, so far.
 pub(super) fn unreadable_requests() -> u64 {
     REQUESTS_UNDECODABLE.load(std::sync::atomic::Ordering::Relaxed)
@@ -851,13 +869,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let tx = cmd_tx.clone();
         rt.spawn(async move {
             loop {
-                let (id, _req) = match reset_server.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        count_unreadable_request("reset", &e);
-                        continue;
-                    }
-                };
+                let (id, _req) = next_request(&reset_server, "reset").await;
                 let resp = ask_loop(&tx, Command::Reset).await;
                 let _ = reset_server.async_send_response(id, resp).await;
             }
@@ -865,13 +877,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         let tx = cmd_tx;
         rt.spawn(async move {
             loop {
-                let (id, req) = match pause_server.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        count_unreadable_request("pause", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = next_request(&pause_server, "pause").await;
                 let resp = ask_loop(&tx, |ack| Command::Pause(req.data, ack)).await;
                 let _ = pause_server.async_send_response(id, resp).await;
             }

@@ -328,13 +328,7 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let (id, req) = match list_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("list_parameters", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = super::node::next_request(&list_s, "list_parameters").await;
                 let result = list(&snapshot(&t), &req);
                 let _ = list_s
                     .async_send_response(id, ListParametersResponse { result })
@@ -346,13 +340,7 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let (id, req) = match get_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("get_parameters", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = super::node::next_request(&get_s, "get_parameters").await;
                 let tab = snapshot(&t);
                 let values = req
                     .names
@@ -372,13 +360,7 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let (id, req) = match types_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("get_parameter_types", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = super::node::next_request(&types_s, "get_parameter_types").await;
                 let tab = snapshot(&t);
                 let values = req
                     .names
@@ -399,13 +381,7 @@ pub fn serve(
         let t = table.clone();
         rt.spawn(async move {
             loop {
-                let (id, req) = match describe_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("describe_parameters", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = super::node::next_request(&describe_s, "describe_parameters").await;
                 let tab = snapshot(&t);
                 // As rclpy: an unknown name is an error; the reply is then empty.
                 let values = req
@@ -424,13 +400,7 @@ pub fn serve(
         let (t, tx, ev) = (table.clone(), to_loop.clone(), events.clone());
         rt.spawn(async move {
             loop {
-                let (id, req) = match set_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("set_parameters", &e);
-                        continue;
-                    }
-                };
+                let (id, req) = super::node::next_request(&set_s, "set_parameters").await;
                 let results = set(&t, &tx, &ev, &req, false).await;
                 let _ = set_s
                     .async_send_response(id, SetParametersResponse { results })
@@ -442,13 +412,8 @@ pub fn serve(
         let (t, tx, ev) = (table, to_loop, events);
         rt.spawn(async move {
             loop {
-                let (id, req) = match atomic_s.async_receive_request().await {
-                    Ok(r) => r,
-                    Err(e) => {
-                        super::node::count_unreadable_request("set_parameters_atomically", &e);
-                        continue;
-                    }
-                };
+                let (id, req) =
+                    super::node::next_request(&atomic_s, "set_parameters_atomically").await;
                 let results = set(&t, &tx, &ev, &req, true).await;
                 // The first refusal with a reason of its own (not "not set: another
                 // parameter ... was refused").

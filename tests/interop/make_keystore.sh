@@ -47,16 +47,15 @@ sign() { # XML P7S
     -signer "$ks/public/ca.cert.pem" -inkey "$ks/private/ca.key.pem"
 }
 
-cat > "$ks/enclaves/governance.xml" << 'EOF'
+# The domains both documents cover (SROS2's range; Cyclone DDS rejects 232).
+domains="<id_range><min>0</min><max>230</max></id_range>"
+cat > "$ks/enclaves/governance.xml" << EOF
 <?xml version="1.0" encoding="UTF-8"?>
 <dds xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://www.omg.org/spec/DDS-SECURITY/20170901/omg_shared_ca_governance.xsd">
   <domain_access_rules>
     <domain_rule>
       <domains>
-        <id_range>
-          <min>0</min>
-          <max>230</max>
-        </id_range>
+        $domains
       </domains>
       <allow_unauthenticated_participants>false</allow_unauthenticated_participants>
       <enable_join_access_control>true</enable_join_access_control>
@@ -102,10 +101,7 @@ for e in "$@"; do
       </validity>
       <allow_rule>
         <domains>
-          <id_range>
-            <min>0</min>
-            <max>230</max>
-          </id_range>
+          $domains
         </domains>
         <publish>
           <topics>

@@ -63,11 +63,12 @@ pub const FLUSH_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The uncompressed bytes after which the writer closes a chunk (the mcap crate's
 /// default is 1 MiB). Each chunk leaves an index entry (its offsets, times and one
-/// offset per channel in it, about 1.1 KB with 21 channels) in memory until the summary is
-/// written at the end, so a recording's memory grows with its chunks: with eight
-/// streamed tools (about 27 MB/s before compression) 1 MiB chunks came 27 times a
-/// second, about 1 MB of index a minute; at 4 MiB the flush interval sets the
-/// pace, 10 chunks a second (`palpate bench soak` measures what remains).
+/// offset per channel in it, about 1.1 KB in memory with 21 channels) for the summary
+/// written at the end: the mcap crate keeps them in memory, which grew a recording by
+/// about 40 MB an hour with eight streamed tools (about 27 MB/s before compression, 10
+/// chunks a second), so Palpate's patch of it (vendor/README.md) writes them to an
+/// unnamed file beside the recording as they come and copies them into the summary
+/// at the end. At 4 MiB the flush interval sets the pace, 10 chunks a second.
 pub const CHUNK_BYTES: u64 = 4 << 20;
 
 /// Name of the metadata record written at the start.
@@ -475,6 +476,17 @@ impl Recorder {
             .chunk_size(Some(CHUNK_BYTES))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(mcap_err)?;
+        // The chunk indexes go to an unnamed file beside the recording until the
+        // summary is written, so the writer's memory does not grow with the session.
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let spill = tempfile::tempfile_in(dir).map_err(|e| RecordError::Io {
+            path: format!("{} (the chunk-index file beside it)", pstr),
+            source: e,
+        })?;
+        w.spill_chunk_indexes(spill);
         let names = &session.names;
         let ns = &info.namespace;
         let mut topics = Vec::new();

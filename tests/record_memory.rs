@@ -1,22 +1,32 @@
-//! A recording's writer keeps flat memory however many chunks it closes: the mcap
-//! crate keeps every chunk's index (about 1 KB with 21 channels) until the summary is
-//! written, 40 MB an hour at the recorder's ten chunks a second; Palpate's patch of it
-//! (vendor/README.md, `Writer::spill_chunk_indexes`) writes them to a file instead.
-//! A global allocator counts the live heap bytes while a writer closes 20,000
+//! Recordings of any length in bounded memory, counted by a global allocator.
+//!
+//! Writing: the mcap crate keeps every chunk's index (about 1 KB with 21 channels)
+//! until the summary is written, 40 MB an hour at the recorder's ten chunks a second;
+//! Palpate's patch of it (vendor/README.md, `Writer::spill_chunk_indexes`) writes
+//! them to a file instead. The live heap is counted while a writer closes 20,000
 //! chunks; the file is then read back: every chunk is in the summary's index.
+//!
+//! Reading: `replay --verify` reads the recording as it goes (`replay/feed.rs`), so
+//! its peak heap is a fraction of the recording's messages, not all of them.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::sync::atomic::{AtomicIsize, Ordering};
+use std::sync::Mutex;
 
 struct Counting;
 
 static LIVE: AtomicIsize = AtomicIsize::new(0);
+static PEAK: AtomicIsize = AtomicIsize::new(0);
+/// The tests count one process-wide heap: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed);
+        let now =
+            LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed) + layout.size() as isize;
+        PEAK.fetch_max(now, Ordering::Relaxed);
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -88,6 +98,7 @@ fn write(path: &std::path::Path, spill: bool) -> (isize, isize) {
 
 #[test]
 fn a_recording_writer_spills_its_chunk_indexes_and_keeps_flat_memory() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let kept = dir.path().join("kept.mcap");
     let spilled = dir.path().join("spilled.mcap");
@@ -137,4 +148,54 @@ fn a_recording_writer_spills_its_chunk_indexes_and_keeps_flat_memory() {
     let c = palpate::record::read::read_file(&spilled).unwrap();
     assert!(c.complete && c.stopped.is_none());
     assert_eq!(c.messages.len(), CHUNKS * CHANNELS as usize);
+}
+
+#[test]
+fn a_verifying_replay_reads_the_recording_as_it_goes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("long.mcap");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    // 12 s of the demo press with every viewer topic: about 100 MB of messages.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_palpate"))
+        .args(["simulate", "--scene"])
+        .arg(root.join("launch_configs/scenes/box_demo.yaml"))
+        .args(["--steps", "12000", "--record"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (_, counts) = palpate::record::read::scan_file(&rec).unwrap();
+    let bytes: u64 = counts.per_channel.values().map(|e| e.1).sum();
+    assert!(
+        bytes > 60 << 20,
+        "the recording holds only {bytes} bytes of messages"
+    );
+    let before = LIVE.load(Ordering::Relaxed);
+    PEAK.store(before, Ordering::Relaxed);
+    let opt = palpate::replay::ReplayOptions {
+        verify: true,
+        ..Default::default()
+    };
+    let r = palpate::replay::replay(&rec, &opt).unwrap();
+    let peak = PEAK.load(Ordering::Relaxed) - before;
+    eprintln!(
+        "replay --verify of {} ticks: peak heap {:.1} MB for {:.1} MB of messages",
+        r.ticks,
+        peak as f64 / 1e6,
+        bytes as f64 / 1e6
+    );
+    assert!(r.divergence.is_none(), "{:?}", r.divergence);
+    assert_eq!(r.ticks, 12_000);
+    assert!(r.compared >= 24_000, "{} outputs compared", r.compared);
+    // Read whole, the messages alone would be `bytes`; as it goes, about a second
+    // of them (the look-ahead), two chunks and the session.
+    assert!(
+        (peak as u64) < bytes / 4,
+        "the replay's heap peaked {peak} bytes above its start, for {bytes} bytes of messages"
+    );
 }

@@ -4,8 +4,7 @@
 //!
 //! It starts `palpate serve` (this executable) on `box_8_probes` with recording on
 //! (without the viewer topics: the eight probes' shapes at 60 Hz would be most of
-//! the recording, 27 MB/s before compression, and the replay at the end reads the
-//! recording whole),
+//! the recording, 27 MB/s before compression),
 //! loopback only, in a domain of its own (the environment's `ROS_DOMAIN_ID` plus 100,
 //! at most 232), then the peers, `tests/interop/soak_rig.py`: independent Cyclone DDS
 //! clients (the Python binding, the DDS under rclpy) that stream eight probes at
@@ -175,9 +174,9 @@ pub struct SoakReport {
     pub replay_compared: usize,
     /// Where it diverged, if it did.
     pub replay_divergence: Option<String>,
-    /// Why the replay was not run, if it was not: the replay reads the recording
-    /// whole, and a long soak's may not fit in this machine's memory.
-    pub replay_skipped: Option<String>,
+    /// The bench process's peak resident memory after the replay (MB): the replay
+    /// reads the recording as it goes, so this stays far below the recording.
+    pub replay_hwm_mb: f64,
     /// Wall time of the replay (s).
     pub replay_s: f64,
 }
@@ -334,12 +333,15 @@ pub fn judge_samples(samples: &[Sample], seconds: f64, r: &mut SoakReport) {
     }
 }
 
-/// `MemAvailable` of `/proc/meminfo` (bytes).
-fn mem_available() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
+/// This process's peak resident memory, `VmHWM` of `/proc/self/status` (MB).
+fn own_hwm_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|t| {
+            let l = t.lines().find(|l| l.starts_with("VmHWM:"))?;
+            l.split_whitespace().nth(1)?.parse::<f64>().ok()
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 /// Runs a soak of `minutes` from the checkout at `root`, writing into `out`.
@@ -526,9 +528,10 @@ pub fn run(root: &Path, out: &Path, minutes: f64, python: &str) -> anyhow::Resul
         .unwrap_or_default();
     r.subscriber_visits = visits.len();
     r.subscriber_min_mesh_state = visits.iter().map(|v| u(v, "mesh_state")).min().unwrap_or(0);
-    // Inputs: every one the recorder queued must be in the file.
+    // Inputs: every one the recorder queued must be in the file (counted in one
+    // pass, nothing kept).
     {
-        let c = crate::record::read::read_file(&mcap)?;
+        let (c, counts) = crate::record::read::scan_file(&mcap)?;
         let names: Vec<String> = (0..TOOLS).map(|k| format!("probe{k}")).collect();
         let ns = "/palpate";
         let pose_topics: Vec<String> = (0..TOOLS)
@@ -537,49 +540,33 @@ pub fn run(root: &Path, out: &Path, minutes: f64, python: &str) -> anyhow::Resul
         let mut inputs: Vec<String> = pose_topics.clone();
         inputs.push(topic_name(ns, &names, Topic::Events));
         inputs.extend((0..TOOLS).map(|k| topic_name(ns, &names, Topic::Haptic(k))));
-        let ids = |topics: &[String]| -> Vec<u16> {
-            topics.iter().filter_map(|t| c.channel_id(t)).collect()
+        let on = |topics: &[String]| -> u64 {
+            topics
+                .iter()
+                .filter_map(|t| c.channel_id(t))
+                .map(|id| counts.on(id))
+                .sum()
         };
-        let (pose_ids, input_ids) = (ids(&pose_topics), ids(&inputs));
-        r.poses_recorded = c
-            .messages
-            .iter()
-            .filter(|m| pose_ids.contains(&m.channel))
-            .count() as u64;
-        r.inputs_recorded = c
-            .messages
-            .iter()
-            .filter(|m| input_ids.contains(&m.channel))
-            .count() as u64;
+        r.poses_recorded = on(&pose_topics);
+        r.inputs_recorded = on(&inputs);
     }
     r.poses_not_delivered = r.poses_sent as i64 - r.poses_recorded as i64;
     r.inputs_lost = r.inputs_queued as i64 - r.inputs_recorded as i64;
-    // Replay: the whole session again, every output compared; it holds the file
-    // and its messages decompressed (and about 64 bytes a message beside them),
-    // which must fit in half of the memory available.
-    let need = r.recording_bytes + u(rec, "payload_bytes") + 64 * u(rec, "messages");
-    let have = mem_available().unwrap_or(u64::MAX);
-    if need > have / 2 {
-        r.replay_skipped = Some(format!(
-            "the replay would hold about {:.1} GB of the {:.1} GB available; verify the recording with `palpate replay {} --verify` on a machine with more memory",
-            need as f64 / 1e9,
-            have as f64 / 1e9,
-            mcap.display()
-        ));
-    } else {
-        let t = Instant::now();
-        let rep = crate::replay::replay(
-            &mcap,
-            &crate::replay::ReplayOptions {
-                verify: true,
-                ..Default::default()
-            },
-        )?;
-        r.replay_s = t.elapsed().as_secs_f64();
-        r.replay_ticks = rep.ticks;
-        r.replay_compared = rep.compared;
-        r.replay_divergence = rep.divergence.map(|d| d.to_string());
-    }
+    // Replay: the whole session again, every output compared, the file read as the
+    // replay goes (replay/feed.rs).
+    let t = Instant::now();
+    let rep = crate::replay::replay(
+        &mcap,
+        &crate::replay::ReplayOptions {
+            verify: true,
+            ..Default::default()
+        },
+    )?;
+    r.replay_s = t.elapsed().as_secs_f64();
+    r.replay_ticks = rep.ticks;
+    r.replay_compared = rep.compared;
+    r.replay_divergence = rep.divergence.map(|d| d.to_string());
+    r.replay_hwm_mb = own_hwm_mb();
     write(out, &samples, &r)?;
     Ok(r)
 }

@@ -360,8 +360,7 @@ pub fn run(
             outln!("outputs     {} wrenches received, {} dropped by the publisher, {} decimated by the recorder (its backlog at most {:.1} MB); recording {:.1} MB{}", r.wrenches_received, r.outputs_dropped, r.recording_decimated, r.recording_backlog_peak_bytes as f64 / 1e6, r.recording_bytes as f64 / 1e6, r.recording_error.as_ref().map(|e| format!(", stopped: {e}")).unwrap_or_default());
             outln!("peers       {} of {} service calls answered; the subscriber came {} times, at least {} mesh states each", r.service_answered, r.service_calls, r.subscriber_visits, r.subscriber_min_mesh_state);
             match &r.replay_divergence {
-                None if r.replay_skipped.is_some() => outln!("replay      not run: {}", r.replay_skipped.as_deref().unwrap_or_default()),
-                None => outln!("replay      verifies: {} ticks, {} outputs compared bit for bit ({:.0} s)", r.replay_ticks, r.replay_compared, r.replay_s),
+                None => outln!("replay      verifies: {} ticks, {} outputs compared bit for bit ({:.0} s, the bench's peak RSS after it {:.0} MB)", r.replay_ticks, r.replay_compared, r.replay_s, r.replay_hwm_mb),
                 Some(d) => outln!("replay      DIVERGES at {d}"),
             }
         }

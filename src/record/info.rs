@@ -1,13 +1,14 @@
 //! `palpate mcap info FILE`: channels with their types and counts, duration,
-//! attachments and metadata, for complete and truncated files alike.
+//! attachments and metadata, for complete and truncated files alike, in one pass of
+//! bounded memory (messages are counted, not kept).
 
-use super::read::{read_file, ReadError};
+use super::read::{scan_file, ReadError};
 use std::fmt::Write;
 use std::path::Path;
 
 /// The report as text.
 pub fn info(path: &Path) -> Result<String, ReadError> {
-    let c = read_file(path)?;
+    let (c, counts) = scan_file(path)?;
     let mut s = String::new();
     let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     let _ = writeln!(
@@ -25,33 +26,23 @@ pub fn info(path: &Path) -> Result<String, ReadError> {
             (None, false) => "no footer: cut short (palpate mcap recover IN OUT indexes it)".into(),
             (Some(e), _) => format!(
                 "damaged after {} messages ({e}); palpate mcap recover IN OUT keeps what is before",
-                c.messages.len()
+                counts.messages
             ),
         }
     );
-    let (t0, t1) = c.messages.iter().fold((u64::MAX, 0u64), |(a, b), m| {
-        (a.min(m.log_time), b.max(m.log_time))
-    });
-    if t1 >= t0 {
+    if let Some((t0, t1)) = counts.log_times {
         let _ = writeln!(
             s,
             "duration:  {:.3} s ({} messages)",
             (t1 - t0) as f64 * 1e-9,
-            c.messages.len()
+            counts.messages
         );
     } else {
         let _ = writeln!(s, "duration:  0 s (no messages)");
     }
     let _ = writeln!(s, "channels:");
-    // Messages and bytes per channel, in one pass.
-    let mut per: std::collections::BTreeMap<u16, (usize, usize)> = Default::default();
-    for m in &c.messages {
-        let e = per.entry(m.channel).or_default();
-        e.0 += 1;
-        e.1 += m.data.len();
-    }
     for (id, ch) in &c.channels {
-        let (n, bytes) = per.get(id).copied().unwrap_or_default();
+        let (n, bytes) = counts.per_channel.get(id).copied().unwrap_or_default();
         let _ = writeln!(
             s,
             "  {:>3}  {:<34} {:<38} {:>8} msgs {:>10.1} kB  ({})",

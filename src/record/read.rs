@@ -1,8 +1,11 @@
-//! Reading a recording whole, complete or cut short: every record up to the first
-//! that is damaged or missing, chunks decompressed. `mcap info`, `mcap recover` and
-//! `replay` all read through here.
+//! Reading a recording, complete or cut short: every record up to the first that is
+//! damaged or missing, chunks decompressed. [`Stream`] yields the records one at a
+//! time (a chunk decompressed when it is reached), so `mcap info`, `mcap recover` and
+//! `replay` read an hour-long recording in bounded memory; [`read_file`] collects a
+//! small file whole.
 
 use std::collections::BTreeMap;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// A schema.
@@ -128,14 +131,369 @@ impl Contents {
     }
 }
 
-/// Reads every record of an MCAP file that can be read.
+/// Reads every record of an MCAP file that can be read, messages into memory: for
+/// small files and tests; a long recording is read with [`Stream`].
 pub fn read_file(path: &Path) -> Result<Contents, ReadError> {
-    let pstr = path.display().to_string();
-    let buf = std::fs::read(path).map_err(|e| ReadError::Io {
-        path: pstr.clone(),
-        source: e,
-    })?;
-    read_bytes(&buf).map_err(|msg| ReadError::NotMcap { path: pstr, msg })
+    Ok(collect(Stream::open(path)?))
+}
+
+/// Every item of `st`, into memory.
+fn collect<R: Read>(mut st: Stream<R>) -> Contents {
+    let mut c = Contents::default();
+    for it in st.by_ref() {
+        c.add(it);
+    }
+    c.finish(&st);
+    c
+}
+
+/// As [`read_file`] without the messages: the header, schemas, channels,
+/// attachments and metadata, the messages' count and log times per channel, and
+/// whether the file is complete, in one pass of bounded memory (one chunk at a time).
+pub fn scan_file(path: &Path) -> Result<(Contents, Counts), ReadError> {
+    let mut st = Stream::open(path)?;
+    let mut c = Contents::default();
+    let mut n = Counts::default();
+    for it in st.by_ref() {
+        match it {
+            Item::Message(m) => n.add(&m),
+            it => c.add(it),
+        }
+    }
+    c.finish(&st);
+    Ok((c, n))
+}
+
+/// Messages per channel, as [`scan_file`] counts them.
+#[derive(Debug, Clone, Default)]
+pub struct Counts {
+    /// Per channel: messages, their bytes.
+    pub per_channel: BTreeMap<u16, (u64, u64)>,
+    /// Messages in all.
+    pub messages: u64,
+    /// Least and greatest log time (ns), `None` without messages.
+    pub log_times: Option<(u64, u64)>,
+}
+
+impl Counts {
+    fn add(&mut self, m: &MessageRec) {
+        let e = self.per_channel.entry(m.channel).or_default();
+        e.0 += 1;
+        e.1 += m.data.len() as u64;
+        self.messages += 1;
+        let (a, b) = self.log_times.unwrap_or((m.log_time, m.log_time));
+        self.log_times = Some((a.min(m.log_time), b.max(m.log_time)));
+    }
+    /// The messages on channel `id`.
+    pub fn on(&self, id: u16) -> u64 {
+        self.per_channel.get(&id).map_or(0, |e| e.0)
+    }
+}
+
+impl Contents {
+    fn add(&mut self, it: Item) {
+        match it {
+            Item::Header { profile, library } => {
+                self.profile = profile;
+                self.library = library;
+            }
+            Item::Schema(id, s) => {
+                self.schemas.insert(id, s);
+            }
+            Item::Channel(id, ch) => {
+                self.channels.insert(id, ch);
+            }
+            Item::Message(m) => self.messages.push(m),
+            Item::Attachment(a) => self.attachments.push(a),
+            Item::Metadata(name, m) => self.metadata.push((name, m)),
+        }
+    }
+    fn finish<R: Read>(&mut self, st: &Stream<R>) {
+        self.complete = st.complete();
+        self.stopped = st.stopped().map(str::to_string);
+    }
+}
+
+/// One record of a file, as [`Stream`] yields them.
+#[derive(Debug, Clone)]
+pub enum Item {
+    /// The header.
+    Header {
+        /// Profile (`ros2`).
+        profile: String,
+        /// Library that wrote it.
+        library: String,
+    },
+    /// A schema, the first time its id is met.
+    Schema(u16, SchemaRec),
+    /// A channel, the first time its id is met.
+    Channel(u16, ChannelRec),
+    /// A message (data section only).
+    Message(MessageRec),
+    /// An attachment (data section only).
+    Attachment(AttachmentRec),
+    /// A metadata record, name and map (data section only).
+    Metadata(String, BTreeMap<String, String>),
+}
+
+/// The records of an MCAP file in file order, read one at a time with a chunk
+/// decompressed when it is reached: memory bounded by the largest record or chunk,
+/// not by the file. It stops at the first damaged record, with [`Stream::stopped`]
+/// saying which and why; what came before was yielded. Schema and channel records
+/// repeat in a file (in chunks, in the summary): each id is yielded once, the first.
+///
+/// The records are read by Palpate itself, not by the `mcap` crate's reader, which
+/// trusts lengths inside chunks (a 115-byte file could make it panic, abort or take
+/// 3 GB): every length is checked against what remains of the file or the chunk
+/// before anything is allocated, and a chunk is decompressed only up to its declared
+/// size and [`MAX_CHUNK_BYTES`].
+pub struct Stream<R> {
+    src: R,
+    /// File offset of the next record.
+    pos: u64,
+    /// File length.
+    len: u64,
+    /// The chunk being read: its records, the position in them, its file offset.
+    chunk: Option<(Vec<u8>, usize, u64)>,
+    in_summary: bool,
+    done: bool,
+    ends_with_magic: bool,
+    stopped: Option<String>,
+    schemas: std::collections::BTreeSet<u16>,
+    channels: std::collections::BTreeSet<u16>,
+}
+
+impl Stream<std::io::BufReader<std::fs::File>> {
+    /// Opens `path`; `Err` when it cannot be read or does not start as MCAP.
+    pub fn open(path: &Path) -> Result<Self, ReadError> {
+        let pstr = path.display().to_string();
+        let io = |e| ReadError::Io {
+            path: pstr.clone(),
+            source: e,
+        };
+        let mut f = std::fs::File::open(path).map_err(io)?;
+        let len = f.metadata().map_err(io)?.len();
+        let mut tail = [0u8; 8];
+        let ends = len >= 16
+            && f.seek(SeekFrom::End(-8)).is_ok()
+            && f.read_exact(&mut tail).is_ok()
+            && tail == mcap::MAGIC;
+        f.seek(SeekFrom::Start(0)).map_err(io)?;
+        Stream::new(std::io::BufReader::with_capacity(1 << 20, f), len, ends)
+            .map_err(|msg| ReadError::NotMcap { path: pstr, msg })
+    }
+}
+
+impl<'a> Stream<std::io::Cursor<&'a [u8]>> {
+    /// Reads from memory.
+    pub fn from_bytes(buf: &'a [u8]) -> Result<Self, String> {
+        let ends = buf.len() >= 16 && &buf[buf.len() - 8..] == mcap::MAGIC;
+        Stream::new(std::io::Cursor::new(buf), buf.len() as u64, ends)
+    }
+}
+
+impl<R: Read> Stream<R> {
+    fn new(mut src: R, len: u64, ends_with_magic: bool) -> Result<Self, String> {
+        let mut magic = [0u8; 8];
+        if len < 8 || src.read_exact(&mut magic).is_err() || magic != mcap::MAGIC {
+            return Err("it does not start with the MCAP magic".into());
+        }
+        Ok(Stream {
+            src,
+            pos: 8,
+            len,
+            chunk: None,
+            in_summary: false,
+            done: false,
+            ends_with_magic,
+            stopped: None,
+            schemas: Default::default(),
+            channels: Default::default(),
+        })
+    }
+
+    /// Whether the file ends with a footer and the end magic, and nothing in it was
+    /// found damaged (so far: final once the stream has ended).
+    pub fn complete(&self) -> bool {
+        self.ends_with_magic && self.stopped.is_none()
+    }
+
+    /// Why reading stopped before the end, for a damaged or truncated file.
+    pub fn stopped(&self) -> Option<&str> {
+        self.stopped.as_deref()
+    }
+
+    fn stop(&mut self, msg: String) -> Option<Item> {
+        self.stopped = Some(msg);
+        self.done = true;
+        self.chunk = None;
+        None
+    }
+
+    /// The next record of the file itself (not inside a chunk): opcode, body, offset.
+    fn next_outer(&mut self) -> Result<Option<(u8, Vec<u8>, u64)>, String> {
+        let pos = self.pos;
+        let left = self.len - pos;
+        if left == 0 {
+            return Ok(None);
+        }
+        let mut head = [0u8; 9];
+        if left < 9 {
+            let mut rest = vec![0u8; left as usize];
+            if left == 8 && self.src.read_exact(&mut rest).is_ok() && rest == mcap::MAGIC {
+                return Ok(None); // the end magic after the footer
+            }
+            return Err(format!(
+                "the data ends inside a record header at byte {pos} ({left} bytes left)"
+            ));
+        }
+        self.src
+            .read_exact(&mut head)
+            .map_err(|e| format!("record at byte {pos}: {e}"))?;
+        let opcode = head[0];
+        let n = u64::from_le_bytes(head[1..9].try_into().unwrap());
+        if n > left - 9 {
+            return Err(format!(
+                "record at byte {pos} (opcode 0x{opcode:02x}) declares {n} bytes, only {} follow",
+                left - 9
+            ));
+        }
+        let mut body = vec![0u8; n as usize];
+        self.src
+            .read_exact(&mut body)
+            .map_err(|e| format!("record at byte {pos} (opcode 0x{opcode:02x}): {e}"))?;
+        self.pos += 9 + n;
+        Ok(Some((opcode, body, pos)))
+    }
+
+    /// Turns one record (not a chunk) into an item; `Ok(None)` for one that yields
+    /// nothing (an index, statistics, a repeated schema or channel, the summary's).
+    fn item(&mut self, opcode: u8, body: &[u8]) -> Result<Option<Item>, String> {
+        let mut f = Fields::new(body);
+        let in_summary = self.in_summary;
+        Ok(match opcode {
+            op::HEADER => Some(Item::Header {
+                profile: f.string("profile")?,
+                library: f.string("library")?,
+            }),
+            op::SCHEMA => {
+                let id = f.u16("schema id")?;
+                let name = f.string("schema name")?;
+                let encoding = f.string("schema encoding")?;
+                let data = f.bytes_u32("schema data")?.to_vec();
+                self.schemas.insert(id).then_some(Item::Schema(
+                    id,
+                    SchemaRec {
+                        name,
+                        encoding,
+                        data,
+                    },
+                ))
+            }
+            op::CHANNEL => {
+                let id = f.u16("channel id")?;
+                let schema_id = f.u16("schema id")?;
+                let topic = f.string("topic")?;
+                let encoding = f.string("message encoding")?;
+                let metadata = f.string_map("channel metadata")?;
+                self.channels.insert(id).then_some(Item::Channel(
+                    id,
+                    ChannelRec {
+                        topic,
+                        schema_id,
+                        encoding,
+                        metadata,
+                    },
+                ))
+            }
+            op::MESSAGE if !in_summary => Some(Item::Message(MessageRec {
+                channel: f.u16("channel id")?,
+                sequence: f.u32("sequence")?,
+                log_time: f.u64("log time")?,
+                publish_time: f.u64("publish time")?,
+                data: f.rest().to_vec(),
+            })),
+            op::ATTACHMENT if !in_summary => {
+                let log_time = f.u64("log time")?;
+                let create_time = f.u64("create time")?;
+                let name = f.string("attachment name")?;
+                let media_type = f.string("media type")?;
+                let data = f.bytes_u64("attachment data")?.to_vec();
+                Some(Item::Attachment(AttachmentRec {
+                    name,
+                    media_type,
+                    log_time,
+                    create_time,
+                    data,
+                }))
+            }
+            op::METADATA if !in_summary => {
+                let name = f.string("metadata name")?;
+                let m = f.string_map("metadata")?;
+                Some(Item::Metadata(name, m))
+            }
+            _ => None,
+        })
+    }
+}
+
+impl<R: Read> Iterator for Stream<R> {
+    type Item = Item;
+
+    fn next(&mut self) -> Option<Item> {
+        loop {
+            if self.done {
+                return None;
+            }
+            // Inside a chunk: its next record.
+            if let Some((data, pos, at)) = self.chunk.take() {
+                match next_record(&data, pos) {
+                    None => continue,
+                    Some(Err(e)) => return self.stop(format!("chunk at byte {at}: {e}")),
+                    Some(Ok((op, range, next))) => {
+                        let r = self.item(op, &data[range]);
+                        self.chunk = Some((data, next, at));
+                        match r {
+                            Ok(Some(it)) => return Some(it),
+                            Ok(None) => continue,
+                            Err(e) => {
+                                return self.stop(format!(
+                                "chunk at byte {at}: record at byte {pos} (opcode 0x{op:02x}): {e}"
+                            ))
+                            }
+                        }
+                    }
+                }
+            }
+            let (opcode, body, at) = match self.next_outer() {
+                Ok(Some(r)) => r,
+                Ok(None) => {
+                    self.done = true;
+                    return None;
+                }
+                Err(e) => return self.stop(e),
+            };
+            match opcode {
+                op::FOOTER => {
+                    self.done = true;
+                    return None;
+                }
+                op::CHUNK => match chunk_records(&body) {
+                    Ok(d) => self.chunk = Some((d, 0, at)),
+                    Err(e) => return self.stop(format!("chunk at byte {at}: {e}")),
+                },
+                op::DATA_END => self.in_summary = true,
+                _ => match self.item(opcode, &body) {
+                    Ok(Some(it)) => return Some(it),
+                    Ok(None) => {}
+                    Err(e) => {
+                        return self
+                            .stop(format!("record at byte {at} (opcode 0x{opcode:02x}): {e}"))
+                    }
+                },
+            }
+        }
+    }
 }
 
 /// The most bytes one chunk may decompress to. Palpate's writer closes a chunk every
@@ -221,40 +579,33 @@ mod op {
     pub const DATA_END: u8 = 0x0F;
 }
 
-/// The records of `data` (the file after its magic, or a chunk's records), each
-/// `(opcode, body, offset of the record in data)`; a length that runs past the end
-/// stops it with an error naming the record.
-fn records(data: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8], usize), String>> + '_ {
-    let mut pos = 0usize;
-    let mut failed = false;
-    std::iter::from_fn(move || {
-        if failed || pos >= data.len() {
-            return None;
-        }
-        let left = data.len() - pos;
-        if &data[pos..] == mcap::MAGIC {
-            return None; // the end magic after the footer
-        }
-        if left < 9 {
-            failed = true;
-            return Some(Err(format!(
-                "the data ends inside a record header at byte {pos} ({left} bytes left)"
-            )));
-        }
-        let opcode = data[pos];
-        let len = u64::from_le_bytes(data[pos + 1..pos + 9].try_into().unwrap());
-        if len > (left - 9) as u64 {
-            failed = true;
-            return Some(Err(format!(
-                "record at byte {pos} (opcode 0x{opcode:02x}) declares {len} bytes, only {} follow",
-                left - 9
-            )));
-        }
-        let body = &data[pos + 9..pos + 9 + len as usize];
-        let at = pos;
-        pos += 9 + len as usize;
-        Some(Ok((opcode, body, at)))
-    })
+/// The record of a chunk's `data` at `pos`: `(opcode, body range, next position)`;
+/// a length that runs past the end is an error naming the record.
+#[allow(clippy::type_complexity)]
+fn next_record(
+    data: &[u8],
+    pos: usize,
+) -> Option<Result<(u8, std::ops::Range<usize>, usize), String>> {
+    if pos >= data.len() {
+        return None;
+    }
+    let left = data.len() - pos;
+    if left < 9 {
+        return Some(Err(format!(
+            "the data ends inside a record header at byte {pos} ({left} bytes left)"
+        )));
+    }
+    let opcode = data[pos];
+    let len = u64::from_le_bytes(data[pos + 1..pos + 9].try_into().unwrap());
+    if len > (left - 9) as u64 {
+        return Some(Err(format!(
+            "record at byte {pos} (opcode 0x{opcode:02x}) declares {len} bytes, only {} follow",
+            left - 9
+        )));
+    }
+    let body = pos + 9..pos + 9 + len as usize;
+    let next = body.end;
+    Some(Ok((opcode, body, next)))
 }
 
 /// A chunk's records, decompressed and checked against its declared size and CRC.
@@ -306,135 +657,6 @@ fn chunk_records(body: &[u8]) -> Result<Vec<u8>, String> {
 }
 
 /// As [`read_file`], from bytes; `Err` only when the start is not MCAP.
-///
-/// The records are read by Palpate itself, not by the `mcap` crate's reader, which
-/// trusts lengths inside chunks (a 115-byte file could make it panic, abort or take
-/// 3 GB): every length is checked against what remains of the file or the chunk,
-/// and a chunk is decompressed only up to its declared size and
-/// [`MAX_CHUNK_BYTES`]. Reading stops at the first damaged record, with
-/// [`Contents::stopped`] saying which and why; what was read before it is kept.
 pub fn read_bytes(buf: &[u8]) -> Result<Contents, String> {
-    if buf.len() < 8 || &buf[..8] != mcap::MAGIC {
-        return Err("it does not start with the MCAP magic".into());
-    }
-    let mut c = Contents {
-        complete: buf.len() >= 16 && &buf[buf.len() - 8..] == mcap::MAGIC,
-        ..Default::default()
-    };
-    let data = &buf[8..];
-    let mut in_summary = false;
-    'file: for r in records(data) {
-        let (opcode, body, at) = match r {
-            Ok(r) => r,
-            Err(e) => {
-                stop(&mut c, e);
-                break;
-            }
-        };
-        let at = at + 8;
-        if opcode == op::FOOTER {
-            break;
-        }
-        if opcode == op::CHUNK {
-            let inner = match chunk_records(body) {
-                Ok(d) => d,
-                Err(e) => {
-                    stop(&mut c, format!("chunk at byte {at}: {e}"));
-                    break;
-                }
-            };
-            for r in records(&inner) {
-                let res = r.and_then(|(op, b, off)| {
-                    record(&mut c, op, b, in_summary)
-                        .map_err(|e| format!("record at byte {off} (opcode 0x{op:02x}): {e}"))
-                });
-                if let Err(e) = res {
-                    stop(&mut c, format!("chunk at byte {at}: {e}"));
-                    break 'file;
-                }
-            }
-            continue;
-        }
-        if opcode == op::DATA_END {
-            in_summary = true;
-            continue;
-        }
-        if let Err(e) = record(&mut c, opcode, body, in_summary) {
-            stop(
-                &mut c,
-                format!("record at byte {at} (opcode 0x{opcode:02x}): {e}"),
-            );
-            break;
-        }
-    }
-    Ok(c)
-}
-
-/// Marks `c` as damaged at the record `msg` names.
-fn stop(c: &mut Contents, msg: String) {
-    c.stopped = Some(msg);
-    c.complete = false;
-}
-
-/// Adds one record (not a chunk) to `c`.
-fn record(c: &mut Contents, opcode: u8, body: &[u8], in_summary: bool) -> Result<(), String> {
-    let mut f = Fields::new(body);
-    match opcode {
-        op::HEADER => {
-            c.profile = f.string("profile")?;
-            c.library = f.string("library")?;
-        }
-        op::SCHEMA => {
-            let id = f.u16("schema id")?;
-            let name = f.string("schema name")?;
-            let encoding = f.string("schema encoding")?;
-            let data = f.bytes_u32("schema data")?.to_vec();
-            c.schemas.entry(id).or_insert(SchemaRec {
-                name,
-                encoding,
-                data,
-            });
-        }
-        op::CHANNEL => {
-            let id = f.u16("channel id")?;
-            let schema_id = f.u16("schema id")?;
-            let topic = f.string("topic")?;
-            let encoding = f.string("message encoding")?;
-            let metadata = f.string_map("channel metadata")?;
-            c.channels.entry(id).or_insert(ChannelRec {
-                topic,
-                schema_id,
-                encoding,
-                metadata,
-            });
-        }
-        op::MESSAGE if !in_summary => c.messages.push(MessageRec {
-            channel: f.u16("channel id")?,
-            sequence: f.u32("sequence")?,
-            log_time: f.u64("log time")?,
-            publish_time: f.u64("publish time")?,
-            data: f.rest().to_vec(),
-        }),
-        op::ATTACHMENT if !in_summary => {
-            let log_time = f.u64("log time")?;
-            let create_time = f.u64("create time")?;
-            let name = f.string("attachment name")?;
-            let media_type = f.string("media type")?;
-            let data = f.bytes_u64("attachment data")?.to_vec();
-            c.attachments.push(AttachmentRec {
-                name,
-                media_type,
-                log_time,
-                create_time,
-                data,
-            });
-        }
-        op::METADATA if !in_summary => {
-            let name = f.string("metadata name")?;
-            let m = f.string_map("metadata")?;
-            c.metadata.push((name, m));
-        }
-        _ => {}
-    }
-    Ok(())
+    Ok(collect(Stream::from_bytes(buf)?))
 }

@@ -4,7 +4,8 @@
 //! attachments, metadata; the open chunk a killed writer leaves is lost (at most
 //! [`super::FLUSH_INTERVAL`] of recording).
 
-use super::read::{read_file, Contents, ReadError};
+use super::read::{Contents, Item, ReadError, Stream};
+use std::collections::BTreeSet;
 use std::io::BufWriter;
 use std::path::Path;
 
@@ -43,77 +44,164 @@ pub enum RecoverError {
     },
 }
 
-/// Writes `c` as a complete MCAP file (zstd chunks, full summary).
-pub fn write_contents(c: &Contents, out: &Path) -> Result<(), RecoverError> {
+type Writer = mcap::Writer<BufWriter<std::fs::File>>;
+
+/// A complete MCAP writer on `out` (zstd chunks, full summary, the chunk indexes
+/// spilled to an unnamed file beside it), with `c`'s profile and library.
+fn writer(profile: &str, library: &str, out: &Path) -> Result<Writer, RecoverError> {
     let werr = |e: &dyn std::fmt::Display| RecoverError::Write {
         path: out.display().to_string(),
         msg: e.to_string(),
     };
     let file = std::fs::File::create(out).map_err(|e| werr(&e))?;
     let mut w = mcap::WriteOptions::new()
-        .profile(c.profile.clone())
-        .library(if c.library.is_empty() {
+        .profile(profile)
+        .library(if library.is_empty() {
             format!("palpate {}", env!("CARGO_PKG_VERSION"))
         } else {
-            c.library.clone()
+            library.to_string()
         })
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(0)
         .create(BufWriter::new(file))
         .map_err(|e| werr(&e))?;
-    for (id, s) in &c.schemas {
-        w.add_schema_with_id(*id, &s.name, &s.encoding, &s.data)
-            .map_err(|e| werr(&e))?;
-    }
-    for (id, ch) in &c.channels {
-        w.add_channel_with_id(*id, ch.schema_id, &ch.topic, &ch.encoding, &ch.metadata)
-            .map_err(|e| werr(&e))?;
-    }
-    for a in &c.attachments {
-        w.attach(&mcap::Attachment {
+    let dir = match out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    w.spill_chunk_indexes(tempfile::tempfile_in(dir).map_err(|e| werr(&e))?);
+    Ok(w)
+}
+
+/// The schemas and channels a copy has written, by id.
+#[derive(Default)]
+struct Known {
+    schemas: BTreeSet<u16>,
+    channels: BTreeSet<u16>,
+}
+
+/// Writes one item of a file being copied; messages of a channel not yet seen are
+/// left out, as a reader could not decode them.
+fn write_item(w: &mut Writer, it: &Item, known: &mut Known) -> Result<(), mcap::McapError> {
+    let Known { schemas, channels } = known;
+    match it {
+        Item::Header { .. } => {}
+        Item::Schema(id, s) => {
+            w.add_schema_with_id(*id, &s.name, &s.encoding, &s.data)?;
+            schemas.insert(*id);
+        }
+        Item::Channel(id, ch) => {
+            // A channel whose schema has not come is left out with its messages.
+            if ch.schema_id == 0 || schemas.contains(&ch.schema_id) {
+                w.add_channel_with_id(*id, ch.schema_id, &ch.topic, &ch.encoding, &ch.metadata)?;
+                channels.insert(*id);
+            }
+        }
+        Item::Message(m) => {
+            if channels.contains(&m.channel) {
+                let h = mcap::records::MessageHeader {
+                    channel_id: m.channel,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                };
+                w.write_to_known_channel(&h, &m.data)?;
+            }
+        }
+        Item::Attachment(a) => w.attach(&mcap::Attachment {
             log_time: a.log_time,
             create_time: a.create_time,
             name: a.name.clone(),
             media_type: a.media_type.clone(),
             data: std::borrow::Cow::Borrowed(&a.data),
-        })
-        .map_err(|e| werr(&e))?;
-    }
-    for (name, m) in &c.metadata {
-        w.write_metadata(&mcap::records::Metadata {
+        })?,
+        Item::Metadata(name, m) => w.write_metadata(&mcap::records::Metadata {
             name: name.clone(),
             metadata: m.clone(),
-        })
-        .map_err(|e| werr(&e))?;
+        })?,
     }
-    for m in &c.messages {
-        if !c.channels.contains_key(&m.channel) {
-            continue;
-        }
-        let h = mcap::records::MessageHeader {
-            channel_id: m.channel,
-            sequence: m.sequence,
-            log_time: m.log_time,
-            publish_time: m.publish_time,
-        };
-        w.write_to_known_channel(&h, &m.data)
-            .map_err(|e| werr(&e))?;
+    Ok(())
+}
+
+/// Writes `c` as a complete MCAP file (zstd chunks, full summary).
+pub fn write_contents(c: &Contents, out: &Path) -> Result<(), RecoverError> {
+    let werr = |e: &dyn std::fmt::Display| RecoverError::Write {
+        path: out.display().to_string(),
+        msg: e.to_string(),
+    };
+    let mut w = writer(&c.profile, &c.library, out)?;
+    let mut known = Known::default();
+    let items = c
+        .schemas
+        .iter()
+        .map(|(id, s)| Item::Schema(*id, s.clone()))
+        .chain(
+            c.channels
+                .iter()
+                .map(|(id, ch)| Item::Channel(*id, ch.clone())),
+        )
+        .chain(c.attachments.iter().cloned().map(Item::Attachment))
+        .chain(
+            c.metadata
+                .iter()
+                .cloned()
+                .map(|(n, m)| Item::Metadata(n, m)),
+        )
+        .chain(c.messages.iter().cloned().map(Item::Message));
+    for it in items {
+        write_item(&mut w, &it, &mut known).map_err(|e| werr(&e))?;
     }
     w.finish().map_err(|e| werr(&e))?;
     Ok(())
 }
 
-/// Recovers `input` into `output`.
+/// Recovers `input` into `output`, record by record in file order (bounded memory:
+/// one chunk at a time).
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecoverError> {
-    let c = read_file(input)?;
-    write_contents(&c, output)?;
-    Ok(Recovered {
-        messages: c.messages.len(),
-        channels: c.channels.len(),
-        attachments: c.attachments.len(),
-        metadata: c.metadata.len(),
-        last_log_time: c.messages.iter().map(|m| m.log_time).max().unwrap_or(0),
-        was_complete: c.complete,
-        stopped: c.stopped,
-    })
+    let werr = |e: &dyn std::fmt::Display| RecoverError::Write {
+        path: output.display().to_string(),
+        msg: e.to_string(),
+    };
+    let mut st = Stream::open(input)?;
+    let mut w: Option<Writer> = None;
+    let mut known = Known::default();
+    let mut r = Recovered {
+        messages: 0,
+        channels: 0,
+        attachments: 0,
+        metadata: 0,
+        last_log_time: 0,
+        was_complete: false,
+        stopped: None,
+    };
+    for it in st.by_ref() {
+        if w.is_none() {
+            // The header comes first in any file that starts as MCAP.
+            let (profile, library) = match &it {
+                Item::Header { profile, library } => (profile.as_str(), library.as_str()),
+                _ => ("", ""),
+            };
+            w = Some(writer(profile, library, output)?);
+        }
+        let wr = w.as_mut().expect("made above");
+        write_item(wr, &it, &mut known).map_err(|e| werr(&e))?;
+        match &it {
+            Item::Message(m) if known.channels.contains(&m.channel) => {
+                r.messages += 1;
+                r.last_log_time = r.last_log_time.max(m.log_time);
+            }
+            Item::Channel(id, _) if known.channels.contains(id) => r.channels += 1,
+            Item::Attachment(_) => r.attachments += 1,
+            Item::Metadata(..) => r.metadata += 1,
+            _ => {}
+        }
+    }
+    let mut w = match w {
+        Some(w) => w,
+        None => writer("", "", output)?,
+    };
+    w.finish().map_err(|e| werr(&e))?;
+    r.was_complete = st.complete();
+    r.stopped = st.stopped().map(str::to_string);
+    Ok(r)
 }

@@ -20,15 +20,18 @@
 //! from a verified replay ([`replay_with`] hands it the session after each tick).
 
 pub mod export;
+mod feed;
 pub mod publish;
+
+use feed::Feed;
 
 use crate::haptic::local::{answer_at, Answerer, LocalModel, LOCAL_K_MAX};
 use crate::msgs::schema::{from_cdr, to_cdr};
 use crate::msgs::{
-    Clock, ContactState, CouplingState, DeformedMesh, HapticAnswer, LoopEvent, Marker, MarkerArray,
+    Clock, ContactState, CouplingState, DeformedMesh, HapticAnswer, Marker, MarkerArray,
     PoseStamped, TfMessage, WrenchStamped,
 };
-use crate::record::read::{read_file, Contents};
+use crate::record::read::{scan_file, Contents, Counts, Item, Stream};
 use crate::record::{
     self, wall_ns, Payload, Recorder, RecordingInfo, Topic, FILE_PREFIX, METADATA_NAME,
     SCENE_PREFIX,
@@ -289,31 +292,6 @@ fn recorded_timing(meta: &BTreeMap<String, String>, path: &str) -> Result<(f64, 
     Ok((dt, every))
 }
 
-/// The events of a Palpate recording, by tick, in recorded order.
-fn recorded_events(
-    c: &Contents,
-    ns: &str,
-    names: &[String],
-    path: &str,
-) -> Result<BTreeMap<u64, Vec<Event>>, ReplayError> {
-    let mut out: BTreeMap<u64, Vec<Event>> = BTreeMap::new();
-    let Some(id) = c.channel_id(&record::topic_name(ns, names, Topic::Events)) else {
-        return Ok(out);
-    };
-    for m in c.messages.iter().filter(|m| m.channel == id) {
-        let e = LoopEvent::from_cdr(&m.data).map_err(|e| ReplayError::Invalid {
-            path: path.into(),
-            msg: format!("loop event at log time {}: {e}", m.log_time),
-        })?;
-        let ev = Event::from_msg(&e, names).map_err(|e| ReplayError::Invalid {
-            path: path.into(),
-            msg: e.to_string(),
-        })?;
-        out.entry(e.tick).or_default().push(ev);
-    }
-    Ok(out)
-}
-
 /// The longest span of log times a foreign log's poses may cover (24 h): the replay
 /// steps through every tick of it.
 pub const MAX_FOREIGN_SPAN_NS: u64 = 24 * 3_600_000_000_000;
@@ -326,24 +304,24 @@ pub const MAX_FOREIGN_SPAN_NS: u64 = 24 * 3_600_000_000_000;
 /// message's sequence, a loop event's tick) beyond this is damage, not a longer
 /// session: it would otherwise decide how long the replay runs (one altered sequence
 /// number, 4 billion ticks).
-fn ticks_in_file(c: &Contents, per_tick_topics: &[&str]) -> u64 {
+fn ticks_in_file(c: &Contents, n: &Counts, per_tick_topics: &[&str]) -> u64 {
     let most = per_tick_topics
         .iter()
         .filter_map(|t| c.channel_id(t))
-        .map(|id| c.messages.iter().filter(|m| m.channel == id).count())
+        .map(|id| n.on(id))
         .max()
-        .unwrap_or(c.messages.len()) as u64;
+        .unwrap_or(n.messages);
     let dropped = c
         .metadata(record::SUMMARY_METADATA_NAME)
         .and_then(|m| m.get("outputs_decimated"))
         .and_then(|v| v.parse::<u64>().ok())
         .unwrap_or(0)
-        .min(10 * c.messages.len() as u64);
+        .min(10 * n.messages);
     most + dropped
 }
 
 /// `Err` naming the message when `tick` is beyond what the file holds.
-fn check_tick(tick: u64, most: u64, what: &str, path: &str) -> Result<u64, ReplayError> {
+pub(crate) fn check_tick(tick: u64, most: u64, what: &str, path: &str) -> Result<u64, ReplayError> {
     if tick > most {
         return Err(ReplayError::Invalid {
             path: path.into(),
@@ -366,62 +344,33 @@ type Differ = fn(&[u8], &[u8]) -> (String, String, String);
 /// --haptic-rate`), checked as the replay reaches the tick of the model each was
 /// computed from: the same model, the recorded age and position, and the velocity
 /// from the tool's previous answer must give the recorded answer, byte for byte.
-struct HapticAnswers<'a> {
-    tools: Vec<ToolAnswers<'a>>,
+/// The answers come from the feed's queues ([`Feed::haptic`]); per tool, its topic
+/// and the velocity's memory.
+struct HapticAnswers {
+    tools: Vec<(String, Answerer)>,
 }
 
-/// One tool's channel: its topic, the answers in recorded order (decoded, and their
-/// bytes), the next to check, and the velocity's memory.
-type ToolAnswers<'a> = (String, Vec<(HapticAnswer, &'a [u8])>, usize, Answerer);
-
-impl<'a> HapticAnswers<'a> {
-    /// The answers a recording holds, each with a tick within the file's `most`.
-    fn load(
-        c: &'a Contents,
-        ns: &str,
-        names: &[String],
-        most: u64,
-        path: &str,
-    ) -> Result<HapticAnswers<'a>, ReplayError> {
-        let mut tools = Vec::new();
-        for k in 0..names.len() {
-            let topic = record::topic_name(ns, names, Topic::Haptic(k));
-            let mut answers = Vec::new();
-            if let Some(id) = c.channel_id(&topic) {
-                for m in c.messages.iter().filter(|m| m.channel == id) {
-                    let what = format!("the message on {topic} at log time {}", m.log_time);
-                    let a: HapticAnswer = from_cdr(&m.data).map_err(|e| ReplayError::Invalid {
-                        path: path.into(),
-                        msg: format!("{what}: {e}"),
-                    })?;
-                    check_tick(a.tick, most, &what, path)?;
-                    answers.push((a, &m.data[..]));
-                }
-            }
-            tools.push((topic, answers, 0, Answerer::default()));
-        }
-        Ok(HapticAnswers { tools })
-    }
-
+impl HapticAnswers {
     /// Checks every answer made from the model of `tick` (after that tick's step;
     /// tick 0: before any, the thread's empty model); the first that differs.
     fn check(
         &mut self,
         session: &Session,
         tick: u64,
+        feed: &mut Feed,
         report: &mut ReplayReport,
     ) -> Option<Divergence> {
-        for (k, (topic, answers, next, answerer)) in self.tools.iter_mut().enumerate() {
+        for (k, (topic, answerer)) in self.tools.iter_mut().enumerate() {
             let model = if tick == 0 {
                 LocalModel::default()
             } else {
                 session.local_model(k, LOCAL_K_MAX)
             };
-            while let Some((a, bytes)) = answers.get(*next) {
+            while let Some((a, _)) = feed.haptic[k].front() {
                 if a.tick > tick {
                     break;
                 }
-                *next += 1;
+                let (a, bytes) = feed.haptic[k].pop_front().expect("front exists");
                 if a.tick < tick {
                     return Some(Divergence {
                         tick,
@@ -439,8 +388,8 @@ impl<'a> HapticAnswers<'a> {
                 let replayed = to_cdr(&answer_at(&model, a.tick, a.tau, st, name, x, v));
                 report.compared += 1;
                 *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
-                if replayed != *bytes {
-                    let (field, recorded, replayed) = diff_as::<HapticAnswer>(bytes, &replayed);
+                if replayed != bytes {
+                    let (field, recorded, replayed) = diff_as::<HapticAnswer>(&bytes, &replayed);
                     return Some(Divergence {
                         tick,
                         topic: topic.clone(),
@@ -457,6 +406,7 @@ impl<'a> HapticAnswers<'a> {
 
 /// Poses of a foreign log turned into the loop's events.
 fn events_from_poses(
+    file: &Path,
     c: &Contents,
     session: &Session,
     map: &[(String, String)],
@@ -509,8 +459,12 @@ fn events_from_poses(
                 .join(", ")
         )));
     }
+    // The mapped topics' poses, read through the file (the rest is not kept).
     let mut poses: Vec<(usize, u64, PoseStamped)> = Vec::new();
-    for m in &c.messages {
+    for it in Stream::open(file)? {
+        let Item::Message(m) = it else {
+            continue;
+        };
         let Some(&(_, k)) = pairs.iter().find(|(id, _)| *id == m.channel) else {
             continue;
         };
@@ -582,17 +536,19 @@ pub fn replay_with(
         path: pstr.clone(),
         msg,
     };
-    let c = read_file(path)?;
+    // A first pass reads everything but the messages (the scene, the metadata, the
+    // channels) and counts them; the messages are read as the replay goes (feed.rs).
+    let (c, counts) = scan_file(path)?;
     if let Some(e) = &c.stopped {
         tracing::warn!(
             "{pstr}: damaged after {} messages ({e}); replaying what is before",
-            c.messages.len()
+            counts.messages
         );
     }
     let meta = c.metadata(METADATA_NAME).cloned();
     let mut report = ReplayReport::default();
     // The session, its events, and what it recorded.
-    let (mut session, events, mesh_every, ns, foreign_poses, t0, scene_path) = match (
+    let (mut session, mut events, mesh_every, ns, foreign_poses, t0, scene_path) = match (
         &meta, &opt.scene,
     ) {
         (Some(meta), None) => {
@@ -666,11 +622,10 @@ pub fn replay_with(
                     theirs.0, theirs.1
                 ));
             }
-            let events = recorded_events(&c, &ns, &session.names, &pstr)?;
-            let t0 = c.messages.iter().map(|m| m.log_time).min().unwrap_or(0);
+            let t0 = counts.log_times.map_or(0, |t| t.0);
             (
                 session,
-                events,
+                Events::new(),
                 every,
                 ns,
                 Vec::new(),
@@ -699,7 +654,7 @@ pub fn replay_with(
             }
             sc.sim.params.dt = 1.0 / rate;
             let session = Session::new(sc);
-            let (events, poses, t0) = events_from_poses(&c, &session, &opt.map, &pstr)?;
+            let (events, poses, t0) = events_from_poses(path, &c, &session, &opt.map, &pstr)?;
             let every = ((rate / 60.0).round() as u64).max(1);
             (
                 session,
@@ -731,41 +686,48 @@ pub fn replay_with(
         ])
         .map(|t| (t, record::topic_name(&ns, &names, t)))
         .collect();
-    let mut recorded: BTreeMap<(usize, u64), &[u8]> = BTreeMap::new();
-    let mut haptic = HapticAnswers { tools: Vec::new() };
     let mut last_tick = events.keys().next_back().copied().unwrap_or(0);
     let clock_topic = record::topic_name(&ns, &names, Topic::Clock);
+    // A Palpate recording's events and outputs come from the file as the replay
+    // goes; a foreign log's events were made above.
+    let mut feed = None;
+    let mut haptic = HapticAnswers { tools: Vec::new() };
     if meta.is_some() && opt.scene.is_none() {
         let per_tick: Vec<&str> = out_topics
             .iter()
             .filter(|(t, _)| matches!(t, Topic::Wrench(_) | Topic::Clock))
             .map(|(_, name)| name.as_str())
             .collect();
-        let most = ticks_in_file(&c, &per_tick);
-        // A loop event is recorded when the loop takes it, before the step of its
-        // tick writes that tick's clock and wrenches: a file cut between the two
-        // (a killed writer, `mcap recover`) holds events of one tick more.
-        check_tick(last_tick, most + 1, "a loop event", &pstr)?;
+        let most = ticks_in_file(&c, &counts, &per_tick);
+        let haptic_topics: Vec<String> = (0..names.len())
+            .map(|k| record::topic_name(&ns, &names, Topic::Haptic(k)))
+            .collect();
+        let channels = c
+            .channels
+            .iter()
+            .map(|(id, ch)| (*id, ch.topic.clone()))
+            .collect();
+        let outs: Vec<String> = out_topics.iter().map(|(_, t)| t.clone()).collect();
+        let mut f = Feed::open(
+            path,
+            &channels,
+            &record::topic_name(&ns, &names, Topic::Events),
+            &clock_topic,
+            &outs,
+            &haptic_topics,
+            &names,
+            opt.verify,
+            most,
+        )?;
+        f.fill(0)?;
+        last_tick = f.last_tick;
         if opt.verify {
-            for (i, (_, topic)) in out_topics.iter().enumerate() {
-                let Some(id) = c.channel_id(topic) else {
-                    continue;
-                };
-                for m in c.messages.iter().filter(|m| m.channel == id) {
-                    let what = format!("the message on {topic} at log time {}", m.log_time);
-                    let tick = check_tick(m.sequence as u64, most, &what, &pstr)?;
-                    recorded.insert((i, tick), &m.data);
-                    last_tick = last_tick.max(tick);
-                }
-            }
-            haptic = HapticAnswers::load(&c, &ns, &names, most, &pstr)?;
-        } else if let Some(id) = c.channel_id(&clock_topic) {
-            // Without verifying, run as long as the recording did.
-            for m in c.messages.iter().filter(|m| m.channel == id) {
-                let what = format!("the message on {clock_topic} at log time {}", m.log_time);
-                last_tick = last_tick.max(check_tick(m.sequence as u64, most, &what, &pstr)?);
-            }
+            haptic.tools = haptic_topics
+                .into_iter()
+                .map(|t| (t, Answerer::default()))
+                .collect();
         }
+        feed = Some(f);
     }
     // The replay's own recording.
     let recorder = match &opt.record {
@@ -804,15 +766,30 @@ pub fn replay_with(
     }
     let log_time = |s: &Session| t0 + (s.sc.sim.state.time * 1e9).round() as u64;
     let mut divergence: Option<Divergence> = None;
-    if opt.verify {
-        divergence = haptic.check(&session, 0, &mut report);
+    if let (true, Some(f)) = (opt.verify, feed.as_mut()) {
+        divergence = haptic.check(&session, 0, f, &mut report);
     }
-    for tick in 1..=last_tick {
+    let mut tick = 0;
+    loop {
+        tick += 1;
         if divergence.is_some() {
             break;
         }
-        if let Some(evs) = events.get(&tick) {
-            for e in evs {
+        // This tick's events: from the feed, read up to the look-ahead; or a
+        // foreign log's.
+        let evs = match feed.as_mut() {
+            Some(f) => {
+                f.fill(tick)?;
+                last_tick = f.last_tick;
+                f.events_of(tick)?
+            }
+            None => events.remove(&tick).unwrap_or_default(),
+        };
+        if tick > last_tick {
+            break;
+        }
+        {
+            for e in &evs {
                 session.apply(e);
                 report.events += 1;
                 if let Some(rec) = &recorder {
@@ -836,47 +813,50 @@ pub fn replay_with(
         if let Some(rec) = &recorder {
             rec.tick_outputs(&session, log_time(&session), mesh_every);
         }
-        if opt.verify && divergence.is_none() {
-            for (i, (t, topic)) in out_topics.iter().enumerate() {
-                let Some(rec) = recorded.get(&(i, tick)) else {
-                    continue;
-                };
-                let (replayed, diff): (Vec<u8>, Differ) = match t {
-                    Topic::Wrench(k) => (to_cdr(&session.wrench(*k)), diff_as::<WrenchStamped>),
-                    Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
-                    Topic::MeshState => (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>),
-                    Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
-                    Topic::Coupling => {
-                        (to_cdr(&session.coupling_state()), diff_as::<CouplingState>)
+        if let (true, true, Some(f)) = (opt.verify, divergence.is_none(), feed.as_mut()) {
+            'topics: for (i, (t, topic)) in out_topics.iter().enumerate() {
+                for rec in f.outputs_of(i, tick, topic)? {
+                    let (replayed, diff): (Vec<u8>, Differ) = match t {
+                        Topic::Wrench(k) => (to_cdr(&session.wrench(*k)), diff_as::<WrenchStamped>),
+                        Topic::Clock => (to_cdr(&session.clock()), diff_as::<Clock>),
+                        Topic::MeshState => {
+                            (to_cdr(&session.mesh_state()), diff_as::<DeformedMesh>)
+                        }
+                        Topic::Contacts => (to_cdr(&session.contacts()), diff_as::<ContactState>),
+                        Topic::Coupling => {
+                            (to_cdr(&session.coupling_state()), diff_as::<CouplingState>)
+                        }
+                        Topic::Marker => (to_cdr(&session.marker()), diff_as::<Marker>),
+                        Topic::ToolMarkers => {
+                            (to_cdr(&session.tool_markers()), diff_as::<MarkerArray>)
+                        }
+                        Topic::Tf => (to_cdr(&session.tf()), diff_as::<TfMessage>),
+                        _ => continue,
+                    };
+                    report.compared += 1;
+                    *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
+                    if replayed != rec {
+                        let (mut field, a, b) = diff(&rec, &replayed);
+                        if let Some(i) = field
+                            .strip_prefix("positions[")
+                            .and_then(|r| r.strip_suffix(']'))
+                            .and_then(|r| r.parse::<usize>().ok())
+                        {
+                            field = format!("{field} (node {}, {})", i / 3, ["x", "y", "z"][i % 3]);
+                        }
+                        divergence = Some(Divergence {
+                            tick,
+                            topic: topic.clone(),
+                            field,
+                            recorded: a,
+                            replayed: b,
+                        });
+                        break 'topics;
                     }
-                    Topic::Marker => (to_cdr(&session.marker()), diff_as::<Marker>),
-                    Topic::ToolMarkers => (to_cdr(&session.tool_markers()), diff_as::<MarkerArray>),
-                    Topic::Tf => (to_cdr(&session.tf()), diff_as::<TfMessage>),
-                    _ => continue,
-                };
-                report.compared += 1;
-                *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
-                if replayed != *rec {
-                    let (mut field, a, b) = diff(rec, &replayed);
-                    if let Some(i) = field
-                        .strip_prefix("positions[")
-                        .and_then(|r| r.strip_suffix(']'))
-                        .and_then(|r| r.parse::<usize>().ok())
-                    {
-                        field = format!("{field} (node {}, {})", i / 3, ["x", "y", "z"][i % 3]);
-                    }
-                    divergence = Some(Divergence {
-                        tick,
-                        topic: topic.clone(),
-                        field,
-                        recorded: a,
-                        replayed: b,
-                    });
-                    break;
                 }
             }
             if divergence.is_none() {
-                divergence = haptic.check(&session, tick, &mut report);
+                divergence = haptic.check(&session, tick, f, &mut report);
             }
             if divergence.is_some() {
                 report.ticks = tick;

@@ -5,7 +5,7 @@
 
 use crate::msgs::schema::from_cdr;
 use crate::msgs::{Clock, PoseStamped};
-use crate::record::read::read_file;
+use crate::record::read::{scan_file, Item, Stream};
 use crate::record::{self, Topic, METADATA_NAME};
 use crate::ros::node::{open_node, spin};
 use ros2_client::{
@@ -59,7 +59,9 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     if !(opt.speed.is_finite() && opt.speed > 0.0) {
         anyhow::bail!("--speed {}: must be a positive number", opt.speed);
     }
-    let c = read_file(path)?;
+    // The channels first (one pass, no messages kept); the poses and clock are read
+    // once the publishers exist, and only they are kept.
+    let (c, _) = scan_file(path)?;
     let pstr = path.display().to_string();
     let ns = if opt.namespace.starts_with('/') {
         opt.namespace.clone()
@@ -101,6 +103,14 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     }
     if !routes.iter().any(|r| !r.2) {
         anyhow::bail!("{pstr}: no pose topic to publish (a rosbag2 log needs --map /topic=tool)");
+    }
+    let mut msgs: Vec<record::read::MessageRec> = Vec::new();
+    for it in Stream::open(path)? {
+        if let Item::Message(m) = it {
+            if routes.iter().any(|r| r.0 == m.channel) {
+                msgs.push(m);
+            }
+        }
     }
     let (context, mut node) = open_node(
         opt.domain_id,
@@ -152,11 +162,6 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     }
     let rt = spin(&mut node)?;
     std::thread::sleep(Duration::from_secs_f64(opt.wait.max(0.0)));
-    let mut msgs: Vec<&record::read::MessageRec> = c
-        .messages
-        .iter()
-        .filter(|m| pubs.iter().any(|(id, _)| *id == m.channel))
-        .collect();
     msgs.sort_by_key(|m| m.log_time);
     let t0 = msgs.first().map(|m| m.log_time).unwrap_or(0);
     let start = Instant::now();

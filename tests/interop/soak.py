@@ -6,14 +6,15 @@ stream eight probes at 1 kHz, call pause and reset every few seconds and bring a
 subscriber and take it away (tests/interop/soak_rig.py). Checks, as counts and
 memory (no timing is asserted):
 - the heap the server holds (its least value in use over the last 30 s, against
-  30 s to 60 s) grew by at most 5 % besides the recording's index (the MCAP writer
-  keeps about 1.1 KB for every chunk, 10 chunks a second, until the summary; 1.5 KB
-  a chunk allowed), and its resident size (medians without the
+  30 s to 60 s) grew by at most 5 % (the recording's chunk index, which the MCAP
+  writer used to keep in memory at about 1.1 KB a chunk, 10 chunks a second, is
+  spilled to a file: vendor/README.md), and its resident size (medians without the
   visiting subscriber, the same windows) by at most 15 %: the resident size climbs
   towards a plateau as the allocator's arenas fragment, which two minutes do not
   reach; the hour-long bench is where the 1 % is measured;
 - every input the recorder queued is in the file, and the replay reruns the session
-  and matches every output bit for bit;
+  and matches every output bit for bit, reading the file as it goes: the bench's
+  peak resident size after it is under half the recording's size;
 - the loop ran at least 90 % of its ticks, and at most 1 % of them missed for its own
   work (misses after a stall of the machine apart, as dds_faults.py counts them);
 - every service call was answered, the subscriber got mesh states on every visit,
@@ -51,19 +52,19 @@ def check(ok, what):
         failures.append(what)
 
 
-# The recording's index: the MCAP writer holds one chunk index (about 1.1 KB here,
-# README "Soak") for every chunk until it writes the summary, 10 chunks a second.
-# The heap may grow by that, and by 5 % besides.
+# Every chunk is in the summary's index (written from the spill file at the end).
 from mcap.reader import make_reader  # noqa: E402
 
 with open(os.path.join(out, "soak.mcap"), "rb") as f:
-    chunks = len(make_reader(f).get_summary().chunk_indexes)
-index_mb = chunks * 1.5e3 / 2**20
+    summary = make_reader(f).get_summary()
+chunks = len(summary.chunk_indexes)
+check(chunks > 0 and chunks == summary.statistics.chunk_count, f"the recording's index: {chunks} chunk indexes, {summary.statistics.chunk_count} chunks")
 grown = r["heap_mb_end"] - r["heap_mb_baseline"]
-check(grown <= 0.05 * r["heap_mb_baseline"] + index_mb, f"memory held: heap in use at least {r['heap_mb_baseline']:.2f} MB after start-up, {r['heap_mb_end']:.2f} MB at the end ({r['heap_growth_pct']:+.2f} %); allowed 5 % and the recording's index ({chunks} chunks, at most {index_mb:.2f} MB)")
+check(grown <= 0.05 * r["heap_mb_baseline"], f"memory held: heap in use at least {r['heap_mb_baseline']:.2f} MB after start-up, {r['heap_mb_end']:.2f} MB at the end ({r['heap_growth_pct']:+.2f} %); allowed 5 %")
 check(r["rss_growth_pct"] <= 15.0, f"resident memory: {r['rss_mb_baseline']:.2f} MB after start-up, {r['rss_mb_end']:.2f} MB at the end ({r['rss_growth_pct']:+.2f} %; peak {r['rss_mb_peak_after']:.1f} MB)")
 check(r["inputs_lost"] == 0 and r["inputs_queued"] > 0, f"no input lost: {r['inputs_queued']} queued, {r['inputs_recorded']} in the file")
-check(r["replay_skipped"] is None and r["replay_divergence"] is None and r["replay_compared"] > 0 and r["replay_ticks"] >= 0.9 * r["ticks"], f"the replay verifies: {r['replay_ticks']} ticks, {r['replay_compared']} outputs compared ({r['replay_divergence']})")
+check(r["replay_divergence"] is None and r["replay_compared"] > 0 and r["replay_ticks"] >= 0.9 * r["ticks"], f"the replay verifies: {r['replay_ticks']} ticks, {r['replay_compared']} outputs compared ({r['replay_divergence']})")
+check(0 < r["replay_hwm_mb"] < 0.5 * r["recording_bytes"] / 2**20, f"the replay reads as it goes: the bench's peak RSS {r['replay_hwm_mb']:.0f} MB, the recording {r['recording_bytes'] / 2**20:.0f} MB")
 own = r["deadline_misses"] - r["deadline_misses_stalled"]
 check(r["ticks"] >= 0.9 * 60_000 * minutes and own <= 0.01 * r["ticks"], f"the loop kept its rate: {r['ticks']} ticks, {r['deadline_misses']} misses, {own} not after a stall")
 check(r["service_calls"] > 0 and r["service_answered"] == r["service_calls"], f"services: {r['service_answered']} of {r['service_calls']} calls answered")

@@ -640,3 +640,58 @@ fn a_haptic_recording_verifies_each_answer_and_a_changed_answer_is_located() {
     // Answer 1502, the first of tick 376 (two at tick 0, then four a tick).
     assert_eq!(d["divergence"]["tick"], 376, "{d}");
 }
+
+/// The replay reads a recording in file order (`replay/feed.rs`): a file whose ticks
+/// go back on a topic is named as damaged, not replayed in some other order; and
+/// `mcap recover` refuses to write over the file it reads.
+#[test]
+fn a_recording_out_of_order_is_named_and_recover_will_not_overwrite_its_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("demo.mcap");
+    ok(&palpate(&[
+        "simulate",
+        "--scene",
+        "launch_configs/scenes/box_demo.yaml",
+        "--steps",
+        "300",
+        "--record",
+        rec.to_str().unwrap(),
+    ]));
+    // The clock of ticks 100 and 101 swapped in the file.
+    let mut c = read_file(&rec).unwrap();
+    let clock = c.channel_id("/clock").unwrap();
+    let at = |c: &palpate::record::read::Contents, tick: u32| {
+        c.messages
+            .iter()
+            .position(|m| m.channel == clock && m.sequence == tick)
+            .unwrap()
+    };
+    let (i, j) = (at(&c, 100), at(&c, 101));
+    let (a, b) = (c.messages[i].clone(), c.messages[j].clone());
+    c.messages[i] = b;
+    c.messages[j] = a;
+    let swapped = dir.path().join("swapped.mcap");
+    palpate::record::recover::write_contents(&c, &swapped).unwrap();
+    let out = palpate(&["replay", swapped.to_str().unwrap(), "--verify"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("/clock")
+            && err.contains("tick 100 after one of tick 101")
+            && err.contains("out of order"),
+        "{err}"
+    );
+    // Recovering into the input itself is refused, and the input is left whole.
+    let before = std::fs::read(&rec).unwrap();
+    let out = palpate(&[
+        "mcap",
+        "recover",
+        rec.to_str().unwrap(),
+        rec.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is the input"), "{err}");
+    assert_eq!(std::fs::read(&rec).unwrap(), before);
+    ok(&palpate(&["replay", rec.to_str().unwrap(), "--verify"]));
+}

@@ -48,6 +48,12 @@ pub struct Sample {
     pub rss_mb: f64,
     /// Its peak resident memory so far (MB).
     pub hwm_mb: f64,
+    /// Of the resident memory, the anonymous pages (`RssAnon`: heap, stacks; what
+    /// a leak grows) (MB; NaN where not sampled).
+    pub anon_mb: f64,
+    /// And the file-backed pages (`RssFile`: the executable's and libraries' code
+    /// as it is paged in, which the kernel may drop and read again) (MB).
+    pub file_mb: f64,
     /// Its heap in use, as the allocator counted it at its last trim (MB; NaN
     /// where the server cannot tell, or before the first).
     pub heap_mb: f64,
@@ -112,6 +118,16 @@ pub struct SoakReport {
     pub rss_peak_growth_pct: f64,
     /// RSS at the last sample (MB).
     pub rss_mb_last: f64,
+    /// As `rss_mb_baseline`, of the anonymous resident pages alone (MB).
+    pub anon_mb_baseline: f64,
+    /// As `rss_mb_end`, of the anonymous resident pages alone (MB).
+    pub anon_mb_end: f64,
+    /// `anon_mb_end` against `anon_mb_baseline` (%).
+    pub anon_growth_pct: f64,
+    /// As `rss_mb_baseline` and `rss_mb_end`, of the file-backed pages (MB).
+    pub file_mb_baseline: f64,
+    /// The same at the end (MB).
+    pub file_mb_end: f64,
     /// The least heap in use in the window after start-up (MB): the floor under
     /// the buffers that fill and drain, what a leak would raise.
     pub heap_mb_baseline: f64,
@@ -244,6 +260,8 @@ pub fn read_samples(path: &Path) -> anyhow::Result<Vec<Sample>> {
             t_s: v["t_s"].as_f64().unwrap_or(f64::NAN),
             rss_mb: kb("rss_kb"),
             hwm_mb: kb("hwm_kb"),
+            anon_mb: kb("anon_kb"),
+            file_mb: kb("file_kb"),
             heap_mb: diag_f64(d, "heap_in_use_mib"),
             misses: diag_u64(d, "deadline_misses"),
             misses_stalled: diag_u64(d, "deadline_misses_stalled"),
@@ -286,12 +304,13 @@ pub fn judge_samples(samples: &[Sample], seconds: f64, r: &mut SoakReport) {
     let rss: Vec<&Sample> = samples.iter().filter(|s| s.rss_mb.is_finite()).collect();
     r.baseline_s = 60f64.min(seconds / 4.0);
     let w = r.baseline_s;
-    let quiet = |a: f64, b: f64| -> Vec<f64> {
+    let quiet_of = |a: f64, b: f64, f: &dyn Fn(&Sample) -> f64| -> Vec<f64> {
         rss.iter()
-            .filter(|s| s.t_s >= a && s.t_s < b && !s.subscriber_active)
-            .map(|s| s.rss_mb)
+            .filter(|s| s.t_s >= a && s.t_s < b && !s.subscriber_active && f(s).is_finite())
+            .map(|s| f(s))
             .collect()
     };
+    let quiet = |a: f64, b: f64| quiet_of(a, b, &|s| s.rss_mb);
     if let (Some(first), Some(last)) = (rss.first(), rss.last()) {
         r.rss_mb_first = first.rss_mb;
         r.rss_mb_last = last.rss_mb;
@@ -304,6 +323,12 @@ pub fn judge_samples(samples: &[Sample], seconds: f64, r: &mut SoakReport) {
             .map(|s| s.rss_mb)
             .fold(f64::NAN, f64::max);
         r.rss_peak_growth_pct = 100.0 * (r.rss_mb_peak_after / r.rss_mb_baseline - 1.0);
+        let end = last.t_s - w;
+        r.anon_mb_baseline = median(quiet_of(w, 2.0 * w, &|s| s.anon_mb));
+        r.anon_mb_end = median(quiet_of(end, f64::INFINITY, &|s| s.anon_mb));
+        r.anon_growth_pct = 100.0 * (r.anon_mb_end / r.anon_mb_baseline - 1.0);
+        r.file_mb_baseline = median(quiet_of(w, 2.0 * w, &|s| s.file_mb));
+        r.file_mb_end = median(quiet_of(end, f64::INFINITY, &|s| s.file_mb));
         let floor = |a: f64, b: f64| {
             samples
                 .iter()
@@ -575,13 +600,15 @@ pub fn run(root: &Path, out: &Path, minutes: f64, python: &str) -> anyhow::Resul
 pub fn write(out: &Path, samples: &[Sample], r: &SoakReport) -> anyhow::Result<()> {
     let mut t = Table::create(
         &out.join("soak.csv"),
-        "t_s,rss_mb,hwm_mb,heap_mb,deadline_misses,deadline_misses_stalled,stalls,rate_hz,step_us_median,dropped_outputs,dropped_inputs,undecodable_inputs,poses_sent,wrenches_received,subscriber_active",
+        "t_s,rss_mb,hwm_mb,anon_mb,file_mb,heap_mb,deadline_misses,deadline_misses_stalled,stalls,rate_hz,step_us_median,dropped_outputs,dropped_inputs,undecodable_inputs,poses_sent,wrenches_received,subscriber_active",
     )?;
     for s in samples {
         t.row([
             format!("{:.3}", s.t_s),
             format!("{:.3}", s.rss_mb),
             format!("{:.3}", s.hwm_mb),
+            format!("{:.3}", s.anon_mb),
+            format!("{:.3}", s.file_mb),
             format!("{:.3}", s.heap_mb),
             s.misses.to_string(),
             s.misses_stalled.to_string(),
@@ -628,6 +655,14 @@ pub fn write(out: &Path, samples: &[Sample], r: &SoakReport) -> anyhow::Result<(
             Series {
                 name: "peak RSS".into(),
                 points: pts(&|s| s.hwm_mb),
+            },
+            Series {
+                name: "anonymous (RssAnon)".into(),
+                points: pts(&|s| s.anon_mb),
+            },
+            Series {
+                name: "file-backed (RssFile)".into(),
+                points: pts(&|s| s.file_mb),
             },
             Series {
                 name: "heap in use".into(),

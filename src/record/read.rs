@@ -85,7 +85,7 @@ pub struct Contents {
     pub stopped: Option<String>,
 }
 
-/// Error of [`read_file`].
+/// Error of reading a file: [`Stream::open`], [`read_file`], [`scan_file`].
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
     /// Could not read.
@@ -134,17 +134,31 @@ impl Contents {
 /// Reads every record of an MCAP file that can be read, messages into memory: for
 /// small files and tests; a long recording is read with [`Stream`].
 pub fn read_file(path: &Path) -> Result<Contents, ReadError> {
-    Ok(collect(Stream::open(path)?))
+    let mut st = Stream::open(path)?;
+    let c = collect(&mut st);
+    io_result(&mut st, path)?;
+    Ok(c)
 }
 
 /// Every item of `st`, into memory.
-fn collect<R: Read>(mut st: Stream<R>) -> Contents {
+fn collect<R: Read>(st: &mut Stream<R>) -> Contents {
     let mut c = Contents::default();
     for it in st.by_ref() {
         c.add(it);
     }
-    c.finish(&st);
+    c.finish(st);
     c
+}
+
+/// `Err` when an I/O error (not damage) stopped `st`, which read `path`.
+pub fn io_result<R: Read>(st: &mut Stream<R>, path: &Path) -> Result<(), ReadError> {
+    match st.take_io_error() {
+        Some(e) => Err(ReadError::Io {
+            path: path.display().to_string(),
+            source: e,
+        }),
+        None => Ok(()),
+    }
 }
 
 /// As [`read_file`] without the messages: the header, schemas, channels,
@@ -161,6 +175,7 @@ pub fn scan_file(path: &Path) -> Result<(Contents, Counts), ReadError> {
         }
     }
     c.finish(&st);
+    io_result(&mut st, path)?;
     Ok((c, n))
 }
 
@@ -261,6 +276,7 @@ pub struct Stream<R> {
     stopped: Option<String>,
     schemas: std::collections::BTreeSet<u16>,
     channels: std::collections::BTreeSet<u16>,
+    io_error: Option<std::io::Error>,
 }
 
 impl Stream<std::io::BufReader<std::fs::File>> {
@@ -309,6 +325,7 @@ impl<R: Read> Stream<R> {
             stopped: None,
             schemas: Default::default(),
             channels: Default::default(),
+            io_error: None,
         })
     }
 
@@ -339,17 +356,18 @@ impl<R: Read> Stream<R> {
         }
         let mut head = [0u8; 9];
         if left < 9 {
-            let mut rest = vec![0u8; left as usize];
-            if left == 8 && self.src.read_exact(&mut rest).is_ok() && rest == mcap::MAGIC {
-                return Ok(None); // the end magic after the footer
+            let mut rest = [0u8; 8];
+            if left == 8 {
+                self.read_exact_or(&mut rest, || format!("the end at byte {pos}"))?;
+                if rest == mcap::MAGIC {
+                    return Ok(None); // the end magic after the footer
+                }
             }
             return Err(format!(
                 "the data ends inside a record header at byte {pos} ({left} bytes left)"
             ));
         }
-        self.src
-            .read_exact(&mut head)
-            .map_err(|e| format!("record at byte {pos}: {e}"))?;
+        self.read_exact_or(&mut head, || format!("record at byte {pos}"))?;
         let opcode = head[0];
         let n = u64::from_le_bytes(head[1..9].try_into().unwrap());
         if n > left - 9 {
@@ -358,12 +376,54 @@ impl<R: Read> Stream<R> {
                 left - 9
             ));
         }
-        let mut body = vec![0u8; n as usize];
-        self.src
-            .read_exact(&mut body)
-            .map_err(|e| format!("record at byte {pos} (opcode 0x{opcode:02x}): {e}"))?;
+        if opcode == op::CHUNK && n > MAX_CHUNK_RECORD_BYTES {
+            return Err(format!(
+                "chunk at byte {pos} declares {n} bytes, more than a chunk of at most {MAX_CHUNK_BYTES} bytes decompressed can hold (record::read::MAX_CHUNK_BYTES)"
+            ));
+        }
+        // Read as the bytes come, nothing reserved from the length: a file shorter
+        // than it says (cut while being read) costs only what it holds.
+        let mut body = Vec::new();
+        if let Err(e) = (&mut self.src).take(n).read_to_end(&mut body) {
+            return Err(self.io_fail(e, format!("record at byte {pos} (opcode 0x{opcode:02x})")));
+        }
+        if (body.len() as u64) < n {
+            return Err(format!(
+                "record at byte {pos} (opcode 0x{opcode:02x}): the file ends after {} of its {n} bytes",
+                body.len()
+            ));
+        }
         self.pos += 9 + n;
         Ok(Some((opcode, body, pos)))
+    }
+
+    /// Reads exactly `buf.len()` bytes; the error names `what`.
+    fn read_exact_or(
+        &mut self,
+        buf: &mut [u8],
+        what: impl FnOnce() -> String,
+    ) -> Result<(), String> {
+        match self.src.read_exact(buf) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.io_fail(e, what())),
+        }
+    }
+
+    /// The message of a read error; one other than the file ending early is kept
+    /// apart ([`Stream::take_io_error`]): the file could not be read, which is not
+    /// damage in it.
+    fn io_fail(&mut self, e: std::io::Error, what: String) -> String {
+        let msg = format!("{what}: {e}");
+        if e.kind() != std::io::ErrorKind::UnexpectedEof {
+            self.io_error = Some(e);
+        }
+        msg
+    }
+
+    /// The I/O error that stopped the stream, if one did (not damage: the file
+    /// could not be read).
+    pub fn take_io_error(&mut self) -> Option<std::io::Error> {
+        self.io_error.take()
     }
 
     /// Turns one record (not a chunk) into an item; `Ok(None)` for one that yields
@@ -500,6 +560,11 @@ impl<R: Read> Iterator for Stream<R> {
 /// 100 ms (well under 1 MiB), `ros2 bag` at 4 MiB; a chunk that claims more is
 /// damaged or hostile and is not decompressed.
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// The most bytes a Chunk record may hold: [`MAX_CHUNK_BYTES`] compressed by zstd or
+/// lz4 at their worst (a little more than the input, under 1/128 of it), and its
+/// header. A longer one is refused before its bytes are read.
+const MAX_CHUNK_RECORD_BYTES: u64 = MAX_CHUNK_BYTES + MAX_CHUNK_BYTES / 128 + 4096;
 
 /// A bounded reader of one record's fields: every length read from the data is
 /// checked against what remains before it is used, so no field can claim more than
@@ -658,5 +723,5 @@ fn chunk_records(body: &[u8]) -> Result<Vec<u8>, String> {
 
 /// As [`read_file`], from bytes; `Err` only when the start is not MCAP.
 pub fn read_bytes(buf: &[u8]) -> Result<Contents, String> {
-    Ok(collect(Stream::from_bytes(buf)?))
+    Ok(collect(&mut Stream::from_bytes(buf)?))
 }

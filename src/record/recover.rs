@@ -4,7 +4,7 @@
 //! attachments, metadata; the open chunk a killed writer leaves is lost (at most
 //! [`super::FLUSH_INTERVAL`] of recording).
 
-use super::read::{Contents, Item, ReadError, Stream};
+use super::read::{self, Contents, Item, ReadError, Stream};
 use std::collections::BTreeSet;
 use std::io::BufWriter;
 use std::path::Path;
@@ -163,6 +163,16 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecoverError> {
         msg: e.to_string(),
     };
     let mut st = Stream::open(input)?;
+    // The copy is written while the input is read: the output must be another file.
+    if same_file(input, output) {
+        return Err(RecoverError::Write {
+            path: output.display().to_string(),
+            msg: format!(
+                "is the input {} itself: recover into another file (the input is read while the copy is written)",
+                input.display()
+            ),
+        });
+    }
     let mut w: Option<Writer> = None;
     let mut known = Known::default();
     let mut r = Recovered {
@@ -201,7 +211,17 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecoverError> {
         None => writer("", "", output)?,
     };
     w.finish().map_err(|e| werr(&e))?;
+    read::io_result(&mut st, input)?;
     r.was_complete = st.complete();
     r.stopped = st.stopped().map(str::to_string);
     Ok(r)
+}
+
+/// Whether `a` and `b` are one file (the same device and inode), when both exist.
+fn same_file(a: &Path, b: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
 }

@@ -1,14 +1,17 @@
 //! The recording fed to a replay tick by tick, read as it goes: a Palpate recording
 //! is in loop order (one writer thread takes every message in the order the loop,
 //! the DDS readers and the haptic thread hand them over), so the replay reads ahead
-//! only until the `/clock` of [`LOOK_AHEAD`] ticks later and keeps what it has not
-//! used yet in one queue per topic. An hour-long recording then replays and verifies
-//! in the memory of about a second of it, not of the whole file.
+//! only until the `/clock` of [`look_ahead`] ticks later (2 s of the loop, at least
+//! 1,000 ticks) and keeps what it has not used yet in one queue per topic. An
+//! hour-long recording then replays and verifies in the memory of a few seconds of
+//! it, not of the whole file.
 //!
-//! A message that comes later than the look-ahead (a tick's event or output after the
-//! clock of [`LOOK_AHEAD`] ticks beyond it) is named as damage, as is a tick beyond
-//! what the file holds ([`super::check_tick`]). A recording without a clock channel is
-//! read whole into the queues.
+//! Named as damage: a message that comes later than the look-ahead (a tick's event,
+//! output or haptic answer after the clock of that many ticks beyond it), a tick that
+//! goes back on its topic, a tick beyond what the file holds
+//! ([`super::check_tick`]), and a second reading that stops where the first pass did
+//! not (a file changed or unreadable during the replay). A recording without a clock
+//! channel is read whole into the queues.
 
 use super::{check_tick, ReplayError};
 use crate::msgs::schema::from_cdr;
@@ -19,8 +22,11 @@ use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::BufReader;
 
-/// How many ticks past the replay's own the feed reads (by the recorded `/clock`).
-pub const LOOK_AHEAD: u64 = 1000;
+/// How many ticks past the replay's own the feed reads (by the recorded `/clock`)
+/// for a loop of step `dt` (s): 2 s of it, at least 1,000 ticks.
+pub fn look_ahead(dt: f64) -> u64 {
+    ((2.0 / dt).ceil() as u64).max(1000)
+}
 
 /// What a channel carries for the replay.
 #[derive(Debug, Clone, Copy)]
@@ -41,6 +47,11 @@ pub struct Feed {
     names: Vec<String>,
     routes: BTreeMap<u16, (Route, String)>,
     has_clock: bool,
+    look_ahead: u64,
+    /// Where and why the first pass stopped, if it did.
+    scan_stopped: Option<String>,
+    /// Per queue (events, outputs, then haptic topics): the latest tick pushed.
+    last_pushed: Vec<u64>,
     /// Ticks the file can vouch for (outputs), see [`super::ticks_in_file`].
     most: u64,
     /// Loop events by tick, in recorded order.
@@ -71,6 +82,8 @@ impl Feed {
         names: &[String],
         verify: bool,
         most: u64,
+        dt: f64,
+        scan_stopped: Option<String>,
     ) -> Result<Feed, ReplayError> {
         let mut routes = BTreeMap::new();
         for (id, topic) in channels {
@@ -100,6 +113,9 @@ impl Feed {
             names: names.to_vec(),
             routes,
             has_clock,
+            look_ahead: look_ahead(dt),
+            scan_stopped,
+            last_pushed: vec![0; 1 + out_topics.len() + haptic_topics.len()],
             most,
             events: VecDeque::new(),
             outputs: vec![VecDeque::new(); out_topics.len()],
@@ -113,13 +129,50 @@ impl Feed {
     /// Reads until every message of `tick` and earlier is in the queues: up to the
     /// clock of `tick + LOOK_AHEAD`, or the end.
     pub fn fill(&mut self, tick: u64) -> Result<(), ReplayError> {
-        while !self.eof && (!self.has_clock || self.clock_seen < tick + LOOK_AHEAD) {
+        while !self.eof && (!self.has_clock || self.clock_seen < tick + self.look_ahead) {
             match self.stream.next() {
-                None => self.eof = true,
+                None => {
+                    self.eof = true;
+                    self.check_end()?;
+                }
                 Some(Item::Message(m)) => self.route(m)?,
                 Some(_) => {}
             }
         }
+        Ok(())
+    }
+
+    /// At the end of the second reading: `Err` if an I/O error stopped it, or it
+    /// stopped where the first pass did not.
+    fn check_end(&mut self) -> Result<(), ReplayError> {
+        if let Some(e) = self.stream.take_io_error() {
+            return Err(ReplayError::Read(crate::record::read::ReadError::Io {
+                path: self.path.clone(),
+                source: e,
+            }));
+        }
+        let now = self.stream.stopped().map(str::to_string);
+        if now != self.scan_stopped {
+            return Err(self.invalid(format!(
+                "reading it again for the replay stopped {}, where the first pass stopped {}: was the file changed during the replay?",
+                now.as_deref().map_or("at its end".into(), |e| format!("({e})")),
+                self.scan_stopped
+                    .as_deref()
+                    .map_or("at its end".into(), |e| format!("({e})"))
+            )));
+        }
+        Ok(())
+    }
+
+    /// Records `tick` as the latest on queue `q`; `Err` when it goes back.
+    fn in_order(&mut self, q: usize, tick: u64, what: &str) -> Result<(), ReplayError> {
+        let last = self.last_pushed[q];
+        if tick < last {
+            return Err(self.invalid(format!(
+                "{what} has tick {tick} after one of tick {last} on the same topic: the recording is out of order or damaged"
+            )));
+        }
+        self.last_pushed[q] = tick;
         Ok(())
     }
 
@@ -145,6 +198,11 @@ impl Feed {
                 // the two (a killed writer, `mcap recover`) holds events of one tick
                 // more.
                 check_tick(e.tick, self.most + 1, "a loop event", &self.path)?;
+                self.in_order(
+                    0,
+                    e.tick,
+                    &format!("the loop event at log time {}", m.log_time),
+                )?;
                 let ev =
                     Event::from_msg(&e, &self.names).map_err(|e| self.invalid(e.to_string()))?;
                 self.last_tick = self.last_tick.max(e.tick);
@@ -155,11 +213,13 @@ impl Feed {
                 self.clock_seen = self.clock_seen.max(tick);
                 self.last_tick = self.last_tick.max(tick);
                 if let Some(i) = out {
+                    self.in_order(1 + i, tick, &what)?;
                     self.outputs[i].push_back((tick, m.data));
                 }
             }
             Route::Output(i) => {
                 let tick = check_tick(m.sequence as u64, self.most, &what, &self.path)?;
+                self.in_order(1 + i, tick, &what)?;
                 self.last_tick = self.last_tick.max(tick);
                 self.outputs[i].push_back((tick, m.data));
             }
@@ -167,6 +227,8 @@ impl Feed {
                 let a: HapticAnswer =
                     from_cdr(&m.data).map_err(|e| self.invalid(format!("{what}: {e}")))?;
                 check_tick(a.tick, self.most, &what, &self.path)?;
+                let q = 1 + self.outputs.len() + k;
+                self.in_order(q, a.tick, &what)?;
                 self.haptic[k].push_back((a, m.data));
             }
         }
@@ -210,10 +272,13 @@ impl Feed {
         Ok(out)
     }
 
-    fn late(&self, what: &str, t: u64, tick: u64) -> ReplayError {
+    /// The error for a message of tick `t` still waiting at the replay's `tick`: it
+    /// was read after the clock of `t` plus the look-ahead.
+    pub fn late(&self, what: &str, t: u64, tick: u64) -> ReplayError {
         self.invalid(format!(
-            "{what} of tick {t} comes after the clock of tick {} in the file, more than the {LOOK_AHEAD} ticks a replay reads ahead (the replay is at tick {tick}): the recording is out of order or damaged",
-            t + LOOK_AHEAD
+            "{what} of tick {t} comes after the clock of tick {} in the file, more than the {} ticks a replay reads ahead (the replay is at tick {tick}): the recording is out of order or damaged",
+            t + self.look_ahead,
+            self.look_ahead
         ))
     }
 }

@@ -359,7 +359,7 @@ impl HapticAnswers {
         tick: u64,
         feed: &mut Feed,
         report: &mut ReplayReport,
-    ) -> Option<Divergence> {
+    ) -> Result<Option<Divergence>, ReplayError> {
         for (k, (topic, answerer)) in self.tools.iter_mut().enumerate() {
             let model = if tick == 0 {
                 LocalModel::default()
@@ -372,13 +372,9 @@ impl HapticAnswers {
                 }
                 let (a, bytes) = feed.haptic[k].pop_front().expect("front exists");
                 if a.tick < tick {
-                    return Some(Divergence {
-                        tick,
-                        topic: topic.clone(),
-                        field: "tick".into(),
-                        recorded: format!("{} (after an answer of tick {tick})", a.tick),
-                        replayed: "answers in the order of their models' ticks".into(),
-                    });
+                    // Its model's tick passed before the answer was read (the queue
+                    // is in tick order): it came after the look-ahead.
+                    return Err(feed.late(&format!("the answer on {topic}"), a.tick, tick));
                 }
                 let p = a.position;
                 let x = nalgebra::Vector3::new(p.x, p.y, p.z);
@@ -390,17 +386,17 @@ impl HapticAnswers {
                 *report.compared_by_topic.entry(topic.clone()).or_default() += 1;
                 if replayed != bytes {
                     let (field, recorded, replayed) = diff_as::<HapticAnswer>(&bytes, &replayed);
-                    return Some(Divergence {
+                    return Ok(Some(Divergence {
                         tick,
                         topic: topic.clone(),
                         field,
                         recorded,
                         replayed,
-                    });
+                    }));
                 }
             }
         }
-        None
+        Ok(None)
     }
 }
 
@@ -718,6 +714,8 @@ pub fn replay_with(
             &names,
             opt.verify,
             most,
+            session.sc.sim.params.dt,
+            c.stopped.clone(),
         )?;
         f.fill(0)?;
         last_tick = f.last_tick;
@@ -767,7 +765,7 @@ pub fn replay_with(
     let log_time = |s: &Session| t0 + (s.sc.sim.state.time * 1e9).round() as u64;
     let mut divergence: Option<Divergence> = None;
     if let (true, Some(f)) = (opt.verify, feed.as_mut()) {
-        divergence = haptic.check(&session, 0, f, &mut report);
+        divergence = haptic.check(&session, 0, f, &mut report)?;
     }
     let mut tick = 0;
     loop {
@@ -856,7 +854,7 @@ pub fn replay_with(
                 }
             }
             if divergence.is_none() {
-                divergence = haptic.check(&session, tick, f, &mut report);
+                divergence = haptic.check(&session, tick, f, &mut report)?;
             }
             if divergence.is_some() {
                 report.ticks = tick;

@@ -59,8 +59,8 @@ pub fn publish(path: &Path, opt: &PublishOptions) -> anyhow::Result<Published> {
     if !(opt.speed.is_finite() && opt.speed > 0.0) {
         anyhow::bail!("--speed {}: must be a positive number", opt.speed);
     }
-    // The channels first (one pass, no messages kept); the poses and clock are read
-    // once the publishers exist, and only they are kept.
+    // The channels first (one pass, no messages kept), then the routed poses and
+    // clock, the only messages kept.
     let (c, _) = scan_file(path)?;
     let pstr = path.display().to_string();
     let ns = if opt.namespace.starts_with('/') {

@@ -171,7 +171,7 @@ def rss_kb():
     try:
         with open(f"/proc/{args.pid}/status") as f:
             for line in f:
-                if line.startswith(("VmRSS:", "VmHWM:")):
+                if line.startswith(("VmRSS:", "VmHWM:", "RssAnon:", "RssFile:")):
                     out[line.split(":")[0]] = int(line.split()[1])
     except OSError:
         pass
@@ -195,6 +195,8 @@ def sampler():
                     "t_s": round(time.time() - start, 3),
                     "rss_kb": mem.get("VmRSS"),
                     "hwm_kb": mem.get("VmHWM"),
+                    "anon_kb": mem.get("RssAnon"),
+                    "file_kb": mem.get("RssFile"),
                     "poses_sent": sum(d.sent for d in devices),
                     "wrenches_received": sum(d.got for d in devices),
                     "subscriber_active": subscriber["active"],

@@ -167,10 +167,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecoverError> {
     if same_file(input, output) {
         return Err(RecoverError::Write {
             path: output.display().to_string(),
-            msg: format!(
-                "is the input {} itself: recover into another file (the input is read while the copy is written)",
-                input.display()
-            ),
+            msg: "is the input file itself: recover into another file (the input is read while the copy is written)".into(),
         });
     }
     let mut w: Option<Writer> = None;

@@ -447,6 +447,17 @@ pub fn session_metadata(s: &Session, info: &RecordingInfo, hash: &str) -> BTreeM
 
 type Writer = mcap::Writer<BufWriter<std::fs::File>>;
 
+/// An unnamed file in the folder of `path`, for an MCAP writer's chunk indexes
+/// (`Writer::spill_chunk_indexes`, vendor/README.md): the recorder's and `mcap
+/// recover`'s. It goes when the writer is dropped.
+pub(crate) fn spill_file_beside(path: &Path) -> std::io::Result<std::fs::File> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    tempfile::tempfile_in(dir)
+}
+
 impl Recorder {
     /// Outputs waiting beyond this many bytes are dropped (and counted).
     pub const OUTPUT_BACKLOG_BYTES: usize = 64 << 20;
@@ -478,11 +489,7 @@ impl Recorder {
             .map_err(mcap_err)?;
         // The chunk indexes go to an unnamed file beside the recording until the
         // summary is written, so the writer's memory does not grow with the session.
-        let dir = match path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        let spill = tempfile::tempfile_in(dir).map_err(|e| RecordError::Io {
+        let spill = spill_file_beside(path).map_err(|e| RecordError::Io {
             path: format!("{} (the chunk-index file beside it)", pstr),
             source: e,
         })?;

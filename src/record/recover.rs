@@ -65,11 +65,7 @@ fn writer(profile: &str, library: &str, out: &Path) -> Result<Writer, RecoverErr
         .compression_threads(0)
         .create(BufWriter::new(file))
         .map_err(|e| werr(&e))?;
-    let dir = match out.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    w.spill_chunk_indexes(tempfile::tempfile_in(dir).map_err(|e| werr(&e))?);
+    w.spill_chunk_indexes(super::spill_file_beside(out).map_err(|e| werr(&e))?);
     Ok(w)
 }
 

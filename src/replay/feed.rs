@@ -145,12 +145,7 @@ impl Feed {
     /// At the end of the second reading: `Err` if an I/O error stopped it, or it
     /// stopped where the first pass did not.
     fn check_end(&mut self) -> Result<(), ReplayError> {
-        if let Some(e) = self.stream.take_io_error() {
-            return Err(ReplayError::Read(crate::record::read::ReadError::Io {
-                path: self.path.clone(),
-                source: e,
-            }));
-        }
+        crate::record::read::io_result(&mut self.stream, std::path::Path::new(&self.path))?;
         let now = self.stream.stopped().map(str::to_string);
         if now != self.scan_stopped {
             return Err(self.invalid(format!(

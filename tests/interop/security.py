@@ -113,9 +113,9 @@ def result(p, out, what):
 
 
 def serve(tmp, name, enclave=None):
-    """The server, until finish_server stops it (SIGINT, as Ctrl-C; at most 90 s)."""
+    """The server, until finish_server stops it (SIGINT, as Ctrl-C; at most 150 s: three tries each of the rig and the listener fit)."""
     stats = os.path.join(tmp, name + "_stats.json")
-    cmd = [BIN, "serve", "--scene", SCENE, "--duration", "90", "--stats", stats]
+    cmd = [BIN, "serve", "--scene", SCENE, "--duration", "150", "--stats", stats]
     if enclave:
         cmd += ["--security-enclave", enclave]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -172,11 +172,22 @@ check(len(rtps) > 0 and srtps >= 0.9 * len(rtps),
       f"secure: {srtps} of {len(rtps)} RTPS messages are protected whole (SRTPS_PREFIX; the rest are the participant announcements DDS Security leaves plain)")
 
 # 2. Refused: a peer without security and one from another CA, while the rig listens.
-ready = os.path.join(tmp, "listener.ready")
-lp, lout = peer(tmp, "listener", 5.0, listen=True, connect=15, ready=ready, enclave=os.path.join(ks, "enclaves", "rig"))
-t = time.time()
-while not os.path.exists(ready) and lp.poll() is None and time.time() - t < 20:
-    time.sleep(0.05)
+# The listener must be matched before the two peers start, or the check below would
+# hold for a listener that hears nothing; like the rig, it starts again as a new
+# participant when it has not matched in 8 s, at most twice.
+listener_attempts = []
+for attempt in range(3):
+    ready = os.path.join(tmp, f"listener{attempt}.ready")
+    lp, lout = peer(tmp, f"listener{attempt}", 5.0, listen=True, connect=8, ready=ready, enclave=os.path.join(ks, "enclaves", "rig"))
+    t = time.time()
+    while not os.path.exists(ready) and lp.poll() is None and time.time() - t < 20:
+        time.sleep(0.05)
+    if os.path.exists(ready):
+        listener_attempts.append(round(time.time() - t, 3))
+        break
+    listener_attempts.append(None)
+    if attempt < 2:
+        result(lp, lout, "the listener")
 up, uout = peer(tmp, "plain", 3.0, depth=2e-3)
 rp, rout = peer(tmp, "rogue", 3.0, depth=2e-3, enclave=os.path.join(rogue, "enclaves", "rig"))
 plain, rog = result(up, uout, "the unauthenticated peer"), result(rp, rout, "the rogue peer")
@@ -188,7 +199,7 @@ if os.environ.get("PALPATE_SECURITY_LOG"):
 check(plain["sent"] > 1000 and plain["wrenches"] == 0, f"refused: the peer without security sent {plain['sent']} poses and got {plain['wrenches']} wrenches")
 check(rog["sent"] > 1000 and rog["wrenches"] == 0, f"refused: the peer of another CA sent {rog['sent']} poses and got {rog['wrenches']} wrenches (participant made: {rog['participant']})")
 check(listener["wrenches"] > 100 and listener["max_abs_fz"] < 0.002,
-      f"refused: their poses never moved the tool ({listener['wrenches']} wrenches to the secure listener, connected after {listener['connect_s']} s, |fz| at most {listener['max_abs_fz']:.4f} N)")
+      f"refused: their poses never moved the tool ({listener['wrenches']} wrenches to the secure listener, connected after {listener['connect_s']} s, attempts: {listener_attempts}, |fz| at most {listener['max_abs_fz']:.4f} N)")
 check(0 < st["poses_received"] <= rig["sent"], f"refused: the server received {st['poses_received']} poses, at most the secure rig's {rig['sent']}")
 check(st.get("dds_security", "").endswith("enclaves/palpate"), f"the server's statistics name its enclave ({st.get('dds_security')})")
 # 3. Control, after the secure server: no security.

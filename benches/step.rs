@@ -7,13 +7,14 @@
 //! stable Neo-Hookean FEM at 2 substeps; the ball pressed 5 mm, and without the ball)
 //! on one and two threads, with its whole force pass (external, edge damping and the
 //! FEM pass) and bending sweep as kernels, and stable Neo-Hookean's force pass
-//! alone (`kernel_fem`).
+//! alone, and with the edge damping inside it against the two passes one after the
+//! other (`kernel_fem`).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use palpate::mesh::Vec3;
 use palpate::scene;
 use palpate::sim::constraints::{bending_sweep, length_sweep};
-use palpate::sim::fem::neo_hookean::force_blocks;
+use palpate::sim::fem::neo_hookean::{force_blocks, force_blocks_damped};
 use palpate::sim::fem::{force_range, FemModel, FemTets};
 use palpate::sim::forces::damping::linear_range;
 use palpate::sim::forces::{
@@ -172,6 +173,28 @@ fn bench_kernels(c: &mut Criterion) {
         b.iter(|| {
             force_blocks(&coef, ta, ba, &x, &mut f);
             force_blocks(&coef, tb, bb, &x, &mut f);
+        })
+    });
+    // With the scene's linear edge damping inside the lane kernel, as the step runs
+    // it, against the kernel above plus the damping pass.
+    let v = sc.sim.state.v.clone();
+    let d = sc.sim.params.damping.expect("common_block damps");
+    let h = sc.sim.params.dt / f64::from(sc.sim.params.substeps);
+    let mut damped = FemTets::prepare(m);
+    assert!(damped.set_edge_damping(m, d.b0, h));
+    let (ea, eb) = damped.edge_damping.split_at(damped.blocks_a);
+    g.bench_function("neo_hookean_lanes_damped", |b| {
+        b.iter(|| {
+            force_blocks_damped(&coef, ta, ba, ea, &x, &v, &mut f);
+            force_blocks_damped(&coef, tb, bb, eb, &x, &v, &mut f);
+        })
+    });
+    let ns = m.springs.ends.len();
+    g.bench_function("neo_hookean_lanes_then_damping", |b| {
+        b.iter(|| {
+            force_blocks(&coef, ta, ba, &x, &mut f);
+            force_blocks(&coef, tb, bb, &x, &mut f);
+            linear_range(d.b0, h, &m.springs, 0..ns, &x, &v, &mut f);
         })
     });
     g.finish();

@@ -14,8 +14,12 @@
 //! [`simd`] compiles such a kernel for AVX-512, AVX2 and the baseline, and picks the
 //! best the CPU has at run time (the `multiversion` crate), so the binary stays
 //! portable. The result is the same on every path, bit for bit: Rust never fuses a
-//! multiply and an add into an FMA unless asked, and every lane does the same IEEE
-//! operations in the same order as any other lane and as the baseline; a block with
+//! multiply and an add unless asked; the kernels ask where it pays
+//! ([`Lanes::mul_add`]: the sums of products of [`dot3`] and the stress), and a fused
+//! multiply-add is one correctly rounded operation on every path (one instruction
+//! in the clones compiled for FMA, the C library's `fmaf` in the baseline, which is
+//! slower there but gives the same value); every lane does the same IEEE operations
+//! in the same order as any other lane and as the baseline; a block with
 //! fewer than `LANES` elements (the tail of a range) fills its idle lanes with a
 //! copy of its first element and scatters only the real ones. A recording made on an
 //! AVX-512 machine replays bit for bit on one without.
@@ -50,6 +54,18 @@ impl Lanes {
         let mut o = self;
         for v in &mut o.0 {
             *v = f(*v);
+        }
+        o
+    }
+
+    /// `self * b + c` in each lane with one rounding (a fused multiply-add: one
+    /// instruction where the kernel is compiled for FMA, `fmaf` of the C library
+    /// otherwise, the same result either way).
+    #[inline(always)]
+    pub fn mul_add(self, b: Lanes, c: Lanes) -> Lanes {
+        let mut o = self;
+        for ((v, w), z) in o.0.iter_mut().zip(b.0).zip(c.0) {
+            *v = v.mul_add(w, z);
         }
         o
     }
@@ -131,10 +147,11 @@ pub fn array<const N: usize>(f: impl Fn(usize) -> Lanes) -> [Lanes; N] {
     o
 }
 
-/// `a * b + c * d + e * g` lane by lane, in that order (left to right).
+/// `a * b + c * d + e * g` lane by lane, as `e g + (c d + (a b))` with two fused
+/// multiply-adds (one rounding each).
 #[inline(always)]
 pub fn dot3(a: Lanes, b: Lanes, c: Lanes, d: Lanes, e: Lanes, g: Lanes) -> Lanes {
-    a * b + c * d + e * g
+    e.mul_add(g, c.mul_add(d, a * b))
 }
 
 #[cfg(test)]

@@ -240,7 +240,7 @@ impl Simulation {
     pub fn new(model: Model, params: Params, contact: ContactWorld) -> Simulation {
         let n = model.node_count();
         let state = model.rest_state();
-        let plan = Plan::new(&params, !contact.tools.is_empty());
+        let plan = Plan::new(&params, !contact.tools.is_empty(), false);
         Simulation {
             model,
             params,
@@ -322,8 +322,14 @@ impl Simulation {
             .plan_key
             .as_ref()
             .is_some_and(|(p, t)| *t == has_tools && *p == self.params);
+        if self.params.fem.is_some() && self.fem.is_none() {
+            self.fem = Some(FemTerm::prepare(&self.model));
+            self.plan_key = None;
+        }
+        let current = current && self.plan_key.is_some();
         if !current {
-            self.plan = Plan::new(&self.params, has_tools);
+            let edges_are_springs = self.fem.as_ref().is_some_and(|f| f.edge_spring.is_some());
+            self.plan = Plan::new(&self.params, has_tools, edges_are_springs);
             self.plan_key = Some((self.params.clone(), has_tools));
             if !self
                 .plan
@@ -333,9 +339,14 @@ impl Simulation {
             {
                 self.rotation = Matrix3::identity();
             }
-        }
-        if self.params.fem.is_some() && self.fem.is_none() {
-            self.fem = Some(FemTerm::prepare(&self.model));
+            let fused = self.plan.terms.iter().find_map(|t| match t {
+                Term::Fem(ft) => ft.damping,
+                _ => None,
+            });
+            if let (Some(b0), Some(fem)) = (fused, self.fem.as_mut()) {
+                let h = self.params.dt / self.params.substeps.max(1) as f64;
+                fem.set_edge_damping(&self.model, b0, h);
+            }
         }
     }
 
@@ -470,6 +481,9 @@ impl Simulation {
                 let (da, db) = ft.dm_inv.split_at(ts);
                 let (va, vb) = ft.volume.split_at(ts);
                 let (ba, bb) = ft.blocks.split_at(ft.blocks_a);
+                let (ea, eb) = ft
+                    .edge_damping
+                    .split_at(ft.blocks_a.min(ft.edge_damping.len()));
                 (
                     TetState {
                         dm_inv: da,
@@ -477,6 +491,7 @@ impl Simulation {
                         rotation: qa,
                         r: ra,
                         blocks: ba,
+                        edges: ea,
                     },
                     TetState {
                         dm_inv: db,
@@ -484,6 +499,7 @@ impl Simulation {
                         rotation: qb,
                         r: rb,
                         blocks: bb,
+                        edges: eb,
                     },
                 )
             }
@@ -498,7 +514,13 @@ impl Simulation {
                     st: &mut TetState| {
             let mut times = StageTimes::default();
             for t in terms {
-                if !elastic && matches!(t, Term::Fem(_)) {
+                if let (false, Term::Fem(ft)) = (elastic, t) {
+                    // The implicit solve's elastic forces are its own; damping fused
+                    // into the FEM term (never so under backward Euler) still applies.
+                    if let Some(b0) = ft.damping {
+                        let d = forces::Damping { b0, b1: 0.0 };
+                        forces::DampingTerm { damping: d }.apply(&inp, springs.clone(), f);
+                    }
                     continue;
                 }
                 let t0 = clock.then(std::time::Instant::now);

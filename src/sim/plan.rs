@@ -8,7 +8,9 @@
 //!
 //! 1. **Forces**: the [`external`](super::forces::external) term sets
 //!    `F = m g - drag m v + loads`; then the plan's internal [`Term`]s, in the order
-//!    springs (or damping alone), volume, FEM, each over the first half of the
+//!    springs (or damping alone), volume, FEM (which takes the linear damping into
+//!    its lane kernel under stable Neo-Hookean and symplectic Euler, so that the
+//!    plan then has no damping term: [`Plan::new`]), each over the first half of the
 //!    springs and tetrahedra into `F` and over the second half into a second buffer
 //!    (side by side on two threads, one after the other on one: the same sums), then
 //!    `F += second`; then the seed's centroid-form volume term, which is not a sum
@@ -36,6 +38,7 @@
 //! variant of [`Constraint`]; a new FEM energy, a file in [`super::fem`].
 
 use super::constraints::{BendLimit, Constraint, LengthLimit, Limits, ToolContact};
+use super::fem::FemModel;
 use super::forces::{
     DampingTerm, External, FemTerm, SpringTerm, Term, VolumeForm, VolumeSpring, VolumeTerm,
 };
@@ -174,15 +177,28 @@ pub struct Plan {
 
 impl Plan {
     /// The plan of `p`, with the contact constraint when the scene has tools.
-    pub fn new(p: &Params, has_tools: bool) -> Plan {
+    /// `edges_are_springs`: the model's springs are exactly its tets' edges
+    /// ([`crate::sim::fem::FemTets::edge_spring`]), so that the linear damping of a
+    /// stable Neo-Hookean material under symplectic Euler runs inside the FEM lane
+    /// kernel ([`FemTerm::damping`]) instead of as a pass over the springs of its own.
+    pub fn new(p: &Params, has_tools: bool, edges_are_springs: bool) -> Plan {
+        let implicit = p.integrator == Integrator::BackwardEuler && p.fem.is_some();
+        let fused = match (p.fem, p.damping) {
+            (Some(m), Some(d)) => {
+                edges_are_springs && !implicit && m.model == FemModel::NeoHookean && d.b1 == 0.0
+            }
+            _ => false,
+        };
         let mut terms = Vec::new();
         match (p.fem, p.damping) {
             (None, damping) => terms.push(Term::Springs(SpringTerm {
                 law: p.spring,
                 damping,
             })),
-            (Some(_), Some(damping)) => terms.push(Term::Damping(DampingTerm { damping })),
-            (Some(_), None) => {}
+            (Some(_), Some(damping)) if !fused => {
+                terms.push(Term::Damping(DampingTerm { damping }))
+            }
+            (Some(_), _) => {}
         }
         let mut centroid_volume = None;
         match p.volume {
@@ -197,7 +213,11 @@ impl Plan {
             None => {}
         }
         if let Some(m) = &p.fem {
-            terms.push(Term::Fem(FemTerm::new(m)));
+            let mut t = FemTerm::new(m);
+            if fused {
+                t.damping = p.damping.map(|d| d.b0);
+            }
+            terms.push(Term::Fem(t));
         }
         let mut constraints = Vec::new();
         if let Some(tau0) = p.tau0 {
@@ -216,7 +236,7 @@ impl Plan {
             },
             terms,
             centroid_volume,
-            implicit: p.integrator == Integrator::BackwardEuler && p.fem.is_some(),
+            implicit,
             constraints,
             iterations: p.iterations.max(1),
         }

@@ -143,6 +143,32 @@ pub struct FemTets {
     pub blocks: Vec<TetBlock>,
     /// How many of [`FemTets::blocks`] belong to the first half.
     pub blocks_a: usize,
+    /// The spring of each edge of each tet, in [`TET_EDGES`] order, when the springs
+    /// are exactly the tets' edges (as [`Model::new`] makes them); `None` otherwise.
+    /// With it the seed's damping can run inside the lane kernel
+    /// ([`FemTets::set_edge_damping`]).
+    pub edge_spring: Option<Vec<[u32; 6]>>,
+    /// How many tets share each spring (0 for one no tet has).
+    pub tets_per_spring: Vec<u32>,
+    /// The damping coefficient of each tet edge, lane by lane in the blocks of
+    /// [`FemTets::blocks`]: the coefficient of its spring divided by the number of
+    /// tets that share it, so that the tets' shares add up to the spring's force
+    /// ([`neo_hookean::force_blocks_damped`]). Empty until
+    /// [`FemTets::set_edge_damping`].
+    pub edge_damping: Vec<EdgeBlock>,
+    /// `(b0, h)` of [`FemTets::edge_damping`], as bits.
+    pub edge_damping_key: Option<(u64, u64)>,
+}
+
+/// The edges of a tet as pairs of its corners, the order of [`EdgeBlock`].
+pub const TET_EDGES: [[usize; 2]; 6] = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]];
+
+/// The damping coefficients (N s/m) of the six edges ([`TET_EDGES`]) of [`LANES`]
+/// tets, lane by lane, in `f32`; idle lanes of a partial block are zero.
+#[derive(Debug, Clone, Copy)]
+pub struct EdgeBlock {
+    /// One coefficient per edge.
+    pub w: [Lanes; 6],
 }
 
 /// `Dm^-1` (row-major, `b[3 r + c]`) and `V0` of [`LANES`] tets, lane by lane, in
@@ -199,7 +225,12 @@ impl FemTets {
             r: vec![Matrix3::identity(); nt],
             blocks: Vec::new(),
             blocks_a: 0,
+            edge_spring: None,
+            tets_per_spring: Vec::new(),
+            edge_damping: Vec::new(),
+            edge_damping_key: None,
         };
+        (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
         for (t, &v0) in model.tets.nodes.iter().zip(&out.volume) {
             let p = t.map(|k| x[k as usize]);
             let dm = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
@@ -226,6 +257,50 @@ impl FemTets {
         out
     }
 
+    /// Sets [`FemTets::edge_damping`] for the linear damping `b0` (N s/m) at the
+    /// substep `h`: each spring's coefficient `c = min(b0, cap / h)`, the same as
+    /// [`crate::sim::forces::damping::linear_range`]'s, shared out equally among the
+    /// tets that have it as an edge. Nothing to do when `(b0, h)` is unchanged;
+    /// `false` when the springs are not the tets' edges (no [`FemTets::edge_spring`]).
+    pub fn set_edge_damping(&mut self, model: &Model, b0: f64, h: f64) -> bool {
+        let Some(edges) = &self.edge_spring else {
+            return false;
+        };
+        let key = (b0.to_bits(), h.to_bits());
+        if self.edge_damping_key == Some(key) {
+            return true;
+        }
+        let inv_h = 1.0 / h;
+        let coefficient = |s: u32| {
+            let s = s as usize;
+            let m = model.springs.damping_cap[s] * inv_h;
+            let c = if m < b0 { m } else { b0 };
+            c / f64::from(self.tets_per_spring[s])
+        };
+        let nt = edges.len();
+        let block = |r: std::ops::Range<usize>| {
+            edges[r]
+                .chunks(LANES)
+                .map(|chunk| {
+                    let mut o = EdgeBlock {
+                        w: [Lanes::ZERO; 6],
+                    };
+                    for (l, e) in chunk.iter().enumerate() {
+                        for (k, &s) in e.iter().enumerate() {
+                            o.w[k].0[l] = coefficient(s) as f32;
+                        }
+                    }
+                    o
+                })
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (block(0..nt / 2), block(nt / 2..nt));
+        debug_assert_eq!(a.len(), self.blocks_a);
+        self.edge_damping = a.into_iter().chain(b).collect();
+        self.edge_damping_key = Some(key);
+        true
+    }
+
     /// Forgets the rotations (back to the identity, as at rest).
     pub fn reset(&mut self) {
         self.rotation
@@ -233,6 +308,39 @@ impl FemTets {
             .for_each(|q| *q = [1.0, 0.0, 0.0, 0.0]);
         self.r.iter_mut().for_each(|r| *r = Matrix3::identity());
     }
+}
+
+/// The spring of each tet edge ([`TET_EDGES`] order) and the number of tets at each
+/// spring, or `None` for the former when some tet edge is not a spring or some
+/// spring is no tet's edge.
+fn tet_edge_springs(model: &Model) -> (Option<Vec<[u32; 6]>>, Vec<u32>) {
+    let ends = &model.springs.ends;
+    let mut count = vec![0u32; ends.len()];
+    let Ok(n) = u32::try_from(ends.len()) else {
+        return (None, count);
+    };
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let index: std::collections::HashMap<(u32, u32), u32> = ends
+        .iter()
+        .zip(0..n)
+        .map(|(&[i, j], s)| (key(i, j), s))
+        .collect();
+    let mut out = Vec::with_capacity(model.tets.nodes.len());
+    for t in &model.tets.nodes {
+        let mut e = [0u32; 6];
+        for (k, &[a, b]) in TET_EDGES.iter().enumerate() {
+            let Some(&s) = index.get(&key(t[a], t[b])) else {
+                return (None, count);
+            };
+            e[k] = s;
+            count[s as usize] += 1;
+        }
+        out.push(e);
+    }
+    if index.len() != ends.len() || count.contains(&0) {
+        return (None, count);
+    }
+    (Some(out), count)
 }
 
 /// The shape-function gradients of the four corners (constant over the element):
@@ -507,5 +615,123 @@ mod tests {
             let sum: Vec3 = got.iter().sum();
             assert!(sum.norm() <= 1e-12 * scale, "sum of the forces {sum}");
         }
+    }
+
+    /// A deformed, moving 3 x 2 x 2 Kuhn block as a model (springs from its edges,
+    /// masses from a density, so that some damping caps bind at a large `b0`).
+    fn moving_block() -> (Model, Vec<Vec3>, Vec<Vec3>) {
+        let mesh = crate::mesh::generate::box_grid(
+            Vec3::zeros(),
+            Vec3::new(0.015, 0.01, 0.01),
+            [3, 2, 2],
+            crate::mesh::generate::CellSplit::Six,
+        )
+        .unwrap();
+        let model = Model::new(mesh, crate::model::MassSpec::Density(1000.0), &[]).unwrap();
+        let strain = Matrix3::new(2e-2, 4e-3, 0.0, 0.0, -8e-3, 6e-3, 2e-3, 0.0, 1.2e-2);
+        let x = model.mesh.nodes.iter().map(|p| p + strain * p).collect();
+        let v = model
+            .mesh
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let k = i as f64;
+                Vec3::new((k * 0.9).sin(), (k * 0.4).cos(), 0.3 * k.sin()) * 0.05 + p * 2.0
+            })
+            .collect();
+        (model, x, v)
+    }
+
+    /// Every spring of a generated block is an edge of some tet and every tet edge a
+    /// spring; a model that lost a spring gets no edge map (the damping then stays a
+    /// pass of its own).
+    #[test]
+    fn the_tet_edges_map_onto_the_springs() {
+        let (mut model, _, _) = moving_block();
+        let ft = FemTets::prepare(&model);
+        let edges = ft
+            .edge_spring
+            .as_ref()
+            .expect("the springs are the tet edges");
+        for (t, e) in model.tets.nodes.iter().zip(edges) {
+            for (&[a, b], &s) in TET_EDGES.iter().zip(e) {
+                let [i, j] = model.springs.ends[s as usize];
+                assert!([i, j] == [t[a], t[b]] || [j, i] == [t[a], t[b]]);
+            }
+        }
+        let shared: u32 = ft.tets_per_spring.iter().sum();
+        assert_eq!(shared as usize, 6 * model.tets.nodes.len());
+        assert!(ft.tets_per_spring.iter().all(|&n| n >= 1));
+        model.springs.ends.pop();
+        assert!(FemTets::prepare(&model).edge_spring.is_none());
+    }
+
+    /// The lane kernel with the damping inside it gives the elastic lane kernel's
+    /// forces plus the linear damping pass's (f64, per spring), caps included, to
+    /// `f32`'s round-off; the damping alone sums to zero to `f64`'s.
+    #[test]
+    fn the_damped_lane_kernel_adds_the_spring_damping() {
+        let (model, x, v) = moving_block();
+        let c = FemMaterial {
+            model: FemModel::NeoHookean,
+            young_modulus: 5e3,
+            poisson_ratio: 0.45,
+        }
+        .coefficients();
+        // A b0 at which the caps bind on some springs, not on others.
+        let h = 5e-4;
+        let caps = &model.springs.damping_cap;
+        let (lo, hi) = caps.iter().fold((f64::MAX, 0.0f64), |(a, b), &k| {
+            (a.min(k / h), b.max(k / h))
+        });
+        let b0 = (lo * hi).sqrt();
+        assert!(caps.iter().any(|&k| k / h < b0) && caps.iter().any(|&k| k / h > b0));
+        let mut ft = FemTets::prepare(&model);
+        assert!(ft.set_edge_damping(&model, b0, h));
+        let tets = &model.tets.nodes;
+        let nt = tets.len();
+        let (ta, tb) = tets.split_at(nt / 2);
+        let (ba, bb) = ft.blocks.split_at(ft.blocks_a);
+        let (ea, eb) = ft.edge_damping.split_at(ft.blocks_a);
+        let n = x.len();
+        let mut got = vec![Vec3::zeros(); n];
+        neo_hookean::force_blocks_damped(&c, ta, ba, ea, &x, &v, &mut got);
+        neo_hookean::force_blocks_damped(&c, tb, bb, eb, &x, &v, &mut got);
+        let mut elastic = vec![Vec3::zeros(); n];
+        neo_hookean::force_blocks(&c, ta, ba, &x, &mut elastic);
+        neo_hookean::force_blocks(&c, tb, bb, &x, &mut elastic);
+        let mut damping = vec![Vec3::zeros(); n];
+        let ns = model.springs.ends.len();
+        crate::sim::forces::damping::linear_range(
+            b0,
+            h,
+            &model.springs,
+            0..ns,
+            &x,
+            &v,
+            &mut damping,
+        );
+        let scale = damping.iter().map(|d| d.norm()).fold(0.0, f64::max);
+        let elastic_scale = elastic.iter().map(|d| d.norm()).fold(0.0, f64::max);
+        assert!(scale > 1e-3 * elastic_scale, "the damping is visible");
+        for ((g, e), d) in got.iter().zip(&elastic).zip(&damping) {
+            let want = e + d;
+            assert!(
+                (g - want).norm() <= 2e-6 * (scale + elastic_scale),
+                "{g} vs {want}"
+            );
+        }
+        let sum: Vec3 = got.iter().sum();
+        assert!(
+            sum.norm() <= 1e-12 * (scale + elastic_scale),
+            "sum of the forces {sum}"
+        );
+        // The same (b0, h) again is a no-op; a new h makes new shares.
+        let before = ft.edge_damping[0].w;
+        assert!(ft.set_edge_damping(&model, b0, h));
+        assert_eq!(ft.edge_damping[0].w, before);
+        assert!(ft.set_edge_damping(&model, b0, 2.0 * h));
+        assert_ne!(ft.edge_damping_key, Some((b0.to_bits(), h.to_bits())));
     }
 }

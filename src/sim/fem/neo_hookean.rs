@@ -11,7 +11,7 @@
 //! at rest stores none.
 
 use super::polar::{extract_rotation, POLAR_ITERATIONS};
-use super::{Coefficients, TetBlock};
+use super::{Coefficients, EdgeBlock, TetBlock};
 use crate::mesh::Vec3;
 use crate::sim::lanes::{array, dot3, simd, source, Lanes, LANES};
 use nalgebra::Matrix3;
@@ -72,23 +72,105 @@ simd! {
         x: &[Vec3],
         f: &mut [Vec3],
     ) {
-        let nt = tets.len();
-        if nt == 0 {
-            return;
-        }
-        let cc = [c.mu as f32, c.lambda as f32, c.alpha as f32];
-        let mut stage = [[Lanes::ZERO; 9]; 2];
-        gather(&mut stage[0], &tets[..LANES.min(nt)], x);
-        let (mut k0, mut i) = (0, 0);
-        while k0 < nt {
-            let k1 = (k0 + LANES).min(nt);
-            if k1 < nt {
-                gather(&mut stage[1 - i], &tets[k1..(k1 + LANES).min(nt)], x);
+        run::<false>(c, tets, blocks, &[], x, &[], f)
+    }
+}
+
+simd! {
+    /// [`force_blocks`] with the seed's linear spring damping (MODEL.md 2.2) in the
+    /// same pass, for the springs that are the tets' edges: each tet adds, for each
+    /// of its six edges `(a, b)` ([`super::TET_EDGES`]), `g = w e (u . e) / |e|^2`
+    /// to corner `a` and `-g` to corner `b`, with `e = x_b - x_a`, `u = v_b - v_a`
+    /// and `w = edges[k]` the edge's share of its spring's coefficient
+    /// ([`super::FemTets::set_edge_damping`]). The shares of the tets around a spring
+    /// add up to [`crate::sim::forces::damping::linear_range`]'s force on it, so the
+    /// sum is the same damping, rounded in `f32` as the elastic forces are; it needs
+    /// no gather or scatter of its own (the velocities are gathered beside the
+    /// positions, the damping is added to the corners' forces before they are
+    /// scattered). Each `g` comes with its `-g`, so the momentum stays exact.
+    pub fn force_blocks_damped(
+        c: &Coefficients,
+        tets: &[[u32; 4]],
+        blocks: &[TetBlock],
+        edges: &[EdgeBlock],
+        x: &[Vec3],
+        v: &[Vec3],
+        f: &mut [Vec3],
+    ) {
+        run::<true>(c, tets, blocks, edges, x, v, f)
+    }
+}
+
+/// The loop of [`force_blocks`] and [`force_blocks_damped`] (`DAMP`): each block's
+/// differences gathered one block ahead, then its forces.
+#[inline(always)]
+fn run<const DAMP: bool>(
+    c: &Coefficients,
+    tets: &[[u32; 4]],
+    blocks: &[TetBlock],
+    edges: &[EdgeBlock],
+    x: &[Vec3],
+    v: &[Vec3],
+    f: &mut [Vec3],
+) {
+    let nt = tets.len();
+    if nt == 0 {
+        return;
+    }
+    let cc = [c.mu as f32, c.lambda as f32, c.alpha as f32];
+    let mut stage = [[Lanes::ZERO; 9]; 2];
+    let mut vstage = [[Lanes::ZERO; 9]; 2];
+    let first = &tets[..LANES.min(nt)];
+    gather(&mut stage[0], first, x);
+    if DAMP {
+        gather(&mut vstage[0], first, v);
+    }
+    let (mut k0, mut i) = (0, 0);
+    while k0 < nt {
+        let k1 = (k0 + LANES).min(nt);
+        if k1 < nt {
+            let next = &tets[k1..(k1 + LANES).min(nt)];
+            gather(&mut stage[1 - i], next, x);
+            if DAMP {
+                gather(&mut vstage[1 - i], next, v);
             }
-            forces(cc, &stage[i], &blocks[k0 / LANES], &tets[k0..k1], f);
-            k0 = k1;
-            i = 1 - i;
         }
+        let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
+        forces(cc, &stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f);
+        k0 = k1;
+        i = 1 - i;
+    }
+}
+
+/// The damping of edge `(A, B)` of a block's tets (`A < B`, corners; [`force_blocks_damped`]),
+/// added into the corner forces `hm` (`hm[3 r + k - 1]` row `r` of corner `k`;
+/// corner 0's share is in `f0 = -(f1 + f2 + f3)`). `ds` and `dv` hold the corners'
+/// positions and velocities relative to corner 0 in the same layout.
+#[inline(always)]
+fn damp_edge<const A: usize, const B: usize>(
+    ds: &[Lanes; 9],
+    dv: &[Lanes; 9],
+    w: Lanes,
+    hm: &mut [Lanes; 9],
+) {
+    let rel = |m: &[Lanes; 9], r: usize| {
+        if A == 0 {
+            m[3 * r + B - 1]
+        } else {
+            m[3 * r + B - 1] - m[3 * r + A - 1]
+        }
+    };
+    let e: [Lanes; 3] = array(|r| rel(ds, r));
+    let u: [Lanes; 3] = array(|r| rel(dv, r));
+    let len2 = dot3(e[0], e[0], e[1], e[1], e[2], e[2]);
+    let s = dot3(u[0], e[0], u[1], e[1], u[2], e[2]) * w;
+    let k = s.zip(len2, |s, l| if l > 0.0 { s / l } else { 0.0 });
+    for r in 0..3 {
+        let g = e[r] * k;
+        if A > 0 {
+            hm[3 * r + A - 1] += g;
+        }
+        hm[3 * r + B - 1] = hm[3 * r + B - 1] - g;
     }
 }
 
@@ -109,9 +191,17 @@ fn gather(ds: &mut [Lanes; 9], tets: &[[u32; 4]], x: &[Vec3]) {
 }
 
 /// The forces of a block's `tets.len()` tets, added into `f`; `c` is `mu'`,
-/// `lambda'` and `alpha` in `f32`.
+/// `lambda'` and `alpha` in `f32`; `damp`, the velocity differences (as `ds`) and
+/// the edges' damping coefficients, when the damping runs here.
 #[inline(always)]
-fn forces(c: [f32; 3], ds: &[Lanes; 9], blk: &TetBlock, tets: &[[u32; 4]], f: &mut [Vec3]) {
+fn forces(
+    c: [f32; 3],
+    ds: &[Lanes; 9],
+    damp: Option<(&[Lanes; 9], &EdgeBlock)>,
+    blk: &TetBlock,
+    tets: &[[u32; 4]],
+    f: &mut [Vec3],
+) {
     let b = &blk.b;
     // F = Ds Dm^-1 (Ds = [x1 - x0, x2 - x0, x3 - x0], ds[3 r + col]).
     let fm: [Lanes; 9] = array(|e| {
@@ -143,10 +233,10 @@ fn forces(c: [f32; 3], ds: &[Lanes; 9], blk: &TetBlock, tets: &[[u32; 4]], f: &m
     let one = Lanes::splat(1.0);
     let sa = Lanes::splat(c[0]) * (one - one / (ic + one));
     let sb = Lanes::splat(c[1]) * (j - Lanes::splat(c[2]));
-    let pm: [Lanes; 9] = array(|e| fm[e] * sa + cof[e] * sb);
+    let pm: [Lanes; 9] = array(|e| cof[e].mul_add(sb, fm[e] * sa));
     // H = -V0 P Dm^-T: its columns are the forces on corners 1 to 3.
     let nv = -blk.v0;
-    let hm: [Lanes; 9] = array(|e| {
+    let mut hm: [Lanes; 9] = array(|e| {
         let (r, cc) = (e / 3, e % 3);
         let d = dot3(
             pm[3 * r],
@@ -158,6 +248,16 @@ fn forces(c: [f32; 3], ds: &[Lanes; 9], blk: &TetBlock, tets: &[[u32; 4]], f: &m
         );
         d * nv
     });
+    if let Some((dv, edges)) = damp {
+        // The six edges of [`super::TET_EDGES`], each its own code (constant corners).
+        let w = &edges.w;
+        damp_edge::<0, 1>(ds, dv, w[0], &mut hm);
+        damp_edge::<0, 2>(ds, dv, w[1], &mut hm);
+        damp_edge::<0, 3>(ds, dv, w[2], &mut hm);
+        damp_edge::<1, 2>(ds, dv, w[3], &mut hm);
+        damp_edge::<1, 3>(ds, dv, w[4], &mut hm);
+        damp_edge::<2, 3>(ds, dv, w[5], &mut hm);
+    }
     for (l, t) in tets.iter().enumerate() {
         let col = |cc: usize| {
             Vec3::new(

@@ -1,7 +1,10 @@
 //! The damping term (MODEL.md 2.2): the seed's velocity-dependent damping along
 //! every spring (mesh edge). With the `springs` material it runs inside the spring
 //! pass ([`super::springs`]); with a FEM material, whose springs carry no elasticity,
-//! it is a pass of its own.
+//! it is a pass of its own, except under stable Neo-Hookean with symplectic Euler and
+//! `b1 = 0`, where each tet adds its share of its six edges' damping inside the
+//! elastic lane kernel ([`crate::sim::fem::neo_hookean::force_blocks_damped`]: the
+//! same force, without a gather and scatter of its own).
 //!
 //! ## Damping (MODEL.md 2.2)
 //! Along-spring relative speed `s = (v_i - v_j) . n`, coefficient `c = b0 + b1 |s|`,

@@ -15,6 +15,12 @@ pub struct FemTerm {
     pub model: FemModel,
     /// Its constants, from `E` and `nu`.
     pub c: Coefficients,
+    /// The seed's linear damping `b0` (N s/m), when it runs in this term's pass
+    /// rather than as a [`super::DampingTerm`] of its own: stable Neo-Hookean with
+    /// symplectic Euler, damping linear in the speed, and springs that are exactly
+    /// the tets' edges ([`crate::sim::plan::Plan::new`]). The per-tet-edge shares of
+    /// each spring's coefficient are in [`FemTets::edge_damping`].
+    pub damping: Option<f64>,
 }
 
 impl FemTerm {
@@ -23,6 +29,7 @@ impl FemTerm {
         FemTerm {
             model: material.model,
             c: material.coefficients(),
+            damping: None,
         }
     }
 
@@ -43,7 +50,12 @@ impl FemTerm {
     ) {
         let tets = &inp.model.tets.nodes[range];
         if self.model == FemModel::NeoHookean {
-            fem::neo_hookean::force_blocks(&self.c, tets, st.blocks, inp.x, f);
+            if self.damping.is_some() {
+                let (x, v) = (inp.x, inp.v);
+                fem::neo_hookean::force_blocks_damped(&self.c, tets, st.blocks, st.edges, x, v, f);
+            } else {
+                fem::neo_hookean::force_blocks(&self.c, tets, st.blocks, inp.x, f);
+            }
         } else {
             let d = (st.dm_inv, st.volume);
             fem::force_range::<false>(self.model, &self.c, tets, d, st.rotation, st.r, inp.x, f);

@@ -66,6 +66,9 @@ pub struct TetState<'a> {
     pub r: &'a mut [Matrix3<f64>],
     /// `Dm^-1` and `V0` lane by lane, in blocks from the half's first tet.
     pub blocks: &'a [crate::sim::fem::TetBlock],
+    /// The tet edges' damping coefficients in the same blocks (empty when the
+    /// damping is not fused into the FEM term).
+    pub edges: &'a [crate::sim::fem::EdgeBlock],
 }
 
 impl TetState<'_> {
@@ -77,6 +80,7 @@ impl TetState<'_> {
             rotation: &mut [],
             r: &mut [],
             blocks: &[],
+            edges: &[],
         }
     }
 }

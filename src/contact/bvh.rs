@@ -3,8 +3,7 @@
 //!
 //! Binary tree, built top-down by splitting at the median centroid along the
 //! longest axis, leaves of up to [`LEAF_SIZE`] triangles. Nodes are stored parent
-//! before child, so a refit is one reverse pass over the node array; a leaf's box is
-//! grown over the distinct vertices of its triangles, listed once at build time.
+//! before child, so a refit is one reverse pass over the node array.
 
 use crate::mesh::Vec3;
 
@@ -82,14 +81,6 @@ struct Node {
 pub struct Bvh {
     nodes: Vec<Node>,
     order: Vec<u32>,
-    /// Per node, the range of [`Bvh::leaf_verts`] holding a leaf's distinct vertices
-    /// (empty for an inner node).
-    verts_of: Vec<[u32; 2]>,
-    /// The distinct vertices of each leaf's triangles, leaf after leaf: a refit
-    /// grows a leaf's box over these (each once) rather than over its triangles'
-    /// corners (each vertex of a surface grid is a corner of about six triangles):
-    /// the same box, the minimum and maximum of the same points.
-    leaf_verts: Vec<u32>,
     built_area: f64,
     stack: Vec<u32>,
 }
@@ -108,8 +99,6 @@ impl Bvh {
         let mut bvh = Bvh {
             nodes: Vec::with_capacity(2 * tris.len() / LEAF_SIZE + 2),
             order: (0..tris.len() as u32).collect(),
-            verts_of: Vec::new(),
-            leaf_verts: Vec::new(),
             built_area: 0.0,
             stack: Vec::with_capacity(64),
         };
@@ -119,22 +108,6 @@ impl Bvh {
             .collect();
         if !tris.is_empty() {
             bvh.build_node(tris, x, &centroids, 0, tris.len());
-        }
-        for n in &bvh.nodes {
-            let first = bvh.leaf_verts.len();
-            let tris_of = &bvh.order[n.start as usize..(n.start + n.count) as usize];
-            bvh.leaf_verts
-                .extend(tris_of.iter().flat_map(|&t| tris[t as usize]));
-            bvh.leaf_verts[first..].sort_unstable();
-            let mut k = first;
-            for i in first..bvh.leaf_verts.len() {
-                if k == first || bvh.leaf_verts[i] != bvh.leaf_verts[k - 1] {
-                    bvh.leaf_verts[k] = bvh.leaf_verts[i];
-                    k += 1;
-                }
-            }
-            bvh.leaf_verts.truncate(k);
-            bvh.verts_of.push([first as u32, k as u32]);
         }
         bvh.built_area = bvh.total_area();
         bvh
@@ -188,16 +161,14 @@ impl Bvh {
         self.nodes.iter().map(|n| n.aabb.area()).sum()
     }
 
-    /// Recomputes every box from the current positions (O(triangles)): a leaf's
-    /// from its distinct vertices, an inner node's from its children.
-    pub fn refit(&mut self, x: &[Vec3]) {
+    /// Recomputes every box from the current positions (O(triangles)).
+    pub fn refit(&mut self, tris: &[[u32; 3]], x: &[Vec3]) {
         for k in (0..self.nodes.len()).rev() {
             let n = self.nodes[k];
             let aabb = if n.count > 0 {
                 let mut b = Aabb::empty();
-                let [a, e] = self.verts_of[k];
-                for &v in &self.leaf_verts[a as usize..e as usize] {
-                    b.grow(&x[v as usize]);
+                for &t in &self.order[n.start as usize..(n.start + n.count) as usize] {
+                    b.merge(&tri_aabb(&tris[t as usize], x));
                 }
                 b
             } else {
@@ -311,20 +282,8 @@ mod tests {
             .iter()
             .map(|p| p * 1.3 + Vec3::new(p.y.sin(), 0.0, p.x * 0.2))
             .collect();
-        bvh.refit(&x);
+        bvh.refit(&m.surface, &x);
         bvh.validate(&m.surface, &x).unwrap();
         assert!(bvh.is_loose(1.0));
-        // Each leaf's box, grown over its distinct vertices, is the union of its
-        // triangles' boxes (the tight box, not just one that contains them).
-        let mut leaves = 0;
-        for n in bvh.nodes.iter().filter(|n| n.count > 0) {
-            let mut b = Aabb::empty();
-            for &t in &bvh.order[n.start as usize..(n.start + n.count) as usize] {
-                b.merge(&tri_aabb(&m.surface[t as usize], &x));
-            }
-            assert_eq!(n.aabb, b);
-            leaves += 1;
-        }
-        assert!(leaves > 1);
     }
 }

@@ -52,13 +52,7 @@ fn the_plan_lists_what_the_scene_switches_on() {
             Velocity
         ]
     );
-    let fem_damping = |sc: &mut scene::Scenario| {
-        sc.sim.plan().terms.iter().find_map(|t| match t {
-            Term::Fem(f) => Some(f.damping),
-            _ => None,
-        })
-    };
-    assert_eq!(fem_damping(&mut sc), Some(Some(0.002)));
+    assert_eq!(fem_term(&mut sc).damping, Some(0.002));
     // Damping that grows with the speed (b1 > 0), or the corotated material: the
     // springs only damp, in a pass of their own.
     for set in [
@@ -71,7 +65,7 @@ fn the_plan_lists_what_the_scene_switches_on() {
             [External, Damping, Fem],
             "{set:?}"
         );
-        assert_eq!(fem_damping(&mut sc), Some(None), "{set:?}");
+        assert_eq!(fem_term(&mut sc).damping, None, "{set:?}");
     }
     // Backward Euler: the FEM term is inside the solve.
     let mut sc = load(
@@ -101,7 +95,7 @@ fn the_plan_lists_what_the_scene_switches_on() {
     // A change of parameters between steps rebuilds the plan.
     sc.sim.params.damping = None;
     assert_eq!(sc.sim.plan().stages(), vec![External, Fem, Integrate]);
-    assert_eq!(fem_damping(&mut sc), Some(None));
+    assert_eq!(fem_term(&mut sc).damping, None);
     sc.sim.params.integrator = palpate::sim::Integrator::BackwardEuler;
     sc.sim.params.damping = Some(palpate::sim::forces::Damping { b0: 0.002, b1: 0.0 });
     assert_eq!(sc.sim.plan().stages(), vec![External, Damping, Implicit]);
@@ -148,6 +142,7 @@ fn the_fused_damping_is_the_damping_pass() {
     }
 }
 
+/// The plan's FEM term (there must be one).
 fn fem_term(sc: &mut scene::Scenario) -> palpate::sim::forces::FemTerm {
     sc.sim
         .plan()

@@ -318,15 +318,15 @@ impl Simulation {
     /// prepares the per-tet data of a FEM term that is not prepared yet.
     fn refresh_plan(&mut self) {
         let has_tools = !self.contact.tools.is_empty();
+        if self.params.fem.is_some() && self.fem.is_none() {
+            // Whether the damping can go into the FEM term depends on its data.
+            self.fem = Some(FemTerm::prepare(&self.model));
+            self.plan_key = None;
+        }
         let current = self
             .plan_key
             .as_ref()
             .is_some_and(|(p, t)| *t == has_tools && *p == self.params);
-        if self.params.fem.is_some() && self.fem.is_none() {
-            self.fem = Some(FemTerm::prepare(&self.model));
-            self.plan_key = None;
-        }
-        let current = current && self.plan_key.is_some();
         if !current {
             let edges_are_springs = self.fem.as_ref().is_some_and(|f| f.edge_spring.is_some());
             self.plan = Plan::new(&self.params, has_tools, edges_are_springs);

@@ -244,16 +244,13 @@ impl FemTets {
             }
             out.dm_inv.push(inv);
         }
-        let blocks = |r: std::ops::Range<usize>| {
+        (out.blocks, out.blocks_a) = half_blocks(nt, |r| {
             let (d, v) = (&out.dm_inv[r.clone()], &out.volume[r]);
             d.chunks(LANES)
                 .zip(v.chunks(LANES))
                 .map(|(d, v)| TetBlock::new(d, v))
-                .collect::<Vec<_>>()
-        };
-        let (a, b) = (blocks(0..nt / 2), blocks(nt / 2..nt));
-        out.blocks_a = a.len();
-        out.blocks = a.into_iter().chain(b).collect();
+                .collect()
+        });
         out
     }
 
@@ -273,12 +270,10 @@ impl FemTets {
         let inv_h = 1.0 / h;
         let coefficient = |s: u32| {
             let s = s as usize;
-            let m = model.springs.damping_cap[s] * inv_h;
-            let c = if m < b0 { m } else { b0 };
+            let c = crate::sim::forces::damping::capped(b0, model.springs.damping_cap[s], inv_h);
             c / f64::from(self.tets_per_spring[s])
         };
-        let nt = edges.len();
-        let block = |r: std::ops::Range<usize>| {
+        let (blocks, first) = half_blocks(edges.len(), |r| {
             edges[r]
                 .chunks(LANES)
                 .map(|chunk| {
@@ -292,11 +287,10 @@ impl FemTets {
                     }
                     o
                 })
-                .collect::<Vec<_>>()
-        };
-        let (a, b) = (block(0..nt / 2), block(nt / 2..nt));
-        debug_assert_eq!(a.len(), self.blocks_a);
-        self.edge_damping = a.into_iter().chain(b).collect();
+                .collect()
+        });
+        debug_assert_eq!(first, self.blocks_a);
+        self.edge_damping = blocks;
         self.edge_damping_key = Some(key);
         true
     }
@@ -308,6 +302,17 @@ impl FemTets {
             .for_each(|q| *q = [1.0, 0.0, 0.0, 0.0]);
         self.r.iter_mut().for_each(|r| *r = Matrix3::identity());
     }
+}
+
+/// The lane blocks of the two halves of `nt` tets (`0..nt / 2`, then `nt / 2..nt`,
+/// each from its first tet, as the step splits them), `block` making those of one
+/// half; and how many belong to the first. [`FemTets::blocks`] and
+/// [`FemTets::edge_damping`] are laid out by it, so their blocks line up.
+fn half_blocks<T>(nt: usize, block: impl Fn(std::ops::Range<usize>) -> Vec<T>) -> (Vec<T>, usize) {
+    let (mut a, b) = (block(0..nt / 2), block(nt / 2..nt));
+    let first = a.len();
+    a.extend(b);
+    (a, first)
 }
 
 /// The spring of each tet edge ([`TET_EDGES`] order) and the number of tets at each

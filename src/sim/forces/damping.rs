@@ -36,6 +36,20 @@ impl Damping {
     }
 }
 
+/// The damping coefficient `c` capped at `cap / h` (`inv_h = 1 / h`, `cap` the
+/// spring's [`crate::model::Springs::damping_cap`]), which keeps the explicit damping
+/// of every node stable. A `min` without NaN handling (one instruction, not four):
+/// a NaN coefficient gives a NaN force either way.
+#[inline(always)]
+pub fn capped(c: f64, cap: f64, inv_h: f64) -> f64 {
+    let m = cap * inv_h;
+    if m < c {
+        m
+    } else {
+        c
+    }
+}
+
 /// No elastic force: the spring pass of a FEM material, which only damps.
 #[derive(Debug, Clone, Copy)]
 pub struct ZeroLaw;
@@ -96,8 +110,7 @@ pub fn linear_range(
         if len2 <= 0.0 {
             continue;
         }
-        let m = cap * inv_h;
-        let c = if m < b0 { m } else { b0 };
+        let c = capped(b0, cap, inv_h);
         let fv = d * (c * (v[i] - v[j]).dot(&d) / len2);
         f[i] -= fv;
         f[j] += fv;

@@ -238,10 +238,7 @@ pub fn spring_range<L: Law, const DAMP: bool>(
         let mut fm = ks * law.force(len - l0);
         if DAMP {
             let s = (v[i] - v[j]).dot(&n);
-            // `min` without NaN handling (one instruction, not four): a NaN
-            // speed gives a NaN force either way.
-            let (c, m) = (damping.b0 + damping.b1 * s.abs(), cap * inv_h);
-            let c = if m < c { m } else { c };
+            let c = super::damping::capped(damping.b0 + damping.b1 * s.abs(), cap, inv_h);
             fm += c * s;
         }
         let fv = n * fm;

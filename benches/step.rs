@@ -147,15 +147,14 @@ fn bench_kernels(c: &mut Criterion) {
     let x = sc.sim.state.x.clone();
     let mut f = vec![Vec3::zeros(); x.len()];
     let mat = sc.sim.params.fem.expect("common_block is FEM");
-    let coef = mat.coefficients();
-    let tets = FemTets::prepare(m);
+    let tets = FemTets::prepare(m, &mat);
     let mut rot = tets.rotation.clone();
     let mut r = tets.r.clone();
     g.bench_function("neo_hookean_scalar", |b| {
         b.iter(|| {
             force_range::<false>(
                 FemModel::NeoHookean,
-                &coef,
+                tets.materials_of(0..m.tets.nodes.len()),
                 &m.tets.nodes,
                 (&tets.dm_inv, &tets.volume),
                 &mut rot,
@@ -171,8 +170,8 @@ fn bench_kernels(c: &mut Criterion) {
     let (ta, tb) = m.tets.nodes.split_at(m.tets.nodes.len() / 2);
     g.bench_function("neo_hookean_lanes", |b| {
         b.iter(|| {
-            force_blocks(&coef, ta, ba, &x, &mut f);
-            force_blocks(&coef, tb, bb, &x, &mut f);
+            force_blocks(ta, ba, &x, &mut f);
+            force_blocks(tb, bb, &x, &mut f);
         })
     });
     // With the scene's linear edge damping inside the lane kernel, as the step runs
@@ -180,20 +179,20 @@ fn bench_kernels(c: &mut Criterion) {
     let v = sc.sim.state.v.clone();
     let d = sc.sim.params.damping.expect("common_block damps");
     let h = sc.sim.params.dt / f64::from(sc.sim.params.substeps);
-    let mut damped = FemTets::prepare(m);
+    let mut damped = FemTets::prepare(m, &mat);
     assert!(damped.set_edge_damping(m, d.b0, h));
     let (ea, eb) = damped.edge_damping.split_at(damped.blocks_a);
     g.bench_function("neo_hookean_lanes_damped", |b| {
         b.iter(|| {
-            force_blocks_damped(&coef, ta, ba, ea, &x, &v, &mut f);
-            force_blocks_damped(&coef, tb, bb, eb, &x, &v, &mut f);
+            force_blocks_damped(ta, ba, ea, &x, &v, &mut f);
+            force_blocks_damped(tb, bb, eb, &x, &v, &mut f);
         })
     });
     let ns = m.springs.ends.len();
     g.bench_function("neo_hookean_lanes_then_damping", |b| {
         b.iter(|| {
-            force_blocks(&coef, ta, ba, &x, &mut f);
-            force_blocks(&coef, tb, bb, &x, &mut f);
+            force_blocks(ta, ba, &x, &mut f);
+            force_blocks(tb, bb, &x, &mut f);
             linear_range(d.b0, h, &m.springs, 0..ns, &x, &v, &mut f);
         })
     });

@@ -130,6 +130,120 @@ fn a_two_material_column_sags_as_the_analytic_solution() {
     assert!((mass1 - 2.0 * r1 * v).abs() < 1e-9 * mass1, "{mass1}");
 }
 
+/// The settled positions of a scene (2,500 steps of 1 ms) and its model.
+fn settle(text: &str, dir: &Path) -> (Vec<Vec3>, palpate::model::Model) {
+    let mut sc = scene::from_str(text, "column.yaml", dir).unwrap();
+    for _ in 0..2500 {
+        sc.sim.step();
+    }
+    (sc.sim.state.x.clone(), sc.sim.model.clone())
+}
+
+/// The width strain of the column at height `z` (m) under the displacement `u`:
+/// the mean x displacement of the nodes on its face x = 10 mm at that height minus
+/// that of its face x = 0, over the width.
+fn width_strain(m: &palpate::model::Model, u: &[Vec3], z: f64) -> f64 {
+    let face = |x: f64| {
+        let v: Vec<f64> = (0..u.len())
+            .filter(|&i| {
+                let p = m.mesh.nodes[i];
+                (p.z - z).abs() < 1e-9 && (p.x - x).abs() < 1e-9
+            })
+            .map(|i| u[i].x)
+            .collect();
+        assert!(!v.is_empty());
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    (face(0.01) - face(0.0)) / 0.01
+}
+
+/// The column with its upper half (region 2) of Poisson's ratio 0.45 of its own and
+/// the lower of the material's 0, one Young's modulus (5 kPa) and density: under its
+/// own weight a slice at height z carries the uniaxial stress
+/// `sigma = rho g (H - z)`, so at z = 30 mm the upper half widens by
+/// `nu sigma / E = 8.8e-4` and at z = 10 mm the lower half not at all. The bench's
+/// linear FEM reference on the same mesh shows that (to 3 %; it is 0.6 % off, the
+/// interface and the clamp being a width away), and nothing without the region's
+/// ratio; the FEM materials settled under gravity (corotated tet by tet, stable
+/// Neo-Hookean in the lane kernel, and in backward Euler) give the reference's
+/// widening and sag to 1 % (they are within 0.1 %).
+#[test]
+fn a_region_of_its_own_poisson_ratio_widens_as_its_ratio_says() {
+    let dir = tempfile::tempdir().unwrap();
+    column(dir.path());
+    let (g, h, rho, e, nu2) = (0.981, 0.04, 1000.0, 5000.0, 0.45);
+    let own = "  regions:\n    2: { young_modulus: 5000, poisson_ratio: 0.45 }";
+    let exact = nu2 * rho * g * (h - 0.03) / e;
+    let sc = scene::from_str(&column_scene(own), "column.yaml", dir.path()).unwrap();
+    let m = &sc.sim.model;
+    let reference = |m: &palpate::model::Model| {
+        palpate::bench::fem::StaticFem::gravity_sag(m, e, 0.0, Vec3::new(0.0, 0.0, -g)).u
+    };
+    let uref = reference(m);
+    let (upper, lower) = (width_strain(m, &uref, 0.03), width_strain(m, &uref, 0.01));
+    let shared = scene::from_str(&column_scene(""), "column.yaml", dir.path()).unwrap();
+    let u0 = reference(&shared.sim.model);
+    let upper0 = width_strain(&shared.sim.model, &u0, 0.03);
+    let top: Vec<usize> = (0..m.mesh.nodes.len())
+        .filter(|&i| m.mesh.nodes[i].z > h - 1e-9)
+        .collect();
+    let sag = |u: &[Vec3]| -top.iter().map(|&i| u[i].z).sum::<f64>() / top.len() as f64;
+    eprintln!(
+        "reference: upper half widens {upper:.3e} (nu sigma / E = {exact:.3e}), lower {lower:.3e}; without the region's ratio {upper0:.3e}; sag {:.4} mm",
+        sag(&uref) * 1e3
+    );
+    assert!((upper / exact - 1.0).abs() < 0.03, "{upper} vs {exact}");
+    assert!(lower.abs() < 0.03 * exact, "{lower}");
+    assert!(upper0.abs() < 0.03 * exact, "{upper0}");
+    for (model, solver) in [
+        ("corotated", "substeps: 4"),
+        ("neo_hookean", "substeps: 4"),
+        ("neo_hookean", "substeps: 1, integrator: backward_euler"),
+    ] {
+        let text = column_scene(own)
+            .replace("model: corotated", &format!("model: {model}"))
+            .replace("substeps: 4", solver);
+        let model = format!("{model}, {solver}");
+        let (x, m) = settle(&text, dir.path());
+        let u: Vec<Vec3> = x.iter().zip(&m.mesh.nodes).map(|(x, p)| x - p).collect();
+        let (w, s) = (width_strain(&m, &u, 0.03), sag(&u));
+        eprintln!(
+            "{model}: upper half widens {w:.3e} (reference {upper:.3e}), sag {:.4} mm (reference {:.4})",
+            s * 1e3,
+            sag(&uref) * 1e3
+        );
+        assert!((w / upper - 1.0).abs() < 0.01, "{model}: {w} vs {upper}");
+        assert!((s / sag(&uref) - 1.0).abs() < 0.01, "{model}: sag {s}");
+    }
+}
+
+/// With the seed's springs a region's own Poisson's ratio sets its tets' volume
+/// springs: each adds the bulk modulus the springs lack,
+/// `K_extra = E / (3 (1 - 2 nu)) - 2 E / 3`, as `k3 = K_extra / V0` (none at
+/// nu = 1/4 or below).
+#[test]
+fn springs_take_a_region_ratio_in_their_volume_springs() {
+    let dir = tempfile::tempdir().unwrap();
+    column(dir.path());
+    let text = column_scene("  regions:\n    2: { young_modulus: 5000, poisson_ratio: 0.45 }")
+        .replace(
+            "model: corotated",
+            "model: springs\n  spring: { law: linear }",
+        )
+        .replace("poisson_ratio: 0.0", "poisson_ratio: 0.3");
+    let sc = scene::from_str(&text, "column.yaml", dir.path()).unwrap();
+    let t = &sc.sim.model.tets;
+    let e = 5000.0;
+    let k_extra = |nu: f64| e / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * e / 3.0;
+    let regions = &sc.sim.model.mesh.regions;
+    for (k, &r) in regions.iter().enumerate() {
+        let nu = if r == 2 { 0.45 } else { 0.3 };
+        let want = k_extra(nu) / t.rest_volume[k];
+        assert!((t.k3_scale[k] / want - 1.0).abs() < 1e-12, "tet {k}");
+    }
+    assert!(regions.contains(&1) && regions.contains(&2));
+}
+
 /// A wrong `material.regions` is an error that names the key and says why.
 #[test]
 fn bad_region_materials_are_named() {
@@ -148,9 +262,20 @@ fn bad_region_materials_are_named() {
     );
     let e = err("  regions:\n    2: { young_modulus: -3 }");
     assert!(e.contains("material.regions.2.young_modulus"), "{e}");
-    let e = err("  regions:\n    2: { young_modulus: 20000, poisson_ratio: 0.3 }");
+    let e = err("  regions:\n    2: { young_modulus: 20000, poisson_ratio: 0.5 }");
     assert!(
-        e.contains("material.regions.2.poisson_ratio") && e.contains("share"),
+        e.contains("material.regions.2.poisson_ratio") && e.contains("(-1, 0.5)"),
+        "{e}"
+    );
+    // A region's ratio needs the material's, that of the regions not listed.
+    let text = column_scene("  regions:\n    2: { young_modulus: 20000, poisson_ratio: 0.3 }")
+        .replace("  poisson_ratio: 0.0\n", "");
+    let e = scene::from_str(&text, "column.yaml", dir.path())
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        e.contains("material.regions.2.poisson_ratio") && e.contains("material.poisson_ratio"),
         "{e}"
     );
     let e = err("  regions:\n    2: { young_modulus: 20000, stiffness: 3 }");

@@ -108,6 +108,7 @@ fn volume_force_is_five() {
         rest_volume: vec![v + 5.0],
         k3_scale: vec![1.0],
         stiffness: vec![1.0],
+        poisson_ratio: vec![None],
     };
     let mut f = vec![Vec3::zeros(); 4];
     volume_centroid_pass(1.0, &tets, &x, &mut f);

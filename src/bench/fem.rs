@@ -86,11 +86,12 @@ struct Nonlinear {
     /// the mesh's order, that of the linear element matrices).
     tets: Vec<[u32; 4]>,
     fem: crate::sim::fem::FemTets,
-    /// The Lame parameters of the rounds' warped stiffness: the small-strain ones
-    /// for corotated; stable Neo-Hookean's own `mu'` and `lambda'`, larger, since it
-    /// stiffens in compression and with the small-strain tangent the rounds
-    /// overshot and oscillated, while with these they approach from one side.
-    tangent_lame: (f64, f64),
+    /// The Lame parameters of the rounds' warped stiffness, per material class of
+    /// `fem`: the small-strain ones for corotated; stable Neo-Hookean's own `mu'` and
+    /// `lambda'`, larger, since it stiffens in compression and with the small-strain
+    /// tangent the rounds overshot and oscillated, while with these they approach
+    /// from one side.
+    tangent_lame: Vec<(f64, f64)>,
 }
 
 /// The state of a nonlinear solve: the tets' rotations at the current positions
@@ -117,31 +118,40 @@ impl StaticFem {
         StaticFem::scaled(mesh, e, nu, fixed, None)
     }
 
-    /// [`StaticFem::new`] with each tetrahedron's Young's modulus multiplied by
-    /// `stiffness[t]` (a model's regions, [`crate::model::Tets::stiffness`]).
+    /// [`StaticFem::new`] with the materials of a model's regions: each
+    /// tetrahedron's Young's modulus multiplied by its
+    /// [`crate::model::Tets::stiffness`] and its own Poisson's ratio where it has
+    /// one ([`crate::model::Tets::poisson_ratio`]).
     pub fn scaled(
         mesh: &TetMesh,
         e: f64,
         nu: f64,
         fixed: &[bool],
-        stiffness: Option<&[f64]>,
+        regions: Option<&crate::model::Tets>,
     ) -> StaticFem {
-        let lambda = e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu));
-        let mu = e / (2.0 * (1.0 + nu));
-        let mut d = SMatrix::<f64, 6, 6>::zeros();
-        for i in 0..3 {
-            for j in 0..3 {
-                d[(i, j)] = lambda;
+        let elasticity = |nu: f64| {
+            let lambda = e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu));
+            let mu = e / (2.0 * (1.0 + nu));
+            let mut d = SMatrix::<f64, 6, 6>::zeros();
+            for i in 0..3 {
+                for j in 0..3 {
+                    d[(i, j)] = lambda;
+                }
+                d[(i, i)] = lambda + 2.0 * mu;
+                d[(i + 3, i + 3)] = mu;
             }
-            d[(i, i)] = lambda + 2.0 * mu;
-            d[(i + 3, i + 3)] = mu;
-        }
+            d
+        };
+        let d0 = elasticity(nu);
         let n = mesh.nodes.len();
         let mut diag = vec![Vec3::zeros(); n];
         let mut ke = Vec::with_capacity(mesh.tets.len());
         for (ti, t) in mesh.tets.iter().enumerate() {
             let p = t.map(|v| mesh.nodes[v as usize]);
-            let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]) * stiffness.map_or(1.0, |s| s[ti]);
+            let scale = regions.and_then(|r| r.stiffness.get(ti)).copied();
+            let vol = tet_volume(&p[0], &p[1], &p[2], &p[3]) * scale.unwrap_or(1.0);
+            let own = regions.and_then(|r| r.poisson_ratio.get(ti).copied().flatten());
+            let d = own.map_or(d0, elasticity);
             // Shape-function gradients: rows of the inverse of [p1-p0, p2-p0, p3-p0]^T.
             let m = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
             let inv = m.try_inverse().unwrap_or_else(Matrix3::zeros);
@@ -205,17 +215,21 @@ impl StaticFem {
             material.young_modulus,
             material.poisson_ratio,
             &model.fixed,
-            Some(&model.tets.stiffness),
+            Some(&model.tets),
         );
-        let c = material.coefficients();
+        let fem = crate::sim::fem::FemTets::prepare(model, &material);
         s.nonlinear = Some(Nonlinear {
             material,
             tets: model.tets.nodes.clone(),
-            fem: crate::sim::fem::FemTets::prepare(model),
-            tangent_lame: match material.model {
-                crate::sim::fem::FemModel::NeoHookean => (c.mu, c.lambda),
-                crate::sim::fem::FemModel::Corotated => material.lame(),
-            },
+            tangent_lame: fem
+                .materials
+                .iter()
+                .map(|m| match material.model {
+                    crate::sim::fem::FemModel::NeoHookean => (m.c.mu, m.c.lambda),
+                    crate::sim::fem::FemModel::Corotated => m.lame,
+                })
+                .collect(),
+            fem,
         });
         s
     }
@@ -244,7 +258,7 @@ impl StaticFem {
                 b.copy_from_slice(f);
                 crate::sim::fem::force_range::<true>(
                     nl.material.model,
-                    &nl.material.coefficients(),
+                    nl.fem.materials_of(0..nl.tets.len()),
                     &nl.tets,
                     (&nl.fem.dm_inv, &nl.fem.volume),
                     &mut tan.rot,
@@ -270,7 +284,8 @@ impl StaticFem {
         };
         out.iter_mut().for_each(|v| *v = Vec3::zeros());
         crate::sim::fem::stiffness_product(
-            nl.tangent_lame,
+            |k| nl.tangent_lame[k as usize],
+            &nl.fem.class,
             &nl.tets,
             (&nl.fem.dm_inv, &nl.fem.volume, &tan.r),
             p,
@@ -685,14 +700,8 @@ impl StaticFem {
     /// 1e-10).
     pub fn gravity_sag(model: &crate::model::Model, e: f64, nu: f64, g: Vec3) -> FemSolution {
         let f: Vec<Vec3> = model.mass.iter().map(|m| g * *m).collect();
-        StaticFem::scaled(
-            &model.mesh,
-            e,
-            nu,
-            &model.fixed,
-            Some(&model.tets.stiffness),
-        )
-        .solve(&f, 1e-10, 50_000)
+        StaticFem::scaled(&model.mesh, e, nu, &model.fixed, Some(&model.tets))
+            .solve(&f, 1e-10, 50_000)
     }
 }
 

@@ -180,6 +180,9 @@ pub struct Tets {
     /// its region has a material of its own, `material.regions` of a scene). The FEM
     /// energies and the springs' calibration are scaled by it.
     pub stiffness: Vec<f64>,
+    /// Poisson's ratio of this tetrahedron when its region has one of its own
+    /// (`material.regions.N.poisson_ratio` of a scene); `None`: the material's.
+    pub poisson_ratio: Vec<Option<f64>>,
 }
 
 /// The time-invariant part of a simulation.
@@ -244,6 +247,7 @@ impl Model {
             rest_volume: Vec::with_capacity(mesh.tets.len()),
             k3_scale: vec![1.0; mesh.tets.len()],
             stiffness: vec![1.0; mesh.tets.len()],
+            poisson_ratio: vec![None; mesh.tets.len()],
         };
         for t in &mesh.tets {
             let p = t.map(|v| mesh.nodes[v as usize]);

@@ -114,7 +114,10 @@ impl Frames {
         Ok(Frames {
             dir: dir.to_path_buf(),
             entries: Vec::new(),
-            fem: sim.params.fem.map(|m| (m, FemTets::prepare(&sim.model))),
+            fem: sim
+                .params
+                .fem
+                .map(|m| (m, FemTets::prepare(&sim.model, &m))),
             disp: Vec::new(),
             stress: Vec::new(),
             von_mises: Vec::new(),
@@ -205,8 +208,13 @@ pub fn cauchy_stress(
 ) {
     stress.clear();
     von_mises.clear();
-    let c = material.coefficients();
-    for ((t, dm_inv), &stiffness) in nodes.iter().zip(&tets.dm_inv).zip(&tets.stiffness) {
+    for (((t, dm_inv), &stiffness), &k) in nodes
+        .iter()
+        .zip(&tets.dm_inv)
+        .zip(&tets.stiffness)
+        .zip(&tets.class)
+    {
+        let c = tets.materials[k as usize].c;
         let p = t.map(|k| x[k as usize]);
         let ds = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
         let f = ds * dm_inv;
@@ -214,7 +222,8 @@ pub fn cauchy_stress(
         // Converge the rotation from the identity (the loop warm-starts it instead).
         fem::extract_rotation(&f, &mut q, 100);
         let (pk1, _, _) = fem::stress::<false>(material.model, &c, &f, &mut q);
-        // A region's own Young's modulus scales its stress (same Poisson's ratio).
+        // A region's own Young's modulus scales its stress (its Poisson's ratio is in
+        // its class's coefficients).
         let pk1 = pk1 * stiffness;
         let j = f.determinant();
         let sig = if j != 0.0 {

@@ -298,9 +298,9 @@ pub struct MaterialKey {
     pub drag: Option<f64>,
     /// The materials of the mesh's regions, by region tag (the label a tetrahedron
     /// was meshed from: a Gmsh physical group, a VTU `region` value): each its own
-    /// Young's modulus and, optionally, density. Regions not listed take the
-    /// material above. The model and Poisson's ratio are the material's, shared by
-    /// every region.
+    /// Young's modulus and, optionally, Poisson's ratio and density. Regions not
+    /// listed take the material above; the model is the material's, shared by every
+    /// region.
     #[serde(default)]
     pub regions: std::collections::BTreeMap<u32, RegionMaterialKey>,
 }
@@ -314,8 +314,8 @@ pub struct RegionMaterialKey {
     /// Density (mass/length^3), with `mass: {density: ..}`; default the scene's.
     #[serde(default)]
     pub density: Option<f64>,
-    /// Poisson's ratio: accepted only equal to the material's (the energies scale
-    /// per tetrahedron by Young's modulus, which keeps one ratio).
+    /// Poisson's ratio, in (-1, 0.5); default the material's (which must then be
+    /// given).
     #[serde(default)]
     pub poisson_ratio: Option<f64>,
 }
@@ -1105,18 +1105,18 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             }
             // Springs alone act as a material with nu = 1/4 (K = 2E/3); the volume
             // springs add the rest of the bulk modulus K = E / (3 (1 - 2 nu)), per tet
-            // as energy K_extra / 2 dV^2 / V0, i.e. k3 = K_extra / V0.
-            let k_extra = (e / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * e / 3.0).max(0.0);
-            if k_extra > 0.0 {
-                for ((s, v0), st) in model
-                    .tets
-                    .k3_scale
-                    .iter_mut()
-                    .zip(&model.tets.rest_volume)
-                    .zip(&model.tets.stiffness)
-                {
-                    *s = k_extra * st / v0;
-                }
+            // as energy K_extra / 2 dV^2 / V0, i.e. k3 = K_extra / V0 (each tet with
+            // its region's nu).
+            let k_extra = |nu: f64| (e / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * e / 3.0).max(0.0);
+            let tets = &mut model.tets;
+            let own = |t: usize| tets.poisson_ratio.get(t).copied().flatten();
+            if (0..tets.nodes.len()).any(|t| k_extra(own(t).unwrap_or(nu)) > 0.0) {
+                let k: Vec<f64> = (0..tets.nodes.len())
+                    .map(|t| {
+                        k_extra(own(t).unwrap_or(nu)) * tets.stiffness[t] / tets.rest_volume[t]
+                    })
+                    .collect();
+                tets.k3_scale = k;
                 let mult = match &mat.volume {
                     Some(v) => c.pos("material.volume.k3", v.k3.unwrap_or(1.0))?,
                     None => 1.0,
@@ -1407,8 +1407,9 @@ pub fn calibrate_springs(model: &mut Model, e: f64, method: Calibration) {
 }
 
 /// Applies `material.regions` to the model: each listed region's Young's modulus as
-/// a multiple of the material's ([`crate::model::Tets::stiffness`]) and its density
-/// (the node masses lumped again), every key checked against the mesh's regions.
+/// a multiple of the material's ([`crate::model::Tets::stiffness`]), its own
+/// Poisson's ratio ([`crate::model::Tets::poisson_ratio`]) and its density (the node
+/// masses lumped again), every key checked against the mesh's regions.
 fn regions_si(
     c: &Ctx,
     mat: &MaterialKey,
@@ -1432,6 +1433,7 @@ fn regions_si(
     };
     let e0 = c.pos("material.young_modulus", e0)?;
     let mut stiffness = std::collections::HashMap::new();
+    let mut poisson = std::collections::HashMap::new();
     let mut density = std::collections::HashMap::new();
     for (tag, r) in &mat.regions {
         let key = format!("material.regions.{tag}");
@@ -1453,15 +1455,17 @@ fn regions_si(
             c.pos(&format!("{key}.young_modulus"), r.young_modulus)? / e0,
         );
         if let Some(nu) = r.poisson_ratio {
-            if mat.poisson_ratio != Some(nu) {
+            let key = format!("{key}.poisson_ratio");
+            if !(nu > -1.0 && nu < 0.5) {
+                return Err(c.err(&key, format!("must be in (-1, 0.5), got {nu}")));
+            }
+            if mat.poisson_ratio.is_none() {
                 return Err(c.err(
-                    &format!("{key}.poisson_ratio"),
-                    format!(
-                        "{nu} differs from material.poisson_ratio ({}): regions share the material's Poisson's ratio and differ in Young's modulus and density",
-                        mat.poisson_ratio.map_or("not set".into(), |v| v.to_string())
-                    ),
+                    &key,
+                    "needs material.poisson_ratio (that of the regions not listed)",
                 ));
             }
+            poisson.insert(*tag, nu);
         }
         if let Some(rho) = r.density {
             let MassSpec::Density(_) = mass else {
@@ -1478,6 +1482,9 @@ fn regions_si(
     }
     for (s, r) in model.tets.stiffness.iter_mut().zip(&model.mesh.regions) {
         *s = stiffness.get(r).copied().unwrap_or(1.0);
+    }
+    for (nu, r) in model.tets.poisson_ratio.iter_mut().zip(&model.mesh.regions) {
+        *nu = poisson.get(r).copied();
     }
     if let (false, MassSpec::Density(rho)) = (density.is_empty(), mass) {
         let rho: Vec<f64> = model

@@ -139,12 +139,6 @@ impl Simulation {
         // External forces and damping at the start of the step.
         let support_ext = self.compute_forces_with(false);
         let ip = self.params.implicit;
-        let (mu, lambda) = self
-            .params
-            .fem
-            .as_ref()
-            .expect("implicit_substep runs for FEM materials")
-            .lame();
         let mut ws = std::mem::take(&mut self.implicit);
         for b in [
             &mut ws.xhat,
@@ -160,8 +154,7 @@ impl Simulation {
             let fem = self.fem.as_ref().expect("prepared by compute_forces_with");
             for i in 0..n {
                 ws.jacobi[i] = if self.model.inv_mass[i] > 0.0 {
-                    let (a, b) = fem.diag_unit[i];
-                    Vec3::repeat(1.0 / (self.model.mass[i] / (h * h) + mu * a + (mu + lambda) * b))
+                    Vec3::repeat(1.0 / (self.model.mass[i] / (h * h) + fem.diag[i]))
                 } else {
                     Vec3::zeros()
                 };
@@ -253,7 +246,7 @@ impl Simulation {
             }
             let out = if ws.held.is_empty() && ws.pushed.is_empty() {
                 super::cg::solve(
-                    |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
+                    |p, ap| self.system_product(p, ap, inv_h2),
                     &ws.jacobi,
                     &ws.b,
                     &mut ws.d,
@@ -265,7 +258,7 @@ impl Simulation {
                 let mut lam = std::mem::take(&mut ws.lambda);
                 let mut lam_p = std::mem::take(&mut ws.lambda_pushed);
                 let out = super::cg::solve_constrained(
-                    |p, ap| self.system_product(p, ap, (mu, lambda), inv_h2),
+                    |p, ap| self.system_product(p, ap, inv_h2),
                     &ws.jacobi,
                     &ws.b,
                     (&ws.held, &ws.pushed),
@@ -415,13 +408,12 @@ impl Simulation {
         let (Some(mat), Some(fem)) = (self.params.fem.as_ref(), self.fem.as_ref()) else {
             return phi;
         };
-        let c = mat.coefficients();
         let tets = &self.model.tets.nodes;
         let nt = tets.len();
         let half = |r: std::ops::Range<usize>| {
             super::fem::energy_range(
                 mat.model,
-                &c,
+                fem.materials_of(r.clone()),
                 &tets[r.clone()],
                 (&fem.dm_inv[r.clone()], &fem.volume[r.clone()]),
                 &fem.rotation[r],
@@ -435,7 +427,7 @@ impl Simulation {
 
     /// `ap = (M/h^2 + K) p` on the free nodes, 0 on the fixed ones; `K` over the two
     /// fixed halves of the tetrahedra (side by side on two threads).
-    fn system_product(&mut self, p: &[Vec3], ap: &mut [Vec3], lame: (f64, f64), inv_h2: f64) {
+    fn system_product(&mut self, p: &[Vec3], ap: &mut [Vec3], inv_h2: f64) {
         let fem = self.fem.as_ref().expect("prepared");
         let tets = &self.model.tets.nodes;
         let nt = tets.len();
@@ -448,7 +440,8 @@ impl Simulation {
         }
         let half = |y: &mut [Vec3], r: std::ops::Range<usize>| {
             super::fem::stiffness_product(
-                lame,
+                |k| fem.materials[k as usize].lame,
+                &fem.class[r.clone()],
                 &tets[r.clone()],
                 (&fem.dm_inv[r.clone()], &fem.volume[r.clone()], &fem.r[r]),
                 p,

@@ -315,12 +315,13 @@ impl Simulation {
     }
 
     /// Rebuilds the plan when the parameters or the presence of tools changed, and
-    /// prepares the per-tet data of a FEM term that is not prepared yet.
+    /// prepares the per-tet data of a FEM term that is not prepared yet (its
+    /// materials again when the material changed).
     fn refresh_plan(&mut self) {
         let has_tools = !self.contact.tools.is_empty();
-        if self.params.fem.is_some() && self.fem.is_none() {
+        if let (Some(mat), None) = (&self.params.fem, &self.fem) {
             // Whether the damping can go into the FEM term depends on its data.
-            self.fem = Some(FemTerm::prepare(&self.model));
+            self.fem = Some(FemTerm::prepare(&self.model, mat));
             self.plan_key = None;
         }
         let current = self
@@ -343,6 +344,9 @@ impl Simulation {
                 Term::Fem(ft) => ft.damping,
                 _ => None,
             });
+            if let (Some(mat), Some(fem)) = (&self.params.fem, self.fem.as_mut()) {
+                fem.set_material(&self.model, mat);
+            }
             if let (Some(b0), Some(fem)) = (fused, self.fem.as_mut()) {
                 let h = self.params.dt / self.params.substeps.max(1) as f64;
                 fem.set_edge_damping(&self.model, b0, h);
@@ -414,7 +418,6 @@ impl Simulation {
         let Some(mat) = self.params.fem else {
             return 0.0;
         };
-        let c = mat.coefficients();
         let fem = self.fem.as_mut().expect("prepared");
         let tets = &self.model.tets.nodes;
         let nt = tets.len();
@@ -422,6 +425,7 @@ impl Simulation {
         let (ra, rb) = fem.rotation.split_at_mut(nt / 2);
         let (ma, mb) = fem.r.split_at_mut(nt / 2);
         let (dm, vol) = (&fem.dm_inv, &fem.volume);
+        let (table, class) = (&fem.materials, &fem.class);
         let fb = &mut self.force_b;
         out.iter_mut().for_each(|v| *v = Vec3::zeros());
         fb.iter_mut().for_each(|v| *v = Vec3::zeros());
@@ -429,8 +433,9 @@ impl Simulation {
                     r: std::ops::Range<usize>,
                     q: &mut [[f64; 4]],
                     m: &mut [Matrix3<f64>]| {
+            let mats = (&table[..], &class[r.clone()]);
             let (t, d) = (&tets[r.clone()], (&dm[r.clone()], &vol[r]));
-            fem::force_range::<true>(mat.model, &c, t, d, q, m, x, f)
+            fem::force_range::<true>(mat.model, mats, t, d, q, m, x, f)
         };
         let (ea, eb) = both(
             &self.pool,
@@ -484,6 +489,7 @@ impl Simulation {
                 let (ea, eb) = ft
                     .edge_damping
                     .split_at(ft.blocks_a.min(ft.edge_damping.len()));
+                let (ka, kb) = ft.class.split_at(ts);
                 (
                     TetState {
                         dm_inv: da,
@@ -492,6 +498,8 @@ impl Simulation {
                         r: ra,
                         blocks: ba,
                         edges: ea,
+                        materials: &ft.materials,
+                        class: ka,
                     },
                     TetState {
                         dm_inv: db,
@@ -500,6 +508,8 @@ impl Simulation {
                         r: rb,
                         blocks: bb,
                         edges: eb,
+                        materials: &ft.materials,
+                        class: kb,
                     },
                 )
             }
@@ -750,7 +760,9 @@ impl Simulation {
             .sum();
         let fem = match (&self.params.fem, &self.fem) {
             (Some(mat), Some(ft)) => fem::total_energy(mat, ft, &m.tets.nodes, x),
-            (Some(mat), None) => fem::total_energy(mat, &FemTets::prepare(m), &m.tets.nodes, x),
+            (Some(mat), None) => {
+                fem::total_energy(mat, &FemTets::prepare(m, mat), &m.tets.nodes, x)
+            }
             (None, _) => 0.0,
         };
         let spring = if self.params.fem.is_some() {

@@ -101,6 +101,29 @@ impl FemMaterial {
     }
 }
 
+/// The material of a class of tetrahedra ([`FemTets::materials`]): the energy's
+/// coefficients and the linear Lame parameters `(mu, lambda)` (Pa), at the scene
+/// material's Young's modulus and the class's Poisson's ratio. A tet's own Young's
+/// modulus (its region's) enters as the weight [`FemTets::volume`]: the energy is
+/// linear in `E` at a fixed Poisson's ratio.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TetMaterial {
+    /// The coefficients the kernels use.
+    pub c: Coefficients,
+    /// `(mu, lambda)` of linear elasticity (the implicit solve's linearisation).
+    pub lame: (f64, f64),
+}
+
+impl TetMaterial {
+    /// The class of `material`.
+    pub fn of(material: &FemMaterial) -> TetMaterial {
+        TetMaterial {
+            c: material.coefficients(),
+            lame: material.lame(),
+        }
+    }
+}
+
 /// The constants of one energy as its kernel uses them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Coefficients {
@@ -122,22 +145,34 @@ pub struct FemTets {
     pub dm_inv: Vec<Matrix3<f64>>,
     /// Rest volume `V0` (m^3) times the tet's stiffness multiplier
     /// ([`crate::model::Tets::stiffness`]): the weight of its energy density. With
-    /// regions of different Young's modulus (and the one Poisson's ratio) the energy
-    /// of a tet is `s V0 Psi(F; mu, lambda)`, the energy at `s mu, s lambda`.
+    /// regions of different Young's modulus the energy of a tet is
+    /// `s V0 Psi(F; mu, lambda)`, the energy at `s mu, s lambda`.
     pub volume: Vec<f64>,
     /// The stiffness multiplier of each tet (1 without regions).
     pub stiffness: Vec<f64>,
-    /// Per node, `sum over its tets of tr(K0_aa) / 3` per unit of `(mu, mu + lambda)`:
-    /// `(sum V0 |g_a|^2, sum V0 |g_a|^2 / 3)`, the Jacobi preconditioner's share of
-    /// the stiffness (a trace, so the same for every rotation).
-    pub diag_unit: Vec<(f64, f64)>,
+    /// The distinct materials of the tets at the last [`FemTets::set_material`]:
+    /// the scene's material first, then one per Poisson's ratio that regions have
+    /// of their own ([`crate::model::Tets::poisson_ratio`]).
+    pub materials: Vec<TetMaterial>,
+    /// Which of [`FemTets::materials`] each tet has.
+    pub class: Vec<u32>,
+    /// The material [`FemTets::materials`] was made from (model, `E` and `nu` as
+    /// bits).
+    pub material_key: Option<(FemModel, u64, u64)>,
+    /// Per node, `sum over its tets of tr(K0_aa) / 3`:
+    /// `sum s V0 |g_a|^2 (mu + (mu + lambda) / 3)` with each tet's linear Lame
+    /// parameters, the Jacobi preconditioner's share of the stiffness (a trace, so
+    /// the same for every rotation).
+    pub diag: Vec<f64>,
     /// Warm start of the polar decomposition: a unit quaternion `[w, x, y, z]` per tet.
     pub rotation: Vec<[f64; 4]>,
     /// The rotation matrix of each tet at the last evaluation that stored them (used
     /// by [`stiffness_product`]).
     pub r: Vec<Matrix3<f64>>,
-    /// `Dm^-1` and `V0` again, lane by lane in blocks of [`LANES`] tets, as the
-    /// explicit step's lane kernel loads them: the blocks of the step's first half
+    /// `Dm^-1` and the weighted coefficients `s V0 mu'` and `s V0 lambda'` again,
+    /// lane by lane in blocks of [`LANES`] tets, as the explicit step's stable
+    /// Neo-Hookean lane kernel loads them (made by [`FemTets::set_material`]): the
+    /// blocks of the step's first half
     /// of the tets (`0..nt / 2`), then those of the second, each half from its
     /// first tet (so each may end in a partial block).
     pub blocks: Vec<TetBlock>,
@@ -171,43 +206,51 @@ pub struct EdgeBlock {
     pub w: [Lanes; 6],
 }
 
-/// `Dm^-1` (row-major, `b[3 r + c]`) and `V0` of [`LANES`] tets, lane by lane, in
-/// `f32` (rounded from [`FemTets::dm_inv`] and [`FemTets::volume`]); idle lanes of
-/// a last, partial block repeat its first tet.
+/// `Dm^-1` (row-major, `b[3 r + c]`) of [`LANES`] tets and their stable
+/// Neo-Hookean coefficients weighted by their volume, `V0 mu'` and `V0 lambda'`
+/// (with [`FemTets::volume`]'s `V0`, the region's multiple in it), lane by lane, in
+/// `f32` (rounded from the `f64` values); idle lanes of a last, partial block
+/// repeat its first tet.
 #[derive(Debug, Clone, Copy)]
 pub struct TetBlock {
     /// `Dm^-1`.
     pub b: [Lanes; 9],
-    /// `V0`.
-    pub v0: Lanes,
+    /// `V0 mu'`.
+    pub mu: Lanes,
+    /// `V0 lambda'`.
+    pub lambda: Lanes,
 }
 
 impl TetBlock {
-    /// The block of the (1 to [`LANES`]) tets with these `Dm^-1` and `V0`.
+    /// The block of the (1 to [`LANES`]) tets with these `Dm^-1`, `V0` and
+    /// coefficients (`c[k]` those of tet `k`).
     #[inline(always)]
-    pub fn new(dm: &[Matrix3<f64>], vol: &[f64]) -> TetBlock {
+    pub fn new(dm: &[Matrix3<f64>], vol: &[f64], c: impl Fn(usize) -> Coefficients) -> TetBlock {
         let mut o = TetBlock {
             b: [Lanes::ZERO; 9],
-            v0: Lanes::ZERO,
+            mu: Lanes::ZERO,
+            lambda: Lanes::ZERO,
         };
         for l in 0..LANES {
             let k = crate::sim::lanes::source(l, dm.len());
             for r in 0..3 {
-                for c in 0..3 {
-                    o.b[3 * r + c].0[l] = dm[k][(r, c)] as f32;
+                for col in 0..3 {
+                    o.b[3 * r + col].0[l] = dm[k][(r, col)] as f32;
                 }
             }
-            o.v0.0[l] = vol[k] as f32;
+            let ck = c(k);
+            o.mu.0[l] = (vol[k] * ck.mu) as f32;
+            o.lambda.0[l] = (vol[k] * ck.lambda) as f32;
         }
         o
     }
 }
 
 impl FemTets {
-    /// Precomputes `Dm^-1`, `V0` and the preconditioner's per-node weights from the
-    /// model's rest positions. A degenerate tetrahedron (zero rest volume) gets a zero
-    /// `Dm^-1` and exerts no force.
-    pub fn prepare(model: &Model) -> FemTets {
+    /// Precomputes `Dm^-1` and `V0` from the model's rest positions, then the
+    /// per-tet materials of `material` ([`FemTets::set_material`]). A degenerate
+    /// tetrahedron (zero rest volume) gets a zero `Dm^-1` and exerts no force.
+    pub fn prepare(model: &Model, material: &FemMaterial) -> FemTets {
         let x = &model.mesh.nodes;
         let nt = model.tets.nodes.len();
         let mut out = FemTets {
@@ -220,7 +263,10 @@ impl FemTets {
                 .map(|(v, s)| v * s)
                 .collect(),
             stiffness: model.tets.stiffness.clone(),
-            diag_unit: vec![(0.0, 0.0); x.len()],
+            materials: Vec::new(),
+            class: Vec::new(),
+            material_key: None,
+            diag: Vec::new(),
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
             blocks: Vec::new(),
@@ -231,27 +277,81 @@ impl FemTets {
             edge_damping_key: None,
         };
         (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
-        for (t, &v0) in model.tets.nodes.iter().zip(&out.volume) {
+        for t in &model.tets.nodes {
             let p = t.map(|k| x[k as usize]);
             let dm = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
-            let inv = dm.try_inverse().unwrap_or_else(Matrix3::zeros);
-            let g = gradients(&inv);
-            for (a, ga) in g.iter().enumerate() {
-                let d = &mut out.diag_unit[t[a] as usize];
-                let s = v0.abs() * ga.norm_squared();
-                d.0 += s;
-                d.1 += s / 3.0;
-            }
-            out.dm_inv.push(inv);
+            out.dm_inv
+                .push(dm.try_inverse().unwrap_or_else(Matrix3::zeros));
         }
-        (out.blocks, out.blocks_a) = half_blocks(nt, |r| {
-            let (d, v) = (&out.dm_inv[r.clone()], &out.volume[r]);
+        out.set_material(model, material);
+        out
+    }
+
+    /// Sets the per-tet materials of `material` ([`FemTets::materials`],
+    /// [`FemTets::class`]; a tet whose region has a Poisson's ratio of its own,
+    /// [`crate::model::Tets::poisson_ratio`], gets that ratio at the material's
+    /// `E`), the lane blocks the lane kernel loads ([`FemTets::blocks`]) and the
+    /// preconditioner's weights ([`FemTets::diag`]). Nothing to do when `material`
+    /// is the one they were made from.
+    pub fn set_material(&mut self, model: &Model, material: &FemMaterial) {
+        let key = (
+            material.model,
+            material.young_modulus.to_bits(),
+            material.poisson_ratio.to_bits(),
+        );
+        if self.material_key == Some(key) {
+            return;
+        }
+        let nt = self.dm_inv.len();
+        self.materials = vec![TetMaterial::of(material)];
+        let mut ratios: Vec<u64> = vec![material.poisson_ratio.to_bits()];
+        self.class = (0..nt)
+            .map(
+                |t| match model.tets.poisson_ratio.get(t).copied().flatten() {
+                    None => 0,
+                    Some(nu) => {
+                        let k = ratios.iter().position(|&b| b == nu.to_bits());
+                        k.unwrap_or_else(|| {
+                            ratios.push(nu.to_bits());
+                            self.materials.push(TetMaterial::of(&FemMaterial {
+                                poisson_ratio: nu,
+                                ..*material
+                            }));
+                            ratios.len() - 1
+                        }) as u32
+                    }
+                },
+            )
+            .collect();
+        self.diag = vec![0.0; model.mesh.nodes.len()];
+        for ((t, inv), (&v0, &k)) in model
+            .tets
+            .nodes
+            .iter()
+            .zip(&self.dm_inv)
+            .zip(self.volume.iter().zip(&self.class))
+        {
+            let (mu, lambda) = self.materials[k as usize].lame;
+            let w = v0.abs() * (mu + (mu + lambda) / 3.0);
+            for (a, ga) in gradients(inv).iter().enumerate() {
+                self.diag[t[a] as usize] += w * ga.norm_squared();
+            }
+        }
+        let (mats, class) = (&self.materials, &self.class);
+        (self.blocks, self.blocks_a) = half_blocks(nt, |r| {
+            let (d, v, k) = (&self.dm_inv[r.clone()], &self.volume[r.clone()], &class[r]);
             d.chunks(LANES)
                 .zip(v.chunks(LANES))
-                .map(|(d, v)| TetBlock::new(d, v))
+                .zip(k.chunks(LANES))
+                .map(|((d, v), k)| TetBlock::new(d, v, |j| mats[k[j] as usize].c))
                 .collect()
         });
-        out
+        self.material_key = Some(key);
+    }
+
+    /// The materials of the tets of `range`: the class table and their classes.
+    pub fn materials_of(&self, range: std::ops::Range<usize>) -> (&[TetMaterial], &[u32]) {
+        (&self.materials, &self.class[range])
     }
 
     /// Sets [`FemTets::edge_damping`] for the linear damping `b0` (N s/m) at the
@@ -400,12 +500,13 @@ pub fn energy_density(model: FemModel, c: &Coefficients, f: &Matrix3<f64>) -> f6
 /// are those tets' slices of [`FemTets::rotation`] (updated) and [`FemTets::r`].
 /// When `IMPLICIT` it also stores each tet's rotation in `r` (for
 /// [`stiffness_product`]) and returns their energy; else it leaves `r` alone and
-/// returns 0 (the explicit step needs neither).
+/// returns 0 (the explicit step needs neither). `mats` are the material classes
+/// and those tets' classes ([`FemTets::materials_of`]).
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn force_range<const IMPLICIT: bool>(
     model: FemModel,
-    c: &Coefficients,
+    mats: (&[TetMaterial], &[u32]),
     tets: &[[u32; 4]],
     fem: (&[Matrix3<f64>], &[f64]),
     rot: &mut [[f64; 4]],
@@ -414,9 +515,11 @@ pub fn force_range<const IMPLICIT: bool>(
     f: &mut [Vec3],
 ) -> f64 {
     let (dm_inv, vol) = fem;
+    let (table, class) = mats;
     let mut energy = 0.0;
     for (k, ((t, bm), &v0)) in tets.iter().zip(dm_inv).zip(vol).enumerate() {
         let fm = deformation(t, x, bm);
+        let c = &table[class[k] as usize].c;
         let (p, r, psi) = stress::<IMPLICIT>(model, c, &fm, &mut rot[k]);
         if IMPLICIT {
             energy += v0 * psi;
@@ -433,18 +536,21 @@ pub fn force_range<const IMPLICIT: bool>(
     energy
 }
 
-/// Accumulates `y += K p` over the tetrahedra of `range`: the warped linear stiffness
-/// (module docs) with Lame parameters `(mu, lambda)` and the rotations `r`.
+/// Accumulates `y += K p` over the tetrahedra `tets`: the warped linear stiffness
+/// (module docs) with the rotations `r` and each tet's Lame parameters
+/// `lame(class[k])` (`(mu, lambda)` of its material class).
 #[inline]
 pub fn stiffness_product(
-    (mu, lambda): (f64, f64),
+    lame: impl Fn(u32) -> (f64, f64),
+    class: &[u32],
     tets: &[[u32; 4]],
     fem: (&[Matrix3<f64>], &[f64], &[Matrix3<f64>]),
     p: &[Vec3],
     y: &mut [Vec3],
 ) {
     let (dm_inv, vol, rs) = fem;
-    for (((t, bm), &v0), r) in tets.iter().zip(dm_inv).zip(vol).zip(rs) {
+    for ((((t, bm), &v0), r), &k) in tets.iter().zip(dm_inv).zip(vol).zip(rs).zip(class) {
+        let (mu, lambda) = lame(k);
         let df = deformation(t, p, bm);
         let g = r.transpose() * df;
         let tr = g.trace();
@@ -467,7 +573,7 @@ pub fn stiffness_product(
 /// the last evaluated ones, that it may reject).
 pub fn energy_range(
     model: FemModel,
-    c: &Coefficients,
+    mats: (&[TetMaterial], &[u32]),
     tets: &[[u32; 4]],
     fem: (&[Matrix3<f64>], &[f64]),
     rot: &[[f64; 4]],
@@ -475,8 +581,10 @@ pub fn energy_range(
     x: &[Vec3],
 ) -> f64 {
     let (dm_inv, vol) = fem;
+    let (table, class) = mats;
     let mut e = 0.0;
-    for (((t, bm), &v0), q) in tets.iter().zip(dm_inv).zip(vol).zip(rot) {
+    for ((((t, bm), &v0), q), &k) in tets.iter().zip(dm_inv).zip(vol).zip(rot).zip(class) {
+        let c = &table[k as usize].c;
         let f = deformation(t, x, bm);
         e += v0
             * match model {
@@ -487,19 +595,30 @@ pub fn energy_range(
     e
 }
 
-/// The elastic energy of the whole body at positions `x` (J).
+/// The elastic energy of the whole body at positions `x` (J), with the materials
+/// of `fem` (made from `material` by [`FemTets::set_material`]).
 pub fn total_energy(material: &FemMaterial, fem: &FemTets, tets: &[[u32; 4]], x: &[Vec3]) -> f64 {
-    let c = material.coefficients();
     tets.iter()
         .zip(&fem.dm_inv)
         .zip(&fem.volume)
-        .map(|((t, bm), v0)| v0 * energy_density(material.model, &c, &deformation(t, x, bm)))
+        .zip(&fem.class)
+        .map(|(((t, bm), v0), &k)| {
+            let c = &fem.materials[k as usize].c;
+            v0 * energy_density(material.model, c, &deformation(t, x, bm))
+        })
         .sum()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bundled scenes' material.
+    const NH: FemMaterial = FemMaterial {
+        model: FemModel::NeoHookean,
+        young_modulus: 5e3,
+        poisson_ratio: 0.45,
+    };
 
     #[test]
     fn polar_decomposition_recovers_a_rotation() {
@@ -525,9 +644,10 @@ mod tests {
     }
 
     /// The forces of [`neo_hookean::force_blocks`] (`f32` lanes) and of the per-tet
-    /// formula (`f64`) on `tets` at `x`, and the largest of the latter.
+    /// formula (`f64`) on `tets` at `x`, tet `k` of material `c(k)`, and the largest
+    /// of the latter.
     fn lane_and_per_tet_forces(
-        c: &Coefficients,
+        c: impl Fn(usize) -> Coefficients,
         rest: &[Vec3],
         tets: &[[u32; 4]],
         x: &[Vec3],
@@ -543,12 +663,15 @@ mod tests {
         let blocks: Vec<TetBlock> = dm
             .chunks(LANES)
             .zip(vol.chunks(LANES))
-            .map(|(d, v)| TetBlock::new(d, v))
+            .enumerate()
+            .map(|(i, (d, v))| TetBlock::new(d, v, |j| c(LANES * i + j)))
             .collect();
         let mut want = vec![Vec3::zeros(); x.len()];
-        for ((t, b), &v0) in tets.iter().zip(&dm).zip(&vol) {
+        for (k, ((t, b), &v0)) in tets.iter().zip(&dm).zip(&vol).enumerate() {
             let f = deformation(t, x, b);
-            let (p, _, _) = stress::<false>(FemModel::NeoHookean, c, &f, &mut [1.0, 0.0, 0.0, 0.0]);
+            let ck = c(k);
+            let (p, _, _) =
+                stress::<false>(FemModel::NeoHookean, &ck, &f, &mut [1.0, 0.0, 0.0, 0.0]);
             let h = p * b.transpose() * (-v0);
             for a in 0..3 {
                 want[t[a + 1] as usize] += h.column(a);
@@ -556,7 +679,7 @@ mod tests {
             }
         }
         let mut got = vec![Vec3::zeros(); x.len()];
-        neo_hookean::force_blocks(c, tets, &blocks, x, &mut got);
+        neo_hookean::force_blocks(tets, &blocks, x, &mut got);
         let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
         assert!(scale > 0.0);
         (got, want, scale)
@@ -567,15 +690,27 @@ mod tests {
     /// round-off, and forces that sum to zero to `f64`'s: 13 irregular tets strongly
     /// deformed (within 1e-5 of the largest force), and the Kuhn tets of a 3 x 2 x 2
     /// grid of 5 mm cells at a uniform strain of 1e-3 moved 0.3 m away (within 2e-4:
-    /// `F` is rounded to about 1e-7 in each entry, an absolute strain error).
+    /// `F` is rounded to about 1e-7 in each entry, an absolute strain error); the
+    /// irregular tets again with three materials among them, each tet its own
+    /// (regions of their own Young's modulus and Poisson's ratio).
     #[test]
     fn neo_hookean_lane_kernel_matches_the_per_tet_forces() {
-        let m = FemMaterial {
-            model: FemModel::NeoHookean,
-            young_modulus: 5e3,
-            poisson_ratio: 0.45,
-        };
+        let m = NH;
         let c = m.coefficients();
+        let mixed = [
+            c,
+            FemMaterial {
+                poisson_ratio: 0.3,
+                ..m
+            }
+            .coefficients(),
+            FemMaterial {
+                young_modulus: 5e4,
+                poisson_ratio: 0.0,
+                ..m
+            }
+            .coefficients(),
+        ];
         let rest: Vec<Vec3> = (0..20)
             .map(|i| {
                 let t = i as f64;
@@ -606,11 +741,23 @@ mod tests {
             .iter()
             .map(|p| p + strain * p + Vec3::new(0.3, -0.2, 0.1))
             .collect();
-        for (rest, tets, x, tol) in [
-            (&rest, &tets, strong, 1e-5),
-            (&grid.nodes, &grid.tets, small, 2e-4),
-        ] {
-            let (got, want, scale) = lane_and_per_tet_forces(&c, rest, tets, &x);
+        let one = |_: usize| c;
+        let three = |k: usize| mixed[(k * 7) % 3];
+        // Rest nodes, tets, positions, tolerance, each tet's material.
+        type Case<'a> = (
+            &'a [Vec3],
+            &'a [[u32; 4]],
+            &'a [Vec3],
+            f64,
+            &'a dyn Fn(usize) -> Coefficients,
+        );
+        let cases: [Case; 3] = [
+            (&rest, &tets, &strong, 1e-5, &one),
+            (&grid.nodes, &grid.tets, &small, 2e-4, &one),
+            (&rest, &tets, &strong, 1e-5, &three),
+        ];
+        for (rest, tets, x, tol, c) in cases {
+            let (got, want, scale) = lane_and_per_tet_forces(c, rest, tets, x);
             for (g, w) in got.iter().zip(&want) {
                 assert!(
                     (g - w).norm() <= tol * scale,
@@ -648,13 +795,64 @@ mod tests {
         (model, x, v)
     }
 
+    /// Tets whose region has a Poisson's ratio of its own get a material class of
+    /// that ratio at the material's `E`, the others the material's; a new material
+    /// moves the latter and keeps the former; the lane blocks carry each tet's
+    /// weighted coefficients and the preconditioner's weights each tet's Lame
+    /// parameters.
+    #[test]
+    fn regions_of_their_own_poisson_ratio_get_their_own_material_class() {
+        let (mut model, _, _) = moving_block();
+        let nt = model.tets.nodes.len();
+        for t in (0..nt).filter(|t| t % 3 == 0) {
+            model.tets.poisson_ratio[t] = Some(0.3);
+        }
+        let mut ft = FemTets::prepare(&model, &NH);
+        assert_eq!(ft.materials.len(), 2);
+        let own = FemMaterial {
+            poisson_ratio: 0.3,
+            ..NH
+        };
+        assert_eq!(ft.materials[0], TetMaterial::of(&NH));
+        assert_eq!(ft.materials[1], TetMaterial::of(&own));
+        for t in 0..nt {
+            assert_eq!(ft.class[t], u32::from(t % 3 == 0), "tet {t}");
+            let (b, l) = (t / LANES, t % LANES);
+            // The blocks of the second half start again at its first tet.
+            let (b, l) = if t < nt / 2 {
+                (b, l)
+            } else {
+                (ft.blocks_a + (t - nt / 2) / LANES, (t - nt / 2) % LANES)
+            };
+            let c = ft.materials[ft.class[t] as usize].c;
+            let want = (ft.volume[t] * c.mu) as f32;
+            assert_eq!(ft.blocks[b].mu.0[l], want, "tet {t}");
+            assert_eq!(ft.blocks[b].lambda.0[l], (ft.volume[t] * c.lambda) as f32);
+        }
+        let diag = ft.diag.clone();
+        assert!(diag.iter().all(|&d| d > 0.0));
+        let softer = FemMaterial {
+            poisson_ratio: 0.2,
+            ..NH
+        };
+        ft.set_material(&model, &softer);
+        assert_eq!(ft.materials[0], TetMaterial::of(&softer));
+        assert_eq!(ft.materials[1], TetMaterial::of(&own));
+        assert!(ft.diag.iter().zip(&diag).all(|(a, b)| a <= b));
+        assert!(ft.diag.iter().zip(&diag).any(|(a, b)| a < b));
+        // A region given the material's own ratio shares its class.
+        model.tets.poisson_ratio[1] = Some(0.45);
+        let ft = FemTets::prepare(&model, &NH);
+        assert_eq!((ft.materials.len(), ft.class[1]), (2, 0));
+    }
+
     /// Every spring of a generated block is an edge of some tet and every tet edge a
     /// spring; a model that lost a spring gets no edge map (the damping then stays a
     /// pass of its own).
     #[test]
     fn the_tet_edges_map_onto_the_springs() {
         let (mut model, _, _) = moving_block();
-        let ft = FemTets::prepare(&model);
+        let ft = FemTets::prepare(&model, &NH);
         let edges = ft
             .edge_spring
             .as_ref()
@@ -669,7 +867,7 @@ mod tests {
         assert_eq!(shared as usize, 6 * model.tets.nodes.len());
         assert!(ft.tets_per_spring.iter().all(|&n| n >= 1));
         model.springs.ends.pop();
-        assert!(FemTets::prepare(&model).edge_spring.is_none());
+        assert!(FemTets::prepare(&model, &NH).edge_spring.is_none());
     }
 
     /// The lane kernel with the damping inside it gives the elastic lane kernel's
@@ -678,12 +876,11 @@ mod tests {
     #[test]
     fn the_damped_lane_kernel_adds_the_spring_damping() {
         let (model, x, v) = moving_block();
-        let c = FemMaterial {
+        let material = FemMaterial {
             model: FemModel::NeoHookean,
             young_modulus: 5e3,
             poisson_ratio: 0.45,
-        }
-        .coefficients();
+        };
         // A b0 at which the caps bind on some springs, not on others.
         let h = 5e-4;
         let caps = &model.springs.damping_cap;
@@ -692,7 +889,7 @@ mod tests {
         });
         let b0 = (lo * hi).sqrt();
         assert!(caps.iter().any(|&k| k / h < b0) && caps.iter().any(|&k| k / h > b0));
-        let mut ft = FemTets::prepare(&model);
+        let mut ft = FemTets::prepare(&model, &material);
         assert!(ft.set_edge_damping(&model, b0, h));
         let tets = &model.tets.nodes;
         let nt = tets.len();
@@ -701,11 +898,11 @@ mod tests {
         let (ea, eb) = ft.edge_damping.split_at(ft.blocks_a);
         let n = x.len();
         let mut got = vec![Vec3::zeros(); n];
-        neo_hookean::force_blocks_damped(&c, ta, ba, ea, &x, &v, &mut got);
-        neo_hookean::force_blocks_damped(&c, tb, bb, eb, &x, &v, &mut got);
+        neo_hookean::force_blocks_damped(ta, ba, ea, &x, &v, &mut got);
+        neo_hookean::force_blocks_damped(tb, bb, eb, &x, &v, &mut got);
         let mut elastic = vec![Vec3::zeros(); n];
-        neo_hookean::force_blocks(&c, ta, ba, &x, &mut elastic);
-        neo_hookean::force_blocks(&c, tb, bb, &x, &mut elastic);
+        neo_hookean::force_blocks(ta, ba, &x, &mut elastic);
+        neo_hookean::force_blocks(tb, bb, &x, &mut elastic);
         let mut damping = vec![Vec3::zeros(); n];
         let ns = model.springs.ends.len();
         crate::sim::forces::damping::linear_range(

@@ -9,6 +9,12 @@
 //! the scene's Lame parameters map to `mu' = 4 mu / 3`, `lambda' = lambda + 5 mu / 6`
 //! (the paper's section 3.4); the rest energy `Psi(I)` is subtracted so that a body
 //! at rest stores none.
+//!
+//! The lane kernel takes `lambda' (J - alpha) = lambda' (J - 1) - 3 mu' / 4`, so that
+//! each tet needs only its two weighted coefficients `V0 mu'` and `V0 lambda'`
+//! ([`TetBlock`]; regions of their own Young's modulus and Poisson's ratio differ in
+//! both), and the stress at rest is zero in `f32` too (`3/4` and `1 - 1/4` are
+//! exact).
 
 use super::polar::{extract_rotation, POLAR_ITERATIONS};
 use super::{Coefficients, EdgeBlock, TetBlock};
@@ -53,8 +59,8 @@ simd! {
     /// The explicit step's stable Neo-Hookean forces of the tetrahedra `tets` into
     /// `f`: `[f1 f2 f3] = -V0 P(F) Dm^-T`, `f0 = -(f1 + f2 + f3)`, in blocks of
     /// [`LANES`] tets computed lane by lane in `f32` ([`crate::sim::lanes`]),
-    /// scattered in tet order (added to `f` in `f64`). `blocks[k]` holds `Dm^-1` and
-    /// `V0` of `tets[LANES k ..]`. Each block's edge vectors `x_a - x_0` are taken in
+    /// scattered in tet order (added to `f` in `f64`). `blocks[k]` holds `Dm^-1`,
+    /// `V0 mu'` and `V0 lambda'` of `tets[LANES k ..]` (each tet its own material). Each block's edge vectors `x_a - x_0` are taken in
     /// `f64`, rounded to `f32`, and gathered one block ahead, into the other of two
     /// staging buffers, so that the vector loads of a block never wait on the scalar
     /// stores that gathered it.
@@ -66,13 +72,12 @@ simd! {
     /// minus the sum of the others, the same `f64` values), and the result is the
     /// same bit for bit on every instruction set (module docs of the lanes).
     pub fn force_blocks(
-        c: &Coefficients,
         tets: &[[u32; 4]],
         blocks: &[TetBlock],
         x: &[Vec3],
         f: &mut [Vec3],
     ) {
-        run::<false>(c, tets, blocks, &[], x, &[], f)
+        run::<false>(tets, blocks, &[], x, &[], f)
     }
 }
 
@@ -89,7 +94,6 @@ simd! {
     /// positions, the damping is added to the corners' forces before they are
     /// scattered). Each `g` comes with its `-g`, so the momentum stays exact.
     pub fn force_blocks_damped(
-        c: &Coefficients,
         tets: &[[u32; 4]],
         blocks: &[TetBlock],
         edges: &[EdgeBlock],
@@ -97,7 +101,7 @@ simd! {
         v: &[Vec3],
         f: &mut [Vec3],
     ) {
-        run::<true>(c, tets, blocks, edges, x, v, f)
+        run::<true>(tets, blocks, edges, x, v, f)
     }
 }
 
@@ -105,7 +109,6 @@ simd! {
 /// differences gathered one block ahead, then its forces.
 #[inline(always)]
 fn run<const DAMP: bool>(
-    c: &Coefficients,
     tets: &[[u32; 4]],
     blocks: &[TetBlock],
     edges: &[EdgeBlock],
@@ -117,7 +120,6 @@ fn run<const DAMP: bool>(
     if nt == 0 {
         return;
     }
-    let cc = [c.mu as f32, c.lambda as f32, c.alpha as f32];
     let mut stage = [[Lanes::ZERO; 9]; 2];
     let mut vstage = [[Lanes::ZERO; 9]; 2];
     let first = &tets[..LANES.min(nt)];
@@ -136,7 +138,7 @@ fn run<const DAMP: bool>(
             }
         }
         let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
-        forces(cc, &stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f);
+        forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f);
         k0 = k1;
         i = 1 - i;
     }
@@ -190,12 +192,11 @@ fn gather(ds: &mut [Lanes; 9], tets: &[[u32; 4]], x: &[Vec3]) {
     }
 }
 
-/// The forces of a block's `tets.len()` tets, added into `f`; `c` is `mu'`,
-/// `lambda'` and `alpha` in `f32`; `damp`, the velocity differences (as `ds`) and
-/// the edges' damping coefficients, when the damping runs here.
+/// The forces of a block's `tets.len()` tets, added into `f`; `damp`, the velocity
+/// differences (as `ds`) and the edges' damping coefficients, when the damping runs
+/// here.
 #[inline(always)]
 fn forces(
-    c: [f32; 3],
     ds: &[Lanes; 9],
     damp: Option<(&[Lanes; 9], &EdgeBlock)>,
     blk: &TetBlock,
@@ -224,29 +225,29 @@ fn forces(
         cof[3 + j] = a2 * b0 - a0 * b2;
         cof[6 + j] = a0 * b1 - a1 * b0;
     }
-    // I_C = |F|^2, J = f1 . (f2 x f3), and P = a F + b dJ/dF.
+    // I_C = |F|^2, J = f1 . (f2 x f3), and -V0 P = a F + b dJ/dF with
+    // a = -V0 mu' (1 - 1/(I_C + 1)), b = -V0 lambda' (J - alpha)
+    //   = V0 lambda' (1 - J) + 3/4 V0 mu'.
     let mut ic = fm[0] * fm[0];
     for e in &fm[1..] {
         ic += *e * *e;
     }
     let j = dot3(fm[0], cof[0], fm[3], cof[3], fm[6], cof[6]);
     let one = Lanes::splat(1.0);
-    let sa = Lanes::splat(c[0]) * (one - one / (ic + one));
-    let sb = Lanes::splat(c[1]) * (j - Lanes::splat(c[2]));
+    let sa = -(blk.mu * (one - one / (ic + one)));
+    let sb = (one - j).mul_add(blk.lambda, Lanes::splat(0.75) * blk.mu);
     let pm: [Lanes; 9] = array(|e| cof[e].mul_add(sb, fm[e] * sa));
     // H = -V0 P Dm^-T: its columns are the forces on corners 1 to 3.
-    let nv = -blk.v0;
     let mut hm: [Lanes; 9] = array(|e| {
         let (r, cc) = (e / 3, e % 3);
-        let d = dot3(
+        dot3(
             pm[3 * r],
             b[3 * cc],
             pm[3 * r + 1],
             b[3 * cc + 1],
             pm[3 * r + 2],
             b[3 * cc + 2],
-        );
-        d * nv
+        )
     });
     if let Some((dv, edges)) = damp {
         // The six edges of [`super::TET_EDGES`], each its own code (constant corners).

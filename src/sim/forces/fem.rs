@@ -6,15 +6,13 @@
 
 use super::{Inputs, TetState};
 use crate::mesh::Vec3;
-use crate::sim::fem::{self, Coefficients, FemMaterial, FemModel, FemTets};
+use crate::sim::fem::{self, FemMaterial, FemModel, FemTets};
 
 /// The FEM term of a plan.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FemTerm {
-    /// The energy.
+    /// The energy (its constants, per tet, are in [`FemTets::materials`]).
     pub model: FemModel,
-    /// Its constants, from `E` and `nu`.
-    pub c: Coefficients,
     /// The seed's linear damping `b0` (N s/m), when it runs in this term's pass
     /// rather than as a [`super::DampingTerm`] of its own: stable Neo-Hookean with
     /// symplectic Euler, damping linear in the speed, and springs that are exactly
@@ -28,14 +26,13 @@ impl FemTerm {
     pub fn new(material: &FemMaterial) -> FemTerm {
         FemTerm {
             model: material.model,
-            c: material.coefficients(),
             damping: None,
         }
     }
 
-    /// The per-tet data the term needs, from the model's rest shape.
-    pub fn prepare(model: &crate::model::Model) -> FemTets {
-        FemTets::prepare(model)
+    /// The per-tet data the term needs, from the model's rest shape and `material`.
+    pub fn prepare(model: &crate::model::Model, material: &FemMaterial) -> FemTets {
+        FemTets::prepare(model, material)
     }
 
     /// Adds the elastic forces of the tetrahedra of `range` into `f`; `st` holds
@@ -52,13 +49,14 @@ impl FemTerm {
         if self.model == FemModel::NeoHookean {
             if self.damping.is_some() {
                 let (x, v) = (inp.x, inp.v);
-                fem::neo_hookean::force_blocks_damped(&self.c, tets, st.blocks, st.edges, x, v, f);
+                fem::neo_hookean::force_blocks_damped(tets, st.blocks, st.edges, x, v, f);
             } else {
-                fem::neo_hookean::force_blocks(&self.c, tets, st.blocks, inp.x, f);
+                fem::neo_hookean::force_blocks(tets, st.blocks, inp.x, f);
             }
         } else {
             let d = (st.dm_inv, st.volume);
-            fem::force_range::<false>(self.model, &self.c, tets, d, st.rotation, st.r, inp.x, f);
+            let mats = (st.materials, st.class);
+            fem::force_range::<false>(self.model, mats, tets, d, st.rotation, st.r, inp.x, f);
         }
     }
 }

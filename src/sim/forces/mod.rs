@@ -69,6 +69,10 @@ pub struct TetState<'a> {
     /// The tet edges' damping coefficients in the same blocks (empty when the
     /// damping is not fused into the FEM term).
     pub edges: &'a [crate::sim::fem::EdgeBlock],
+    /// The material classes ([`crate::sim::fem::FemTets::materials`]).
+    pub materials: &'a [crate::sim::fem::TetMaterial],
+    /// Each tet's class.
+    pub class: &'a [u32],
 }
 
 impl TetState<'_> {
@@ -81,6 +85,8 @@ impl TetState<'_> {
             r: &mut [],
             blocks: &[],
             edges: &[],
+            materials: &[],
+            class: &[],
         }
     }
 }

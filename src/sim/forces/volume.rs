@@ -141,6 +141,7 @@ mod tests {
             rest_volume: vec![0.1],
             k3_scale: vec![1.0],
             stiffness: vec![1.0],
+            poisson_ratio: vec![None],
         };
         let k3 = 2.5;
         let mut f = vec![Vec3::zeros(); 4];
@@ -184,6 +185,7 @@ mod tests {
             rest_volume: vec![v + 5.0],
             k3_scale: vec![1.0],
             stiffness: vec![1.0],
+            poisson_ratio: vec![None],
         };
         let mut f = vec![Vec3::zeros(); 4];
         volume_centroid_pass(1.0, &tets, &p, &mut f);

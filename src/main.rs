@@ -37,22 +37,6 @@ macro_rules! outln {
 /// The commands with most to say: `bench` and `mesh`, one file each.
 mod cli;
 
-/// jemalloc, for its bounded resident size over hours of serving (Cargo.toml says
-/// why); the library and its tests keep the system allocator.
-#[cfg(not(target_env = "msvc"))]
-#[global_allocator]
-static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
-
-/// The bytes jemalloc has handed out and not had back (`stats.allocated`, read after
-/// advancing its statistics epoch), for the server's heap figure.
-#[cfg(not(target_env = "msvc"))]
-fn jemalloc_allocated() -> Option<u64> {
-    tikv_jemalloc_ctl::epoch::advance().ok()?;
-    tikv_jemalloc_ctl::stats::allocated::read()
-        .ok()
-        .map(|n| n as u64)
-}
-
 #[derive(Parser)]
 #[command(
     name = "palpate",
@@ -309,8 +293,6 @@ enum McapCmd {
 }
 
 fn main() {
-    #[cfg(not(target_env = "msvc"))]
-    palpate::ros::node::set_heap_probe(jemalloc_allocated);
     // RUST_LOG overrides; by default Palpate's warnings and other crates' errors, without RustDDS's complaints about
     // leaving multicast groups on interfaces that never had them (loopback).
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {

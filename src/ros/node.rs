@@ -377,34 +377,20 @@ pub(super) fn unreadable_requests() -> u64 {
 /// 0 where it cannot tell).
 static HEAP_IN_USE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-/// The bytes the Rust global allocator holds for the program, when it can tell
-/// ([`set_heap_probe`]).
-static HEAP_PROBE: std::sync::OnceLock<fn() -> Option<u64>> = std::sync::OnceLock::new();
-
-/// Tells [`trim_heap`] how to count the bytes the global allocator holds: the
-/// `palpate` binary sets jemalloc's count (`src/main.rs`); without one (the library
-/// on the system allocator, as in tests) glibc's count covers everything.
-pub fn set_heap_probe(probe: fn() -> Option<u64>) {
-    let _ = HEAP_PROBE.set(probe);
-}
-
-/// Returns glibc's free pages to the system (`malloc_trim`, which since 2.8 also
-/// releases free pages inside each arena; under the binary's jemalloc only the C
-/// libraries' allocations, OpenSSL's, are glibc's), then notes the bytes in use:
-/// glibc's (`mallinfo2`, all arenas) plus the global allocator's when it is another
-/// ([`set_heap_probe`]). The bytes in use are what the process holds, the figure a
-/// leak would move ([`heap_in_use`]); the resident size also has what the
-/// allocators keep.
+/// Returns the allocator's free pages to the system (glibc's `malloc_trim`, which
+/// since 2.8 also releases free pages inside each arena), then notes the bytes in
+/// use (`mallinfo2`, all arenas); nothing elsewhere. The resident size of a
+/// process that frees from one thread what another allocated climbs towards a
+/// plateau as its arenas fragment; the bytes in use are what it holds, the figure
+/// a leak would move ([`heap_in_use`]).
 pub fn trim_heap() {
-    let mut held = HEAP_PROBE.get().and_then(|p| p()).unwrap_or(0);
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: both only walk the allocator's own lists.
     unsafe {
         libc::malloc_trim(0);
         let m = libc::mallinfo2();
-        held += (m.uordblks + m.hblkhd) as u64;
+        HEAP_IN_USE.store((m.uordblks + m.hblkhd) as u64, Ordering::Relaxed);
     }
-    HEAP_IN_USE.store(held, Ordering::Relaxed);
 }
 
 /// The heap in use at the last [`trim_heap`] (every 10 s while serving; bytes,

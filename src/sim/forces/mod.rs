@@ -64,7 +64,8 @@ pub struct TetState<'a> {
     pub rotation: &'a mut [[f64; 4]],
     /// Each tet's rotation matrix at the last implicit evaluation.
     pub r: &'a mut [Matrix3<f64>],
-    /// `Dm^-1` and `V0` lane by lane, in blocks from the half's first tet.
+    /// `Dm^-1`, `V0 mu'` and `V0 lambda'` lane by lane, in blocks from the half's
+    /// first tet.
     pub blocks: &'a [crate::sim::fem::TetBlock],
     /// The tet edges' damping coefficients in the same blocks (empty when the
     /// damping is not fused into the FEM term).

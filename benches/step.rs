@@ -20,6 +20,7 @@ use palpate::sim::forces::damping::linear_range;
 use palpate::sim::forces::{
     spring_pass, spring_range, volume_gradient_pass, CubicLinearLaw, Damping, ZeroLaw,
 };
+use palpate::sim::lanes::NodeRow;
 use std::hint::black_box;
 use std::path::Path;
 
@@ -165,18 +166,21 @@ fn bench_kernels(c: &mut Criterion) {
         })
     });
     // The same forces through the lane kernel, over the two halves as the step
-    // runs it.
+    // runs it, the node rows filled first (as the step does, once for both).
     let (ba, bb) = tets.blocks.split_at(tets.blocks_a);
     let (ta, tb) = m.tets.nodes.split_at(m.tets.nodes.len() / 2);
+    let v = sc.sim.state.v.clone();
+    let mut rows = Vec::new();
+    let rest = &m.mesh.nodes;
     g.bench_function("neo_hookean_lanes", |b| {
         b.iter(|| {
-            force_blocks(ta, ba, &x, &mut f);
-            force_blocks(tb, bb, &x, &mut f);
+            NodeRow::fill(&mut rows, rest, &x, &v);
+            force_blocks(ta, ba, &rows, &mut f);
+            force_blocks(tb, bb, &rows, &mut f);
         })
     });
     // With the scene's linear edge damping inside the lane kernel, as the step runs
     // it, against the kernel above plus the damping pass.
-    let v = sc.sim.state.v.clone();
     let d = sc.sim.params.damping.expect("common_block damps");
     let h = sc.sim.params.dt / f64::from(sc.sim.params.substeps);
     let mut damped = FemTets::prepare(m, &mat);
@@ -184,15 +188,17 @@ fn bench_kernels(c: &mut Criterion) {
     let (ea, eb) = damped.edge_damping.split_at(damped.blocks_a);
     g.bench_function("neo_hookean_lanes_damped", |b| {
         b.iter(|| {
-            force_blocks_damped(ta, ba, ea, &x, &v, &mut f);
-            force_blocks_damped(tb, bb, eb, &x, &v, &mut f);
+            NodeRow::fill(&mut rows, rest, &x, &v);
+            force_blocks_damped(ta, ba, ea, &rows, &mut f);
+            force_blocks_damped(tb, bb, eb, &rows, &mut f);
         })
     });
     let ns = m.springs.ends.len();
     g.bench_function("neo_hookean_lanes_then_damping", |b| {
         b.iter(|| {
-            force_blocks(ta, ba, &x, &mut f);
-            force_blocks(tb, bb, &x, &mut f);
+            NodeRow::fill(&mut rows, rest, &x, &v);
+            force_blocks(ta, ba, &rows, &mut f);
+            force_blocks(tb, bb, &rows, &mut f);
             linear_range(d.b0, h, &m.springs, 0..ns, &x, &v, &mut f);
         })
     });

@@ -193,9 +193,14 @@ fn a_verifying_replay_reads_the_recording_as_it_goes() {
     assert_eq!(r.ticks, 12_000);
     assert!(r.compared >= 24_000, "{} outputs compared", r.compared);
     // Read whole, the messages alone would be `bytes`; as it goes, about a second
-    // of them (the look-ahead), two chunks and the session.
+    // of them (the look-ahead), one or two decompressed chunks (4.2 MB each here:
+    // which depends on where the chunk boundaries fall against the look-ahead, so
+    // on the recording's compressed sizes: two builds whose recordings differ in
+    // rounding peaked at 24.4 and 28.7 MB here, with 4.2 and 8.4 MB of chunk
+    // buffers live at their peaks by heaptrack) and the session: under a third of
+    // `bytes`.
     assert!(
-        (peak as u64) < bytes / 4,
+        (peak as u64) < bytes / 3,
         "the replay's heap peaked {peak} bytes above its start, for {bytes} bytes of messages"
     );
 }

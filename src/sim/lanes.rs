@@ -4,7 +4,9 @@
 //! block's nodes into arrays of `LANES` values per quantity, does the arithmetic on
 //! those arrays with plain loops over the lanes (which the compiler turns into
 //! vector instructions), and scatters the forces back element by element, in element
-//! order. The lanes are `f32`: eight of them fill one AVX2 register (half an AVX-512
+//! order. The nodes it gathers are [`NodeRow`]s, a node's displacement and velocity
+//! in `f32` filled once per evaluation: one load a corner, and on AVX2 a block's
+//! rows are transposed into lanes in registers. The lanes are `f32`: eight of them fill one AVX2 register (half an AVX-512
 //! one), so an AVX2 instruction does the work of eight elements, where in `f64` it
 //! did four and the kernel spilled its registers to the stack (the f64 kernel, for
 //! the record: 1,003 instructions a block of 8 on AVX2, 311 of them stack accesses;
@@ -23,6 +25,8 @@
 //! fewer than `LANES` elements (the tail of a range) fills its idle lanes with a
 //! copy of its first element and scatters only the real ones. A recording made on an
 //! AVX-512 machine replays bit for bit on one without.
+
+use crate::mesh::Vec3;
 
 /// Elements per block: one AVX2 register of `f32`.
 pub const LANES: usize = 8;
@@ -109,6 +113,38 @@ impl std::ops::AddAssign for Lanes {
     #[inline(always)]
     fn add_assign(&mut self, b: Lanes) {
         *self = *self + b;
+    }
+}
+
+/// One node's displacement and velocity in `f32`, `[u_x, u_y, u_z, 0, v_x, v_y, v_z,
+/// 0]`: one AVX2 register, so that a kernel loads a node in one instruction and
+/// transposes a block's rows into lanes in registers ([`NodeRow::fill`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C, align(32))]
+pub struct NodeRow(pub [f32; 8]);
+
+impl NodeRow {
+    /// The rows of positions `x` and velocities `v` (`f64`) against the rest
+    /// positions `rest`: `u = x - rest - c`, rounded to `f32`, with `c` the mean
+    /// displacement, so that a body moved away whole keeps its displacements small
+    /// (their rounding is relative to their size; `c` cancels in every difference
+    /// a kernel takes). `rows` is resized to the node count.
+    pub fn fill(rows: &mut Vec<NodeRow>, rest: &[Vec3], x: &[Vec3], v: &[Vec3]) {
+        let n = rest.len().min(x.len()).min(v.len());
+        let mut c = Vec3::zeros();
+        for (p, q) in x[..n].iter().zip(&rest[..n]) {
+            c += p - q;
+        }
+        if n > 0 {
+            c /= n as f64;
+        }
+        rows.resize(n, NodeRow::default());
+        for (((r, p), q), w) in rows.iter_mut().zip(&x[..n]).zip(&rest[..n]).zip(&v[..n]) {
+            let u = p - q - c;
+            r.0 = [
+                u.x as f32, u.y as f32, u.z as f32, 0.0, w.x as f32, w.y as f32, w.z as f32, 0.0,
+            ];
+        }
     }
 }
 

@@ -479,8 +479,18 @@ impl Simulation {
         // depend on the thread count (a recording replays bit for bit on any).
         let (ns, nt) = (m.springs.ends.len(), m.tets.nodes.len());
         let ts = nt / 2;
+        let lanes = elastic
+            && plan.terms.iter().any(
+                |t| matches!(t, Term::Fem(ft) if ft.model == crate::sim::fem::FemModel::NeoHookean),
+            );
         let (mut sa, mut sb) = match fem.as_mut() {
             Some(ft) => {
+                if lanes {
+                    // The lane kernel's node rows, once for both halves.
+                    timed(profile, Stage::Fem, || {
+                        crate::sim::lanes::NodeRow::fill(&mut ft.nodes, &m.mesh.nodes, x, v)
+                    });
+                }
                 let (qa, qb) = ft.rotation.split_at_mut(ts);
                 let (ra, rb) = ft.r.split_at_mut(ts);
                 let (da, db) = ft.dm_inv.split_at(ts);
@@ -500,6 +510,7 @@ impl Simulation {
                         edges: ea,
                         materials: &ft.materials,
                         class: ka,
+                        nodes: &ft.nodes,
                     },
                     TetState {
                         dm_inv: db,
@@ -510,6 +521,7 @@ impl Simulation {
                         edges: eb,
                         materials: &ft.materials,
                         class: kb,
+                        nodes: &ft.nodes,
                     },
                 )
             }

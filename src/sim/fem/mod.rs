@@ -193,6 +193,9 @@ pub struct FemTets {
     pub edge_damping: Vec<EdgeBlock>,
     /// `(b0, h)` of [`FemTets::edge_damping`], as bits.
     pub edge_damping_key: Option<(u64, u64)>,
+    /// The nodes' displacements and velocities in `f32` for the lane kernels,
+    /// refilled before each evaluation ([`crate::sim::lanes::NodeRow::fill`]).
+    pub nodes: Vec<crate::sim::lanes::NodeRow>,
 }
 
 /// The edges of a tet as pairs of its corners, the order of [`EdgeBlock`].
@@ -204,6 +207,9 @@ pub const TET_EDGES: [[usize; 2]; 6] = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], 
 pub struct EdgeBlock {
     /// One coefficient per edge.
     pub w: [Lanes; 6],
+    /// The tets' rest edge vectors `Dm[3 r + col] = (X_{col+1} - X_0)[r]`, which
+    /// the kernel adds the displacement differences to for the current edges.
+    pub dm: [Lanes; 9],
 }
 
 /// `Dm^-1` (row-major, `b[3 r + c]`) of [`LANES`] tets and their stable
@@ -275,6 +281,7 @@ impl FemTets {
             tets_per_spring: Vec::new(),
             edge_damping: Vec::new(),
             edge_damping_key: None,
+            nodes: Vec::new(),
         };
         (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
         for t in &model.tets.nodes {
@@ -373,16 +380,26 @@ impl FemTets {
             let c = crate::sim::forces::damping::capped(b0, model.springs.damping_cap[s], inv_h);
             c / f64::from(self.tets_per_spring[s])
         };
+        let rest = &model.mesh.nodes;
         let (blocks, first) = half_blocks(edges.len(), |r| {
-            edges[r]
+            edges[r.clone()]
                 .chunks(LANES)
-                .map(|chunk| {
+                .zip(model.tets.nodes[r].chunks(LANES))
+                .map(|(chunk, tets)| {
                     let mut o = EdgeBlock {
                         w: [Lanes::ZERO; 6],
+                        dm: [Lanes::ZERO; 9],
                     };
-                    for (l, e) in chunk.iter().enumerate() {
+                    for (l, (e, t)) in chunk.iter().zip(tets).enumerate() {
                         for (k, &s) in e.iter().enumerate() {
                             o.w[k].0[l] = coefficient(s) as f32;
+                        }
+                        let x0 = rest[t[0] as usize];
+                        for col in 0..3 {
+                            let d = rest[t[col + 1] as usize] - x0;
+                            for row in 0..3 {
+                                o.dm[3 * row + col].0[l] = d[row] as f32;
+                            }
                         }
                     }
                     o
@@ -612,6 +629,7 @@ pub fn total_energy(material: &FemMaterial, fem: &FemTets, tets: &[[u32; 4]], x:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::lanes::NodeRow;
 
     /// The bundled scenes' material.
     const NH: FemMaterial = FemMaterial {
@@ -679,10 +697,62 @@ mod tests {
             }
         }
         let mut got = vec![Vec3::zeros(); x.len()];
-        neo_hookean::force_blocks(tets, &blocks, x, &mut got);
+        let mut rows = Vec::new();
+        NodeRow::fill(&mut rows, rest, x, &vec![Vec3::zeros(); x.len()]);
+        neo_hookean::force_blocks(tets, &blocks, &rows, &mut got);
         let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
         assert!(scale > 0.0);
         (got, want, scale)
+    }
+
+    /// The lane kernels read and write the nodes without a check per access; one
+    /// check per call refuses a tet whose node is past the node rows or the forces
+    /// (a panic, not an access out of bounds).
+    #[test]
+    fn the_lane_kernels_refuse_a_node_past_the_state() {
+        let rest = [
+            Vec3::zeros(),
+            Vec3::x(),
+            Vec3::y(),
+            Vec3::z(),
+            Vec3::new(1.0, 1.0, 1.0),
+        ];
+        let tets = [[0, 1, 2, 3], [1, 2, 3, 4]];
+        let c = NH.coefficients();
+        let dm: Vec<Matrix3<f64>> = tets
+            .iter()
+            .map(|t| {
+                let p = t.map(|k| rest[k as usize]);
+                Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]])
+                    .try_inverse()
+                    .unwrap()
+            })
+            .collect();
+        let blocks = [TetBlock::new(&dm, &[1.0, 1.0], |_| c)];
+        let edges = [EdgeBlock {
+            w: [Lanes::ZERO; 6],
+            dm: [Lanes::ZERO; 9],
+        }];
+        let run = |nodes: &[NodeRow], f: &mut [Vec3], damp: bool| {
+            let nodes = nodes.to_vec();
+            let mut f = f.to_vec();
+            std::panic::catch_unwind(move || {
+                if damp {
+                    neo_hookean::force_blocks_damped(&tets, &blocks, &edges, &nodes, &mut f)
+                } else {
+                    neo_hookean::force_blocks(&tets, &blocks, &nodes, &mut f)
+                }
+            })
+            .is_err()
+        };
+        let mut rows = Vec::new();
+        NodeRow::fill(&mut rows, &rest, &rest, &rest);
+        let mut f5 = vec![Vec3::zeros(); 5];
+        let mut f4 = vec![Vec3::zeros(); 4];
+        assert!(!run(&rows, &mut f5, true), "every node in range runs");
+        assert!(run(&rows[..4], &mut f5, false), "nodes short");
+        assert!(run(&rows, &mut f4, false), "forces short");
+        assert!(run(&rows[..4], &mut f5, true), "nodes short, damped");
     }
 
     /// The lane kernel of the explicit step (blocks of 8 and a partial last block,
@@ -898,11 +968,13 @@ mod tests {
         let (ea, eb) = ft.edge_damping.split_at(ft.blocks_a);
         let n = x.len();
         let mut got = vec![Vec3::zeros(); n];
-        neo_hookean::force_blocks_damped(ta, ba, ea, &x, &v, &mut got);
-        neo_hookean::force_blocks_damped(tb, bb, eb, &x, &v, &mut got);
+        let mut rows = Vec::new();
+        NodeRow::fill(&mut rows, &model.mesh.nodes, &x, &v);
+        neo_hookean::force_blocks_damped(ta, ba, ea, &rows, &mut got);
+        neo_hookean::force_blocks_damped(tb, bb, eb, &rows, &mut got);
         let mut elastic = vec![Vec3::zeros(); n];
-        neo_hookean::force_blocks(ta, ba, &x, &mut elastic);
-        neo_hookean::force_blocks(tb, bb, &x, &mut elastic);
+        neo_hookean::force_blocks(ta, ba, &rows, &mut elastic);
+        neo_hookean::force_blocks(tb, bb, &rows, &mut elastic);
         let mut damping = vec![Vec3::zeros(); n];
         let ns = model.springs.ends.len();
         crate::sim::forces::damping::linear_range(

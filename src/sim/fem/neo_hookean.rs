@@ -19,7 +19,7 @@
 use super::polar::{extract_rotation, POLAR_ITERATIONS};
 use super::{Coefficients, EdgeBlock, TetBlock};
 use crate::mesh::Vec3;
-use crate::sim::lanes::{array, dot3, simd, source, Lanes, LANES};
+use crate::sim::lanes::{array, dot3, simd, source, Lanes, NodeRow, LANES};
 use nalgebra::Matrix3;
 
 #[inline(always)]
@@ -60,24 +60,31 @@ simd! {
     /// `f`: `[f1 f2 f3] = -V0 P(F) Dm^-T`, `f0 = -(f1 + f2 + f3)`, in blocks of
     /// [`LANES`] tets computed lane by lane in `f32` ([`crate::sim::lanes`]),
     /// scattered in tet order (added to `f` in `f64`). `blocks[k]` holds `Dm^-1`,
-    /// `V0 mu'` and `V0 lambda'` of `tets[LANES k ..]` (each tet its own material). Each block's edge vectors `x_a - x_0` are taken in
-    /// `f64`, rounded to `f32`, and gathered one block ahead, into the other of two
-    /// staging buffers, so that the vector loads of a block never wait on the scalar
-    /// stores that gathered it.
+    /// `V0 mu'` and `V0 lambda'` of `tets[LANES k ..]` (each tet its own material).
+    /// `nodes` are the nodes' displacements (and velocities) in `f32`
+    /// ([`NodeRow::fill`]); each block's corners are loaded a row at a time and
+    /// transposed into lanes in registers (AVX2), one block ahead, into the other of
+    /// two staging buffers.
     ///
-    /// What `f32` costs: the edge vectors and `Dm^-1` carry a relative rounding of
-    /// 6e-8, so `F` is off by about 1e-7 in each entry, an absolute strain error:
-    /// 1e-5 of the stress at the strain of 1 % a soft organ sags under its weight,
-    /// 0.1 % of it at a strain of 1e-4. The momentum stays exact as before (`f0` is
+    /// `F = I + dU Dm^-1`, with `dU = [u1 - u0, u2 - u0, u3 - u0]` the differences
+    /// of the displacements: at rest `F` is `I` exactly, so a body at rest stores no
+    /// stress in `f32` either, and the rounding of `F` is that of `f32` near 1
+    /// (6e-8, an absolute strain error: 1e-5 of the stress at the 1 % strain a soft
+    /// organ sags under its weight) plus that of the displacements, 6e-8 of their
+    /// size about their mean over the edge length (for a node 5 mm from its mean
+    /// displacement on a 5 mm mesh, 6e-8 again). The momentum stays exact (`f0` is
     /// minus the sum of the others, the same `f64` values), and the result is the
-    /// same bit for bit on every instruction set (module docs of the lanes).
+    /// same bit for bit on every instruction set: the transposition moves values,
+    /// the differences are the same `f32` subtractions on every path (module docs of
+    /// the lanes).
     pub fn force_blocks(
         tets: &[[u32; 4]],
         blocks: &[TetBlock],
-        x: &[Vec3],
+        nodes: &[NodeRow],
         f: &mut [Vec3],
     ) {
-        run::<false>(tets, blocks, &[], x, &[], f)
+        let wide = multiversion::target::target_cfg_f!(target_feature = "avx2");
+        run::<false>(tets, blocks, &[], nodes, f, wide)
     }
 }
 
@@ -85,63 +92,75 @@ simd! {
     /// [`force_blocks`] with the seed's linear spring damping (MODEL.md 2.2) in the
     /// same pass, for the springs that are the tets' edges: each tet adds, for each
     /// of its six edges `(a, b)` ([`super::TET_EDGES`]), `g = w e (u . e) / |e|^2`
-    /// to corner `a` and `-g` to corner `b`, with `e = x_b - x_a`, `u = v_b - v_a`
-    /// and `w = edges[k]` the edge's share of its spring's coefficient
+    /// to corner `a` and `-g` to corner `b`, with `e = x_b - x_a` (the rest edges
+    /// `Dm` of [`EdgeBlock::dm`] plus `dU`), `u = v_b - v_a` and
+    /// `w = edges[k]` the edge's share of its spring's coefficient
     /// ([`super::FemTets::set_edge_damping`]). The shares of the tets around a spring
     /// add up to [`crate::sim::forces::damping::linear_range`]'s force on it, so the
     /// sum is the same damping, rounded in `f32` as the elastic forces are; it needs
-    /// no gather or scatter of its own (the velocities are gathered beside the
-    /// positions, the damping is added to the corners' forces before they are
-    /// scattered). Each `g` comes with its `-g`, so the momentum stays exact.
+    /// no gather or scatter of its own (the velocities come in the same node rows,
+    /// the damping is added to the corners' forces before they are scattered). Each
+    /// `g` comes with its `-g`, so the momentum stays exact.
     pub fn force_blocks_damped(
         tets: &[[u32; 4]],
         blocks: &[TetBlock],
         edges: &[EdgeBlock],
-        x: &[Vec3],
-        v: &[Vec3],
+        nodes: &[NodeRow],
         f: &mut [Vec3],
     ) {
-        run::<true>(tets, blocks, edges, x, v, f)
+        let wide = multiversion::target::target_cfg_f!(target_feature = "avx2");
+        run::<true>(tets, blocks, edges, nodes, f, wide)
     }
 }
 
 /// The loop of [`force_blocks`] and [`force_blocks_damped`] (`DAMP`): each block's
-/// differences gathered one block ahead, then its forces.
+/// differences gathered one block ahead, then its forces; `wide` where the caller
+/// is compiled for AVX2 (the transposing gather).
 #[inline(always)]
 fn run<const DAMP: bool>(
     tets: &[[u32; 4]],
     blocks: &[TetBlock],
     edges: &[EdgeBlock],
-    x: &[Vec3],
-    v: &[Vec3],
+    nodes: &[NodeRow],
     f: &mut [Vec3],
+    wide: bool,
 ) {
     let nt = tets.len();
     if nt == 0 {
         return;
     }
+    // Every node index in range, once for the call, so that the gathers and the
+    // scatter need no check of their own (`gather`, `forces`).
+    let n = nodes.len().min(f.len());
+    assert!(
+        in_range(tets, n),
+        "a tet's node is past the {n} nodes of the state"
+    );
     let mut stage = [[Lanes::ZERO; 9]; 2];
     let mut vstage = [[Lanes::ZERO; 9]; 2];
     let first = &tets[..LANES.min(nt)];
-    gather(&mut stage[0], first, x);
-    if DAMP {
-        gather(&mut vstage[0], first, v);
-    }
+    gather(&mut stage[0], &mut vstage[0], first, nodes, wide);
     let (mut k0, mut i) = (0, 0);
     while k0 < nt {
         let k1 = (k0 + LANES).min(nt);
         if k1 < nt {
             let next = &tets[k1..(k1 + LANES).min(nt)];
-            gather(&mut stage[1 - i], next, x);
-            if DAMP {
-                gather(&mut vstage[1 - i], next, v);
-            }
+            let (s, vs) = (&mut stage[1 - i], &mut vstage[1 - i]);
+            gather(s, vs, next, nodes, wide);
         }
         let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
         forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f);
         k0 = k1;
         i = 1 - i;
     }
+}
+
+/// Whether every node index of `tets` is below `n`.
+#[inline(always)]
+fn in_range(tets: &[[u32; 4]], n: usize) -> bool {
+    // A max over the flat indices, which the compiler vectorises.
+    let max = tets.as_flattened().iter().fold(0, |m: u32, &i| m.max(i));
+    tets.is_empty() || (max as usize) < n
 }
 
 /// The damping of edge `(A, B)` of a block's tets (`A < B`, corners; [`force_blocks_damped`]),
@@ -176,45 +195,151 @@ fn damp_edge<const A: usize, const B: usize>(
     }
 }
 
-/// The edge vectors `ds[3 r + col] = (x_{col+1} - x_0)[r]` of a block's tets, lane by
-/// lane, differences in `f64` rounded to `f32` (idle lanes repeat the first tet).
+/// The displacement differences `du[3 r + col] = (u_{col+1} - u_0)[r]` of a block's
+/// tets, lane by lane, and those of the velocities into `dv` (idle lanes repeat the
+/// first tet). A whole block with `wide` (AVX2): a row per corner, transposed in
+/// registers; otherwise value by value, the same `f32` differences.
 #[inline(always)]
-fn gather(ds: &mut [Lanes; 9], tets: &[[u32; 4]], x: &[Vec3]) {
+fn gather(
+    du: &mut [Lanes; 9],
+    dv: &mut [Lanes; 9],
+    tets: &[[u32; 4]],
+    nodes: &[NodeRow],
+    wide: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        if let Ok(full) = <&[[u32; 4]; LANES]>::try_from(tets) {
+            // SAFETY: `wide` only in a caller compiled for AVX2, which runs only on
+            // a CPU with it; `run` checked every index against `nodes.len()`.
+            unsafe { avx2::gather(du, dv, full, nodes) };
+            return;
+        }
+    }
+    let _ = wide;
     for l in 0..LANES {
-        let t = tets[source(l, tets.len())];
-        let x0 = x[t[0] as usize];
+        let t = &tets[source(l, tets.len())];
+        // SAFETY: `run` checked every index of the tets against `nodes.len()`.
+        let at = |k: usize| unsafe { &nodes.get_unchecked(t[k] as usize).0 };
+        let a = at(0);
         for col in 0..3 {
-            let d = x[t[col + 1] as usize] - x0;
+            let b = at(col + 1);
             for r in 0..3 {
-                ds[3 * r + col].0[l] = d[r] as f32;
+                du[3 * r + col].0[l] = b[r] - a[r];
+                dv[3 * r + col].0[l] = b[4 + r] - a[4 + r];
             }
         }
     }
 }
 
-/// The forces of a block's `tets.len()` tets, added into `f`; `damp`, the velocity
-/// differences (as `ds`) and the edges' damping coefficients, when the damping runs
-/// here.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Lanes, NodeRow, LANES};
+    use std::arch::x86_64::*;
+
+    /// [`super::gather`] of a whole block: each tet's corner rows `b - a` (one
+    /// subtraction gives the three displacement and the three velocity
+    /// differences), then per corner the 8 x 8 transpose of the block's rows.
+    ///
+    /// Not compiled for AVX2 itself (a `target_feature` function cannot be inlined
+    /// always): inlined into the kernel's AVX2 clone, whose features its intrinsics
+    /// take.
+    ///
+    /// # Safety
+    /// The CPU has AVX2; every index of `tets` is below `nodes.len()`.
+    #[inline(always)]
+    pub unsafe fn gather(
+        du: &mut [Lanes; 9],
+        dv: &mut [Lanes; 9],
+        tets: &[[u32; 4]; LANES],
+        nodes: &[NodeRow],
+    ) {
+        let p = nodes.as_ptr();
+        let mut rows = [[_mm256_setzero_ps(); LANES]; 3];
+        for (l, t) in tets.iter().enumerate() {
+            // SAFETY: in bounds (the caller's contract); a `NodeRow` is 32-byte
+            // aligned.
+            let load = |k: usize| unsafe { _mm256_load_ps(p.add(t[k] as usize).cast::<f32>()) };
+            let a = load(0);
+            for (c, row) in rows.iter_mut().enumerate() {
+                row[l] = _mm256_sub_ps(load(c + 1), a);
+            }
+        }
+        for (c, row) in rows.iter().enumerate() {
+            let cols = transpose(row);
+            for r in 0..3 {
+                // SAFETY: `Lanes` is 32-byte aligned.
+                unsafe {
+                    _mm256_store_ps(du[3 * r + c].0.as_mut_ptr(), cols[r]);
+                    _mm256_store_ps(dv[3 * r + c].0.as_mut_ptr(), cols[4 + r]);
+                }
+            }
+        }
+    }
+
+    /// The transpose of 8 rows of 8 `f32`: `out[e]` lane `l` is `rows[l]` lane `e`.
+    ///
+    /// # Safety
+    /// The CPU has AVX.
+    #[inline(always)]
+    unsafe fn transpose(r: &[__m256; 8]) -> [__m256; 8] {
+        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        [
+            _mm256_permute2f128_ps::<0x20>(s0, s4),
+            _mm256_permute2f128_ps::<0x20>(s1, s5),
+            _mm256_permute2f128_ps::<0x20>(s2, s6),
+            _mm256_permute2f128_ps::<0x20>(s3, s7),
+            _mm256_permute2f128_ps::<0x31>(s0, s4),
+            _mm256_permute2f128_ps::<0x31>(s1, s5),
+            _mm256_permute2f128_ps::<0x31>(s2, s6),
+            _mm256_permute2f128_ps::<0x31>(s3, s7),
+        ]
+    }
+}
+
+/// The forces of a block's `tets.len()` tets, added into `f`; `du` the displacement
+/// differences ([`gather`]); `damp`, the velocity differences (as `du`) and the
+/// edges' damping coefficients, when the damping runs here.
 #[inline(always)]
 fn forces(
-    ds: &[Lanes; 9],
+    du: &[Lanes; 9],
     damp: Option<(&[Lanes; 9], &EdgeBlock)>,
     blk: &TetBlock,
     tets: &[[u32; 4]],
     f: &mut [Vec3],
 ) {
     let b = &blk.b;
-    // F = Ds Dm^-1 (Ds = [x1 - x0, x2 - x0, x3 - x0], ds[3 r + col]).
+    // F = I + dU Dm^-1 (dU = [u1 - u0, u2 - u0, u3 - u0], du[3 r + col]).
     let fm: [Lanes; 9] = array(|e| {
         let (r, cc) = (e / 3, e % 3);
-        dot3(
-            ds[3 * r],
+        let g = dot3(
+            du[3 * r],
             b[cc],
-            ds[3 * r + 1],
+            du[3 * r + 1],
             b[3 + cc],
-            ds[3 * r + 2],
+            du[3 * r + 2],
             b[6 + cc],
-        )
+        );
+        if r == cc {
+            g + Lanes::splat(1.0)
+        } else {
+            g
+        }
     });
     // dJ/dF = [f2 x f3, f3 x f1, f1 x f2] (f_i the columns of F).
     let mut cof = [Lanes::ZERO; 9];
@@ -250,6 +375,9 @@ fn forces(
         )
     });
     if let Some((dv, edges)) = damp {
+        // The current edge vectors Ds = Dm + dU.
+        let ds: [Lanes; 9] = array(|e| edges.dm[e] + du[e]);
+        let ds = &ds;
         // The six edges of [`super::TET_EDGES`], each its own code (constant corners).
         let w = &edges.w;
         damp_edge::<0, 1>(ds, dv, w[0], &mut hm);
@@ -268,9 +396,116 @@ fn forces(
             )
         };
         let (f1, f2, f3) = (col(0), col(1), col(2));
-        f[t[0] as usize] -= f1 + f2 + f3;
-        f[t[1] as usize] += f1;
-        f[t[2] as usize] += f2;
-        f[t[3] as usize] += f3;
+        // SAFETY: `run` checked every index of `tets` against `f.len()`.
+        unsafe {
+            *f.get_unchecked_mut(t[0] as usize) -= f1 + f2 + f3;
+            *f.get_unchecked_mut(t[1] as usize) += f1;
+            *f.get_unchecked_mut(t[2] as usize) += f2;
+            *f.get_unchecked_mut(t[3] as usize) += f3;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::generate::{box_grid, CellSplit};
+    use crate::sim::fem::{FemMaterial, FemModel};
+
+    /// The kernel gives the same forces, bit for bit, whichever way its corners are
+    /// gathered (a row per corner transposed in AVX2 registers, or value by value)
+    /// and whichever clone runs it (the AVX2 clone with fused multiply-add
+    /// instructions against this test's baseline code with the C library's `fmaf`),
+    /// whole blocks and a partial one, with the damping and without.
+    #[test]
+    fn every_path_of_the_lane_kernel_gives_the_same_bits() {
+        let grid = box_grid(
+            Vec3::zeros(),
+            Vec3::new(0.015, 0.01, 0.01),
+            [3, 2, 2],
+            CellSplit::Six,
+        )
+        .unwrap();
+        let c = FemMaterial {
+            model: FemModel::NeoHookean,
+            young_modulus: 5e3,
+            poisson_ratio: 0.45,
+        }
+        .coefficients();
+        let x: Vec<Vec3> = grid
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let k = i as f64;
+                p * 1.02 + Vec3::new(1e-4 * k.sin(), 2e-4 * (0.7 * k).cos(), 0.01)
+            })
+            .collect();
+        let v: Vec<Vec3> = (0..x.len())
+            .map(|i| Vec3::new((i as f64).cos(), 0.3, -0.2) * 1e-2)
+            .collect();
+        let mut rows = Vec::new();
+        NodeRow::fill(&mut rows, &grid.nodes, &x, &v);
+        // 36 tets: four whole blocks and one of four.
+        let tets = &grid.tets[..36];
+        let (mut blocks, mut edges) = (Vec::new(), Vec::new());
+        for chunk in tets.chunks(LANES) {
+            let mut dm = Vec::new();
+            let mut e = EdgeBlock {
+                w: [Lanes::ZERO; 6],
+                dm: [Lanes::ZERO; 9],
+            };
+            for (l, t) in chunk.iter().enumerate() {
+                let p = t.map(|k| grid.nodes[k as usize]);
+                let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+                dm.push(d.try_inverse().unwrap());
+                for k in 0..6 {
+                    e.w[k].0[l] = 0.01 * (1 + k + l) as f32;
+                }
+                for (i, v) in d.iter().enumerate() {
+                    // nalgebra is column-major: entry (i % 3, i / 3).
+                    e.dm[3 * (i % 3) + i / 3].0[l] = *v as f32;
+                }
+            }
+            blocks.push(TetBlock::new(&dm, &vec![1e-7; dm.len()], |_| c));
+            edges.push(e);
+        }
+        let bits = |f: &[Vec3]| {
+            f.iter()
+                .flat_map(|p| p.map(f64::to_bits).data.0[0])
+                .collect::<Vec<_>>()
+        };
+        let n = x.len();
+        for damp in [false, true] {
+            let mut got = Vec::new();
+            for wide in [false, true] {
+                #[cfg(target_arch = "x86_64")]
+                if wide && !std::arch::is_x86_feature_detected!("avx2") {
+                    continue;
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                if wide {
+                    continue;
+                }
+                let mut f = vec![Vec3::zeros(); n];
+                if damp {
+                    run::<true>(tets, &blocks, &edges, &rows, &mut f, wide);
+                } else {
+                    run::<false>(tets, &blocks, &[], &rows, &mut f, wide);
+                }
+                got.push(bits(&f));
+            }
+            let mut f = vec![Vec3::zeros(); n];
+            if damp {
+                force_blocks_damped(tets, &blocks, &edges, &rows, &mut f);
+            } else {
+                force_blocks(tets, &blocks, &rows, &mut f);
+            }
+            got.push(bits(&f));
+            assert!(f.iter().any(|p| p.norm() > 0.0));
+            for g in &got[1..] {
+                assert_eq!(g, &got[0], "damping {damp}");
+            }
+        }
     }
 }

@@ -47,11 +47,12 @@ impl FemTerm {
     ) {
         let tets = &inp.model.tets.nodes[range];
         if self.model == FemModel::NeoHookean {
+            // `st.nodes` holds `inp.x` and `inp.v` in `f32` (filled by the step).
             if self.damping.is_some() {
-                let (x, v) = (inp.x, inp.v);
-                fem::neo_hookean::force_blocks_damped(tets, st.blocks, st.edges, x, v, f);
+                let e = st.edges;
+                fem::neo_hookean::force_blocks_damped(tets, st.blocks, e, st.nodes, f);
             } else {
-                fem::neo_hookean::force_blocks(tets, st.blocks, inp.x, f);
+                fem::neo_hookean::force_blocks(tets, st.blocks, st.nodes, f);
             }
         } else {
             let d = (st.dm_inv, st.volume);

@@ -74,6 +74,9 @@ pub struct TetState<'a> {
     pub materials: &'a [crate::sim::fem::TetMaterial],
     /// Each tet's class.
     pub class: &'a [u32],
+    /// The nodes' displacements and velocities in `f32`, filled for the step's
+    /// evaluation ([`crate::sim::fem::FemTets::nodes`]; all the nodes, not a half).
+    pub nodes: &'a [crate::sim::lanes::NodeRow],
 }
 
 impl TetState<'_> {
@@ -88,6 +91,7 @@ impl TetState<'_> {
             edges: &[],
             materials: &[],
             class: &[],
+            nodes: &[],
         }
     }
 }

@@ -149,7 +149,7 @@ fn run<const DAMP: bool>(
             gather(s, vs, next, nodes, wide);
         }
         let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
-        forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f);
+        forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f, wide);
         k0 = k1;
         i = 1 - i;
     }
@@ -234,7 +234,7 @@ fn gather(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Lanes, NodeRow, LANES};
+    use super::{Lanes, NodeRow, Vec3, LANES};
     use std::arch::x86_64::*;
 
     /// [`super::gather`] of a whole block: each tet's corner rows `b - a` (one
@@ -274,6 +274,48 @@ mod avx2 {
                     _mm256_store_ps(dv[3 * r + c].0.as_mut_ptr(), cols[4 + r]);
                 }
             }
+        }
+    }
+
+    /// The scatter of [`super::forces`] for a whole block: the corner forces `hm`
+    /// (`hm[3 r + k - 1]` row `r` of corner `k`) transposed into a row per tet,
+    /// widened to `f64` a corner at a time, `f0 = -((f1 + f2) + f3)`, and added into
+    /// the nodes' `f64` forces, tet by tet: the same operations, in the same order,
+    /// as the value-by-value scatter.
+    ///
+    /// # Safety
+    /// The CPU has AVX2; every index of `tets` is below `f.len()`.
+    #[inline(always)]
+    pub unsafe fn scatter(hm: &[Lanes; 9], tets: &[[u32; 4]; LANES], f: &mut [Vec3]) {
+        let h = |e: usize| unsafe { _mm256_load_ps(hm[e].0.as_ptr()) };
+        let z = _mm256_setzero_ps();
+        let a = transpose(&[h(0), h(3), h(6), z, h(1), h(4), h(7), z]);
+        let b = transpose(&[h(2), h(5), h(8), z, z, z, z, z]);
+        let p = f.as_mut_ptr().cast::<f64>();
+        // `f[k] += s` (or `-=`) for a node `k`, `s = [x, y, z, 0]`.
+        let add = |k: u32, s: __m256d, sub: bool| {
+            let q = unsafe { p.add(3 * k as usize) };
+            let (lo, hi) = (_mm256_castpd256_pd128(s), _mm256_extractf128_pd::<1>(s));
+            unsafe {
+                let (xy, zz) = (_mm_loadu_pd(q), _mm_load_sd(q.add(2)));
+                if sub {
+                    _mm_storeu_pd(q, _mm_sub_pd(xy, lo));
+                    _mm_store_sd(q.add(2), _mm_sub_sd(zz, hi));
+                } else {
+                    _mm_storeu_pd(q, _mm_add_pd(xy, lo));
+                    _mm_store_sd(q.add(2), _mm_add_sd(zz, hi));
+                }
+            }
+        };
+        for (l, t) in tets.iter().enumerate() {
+            let f1 = _mm256_cvtps_pd(_mm256_castps256_ps128(a[l]));
+            let f2 = _mm256_cvtps_pd(_mm256_extractf128_ps::<1>(a[l]));
+            let f3 = _mm256_cvtps_pd(_mm256_castps256_ps128(b[l]));
+            let f0 = _mm256_add_pd(_mm256_add_pd(f1, f2), f3);
+            add(t[0], f0, true);
+            add(t[1], f1, false);
+            add(t[2], f2, false);
+            add(t[3], f3, false);
         }
     }
 
@@ -322,6 +364,7 @@ fn forces(
     blk: &TetBlock,
     tets: &[[u32; 4]],
     f: &mut [Vec3],
+    wide: bool,
 ) {
     let b = &blk.b;
     // F = I + dU Dm^-1 (dU = [u1 - u0, u2 - u0, u3 - u0], du[3 r + col]).
@@ -387,6 +430,15 @@ fn forces(
         damp_edge::<1, 3>(ds, dv, w[4], &mut hm);
         damp_edge::<2, 3>(ds, dv, w[5], &mut hm);
     }
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        if let Ok(full) = <&[[u32; 4]; LANES]>::try_from(tets) {
+            // SAFETY: as in `gather`; `run` checked every index against `f.len()`.
+            unsafe { avx2::scatter(&hm, full, f) };
+            return;
+        }
+    }
+    let _ = wide;
     for (l, t) in tets.iter().enumerate() {
         let col = |cc: usize| {
             Vec3::new(
@@ -438,7 +490,8 @@ mod tests {
             .enumerate()
             .map(|(i, p)| {
                 let k = i as f64;
-                p * 1.02 + Vec3::new(1e-4 * k.sin(), 2e-4 * (0.7 * k).cos(), 0.01)
+                let wobble = Vec3::new(k.sin(), (0.7 * k).cos(), (1.3 * k).sin());
+                p * 1.02 + wobble * 1e-3 * (1.0 + (k * 0.37).sin()) + Vec3::new(0.0, 0.0, 0.01)
             })
             .collect();
         let v: Vec<Vec3> = (0..x.len())
@@ -467,7 +520,10 @@ mod tests {
                     e.dm[3 * (i % 3) + i / 3].0[l] = *v as f32;
                 }
             }
-            blocks.push(TetBlock::new(&dm, &vec![1e-7; dm.len()], |_| c));
+            let vol: Vec<f64> = (0..dm.len())
+                .map(|l| 1e-7 * (1 + (l * 37) % 11) as f64)
+                .collect();
+            blocks.push(TetBlock::new(&dm, &vol, |_| c));
             edges.push(e);
         }
         let bits = |f: &[Vec3]| {

@@ -584,6 +584,36 @@ fn cdr_samples_decode_as_the_node_reads_them_and_bad_ones_name_the_reader() {
 }
 
 #[test]
+fn a_tool_mesh_with_a_subnormal_coordinate_panicked_parry_building_its_tree() {
+    // Found by tests/fuzz_smoke.rs (tool_mesh): 1e-320 m, below f64's normal range,
+    // gave parry's binned tree build a subnormal extent, and it indexed a bin with
+    // usize::MAX. Such a coordinate is a zero; a tiny normal one stays as it is.
+    let dir = tempfile::tempdir().unwrap();
+    for (x, want) in [("1e-320", 0.0), ("1e-40", 0.0), ("1e-17", 1e-17)] {
+        let p = dir.path().join("tet.obj");
+        let obj =
+            format!("v 0 0 0\nv {x} 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n");
+        write(&p, obj.as_bytes());
+        let spec = palpate::contact::tool::ShapeSpec::Mesh {
+            path: p,
+            scale: 1.0,
+        };
+        let (shape, _) = spec.build(dir.path()).unwrap();
+        let aabb = shape.compute_local_aabb();
+        assert_eq!(aabb.mins.x, 0.0, "{x}");
+        assert_eq!(aabb.maxs.y, 1.0, "{x}");
+        let m = shape.as_trimesh().unwrap();
+        let xs: Vec<f64> = m
+            .vertices()
+            .iter()
+            .map(|v| v.x)
+            .filter(|&c| c != 0.0)
+            .collect();
+        assert_eq!(xs, if want == 0.0 { vec![] } else { vec![want] }, "{x}");
+    }
+}
+
+#[test]
 fn tetgen_node_index_past_u32_wrapped_onto_a_real_node() {
     let dir = tempfile::tempdir().unwrap();
     let node = dir.path().join("t.node");

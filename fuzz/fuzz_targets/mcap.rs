@@ -1,6 +1,7 @@
 //! A recording, as `mcap info`, `mcap recover` and `replay` read it.
+mod common;
+mod targets;
+
 fn main() {
-    afl::fuzz!(|data: &[u8]| {
-        let _ = palpate::record::read::read_bytes(data);
-    });
+    afl::fuzz!(|data: &[u8]| targets::mcap(data));
 }

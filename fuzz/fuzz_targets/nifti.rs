@@ -2,17 +2,8 @@
 //! the name (even: `.nii`, odd: `.nii.gz`, which the reader decompresses), the rest
 //! is the file.
 mod common;
+mod targets;
 
 fn main() {
-    afl::fuzz!(|data: &[u8]| {
-        let Some((&pick, body)) = data.split_first() else {
-            return;
-        };
-        let name = if pick % 2 == 0 {
-            "fuzz.nii"
-        } else {
-            "fuzz.nii.gz"
-        };
-        let _ = palpate::mesh::image::read(common::file(name, body), None);
-    });
+    afl::fuzz!(|data: &[u8]| targets::nifti(data));
 }

@@ -1,8 +1,7 @@
 //! A VTK legacy file (`.vtk`, ASCII or binary), as `palpate mesh info` reads it.
 mod common;
+mod targets;
 
 fn main() {
-    afl::fuzz!(|data: &[u8]| {
-        let _ = palpate::mesh::io::read(common::file("fuzz.vtk", data));
-    });
+    afl::fuzz!(|data: &[u8]| targets::vtk(data));
 }

@@ -184,10 +184,16 @@ impl ShapeSpec {
                     base.join(path)
                 };
                 let s = surface::read(&full).map_err(|e| e.to_string())?;
+                // A coordinate below 1e-30 m is taken as zero: one below f64's
+                // normal range (1e-320, found by tests/fuzz_smoke.rs) made parry's
+                // bounding-volume tree divide by a subnormal extent and index its
+                // bins with usize::MAX, a panic.
                 let v: Vec<Point3<f64>> = s
                     .vertices
                     .iter()
-                    .map(|p: &Vec3| Point3::from(p * scale))
+                    .map(|p: &Vec3| {
+                        Point3::from((p * scale).map(|c| if c.abs() < 1e-30 { 0.0 } else { c }))
+                    })
                     .collect();
                 let flags = TriMeshFlags::ORIENTED
                     | TriMeshFlags::MERGE_DUPLICATE_VERTICES

@@ -340,3 +340,39 @@ fn the_probe_force_shows_the_inclusion() {
         .fold((0.0, 0.0f64), |a, p| if p.1 > a.1 { *p } else { a });
     assert!((peak.0 - 0.010).abs() < 0.006, "peak at x = {} m", peak.0);
 }
+
+/// `--set` reaches a region's keys: a region is keyed by its label, a number in
+/// YAML, and `material.regions.2.poisson_ratio` finds it (it was "the scene has no
+/// key '2'"), keeping the region's other keys; one the scene does not list yet is
+/// made the same way.
+#[test]
+fn set_reaches_a_region_by_its_label() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let liver = root.join("launch_configs/scenes/liver_inclusion.yaml");
+    // (label, Young's modulus multiple, own ratio) of every tet, once each.
+    let regions = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let m = scene::load_with(&liver, &sets).unwrap().sim.model;
+        let mut r: Vec<(u32, f64, Option<f64>)> = (0..m.tets.nodes.len())
+            .map(|k| {
+                (
+                    m.mesh.regions[k],
+                    m.tets.stiffness[k],
+                    m.tets.poisson_ratio[k],
+                )
+            })
+            .collect();
+        r.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        r.dedup();
+        r
+    };
+    assert_eq!(regions(&[]), [(1, 1.0, None), (2, 10.0, None)]);
+    assert_eq!(
+        regions(&["material.regions.2.poisson_ratio=0.3"]),
+        [(1, 1.0, None), (2, 10.0, Some(0.3))]
+    );
+    assert_eq!(
+        regions(&["material.regions.1={ young_modulus: 5000, poisson_ratio: 0.49 }"]),
+        [(1, 1.0, Some(0.49)), (2, 10.0, None)]
+    );
+}

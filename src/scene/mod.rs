@@ -813,7 +813,13 @@ fn set_key(doc: &mut serde_yaml_ng::Value, assignment: &str) -> Result<(), Strin
         let map = cur
             .as_mapping_mut()
             .ok_or_else(|| format!("'{name}' is inside something that is not a mapping"))?;
-        let k = Value::String(name.to_string());
+        // A key written as a number (a region's label, `regions: { 2: .. }`) is a
+        // number in YAML, not a string: `regions.2` finds it, and makes one.
+        let string = Value::String(name.to_string());
+        let k = match name.parse::<u64>() {
+            Ok(n) if !map.contains_key(&string) => Value::Number(n.into()),
+            _ => string,
+        };
         if last {
             map.insert(k, value);
             return Ok(());
@@ -1110,12 +1116,12 @@ pub fn build(file: SceneFile, text: &str, name: &str, base: &Path) -> Result<Sce
             let k_extra = |nu: f64| (e / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * e / 3.0).max(0.0);
             let tets = &mut model.tets;
             let own = |t: usize| tets.poisson_ratio.get(t).copied().flatten();
-            if (0..tets.nodes.len()).any(|t| k_extra(own(t).unwrap_or(nu)) > 0.0) {
-                let k: Vec<f64> = (0..tets.nodes.len())
-                    .map(|t| {
-                        k_extra(own(t).unwrap_or(nu)) * tets.stiffness[t] / tets.rest_volume[t]
-                    })
-                    .collect();
+            // (Each tet's stiffness multiple and rest volume are positive, so a
+            // tet's k3 is positive exactly where its K_extra is.)
+            let k: Vec<f64> = (0..tets.nodes.len())
+                .map(|t| k_extra(own(t).unwrap_or(nu)) * tets.stiffness[t] / tets.rest_volume[t])
+                .collect();
+            if k.iter().any(|&k| k > 0.0) {
                 tets.k3_scale = k;
                 let mult = match &mat.volume {
                     Some(v) => c.pos("material.volume.k3", v.k3.unwrap_or(1.0))?,

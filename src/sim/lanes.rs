@@ -6,11 +6,12 @@
 //! vector instructions), and scatters the forces back element by element, in element
 //! order. The nodes it gathers are [`NodeRow`]s, a node's displacement and velocity
 //! in `f32` filled once per evaluation: one load a corner, and on AVX2 a block's
-//! rows are transposed into lanes in registers. The lanes are `f32`: eight of them fill one AVX2 register (half an AVX-512
-//! one), so an AVX2 instruction does the work of eight elements, where in `f64` it
-//! did four and the kernel spilled its registers to the stack (the f64 kernel, for
-//! the record: 1,003 instructions a block of 8 on AVX2, 311 of them stack accesses;
-//! in `f32`, 609 and 130). What the rounding costs is in
+//! rows are transposed into lanes in registers. The lanes are `f32`: eight of them
+//! fill one AVX2 register (half an AVX-512 one), so an AVX2 instruction does the
+//! work of eight elements, where in `f64` it did four and the kernel spilled its
+//! registers to the stack (the f64 kernel, for the record: 1,003 instructions a
+//! block of 8 on AVX2, 311 of them stack accesses; in `f32`, 609 and 130). What the
+//! rounding costs is in
 //! [`crate::sim::fem::neo_hookean::force_blocks`].
 //!
 //! [`simd`] compiles such a kernel for AVX-512, AVX2 and the baseline, and picks the

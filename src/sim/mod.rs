@@ -480,9 +480,10 @@ impl Simulation {
         let (ns, nt) = (m.springs.ends.len(), m.tets.nodes.len());
         let ts = nt / 2;
         let lanes = elastic
-            && plan.terms.iter().any(
-                |t| matches!(t, Term::Fem(ft) if ft.model == crate::sim::fem::FemModel::NeoHookean),
-            );
+            && plan
+                .terms
+                .iter()
+                .any(|t| matches!(t, Term::Fem(ft) if ft.uses_node_rows()));
         let (mut sa, mut sb) = match fem.as_mut() {
             Some(ft) => {
                 if lanes {

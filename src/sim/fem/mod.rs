@@ -239,11 +239,7 @@ impl TetBlock {
         };
         for l in 0..LANES {
             let k = crate::sim::lanes::source(l, dm.len());
-            for r in 0..3 {
-                for col in 0..3 {
-                    o.b[3 * r + col].0[l] = dm[k][(r, col)] as f32;
-                }
-            }
+            put_lane(&mut o.b, l, &dm[k]);
             let ck = c(k);
             o.mu.0[l] = (vol[k] * ck.mu) as f32;
             o.lambda.0[l] = (vol[k] * ck.lambda) as f32;
@@ -285,8 +281,7 @@ impl FemTets {
         };
         (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
         for t in &model.tets.nodes {
-            let p = t.map(|k| x[k as usize]);
-            let dm = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+            let dm = edge_matrix(t, x);
             out.dm_inv
                 .push(dm.try_inverse().unwrap_or_else(Matrix3::zeros));
         }
@@ -394,13 +389,7 @@ impl FemTets {
                         for (k, &s) in e.iter().enumerate() {
                             o.w[k].0[l] = coefficient(s) as f32;
                         }
-                        let x0 = rest[t[0] as usize];
-                        for col in 0..3 {
-                            let d = rest[t[col + 1] as usize] - x0;
-                            for row in 0..3 {
-                                o.dm[3 * row + col].0[l] = d[row] as f32;
-                            }
-                        }
+                        put_lane(&mut o.dm, l, &edge_matrix(t, rest));
                     }
                     o
                 })
@@ -477,13 +466,29 @@ pub fn gradients(dm_inv: &Matrix3<f64>) -> [Vec3; 4] {
 
 #[inline(always)]
 fn deformation(t: &[u32; 4], x: &[Vec3], dm_inv: &Matrix3<f64>) -> Matrix3<f64> {
+    edge_matrix(t, x) * dm_inv
+}
+
+/// The edge vectors of tet `t` at positions `x` as columns, `[x1 - x0, x2 - x0,
+/// x3 - x0]` (`Ds`; `Dm` at the rest positions).
+#[inline]
+pub fn edge_matrix(t: &[u32; 4], x: &[Vec3]) -> Matrix3<f64> {
     let p0 = x[t[0] as usize];
-    let ds = Matrix3::from_columns(&[
+    Matrix3::from_columns(&[
         x[t[1] as usize] - p0,
         x[t[2] as usize] - p0,
         x[t[3] as usize] - p0,
-    ]);
-    ds * dm_inv
+    ])
+}
+
+/// Writes `a` into lane `l` of the row-major lanes `m` (`m[3 r + c]`), in `f32`.
+#[inline(always)]
+pub fn put_lane(m: &mut [Lanes; 9], l: usize, a: &Matrix3<f64>) {
+    for r in 0..3 {
+        for c in 0..3 {
+            m[3 * r + c].0[l] = a[(r, c)] as f32;
+        }
+    }
 }
 
 /// The first Piola-Kirchhoff stress `P(F)` of the energy, and, when `IMPLICIT` (what
@@ -673,8 +678,7 @@ mod tests {
         let mut dm = Vec::new();
         let mut vol = Vec::new();
         for t in tets {
-            let p = t.map(|k| rest[k as usize]);
-            let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+            let d = edge_matrix(t, rest);
             dm.push(d.try_inverse().unwrap());
             vol.push(d.determinant().abs() / 6.0);
         }
@@ -721,12 +725,7 @@ mod tests {
         let c = NH.coefficients();
         let dm: Vec<Matrix3<f64>> = tets
             .iter()
-            .map(|t| {
-                let p = t.map(|k| rest[k as usize]);
-                Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]])
-                    .try_inverse()
-                    .unwrap()
-            })
+            .map(|t| edge_matrix(t, &rest).try_inverse().unwrap())
             .collect();
         let blocks = [TetBlock::new(&dm, &[1.0, 1.0], |_| c)];
         let edges = [EdgeBlock {

@@ -139,14 +139,14 @@ fn run<const DAMP: bool>(
     let mut stage = [[Lanes::ZERO; 9]; 2];
     let mut vstage = [[Lanes::ZERO; 9]; 2];
     let first = &tets[..LANES.min(nt)];
-    gather(&mut stage[0], &mut vstage[0], first, nodes, wide);
+    gather::<DAMP>(&mut stage[0], &mut vstage[0], first, nodes, wide);
     let (mut k0, mut i) = (0, 0);
     while k0 < nt {
         let k1 = (k0 + LANES).min(nt);
         if k1 < nt {
             let next = &tets[k1..(k1 + LANES).min(nt)];
             let (s, vs) = (&mut stage[1 - i], &mut vstage[1 - i]);
-            gather(s, vs, next, nodes, wide);
+            gather::<DAMP>(s, vs, next, nodes, wide);
         }
         let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
         forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f, wide);
@@ -196,11 +196,11 @@ fn damp_edge<const A: usize, const B: usize>(
 }
 
 /// The displacement differences `du[3 r + col] = (u_{col+1} - u_0)[r]` of a block's
-/// tets, lane by lane, and those of the velocities into `dv` (idle lanes repeat the
-/// first tet). A whole block with `wide` (AVX2): a row per corner, transposed in
-/// registers; otherwise value by value, the same `f32` differences.
+/// tets, lane by lane, and when `DAMP` those of the velocities into `dv` (idle lanes
+/// repeat the first tet). A whole block with `wide` (AVX2): a row per corner,
+/// transposed in registers; otherwise value by value, the same `f32` differences.
 #[inline(always)]
-fn gather(
+fn gather<const DAMP: bool>(
     du: &mut [Lanes; 9],
     dv: &mut [Lanes; 9],
     tets: &[[u32; 4]],
@@ -212,7 +212,7 @@ fn gather(
         if let Ok(full) = <&[[u32; 4]; LANES]>::try_from(tets) {
             // SAFETY: `wide` only in a caller compiled for AVX2, which runs only on
             // a CPU with it; `run` checked every index against `nodes.len()`.
-            unsafe { avx2::gather(du, dv, full, nodes) };
+            unsafe { avx2::gather::<DAMP>(du, dv, full, nodes) };
             return;
         }
     }
@@ -226,7 +226,9 @@ fn gather(
             let b = at(col + 1);
             for r in 0..3 {
                 du[3 * r + col].0[l] = b[r] - a[r];
-                dv[3 * r + col].0[l] = b[4 + r] - a[4 + r];
+                if DAMP {
+                    dv[3 * r + col].0[l] = b[4 + r] - a[4 + r];
+                }
             }
         }
     }
@@ -248,7 +250,7 @@ mod avx2 {
     /// # Safety
     /// The CPU has AVX2; every index of `tets` is below `nodes.len()`.
     #[inline(always)]
-    pub unsafe fn gather(
+    pub unsafe fn gather<const DAMP: bool>(
         du: &mut [Lanes; 9],
         dv: &mut [Lanes; 9],
         tets: &[[u32; 4]; LANES],
@@ -271,7 +273,9 @@ mod avx2 {
                 // SAFETY: `Lanes` is 32-byte aligned.
                 unsafe {
                     _mm256_store_ps(du[3 * r + c].0.as_mut_ptr(), cols[r]);
-                    _mm256_store_ps(dv[3 * r + c].0.as_mut_ptr(), cols[4 + r]);
+                    if DAMP {
+                        _mm256_store_ps(dv[3 * r + c].0.as_mut_ptr(), cols[4 + r]);
+                    }
                 }
             }
         }
@@ -462,7 +466,7 @@ fn forces(
 mod tests {
     use super::*;
     use crate::mesh::generate::{box_grid, CellSplit};
-    use crate::sim::fem::{FemMaterial, FemModel};
+    use crate::sim::fem::{edge_matrix, put_lane, FemMaterial, FemModel};
 
     /// The kernel gives the same forces, bit for bit, whichever way its corners are
     /// gathered (a row per corner transposed in AVX2 registers, or value by value)
@@ -509,16 +513,12 @@ mod tests {
                 dm: [Lanes::ZERO; 9],
             };
             for (l, t) in chunk.iter().enumerate() {
-                let p = t.map(|k| grid.nodes[k as usize]);
-                let d = Matrix3::from_columns(&[p[1] - p[0], p[2] - p[0], p[3] - p[0]]);
+                let d = edge_matrix(t, &grid.nodes);
                 dm.push(d.try_inverse().unwrap());
                 for k in 0..6 {
                     e.w[k].0[l] = 0.01 * (1 + k + l) as f32;
                 }
-                for (i, v) in d.iter().enumerate() {
-                    // nalgebra is column-major: entry (i % 3, i / 3).
-                    e.dm[3 * (i % 3) + i / 3].0[l] = *v as f32;
-                }
+                put_lane(&mut e.dm, l, &d);
             }
             let vol: Vec<f64> = (0..dm.len())
                 .map(|l| 1e-7 * (1 + (l * 37) % 11) as f64)

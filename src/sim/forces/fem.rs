@@ -35,6 +35,12 @@ impl FemTerm {
         FemTets::prepare(model, material)
     }
 
+    /// Whether its forces come from the lane kernel, which reads the node rows
+    /// ([`crate::sim::fem::FemTets::nodes`]) the step fills for it.
+    pub fn uses_node_rows(&self) -> bool {
+        self.model == FemModel::NeoHookean
+    }
+
     /// Adds the elastic forces of the tetrahedra of `range` into `f`; `st` holds
     /// those tets' data (sliced to `range`) and their rotations (updated).
     #[inline]
@@ -46,7 +52,7 @@ impl FemTerm {
         f: &mut [Vec3],
     ) {
         let tets = &inp.model.tets.nodes[range];
-        if self.model == FemModel::NeoHookean {
+        if self.uses_node_rows() {
             // `st.nodes` holds `inp.x` and `inp.v` in `f32` (filled by the step).
             if self.damping.is_some() {
                 let e = st.edges;

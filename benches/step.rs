@@ -20,7 +20,7 @@ use palpate::sim::forces::damping::linear_range;
 use palpate::sim::forces::{
     spring_pass, spring_range, volume_gradient_pass, CubicLinearLaw, Damping, ZeroLaw,
 };
-use palpate::sim::lanes::NodeRow;
+use palpate::sim::lanes::{NodeForce, NodeRow};
 use std::hint::black_box;
 use std::path::Path;
 
@@ -168,15 +168,16 @@ fn bench_kernels(c: &mut Criterion) {
     // The same forces through the lane kernel, over the two halves as the step
     // runs it, the node rows filled first (as the step does, once for both).
     let (ba, bb) = tets.blocks.split_at(tets.blocks_a);
-    let (ta, tb) = m.tets.nodes.split_at(m.tets.nodes.len() / 2);
+    let (ta, tb) = tets.lane_tets.split_at(tets.lane_tets.len() / 2);
     let v = sc.sim.state.v.clone();
     let mut rows = Vec::new();
+    let mut acc = vec![NodeForce::default(); x.len()];
     let rest = &m.mesh.nodes;
     g.bench_function("neo_hookean_lanes", |b| {
         b.iter(|| {
             NodeRow::fill(&mut rows, rest, &x, &v);
-            force_blocks(ta, ba, &rows, &mut f);
-            force_blocks(tb, bb, &rows, &mut f);
+            force_blocks(ta, ba, &rows, &mut acc, &mut f);
+            force_blocks(tb, bb, &rows, &mut acc, &mut f);
         })
     });
     // With the scene's linear edge damping inside the lane kernel, as the step runs
@@ -189,16 +190,16 @@ fn bench_kernels(c: &mut Criterion) {
     g.bench_function("neo_hookean_lanes_damped", |b| {
         b.iter(|| {
             NodeRow::fill(&mut rows, rest, &x, &v);
-            force_blocks_damped(ta, ba, ea, &rows, &mut f);
-            force_blocks_damped(tb, bb, eb, &rows, &mut f);
+            force_blocks_damped(ta, ba, ea, &rows, &mut acc, &mut f);
+            force_blocks_damped(tb, bb, eb, &rows, &mut acc, &mut f);
         })
     });
     let ns = m.springs.ends.len();
     g.bench_function("neo_hookean_lanes_then_damping", |b| {
         b.iter(|| {
             NodeRow::fill(&mut rows, rest, &x, &v);
-            force_blocks(ta, ba, &rows, &mut f);
-            force_blocks(tb, bb, &rows, &mut f);
+            force_blocks(ta, ba, &rows, &mut acc, &mut f);
+            force_blocks(tb, bb, &rows, &mut acc, &mut f);
             linear_range(d.b0, h, &m.springs, 0..ns, &x, &v, &mut f);
         })
     });

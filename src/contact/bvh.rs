@@ -3,7 +3,11 @@
 //!
 //! Binary tree, built top-down by splitting at the median centroid along the
 //! longest axis, leaves of up to [`LEAF_SIZE`] triangles. Nodes are stored parent
-//! before child, so a refit is one reverse pass over the node array.
+//! before child, so a refit is one reverse pass over the node array; a leaf keeps
+//! the distinct corners of its triangles, so the refit reads each once (on a
+//! triangulated grid a leaf's four triangles have about six corners, not twelve),
+//! and the refit sums the boxes' areas as it goes (the rebuild heuristic's
+//! measure).
 
 use crate::mesh::Vec3;
 
@@ -27,11 +31,24 @@ impl Aabb {
             max: Vec3::repeat(f64::NEG_INFINITY),
         }
     }
-    /// Grows to contain `p`.
+    /// Grows to contain `p` (a NaN coordinate leaves its axis as it was, as
+    /// `f64::min` would).
     #[inline]
     pub fn grow(&mut self, p: &Vec3) {
-        self.min = self.min.inf(p);
-        self.max = self.max.sup(p);
+        for a in 0..3 {
+            // One `minsd` and one `maxsd` an axis (they keep the box's value when
+            // `p[a]` is NaN); `f64::min` adds a NaN test to each.
+            self.min[a] = if p[a] < self.min[a] {
+                p[a]
+            } else {
+                self.min[a]
+            };
+            self.max[a] = if p[a] > self.max[a] {
+                p[a]
+            } else {
+                self.max[a]
+            };
+        }
     }
     /// Grows to contain `o`.
     #[inline]
@@ -74,6 +91,9 @@ struct Node {
     start: u32,
     count: u32,
     right: u32,
+    /// Leaf: its triangles' distinct corners, `corners[first..first + corners]`.
+    first: u32,
+    corners: u32,
 }
 
 /// The surface BVH.
@@ -81,7 +101,11 @@ struct Node {
 pub struct Bvh {
     nodes: Vec<Node>,
     order: Vec<u32>,
+    /// The leaves' corners (nodes of the mesh), leaf after leaf.
+    corners: Vec<u32>,
     built_area: f64,
+    /// The boxes' total area now (at the last build or refit).
+    area: f64,
     stack: Vec<u32>,
 }
 
@@ -99,7 +123,9 @@ impl Bvh {
         let mut bvh = Bvh {
             nodes: Vec::with_capacity(2 * tris.len() / LEAF_SIZE + 2),
             order: (0..tris.len() as u32).collect(),
+            corners: Vec::with_capacity(3 * tris.len()),
             built_area: 0.0,
+            area: 0.0,
             stack: Vec::with_capacity(64),
         };
         let centroids: Vec<Vec3> = tris
@@ -109,7 +135,8 @@ impl Bvh {
         if !tris.is_empty() {
             bvh.build_node(tris, x, &centroids, 0, tris.len());
         }
-        bvh.built_area = bvh.total_area();
+        bvh.area = bvh.nodes.iter().map(|n| n.aabb.area()).sum();
+        bvh.built_area = bvh.area;
         bvh
     }
 
@@ -133,8 +160,25 @@ impl Bvh {
             start: start as u32,
             count: (end - start) as u32,
             right: 0,
+            first: 0,
+            corners: 0,
         });
         if end - start <= LEAF_SIZE {
+            let first = self.corners.len();
+            let order = &self.order[start..end];
+            self.corners
+                .extend(order.iter().flat_map(|&t| tris[t as usize]));
+            self.corners[first..].sort_unstable();
+            let mut k = first;
+            for i in first..self.corners.len() {
+                if i == first || self.corners[i] != self.corners[k - 1] {
+                    self.corners[k] = self.corners[i];
+                    k += 1;
+                }
+            }
+            self.corners.truncate(k);
+            let n = &mut self.nodes[id as usize];
+            (n.first, n.corners) = (first as u32, (k - first) as u32);
             return id;
         }
         let ext = cb.max - cb.min;
@@ -157,18 +201,16 @@ impl Bvh {
         id
     }
 
-    fn total_area(&self) -> f64 {
-        self.nodes.iter().map(|n| n.aabb.area()).sum()
-    }
-
-    /// Recomputes every box from the current positions (O(triangles)).
-    pub fn refit(&mut self, tris: &[[u32; 3]], x: &[Vec3]) {
+    /// Recomputes every box from the current positions `x` (O(triangles)), the
+    /// leaves' from their corners; the triangles are those the tree was built on.
+    pub fn refit(&mut self, x: &[Vec3]) {
+        let mut area = 0.0;
         for k in (0..self.nodes.len()).rev() {
             let n = self.nodes[k];
             let aabb = if n.count > 0 {
                 let mut b = Aabb::empty();
-                for &t in &self.order[n.start as usize..(n.start + n.count) as usize] {
-                    b.merge(&tri_aabb(&tris[t as usize], x));
+                for &v in &self.corners[n.first as usize..(n.first + n.corners) as usize] {
+                    b.grow(&x[v as usize]);
                 }
                 b
             } else {
@@ -176,14 +218,16 @@ impl Bvh {
                 b.merge(&self.nodes[n.right as usize].aabb);
                 b
             };
+            area += aabb.area();
             self.nodes[k].aabb = aabb;
         }
+        self.area = area;
     }
 
     /// Whether refitting has grown the boxes' total area past `factor` times its
     /// value at build time (the tree has gone loose and should be rebuilt).
     pub fn is_loose(&self, factor: f64) -> bool {
-        self.total_area() > factor * self.built_area
+        self.area > factor * self.built_area
     }
 
     /// The root box (empty for an empty tree).
@@ -282,8 +326,31 @@ mod tests {
             .iter()
             .map(|p| p * 1.3 + Vec3::new(p.y.sin(), 0.0, p.x * 0.2))
             .collect();
-        bvh.refit(&m.surface, &x);
+        bvh.refit(&x);
         bvh.validate(&m.surface, &x).unwrap();
         assert!(bvh.is_loose(1.0));
+        // The refit's boxes are the tight ones a build at these positions has (the
+        // same tree: the positions of the build only set its split).
+        let mut fresh = Bvh::build(&m.surface, &m.nodes);
+        fresh.nodes.iter_mut().for_each(|n| n.aabb = Aabb::empty());
+        fresh.refit(&x);
+        let tight = |b: &Bvh| -> Vec<Aabb> {
+            b.nodes
+                .iter()
+                .map(|n| {
+                    if n.count == 0 {
+                        return n.aabb;
+                    }
+                    let mut a = Aabb::empty();
+                    for &t in &b.order[n.start as usize..(n.start + n.count) as usize] {
+                        a.merge(&tri_aabb(&m.surface[t as usize], &x));
+                    }
+                    a
+                })
+                .collect()
+        };
+        let leaves: Vec<Aabb> = fresh.nodes.iter().map(|n| n.aabb).collect();
+        assert_eq!(leaves, tight(&fresh));
+        assert_eq!(fresh.area, bvh.area);
     }
 }

@@ -521,7 +521,7 @@ impl ContactWorld {
             self.bvh = Bvh::build(&self.tris, x);
             self.rebuilds += 1;
         } else {
-            self.bvh.refit(&self.tris, x);
+            self.bvh.refit(x);
         }
         for (t, b) in self.tools.iter_mut().zip(&boxes) {
             let Some(b) = *b else { continue };

@@ -23,13 +23,24 @@ pub fn symplectic_euler(
     }
 }
 
-/// `v = (x - x_before) / h` on the free nodes.
-pub fn velocity_update(h: f64, inv_mass: &[f64], x: &[Vec3], x_before: &[Vec3], v: &mut [Vec3]) {
+/// `v = (x - x_before) / h` on the free nodes, then [`quarantine`] in the same
+/// pass (each node's own check, as a pass of its own would make it). Returns how
+/// many nodes the latter touched.
+pub fn velocity_update(
+    h: f64,
+    inv_mass: &[f64],
+    x: &mut [Vec3],
+    x_before: &[Vec3],
+    v: &mut [Vec3],
+) -> u32 {
+    let mut n = 0;
     for i in 0..x.len() {
         if inv_mass[i] > 0.0 {
             v[i] = (x[i] - x_before[i]) / h;
         }
+        n += contain(&mut x[i], &mut v[i], &x_before[i]);
     }
+    n
 }
 
 /// Contains non-finite state: every node whose position or velocity is NaN or
@@ -38,12 +49,18 @@ pub fn velocity_update(h: f64, inv_mass: &[f64], x: &[Vec3], x_before: &[Vec3], 
 pub fn quarantine(x: &mut [Vec3], v: &mut [Vec3], x_before: &[Vec3]) -> u32 {
     let mut n = 0;
     for i in 0..x.len() {
-        let ok = x[i].iter().all(|c| c.is_finite()) && v[i].iter().all(|c| c.is_finite());
-        if !ok {
-            x[i] = x_before[i];
-            v[i] = Vec3::zeros();
-            n += 1;
-        }
+        n += contain(&mut x[i], &mut v[i], &x_before[i]);
     }
     n
+}
+
+/// [`quarantine`] of one node: 1 if it went back, else 0.
+#[inline(always)]
+fn contain(x: &mut Vec3, v: &mut Vec3, x_before: &Vec3) -> u32 {
+    let ok = x.iter().all(|c| c.is_finite()) && v.iter().all(|c| c.is_finite());
+    if !ok {
+        *x = *x_before;
+        *v = Vec3::zeros();
+    }
+    u32::from(!ok)
 }

@@ -3,10 +3,14 @@
 //! The explicit step's hottest pass, the stable Neo-Hookean forces, gathers each
 //! block's nodes into arrays of `LANES` values per quantity, does the arithmetic on
 //! those arrays with plain loops over the lanes (which the compiler turns into
-//! vector instructions), and scatters the forces back element by element, in element
-//! order. The nodes it gathers are [`NodeRow`]s, a node's displacement and velocity
+//! vector instructions), and scatters the forces back element by element into
+//! per-node sums in `f64` ([`NodeForce`], one AVX register a node: one load, one
+//! addition and one store a corner), which it adds to the caller's forces at the
+//! end. The nodes it gathers are [`NodeRow`]s, a node's displacement and velocity
 //! in `f32` filled once per evaluation: one load a corner, and on AVX2 a block's
-//! rows are transposed into lanes in registers. The lanes are `f32`: eight of them
+//! rows are transposed into lanes in registers. It takes the elements in the order
+//! of [`block_order`], blocks whose elements share no node, so that no corner's
+//! addition waits on the one before it in its block. The lanes are `f32`: eight of them
 //! fill one AVX2 register (half an AVX-512 one), so an AVX2 instruction does the
 //! work of eight elements, where in `f64` it did four and the kernel spilled its
 //! registers to the stack (the f64 kernel, for the record: 1,003 instructions a
@@ -149,6 +153,76 @@ impl NodeRow {
     }
 }
 
+/// One node's force in `f64`, `[f_x, f_y, f_z, 0]`: one AVX register, so that a
+/// lane kernel adds a corner's force into its node with one load, one addition
+/// and one store (into a [`crate::mesh::Vec3`], 24 bytes, it took two of each and
+/// a shuffle). The kernels sum their forces in a buffer of these and add it to the
+/// caller's forces at the end, node by node.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C, align(32))]
+pub struct NodeForce(pub [f64; 4]);
+
+/// How far ahead of the first tet not yet placed [`block_order`] looks for tets to
+/// fill a block with (in tets: about twenty cells of a Kuhn-split grid, of which
+/// every other one in a row has tets free of the nodes of the first).
+pub const ORDER_WINDOW: usize = 128;
+
+/// The order in which a lane kernel takes the tets `tets`: a permutation of
+/// `0..tets.len()` that cuts it into blocks of [`LANES`] whose tets share no node
+/// where that can be had, each block filled greedily from the first tet not yet
+/// placed and the [`ORDER_WINDOW`] tets after it, so the order stays that of the
+/// mesh (its locality with it) up to a shuffle within that window. A block that
+/// finds too few tets free of its nodes takes the next ones regardless.
+///
+/// Why: the kernel adds each tet's four corner forces into the nodes' forces tet
+/// by tet, a load, an add and a store per corner. Two tets of one block that
+/// share a node make the second addition wait for the first one's store (on a
+/// Kuhn-split grid a cell's six tets all share its diagonal, a chain of six per
+/// cell); tets of a block that share none leave only chains from block to block,
+/// hundreds of instructions apart. The sums then come in another order, so the
+/// forces change in their last bits, not in their value: the order is fixed by the
+/// mesh, the same on every run and every machine.
+pub fn block_order(tets: &[[u32; 4]]) -> Vec<u32> {
+    let nt = tets.len();
+    let nodes = tets
+        .as_flattened()
+        .iter()
+        .max()
+        .map_or(0, |&m| m as usize + 1);
+    // `mark[v]` is the number of the block (from 1) that last took node `v`.
+    let mut mark = vec![0u32; nodes];
+    let mut taken = vec![false; nt];
+    let mut order = Vec::with_capacity(nt);
+    let (mut start, mut block) = (0, 0u32);
+    while order.len() < nt {
+        while taken[start] {
+            start += 1;
+        }
+        block += 1;
+        let first = order.len();
+        let end = (start + ORDER_WINDOW).min(nt);
+        for k in start..end {
+            if order.len() - first == LANES {
+                break;
+            }
+            if !taken[k] && tets[k].iter().all(|&v| mark[v as usize] != block) {
+                taken[k] = true;
+                order.push(k as u32);
+                tets[k].iter().for_each(|&v| mark[v as usize] = block);
+            }
+        }
+        let mut k = start;
+        while order.len() - first < LANES && k < nt {
+            if !taken[k] {
+                taken[k] = true;
+                order.push(k as u32);
+            }
+            k += 1;
+        }
+    }
+    order
+}
+
 /// Compiles the function it wraps for AVX-512, AVX2 with FMA, and the baseline, and
 /// dispatches to the best the CPU supports, once per call (module docs).
 macro_rules! simd {
@@ -194,6 +268,49 @@ pub fn dot3(a: Lanes, b: Lanes, c: Lanes, d: Lanes, e: Lanes, g: Lanes) -> Lanes
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The order is a permutation; on a Kuhn-split grid (whose cells' six tets all
+    /// share a node) no block but the last few has two tets with a node in common,
+    /// where the mesh's own order has such pairs in every block; and no tet moves
+    /// far.
+    #[test]
+    fn block_order_makes_blocks_of_tets_that_share_no_node() {
+        use crate::mesh::generate::{box_grid, CellSplit};
+        let grid = box_grid(
+            Vec3::zeros(),
+            Vec3::new(0.1, 0.05, 0.05),
+            [20, 10, 10],
+            CellSplit::Six,
+        )
+        .unwrap();
+        let tets = &grid.tets;
+        let order = block_order(tets);
+        let mut seen = vec![false; tets.len()];
+        for &t in &order {
+            assert!(!seen[t as usize], "tet {t} twice");
+            seen[t as usize] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+        let shared = |block: &[u32]| {
+            let mut v: Vec<u32> = block.iter().flat_map(|&t| tets[t as usize]).collect();
+            v.sort_unstable();
+            v.windows(2).filter(|w| w[0] == w[1]).count()
+        };
+        let mesh_order: Vec<u32> = (0..tets.len() as u32).collect();
+        assert!(mesh_order.chunks(LANES).all(|b| shared(b) > 0));
+        // Only the last window's blocks, short of choice, may have a shared node.
+        let clean = (tets.len() - ORDER_WINDOW) / LANES;
+        for (k, b) in order.chunks(LANES).enumerate().take(clean) {
+            assert_eq!(shared(b), 0, "block {k}: {b:?}");
+        }
+        let moved = order
+            .iter()
+            .enumerate()
+            .map(|(k, &t)| k.abs_diff(t as usize))
+            .max()
+            .unwrap();
+        assert!(moved <= ORDER_WINDOW, "a tet moved {moved} places");
+    }
 
     #[test]
     fn idle_lanes_copy_the_first_element() {

@@ -491,6 +491,10 @@ impl Simulation {
                     timed(profile, Stage::Fem, || {
                         crate::sim::lanes::NodeRow::fill(&mut ft.nodes, &m.mesh.nodes, x, v)
                     });
+                    let n = ft.nodes.len();
+                    ft.acc
+                        .iter_mut()
+                        .for_each(|a| a.resize(n, Default::default()));
                 }
                 let (qa, qb) = ft.rotation.split_at_mut(ts);
                 let (ra, rb) = ft.r.split_at_mut(ts);
@@ -501,28 +505,34 @@ impl Simulation {
                     .edge_damping
                     .split_at(ft.blocks_a.min(ft.edge_damping.len()));
                 let (ka, kb) = ft.class.split_at(ts);
+                let (la, lb) = ft.lane_tets.split_at(ts);
+                let [aa, ab] = &mut ft.acc;
                 (
                     TetState {
                         dm_inv: da,
                         volume: va,
                         rotation: qa,
                         r: ra,
+                        lane_tets: la,
                         blocks: ba,
                         edges: ea,
                         materials: &ft.materials,
                         class: ka,
                         nodes: &ft.nodes,
+                        acc: aa,
                     },
                     TetState {
                         dm_inv: db,
                         volume: vb,
                         rotation: qb,
                         r: rb,
+                        lane_tets: lb,
                         blocks: bb,
                         edges: eb,
                         materials: &ft.materials,
                         class: kb,
                         nodes: &ft.nodes,
+                        acc: ab,
                     },
                 )
             }
@@ -745,8 +755,8 @@ impl Simulation {
         }
         // 5. Velocity update and containment.
         timed(profile, Stage::Velocity, || {
-            integrate::velocity_update(h, &model.inv_mass, &state.x, x_before, &mut state.v);
-            info.quarantined += integrate::quarantine(&mut state.x, &mut state.v, x_before);
+            let (w, x, v) = (&model.inv_mass, &mut state.x, &mut state.v);
+            info.quarantined += integrate::velocity_update(h, w, x, x_before, v);
         });
         // 6. Reactions.
         if plan

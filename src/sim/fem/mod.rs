@@ -169,12 +169,20 @@ pub struct FemTets {
     /// The rotation matrix of each tet at the last evaluation that stored them (used
     /// by [`stiffness_product`]).
     pub r: Vec<Matrix3<f64>>,
+    /// The order in which the lane kernel takes the tets: `lane_order[p]` is the
+    /// tet at place `p`. Each half of the step (`0..nt / 2`, `nt / 2..nt`) keeps its
+    /// own tets, in [`crate::sim::lanes::block_order`] (blocks of tets that share
+    /// no node).
+    pub lane_order: Vec<u32>,
+    /// The tets' corners in that order (`lane_tets[p]` the corners of tet
+    /// `lane_order[p]`), as the lane kernel reads them.
+    pub lane_tets: Vec<[u32; 4]>,
     /// `Dm^-1` and the weighted coefficients `s V0 mu'` and `s V0 lambda'` again,
-    /// lane by lane in blocks of [`LANES`] tets, as the explicit step's stable
-    /// Neo-Hookean lane kernel loads them (made by [`FemTets::set_material`]): the
-    /// blocks of the step's first half
-    /// of the tets (`0..nt / 2`), then those of the second, each half from its
-    /// first tet (so each may end in a partial block).
+    /// lane by lane in blocks of [`LANES`] tets of [`FemTets::lane_order`], as the
+    /// explicit step's stable Neo-Hookean lane kernel loads them (made by
+    /// [`FemTets::set_material`]): the blocks of the step's first half of the tets,
+    /// then those of the second, each half from its first place (so each may end in
+    /// a partial block).
     pub blocks: Vec<TetBlock>,
     /// How many of [`FemTets::blocks`] belong to the first half.
     pub blocks_a: usize,
@@ -196,6 +204,9 @@ pub struct FemTets {
     /// The nodes' displacements and velocities in `f32` for the lane kernels,
     /// refilled before each evaluation ([`crate::sim::lanes::NodeRow::fill`]).
     pub nodes: Vec<crate::sim::lanes::NodeRow>,
+    /// The lane kernel's per-node sums of each half of the step (sized with
+    /// [`FemTets::nodes`]).
+    pub acc: [Vec<crate::sim::lanes::NodeForce>; 2],
 }
 
 /// The edges of a tet as pairs of its corners, the order of [`EdgeBlock`].
@@ -271,6 +282,8 @@ impl FemTets {
             diag: Vec::new(),
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; nt],
             r: vec![Matrix3::identity(); nt],
+            lane_order: Vec::new(),
+            lane_tets: Vec::new(),
             blocks: Vec::new(),
             blocks_a: 0,
             edge_spring: None,
@@ -278,8 +291,16 @@ impl FemTets {
             edge_damping: Vec::new(),
             edge_damping_key: None,
             nodes: Vec::new(),
+            acc: [Vec::new(), Vec::new()],
         };
         (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
+        let tets = &model.tets.nodes;
+        let (ha, hb) = tets.split_at(nt / 2);
+        out.lane_order = crate::sim::lanes::block_order(ha);
+        let second = crate::sim::lanes::block_order(hb);
+        out.lane_order
+            .extend(second.iter().map(|&t| t + ha.len() as u32));
+        out.lane_tets = out.lane_order.iter().map(|&t| tets[t as usize]).collect();
         for t in &model.tets.nodes {
             let dm = edge_matrix(t, x);
             out.dm_inv
@@ -341,11 +362,14 @@ impl FemTets {
         }
         let (mats, class) = (&self.materials, &self.class);
         (self.blocks, self.blocks_a) = half_blocks(nt, |r| {
-            let (d, v, k) = (&self.dm_inv[r.clone()], &self.volume[r.clone()], &class[r]);
-            d.chunks(LANES)
-                .zip(v.chunks(LANES))
-                .zip(k.chunks(LANES))
-                .map(|((d, v), k)| TetBlock::new(d, v, |j| mats[k[j] as usize].c))
+            self.lane_order[r]
+                .chunks(LANES)
+                .map(|ix| {
+                    let d: Vec<Matrix3<f64>> =
+                        ix.iter().map(|&t| self.dm_inv[t as usize]).collect();
+                    let v: Vec<f64> = ix.iter().map(|&t| self.volume[t as usize]).collect();
+                    TetBlock::new(&d, &v, |j| mats[class[ix[j] as usize] as usize].c)
+                })
                 .collect()
         });
         self.material_key = Some(key);
@@ -377,15 +401,15 @@ impl FemTets {
         };
         let rest = &model.mesh.nodes;
         let (blocks, first) = half_blocks(edges.len(), |r| {
-            edges[r.clone()]
+            self.lane_order[r]
                 .chunks(LANES)
-                .zip(model.tets.nodes[r].chunks(LANES))
-                .map(|(chunk, tets)| {
+                .map(|ix| {
                     let mut o = EdgeBlock {
                         w: [Lanes::ZERO; 6],
                         dm: [Lanes::ZERO; 9],
                     };
-                    for (l, (e, t)) in chunk.iter().zip(tets).enumerate() {
+                    for (l, &tet) in ix.iter().enumerate() {
+                        let (e, t) = (&edges[tet as usize], &model.tets.nodes[tet as usize]);
                         for (k, &s) in e.iter().enumerate() {
                             o.w[k].0[l] = coefficient(s) as f32;
                         }
@@ -634,7 +658,7 @@ pub fn total_energy(material: &FemMaterial, fem: &FemTets, tets: &[[u32; 4]], x:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::lanes::NodeRow;
+    use crate::sim::lanes::{NodeForce, NodeRow};
 
     /// The bundled scenes' material.
     const NH: FemMaterial = FemMaterial {
@@ -701,17 +725,18 @@ mod tests {
             }
         }
         let mut got = vec![Vec3::zeros(); x.len()];
+        let mut acc = vec![NodeForce::default(); x.len()];
         let mut rows = Vec::new();
         NodeRow::fill(&mut rows, rest, x, &vec![Vec3::zeros(); x.len()]);
-        neo_hookean::force_blocks(tets, &blocks, &rows, &mut got);
+        neo_hookean::force_blocks(tets, &blocks, &rows, &mut acc, &mut got);
         let scale = want.iter().map(|v| v.norm()).fold(0.0, f64::max);
         assert!(scale > 0.0);
         (got, want, scale)
     }
 
     /// The lane kernels read and write the nodes without a check per access; one
-    /// check per call refuses a tet whose node is past the node rows or the forces
-    /// (a panic, not an access out of bounds).
+    /// check per call refuses a tet whose node is past the node rows, the forces or
+    /// the per-node sums (a panic, not an access out of bounds).
     #[test]
     fn the_lane_kernels_refuse_a_node_past_the_state() {
         let rest = [
@@ -732,18 +757,22 @@ mod tests {
             w: [Lanes::ZERO; 6],
             dm: [Lanes::ZERO; 9],
         }];
-        let run = |nodes: &[NodeRow], f: &mut [Vec3], damp: bool| {
+        let run_with = |nodes: &[NodeRow], f: &mut [Vec3], damp: bool, sums: usize| {
             let nodes = nodes.to_vec();
             let mut f = f.to_vec();
+            let mut acc = vec![NodeForce::default(); sums];
             std::panic::catch_unwind(move || {
                 if damp {
-                    neo_hookean::force_blocks_damped(&tets, &blocks, &edges, &nodes, &mut f)
+                    neo_hookean::force_blocks_damped(
+                        &tets, &blocks, &edges, &nodes, &mut acc, &mut f,
+                    )
                 } else {
-                    neo_hookean::force_blocks(&tets, &blocks, &nodes, &mut f)
+                    neo_hookean::force_blocks(&tets, &blocks, &nodes, &mut acc, &mut f)
                 }
             })
             .is_err()
         };
+        let run = |nodes: &[NodeRow], f: &mut [Vec3], damp: bool| run_with(nodes, f, damp, 5);
         let mut rows = Vec::new();
         NodeRow::fill(&mut rows, &rest, &rest, &rest);
         let mut f5 = vec![Vec3::zeros(); 5];
@@ -752,6 +781,7 @@ mod tests {
         assert!(run(&rows[..4], &mut f5, false), "nodes short");
         assert!(run(&rows, &mut f4, false), "forces short");
         assert!(run(&rows[..4], &mut f5, true), "nodes short, damped");
+        assert!(run_with(&rows, &mut f5, true, 4), "sums short");
     }
 
     /// The lane kernel of the explicit step (blocks of 8 and a partial last block,
@@ -886,12 +916,16 @@ mod tests {
         assert_eq!(ft.materials[1], TetMaterial::of(&own));
         for t in 0..nt {
             assert_eq!(ft.class[t], u32::from(t % 3 == 0), "tet {t}");
-            let (b, l) = (t / LANES, t % LANES);
-            // The blocks of the second half start again at its first tet.
-            let (b, l) = if t < nt / 2 {
-                (b, l)
+        }
+        for (p, &t) in ft.lane_order.iter().enumerate() {
+            let t = t as usize;
+            // Each half keeps its own tets; its blocks start again at its first place.
+            assert_eq!(t < nt / 2, p < nt / 2, "place {p}, tet {t}");
+            assert_eq!(ft.lane_tets[p], model.tets.nodes[t]);
+            let (b, l) = if p < nt / 2 {
+                (p / LANES, p % LANES)
             } else {
-                (ft.blocks_a + (t - nt / 2) / LANES, (t - nt / 2) % LANES)
+                (ft.blocks_a + (p - nt / 2) / LANES, (p - nt / 2) % LANES)
             };
             let c = ft.materials[ft.class[t] as usize].c;
             let want = (ft.volume[t] * c.mu) as f32;
@@ -960,20 +994,21 @@ mod tests {
         assert!(caps.iter().any(|&k| k / h < b0) && caps.iter().any(|&k| k / h > b0));
         let mut ft = FemTets::prepare(&model, &material);
         assert!(ft.set_edge_damping(&model, b0, h));
-        let tets = &model.tets.nodes;
+        let tets = &ft.lane_tets;
         let nt = tets.len();
         let (ta, tb) = tets.split_at(nt / 2);
         let (ba, bb) = ft.blocks.split_at(ft.blocks_a);
         let (ea, eb) = ft.edge_damping.split_at(ft.blocks_a);
         let n = x.len();
         let mut got = vec![Vec3::zeros(); n];
+        let mut acc = vec![NodeForce::default(); n];
         let mut rows = Vec::new();
         NodeRow::fill(&mut rows, &model.mesh.nodes, &x, &v);
-        neo_hookean::force_blocks_damped(ta, ba, ea, &rows, &mut got);
-        neo_hookean::force_blocks_damped(tb, bb, eb, &rows, &mut got);
+        neo_hookean::force_blocks_damped(ta, ba, ea, &rows, &mut acc, &mut got);
+        neo_hookean::force_blocks_damped(tb, bb, eb, &rows, &mut acc, &mut got);
         let mut elastic = vec![Vec3::zeros(); n];
-        neo_hookean::force_blocks(ta, ba, &rows, &mut elastic);
-        neo_hookean::force_blocks(tb, bb, &rows, &mut elastic);
+        neo_hookean::force_blocks(ta, ba, &rows, &mut acc, &mut elastic);
+        neo_hookean::force_blocks(tb, bb, &rows, &mut acc, &mut elastic);
         let mut damping = vec![Vec3::zeros(); n];
         let ns = model.springs.ends.len();
         crate::sim::forces::damping::linear_range(

@@ -19,7 +19,7 @@
 use super::polar::{extract_rotation, POLAR_ITERATIONS};
 use super::{Coefficients, EdgeBlock, TetBlock};
 use crate::mesh::Vec3;
-use crate::sim::lanes::{array, dot3, simd, source, Lanes, NodeRow, LANES};
+use crate::sim::lanes::{array, dot3, simd, source, Lanes, NodeForce, NodeRow, LANES};
 use nalgebra::Matrix3;
 
 #[inline(always)]
@@ -59,12 +59,16 @@ simd! {
     /// The explicit step's stable Neo-Hookean forces of the tetrahedra `tets` into
     /// `f`: `[f1 f2 f3] = -V0 P(F) Dm^-T`, `f0 = -(f1 + f2 + f3)`, in blocks of
     /// [`LANES`] tets computed lane by lane in `f32` ([`crate::sim::lanes`]),
-    /// scattered in tet order (added to `f` in `f64`). `blocks[k]` holds `Dm^-1`,
-    /// `V0 mu'` and `V0 lambda'` of `tets[LANES k ..]` (each tet its own material).
+    /// scattered in the order of `tets` (summed in `f64`). `blocks[k]` holds
+    /// `Dm^-1`, `V0 mu'` and `V0 lambda'` of `tets[LANES k ..]` (each tet its own
+    /// material); the step hands the tets in [`crate::sim::lanes::block_order`]
+    /// ([`super::FemTets::lane_tets`]).
     /// `nodes` are the nodes' displacements (and velocities) in `f32`
     /// ([`NodeRow::fill`]); each block's corners are loaded a row at a time and
     /// transposed into lanes in registers (AVX2), one block ahead, into the other of
-    /// two staging buffers.
+    /// two staging buffers. The forces are summed per node in `acc` (at least one
+    /// [`NodeForce`] per node; what it held is overwritten), tet by tet from zero,
+    /// and those sums added to `f`.
     ///
     /// `F = I + dU Dm^-1`, with `dU = [u1 - u0, u2 - u0, u3 - u0]` the differences
     /// of the displacements: at rest `F` is `I` exactly, so a body at rest stores no
@@ -81,10 +85,11 @@ simd! {
         tets: &[[u32; 4]],
         blocks: &[TetBlock],
         nodes: &[NodeRow],
+        acc: &mut [NodeForce],
         f: &mut [Vec3],
     ) {
         let wide = multiversion::target::target_cfg_f!(target_feature = "avx2");
-        run::<false>(tets, blocks, &[], nodes, f, wide)
+        run::<false>(tets, blocks, &[], nodes, acc, f, wide)
     }
 }
 
@@ -106,22 +111,25 @@ simd! {
         blocks: &[TetBlock],
         edges: &[EdgeBlock],
         nodes: &[NodeRow],
+        acc: &mut [NodeForce],
         f: &mut [Vec3],
     ) {
         let wide = multiversion::target::target_cfg_f!(target_feature = "avx2");
-        run::<true>(tets, blocks, edges, nodes, f, wide)
+        run::<true>(tets, blocks, edges, nodes, acc, f, wide)
     }
 }
 
 /// The loop of [`force_blocks`] and [`force_blocks_damped`] (`DAMP`): each block's
-/// differences gathered one block ahead, then its forces; `wide` where the caller
-/// is compiled for AVX2 (the transposing gather).
+/// differences gathered one block ahead, then its forces into `acc`; `wide` where
+/// the caller is compiled for AVX2 (the transposing gather and scatter). Then
+/// `f += acc`, node by node.
 #[inline(always)]
 fn run<const DAMP: bool>(
     tets: &[[u32; 4]],
     blocks: &[TetBlock],
     edges: &[EdgeBlock],
     nodes: &[NodeRow],
+    acc: &mut [NodeForce],
     f: &mut [Vec3],
     wide: bool,
 ) {
@@ -131,11 +139,13 @@ fn run<const DAMP: bool>(
     }
     // Every node index in range, once for the call, so that the gathers and the
     // scatter need no check of their own (`gather`, `forces`).
-    let n = nodes.len().min(f.len());
+    let n = nodes.len().min(f.len()).min(acc.len());
     assert!(
         in_range(tets, n),
         "a tet's node is past the {n} nodes of the state"
     );
+    let (acc, f) = (&mut acc[..n], &mut f[..n]);
+    acc.fill(NodeForce::default());
     let mut stage = [[Lanes::ZERO; 9]; 2];
     let mut vstage = [[Lanes::ZERO; 9]; 2];
     let first = &tets[..LANES.min(nt)];
@@ -149,9 +159,19 @@ fn run<const DAMP: bool>(
             gather::<DAMP>(s, vs, next, nodes, wide);
         }
         let damp = DAMP.then(|| (&vstage[i], &edges[k0 / LANES]));
-        forces(&stage[i], damp, &blocks[k0 / LANES], &tets[k0..k1], f, wide);
+        forces(
+            &stage[i],
+            damp,
+            &blocks[k0 / LANES],
+            &tets[k0..k1],
+            acc,
+            wide,
+        );
         k0 = k1;
         i = 1 - i;
+    }
+    for (fi, a) in f.iter_mut().zip(acc.iter()) {
+        *fi += Vec3::new(a.0[0], a.0[1], a.0[2]);
     }
 }
 
@@ -236,7 +256,7 @@ fn gather<const DAMP: bool>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Lanes, NodeRow, Vec3, LANES};
+    use super::{Lanes, NodeForce, NodeRow, LANES};
     use std::arch::x86_64::*;
 
     /// [`super::gather`] of a whole block: each tet's corner rows `b - a` (one
@@ -284,31 +304,31 @@ mod avx2 {
     /// The scatter of [`super::forces`] for a whole block: the corner forces `hm`
     /// (`hm[3 r + k - 1]` row `r` of corner `k`) transposed into a row per tet,
     /// widened to `f64` a corner at a time, `f0 = -((f1 + f2) + f3)`, and added into
-    /// the nodes' `f64` forces, tet by tet: the same operations, in the same order,
-    /// as the value-by-value scatter.
+    /// the nodes' sums `acc` (one load, add and store a corner), tet by tet: the
+    /// same operations, in the same order, as the value-by-value scatter.
     ///
     /// # Safety
-    /// The CPU has AVX2; every index of `tets` is below `f.len()`.
+    /// The CPU has AVX2; every index of `tets` is below `acc.len()`.
     #[inline(always)]
-    pub unsafe fn scatter(hm: &[Lanes; 9], tets: &[[u32; 4]; LANES], f: &mut [Vec3]) {
+    pub unsafe fn scatter(hm: &[Lanes; 9], tets: &[[u32; 4]; LANES], acc: &mut [NodeForce]) {
         let h = |e: usize| unsafe { _mm256_load_ps(hm[e].0.as_ptr()) };
         let z = _mm256_setzero_ps();
         let a = transpose(&[h(0), h(3), h(6), z, h(1), h(4), h(7), z]);
         let b = transpose(&[h(2), h(5), h(8), z, z, z, z, z]);
-        let p = f.as_mut_ptr().cast::<f64>();
-        // `f[k] += s` (or `-=`) for a node `k`, `s = [x, y, z, 0]`.
+        let p = acc.as_mut_ptr().cast::<f64>();
+        // `acc[k] += s` (or `-=`) for a node `k`, `s = [x, y, z, 0]`.
         let add = |k: u32, s: __m256d, sub: bool| {
-            let q = unsafe { p.add(3 * k as usize) };
-            let (lo, hi) = (_mm256_castpd256_pd128(s), _mm256_extractf128_pd::<1>(s));
+            // SAFETY: in bounds (the caller's contract); a `NodeForce` is 32-byte
+            // aligned.
             unsafe {
-                let (xy, zz) = (_mm_loadu_pd(q), _mm_load_sd(q.add(2)));
-                if sub {
-                    _mm_storeu_pd(q, _mm_sub_pd(xy, lo));
-                    _mm_store_sd(q.add(2), _mm_sub_sd(zz, hi));
+                let q = p.add(4 * k as usize);
+                let old = _mm256_load_pd(q);
+                let new = if sub {
+                    _mm256_sub_pd(old, s)
                 } else {
-                    _mm_storeu_pd(q, _mm_add_pd(xy, lo));
-                    _mm_store_sd(q.add(2), _mm_add_sd(zz, hi));
-                }
+                    _mm256_add_pd(old, s)
+                };
+                _mm256_store_pd(q, new);
             }
         };
         for (l, t) in tets.iter().enumerate() {
@@ -358,16 +378,17 @@ mod avx2 {
     }
 }
 
-/// The forces of a block's `tets.len()` tets, added into `f`; `du` the displacement
-/// differences ([`gather`]); `damp`, the velocity differences (as `du`) and the
-/// edges' damping coefficients, when the damping runs here.
+/// The forces of a block's `tets.len()` tets, added into the nodes' sums `acc`;
+/// `du` the displacement differences ([`gather`]); `damp`, the velocity
+/// differences (as `du`) and the edges' damping coefficients, when the damping
+/// runs here.
 #[inline(always)]
 fn forces(
     du: &[Lanes; 9],
     damp: Option<(&[Lanes; 9], &EdgeBlock)>,
     blk: &TetBlock,
     tets: &[[u32; 4]],
-    f: &mut [Vec3],
+    acc: &mut [NodeForce],
     wide: bool,
 ) {
     let b = &blk.b;
@@ -437,27 +458,30 @@ fn forces(
     #[cfg(target_arch = "x86_64")]
     if wide {
         if let Ok(full) = <&[[u32; 4]; LANES]>::try_from(tets) {
-            // SAFETY: as in `gather`; `run` checked every index against `f.len()`.
-            unsafe { avx2::scatter(&hm, full, f) };
+            // SAFETY: as in `gather`; `run` checked every index against `acc.len()`.
+            unsafe { avx2::scatter(&hm, full, acc) };
             return;
         }
     }
     let _ = wide;
     for (l, t) in tets.iter().enumerate() {
         let col = |cc: usize| {
-            Vec3::new(
+            [
                 f64::from(hm[cc].0[l]),
                 f64::from(hm[3 + cc].0[l]),
                 f64::from(hm[6 + cc].0[l]),
-            )
+            ]
         };
         let (f1, f2, f3) = (col(0), col(1), col(2));
-        // SAFETY: `run` checked every index of `tets` against `f.len()`.
-        unsafe {
-            *f.get_unchecked_mut(t[0] as usize) -= f1 + f2 + f3;
-            *f.get_unchecked_mut(t[1] as usize) += f1;
-            *f.get_unchecked_mut(t[2] as usize) += f2;
-            *f.get_unchecked_mut(t[3] as usize) += f3;
+        for (k, s) in [(0, None), (1, Some(f1)), (2, Some(f2)), (3, Some(f3))] {
+            // SAFETY: `run` checked every index of `tets` against `acc.len()`.
+            let a = unsafe { &mut acc.get_unchecked_mut(t[k] as usize).0 };
+            for r in 0..3 {
+                match s {
+                    None => a[r] -= (f1[r] + f2[r]) + f3[r],
+                    Some(s) => a[r] += s[r],
+                }
+            }
         }
     }
 }
@@ -532,6 +556,7 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         let n = x.len();
+        let mut acc = vec![NodeForce::default(); n];
         for damp in [false, true] {
             let mut got = Vec::new();
             for wide in [false, true] {
@@ -545,17 +570,17 @@ mod tests {
                 }
                 let mut f = vec![Vec3::zeros(); n];
                 if damp {
-                    run::<true>(tets, &blocks, &edges, &rows, &mut f, wide);
+                    run::<true>(tets, &blocks, &edges, &rows, &mut acc, &mut f, wide);
                 } else {
-                    run::<false>(tets, &blocks, &[], &rows, &mut f, wide);
+                    run::<false>(tets, &blocks, &[], &rows, &mut acc, &mut f, wide);
                 }
                 got.push(bits(&f));
             }
             let mut f = vec![Vec3::zeros(); n];
             if damp {
-                force_blocks_damped(tets, &blocks, &edges, &rows, &mut f);
+                force_blocks_damped(tets, &blocks, &edges, &rows, &mut acc, &mut f);
             } else {
-                force_blocks(tets, &blocks, &rows, &mut f);
+                force_blocks(tets, &blocks, &rows, &mut acc, &mut f);
             }
             got.push(bits(&f));
             assert!(f.iter().any(|p| p.norm() > 0.0));

@@ -51,16 +51,19 @@ impl FemTerm {
         st: &mut TetState,
         f: &mut [Vec3],
     ) {
-        let tets = &inp.model.tets.nodes[range];
         if self.uses_node_rows() {
-            // `st.nodes` holds `inp.x` and `inp.v` in `f32` (filled by the step).
+            // `st.nodes` holds `inp.x` and `inp.v` in `f32` (filled by the step);
+            // the kernel takes the half's tets in its own order (`st.lane_tets`).
+            let tets = st.lane_tets;
+            debug_assert_eq!(tets.len(), range.len());
             if self.damping.is_some() {
                 let e = st.edges;
-                fem::neo_hookean::force_blocks_damped(tets, st.blocks, e, st.nodes, f);
+                fem::neo_hookean::force_blocks_damped(tets, st.blocks, e, st.nodes, st.acc, f);
             } else {
-                fem::neo_hookean::force_blocks(tets, st.blocks, st.nodes, f);
+                fem::neo_hookean::force_blocks(tets, st.blocks, st.nodes, st.acc, f);
             }
         } else {
+            let tets = &inp.model.tets.nodes[range];
             let d = (st.dm_inv, st.volume);
             let mats = (st.materials, st.class);
             fem::force_range::<false>(self.model, mats, tets, d, st.rotation, st.r, inp.x, f);

@@ -64,8 +64,11 @@ pub struct TetState<'a> {
     pub rotation: &'a mut [[f64; 4]],
     /// Each tet's rotation matrix at the last implicit evaluation.
     pub r: &'a mut [Matrix3<f64>],
-    /// `Dm^-1`, `V0 mu'` and `V0 lambda'` lane by lane, in blocks from the half's
-    /// first tet.
+    /// The half's tets in the lane kernel's order
+    /// ([`crate::sim::fem::FemTets::lane_tets`]).
+    pub lane_tets: &'a [[u32; 4]],
+    /// `Dm^-1`, `V0 mu'` and `V0 lambda'` lane by lane, in blocks of
+    /// [`TetState::lane_tets`] from the half's first.
     pub blocks: &'a [crate::sim::fem::TetBlock],
     /// The tet edges' damping coefficients in the same blocks (empty when the
     /// damping is not fused into the FEM term).
@@ -77,6 +80,9 @@ pub struct TetState<'a> {
     /// The nodes' displacements and velocities in `f32`, filled for the step's
     /// evaluation ([`crate::sim::fem::FemTets::nodes`]; all the nodes, not a half).
     pub nodes: &'a [crate::sim::lanes::NodeRow],
+    /// The lane kernel's per-node sums, one per node (this half's own; overwritten
+    /// by each evaluation).
+    pub acc: &'a mut [crate::sim::lanes::NodeForce],
 }
 
 impl TetState<'_> {
@@ -87,11 +93,13 @@ impl TetState<'_> {
             volume: &[],
             rotation: &mut [],
             r: &mut [],
+            lane_tets: &[],
             blocks: &[],
             edges: &[],
             materials: &[],
             class: &[],
             nodes: &[],
+            acc: &mut [],
         }
     }
 }

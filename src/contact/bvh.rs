@@ -164,21 +164,13 @@ impl Bvh {
             corners: 0,
         });
         if end - start <= LEAF_SIZE {
-            let first = self.corners.len();
             let order = &self.order[start..end];
-            self.corners
-                .extend(order.iter().flat_map(|&t| tris[t as usize]));
-            self.corners[first..].sort_unstable();
-            let mut k = first;
-            for i in first..self.corners.len() {
-                if i == first || self.corners[i] != self.corners[k - 1] {
-                    self.corners[k] = self.corners[i];
-                    k += 1;
-                }
-            }
-            self.corners.truncate(k);
+            let mut leaf: Vec<u32> = order.iter().flat_map(|&t| tris[t as usize]).collect();
+            leaf.sort_unstable();
+            leaf.dedup();
             let n = &mut self.nodes[id as usize];
-            (n.first, n.corners) = (first as u32, (k - first) as u32);
+            (n.first, n.corners) = (self.corners.len() as u32, leaf.len() as u32);
+            self.corners.extend(leaf);
             return id;
         }
         let ext = cb.max - cb.min;

@@ -295,11 +295,11 @@ impl FemTets {
         };
         (out.edge_spring, out.tets_per_spring) = tet_edge_springs(model);
         let tets = &model.tets.nodes;
-        let (ha, hb) = tets.split_at(nt / 2);
-        out.lane_order = crate::sim::lanes::block_order(ha);
-        let second = crate::sim::lanes::block_order(hb);
-        out.lane_order
-            .extend(second.iter().map(|&t| t + ha.len() as u32));
+        (out.lane_order, _) = half_blocks(nt, |r| {
+            let first = r.start as u32;
+            let order = crate::sim::lanes::block_order(&tets[r]);
+            order.into_iter().map(|t| t + first).collect()
+        });
         out.lane_tets = out.lane_order.iter().map(|&t| tets[t as usize]).collect();
         for t in &model.tets.nodes {
             let dm = edge_matrix(t, x);
@@ -436,8 +436,9 @@ impl FemTets {
 
 /// The lane blocks of the two halves of `nt` tets (`0..nt / 2`, then `nt / 2..nt`,
 /// each from its first tet, as the step splits them), `block` making those of one
-/// half; and how many belong to the first. [`FemTets::blocks`] and
-/// [`FemTets::edge_damping`] are laid out by it, so their blocks line up.
+/// half; and how many belong to the first. [`FemTets::lane_order`] (a place per
+/// tet), [`FemTets::blocks`] and [`FemTets::edge_damping`] are laid out by it, so
+/// their halves and blocks line up.
 fn half_blocks<T>(nt: usize, block: impl Fn(std::ops::Range<usize>) -> Vec<T>) -> (Vec<T>, usize) {
     let (mut a, b) = (block(0..nt / 2), block(nt / 2..nt));
     let first = a.len();

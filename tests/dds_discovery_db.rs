@@ -162,7 +162,7 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     // Visitors for 14 s (longer than the discovery caches' 10 s), the heap's floor,
     // visitors for 20 s more, the floor again.
     let t0 = Instant::now();
-    let (mut visits, mut at_mid, mut lingering) = (0usize, None, 0usize);
+    let (mut visits, mut at_mid) = (0usize, None);
     while t0.elapsed() < Duration::from_secs(34) {
         if at_mid.is_none() && t0.elapsed() > Duration::from_secs(14) {
             at_mid = Some((visits, heap_floor()));
@@ -177,16 +177,9 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
             has_remote_reader(&server)
         });
         drop((reader, subscriber, vtopic, visitor));
-        // A visitor's disposal can be lost on a loaded machine (it leaves at once);
-        // the server then keeps it until its lease ends. Such a visitor is counted,
-        // not waited for.
-        let t = Instant::now();
-        while has_remote_reader(&server) && t.elapsed() < Duration::from_secs(3) {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        if has_remote_reader(&server) {
-            lingering += 1;
-        }
+        wait("the server to forget the reader", || {
+            !has_remote_reader(&server)
+        });
         visits += 1;
     }
     let (mid_visits, mid) = at_mid.unwrap();
@@ -194,10 +187,7 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     let n = (visits - mid_visits) as isize;
     assert!(n >= 10, "only {n} visits in 20 s");
     let per_visit = (end - mid) / n;
-    eprintln!(
-        "{n} visits: live heap {mid} -> {end} bytes, {per_visit} bytes a visit \
-         ({lingering} of {visits} visitors not yet forgotten 3 s after they left)"
-    );
+    eprintln!("{n} visits: live heap {mid} -> {end} bytes, {per_visit} bytes a visit");
     // Without the fixes 14 to 16 KB a visit; with them 18 bytes to 1.9 KB, in two
     // modes from run to run (vendor/README.md, fix 5).
     assert!(

@@ -41,7 +41,7 @@ mod cli;
 #[command(
     name = "palpate",
     version,
-    about = "Real-time soft-tissue simulation: nonlinear mass-spring with position constraints, tool contact and haptic forces"
+    about = "Real-time soft-tissue simulation: per-tetrahedron FEM (stable Neo-Hookean, corotated) or the seed's nonlinear mass-spring, position constraints, tool contact and haptic forces"
 )]
 struct Cli {
     #[command(subcommand)]

@@ -22,6 +22,7 @@
 //! ros    -> the ROS 2 node around the loop (DDS), its parameter services
 //! replay -> a recording run again (verify bit for bit), republished, or a rosbag2 log
 //! app    -> the command-line jobs (simulate) used by `main`; bench -> the harness
+//! console-> stderr (the log, status lines) written off-thread: a full pipe never blocks
 //! ```
 //!
 //! The physics (`mesh`, `model`, `contact`, `sim`) has no middleware dependency, so
@@ -33,6 +34,7 @@
 
 pub mod app;
 pub mod bench;
+pub mod console;
 pub mod contact;
 pub mod haptic;
 pub mod live;

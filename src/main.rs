@@ -9,9 +9,9 @@ use std::path::PathBuf;
 /// Writes to stdout. A reader that goes away (`palpate mesh info F | head -1`) ends
 /// the command quietly with exit status 0: it asked for no more, which is not an error.
 /// Rust ignores SIGPIPE, so the write returns `BrokenPipe` instead of killing the
-/// process; `println!` would panic on it (exit 101). The server's status lines go to
-/// stderr and never fail (see `ros::node`), so `serve` keeps running when its
-/// reader goes away.
+/// process; `println!` would panic on it (exit 101). The log and the server's status
+/// lines go to stderr through `palpate::console`, which never fails and never blocks,
+/// so `serve` keeps running when its reader goes away or stops reading.
 fn write_stdout(args: std::fmt::Arguments) {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
@@ -303,16 +303,22 @@ fn main() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
     use tracing_subscriber::Layer;
+    // The log and the server's status lines go to stderr from a thread of their own
+    // (palpate::console): a stderr that nobody reads never blocks the loop or DDS.
+    let (console, log_writer) = palpate::console::init();
     tracing_subscriber::registry()
         .with(
             tracing_subscriber::fmt::layer()
-                .with_writer(std::io::stderr)
+                .with_writer(log_writer)
                 .with_filter(filter),
         )
         .with(palpate::live::SdkDropReports::layer())
         .init();
     let cli = Cli::parse();
-    if let Err(e) = run(cli) {
+    let result = run(cli);
+    // What is queued goes out first (waiting at most about a second), then the error.
+    drop(console);
+    if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

@@ -9,12 +9,12 @@
 //! `wire` decodes the samples the node subscribes to, as its readers do (for the
 //! fuzz target and tests); `params` the node's parameters.
 
-/// `eprintln!` that never stops the server: a closed or broken stderr (the status
-/// lines piped into a reader that went away) is ignored, where `eprintln!` panics.
+/// `eprintln!` that never stops the server: the line goes through
+/// [`crate::console`] (queued for its own thread, so a full pipe does not block),
+/// and a closed or broken stderr is ignored, where `eprintln!` panics.
 macro_rules! status {
     ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stderr(), $($t)*);
+        $crate::console::line(&format!($($t)*));
     }};
 }
 

@@ -263,6 +263,9 @@ pub struct LoopStats {
     pub retractions: u64,
     /// Output messages dropped because the publisher fell behind.
     pub outputs_dropped: u64,
+    /// Log and status lines dropped because stderr stopped draining (a pipe nobody
+    /// reads; [`crate::console`]): the server went on without waiting for it.
+    pub stderr_lines_dropped: u64,
     /// With `--foxglove`: messages dropped because the live view's queue was full.
     pub foxglove_dropped: u64,
     /// With `--foxglove`: messages handed to the Foxglove SDK (logged on a channel

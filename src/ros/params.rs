@@ -305,7 +305,7 @@ pub fn serve(
             let _ = started.wait_for(|s| *s).await;
             while let Some(event) = to_publish.recv().await {
                 if let Err(e) = publisher.publish(event) {
-                    eprintln!("palpate: /parameter_events not published: {e:?}");
+                    status!("palpate: /parameter_events not published: {e:?}");
                 }
             }
         });
@@ -485,7 +485,7 @@ impl Startup {
             deleted_parameters: Vec::new(),
         };
         if let Err(e) = self.publisher.publish(event) {
-            eprintln!("palpate: /parameter_events (startup) not published: {e:?}");
+            status!("palpate: /parameter_events (startup) not published: {e:?}");
         }
         let _ = self.done.send(true);
         matched

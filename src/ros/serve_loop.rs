@@ -645,6 +645,10 @@ impl Loop {
                 ros2_client::dds::rustdds::oversized_samples_dropped().to_string(),
             ),
             kv("dropped_outputs", st.outputs_dropped.to_string()),
+            kv(
+                "stderr_lines_dropped",
+                crate::console::dropped_lines().to_string(),
+            ),
             kv("retractions", st.retractions.to_string()),
             kv("service_requests", st.service_requests.to_string()),
             kv(
@@ -756,6 +760,7 @@ impl Loop {
         }
         st.achieved_rate = st.ticks as f64 / st.seconds.max(1e-9);
         st.dds_oversized_samples = ros2_client::dds::rustdds::oversized_samples_dropped();
+        st.stderr_lines_dropped = crate::console::dropped_lines() as u64;
         st.service_requests_undecodable = super::node::unreadable_requests();
         let us = |ns: u64| ns as f64 * 1e-3;
         st.step_us_median = us(self.step_times.quantile(0.5));

@@ -118,13 +118,21 @@ def serve(tmp, name, enclave=None):
     cmd = [BIN, "serve", "--scene", SCENE, "--duration", "150", "--stats", stats]
     if enclave:
         cmd += ["--security-enclave", enclave]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # Its stderr goes to a file: a pipe read only at the end holds 64 KiB, less than
+    # a secure server's RustDDS errors (palpate::console keeps the server running
+    # past a full pipe, tests/interop/stderr_unread.py, but drops what does not fit).
+    log = open(os.path.join(tmp, name + "_stderr.txt"), "w+")
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log, text=True)
+    p.log = log
     return p, stats
 
 
 def finish_server(p, stats, what):
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
+    p.wait(timeout=60)
+    p.log.seek(0)
+    err = p.log.read()
+    p.log.close()
     if p.returncode != 0:
         sys.exit(f"{what}: palpate serve exited {p.returncode}: {err[-3000:]}")
     with open(stats) as f:

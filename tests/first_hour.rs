@@ -165,3 +165,21 @@ fn the_readme_says_how_to_install() {
         "the install step comes after the first `palpate serve`"
     );
 }
+
+#[test]
+fn a_missing_file_is_named_once_with_its_cause_once() {
+    for args in [
+        &["mesh", "info", "no/such/organ.msh"][..],
+        &["simulate", "--scene", "no/such/scene.yaml", "--steps", "1"][..],
+    ] {
+        let out = palpate(args);
+        assert!(!out.status.success(), "{args:?}");
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(e.matches("no/such/").count(), 1, "{args:?}: {e}");
+        assert_eq!(
+            e.matches("No such file or directory").count(),
+            1,
+            "{args:?}: {e}"
+        );
+    }
+}

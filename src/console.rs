@@ -16,7 +16,8 @@
 //! [`init`] installs it and returns the log's writer and the guard that flushes
 //! what is queued when it is dropped, for at most about a second. Without
 //! [`init`] (the library used on its own, the tests) [`line`] writes to stderr in
-//! place, ignoring a broken or closed stderr.
+//! place, ignoring a broken or closed stderr. [`error_chain`] is how an error and
+//! its causes are said, once each.
 
 use std::io::Write;
 use std::sync::OnceLock;
@@ -42,22 +43,20 @@ pub struct Guard(#[allow(dead_code)] Option<WorkerGuard>);
 /// log (`tracing_subscriber::fmt::layer().with_writer(..)`, as `main` does). A
 /// second call returns an empty guard and a writer on the same queue.
 pub fn init() -> (Guard, NonBlocking) {
-    if let Some(c) = CONSOLE.get() {
-        return (Guard(None), c.writer.clone());
-    }
-    let (writer, guard) = NonBlockingBuilder::default()
-        .lossy(true)
-        .buffered_lines_limit(LINES)
-        .thread_name("palpate-stderr")
-        .finish(std::io::stderr());
-    let dropped = writer.error_counter();
-    let log = writer.clone();
-    match CONSOLE.set(Console { writer, dropped }) {
-        Ok(()) => (Guard(Some(guard)), log),
-        // Another thread's call won: its queue it is (this one's worker ends with
-        // its guard, here).
-        Err(_) => (Guard(None), CONSOLE.get().map_or(log, |c| c.writer.clone())),
-    }
+    let mut guard = None;
+    let c = CONSOLE.get_or_init(|| {
+        let (writer, g) = NonBlockingBuilder::default()
+            .lossy(true)
+            .buffered_lines_limit(LINES)
+            .thread_name("palpate-stderr")
+            .finish(std::io::stderr());
+        guard = Some(g);
+        Console {
+            dropped: writer.error_counter(),
+            writer,
+        }
+    });
+    (Guard(guard), c.writer.clone())
 }
 
 /// Writes one line (a newline is added) to stderr: queued when [`init`] ran, in place
@@ -81,4 +80,23 @@ pub fn line(text: &str) {
 /// without [`init`].
 pub fn dropped_lines() -> usize {
     CONSOLE.get().map_or(0, |c| c.dropped.dropped_lines())
+}
+
+/// An error with its causes, joined by ": ", each cause left out that the text
+/// before it already holds: Palpate's file errors say `PATH: CAUSE` and also hand
+/// CAUSE on as their source, so the plain chain said it twice ("x.msh: No such
+/// file or directory (os error 2): No such file or directory (os error 2)"). For
+/// `main`'s last word and a recording's error.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let t = c.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        cur = c.source();
+    }
+    s
 }

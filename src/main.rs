@@ -319,29 +319,9 @@ fn main() {
     // What is queued goes out first (waiting at most about a second), then the error.
     drop(console);
     if let Err(e) = result {
-        eprintln!("error: {}", error_chain(&e));
+        eprintln!("error: {}", palpate::console::error_chain(e.as_ref()));
         std::process::exit(1);
     }
-}
-
-/// The error and its causes, joined by ": " as anyhow's `{:#}` does, leaving out a
-/// cause that the message before it already ends with: Palpate's file errors say
-/// `PATH: CAUSE` and also hand CAUSE on as their source, so `{:#}` said it twice
-/// ("x.msh: No such file or directory (os error 2): No such file or directory
-/// (os error 2)").
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut msg = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if msg.ends_with(&text) {
-            continue;
-        }
-        if !msg.is_empty() {
-            msg.push_str(": ");
-        }
-        msg.push_str(&text);
-    }
-    msg
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {

@@ -787,21 +787,6 @@ impl Recorder {
     }
 }
 
-/// An error with its causes ("I/O error ...: No space left on device").
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let t = c.to_string();
-        if !s.contains(&t) {
-            s.push_str(": ");
-            s.push_str(&t);
-        }
-        cur = c.source();
-    }
-    s
-}
-
 /// CPU time of the calling thread (s).
 fn thread_cpu_s() -> f64 {
     #[cfg(target_os = "linux")]
@@ -869,7 +854,7 @@ fn writer_thread(
                         st.payload_bytes += data.len() as u64;
                         dirty = true;
                     }
-                    Err(e) => fail(error_chain(&e), &mut failed),
+                    Err(e) => fail(crate::console::error_chain(&e), &mut failed),
                 }
             }
             Ok(Msg::Finish(extra)) => {
@@ -881,7 +866,7 @@ fn writer_thread(
         }
         if dirty && failed.is_none() && last_flush.elapsed() >= FLUSH_INTERVAL {
             if let Err(e) = w.flush() {
-                fail(error_chain(&e), &mut failed);
+                fail(crate::console::error_chain(&e), &mut failed);
             }
             last_flush = Instant::now();
             dirty = false;
@@ -902,7 +887,7 @@ fn writer_thread(
             })
             .and_then(|_| w.finish().map(|_| ()));
         if let Err(e) = r {
-            fail(error_chain(&e), &mut failed);
+            fail(crate::console::error_chain(&e), &mut failed);
         }
     }
     // Into the file; a failed writer is dropped as it is (the MCAP writer's drop does

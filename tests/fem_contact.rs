@@ -121,7 +121,7 @@ fn ball_press_matches_static_fem_with_contact() {
 /// same), against two static references with the same contact: linear FEM, and the
 /// corotated energy's own converged statics ([`StaticFem::nonlinear`], a
 /// quasi-Newton solve on that energy). Measured: against the nonlinear statics
-/// -0.30 and -0.33 % at 0.5 and 1.5 mm; against linear FEM -2.4, -4.8 and -5.9 %:
+/// -0.17 and -0.24 % at 0.5 and 1.5 mm; against linear FEM -2.3, -4.8 and -5.9 %:
 /// the ball's few contact nodes take local strains of 10 to 40 %, and the gap is
 /// the material's geometric nonlinearity, not the step's contact. So the force is
 /// held to 2 % of the nonlinear statics, and to linear FEM at the issue's 5 % up
@@ -279,8 +279,9 @@ fn a_straight_press_on_a_symmetric_block_has_little_lateral_force() {
 /// ramped over 0.5 s and held 0.1 s, against the converged stable Neo-Hookean
 /// statics with the same contact ([`press_reference_nonlinear`], solved along the
 /// ball's path), on both splits. Measured: Kuhn six-tet 0.4022 N against 0.4010 N
-/// (+0.30 %), five-tet 0.3607 against 0.3519 N (+2.5 %: the length limit of 0.3 is
-/// reached there). Before the contact's triangles were anchored and solved in
+/// (+0.30 %), five-tet 0.3598 against 0.3519 N (+2.2 %: the length limit of 0.3 is
+/// reached there; +2.5 % before the node contacts gave back the pushes they no
+/// longer needed). Before the contact's triangles were anchored and solved in
 /// groups (`contact` module docs): +0.02 % and +3.1 %. Linear FEM gives 0.381 and
 /// 0.340 N: at this depth it is not the physics. Held to the issue's 5 %. Until
 /// the reference's contact was solved by the augmented Lagrangian method it did
@@ -317,14 +318,21 @@ fn a_deep_press_is_within_five_percent_of_the_neo_hookean_statics() {
 /// A light press at the recommended setting (stable Neo-Hookean, symplectic Euler,
 /// 2 substeps, 2 iterations, limits on; gravity off): the ball 0.5 and 1 mm into the
 /// top centre, where it touches the faces around the centre node (the node itself
-/// stays 38 um off the ball at 0.5 mm). Over the last 100 ms of the hold the force
-/// holds still (standard deviation under 1 % of its mean; measured 0.07 and 0.11 %)
-/// and its mean is within the issue's 5 % of the static linear FEM reference with
-/// the same contact (measured -4.5 and -0.04 %; -5.2 and -1.7 % before the
-/// triangle contacts were anchored, `contact` module docs). While the triangle
-/// pass skipped every triangle with a corner inside the tool, the centre node slid
-/// and bounced on the ball at these depths: standard deviations of 25 and 34 %, the
-/// force at 1 mm ranging from 0.002 to 0.083 N tick to tick.
+/// stays off the ball). Over the last 100 ms of the hold the force
+/// holds still (standard deviation under 1 % of its mean; measured 0.08 and 0.10 %),
+/// its mean is within the issue's 5 % of the static linear FEM reference with the
+/// same contact (measured +0.6 and +1.1 %: geometric nonlinearity) and within 1 % of
+/// the Neo-Hookean statics with the same contact, the material's own energy
+/// (measured 0.02132 and 0.05122 N, the statics' to the
+/// fourth digit). Before the contact gave back a push a node no longer
+/// needs (`contact` module docs, "Pushes taken back"), the prediction carried the
+/// centre node 32 um into the ball each substep at 0.5 mm, its push stayed after
+/// the faces had taken it clear, and the rest state sat 5.0 % under the Neo-Hookean
+/// statics (1.1 % at 1 mm); before the triangle contacts were anchored, 5.6 and
+/// 2.9 %. While the triangle pass skipped every triangle with a corner inside the
+/// tool, the centre node slid and bounced on the ball at these depths: standard
+/// deviations of 25 and 34 %, the force at 1 mm ranging from 0.002 to 0.083 N tick
+/// to tick.
 #[test]
 fn a_light_press_is_steady() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -343,15 +351,23 @@ fn a_light_press_is_steady() {
             reference.penetration < 1e-9,
             "reference converged: {reference:?}"
         );
+        let nl = press_reference_nonlinear(&sc, 0.5).expect("an FEM material");
+        assert!(
+            nl.penetration < 1e-9,
+            "Neo-Hookean statics converged: {nl:?}"
+        );
         let f = normal_forces(&mut sc, 500, 400);
         let mean = f.iter().sum::<f64>() / f.len() as f64;
         let sd = spread(&f);
         let want = reference.force.z;
+        let statics = nl.force.z;
         eprintln!(
-            "{} mm: {mean:.5} N (sd {:.3} %) against {want:.5} N ({:+.2} %)",
+            "{} mm: {mean:.5} N (sd {:.3} %) against linear FEM's {want:.5} N ({:+.2} %) \
+             and the Neo-Hookean statics' {statics:.5} N ({:+.2} %)",
             depth * 1e3,
             100.0 * sd,
-            100.0 * (mean / want - 1.0)
+            100.0 * (mean / want - 1.0),
+            100.0 * (mean / statics - 1.0)
         );
         assert!(
             mean > 0.0 && sd <= 0.01,
@@ -362,6 +378,11 @@ fn a_light_press_is_steady() {
         assert!(
             (mean / want - 1.0).abs() <= 0.05,
             "{} mm: {mean} N against the reference's {want} N",
+            depth * 1e3
+        );
+        assert!(
+            (mean / statics - 1.0).abs() <= 0.01,
+            "{} mm: {mean} N against the Neo-Hookean statics' {statics} N",
             depth * 1e3
         );
     }

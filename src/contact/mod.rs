@@ -14,7 +14,10 @@
 //! - **Node contacts**: a candidate node inside the tool is moved to its projection
 //!   on the tool surface (`PointQuery::project_point`). With compliance `a` this is
 //!   an XPBD constraint `C = -depth`, `dlambda = (depth - a~ lambda) / (w + a~)`,
-//!   `a~ = a / h^2`, `dx = w dlambda n`; `a = 0` is a hard contact.
+//!   `a~ = a / h^2`, `dx = w dlambda n`; `a = 0` is a hard contact. A node pushed
+//!   by an earlier sweep of the substep that is now clear of the tool gets that
+//!   push back as far as it no longer needs it (`lambda` stays >= 0; see "Pushes
+//!   taken back").
 //! - **Triangle contacts**: a candidate triangle that the tool still penetrates
 //!   (a needle tip or a box edge between nodes, a ball's curve next to the node it
 //!   holds) is found with parry's `contact` query, unless its deepest point is a
@@ -82,13 +85,36 @@
 //! point that touched at the start of the substep is the one pushed back, and the
 //! rest state no longer depends on `h` once every contact of it is anchored: at 4
 //! and at 8 substeps the same 0.02132 and 0.05122 N (the statics 0.0213 and
-//! 0.0512 N). At 2 substeps two triangles that touch the ball only after the
-//! prediction still take the deepest point: 0.5 mm 4.5 % and 1 mm 0.04 % under the
-//! linear reference (5.2 and 1.7 % before), 5.0 and 1.1 % under the Neo-Hookean
-//! statics. Letting a push made earlier in the substep be taken back when its
-//! triangle came clear (the accumulated multiplier clamped at zero, as contact
-//! solvers do) changed nothing here. The deep presses at 5 mm: +0.30 % on the Kuhn
-//! split, +2.5 % on the five-tet split (`tests/fem_contact.rs`).
+//! 0.0512 N). At 2 substeps the press still settled low (0.5 mm 5.1 % and 1 mm 1.1 %
+//! under the statics) until the node contacts gave back the pushes they no longer
+//! needed (next section); now 2 substeps give the statics too. The deep presses at
+//! 5 mm: +0.30 % on the Kuhn split, +2.2 % on the five-tet split
+//! (`tests/fem_contact.rs`).
+//!
+//! ## Pushes taken back
+//! Within a substep the sweeps are Gauss-Seidel: the node pass, then the triangle
+//! pass, once per constraint iteration. Under the ball's light press the centre
+//! node is not in contact at rest (the faces around it hold the ball, their anchors
+//! at barycentric 0.79 towards it, and the node sits a few tens of um below the
+//! ball), but the triangle pass's pushes move it too (it has most of their
+//! weight), so it ends each substep off its own equilibrium, and at 2 substeps the
+//! next prediction (`h^2 F / m`) carried it 32 um into the ball: the node pass pushed it
+//! out, then the triangle pass pushed the faces out and took the node 35 um clear,
+//! and the node's push, which the rest state does not need, stayed. The rest state
+//! was then the fixed point of that sequence, not the static one: 5.1 % under the
+//! Neo-Hookean statics at 0.5 mm (3 substeps, where the prediction stops short of
+//! the ball, gave the statics). So the node pass keeps each node's accumulated
+//! multiplier `lambda` (the push so far, over `w`) and, for a node it pushed that is
+//! now outside the tool by `g`, applies the same XPBD update with `C = g`,
+//! `dlambda = (-g - a~ lambda) / (w + a~)`, clamped so that `lambda >= 0`: the node
+//! moves back towards the tool, at most by its own push and at most to the surface
+//! (the complementarity `lambda >= 0, C >= 0, lambda C = 0` of a contact solver
+//! with accumulated impulses). The next triangle sweep takes up the load. With the
+//! recommended 2 iterations the press gives 0.02132 N at 0.5 mm and 0.05122 N at
+//! 1 mm at 2 substeps, the statics' 0.02132 and 0.05122 N
+//! (`tests/fem_contact.rs::a_light_press_is_steady`). The same taking back for the
+//! triangle contacts changed nothing on these presses and is not done. The tool
+//! force counts the taken-back motion with its sign, so it is the net push.
 //!
 //! ## Tool force
 //! A correction `dx` of a node of mass `m` in a substep of length `h` is the effect
@@ -633,9 +659,27 @@ impl ContactWorld {
                     continue;
                 }
                 let p = Point3::from(x[vi]);
-                let Some(proj_point) = t.inside(&t.sub_pose, &p) else {
+                let (proj_point, inside) = t.projection(&t.sub_pose, &p);
+                let w = inv_mass[vi];
+                if !inside {
+                    // A node an earlier sweep of this substep pushed that has come
+                    // clear of the tool (the triangles next to it took it further)
+                    // is given back the push it no longer needs, at most back to
+                    // the surface: the accumulated multiplier stays >= 0 (module
+                    // docs, "Pushes taken back").
+                    let held = t.node_lambda[slot];
+                    let delta = proj_point - p;
+                    let gap = delta.norm();
+                    if held > 0.0 && gap > slack {
+                        let dl = ((-gap - alpha * held) / (w + alpha)).max(-held);
+                        t.node_lambda[slot] += dl;
+                        violated += 1;
+                        let dx = delta * (-w * dl / gap);
+                        t.reaction
+                            .apply(&mut x[vi], dx, mass[vi], &origin, max_push);
+                    }
                     continue;
-                };
+                }
                 self.inside[vi] = self.inside_id;
                 let delta = proj_point - p;
                 let depth = delta.norm();
@@ -648,7 +692,6 @@ impl ContactWorld {
                     t.deep = true;
                 }
                 let n = delta / depth;
-                let w = inv_mass[vi];
                 let dl = (depth - alpha * t.node_lambda[slot]) / (w + alpha);
                 t.node_lambda[slot] += dl;
                 let mut dx = n * (w * dl);

@@ -1324,6 +1324,58 @@ fn barycentric(a: &Vec3, b: &Vec3, c: &Vec3, p: &Vec3) -> [f64; 3] {
 mod tests {
     use super::*;
 
+    /// A node pushed out of the ball and then taken further by another pass gets
+    /// back the push it no longer needs: all of it when it went further than the
+    /// push, else back to the surface; never into the tool; the reaction counts
+    /// the net push (module docs, "Pushes taken back").
+    #[test]
+    fn a_push_no_longer_needed_is_taken_back_to_the_surface_at_most() {
+        // One face sloping down from node 0 under the ball: its point nearest the
+        // ball is that corner, so only the node pass acts.
+        let x0 = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(0.02, 0.0, -0.01),
+            Vec3::new(0.0, 0.02, -0.01),
+        ];
+        let (r, depth, h) = (0.01, 1e-4, 1e-3);
+        let (inv_mass, mass) = ([0.5; 3], [2.0; 3]);
+        for (further, back) in [(3e-4, depth), (0.4e-4, 0.4e-4)] {
+            let ball = Tool::new(
+                "ball",
+                SharedShape::ball(r),
+                false,
+                ContactParams::default(),
+                Isometry3::translation(0.0, 0.0, r - depth),
+            );
+            let mut w = ContactWorld::new(vec![ball], &[[0, 1, 2]], &[0, 1, 2], &x0, 0.01);
+            let mut x = x0.clone();
+            w.prepare(&x, &x0, &inv_mass, 0, 1);
+            w.project(&mut x, &x0, &inv_mass, &mass, h);
+            assert!(
+                (x[0].z + depth).abs() < 1e-12,
+                "pushed to the surface: {:?}",
+                x[0]
+            );
+            // Another pass takes the node further out.
+            x[0].z -= further;
+            let n = w.project(&mut x, &x0, &inv_mass, &mass, h);
+            let want = -depth - further + back;
+            assert!(
+                n == 1 && (x[0].z - want).abs() < 1e-12,
+                "{further}: {:?}, {n}",
+                x[0]
+            );
+            // Nothing more to give back, and never into the tool.
+            assert_eq!(w.project(&mut x, &x0, &inv_mass, &mass, h), 0);
+            assert!((x[0].z - want).abs() < 1e-12, "{further}: {:?}", x[0]);
+            assert_eq!((x[1], x[2]), (x0[1], x0[2]));
+            // The tissue's net motion under the tool, times its mass.
+            let net = w.tools[0].reaction.impulse;
+            assert!((net.z + mass[0] * (depth - back)).abs() < 1e-15, "{net:?}");
+            assert!(net.x.abs() < 1e-15 && net.y.abs() < 1e-15, "{net:?}");
+        }
+    }
+
     /// Three triangles of one group sharing corners (a fan around node 0), pushed
     /// along different normals: the solved pushes leave every point on the surface
     /// (or untouched with a zero push) and do not depend on the group's order.

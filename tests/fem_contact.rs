@@ -318,21 +318,20 @@ fn a_deep_press_is_within_five_percent_of_the_neo_hookean_statics() {
 /// A light press at the recommended setting (stable Neo-Hookean, symplectic Euler,
 /// 2 substeps, 2 iterations, limits on; gravity off): the ball 0.5 and 1 mm into the
 /// top centre, where it touches the faces around the centre node (the node itself
-/// stays off the ball). Over the last 100 ms of the hold the force
-/// holds still (standard deviation under 1 % of its mean; measured 0.08 and 0.10 %),
-/// its mean is within the 5 % of the static linear FEM reference with the
-/// same contact (measured +0.6 and +1.1 %: geometric nonlinearity) and within 1 % of
+/// stays off the ball). Over the last 100 ms of the hold the force holds still
+/// (standard deviation under 1 % of its mean; measured 0.08 and 0.10 %), its mean
+/// is within the 5 % of the static linear FEM reference with the same
+/// contact (measured +0.6 and +1.1 %: geometric nonlinearity) and within 1 % of
 /// the Neo-Hookean statics with the same contact, the material's own energy
-/// (measured 0.02132 and 0.05122 N, the statics' to the
-/// fourth digit). Before the contact gave back a push a node no longer
-/// needs (`contact` module docs, "Pushes taken back"), the prediction carried the
-/// centre node 32 um into the ball each substep at 0.5 mm, its push stayed after
-/// the faces had taken it clear, and the rest state sat 5.0 % under the Neo-Hookean
-/// statics (1.1 % at 1 mm); before the triangle contacts were anchored, 5.6 and
-/// 2.9 %. While the triangle pass skipped every triangle with a corner inside the
-/// tool, the centre node slid and bounced on the ball at these depths: standard
-/// deviations of 25 and 34 %, the force at 1 mm ranging from 0.002 to 0.083 N tick
-/// to tick.
+/// (measured 0.02132 and 0.05122 N, the statics' to the fourth digit). Before the
+/// contact gave back a push a node no longer needs (`contact` module docs,
+/// "Pushes taken back"), the prediction carried the centre node 32 um into the
+/// ball each substep at 0.5 mm, its push stayed after the faces had taken it
+/// clear, and the rest state sat 5.0 % under the Neo-Hookean statics (1.1 % at
+/// 1 mm); before the triangle contacts were anchored, 5.6 and 2.9 %. While the
+/// triangle pass skipped every triangle with a corner inside the tool, the centre
+/// node slid and bounced on the ball at these depths: standard deviations of 25
+/// and 34 %, the force at 1 mm ranging from 0.002 to 0.083 N tick to tick.
 #[test]
 fn a_light_press_is_steady() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));

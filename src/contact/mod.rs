@@ -97,13 +97,13 @@
 //! node is not in contact at rest (the faces around it hold the ball, their anchors
 //! at barycentric 0.79 towards it, and the node sits a few tens of um below the
 //! ball), but the triangle pass's pushes move it too (it has most of their
-//! weight), so it ends each substep off its own equilibrium, and at 2 substeps the
-//! next prediction (`h^2 F / m`) carried it 32 um into the ball: the node pass pushed it
-//! out, then the triangle pass pushed the faces out and took the node 35 um clear,
-//! and the node's push, which the rest state does not need, stayed. The rest state
-//! was then the fixed point of that sequence, not the static one: 5.1 % under the
-//! Neo-Hookean statics at 0.5 mm (3 substeps, where the prediction stops short of
-//! the ball, gave the statics). So the node pass keeps each node's accumulated
+//! weight), so it ends each substep off its own equilibrium, and at 2 substeps
+//! the next prediction (`h^2 F / m`) carried it 32 um into the ball: the node pass
+//! pushed it out, then the triangle pass pushed the faces out and took the node
+//! 35 um clear, and the node's push, which the rest state does not need, stayed.
+//! The rest state was then the fixed point of that sequence, not the static one:
+//! 5.1 % under the Neo-Hookean statics at 0.5 mm (3 substeps, where the prediction
+//! stops short of the ball, gave the statics). So the node pass keeps each node's accumulated
 //! multiplier `lambda` (the push so far, over `w`) and, for a node it pushed that is
 //! now outside the tool by `g`, applies the same XPBD update with `C = g`,
 //! `dlambda = (-g - a~ lambda) / (w + a~)`, clamped so that `lambda >= 0`: the node
@@ -660,6 +660,8 @@ impl ContactWorld {
                 }
                 let p = Point3::from(x[vi]);
                 let (proj_point, inside) = t.projection(&t.sub_pose, &p);
+                // From the node to its nearest point on the tool's surface.
+                let delta = proj_point - p;
                 let w = inv_mass[vi];
                 if !inside {
                     // A node an earlier sweep of this substep pushed that has come
@@ -668,9 +670,11 @@ impl ContactWorld {
                     // the surface: the accumulated multiplier stays >= 0 (module
                     // docs, "Pushes taken back").
                     let held = t.node_lambda[slot];
-                    let delta = proj_point - p;
+                    if held <= 0.0 {
+                        continue;
+                    }
                     let gap = delta.norm();
-                    if held > 0.0 && gap > slack {
+                    if gap > slack {
                         let dl = ((-gap - alpha * held) / (w + alpha)).max(-held);
                         t.node_lambda[slot] += dl;
                         violated += 1;
@@ -681,7 +685,6 @@ impl ContactWorld {
                     continue;
                 }
                 self.inside[vi] = self.inside_id;
-                let delta = proj_point - p;
                 let depth = delta.norm();
                 if depth <= slack {
                     continue;

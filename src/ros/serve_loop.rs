@@ -10,7 +10,8 @@
 //!    send each pose just after the tick of its period started (on the pose
 //!    before): that pose would wait for the next window every time. So when a tick
 //!    starts on the one pose of its period and that pose had waited for the window
-//!    to open, the schedule moves earlier by the wait, at most a twentieth of a
+//!    to open, the schedule moves earlier by that wait (from the pose's arrival to
+//!    the window's opening: not the thread's own wake-up), at most a twentieth of a
 //!    period a tick, until the windows open before the poses arrive; a rig faster
 //!    than the loop (several poses a period) never moves it, so the loop's rate
 //!    stays its own, and a rig at the loop's rate sets the phase;
@@ -270,8 +271,11 @@ impl Pacer {
             if rung > self.seen {
                 // One pose a period (a rig at the loop's rate or slower) that had
                 // to wait for the window: the rig's phase is earlier than the
-                // schedule's, which moves towards it (module docs, "pace").
-                let waited = at.map(|a| Instant::now().saturating_duration_since(a));
+                // schedule's, which moves towards it (module docs, "pace"). The
+                // wait is the pose's for the window to open, not this thread's
+                // own lateness in waking (which a loaded machine adds to every
+                // tick, and which would walk the schedule ahead of the rig).
+                let waited = at.map(|a| open.saturating_duration_since(a));
                 if let Some(w) = waited.filter(|&w| rung == self.seen + 1 && w > PHASE_MARGIN) {
                     self.next -= w.min(self.period / PHASE_STEP);
                 }
@@ -1007,19 +1011,35 @@ mod tests {
                 k += 1;
             }
         });
-        let mut late = Vec::new();
+        // Per tick: how long the last pose waited for it, whether the pose started
+        // it, and whether that pose arrived with the tick's window already open
+        // (or at most the margin the schedule leaves before it).
+        let mut ticks = Vec::new();
         for _ in 0..40 {
-            let (t, _, _) = p.wait();
-            // How long the last pose waited for this tick.
+            let open = p.next - period;
+            let (t, on, _) = p.wait();
             let (_, at) = bell.wait_past(0, Instant::now());
-            late.push(t.saturating_duration_since(at.unwrap_or(t)));
+            let at = at.unwrap_or(t);
+            ticks.push((
+                t.saturating_duration_since(at),
+                on,
+                at + PHASE_MARGIN >= open,
+            ));
             p.keep(t, Duration::ZERO, &mut LoopStats::default());
         }
         stop.store(true, Ordering::Relaxed);
         rig.join().unwrap();
-        // At first a pose waits 70 % of a period; the last ticks start on arrival.
-        assert!(late[3] > period / 2, "{late:?}");
-        assert!(late[30..].iter().all(|&w| w < period / 10), "{late:?}");
+        // At first a pose waits 70 % of a period for the window; the last ticks
+        // are each started by a pose that found its window open (an order of
+        // events, whatever this machine's load adds to the thread's wake-up).
+        assert!(ticks[3].0 > period / 2, "{ticks:?}");
+        assert!(!ticks[3].2, "{ticks:?}");
+        assert!(
+            ticks[30..]
+                .iter()
+                .all(|&(_, on, in_window)| on && in_window),
+            "{ticks:?}"
+        );
         // Four poses a period: the schedule keeps its own phase.
         let mut q = Pacer::new(period, Some(bell.clone()));
         let deadline0 = q.next;

@@ -848,57 +848,6 @@ fn mark_small_fans(tets: &[[u32; 4]], ring: &[usize], drop: &mut [bool]) {
     }
 }
 
-/// For every surface vertex whose tetrahedra form more than one face-connected fan
-/// (parts touching at that point only), marks the tetrahedra of all fans but the
-/// largest; where they form one fan but the surface is pinched at the vertex (its
-/// link in the surface is more than one cycle), marks them all.
-fn pinched_vertices(tets: &[[u32; 4]], faces: &HashMap<[u32; 3], u32>) -> Vec<bool> {
-    let mut drop = vec![false; tets.len()];
-    let mut on_surface: std::collections::HashSet<u32> = std::collections::HashSet::new();
-    for (f, &c) in faces {
-        if c == 1 {
-            on_surface.extend(f.iter().copied());
-        }
-    }
-    let mut around: HashMap<u32, Vec<usize>> = HashMap::new();
-    for (ti, t) in tets.iter().enumerate() {
-        for &v in t {
-            if on_surface.contains(&v) {
-                around.entry(v).or_default().push(ti);
-            }
-        }
-    }
-    // The link of each surface vertex in the surface: the edges opposite it in its
-    // surface triangles. A manifold vertex's link is one cycle.
-    let mut link: HashMap<u32, Vec<[u32; 2]>> = HashMap::new();
-    for (f, &c) in faces {
-        if c == 1 {
-            for k in 0..3 {
-                link.entry(f[k])
-                    .or_default()
-                    .push([f[(k + 1) % 3], f[(k + 2) % 3]]);
-            }
-        }
-    }
-    let mut verts: Vec<u32> = around.keys().copied().collect();
-    verts.sort_unstable();
-    for v in verts {
-        let ring = &around[&v];
-        let before = ring.iter().filter(|&&t| drop[t]).count();
-        mark_small_fans(tets, ring, &mut drop);
-        let fans_marked = ring.iter().filter(|&&t| drop[t]).count() > before;
-        // One fan of tetrahedra, but the surface pinched at v (its link two cycles
-        // or more: a gap narrowing to the point v): the tetrahedra around v go,
-        // which opens the gap there.
-        if !fans_marked && link.get(&v).is_some_and(|l| cycles(l) > 1) {
-            for &t in ring {
-                drop[t] = true;
-            }
-        }
-    }
-    drop
-}
-
 /// Connected components of the graph of `edges` (the cycles of a vertex's link).
 pub(crate) fn cycles(edges: &[[u32; 2]]) -> usize {
     let mut parent: HashMap<u32, u32> = HashMap::new();
@@ -931,67 +880,172 @@ pub(crate) fn cycles(edges: &[[u32; 2]]) -> usize {
 /// Removes, around every surface edge shared by more than two surface triangles, the
 /// tetrahedra of all but the largest face-connected fan, until the surface is a
 /// 2-manifold; drops the nodes left unused. Returns the count and volume removed.
+///
+/// Each round checks only where the last one changed the mesh: an edge's count of
+/// surface triangles, a vertex's fans and its link in the surface change only when a
+/// tetrahedron holding them goes, so after the first round only the edges and vertices
+/// of the tetrahedra removed are looked at again (the same removals as checking the
+/// whole mesh every round, at a cost of the changes rather than of the mesh).
 fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64) {
     let (mut removed, mut volume) = (0usize, 0.0f64);
-    for _round in 0..32 {
-        let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
-        for t in tets.iter() {
-            for f in crate::mesh::tet_faces(*t) {
-                let mut key = f;
-                key.sort_unstable();
-                *faces.entry(key).or_insert(0) += 1;
+    let key3 = |mut f: [u32; 3]| {
+        f.sort_unstable();
+        f
+    };
+    let key2 = |a: u32, b: u32| [a.min(b), a.max(b)];
+    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
+    for t in tets.iter() {
+        for f in crate::mesh::tet_faces(*t) {
+            *faces.entry(key3(f)).or_insert(0) += 1;
+        }
+    }
+    // Surface triangles per edge.
+    let mut edge_count: HashMap<[u32; 2], u32> = HashMap::new();
+    for (f, &c) in &faces {
+        if c == 1 {
+            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
+                *edge_count.entry(key2(a, b)).or_insert(0) += 1;
             }
         }
-        let mut edge_count: HashMap<[u32; 2], u32> = HashMap::new();
-        for (f, &c) in &faces {
-            if c == 1 {
-                for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
-                    *edge_count.entry([a.min(b), a.max(b)]).or_insert(0) += 1;
-                }
-            }
-        }
-        let mut bad: Vec<[u32; 2]> = edge_count
+    }
+    let (start, list) = node_tets(nodes.len(), tets);
+    let mut alive = vec![true; tets.len()];
+    let around = |v: u32, alive: &[bool]| -> Vec<usize> {
+        list[start[v as usize]..start[v as usize + 1]]
             .iter()
-            .filter(|(_, &c)| c > 2)
-            .map(|(e, _)| *e)
-            .collect();
-        let drop = if bad.is_empty() {
-            // Edges are manifold; now vertices where parts touch at a point only: the
-            // tetrahedra around such a vertex fall into several face-connected fans.
-            let drop = pinched_vertices(tets, &faces);
-            if !drop.iter().any(|&d| d) {
-                break;
+            .map(|&t| t as usize)
+            .filter(|&t| alive[t])
+            .collect()
+    };
+    // Where to look next: `None` is everywhere. The edges to check for more than two
+    // surface triangles, and the vertices to check for pinches (kept until checked).
+    let mut edges_to_check: Option<Vec<[u32; 2]>> = None;
+    let mut verts_to_check: Option<Vec<u32>> = None;
+    for _round in 0..1024 {
+        let mut bad: Vec<[u32; 2]> = match &edges_to_check {
+            None => edge_count
+                .iter()
+                .filter(|(_, &c)| c > 2)
+                .map(|(e, _)| *e)
+                .collect(),
+            Some(es) => es
+                .iter()
+                .copied()
+                .filter(|e| edge_count.get(e).is_some_and(|&c| c > 2))
+                .collect(),
+        };
+        bad.sort_unstable();
+        bad.dedup();
+        let mut drop = vec![false; tets.len()];
+        let pinch_round = bad.is_empty();
+        if !pinch_round {
+            for e in &bad {
+                let ring: Vec<usize> = around(e[0], &alive)
+                    .into_iter()
+                    .filter(|&t| tets[t].contains(&e[1]))
+                    .collect();
+                mark_small_fans(tets, &ring, &mut drop);
             }
-            drop
         } else {
-            bad.sort_unstable();
-            let mut drop = vec![false; tets.len()];
-            let mut around: HashMap<[u32; 2], Vec<usize>> = HashMap::new();
-            for (ti, t) in tets.iter().enumerate() {
-                for e in crate::mesh::tet_edges(*t) {
-                    let key = [e[0].min(e[1]), e[0].max(e[1])];
-                    if edge_count.get(&key).is_some_and(|&c| c > 2) {
-                        around.entry(key).or_default().push(ti);
+            // Edges are manifold; now vertices where parts touch at a point only: the
+            // tetrahedra around such a vertex fall into several face-connected fans,
+            // or form one fan with the surface pinched at the vertex (its link in the
+            // surface two cycles or more: a gap narrowing to the point), when they
+            // all go, which opens the gap there.
+            let mut verts: Vec<u32> = match verts_to_check.take() {
+                None => faces
+                    .iter()
+                    .filter(|(_, &c)| c == 1)
+                    .flat_map(|(f, _)| f.iter().copied())
+                    .collect(),
+                Some(vs) => vs,
+            };
+            verts.sort_unstable();
+            verts.dedup();
+            for v in verts {
+                let ring = around(v, &alive);
+                let link: Vec<[u32; 2]> = ring
+                    .iter()
+                    .flat_map(|&t| crate::mesh::tet_faces(tets[t]))
+                    .filter(|f| f.contains(&v) && faces.get(&key3(*f)) == Some(&1))
+                    .map(|f| {
+                        let mut o = f.into_iter().filter(|&u| u != v);
+                        [o.next().unwrap_or(v), o.next().unwrap_or(v)]
+                    })
+                    .collect();
+                if link.is_empty() {
+                    continue;
+                }
+                let before = ring.iter().filter(|&&t| drop[t]).count();
+                mark_small_fans(tets, &ring, &mut drop);
+                let fans_marked = ring.iter().filter(|&&t| drop[t]).count() > before;
+                if !fans_marked && cycles(&link) > 1 {
+                    for &t in &ring {
+                        drop[t] = true;
                     }
                 }
             }
-            for e in bad {
-                mark_small_fans(tets, &around[&e], &mut drop);
-            }
-            drop
-        };
-        let mut kept = Vec::with_capacity(tets.len());
-        for (ti, t) in tets.iter().enumerate() {
-            if drop[ti] {
-                removed += 1;
-                let p = t.map(|v| nodes[v as usize]);
-                volume += tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
-            } else {
-                kept.push(*t);
-            }
         }
-        *tets = kept;
+        let marked: Vec<usize> = (0..tets.len()).filter(|&t| drop[t] && alive[t]).collect();
+        if marked.is_empty() {
+            if pinch_round {
+                break;
+            }
+            // (Not reached: more than two surface triangles at an edge are two fans
+            // or more.) Go on to the vertices.
+            edges_to_check = Some(Vec::new());
+            continue;
+        }
+        // Take the marked tetrahedra out, keeping the surface counts.
+        let mut next_edges = Vec::new();
+        let mut next_verts = Vec::new();
+        for &ti in &marked {
+            alive[ti] = false;
+            removed += 1;
+            let t = tets[ti];
+            let p = t.map(|v| nodes[v as usize]);
+            volume += tet_volume(&p[0], &p[1], &p[2], &p[3]).abs();
+            for f in crate::mesh::tet_faces(t) {
+                let k = key3(f);
+                let c = faces.get_mut(&k).map_or(0, |c| {
+                    *c = c.saturating_sub(1);
+                    *c
+                });
+                if c == 0 {
+                    faces.remove(&k);
+                }
+                // 1 -> 0: no longer a surface triangle; 2 -> 1: a new one.
+                for (a, b) in [(k[0], k[1]), (k[1], k[2]), (k[0], k[2])] {
+                    let e = edge_count.entry(key2(a, b)).or_insert(0);
+                    match c {
+                        0 => *e = e.saturating_sub(1),
+                        1 => *e += 1,
+                        _ => {}
+                    }
+                }
+            }
+            for e in crate::mesh::tet_edges(t) {
+                next_edges.push(key2(e[0], e[1]));
+            }
+            next_verts.extend_from_slice(&t);
+        }
+        edges_to_check = Some(next_edges);
+        // A round on the vertices took the list; a round on the edges adds to it,
+        // unless every vertex is still to be looked at.
+        verts_to_check = match verts_to_check.take() {
+            Some(mut vs) => {
+                vs.extend(next_verts);
+                Some(vs)
+            }
+            None if pinch_round => Some(next_verts),
+            None => None,
+        };
     }
+    let mut k = 0;
+    tets.retain(|_| {
+        k += 1;
+        alive[k - 1]
+    });
     // Renumber the nodes still used.
     let mut map = vec![u32::MAX; nodes.len()];
     let mut out = Vec::with_capacity(nodes.len());
@@ -1012,6 +1066,83 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
 mod tests {
     use super::*;
     use crate::mesh::{quality, TetMesh};
+
+    /// Unit cubes at the given integer corners, each split into the six Kuhn
+    /// tetrahedra of its main diagonal, sharing the nodes where they touch.
+    fn cubes(at: &[[i64; 3]]) -> (Vec<Vec3>, Vec<[u32; 4]>) {
+        let mut ids: HashMap<[i64; 3], u32> = HashMap::new();
+        let mut nodes = Vec::new();
+        let mut tets = Vec::new();
+        let mut node = |p: [i64; 3], nodes: &mut Vec<Vec3>| {
+            *ids.entry(p).or_insert_with(|| {
+                nodes.push(Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+                nodes.len() as u32 - 1
+            })
+        };
+        for c in at {
+            // The six paths from (0,0,0) to (1,1,1) along the axes.
+            for order in [
+                [0, 1, 2],
+                [0, 2, 1],
+                [1, 0, 2],
+                [1, 2, 0],
+                [2, 0, 1],
+                [2, 1, 0],
+            ] {
+                let mut p = *c;
+                let mut t = [node(p, &mut nodes), 0, 0, 0];
+                for (k, &a) in order.iter().enumerate() {
+                    p[a] += 1;
+                    t[k + 1] = node(p, &mut nodes);
+                }
+                let q = t.map(|v| nodes[v as usize]);
+                if tet_volume(&q[0], &q[1], &q[2], &q[3]) < 0.0 {
+                    t.swap(2, 3);
+                }
+                tets.push(t);
+            }
+        }
+        (nodes, tets)
+    }
+
+    /// Parts that touch along an edge only, or at a vertex only: the tetrahedra of the
+    /// smaller fans there go until the surface is a 2-manifold (a mesh `TetMesh::new`
+    /// takes, no vertex pinched), the larger part (a bar of two cubes against one cube)
+    /// kept whole; a single body is left as it is.
+    #[test]
+    fn parts_touching_at_an_edge_or_a_vertex_are_parted() {
+        for (what, at) in [
+            ("edge", vec![[0, 0, 0], [1, 1, 0]]),
+            ("vertex", vec![[0, 0, 0], [1, 1, 1]]),
+            ("vertex, bar", vec![[0, 0, 0], [1, 1, 1], [2, 1, 1]]),
+            ("one body", vec![[0, 0, 0], [1, 0, 0], [1, 1, 0]]),
+        ] {
+            let (mut nodes, mut tets) = cubes(&at);
+            let n = tets.len();
+            let before = TetMesh::new(nodes.clone(), tets.clone(), what)
+                .map(|m| quality::stats(&m).pinched_vertices);
+            let (r, v) = make_manifold(&mut nodes, &mut tets);
+            let bar = tets
+                .iter()
+                .filter(|t| {
+                    t.iter()
+                        .all(|&u| nodes[u as usize].iter().all(|&x| x >= 1.0))
+                })
+                .count();
+            let m = TetMesh::new(nodes, tets, what).unwrap();
+            let after = quality::stats(&m).pinched_vertices;
+            eprintln!("{what}: {r} of {n} removed, pinched before {before:?}, after {after}");
+            assert_eq!(after, 0, "{what}");
+            assert_eq!(m.tets.len(), n - r, "{what}");
+            assert!((v - r as f64 / 6.0).abs() < 1e-12, "{what}: {v}");
+            match what {
+                "edge" => assert!(before.is_err() && r > 0),
+                "vertex" => assert!(before.is_ok_and(|p| p > 0) && r > 0),
+                "vertex, bar" => assert!(r > 0 && r <= 6 && bar == 12, "{r} {bar}"),
+                _ => assert_eq!((r, before.ok()), (0, Some(0))),
+            }
+        }
+    }
 
     fn ball(c: Vec3, r: f64) -> impl Fn(&Vec3) -> f64 {
         move |p: &Vec3| r - (p - c).norm()

@@ -478,8 +478,10 @@ fn real_frog_tissues_vti() {
     check_real(&p, 10, &[Some(3.0), Some(4.0)], 0.05);
     // Thin and branching: the voxel method's repair adds 20 % here; stuffing keeps it.
     // (At 4 mm, 12 % of it is thinner than the edge and a surface node lies 2.25
-    // voxels from the label, beyond the aim: not checked there.)
-    check_real(&p, 15, &[Some(3.0)], 0.25);
+    // voxels from the label, beyond the aim: not checked there. At 3 mm the consistent
+    // level set leaves one lattice node 1.5 slices, 2.25 of the 1 mm voxel edge, off
+    // the label, the smoothed field 1.5: held to 2.4 here.)
+    check_real_within(&p, 15, &[Some(3.0)], 0.25, 1.2);
     // Graded (3 mm at the surface, up to 9 mm inside): label 10 in a third of the
     // tetrahedra, the same volume and quality bounds.
     for label in [6, 10] {
@@ -513,6 +515,32 @@ fn real_aal_atlas_nifti() {
     let q = check_real(&p, 37, &[None, Some(2.0), Some(4.0)], 0.03);
     assert!(q.bounds_max[0] < 0.0, "{:?}", q.bounds_max);
     check_real(&p, 71, &[None, Some(2.0), Some(4.0)], 0.03);
+    // At the voxel edge, the consistent level set keeps the one-voxel features the
+    // smoothing erases: every face of the label within a voxel of the mesh (0.49 on
+    // both), where the smoothed field leaves faces 1.7 and 2.4 voxels off.
+    use palpate::mesh::image::mesher::LevelSetKind;
+    let img = image::read(&p, None).unwrap();
+    for label in [37, 71] {
+        let run = |level_set| {
+            let opt = MeshOptions {
+                largest_component: true,
+                level_set,
+                ..MeshOptions::new(label)
+            };
+            mesh_label(&img, &opt).unwrap().1.surface_distance
+        };
+        let (c, g) = (run(LevelSetKind::Consistent), run(LevelSetKind::Gaussian));
+        eprintln!("AAL {label} at 1 mm: consistent {c:?}, gaussian {g:?}");
+        assert!(
+            c.label_to_mesh_max < 1.0 && c.mesh_to_label_max < 1.0,
+            "{c:?}"
+        );
+        assert!(g.label_to_mesh_max > 1.5, "{g:?}");
+        assert!(
+            c.label_to_mesh_mean < 0.7 * g.label_to_mesh_mean,
+            "{c:?} {g:?}"
+        );
+    }
 }
 
 /// Several labels meshed as one (issue 13, item 4) must share a conforming interface
@@ -662,13 +690,22 @@ fn bundled_inclusion_label_map_meshes_to_the_bundled_mesh() {
 }
 
 /// Stuffing on anisotropic voxels (0.5 x 0.5 x 1.5 mm) of a ball of radius 6 mm: the
-/// surface follows the true sphere to a fraction of a voxel, the tetrahedra are as
+/// surface follows the true sphere to a fraction of a voxel (the smoothed field to
+/// 0.5 mm at most; the consistent one, which goes back to the label's 1.5 mm staircase
+/// where the smoothing crossed it, to 0.6 mm), the tetrahedra are as
 /// long along the coarse axis as across it (the lattice ignores the voxel grid), and
 /// no Kuhn tetrahedron is left (the interior edges are lattice edges, h or
 /// h sqrt(3)/2, none the Kuhn split's face or body diagonals, but for the few nodes
 /// moved to improve an element).
 #[test]
 fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
+    use palpate::mesh::image::mesher::LevelSetKind;
+    for level_set in [LevelSetKind::Gaussian, LevelSetKind::Consistent] {
+        sphere_on_anisotropic_voxels(level_set);
+    }
+}
+
+fn sphere_on_anisotropic_voxels(level_set: palpate::mesh::image::mesher::LevelSetKind) {
     let (n, sp, r) = ([40usize, 40, 14], [0.5e-3, 0.5e-3, 1.5e-3], 6e-3);
     let centre = Vec3::new(10e-3, 10e-3, 10.5e-3);
     let mut labels = vec![0i64; n[0] * n[1] * n[2]];
@@ -694,6 +731,7 @@ fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
         &img,
         &MeshOptions {
             target_edge: Some(h),
+            level_set,
             ..MeshOptions::new(5)
         },
     )
@@ -724,7 +762,7 @@ fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
     }
     axis /= m.edges.len() as f64;
     eprintln!(
-        "{} tets, volume error {:+.3} % (true sphere {:+.3} %), surface off the sphere mean {:.3} max {:.3} mm, mean |d| per axis {:.3?} mm, dihedral {:.1}..{:.1}, {rep:?}",
+        "{level_set:?}: {} tets, volume error {:+.3} % (true sphere {:+.3} %), surface off the sphere mean {:.3} max {:.3} mm, mean |d| per axis {:.3?} mm, dihedral {:.1}..{:.1}, {rep:?}",
         q.tets,
         100.0 * rep.volume_error,
         100.0 * (m.volume() / (4.0 / 3.0 * std::f64::consts::PI * r.powi(3)) - 1.0),
@@ -735,7 +773,14 @@ fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
         q.max_dihedral_deg
     );
     assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
-    assert!(mean < 0.15e-3 && max < 0.5e-3, "mean {mean} max {max}");
+    let bound = match level_set {
+        palpate::mesh::image::mesher::LevelSetKind::Gaussian => 0.5e-3,
+        palpate::mesh::image::mesher::LevelSetKind::Consistent => 0.6e-3,
+    };
+    assert!(
+        mean < 0.15e-3 && max < bound,
+        "{level_set:?}: mean {mean} max {max}"
+    );
     let (lo, hi) = (axis.min(), axis.max());
     assert!(hi / lo < 1.1, "edge lengths by axis {axis:?}");
     // Only the few interior nodes moved to improve a bad element leave the lattice.

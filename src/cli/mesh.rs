@@ -23,6 +23,15 @@ pub enum ThinPartsArg {
     Remove,
 }
 
+/// `mesh from-image --level-set`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum LevelSetArg {
+    /// The smoothed label, agreeing with the label at every voxel centre.
+    Consistent,
+    /// The smoothed label alone.
+    Gaussian,
+}
+
 #[derive(Subcommand)]
 pub enum MeshCmd {
     /// Counts, volume, edge lengths and quality of a mesh file.
@@ -102,6 +111,13 @@ pub enum MeshCmd {
         /// Stuffing: Gaussian smoothing of the label in voxels along each image axis (0: none).
         #[arg(long, value_name = "VOXELS", default_value_t = 1.0)]
         sigma: f64,
+        /// Stuffing: the level set. `consistent`: the smoothed label, taken back to the
+        /// label's own 1 or 0 at every voxel centre where the smoothing put it on the
+        /// other side of 1/2 (but in thin parts and gaps), so one-voxel features stay
+        /// (one label; several labels use the smoothed ones); `gaussian`: the smoothed
+        /// label alone.
+        #[arg(long, value_enum, default_value_t = LevelSetArg::Consistent)]
+        level_set: LevelSetArg,
         /// Stuffing: the level of the smoothed label (0 to 1) taken as the boundary
         /// (default: the one that keeps the label's volume).
         #[arg(long, value_name = "LEVEL")]
@@ -251,6 +267,7 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
             fill_holes,
             mesher: method,
             sigma,
+            level_set,
             iso,
             thin_parts,
             smooth,
@@ -282,6 +299,10 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                     Mesher::Voxels => mesher::Method::Voxels,
                 },
                 sigma,
+                level_set: match level_set {
+                    LevelSetArg::Consistent => mesher::LevelSetKind::Consistent,
+                    LevelSetArg::Gaussian => mesher::LevelSetKind::Gaussian,
+                },
                 iso,
                 thin_parts: match thin_parts {
                     ThinPartsArg::Keep => mesher::ThinParts::Keep,

@@ -15,6 +15,22 @@
 //!   the mesh keeps the label's volume (one global level, no local repair that adds
 //!   material) unless the user fixes it.
 //!
+//! # Consistent with the label
+//!
+//! Smoothing erases what is thinner than about `2 sigma`: a strand one voxel across
+//! keeps about 0.15 at its centre, a sheet 0.38, and both fall below the level
+//! wherever the target edge is (on the frog's tissue map at 1.5 mm, label 10, a face
+//! of the label 16 voxels from the mesh). So by default ([`LevelSet::new`] with the
+//! exempt flags) every voxel centre where the smoothed value is on the other side of
+//! 1/2 from the label takes the label's own value, 1 inside or 0 outside, and the rest
+//! keep the smoothed one: the field then agrees with the label at every voxel centre,
+//! its 1/2 level runs between each centre of the label and each of the background,
+//! and a strand one voxel across keeps its width (a crossing about 0.6 of a voxel
+//! from its centre). Smooth parts of the boundary, where the two agree, are not
+//! touched. The voxels of parts and gaps thinner than the target edge
+//! ([`super::morphology`]) are exempt: the lattice cannot follow them, and forcing
+//! them only makes slivers that the manifold repair then takes out.
+//!
 //! [`LevelSet::value`] returns `phi_s - iso`, positive inside. The grid is cropped to
 //! the label's bounding box with a margin of the kernel's radius plus one voxel, so
 //! `phi_s` is 0 everywhere outside it and the function is defined on all of space.
@@ -45,7 +61,15 @@ impl LevelSet {
     /// Smooths `mask` (one flag per voxel of `img`, index as `img.labels`) with a
     /// Gaussian of `sigma` voxels per image axis (0 on an axis leaves it unsmoothed,
     /// the trilinear interpolant alone). `iso` starts at 1/2.
-    pub fn new(img: &LabelImage, mask: &[bool], sigma: [f64; 3]) -> LevelSet {
+    ///
+    /// With `consistent`, the field then agrees with the label at every voxel centre
+    /// but those the flags exempt (module docs, "Consistent with the label").
+    pub fn new(
+        img: &LabelImage,
+        mask: &[bool],
+        sigma: [f64; 3],
+        consistent: Option<&[bool]>,
+    ) -> LevelSet {
         let [nx, ny, _] = img.dims;
         let (lo, hi) = super::mask_bounds(mask, img.dims).unwrap_or(([0; 3], [0; 3]));
         let radius = sigma.map(|s| {
@@ -70,9 +94,41 @@ impl LevelSet {
                 }
             }
         }
+        // Which samples the level set must agree with: 1 a voxel of the label, 2 one
+        // of the background, 0 neither (no correction asked for, or exempt).
+        let mut class = Vec::new();
+        if let Some(exempt) = consistent {
+            let [mx, my, mz] = img.dims;
+            class = vec![0u8; v.len()];
+            for gk in 0..n[2] {
+                for gj in 0..n[1] {
+                    for gi in 0..n[0] {
+                        let id = gi + n[0] * (gj + n[1] * gk);
+                        let g = [gi, gj, gk].map(|x| x as i64);
+                        let g = [0, 1, 2].map(|a| g[a] + start[a]);
+                        let in_image = (0..3).all(|a| g[a] >= 0 && g[a] < [mx, my, mz][a] as i64);
+                        if in_image
+                            && exempt[g[0] as usize + mx * (g[1] as usize + my * g[2] as usize)]
+                        {
+                            continue;
+                        }
+                        class[id] = if v[id] > 0.5 { 1 } else { 2 };
+                    }
+                }
+            }
+        }
         for axis in 0..3 {
             if sigma[axis] > 0.0 {
                 blur_axis(&mut v, n, axis, sigma[axis], radius[axis]);
+            }
+        }
+        // Where the smoothed field puts a sample on the other side of 1/2 from the
+        // label, the label's own 1 or 0.
+        for (x, &c) in v.iter_mut().zip(&class) {
+            match c {
+                1 if *x <= 0.5 => *x = 1.0,
+                2 if *x > 0.5 => *x = 0.0,
+                _ => {}
             }
         }
         let inv = img.linear.try_inverse().unwrap_or_else(Matrix3::identity);
@@ -224,10 +280,56 @@ mod tests {
         )
     }
 
+    /// A strand one voxel across: the smoothed field loses it (0.15 at its centre),
+    /// the consistent one keeps it at about its width, and leaves it out where its
+    /// voxels are exempt; the flat slab's boundary is the same in both.
+    #[test]
+    fn a_one_voxel_strand_is_kept_by_the_consistent_field_only() {
+        let n = 20;
+        let mut labels = vec![0i64; n * n * n];
+        for i in 3..17 {
+            labels[i + n * (10 + n * 10)] = 1;
+        }
+        let img = LabelImage {
+            dims: [n; 3],
+            labels,
+            linear: Matrix3::identity() * 1e-3,
+            origin: Vec3::zeros(),
+            source: "strand".into(),
+        };
+        let mask: Vec<bool> = img.labels.iter().map(|&l| l == 1).collect();
+        let none = vec![false; mask.len()];
+        let smooth = LevelSet::new(&img, &mask, [1.0; 3], None);
+        let consistent = LevelSet::new(&img, &mask, [1.0; 3], Some(&none));
+        let exempt = LevelSet::new(&img, &mask, [1.0; 3], Some(&mask));
+        let at = |ls: &LevelSet, y: f64| ls.value(&Vec3::new(10e-3, y * 1e-3, 10e-3));
+        assert!(at(&smooth, 10.0) < -0.3, "{}", at(&smooth, 10.0));
+        assert!(at(&exempt, 10.0) < -0.3);
+        assert!(at(&consistent, 10.0) > 0.4);
+        // Across the strand the level is crossed between 0.5 and 0.65 voxels out.
+        let c = &consistent;
+        assert!(
+            at(c, 10.5) > 0.0 && at(c, 10.65) < 0.0,
+            "{} {}",
+            at(c, 10.5),
+            at(c, 10.65)
+        );
+        assert!(at(c, 9.5) > 0.0 && at(c, 9.35) < 0.0);
+        // The slab's smooth boundary is untouched.
+        let (img, mask) = slab();
+        let none = vec![false; mask.len()];
+        let a = LevelSet::new(&img, &mask, [1.0; 3], None);
+        let b = LevelSet::new(&img, &mask, [1.0; 3], Some(&none));
+        for x in [8.0, 9.0, 9.5, 10.0, 11.0] {
+            let p = Vec3::new(x * 1e-3, 10e-3, 10e-3);
+            assert_eq!(a.value(&p), b.value(&p), "{x}");
+        }
+    }
+
     #[test]
     fn a_flat_boundary_lies_on_the_voxel_faces() {
         let (img, mask) = slab();
-        let ls = LevelSet::new(&img, &mask, [1.0; 3]);
+        let ls = LevelSet::new(&img, &mask, [1.0; 3], None);
         // The last label voxel's centre is at i = 9, its face at 9.5 (world 9.5 mm).
         let at = |x: f64| ls.value(&Vec3::new(x * 1e-3, 10e-3, 10e-3));
         assert!(at(9.5).abs() < 1e-6, "{}", at(9.5));

@@ -13,8 +13,9 @@
 //!
 //! Then one of two meshers ([`Method`]):
 //!
-//! - **Stuffing** (the default): the smoothed indicator ([`super::levelset`]), its
-//!   level chosen so the mesh keeps the label's volume, meshed by isosurface stuffing
+//! - **Stuffing** (the default): the smoothed indicator ([`super::levelset`]), made
+//!   to agree with the label at every voxel centre but those of thin parts and gaps
+//!   ([`LevelSetKind`]; one label), its level chosen so the mesh keeps the label's volume, meshed by isosurface stuffing
 //!   ([`super::stuffing`]) at the target edge.
 //! - **Voxels**, the earlier mesher:
 //!   1. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
@@ -63,6 +64,23 @@ pub enum Method {
     Voxels,
 }
 
+/// The level set stuffing meshes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LevelSetKind {
+    /// The smoothed indicator, corrected to agree with the label at every voxel
+    /// centre but those of thin parts and gaps ([`super::levelset`], "Consistent with
+    /// the label"): one-voxel features the smoothing would erase are kept. One label
+    /// only: several labels are meshed on the smoothed indicators (made consistent,
+    /// an interface node by a triple junction moves 2.1 voxels off the voxel faces
+    /// between the labels on AAL 3, 7 and 23 at 2 mm, against 1.5).
+    #[default]
+    Consistent,
+    /// The smoothed indicator alone (parts thinner than about two sigma fall below
+    /// the level and are lost at any target edge).
+    Gaussian,
+}
+
 /// What to do with parts of the label thinner than the target edge.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -99,6 +117,9 @@ pub struct MeshOptions {
     /// Gaussian smoothing of the label's indicator, in voxels along each image axis
     /// (stuffing only).
     pub sigma: f64,
+    /// The level set: consistent with the label at the voxel centres, or the smoothed
+    /// indicator alone (stuffing only).
+    pub level_set: LevelSetKind,
     /// The level of the smoothed indicator taken as the boundary (stuffing only);
     /// `None` chooses the one that keeps the label's volume.
     pub iso: Option<f64>,
@@ -130,6 +151,7 @@ impl MeshOptions {
             smooth_iterations: 8,
             method: Method::Stuffing,
             sigma: 1.0,
+            level_set: LevelSetKind::Consistent,
             iso: None,
             thin_parts: ThinParts::Keep,
             max_edge: None,
@@ -187,6 +209,8 @@ pub struct VoxelReport {
 pub struct StuffingSummary {
     /// Gaussian sigma of the indicator (voxels).
     pub sigma: f64,
+    /// The level set meshed.
+    pub level_set: LevelSetKind,
     /// Level of the smoothed indicator taken as the boundary.
     pub iso: f64,
     /// Whether the level was chosen to keep the volume (else given).
@@ -556,6 +580,13 @@ pub fn mesh_label(
     let thin_voxels = thin.iter().filter(|&&t| t).count();
     let thin_volume = thin_voxels as f64 * img.voxel_volume();
     let thin_removed = opt.thin_parts == ThinParts::Remove && thin_voxels > 0;
+    // The voxels the level set may disagree with: the thin parts and gaps.
+    let exempt: Vec<bool> = thin.iter().zip(&gaps).map(|(t, g)| *t || *g).collect();
+    // One label only ([`LevelSetKind::Consistent`]); with the union's field alone
+    // consistent and the labels' own smoothed, a tetrahedron's aspect ratio passes 4
+    // on the same three labels.
+    let exempt =
+        (opt.level_set == LevelSetKind::Consistent && opt.labels.len() == 1).then_some(&exempt[..]);
     let mut kept = kept;
     if thin_removed {
         for k in 0..nz {
@@ -592,7 +623,7 @@ pub fn mesh_label(
             (m, Some(r), None)
         }
         Method::Stuffing => {
-            let (m, r) = stuffed_mesh(img, opt, mask, edge, kept, target_volume, &mut stages)?;
+            let (m, r) = stuffed_mesh(img, opt, mask, exempt, edge, kept, &mut stages)?;
             (m, None, Some(r))
         }
     };
@@ -733,9 +764,10 @@ fn cut_labels(
         for (u, m) in union.iter_mut().zip(&mask) {
             *u |= *m;
         }
-        sets.push(LevelSet::new(img, &mask, [opt.sigma; 3]));
+        // The smoothed indicators alone ([`LevelSetKind::Consistent`]: one label only).
+        sets.push(LevelSet::new(img, &mask, [opt.sigma; 3], None));
     }
-    let mut whole = LevelSet::new(img, &union, [opt.sigma; 3]);
+    let mut whole = LevelSet::new(img, &union, [opt.sigma; 3], None);
     drop(union);
     whole.iso = iso;
     if let Some(k) = volumes.iter().position(|&v| v == 0.0) {
@@ -1141,29 +1173,37 @@ fn voxel_mesh(
     Ok((mesh, report))
 }
 
-/// Stuffing: the smoothed indicator's level set, meshed by a BCC lattice at the
-/// target edge; unless the level is given, it is chosen so the mesh's volume is the
+/// Stuffing: the smoothed indicator's level set (made consistent with the label but
+/// at the `exempt` voxels, when given), meshed by a BCC lattice at the target edge; unless the level is given, it is chosen so the mesh's volume is the
 /// label's (a first guess from the sampled field, then secant steps on the mesh's own
 /// volume, within `[0.25, 0.75]`).
 fn stuffed_mesh(
     img: &LabelImage,
     opt: &MeshOptions,
     mask: Vec<bool>,
+    exempt: Option<&[bool]>,
     h: f64,
     kept: usize,
-    label_volume: f64,
     stages: &mut Vec<Stage>,
 ) -> Result<(TetMesh, StuffingSummary), ImageError> {
     let mut t = Instant::now();
+    let label_volume = kept as f64 * img.voxel_volume();
     let sigma = opt.sigma;
-    let mut ls = LevelSet::new(img, &mask, [sigma; 3]);
+    let mut ls = LevelSet::new(img, &mask, [sigma; 3], exempt);
     drop(mask);
     let (first, chosen) = match opt.iso {
         Some(iso) => (iso, false),
         None => (ls.iso_for_count(kept).clamp(0.25, 0.75), true),
     };
     stages.push(Stage {
-        name: format!("level set (Gaussian sigma {sigma} voxels, sampled at iso {first:.4})"),
+        name: format!(
+            "level set (Gaussian sigma {sigma} voxels{}, sampled at iso {first:.4})",
+            if exempt.is_some() {
+                ", consistent with the label"
+            } else {
+                ""
+            }
+        ),
         volume: ls.sampled_volume(first),
         volume_error: ls.sampled_volume(first) / label_volume - 1.0,
         seconds: t.elapsed().as_secs_f64(),
@@ -1234,6 +1274,11 @@ fn stuffed_mesh(
         mesh,
         StuffingSummary {
             sigma,
+            level_set: if exempt.is_some() {
+                LevelSetKind::Consistent
+            } else {
+                LevelSetKind::Gaussian
+            },
             iso,
             iso_chosen: chosen,
             passes,

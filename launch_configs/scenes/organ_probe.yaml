@@ -4,8 +4,10 @@
 # pyvista (pyvista/examples/frog_tissues.vti, 500 x 470 x 136 voxels of
 # 1 x 1 x 1.5 mm, MIT), meshed by
 #   palpate mesh from-image frog_tissues.vti --label 6 --target-edge 3 \
-#     --largest-component --out launch_configs/meshes/frog_label6.msh
-# (2,058 nodes, 8,244 tetrahedra, volume within 0.2 % of the label's voxels).
+#     --largest-component --mesher voxels --out launch_configs/meshes/frog_label6.msh
+# (2,058 nodes, 8,244 tetrahedra, volume within 0.2 % of the label's voxels; the
+# mesher of its day, the voxels' Kuhn split smoothed: the default stuffing makes
+# 26,981 tetrahedra of it at 3 mm, 8,518 at 4.4 mm).
 # It lies where the image put it; the offset below moves its centre over the origin
 # and its lowest point to z = 0. Its bottom 8 mm are held fixed.
 # Material: liver-like soft tissue (shear modulus about 1.8 kPa, so E = 5.2 kPa at

@@ -18,7 +18,7 @@ pub enum CellSplit {
 }
 
 /// Tetrahedra of one cube whose corners are numbered by bits `x + 2y + 4z`.
-fn cube_tets(split: CellSplit, odd: bool) -> Vec<[usize; 4]> {
+pub(crate) fn cube_tets(split: CellSplit, odd: bool) -> Vec<[usize; 4]> {
     match split {
         CellSplit::Six => {
             // Paths 0 -> e_a -> e_a + e_b -> 7 for every permutation (a, b, c).

@@ -94,41 +94,37 @@ impl LevelSet {
                 }
             }
         }
-        // Which samples the level set must agree with: 1 a voxel of the label, 2 one
-        // of the background, 0 neither (no correction asked for, or exempt).
-        let mut class = Vec::new();
-        if let Some(exempt) = consistent {
-            let [mx, my, mz] = img.dims;
-            class = vec![0u8; v.len()];
-            for gk in 0..n[2] {
-                for gj in 0..n[1] {
-                    for gi in 0..n[0] {
-                        let id = gi + n[0] * (gj + n[1] * gk);
-                        let g = [gi, gj, gk].map(|x| x as i64);
-                        let g = [0, 1, 2].map(|a| g[a] + start[a]);
-                        let in_image = (0..3).all(|a| g[a] >= 0 && g[a] < [mx, my, mz][a] as i64);
-                        if in_image
-                            && exempt[g[0] as usize + mx * (g[1] as usize + my * g[2] as usize)]
-                        {
-                            continue;
-                        }
-                        class[id] = if v[id] > 0.5 { 1 } else { 2 };
-                    }
-                }
-            }
-        }
         for axis in 0..3 {
             if sigma[axis] > 0.0 {
                 blur_axis(&mut v, n, axis, sigma[axis], radius[axis]);
             }
         }
         // Where the smoothed field puts a sample on the other side of 1/2 from the
-        // label, the label's own 1 or 0.
-        for (x, &c) in v.iter_mut().zip(&class) {
-            match c {
-                1 if *x <= 0.5 => *x = 1.0,
-                2 if *x > 0.5 => *x = 0.0,
-                _ => {}
+        // label, the label's own 1 or 0 (samples beyond the image are background).
+        if let Some(exempt) = consistent {
+            let [mx, my, mz] = img.dims;
+            for gk in 0..n[2] {
+                for gj in 0..n[1] {
+                    for gi in 0..n[0] {
+                        let x = &mut v[gi + n[0] * (gj + n[1] * gk)];
+                        let g = [
+                            gi as i64 + start[0],
+                            gj as i64 + start[1],
+                            gk as i64 + start[2],
+                        ];
+                        let at = (0..3)
+                            .all(|a| g[a] >= 0 && g[a] < [mx, my, mz][a] as i64)
+                            .then(|| g[0] as usize + mx * (g[1] as usize + my * g[2] as usize));
+                        if at.is_some_and(|i| exempt[i]) {
+                            continue;
+                        }
+                        match (at.is_some_and(|i| mask[i]), *x > 0.5) {
+                            (true, false) => *x = 1.0,
+                            (false, true) => *x = 0.0,
+                            _ => {}
+                        }
+                    }
+                }
             }
         }
         let inv = img.linear.try_inverse().unwrap_or_else(Matrix3::identity);

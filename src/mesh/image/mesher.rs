@@ -580,13 +580,14 @@ pub fn mesh_label(
     let thin_voxels = thin.iter().filter(|&&t| t).count();
     let thin_volume = thin_voxels as f64 * img.voxel_volume();
     let thin_removed = opt.thin_parts == ThinParts::Remove && thin_voxels > 0;
-    // The voxels the level set may disagree with: the thin parts and gaps.
-    let exempt: Vec<bool> = thin.iter().zip(&gaps).map(|(t, g)| *t || *g).collect();
-    // One label only ([`LevelSetKind::Consistent`]); with the union's field alone
-    // consistent and the labels' own smoothed, a tetrahedron's aspect ratio passes 4
-    // on the same three labels.
-    let exempt =
-        (opt.level_set == LevelSetKind::Consistent && opt.labels.len() == 1).then_some(&exempt[..]);
+    // The voxels the level set may disagree with: the thin parts and gaps. One label
+    // only ([`LevelSetKind::Consistent`]); with the union's field alone consistent and
+    // the labels' own smoothed, a tetrahedron's aspect ratio passes 4 on the same
+    // three labels.
+    let exempt: Option<Vec<bool>> = (opt.level_set == LevelSetKind::Consistent
+        && opt.labels.len() == 1)
+        .then(|| thin.iter().zip(&gaps).map(|(t, g)| *t || *g).collect());
+    let exempt = exempt.as_deref();
     let mut kept = kept;
     if thin_removed {
         for k in 0..nz {

@@ -921,6 +921,9 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
     // surface triangles, and the vertices to check for pinches (kept until checked).
     let mut edges_to_check: Option<Vec<[u32; 2]>> = None;
     let mut verts_to_check: Option<Vec<u32>> = None;
+    // The marks of a round, and the tetrahedra it looked at (whose marks it clears).
+    let mut drop = vec![false; tets.len()];
+    let mut looked: Vec<usize> = Vec::new();
     for _round in 0..1024 {
         let mut bad: Vec<[u32; 2]> = match &edges_to_check {
             None => edge_count
@@ -936,7 +939,7 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
         };
         bad.sort_unstable();
         bad.dedup();
-        let mut drop = vec![false; tets.len()];
+        looked.clear();
         let pinch_round = bad.is_empty();
         if !pinch_round {
             for e in &bad {
@@ -945,6 +948,7 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
                     .filter(|&t| tets[t].contains(&e[1]))
                     .collect();
                 mark_small_fans(tets, &ring, &mut drop);
+                looked.extend_from_slice(&ring);
             }
         } else {
             // Edges are manifold; now vertices where parts touch at a point only: the
@@ -976,6 +980,7 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
                 if link.is_empty() {
                     continue;
                 }
+                looked.extend_from_slice(&ring);
                 let before = ring.iter().filter(|&&t| drop[t]).count();
                 mark_small_fans(tets, &ring, &mut drop);
                 let fans_marked = ring.iter().filter(|&&t| drop[t]).count() > before;
@@ -986,7 +991,12 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
                 }
             }
         }
-        let marked: Vec<usize> = (0..tets.len()).filter(|&t| drop[t] && alive[t]).collect();
+        looked.sort_unstable();
+        looked.dedup();
+        let marked: Vec<usize> = looked.iter().copied().filter(|&t| drop[t]).collect();
+        for &t in &looked {
+            drop[t] = false;
+        }
         if marked.is_empty() {
             if pinch_round {
                 break;
@@ -1065,6 +1075,7 @@ fn make_manifold(nodes: &mut Vec<Vec3>, tets: &mut Vec<[u32; 4]>) -> (usize, f64
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::generate::{cube_tets, CellSplit};
     use crate::mesh::{quality, TetMesh};
 
     /// Unit cubes at the given integer corners, each split into the six Kuhn
@@ -1080,21 +1091,17 @@ mod tests {
             })
         };
         for c in at {
-            // The six paths from (0,0,0) to (1,1,1) along the axes.
-            for order in [
-                [0, 1, 2],
-                [0, 2, 1],
-                [1, 0, 2],
-                [1, 2, 0],
-                [2, 0, 1],
-                [2, 1, 0],
-            ] {
-                let mut p = *c;
-                let mut t = [node(p, &mut nodes), 0, 0, 0];
-                for (k, &a) in order.iter().enumerate() {
-                    p[a] += 1;
-                    t[k + 1] = node(p, &mut nodes);
-                }
+            for t in cube_tets(CellSplit::Six, false) {
+                let mut t = t.map(|b| {
+                    node(
+                        [
+                            c[0] + (b & 1) as i64,
+                            c[1] + ((b >> 1) & 1) as i64,
+                            c[2] + (b >> 2) as i64,
+                        ],
+                        &mut nodes,
+                    )
+                });
                 let q = t.map(|v| nodes[v as usize]);
                 if tet_volume(&q[0], &q[1], &q[2], &q[3]) < 0.0 {
                     t.swap(2, 3);

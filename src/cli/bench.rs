@@ -296,14 +296,14 @@ pub fn run(
             let rows = latency::run_all(&root, out, if quick { 2.0 } else { 10.0 })?;
             outln!("pose to wrench over DDS on loopback, box_rig (latency.csv; stages inside the server in us)");
             outln!(
-                "{:<17} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13}",
-                "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic"
+                "{:<17} {:>6} {:>8} {:>9} {:>8} {:>13} {:>13} {:>13} {:>13} {:>13} {:>14}",
+                "run", "sent", "answered", "median ms", "p99 ms", "wait med/p99", "step med/p99", "handoff", "publish", "haptic", "loop Hz/misses"
             );
             for r in &rows {
                 let s = r.server.clone().unwrap_or_default();
                 let pair = |a: f64, b: f64| format!("{a:.0}/{b:.0}");
                 outln!(
-                    "{:<17} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13}",
+                    "{:<17} {:>6} {:>8} {:>9.3} {:>8.3} {:>13} {:>13} {:>13} {:>13} {:>13} {:>14}",
                     r.run,
                     r.sent,
                     r.answered,
@@ -313,7 +313,12 @@ pub fn run(
                     pair(s.step_us_median, s.step_us_p99),
                     pair(s.stage_handoff_us_median, s.stage_handoff_us_p99),
                     pair(s.stage_publish_us_median, s.stage_publish_us_p99),
-                    pair(s.stage_haptic_us_median, s.stage_haptic_us_p99)
+                    pair(s.stage_haptic_us_median, s.stage_haptic_us_p99),
+                    if r.server.is_some() {
+                        format!("{:.1}/{}", s.achieved_rate, s.deadline_misses)
+                    } else {
+                        "-".into()
+                    }
                 );
             }
         }

@@ -2,8 +2,8 @@
 //!
 //! Threads:
 //! 1. **The loop** (its own OS thread): a fixed-rate timer (sleep to 200 us before
-//!    the deadline, then spin; tokio's timers have about 1 ms granularity and must
-//!    not drive it). Each tick drains every tool's pose subscription to its latest
+//!    the deadline, then spin, or with a haptic thread sleep to it; tokio's timers
+//!    have about 1 ms granularity and must not drive it). Each tick drains every tool's pose subscription to its latest
 //!    valid pose (non-blocking), steps the simulation, and hands each tool's wrench
 //!    to the publisher thread through a bounded queue that never blocks the loop (a
 //!    full queue drops the message and counts it). Its phases (pace, inputs,
@@ -46,7 +46,8 @@
 //! rate) from the local model the loop leaves after each step ([`crate::haptic::local`]), stamped with the pose; the loop then records
 //! its per-tick wrenches but does not publish them, and the haptic thread records
 //! each answer with what it computed it from (`tool/<name>/haptic`), which `replay
-//! --verify` computes again. The stages of the path from
+//! --verify` computes again. As root (or with CAP_SYS_NICE) it runs at real-time
+//! priority above the loop's, so a pose is answered while a step runs. The stages of the path from
 //! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
 //! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
@@ -305,21 +306,30 @@ pub struct LoopStats {
     pub stage_haptic_us_p99: f64,
 }
 
-/// Asks for SCHED_FIFO priority 50 for the calling thread (the loop), so that the
-/// other threads of the machine cannot preempt a tick; needs root or CAP_SYS_NICE
-/// (in a container: `--cap-add SYS_NICE`). Returns whether it was granted; without
-/// it the loop runs at normal priority and may miss deadlines on a busy machine.
-pub(super) fn set_realtime_priority() -> bool {
+/// Real-time priority of the loop thread (SCHED_FIFO).
+pub const LOOP_PRIORITY: i32 = 50;
+/// Real-time priority of the haptic thread: above the loop's, so that a pose is
+/// answered while a step runs (an answer takes tens of microseconds).
+pub const HAPTIC_PRIORITY: i32 = 60;
+
+/// Asks for SCHED_FIFO priority `priority` for the calling thread (the loop's
+/// [`LOOP_PRIORITY`], the haptic thread's [`HAPTIC_PRIORITY`]), so that the other
+/// threads of the machine cannot preempt it; needs root or CAP_SYS_NICE (in a
+/// container: `--cap-add SYS_NICE`). Returns whether it was granted; without it the
+/// thread runs at normal priority and may be late on a busy machine.
+pub(super) fn set_realtime_priority(thread: &str, priority: i32) -> bool {
     #[cfg(target_os = "linux")]
     {
-        let param = libc::sched_param { sched_priority: 50 };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
         // SAFETY: pthread_self() is the calling thread; param is a valid sched_param.
         let rc =
             unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
         if rc == 0 {
             return true;
         }
-        tracing::warn!("no real-time priority for the loop thread (error {rc}): run as root or with CAP_SYS_NICE for steadier timing");
+        tracing::warn!("no real-time priority for the {thread} thread (error {rc}): run as root or with CAP_SYS_NICE for steadier timing");
     }
     false
 }
@@ -436,6 +446,7 @@ fn haptic_thread(
     bell: Arc<Bell>,
     stop: Arc<AtomicBool>,
 ) -> (f64, u64, Histogram) {
+    set_realtime_priority("haptic", HAPTIC_PRIORITY);
     let period = Duration::from_secs_f64(1.0 / rate);
     let mut answer_times = Histogram::new();
     let n = names.len();

@@ -1,8 +1,15 @@
 //! The fixed-rate loop of `palpate serve`, in phases.
 //!
 //! Each tick, on the loop's own OS thread ([`run_loop`]):
-//! 1. **pace** ([`Pacer::wait`]): sleep to 200 us before the deadline, then spin;
-//!    with `--step-on-pose`, the tick's window opens at the last deadline and the
+//! 1. **pace** ([`Pacer::wait`]): sleep to [`SPIN`] (200 us) before the deadline,
+//!    then spin, since a sleep on a virtual machine overshoots by up to 0.2 ms even
+//!    at real-time priority (p99 0.16 ms on the 2-core VM). With `--haptic-rate` the
+//!    loop sleeps to the deadline and does not spin: the haptic thread answers the
+//!    device, so the tick's start need not be exact to a few microseconds (the
+//!    simulated time advances by `dt` a tick regardless), and a real-time thread
+//!    spinning on one of few cores delays the DDS threads that carry the poses and
+//!    wrenches (on the 2-core VM the haptic round trip's p99 0.56 to 0.66 ms with
+//!    the spin, 0.37 to 0.44 ms without, `palpate bench latency`); with `--step-on-pose`, the tick's window opens at the last deadline and the
 //!    tick starts as soon as a streamed pose arrives in it (the input tasks ring a
 //!    [`Bell`]), or at the deadline if none does: one step a period still, but a pose
 //!    that arrives mid-period waits microseconds for its step instead of the rest of
@@ -119,6 +126,10 @@ impl Bell {
     }
 }
 
+/// How long before its deadline the loop stops sleeping and spins (without a
+/// haptic thread; module docs, "pace").
+pub(super) const SPIN: Duration = Duration::from_micros(200);
+
 /// A deadline miss this many ticks or fewer after a stall is the stall's.
 const STALL_REACH: u32 = 10;
 
@@ -138,7 +149,16 @@ pub(super) fn run_loop(
     mesh_every: u64,
     rate: f64,
 ) -> LoopStats {
-    let mut pacer = Pacer::new(Duration::from_secs_f64(s.sc.sim.params.dt), io.bell.clone());
+    let spin = if io.models.is_some() {
+        Duration::ZERO
+    } else {
+        SPIN
+    };
+    let mut pacer = Pacer::new(
+        Duration::from_secs_f64(s.sc.sim.params.dt),
+        io.bell.clone(),
+        spin,
+    );
     let steal0 = steal_ticks();
     let mut l = Loop::new(s, io, mesh_every);
     let per_second = (rate.round() as u64).max(1);
@@ -231,10 +251,12 @@ struct Pacer {
     seen: u64,
     /// Ticks since the thread was last off its CPU for half a period or more.
     since_stall: u32,
+    /// How long before the deadline the sleep ends and the spin starts.
+    spin: Duration,
 }
 
 impl Pacer {
-    fn new(period: Duration, bell: Option<Arc<Bell>>) -> Pacer {
+    fn new(period: Duration, bell: Option<Arc<Bell>>, spin: Duration) -> Pacer {
         let start = Instant::now();
         Pacer {
             period,
@@ -247,12 +269,13 @@ impl Pacer {
             bell,
             seen: 0,
             since_stall: u32::MAX,
+            spin,
         }
     }
 
-    /// Waits for the deadline (sleeps to 200 us before it, then spins) and
+    /// Waits for the deadline (sleeps to `spin` before it, then spins) and
     /// returns the tick's start. With a bell: from the last deadline on, a pose
-    /// that has arrived since the last tick started (or arrives before 200 us to
+    /// that has arrived since the last tick started (or arrives before `spin` to
     /// the deadline) starts the tick at once; the second value says so. The third
     /// is how late the thread woke for a tick started at its deadline.
     fn wait(&mut self) -> (Instant, bool, Duration) {
@@ -263,10 +286,7 @@ impl Pacer {
             if open > now {
                 std::thread::sleep(open - now);
             }
-            let until = self
-                .next
-                .checked_sub(Duration::from_micros(200))
-                .unwrap_or(self.next);
+            let until = self.next.checked_sub(self.spin).unwrap_or(self.next);
             let (rung, at) = bell.wait_past(self.seen, until);
             if rung > self.seen {
                 // One pose a period (a rig at the loop's rate or slower) that had
@@ -285,8 +305,8 @@ impl Pacer {
         }
         if !on_pose {
             let now = Instant::now();
-            if self.next > now + Duration::from_micros(200) {
-                std::thread::sleep(self.next - now - Duration::from_micros(200));
+            if self.next > now + self.spin {
+                std::thread::sleep(self.next - now - self.spin);
             }
             while Instant::now() < self.next {
                 std::hint::spin_loop();
@@ -369,7 +389,7 @@ impl Loop {
             s,
             io,
             st: LoopStats {
-                realtime: set_realtime_priority(),
+                realtime: set_realtime_priority("loop", super::node::LOOP_PRIORITY),
                 ..Default::default()
             },
             mesh_every,
@@ -951,7 +971,7 @@ mod tests {
     fn a_pose_starts_the_tick_in_its_window_and_never_more_than_one_a_period() {
         let period = Duration::from_millis(200);
         let bell = Arc::new(Bell::default());
-        let mut p = Pacer::new(period, Some(bell.clone()));
+        let mut p = Pacer::new(period, Some(bell.clone()), SPIN);
         // Tick 1: its window opens at start (the last deadline is the start).
         bell.ring();
         let (t1, on1, _) = p.wait();
@@ -978,9 +998,16 @@ mod tests {
         ringer.join().unwrap();
         assert!(on4 && t4 >= p.start + period * 3 && t4 < p.start + period * 7 / 2);
         // Without a bell the pacer is the plain one.
-        let mut q = Pacer::new(period / 4, None);
+        let mut q = Pacer::new(period / 4, None, SPIN);
         let (t, on, _) = q.wait();
         assert!(!on && t >= q.start + period / 4);
+        // Without the spin (with a haptic thread) no tick starts before its deadline.
+        let mut r = Pacer::new(period / 40, None, Duration::ZERO);
+        for k in 1..=20u32 {
+            let (t, on, _) = r.wait();
+            assert!(!on && t >= r.start + period / 40 * k, "tick {k}");
+            r.keep(t, Duration::ZERO, &mut LoopStats::default());
+        }
     }
 
     /// A rig at the loop's rate whose poses arrive just after each tick started
@@ -992,7 +1019,7 @@ mod tests {
     fn the_schedule_locks_to_a_rig_at_its_rate_but_not_to_a_faster_one() {
         let period = Duration::from_millis(40);
         let bell = Arc::new(Bell::default());
-        let mut p = Pacer::new(period, Some(bell.clone()));
+        let mut p = Pacer::new(period, Some(bell.clone()), SPIN);
         let start = p.start;
         // A pose already waiting starts the first tick at once; then one pose a
         // period, 30 % into each period of the schedule as it started, each just
@@ -1041,7 +1068,7 @@ mod tests {
             "{ticks:?}"
         );
         // Four poses a period: the schedule keeps its own phase.
-        let mut q = Pacer::new(period, Some(bell.clone()));
+        let mut q = Pacer::new(period, Some(bell.clone()), SPIN);
         let deadline0 = q.next;
         for k in 0..10u32 {
             for _ in 0..4 {
@@ -1060,7 +1087,7 @@ mod tests {
     #[test]
     fn misses_after_a_stall_are_the_stalls_and_later_ones_the_loops() {
         let period = Duration::from_millis(1);
-        let mut p = Pacer::new(period, None);
+        let mut p = Pacer::new(period, None, SPIN);
         let mut st = LoopStats::default();
         // A miss with no stall before it: the loop's own.
         let late = |p: &Pacer| p.next + period * 2;

@@ -3,17 +3,46 @@
 
 use anyhow::Context;
 use std::io::IsTerminal;
-use std::path::Path;
+use std::path::PathBuf;
 
-/// Runs the harness `kind` (`palpate bench --help`), writing into `out`.
-pub fn run(
-    kind: &str,
-    out: &Path,
-    quick: bool,
-    cases: &[String],
-    refine: u32,
-    minutes: f64,
-) -> anyhow::Result<()> {
+/// The arguments of `palpate bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// soak (the server on box_8_probes for --minutes, eight probes streamed at 1 kHz by independent Cyclone DDS peers from Python's cyclonedds package, services called, a subscriber coming and going, recording on: memory and misses per minute, then the recording verified by replay), haptic (direct rendering against virtual coupling: a simulated hand and device, delays 0 to 5 ms), latency (pose to wrench over DDS on loopback: a bare echo, the loop, the loop stepping on each pose, the haptic thread at 1 and 4 kHz, with the server's stages), accuracy (with the model error), model (the model error alone: every material and integrator against linear FEM and converged Neo-Hookean), press (the ball's force against depth on refined meshes: mesh against model), stability, speed or record
+    pub kind: String,
+    /// Output folder for CSV and plots.
+    #[arg(long, default_value = "bench-out")]
+    pub out: PathBuf,
+    /// One small point of each (checks the harness; seconds).
+    #[arg(long)]
+    pub quick: bool,
+    /// `model` and `accuracy`: run only this case of the model error (block_six,
+    /// block_five, block_gmsh, block_press, block_compress, organ_sag, organ_press,
+    /// cantilever;
+    /// repeatable).
+    #[arg(long = "case")]
+    pub cases: Vec<String>,
+    /// `press`: also the meshes up to this many times finer than the bundled one
+    /// (1 to 3; each finer reference takes minutes a depth).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=3))]
+    pub refine: u32,
+    /// `soak`: how long the server runs under its peers (minutes; with --quick
+    /// half a minute).
+    #[arg(long, default_value_t = 60.0)]
+    pub minutes: f64,
+}
+
+/// Runs the harness `a.kind` (`palpate bench --help`), writing into `a.out`.
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
+    let BenchArgs {
+        kind,
+        out,
+        quick,
+        cases,
+        refine,
+        minutes,
+    } = a;
+    let (kind, out, cases) = (kind.as_str(), out.as_path(), cases.as_slice());
     use palpate::bench::{accuracy, speed, stability};
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));

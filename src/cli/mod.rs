@@ -1,6 +1,13 @@
-//! The binary's larger commands, one file each (the library's jobs print nothing;
-//! these print their tables through `out!` and `outln!`, which a closed pipe ends
-//! quietly). `main.rs` parses the command line and dispatches.
+//! The binary's commands, one file each: each command's arguments (a clap `Args`
+//! struct or `Subcommand` enum) beside the function that runs it. The library's
+//! jobs print nothing; these print their reports and tables through `out!` and
+//! `outln!`, which a closed pipe ends quietly. `main.rs` parses the command line
+//! and dispatches.
 
 pub mod bench;
+pub mod mcap;
 pub mod mesh;
+pub mod render;
+pub mod replay;
+pub mod serve;
+pub mod simulate;

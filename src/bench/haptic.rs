@@ -1,8 +1,13 @@
 //! `palpate bench haptic`: a simulated hand on a simulated device presses, slides
-//! and releases box_rig's ball on the block, through direct rendering and through
-//! the virtual coupling ([`crate::haptic::coupling`]), with 0 to 5 ms of delay,
-//! three grips on the default device and the normal grip on two devices with less
-//! physical damping (`haptic.csv`, `haptic_map.svg`/`.png`, `haptic_force.svg`/`.png`).
+//! and releases a ball probe on a bundled scene ([`STAGES`]: box_rig's block, and
+//! organ_probe's organ meshed from a label map), through direct rendering and
+//! through the virtual coupling ([`crate::haptic::coupling`]), with 0 to 5 ms of
+//! delay, for a device sampled at 1 kHz (answered by the loop, a force per step)
+//! and at 4 kHz (answered by the haptic thread's local model between steps,
+//! [`crate::haptic::local`]); on the block three grips on the default device and the
+//! normal grip on two devices with less physical damping, on the organ the normal
+//! grip on the three devices (`haptic.csv`, `haptic_map.svg`/`.png` and
+//! `haptic_map_organ.svg`/`.png`, `haptic_force.svg`/`.png`).
 //!
 //! ## The hand and the device
 //! The device's handle and the hand holding it are one mass `m` (0.2 kg) with the
@@ -17,11 +22,21 @@
 //! integrated with 20 substeps per sample (semi-implicit Euler). `F` is the force
 //! the device's motor applies: the simulator's answer to a pose, held from the time
 //! it arrives (`delay` after the pose was sampled) until the next one arrives, and
-//! cut to the device's 3.3 N. The device samples its position every `T` = 1 ms (the
-//! simulator's tick), through an encoder of 0.055 mm resolution.
+//! cut to the device's 3.3 N. The device samples its position every `T` (1 ms, the
+//! simulator's tick, or 0.25 ms), through an encoder of 0.055 mm resolution, and
+//! declares `T` to the coupling (whose gains follow from it).
 //!
-//! The path `x_h`: 0.2 s above the block, down 5 mm (3 mm into it) in 0.4 s, 10 mm
-//! across in 0.6 s, held 0.2 s, up in 0.4 s, 0.2 s above.
+//! **At 1 kHz** each sample is a pose the loop takes at its tick: the session steps
+//! with it and the answer is the step's force (`serve` without `--haptic-rate`).
+//! **At 4 kHz** (`serve --haptic-rate 4000`) each sample is answered at once from
+//! the local model the last step left (its age `tau` since that step), as the
+//! haptic thread does; every fourth sample is also the pose the next step takes,
+//! after it has been answered from the model before (the thread answers a pose as
+//! it arrives, before the loop's tick that takes it).
+//!
+//! The path `x_h`: 0.2 s 2 mm above the point where the ball touches the surface,
+//! down 5 mm (3 mm into it) in 0.4 s, across (10 mm along x on the block, 8 mm
+//! along y on the organ's ridge) in 0.6 s, held 0.2 s, up in 0.4 s, 0.2 s above.
 //!
 //! ## What is reported per run
 //! - **Energy injected** (passivity): the device's work on the hand, its motor's
@@ -47,6 +62,7 @@
 
 use super::plot::{heatmap, lines, Series};
 use super::table::Table;
+use crate::haptic::local::{Answerer, LOCAL_K_MAX};
 use crate::msgs::{Header, Point, Pose, PoseStamped, Quaternion, Time};
 use crate::scene;
 use crate::session::{Event, Session};
@@ -139,6 +155,10 @@ impl Default for Device {
 /// One row of `haptic.csv`.
 #[derive(Debug, Clone)]
 pub struct HapticRow {
+    /// The stage's scene.
+    pub scene: &'static str,
+    /// The device's sample rate (Hz).
+    pub rate_hz: f64,
     /// Rendering.
     pub mode: &'static str,
     /// Grip.
@@ -164,16 +184,54 @@ pub struct HapticRow {
     pub stable: bool,
 }
 
-/// The hand's intended position at `t` (s), and its velocity.
-fn path(t: f64) -> (Vec3, Vec3) {
-    let (x0, z0, z1, dx) = (0.015, 0.030, 0.025, 0.010);
+/// A bundled scene of the map and where on it the hand presses.
+#[derive(Debug, Clone, Copy)]
+pub struct Stage {
+    /// Name (the scene's).
+    pub name: &'static str,
+    /// The scene file, from the checkout's root.
+    pub scene: &'static str,
+    /// Where the ball's centre touches the undeformed surface (m).
+    pub touch: [f64; 3],
+    /// Where the hand slides from there (m).
+    pub slide: [f64; 3],
+    /// The converged reference's substeps and constraint iterations (twice the
+    /// scene's, or more).
+    pub reference: (u32, u32),
+}
+
+/// The block of box_rig (4 mm cells, 5 kPa) and the organ of organ_probe (label 6
+/// of the frog, 8,244 tetrahedra, 5.2 kPa, friction), each pressed 3 mm; on the
+/// organ along the ridge of its top (where the ball touches at 56.4 to 56.8 mm
+/// over the 8 mm, from the mesh's nodes).
+pub const STAGES: [Stage; 2] = [
+    Stage {
+        name: "box_rig",
+        scene: "launch_configs/scenes/box_rig.yaml",
+        touch: [0.015, 0.02, 0.028],
+        slide: [0.010, 0.0, 0.0],
+        reference: (8, 8),
+    },
+    Stage {
+        name: "organ_probe",
+        scene: "launch_configs/scenes/organ_probe.yaml",
+        touch: [-0.008, -0.004, 0.0565],
+        slide: [0.0, 0.008, 0.0],
+        reference: (16, 16),
+    },
+];
+
+/// The hand's intended position at `t` (s) on `stage`, and its velocity.
+fn path(stage: &Stage, t: f64) -> (Vec3, Vec3) {
+    let (touch, slide) = (Vec3::from(stage.touch), Vec3::from(stage.slide));
+    let (z0, z1) = (0.002, -0.003);
     let ramp = |t: f64, a: f64, d: f64| ((t - a) / d).clamp(0.0, 1.0);
-    let x = x0 + dx * ramp(t, 0.6, 0.6);
     let z = z0 + (z1 - z0) * ramp(t, 0.2, 0.4) - (z1 - z0) * ramp(t, 1.4, 0.4);
-    let vx = if (0.6..1.2).contains(&t) {
-        dx / 0.6
+    let x = touch + slide * ramp(t, 0.6, 0.6) + Vec3::z() * z;
+    let vs = if (0.6..1.2).contains(&t) {
+        slide / 0.6
     } else {
-        0.0
+        Vec3::zeros()
     };
     let vz = if (0.2..0.6).contains(&t) {
         (z1 - z0) / 0.4
@@ -182,8 +240,12 @@ fn path(t: f64) -> (Vec3, Vec3) {
     } else {
         0.0
     };
-    (Vec3::new(x, 0.02, z), Vec3::new(vx, 0.0, vz))
+    (x, vs + Vec3::z() * vz)
 }
+
+/// Device sample rates of the map, as multiples of the loop's 1 kHz: 1 (the loop
+/// answers) and 4 (the haptic thread answers).
+pub const RATES: [u32; 2] = [1, 4];
 
 /// Length of the press-slide-release (s).
 pub const SECONDS: f64 = 2.0;
@@ -213,23 +275,69 @@ struct Trace {
     final_work: f64,
 }
 
-fn session(root: &Path, mode: Mode, extra: &[String]) -> anyhow::Result<Session> {
-    let mut o = vec![format!(
-        "tools[0].coupling.enabled={}",
-        mode == Mode::Coupled
-    )];
-    o.extend_from_slice(extra);
-    let sc = scene::load_with(root.join("launch_configs/scenes/box_rig.yaml"), &o)?;
+/// `stage`'s scene for the bench: its tool streamed (a scripted trajectory
+/// removed), coupled or not, the coupling told the device's damping `b` and sample
+/// period; with `reference`, the converged settings.
+fn session(
+    root: &Path,
+    stage: &Stage,
+    mode: Mode,
+    b: f64,
+    period: f64,
+    reference: bool,
+) -> anyhow::Result<Session> {
+    use serde_yaml_ng::{Mapping, Value};
+    let path = root.join(stage.scene);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+    let mut v: Value = serde_yaml_ng::from_str(&text)?;
+    let map = |v: &mut Value, key: &str| -> anyhow::Result<()> {
+        let m = v
+            .as_mapping_mut()
+            .ok_or_else(|| anyhow::anyhow!("{}: not a mapping", path.display()))?;
+        if !m.contains_key(key) {
+            m.insert(key.into(), Value::Mapping(Mapping::new()));
+        }
+        Ok(())
+    };
+    let tool = v
+        .get_mut("tools")
+        .and_then(|t| t.get_mut(0))
+        .ok_or_else(|| anyhow::anyhow!("{}: no tools[0]", path.display()))?;
+    if let Some(m) = tool.as_mapping_mut() {
+        m.remove("trajectory");
+    }
+    map(tool, "coupling")?;
+    let c = &mut tool["coupling"];
+    c["enabled"] = Value::Bool(mode == Mode::Coupled);
+    c["mass"] = 0.02.into();
+    map(c, "device")?;
+    let d = &mut c["device"];
+    d["max_stiffness"] = 1000.0.into();
+    d["max_force"] = 3.3.into();
+    d["damping"] = b.into();
+    d["sample_period"] = period.into();
+    if reference {
+        map(&mut v, "constraints")?;
+        v["solver"]["substeps"] = stage.reference.0.into();
+        v["constraints"]["iterations"] = stage.reference.1.into();
+    }
+    let text = serde_yaml_ng::to_string(&v)?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let sc = scene::from_str(&text, &path.display().to_string(), base)?;
     Ok(Session::new(sc))
 }
 
-/// One press-slide-release through `s` with the hand `grip` on `dev`, forces
-/// arriving `delay` after their pose's sample.
-fn run(mut s: Session, dev: &Device, grip: Grip, delay: f64) -> Trace {
+/// One press-slide-release on `stage` through `s` with the hand `grip` on `dev`,
+/// sampled `rate` times a step (module docs), forces arriving `delay` after their
+/// pose's sample.
+fn run(mut s: Session, stage: &Stage, dev: &Device, grip: Grip, delay: f64, rate: u32) -> Trace {
     let dt = s.sc.sim.params.dt;
-    let n = (SECONDS / dt).round() as usize;
-    let h = dt / dev.substeps as f64;
-    let (mut x, _) = path(0.0);
+    let period = dt / rate as f64;
+    let n = (SECONDS / dt).round() as usize * rate as usize;
+    let substeps = (dev.substeps / rate).max(1);
+    let h = period / substeps as f64;
+    let (mut x, _) = path(stage, 0.0);
     let mut v = Vec3::zeros();
     let mut queue: VecDeque<(f64, Vec3)> = VecDeque::new();
     let mut applied = Vec3::zeros();
@@ -240,18 +348,33 @@ fn run(mut s: Session, dev: &Device, grip: Grip, delay: f64) -> Trace {
         injected: 0.0,
         final_work: 0.0,
     };
+    // The haptic thread's state (rate > 1): the last step's model and its time.
+    let mut answerer = Answerer::default();
+    let (mut model, mut made) = (s.local_model(0, LOCAL_K_MAX), 0.0);
     let q = dev.quantum;
     for i in 0..n {
-        let t = i as f64 * dt;
+        let t = i as f64 * period;
         let measured = x.map(|c| (c / q).round() * q);
-        s.apply(&Event::Pose(0, pose_msg(&measured, t)));
-        s.step();
-        let w = s.wrench(0).wrench.force;
-        let f = Vec3::new(w.x, w.y, w.z);
+        let msg = pose_msg(&measured, t);
+        let f = if rate == 1 {
+            s.apply(&Event::Pose(0, msg));
+            s.step();
+            let w = s.wrench(0).wrench.force;
+            Vec3::new(w.x, w.y, w.z)
+        } else {
+            let a = answerer.answer(&model, s.tick, t - made, &msg, "probe");
+            if i % rate as usize == 0 {
+                s.apply(&Event::Pose(0, msg));
+                s.step();
+                (model, made) = (s.local_model(0, LOCAL_K_MAX), t);
+            }
+            let w = a.wrench.force;
+            Vec3::new(w.x, w.y, w.z)
+        };
         tr.x.push(x);
         tr.f.push(f);
         queue.push_back((t + delay, f));
-        for k in 0..dev.substeps {
+        for k in 0..substeps {
             let tau = t + k as f64 * h;
             while queue.front().is_some_and(|(at, _)| *at <= tau + 1e-12) {
                 applied = queue.pop_front().map(|(_, f)| f).unwrap_or(applied);
@@ -261,7 +384,7 @@ fn run(mut s: Session, dev: &Device, grip: Grip, delay: f64) -> Trace {
             } else {
                 applied
             };
-            let (xh, vh) = path(tau);
+            let (xh, vh) = path(stage, tau);
             let acc = (grip.stiffness * (xh - x) + grip.damping * (vh - v) - dev.damping * v + fa)
                 / dev.mass;
             v += acc * h;
@@ -277,14 +400,10 @@ fn run(mut s: Session, dev: &Device, grip: Grip, delay: f64) -> Trace {
     tr
 }
 
-/// The converged simulation's force along `path` (direct rendering, 8 substeps,
-/// twice the iterations).
-fn reference(root: &Path, path: &[Vec3]) -> anyhow::Result<Vec<Vec3>> {
-    let o = [
-        "solver.substeps=8".to_string(),
-        "constraints.iterations=8".to_string(),
-    ];
-    let mut s = session(root, Mode::Direct, &o)?;
+/// The converged simulation's force along `path` (sampled every step; direct
+/// rendering, the stage's reference substeps and iterations).
+fn reference(root: &Path, stage: &Stage, path: &[Vec3]) -> anyhow::Result<Vec<Vec3>> {
+    let mut s = session(root, stage, Mode::Direct, 0.5, 1e-3, true)?;
     let dt = s.sc.sim.params.dt;
     let mut out = Vec::with_capacity(path.len());
     for (i, x) in path.iter().enumerate() {
@@ -308,19 +427,51 @@ pub fn rms_above(y: &[f64], dt: f64, cut: f64) -> f64 {
     let mut p = 0.0;
     for k in k0.max(1)..n.div_ceil(2) {
         let w = -2.0 * std::f64::consts::PI * k as f64 / n as f64;
+        // The twiddle e^{i w j} by a rotation a sample, set exactly every 256.
+        let (sr, si) = (w.cos(), w.sin());
         let (mut re, mut im) = (0.0, 0.0);
+        let (mut zr, mut zi) = (1.0f64, 0.0f64);
         for (j, v) in y.iter().enumerate() {
-            let a = w * j as f64;
-            re += (v - mean) * a.cos();
-            im += (v - mean) * a.sin();
+            if j % 256 == 0 {
+                let a = w * j as f64;
+                (zr, zi) = (a.cos(), a.sin());
+            }
+            re += (v - mean) * zr;
+            im += (v - mean) * zi;
+            (zr, zi) = (zr * sr - zi * si, zr * si + zi * sr);
         }
         p += re * re + im * im;
     }
     (2.0 * p).sqrt() / n as f64
 }
 
-/// The runs: both renderings, every grip, delays 0 to 5 ms (`quick`: the normal
-/// grip at 0 and 2 ms); the force error for the normal grip.
+/// What runs on `stage`: (grip, device damping) cases and delays (s).
+fn plan(stage: &Stage, quick: bool) -> (Vec<(Grip, f64)>, Vec<f64>) {
+    let organ = stage.name != STAGES[0].name;
+    let cases: Vec<(Grip, f64)> = if quick {
+        vec![(GRIPS[1], 0.5)]
+    } else if organ {
+        std::iter::once(0.5)
+            .chain(DAMPINGS)
+            .map(|b| (GRIPS[1], b))
+            .collect()
+    } else {
+        let mut c: Vec<(Grip, f64)> = GRIPS.iter().map(|g| (*g, 0.5)).collect();
+        c.extend(DAMPINGS.iter().map(|b| (GRIPS[1], *b)));
+        c
+    };
+    let delays: Vec<f64> = match (quick, organ) {
+        (true, true) => vec![0.0],
+        (true, false) => vec![0.0, 0.002],
+        (false, true) => vec![0.0, 0.002, 0.005],
+        (false, false) => (0..=5).map(|d| d as f64 * 1e-3).collect(),
+    };
+    (cases, delays)
+}
+
+/// The runs: on each stage, both renderings at both device rates, the stage's
+/// cases and delays ([`plan`]; `quick`: the normal grip on the default device at
+/// 0 and 2 ms on the block, 0 ms on the organ); the force error for the normal grip.
 pub fn run_all(
     root: &Path,
     out: &Path,
@@ -328,98 +479,150 @@ pub fn run_all(
     progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<Vec<HapticRow>> {
     let dev = Device::default();
-    let delays: Vec<f64> = if quick {
-        vec![0.0, 0.002]
-    } else {
-        (0..=5).map(|d| d as f64 * 1e-3).collect()
-    };
-    // Each grip on the default device (b = 0.5 N s/m), and the normal grip on
-    // devices with less physical damping (the coupling is told each device's `b`).
-    let cases: Vec<(Grip, f64)> = if quick {
-        vec![(GRIPS[1], 0.5)]
-    } else {
-        let mut c: Vec<(Grip, f64)> = GRIPS.iter().map(|g| (*g, 0.5)).collect();
-        c.extend(DAMPINGS.iter().map(|b| (GRIPS[1], *b)));
-        c
-    };
     let mut rows = Vec::new();
     let mut traces: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    for mode in [Mode::Direct, Mode::Coupled] {
-        for (grip, b) in &cases {
-            for &delay in &delays {
-                let e = [format!("tools[0].coupling.device.damping={b}")];
-                let s = session(root, mode, &e)?;
-                let dev = Device { damping: *b, ..dev };
-                let dt = s.sc.sim.params.dt;
-                let tr = run(s, &dev, *grip, delay);
-                let fz: Vec<f64> = tr.f.iter().map(|f| f.z).collect();
-                let hf = rms_above(&fz, dt, 30.0);
-                let contact: Vec<f64> =
-                    tr.f.iter()
-                        .map(|f| f.norm())
-                        .filter(|f| *f > 1e-3)
-                        .collect();
-                let mean_c = if contact.is_empty() {
-                    0.0
-                } else {
-                    contact.iter().sum::<f64>() / contact.len() as f64
-                };
-                let max_force = tr.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
-                let force_error = if grip.name == "normal" {
-                    let r = reference(root, &tr.x)?;
-                    let peak = r.iter().map(|f| f.norm()).fold(0.0, f64::max).max(1e-9);
-                    let ms =
-                        tr.f.iter()
-                            .zip(&r)
-                            .map(|(a, b)| (a - b).norm_squared())
-                            .sum::<f64>()
-                            / r.len() as f64;
-                    if delay == 0.0 && *b == 0.5 {
-                        traces.push((
-                            format!("{} (0 ms)", mode.name()),
-                            fz.iter()
-                                .enumerate()
-                                .map(|(i, f)| (i as f64 * dt, *f))
-                                .collect(),
-                        ));
-                        if mode == Mode::Direct {
-                            traces.push((
-                                "converged simulation".into(),
-                                r.iter()
-                                    .enumerate()
-                                    .map(|(i, f)| (i as f64 * dt, f.z))
-                                    .collect(),
-                            ));
-                        }
+    for stage in &STAGES {
+        let (cases, delays) = plan(stage, quick);
+        let first = rows.len();
+        let mut row_labels = Vec::new();
+        for rate in RATES {
+            for mode in [Mode::Direct, Mode::Coupled] {
+                for (grip, b) in &cases {
+                    row_labels.push(format!(
+                        "{} kHz, {}, {} grip, b = {b} N s/m",
+                        rate,
+                        mode.name(),
+                        grip.name
+                    ));
+                    for &delay in &delays {
+                        let period = 1e-3 / rate as f64;
+                        let s = session(root, stage, mode, *b, period, false)?;
+                        let dev = Device { damping: *b, ..dev };
+                        let tr = run(s, stage, &dev, *grip, delay, rate);
+                        let fz: Vec<f64> = tr.f.iter().map(|f| f.z).collect();
+                        let hf = rms_above(&fz, period, 30.0);
+                        let contact: Vec<f64> =
+                            tr.f.iter()
+                                .map(|f| f.norm())
+                                .filter(|f| *f > 1e-3)
+                                .collect();
+                        let mean_c = if contact.is_empty() {
+                            0.0
+                        } else {
+                            contact.iter().sum::<f64>() / contact.len() as f64
+                        };
+                        let max_force = tr.f.iter().map(|f| f.norm()).fold(0.0, f64::max);
+                        let force_error = if grip.name == "normal" {
+                            // Against the converged simulation at the steps' samples.
+                            let every = rate as usize;
+                            let xs: Vec<Vec3> = tr.x.iter().step_by(every).copied().collect();
+                            let fs: Vec<Vec3> = tr.f.iter().step_by(every).copied().collect();
+                            let r = reference(root, stage, &xs)?;
+                            let peak = r.iter().map(|f| f.norm()).fold(0.0, f64::max).max(1e-9);
+                            let ms = fs
+                                .iter()
+                                .zip(&r)
+                                .map(|(a, b)| (a - b).norm_squared())
+                                .sum::<f64>()
+                                / r.len() as f64;
+                            if stage.name == STAGES[0].name && delay == 0.0 && *b == 0.5 {
+                                traces.push((
+                                    format!("{}, {rate} kHz (0 ms)", mode.name()),
+                                    fz.iter()
+                                        .enumerate()
+                                        .map(|(i, f)| (i as f64 * period, *f))
+                                        .collect(),
+                                ));
+                                if mode == Mode::Direct && rate == 1 {
+                                    traces.push((
+                                        "converged simulation".into(),
+                                        r.iter()
+                                            .enumerate()
+                                            .map(|(i, f)| (i as f64 * 1e-3, f.z))
+                                            .collect(),
+                                    ));
+                                }
+                            }
+                            ms.sqrt() / peak
+                        } else {
+                            f64::NAN
+                        };
+                        let stable =
+                            tr.injected <= 1e-5 && hf < 0.1 * mean_c && max_force.is_finite();
+                        rows.push(HapticRow {
+                            scene: stage.name,
+                            rate_hz: 1000.0 * rate as f64,
+                            mode: mode.name(),
+                            grip: grip.name,
+                            device_damping: *b,
+                            delay,
+                            injected: tr.injected,
+                            final_work: tr.final_work,
+                            force_error,
+                            hf_rms: hf,
+                            mean_contact_force: mean_c,
+                            max_force,
+                            stable,
+                        });
+                        progress.inc(1);
                     }
-                    ms.sqrt() / peak
-                } else {
-                    f64::NAN
-                };
-                let stable = tr.injected <= 1e-5 && hf < 0.1 * mean_c && max_force.is_finite();
-                rows.push(HapticRow {
-                    mode: mode.name(),
-                    grip: grip.name,
-                    device_damping: *b,
-                    delay,
-                    injected: tr.injected,
-                    final_work: tr.final_work,
-                    force_error,
-                    hf_rms: hf,
-                    mean_contact_force: mean_c,
-                    max_force,
-                    stable,
-                });
-                progress.inc(1);
+                }
             }
         }
+        // The stage's map: a row per rate, rendering and case, a column per delay
+        // (the rows were run in that order).
+        let col_labels: Vec<String> = delays
+            .iter()
+            .map(|d| format!("{:.0} ms", d * 1e3))
+            .collect();
+        let cells: Vec<Vec<usize>> = rows[first..]
+            .chunks(delays.len())
+            .map(|chunk| {
+                chunk
+                    .iter()
+                    .map(
+                        |r| match (r.injected > 1e-5, r.hf_rms >= 0.1 * r.mean_contact_force) {
+                            (false, false) => 0,
+                            (false, true) => 1,
+                            (true, false) => 2,
+                            (true, true) => 3,
+                        },
+                    )
+                    .collect()
+            })
+            .collect();
+        let stem = if stage.name == STAGES[0].name {
+            "haptic_map".to_string()
+        } else {
+            "haptic_map_organ".to_string()
+        };
+        heatmap(
+            &out.join(stem),
+            &format!(
+                "press-slide-release on {}: where the rendering is stable",
+                stage.name
+            ),
+            "delay from pose to force",
+            "device rate, rendering, grip",
+            &col_labels,
+            &row_labels,
+            &cells,
+            &[
+                ("stable", RGBColor(44, 160, 44)),
+                ("oscillates (>30 Hz)", RGBColor(255, 187, 120)),
+                ("injects energy", RGBColor(214, 39, 40)),
+                ("both", RGBColor(120, 20, 20)),
+            ],
+        )?;
     }
     let mut w = Table::create(
         &out.join("haptic.csv"),
-        "mode,grip,device_damping_Ns_per_m,delay_ms,injected_uJ,final_work_mJ,force_error,hf_rms_N,mean_contact_force_N,max_force_N,stable",
+        "scene,rate_hz,mode,grip,device_damping_Ns_per_m,delay_ms,injected_uJ,final_work_mJ,force_error,hf_rms_N,mean_contact_force_N,max_force_N,stable",
     )?;
     for r in &rows {
         w.row([
+            r.scene.to_string(),
+            format!("{:.0}", r.rate_hz),
             r.mode.to_string(),
             r.grip.to_string(),
             r.device_damping.to_string(),
@@ -434,60 +637,13 @@ pub fn run_all(
         ])?;
     }
     w.finish()?;
-    // The map: a row per rendering and grip, a column per delay.
-    let col_labels: Vec<String> = delays
-        .iter()
-        .map(|d| format!("{:.0} ms", d * 1e3))
-        .collect();
-    // Rows were run in that order: rendering, grip, then delay.
-    let mut row_labels = Vec::new();
-    for mode in [Mode::Direct, Mode::Coupled] {
-        for (grip, b) in &cases {
-            row_labels.push(format!(
-                "{}, {} grip, b = {b} N s/m",
-                mode.name(),
-                grip.name
-            ));
-        }
-    }
-    let cells: Vec<Vec<usize>> = rows
-        .chunks(delays.len())
-        .map(|chunk| {
-            chunk
-                .iter()
-                .map(
-                    |r| match (r.injected > 1e-5, r.hf_rms >= 0.1 * r.mean_contact_force) {
-                        (false, false) => 0,
-                        (false, true) => 1,
-                        (true, false) => 2,
-                        (true, true) => 3,
-                    },
-                )
-                .collect()
-        })
-        .collect();
-    heatmap(
-        &out.join("haptic_map"),
-        "press-slide-release on box_rig: where the rendering is stable",
-        "delay from pose to force",
-        "rendering, grip",
-        &col_labels,
-        &row_labels,
-        &cells,
-        &[
-            ("stable", RGBColor(44, 160, 44)),
-            ("oscillates (>30 Hz)", RGBColor(255, 187, 120)),
-            ("injects energy", RGBColor(214, 39, 40)),
-            ("both", RGBColor(120, 20, 20)),
-        ],
-    )?;
     let series: Vec<Series> = traces
         .into_iter()
         .map(|(name, points)| Series { name, points })
         .collect();
     lines(
         &out.join("haptic_force"),
-        "force sent to the device (normal grip, no delay)",
+        "force sent to the device on box_rig (normal grip, no delay)",
         "time (s)",
         "F_z (N)",
         &series,
@@ -497,11 +653,13 @@ pub fn run_all(
 
 /// Runs of [`run_all`].
 pub fn count(quick: bool) -> usize {
-    if quick {
-        4
-    } else {
-        2 * (GRIPS.len() + DAMPINGS.len()) * 6
-    }
+    STAGES
+        .iter()
+        .map(|st| {
+            let (c, d) = plan(st, quick);
+            RATES.len() * 2 * c.len() * d.len()
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -520,5 +678,30 @@ mod tests {
             .collect();
         let r = rms_above(&y, dt, 30.0);
         assert!((r - 0.1 / 2f64.sqrt()).abs() < 1e-6, "{r}");
+    }
+
+    /// On a device with little damping (b = 0.02 N s/m) and 5 ms of delay, sampled
+    /// at 4 kHz and answered from the haptic thread's local model: direct rendering
+    /// gives the hand energy (Colgate's bound broken), the coupling, whose gains
+    /// follow from the device's b and period, gives it none.
+    #[test]
+    fn at_4_khz_the_coupling_is_passive_where_direct_rendering_is_not() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let stage = &STAGES[0];
+        let dev = Device {
+            damping: 0.02,
+            ..Device::default()
+        };
+        let mut injected = Vec::new();
+        for mode in [Mode::Direct, Mode::Coupled] {
+            let s = session(root, stage, mode, dev.damping, 2.5e-4, false).unwrap();
+            let tr = run(s, stage, &dev, GRIPS[1], 0.005, 4);
+            assert_eq!(tr.f.len(), 8000);
+            let pressed = tr.f.iter().map(|f| f.z).fold(0.0, f64::max);
+            assert!(pressed > 0.05, "{mode:?}: the press is felt ({pressed} N)");
+            injected.push(tr.injected);
+        }
+        assert!(injected[0] > 2e-5, "direct: {} J", injected[0]);
+        assert!(injected[1] <= 0.0, "coupled: {} J", injected[1]);
     }
 }

@@ -356,14 +356,16 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             let b = bar(haptic::count(quick) as u64);
             let rows = haptic::run_all(&root, out, quick, &b)?;
             b.finish_and_clear();
-            outln!("press-slide-release on box_rig, simulated hand and device (haptic.csv)");
+            outln!("press-slide-release, simulated hand and device (haptic.csv)");
             outln!(
-                "{:<9} {:<7} {:>6} {:>6} {:>12} {:>12} {:>10} {:>9} {:>10} {:>9} {:>7}",
-                "render", "grip", "b Ns/m", "delay", "injected uJ", "final W mJ", "F error", "HF N", "mean F N", "max F N", "stable"
+                "{:<12} {:>5} {:<9} {:<7} {:>6} {:>6} {:>12} {:>12} {:>10} {:>9} {:>10} {:>9} {:>7}",
+                "scene", "kHz", "render", "grip", "b Ns/m", "delay", "injected uJ", "final W mJ", "F error", "HF N", "mean F N", "max F N", "stable"
             );
             for r in &rows {
                 outln!(
-                    "{:<9} {:<7} {:>6.2} {:>4.0}ms {:>12.3} {:>12.4} {:>10.4} {:>9.5} {:>10.4} {:>9.4} {:>7}",
+                    "{:<12} {:>5.0} {:<9} {:<7} {:>6.2} {:>4.0}ms {:>12.3} {:>12.4} {:>10.4} {:>9.5} {:>10.4} {:>9.4} {:>7}",
+                    r.scene,
+                    r.rate_hz * 1e-3,
                     r.mode,
                     r.grip,
                     r.device_damping,

@@ -82,23 +82,60 @@ pub const LOCAL_K_MAX: f64 = 1000.0;
 /// Poses further apart than this (s, by their stamps) give the device no velocity.
 pub const VELOCITY_GAP: f64 = 0.1;
 
-/// One tool's answers, in the order of its poses: keeps the last answered position
-/// and stamp for the device's velocity.
+/// The device's velocity is the difference over at least this long (s): an
+/// encoder's step over one 4 kHz sample is 0.22 m/s of velocity on a 0.055 mm
+/// encoder, which the coupling's damping would send to the hand as buzz (0.019 N
+/// above 30 Hz in `palpate bench haptic`); over 1 ms it is a quarter of that, the
+/// same as at 1 kHz, for half a millisecond of lag.
+pub const VELOCITY_WINDOW: f64 = 1e-3;
+
+/// Answered poses kept for the velocity's window (enough for 1 ms at 15 kHz).
+const HISTORY: usize = 16;
+
+/// One tool's answers, in the order of its poses: keeps the last answered positions
+/// and stamps for the device's velocity (a fixed ring: no allocation per pose).
 #[derive(Debug, Clone, Default)]
 pub struct Answerer {
-    last: Option<(Vec3, f64)>,
+    ring: [(Vec3, f64); HISTORY],
+    /// Poses in the ring (at most [`HISTORY`]); the newest is at `(next - 1) % HISTORY`.
+    len: usize,
+    next: usize,
 }
 
 impl Answerer {
     /// The device's velocity at position `x` and stamp time `t` (s): the backward
-    /// difference to the previous answered pose (zero for the first, for a stamp
-    /// not after it, or after a gap of [`VELOCITY_GAP`] or more); remembers `(x, t)`.
+    /// difference to the newest answered pose at least [`VELOCITY_WINDOW`] older
+    /// (or, if none is, the oldest kept), over the poses of the last
+    /// [`VELOCITY_GAP`]; zero for the first pose, for a stamp not after the
+    /// previous one (which also starts the history afresh), or after a gap.
+    /// Remembers `(x, t)`.
     pub fn velocity(&mut self, x: Vec3, t: f64) -> Vec3 {
-        let v = match self.last {
-            Some((x0, t0)) if t > t0 && t - t0 < VELOCITY_GAP => (x - x0) / (t - t0),
-            _ => Vec3::zeros(),
+        let newest = |k: usize| self.ring[(self.next + HISTORY - 1 - k) % HISTORY];
+        let fresh = self.len > 0 && {
+            let (_, t0) = newest(0);
+            t > t0 && t - t0 < VELOCITY_GAP
         };
-        self.last = Some((x, t));
+        let mut v = Vec3::zeros();
+        if fresh {
+            let mut base = newest(0);
+            for k in 0..self.len {
+                let (xk, tk) = newest(k);
+                if t - tk >= VELOCITY_GAP {
+                    break;
+                }
+                base = (xk, tk);
+                // (A nanosecond short counts: stamps 1 ms apart in floating point.)
+                if t - tk >= VELOCITY_WINDOW - 1e-9 {
+                    break;
+                }
+            }
+            v = (x - base.0) / (t - base.1);
+        } else {
+            self.len = 0;
+        }
+        self.ring[self.next] = (x, t);
+        self.next = (self.next + 1) % HISTORY;
+        self.len = (self.len + 1).min(HISTORY);
         v
     }
 
@@ -173,5 +210,37 @@ mod tests {
         assert!((deeper.z - 0.3).abs() < 1e-12);
         let out = m.force(&Vec3::new(0.0, 0.0, 0.03), &Vec3::zeros(), 0.0);
         assert_eq!(out, Vec3::zeros());
+    }
+
+    /// At 4 kHz the velocity is the difference over 1 ms (four samples), at 1 kHz
+    /// over one sample; an encoder step is then a quarter of the velocity noise it
+    /// would be over one 4 kHz sample. A gap or a stamp going back starts afresh.
+    #[test]
+    fn the_velocity_is_a_difference_over_a_millisecond() {
+        let mut a = Answerer::default();
+        let at = |k: u32| k as f64 * 2.5e-4;
+        // Moving at 0.1 m/s along x, sampled at 4 kHz.
+        let x = |k: u32| Vec3::new(0.1 * at(k), 0.0, 0.0);
+        assert_eq!(a.velocity(x(0), at(0)), Vec3::zeros());
+        for k in 1..40 {
+            let v = a.velocity(x(k), at(k));
+            assert!((v.x - 0.1).abs() < 1e-9, "{k}: {v}");
+        }
+        // One encoder step of 0.055 mm at sample 40: over 1 ms, 0.055 m/s, not 0.22.
+        let step = Vec3::new(5.5e-5, 0.0, 0.0);
+        let v = a.velocity(x(40) + step, at(40));
+        assert!((v.x - 0.1 - 0.055).abs() < 1e-9, "{v}");
+        // At 1 kHz, the previous sample is already 1 ms back.
+        let mut b = Answerer::default();
+        b.velocity(Vec3::zeros(), 0.0);
+        b.velocity(Vec3::new(1e-4, 0.0, 0.0), 1e-3);
+        let v = b.velocity(Vec3::new(3e-4, 0.0, 0.0), 2e-3);
+        assert!((v.x - 0.2).abs() < 1e-9, "{v}");
+        // A stamp that goes back, and a gap of VELOCITY_GAP: no velocity.
+        assert_eq!(b.velocity(Vec3::zeros(), 1e-3), Vec3::zeros());
+        assert_eq!(b.velocity(Vec3::x(), 1e-3 + VELOCITY_GAP), Vec3::zeros());
+        // And after the gap the new history only.
+        let v = b.velocity(Vec3::x() * 1.001, 2e-3 + VELOCITY_GAP);
+        assert!((v.x - 1.0).abs() < 1e-6, "{v}");
     }
 }

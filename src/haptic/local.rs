@@ -82,10 +82,10 @@ pub const LOCAL_K_MAX: f64 = 1000.0;
 /// Poses further apart than this (s, by their stamps) give the device no velocity.
 pub const VELOCITY_GAP: f64 = 0.1;
 
-/// The device's velocity is the difference over at least this long (s): an
-/// encoder's step over one 4 kHz sample is 0.22 m/s of velocity on a 0.055 mm
-/// encoder, which the coupling's damping would send to the hand as buzz (0.019 N
-/// above 30 Hz in `palpate bench haptic`); over 1 ms it is a quarter of that, the
+/// The device's velocity is the difference over at least this long (s): one step
+/// of a 0.055 mm encoder over one 4 kHz sample is 0.22 m/s of velocity, which the
+/// coupling's damping would send to the hand as force steps (0.04 N at the 0.19
+/// N s/m of a 4 kHz device with b = 0.5); over 1 ms it is a quarter of that, the
 /// same as at 1 kHz, for half a millisecond of lag.
 pub const VELOCITY_WINDOW: f64 = 1e-3;
 

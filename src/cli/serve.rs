@@ -38,7 +38,9 @@ pub struct ServeArgs {
     pub mesh_rate: f64,
     /// Answer each streamed tool's poses from a haptic thread, each as it arrives,
     /// from the local model of the last step (refreshed at least at this rate,
-    /// 1000 to 4000 Hz), instead of once a tick.
+    /// 1000 to 4000 Hz), instead of once a tick. As root (or with CAP_SYS_NICE) the
+    /// thread has real-time priority above the loop's, and the loop sleeps to its
+    /// deadlines instead of spinning before them.
     #[arg(long)]
     pub haptic_rate: Option<f64>,
     /// Start a tick's step as soon as a streamed pose arrives in its period

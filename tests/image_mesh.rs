@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, Rotation3};
 use palpate::mesh::image::{
     self,
-    mesher::{mesh_label, MeshOptions, Method},
+    mesher::{mesh_label, LevelSetKind, MeshOptions, Method},
     ImageError,
 };
 use palpate::mesh::{quality, Vec3};
@@ -518,7 +518,6 @@ fn real_aal_atlas_nifti() {
     // At the voxel edge, the consistent level set keeps the one-voxel features the
     // smoothing erases: every face of the label within a voxel of the mesh (0.49 on
     // both), where the smoothed field leaves faces 1.7 and 2.4 voxels off.
-    use palpate::mesh::image::mesher::LevelSetKind;
     let img = image::read(&p, None).unwrap();
     for label in [37, 71] {
         let run = |level_set| {
@@ -699,13 +698,12 @@ fn bundled_inclusion_label_map_meshes_to_the_bundled_mesh() {
 /// moved to improve an element).
 #[test]
 fn stuffing_follows_the_sphere_on_anisotropic_voxels() {
-    use palpate::mesh::image::mesher::LevelSetKind;
     for level_set in [LevelSetKind::Gaussian, LevelSetKind::Consistent] {
         sphere_on_anisotropic_voxels(level_set);
     }
 }
 
-fn sphere_on_anisotropic_voxels(level_set: palpate::mesh::image::mesher::LevelSetKind) {
+fn sphere_on_anisotropic_voxels(level_set: LevelSetKind) {
     let (n, sp, r) = ([40usize, 40, 14], [0.5e-3, 0.5e-3, 1.5e-3], 6e-3);
     let centre = Vec3::new(10e-3, 10e-3, 10.5e-3);
     let mut labels = vec![0i64; n[0] * n[1] * n[2]];
@@ -774,8 +772,8 @@ fn sphere_on_anisotropic_voxels(level_set: palpate::mesh::image::mesher::LevelSe
     );
     assert!(rep.volume_error.abs() < 0.005, "{}", rep.volume_error);
     let bound = match level_set {
-        palpate::mesh::image::mesher::LevelSetKind::Gaussian => 0.5e-3,
-        palpate::mesh::image::mesher::LevelSetKind::Consistent => 0.6e-3,
+        LevelSetKind::Gaussian => 0.5e-3,
+        LevelSetKind::Consistent => 0.6e-3,
     };
     assert!(
         mean < 0.15e-3 && max < bound,

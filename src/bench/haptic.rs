@@ -198,6 +198,17 @@ pub struct Stage {
     /// The converged reference's substeps and constraint iterations (twice the
     /// scene's, or more).
     pub reference: (u32, u32),
+    /// Every grip on the default device (else the normal grip only), besides the
+    /// normal grip on the less damped [`DAMPINGS`].
+    pub every_grip: bool,
+    /// The delays of the map (ms).
+    pub delays_ms: &'static [u32],
+    /// The delays of `--quick` (ms).
+    pub quick_delays_ms: &'static [u32],
+    /// The map's file stem.
+    pub map: &'static str,
+    /// Whether `haptic_force` plots this stage's force (normal grip, no delay).
+    pub force_plot: bool,
 }
 
 /// The block of box_rig (4 mm cells, 5 kPa) and the organ of organ_probe (label 6
@@ -211,6 +222,11 @@ pub const STAGES: [Stage; 2] = [
         touch: [0.015, 0.02, 0.028],
         slide: [0.010, 0.0, 0.0],
         reference: (8, 8),
+        every_grip: true,
+        delays_ms: &[0, 1, 2, 3, 4, 5],
+        quick_delays_ms: &[0, 2],
+        map: "haptic_map",
+        force_plot: true,
     },
     Stage {
         name: "organ_probe",
@@ -218,6 +234,11 @@ pub const STAGES: [Stage; 2] = [
         touch: [-0.008, -0.004, 0.0565],
         slide: [0.0, 0.008, 0.0],
         reference: (16, 16),
+        every_grip: false,
+        delays_ms: &[0, 2, 5],
+        quick_delays_ms: &[0],
+        map: "haptic_map_organ",
+        force_plot: false,
     },
 ];
 
@@ -286,20 +307,11 @@ fn session(
     period: f64,
     reference: bool,
 ) -> anyhow::Result<Session> {
-    use serde_yaml_ng::{Mapping, Value};
+    use serde_yaml_ng::Value;
     let path = root.join(stage.scene);
     let text = std::fs::read_to_string(&path)
         .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
     let mut v: Value = serde_yaml_ng::from_str(&text)?;
-    let map = |v: &mut Value, key: &str| -> anyhow::Result<()> {
-        let m = v
-            .as_mapping_mut()
-            .ok_or_else(|| anyhow::anyhow!("{}: not a mapping", path.display()))?;
-        if !m.contains_key(key) {
-            m.insert(key.into(), Value::Mapping(Mapping::new()));
-        }
-        Ok(())
-    };
     let tool = v
         .get_mut("tools")
         .and_then(|t| t.get_mut(0))
@@ -307,25 +319,56 @@ fn session(
     if let Some(m) = tool.as_mapping_mut() {
         m.remove("trajectory");
     }
-    map(tool, "coupling")?;
-    let c = &mut tool["coupling"];
-    c["enabled"] = Value::Bool(mode == Mode::Coupled);
-    c["mass"] = 0.02.into();
-    map(c, "device")?;
-    let d = &mut c["device"];
-    d["max_stiffness"] = 1000.0.into();
-    d["max_force"] = 3.3.into();
-    d["damping"] = b.into();
-    d["sample_period"] = period.into();
+    let put = |v: &mut Value, keys: &[&str], x: Value| {
+        set(v, keys, x).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    };
+    let device = |k: &'static str| ["coupling", "device", k];
+    put(
+        tool,
+        &["coupling", "enabled"],
+        Value::Bool(mode == Mode::Coupled),
+    )?;
+    put(tool, &["coupling", "mass"], 0.02.into())?;
+    put(tool, &device("max_stiffness"), 1000.0.into())?;
+    put(tool, &device("max_force"), 3.3.into())?;
+    put(tool, &device("damping"), b.into())?;
+    put(tool, &device("sample_period"), period.into())?;
     if reference {
-        map(&mut v, "constraints")?;
-        v["solver"]["substeps"] = stage.reference.0.into();
-        v["constraints"]["iterations"] = stage.reference.1.into();
+        put(&mut v, &["solver", "substeps"], stage.reference.0.into())?;
+        put(
+            &mut v,
+            &["constraints", "iterations"],
+            stage.reference.1.into(),
+        )?;
     }
     let text = serde_yaml_ng::to_string(&v)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let sc = scene::from_str(&text, &path.display().to_string(), base)?;
     Ok(Session::new(sc))
+}
+
+/// Sets `keys` under `v` to `x`, making the mappings on the way that are missing;
+/// an error names the key that holds something else than a mapping.
+fn set(v: &mut serde_yaml_ng::Value, keys: &[&str], x: serde_yaml_ng::Value) -> anyhow::Result<()> {
+    use serde_yaml_ng::{Mapping, Value};
+    let (last, up) = keys.split_last().ok_or_else(|| anyhow::anyhow!("no key"))?;
+    let mut at = v;
+    let name = |ks: &[&str]| match ks {
+        [] => "the top level".to_string(),
+        _ => ks.join("."),
+    };
+    for (i, k) in up.iter().enumerate() {
+        let m = at
+            .as_mapping_mut()
+            .ok_or_else(|| anyhow::anyhow!("{}: not a mapping", name(&keys[..i])))?;
+        at = m
+            .entry(Value::from(*k))
+            .or_insert_with(|| Value::Mapping(Mapping::new()));
+    }
+    at.as_mapping_mut()
+        .ok_or_else(|| anyhow::anyhow!("{}: not a mapping", name(up)))?
+        .insert(Value::from(*last), x);
+    Ok(())
 }
 
 /// One press-slide-release on `stage` through `s` with the hand `grip` on `dev`,
@@ -445,27 +488,27 @@ pub fn rms_above(y: &[f64], dt: f64, cut: f64) -> f64 {
     (2.0 * p).sqrt() / n as f64
 }
 
-/// What runs on `stage`: (grip, device damping) cases and delays (s).
+/// What runs on `stage`: (grip, device damping) cases and delays (s); `quick`: the
+/// normal grip on the default device at the stage's quick delays.
 fn plan(stage: &Stage, quick: bool) -> (Vec<(Grip, f64)>, Vec<f64>) {
-    let organ = stage.name != STAGES[0].name;
+    let grips: &[Grip] = if stage.every_grip {
+        &GRIPS
+    } else {
+        &GRIPS[1..2]
+    };
     let cases: Vec<(Grip, f64)> = if quick {
         vec![(GRIPS[1], 0.5)]
-    } else if organ {
-        std::iter::once(0.5)
-            .chain(DAMPINGS)
-            .map(|b| (GRIPS[1], b))
-            .collect()
     } else {
-        let mut c: Vec<(Grip, f64)> = GRIPS.iter().map(|g| (*g, 0.5)).collect();
+        let mut c: Vec<(Grip, f64)> = grips.iter().map(|g| (*g, 0.5)).collect();
         c.extend(DAMPINGS.iter().map(|b| (GRIPS[1], *b)));
         c
     };
-    let delays: Vec<f64> = match (quick, organ) {
-        (true, true) => vec![0.0],
-        (true, false) => vec![0.0, 0.002],
-        (false, true) => vec![0.0, 0.002, 0.005],
-        (false, false) => (0..=5).map(|d| d as f64 * 1e-3).collect(),
+    let delays_ms = if quick {
+        stage.quick_delays_ms
+    } else {
+        stage.delays_ms
     };
+    let delays = delays_ms.iter().map(|&d| d as f64 * 1e-3).collect();
     (cases, delays)
 }
 
@@ -525,7 +568,7 @@ pub fn run_all(
                                 .map(|(a, b)| (a - b).norm_squared())
                                 .sum::<f64>()
                                 / r.len() as f64;
-                            if stage.name == STAGES[0].name && delay == 0.0 && *b == 0.5 {
+                            if stage.force_plot && delay == 0.0 && *b == 0.5 {
                                 traces.push((
                                     format!("{}, {rate} kHz (0 ms)", mode.name()),
                                     fz.iter()
@@ -591,13 +634,8 @@ pub fn run_all(
                     .collect()
             })
             .collect();
-        let stem = if stage.name == STAGES[0].name {
-            "haptic_map".to_string()
-        } else {
-            "haptic_map_organ".to_string()
-        };
         heatmap(
-            &out.join(stem),
+            &out.join(stage.map),
             &format!(
                 "press-slide-release on {}: where the rendering is stable",
                 stage.name

@@ -33,7 +33,7 @@ use crate::ros::node::{open_node, serve, spin, LoopStats, ServeOptions};
 use ros2_client::qos::{Durability, History, QosProfile};
 use ros2_client::{MessageTypeName, Name};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -61,6 +61,21 @@ fn qos() -> QosProfile {
         .reliability_best_effort()
         .history(History::KeepLast { depth: 1000 })
         .durability(Durability::Volatile)
+}
+
+/// The stamp of the client's `k`-th pose: 3000 s plus `k` microseconds.
+fn stamp_of(k: u64) -> Time {
+    Time {
+        sec: 3000 + (k / 1_000_000) as i32,
+        nanosec: (k % 1_000_000) as u32 * 1000,
+    }
+}
+
+/// The pose whose stamp [`stamp_of`] made (none for a stamp it cannot make).
+fn pose_of(t: Time) -> Option<u64> {
+    let sec = u64::try_from(t.sec.checked_sub(3000)?).ok()?;
+    (t.nanosec.is_multiple_of(1000) && t.nanosec < 1_000_000_000)
+        .then(|| sec * 1_000_000 + (t.nanosec / 1000) as u64)
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -99,10 +114,7 @@ fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usi
     let rt = spin(&mut node)?;
     let pose = |k: u64, z: f64| PoseStamped {
         header: Header {
-            stamp: Time {
-                sec: 3000 + (k / 1_000_000) as i32,
-                nanosec: (k % 1_000_000) as u32 * 1000,
-            },
+            stamp: stamp_of(k),
             frame_id: "world".into(),
         },
         pose: Pose {
@@ -140,11 +152,7 @@ fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usi
     // takes a core from the server it measures.
     let n = (seconds * rate) as u64;
     let k0 = k;
-    let sent: Arc<Vec<std::sync::atomic::AtomicU64>> = Arc::new(
-        (0..n)
-            .map(|_| std::sync::atomic::AtomicU64::new(0))
-            .collect(),
-    );
+    let sent: Arc<Vec<AtomicU64>> = Arc::new((0..n).map(|_| AtomicU64::new(0)).collect());
     let start = Instant::now();
     let (rtt_tx, rtt_rx) = std::sync::mpsc::channel::<f64>();
     let receiver = {
@@ -155,9 +163,10 @@ fn client(domain: u16, ns: &str, rate: f64, seconds: f64) -> anyhow::Result<(usi
             while let Some(r) = stream.next().await {
                 let now = start.elapsed().as_nanos() as u64;
                 let Ok((w, _)) = r else { continue };
-                let st = w.header.stamp;
-                let k = (st.sec as i64 - 3000) as u64 * 1_000_000 + (st.nanosec / 1000) as u64;
-                let Some(i) = k.checked_sub(k0).filter(|&i| i < n) else {
+                let Some(i) = pose_of(w.header.stamp)
+                    .and_then(|k| k.checked_sub(k0))
+                    .filter(|&i| i < n)
+                else {
                     continue;
                 };
                 // Taken once: a duplicate answer is not timed again.
@@ -370,7 +379,17 @@ fn tail_points(sorted: &[f64]) -> Vec<(f64, f64)> {
 
 #[cfg(test)]
 mod tests {
-    use super::tail_points;
+    use super::{pose_of, stamp_of, tail_points};
+
+    #[test]
+    fn a_poses_stamp_gives_back_its_number() {
+        for k in [0, 1, 999_999, 1_000_000, 123_456_789] {
+            assert_eq!(pose_of(stamp_of(k)), Some(k));
+        }
+        let t = |sec, nanosec| crate::msgs::Time { sec, nanosec };
+        assert_eq!(pose_of(t(2999, 0)), None);
+        assert_eq!(pose_of(t(3000, 1)), None);
+    }
 
     #[test]
     fn the_tail_runs_from_every_answer_to_the_slowest() {

@@ -11,3 +11,13 @@ pub mod render;
 pub mod replay;
 pub mod serve;
 pub mod simulate;
+
+/// Writes a command's JSON report to `path` when one was asked for (`--report`,
+/// `--stats`); an error names the file.
+pub fn write_report(path: Option<&std::path::Path>, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    if let Some(p) = path {
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}

@@ -1,7 +1,6 @@
 //! `palpate replay`: a recording verified bit for bit, a rosbag2 log driving a
 //! scene, or the recorded poses republished over ROS 2 ([`palpate::replay`]).
 
-use anyhow::Context;
 use std::path::PathBuf;
 
 /// The arguments of `palpate replay`.
@@ -131,9 +130,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         }
         let text = serde_json::to_string_pretty(&r)?;
         if let Some(d) = &r.divergence {
-            if let Some(p) = &report {
-                std::fs::write(p, &text).with_context(|| format!("writing {}", p.display()))?;
-            }
+            super::write_report(report.as_deref(), &text)?;
             outln!("{text}");
             anyhow::bail!("replay diverges from the recording at {d}");
         }
@@ -145,9 +142,7 @@ pub fn run(a: ReplayArgs) -> anyhow::Result<()> {
         }
         text
     };
-    if let Some(p) = report {
-        std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
-    }
+    super::write_report(report.as_deref(), &text)?;
     outln!("{text}");
     Ok(())
 }

@@ -1,7 +1,6 @@
 //! `palpate serve`: the ROS 2 node ([`palpate::ros::node`]) from its command line,
 //! its loop statistics printed at exit.
 
-use anyhow::Context;
 use std::path::PathBuf;
 
 /// The arguments of `palpate serve`.
@@ -118,9 +117,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
     };
     let st = palpate::ros::node::serve(&opt)?;
     let text = serde_json::to_string_pretty(&st)?;
-    if let Some(p) = stats {
-        std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
-    }
+    super::write_report(stats.as_deref(), &text)?;
     outln!("{text}");
     Ok(())
 }

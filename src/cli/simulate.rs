@@ -1,7 +1,6 @@
 //! `palpate simulate`: a scene run headless (no DDS), its report printed and
 //! written; frames for ParaView, the force series and a recording on request.
 
-use anyhow::Context;
 use palpate::app::simulate::{self, SimulateOptions};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -66,9 +65,7 @@ pub fn run(a: SimulateArgs) -> anyhow::Result<()> {
     };
     let r = simulate::run(&mut sc, &opt)?;
     let text = serde_json::to_string_pretty(&r)?;
-    if let Some(p) = report {
-        std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
-    }
+    super::write_report(report.as_deref(), &text)?;
     outln!("{text}");
     if !r.finite {
         anyhow::bail!("the simulation produced a non-finite state");

@@ -3,10 +3,11 @@
 //! Threads:
 //! 1. **The loop** (its own OS thread): a fixed-rate timer (sleep to 200 us before
 //!    the deadline, then spin, or with a haptic thread sleep to it; tokio's timers
-//!    have about 1 ms granularity and must not drive it). Each tick drains every tool's pose subscription to its latest
-//!    valid pose (non-blocking), steps the simulation, and hands each tool's wrench
-//!    to the publisher thread through a bounded queue that never blocks the loop (a
-//!    full queue drops the message and counts it). Its phases (pace, inputs,
+//!    have about 1 ms granularity and must not drive it). Each tick drains every
+//!    tool's pose subscription to its latest valid pose (non-blocking), steps the
+//!    simulation, and hands each tool's wrench to the publisher thread through a
+//!    bounded queue that never blocks the loop (a full queue drops the message and
+//!    counts it). Its phases (pace, inputs,
 //!    step, haptic model, publish and record, report, schedule) are in
 //!    [`super::serve_loop`], which talks no DDS.
 //! 2. **The publisher**: publishes what the loop hands it.
@@ -47,8 +48,8 @@
 //! its per-tick wrenches but does not publish them, and the haptic thread records
 //! each answer with what it computed it from (`tool/<name>/haptic`), which `replay
 //! --verify` computes again. As root (or with CAP_SYS_NICE) it runs at real-time
-//! priority above the loop's, so a pose is answered while a step runs. The stages of the path from
-//! pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
+//! priority above the loop's, so a pose is answered while a step runs. The stages
+//! of the path from pose to wrench (arrival to tick, step, hand-off, DDS publish; or arrival to the
 //! haptic thread's publish) are in [`LoopStats`] (`--stats`).
 //!
 //! With `--foxglove [ADDR]` the loop also feeds the live view ([`crate::live`]): a

@@ -8,8 +8,9 @@
 //!    device, so the tick's start need not be exact to a few microseconds (the
 //!    simulated time advances by `dt` a tick regardless), and a real-time thread
 //!    spinning on one of few cores delays the DDS threads that carry the poses and
-//!    wrenches (on the 2-core VM the haptic round trip's p99 0.56 to 0.66 ms with
-//!    the spin, 0.37 to 0.44 ms without, `palpate bench latency`); with `--step-on-pose`, the tick's window opens at the last deadline and the
+//!    wrenches (on the 2-core VM the 4 kHz haptic round trip's p99 0.53 to 0.66 ms
+//!    with the spin, 0.34 to 0.45 ms without, `palpate bench latency`). With
+//!    `--step-on-pose`, the tick's window opens at the last deadline and the
 //!    tick starts as soon as a streamed pose arrives in it (the input tasks ring a
 //!    [`Bell`]), or at the deadline if none does: one step a period still, but a pose
 //!    that arrives mid-period waits microseconds for its step instead of the rest of
@@ -53,7 +54,9 @@
 //! that the node's DDS tasks fill ([`super::node`]), and hands its outputs to a
 //! bounded queue that the publisher thread empties.
 
-use super::node::{set_realtime_priority, Command, LoopStats, MeshOut, Models, Out, Slots};
+use super::node::{
+    set_realtime_priority, Command, LoopStats, MeshOut, Models, Out, Slots, LOOP_PRIORITY,
+};
 use super::stats::{Histogram, Spread};
 use crate::haptic::local::LOCAL_K_MAX;
 use crate::live::{Channel, Frame, LiveMsg, LiveView};
@@ -149,6 +152,7 @@ pub(super) fn run_loop(
     mesh_every: u64,
     rate: f64,
 ) -> LoopStats {
+    // With a haptic thread (it reads the models the loop leaves) no spin.
     let spin = if io.models.is_some() {
         Duration::ZERO
     } else {
@@ -389,7 +393,7 @@ impl Loop {
             s,
             io,
             st: LoopStats {
-                realtime: set_realtime_priority("loop", super::node::LOOP_PRIORITY),
+                realtime: set_realtime_priority("loop", LOOP_PRIORITY),
                 ..Default::default()
             },
             mesh_every,

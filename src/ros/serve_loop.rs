@@ -1034,9 +1034,19 @@ mod tests {
         let rig = std::thread::spawn(move || {
             let mut k = 0u32;
             while !s2.load(Ordering::Relaxed) {
+                // Sleep to 2 ms before the pose's time, then spin to it: a rig whose
+                // wake-up varied by more than the margin would send some poses
+                // earlier than those the schedule locked to (a loaded CI machine's
+                // sleeps vary by a few hundred microseconds), and the check below is
+                // of the schedule, not of the rig's timer.
                 let at = start + period * k + period * 3 / 10;
-                if let Some(d) = at.checked_duration_since(Instant::now()) {
+                if let Some(d) =
+                    at.checked_duration_since(Instant::now() + Duration::from_millis(2))
+                {
                     std::thread::sleep(d);
+                }
+                while Instant::now() < at {
+                    std::hint::spin_loop();
                 }
                 b.ring();
                 k += 1;

@@ -393,9 +393,10 @@ fn real(env: &str) -> PathBuf {
 /// Meshes a real label with the voxel method at the first target edge (its own
 /// volume bound) and with stuffing at every target edge, which must meet issue 13's
 /// aims: volume within 2 % of the label's (it keeps it to 0.5 %), the surface within
-/// a voxel of the label's boundary on average both ways and every surface node within
-/// two, dihedral angles within Labelle and Shewchuk's 10.7 to 164.8 degrees, aspect
-/// ratios at most 4.
+/// a voxel of the label's boundary on average both ways, every surface node within
+/// two voxels of it and every face of it (beyond its thin parts and gaps) within two
+/// of the surface, dihedral angles within Labelle and Shewchuk's 10.7 to 164.8
+/// degrees, aspect ratios at most 4.
 fn check_real(
     path: &Path,
     label: i64,
@@ -405,8 +406,8 @@ fn check_real(
     check_real_within(path, label, edges_mm, max_volume_error, 1.0)
 }
 
-/// [`check_real`] with the bound on the mean distances (voxels); the surface nodes'
-/// largest distance is held to twice it.
+/// [`check_real`] with the bound on the mean distances (voxels); the largest
+/// distances both ways are held to twice it.
 fn check_real_within(
     path: &Path,
     label: i64,
@@ -458,6 +459,9 @@ fn check_real_within(
                 assert!(d.label_to_mesh_mean < max_mean, "{d:?}");
                 assert!(d.mesh_to_label_mean < max_mean, "{d:?}");
                 assert!(d.mesh_to_label_max < 2.0 * max_mean, "{d:?}");
+                // Every face of the label beyond its thin parts and gaps: the local
+                // refinement's tolerance (1.5 voxels) where it could reach it.
+                assert!(d.label_to_mesh_max < 2.0 * max_mean, "{d:?}");
                 out.get_or_insert(q);
             }
         }
@@ -477,18 +481,35 @@ fn real_frog_tissues_vti() {
     }
     check_real(&p, 10, &[Some(3.0), Some(4.0)], 0.05);
     // Thin and branching: the voxel method's repair adds 20 % here; stuffing keeps it.
-    // (At 4 mm, 12 % of it is thinner than the edge and a surface node lies 2.25
-    // voxels from the label, beyond the aim: not checked there. At 3 mm the consistent
-    // level set leaves one lattice node 1.5 slices, 2.25 of the 1 mm voxel edge, off
-    // the label, the smoothed field 1.5: held to 2.4 here.)
-    check_real_within(&p, 15, &[Some(3.0)], 0.25, 1.2);
-    // Graded (3 mm at the surface, up to 9 mm inside): label 10 in a third of the
-    // tetrahedra, the same volume and quality bounds.
+    // (At 4 mm, 12 % of it is thinner than the edge and the mesh at half the edge
+    // already leaves a face 2.2 voxels off, beyond the aim: not checked there.)
+    check_real(&p, 15, &[Some(3.0)], 0.25);
+    // Without the local refinement the lattice at 3 mm cuts across parts of label 8
+    // thicker than the edge: a face of the label 3.1 voxels from the mesh.
+    let (_, rep) = mesh_label(
+        &img,
+        &MeshOptions {
+            target_edge: Some(3e-3),
+            largest_component: true,
+            surface_tolerance: None,
+            ..MeshOptions::new(8)
+        },
+    )
+    .unwrap();
+    assert!(rep.refinement.is_none());
+    assert!(
+        rep.surface_distance.label_to_mesh_max > 2.5,
+        "{:?}",
+        rep.surface_distance
+    );
+    // Graded (3 mm at the surface, up to 9 mm inside), on the lattice's mesh: label 10
+    // in a third of the tetrahedra, the same volume and quality bounds.
     for label in [6, 10] {
         let opt = |max_edge| MeshOptions {
             target_edge: Some(3e-3),
             largest_component: true,
             max_edge,
+            surface_tolerance: None,
             ..MeshOptions::new(label)
         };
         let (u, _) = mesh_label(&img, &opt(None)).unwrap();
@@ -502,6 +523,37 @@ fn real_frog_tissues_vti() {
             "{q:?}"
         );
     }
+    // Graded and refined: the coarsening back from 1.5 mm grows the interior up to
+    // 9 mm in the same pass; fewer tetrahedra than refined alone, the same bounds.
+    let opt = |max_edge| MeshOptions {
+        target_edge: Some(3e-3),
+        largest_component: true,
+        max_edge,
+        ..MeshOptions::new(6)
+    };
+    let (u, ur) = mesh_label(&img, &opt(None)).unwrap();
+    let (g, gr) = mesh_label(&img, &opt(Some(9e-3))).unwrap();
+    let q = quality::stats(&g);
+    eprintln!(
+        "frog label 6 refined, graded 3 to 9 mm: {} tets (refined alone {}), {:?}",
+        g.tets.len(),
+        u.tets.len(),
+        gr.surface_distance
+    );
+    assert!(ur.refinement.is_some() && gr.refinement.is_some());
+    assert!(g.tets.len() * 10 < u.tets.len() * 8);
+    for r in [&ur, &gr] {
+        assert!(r.volume_error.abs() < 0.005, "{}", r.volume_error);
+        assert!(
+            r.surface_distance.label_to_mesh_max < 2.0,
+            "{:?}",
+            r.surface_distance
+        );
+    }
+    assert!(
+        q.min_dihedral_deg >= 10.7 && q.max_aspect_ratio <= 4.0,
+        "{q:?}"
+    );
 }
 
 #[test]
@@ -725,11 +777,15 @@ fn sphere_on_anisotropic_voxels(level_set: LevelSetKind) {
         source: "anisotropic ball".into(),
     };
     let h = 1.2e-3;
+    // The lattice itself, unrefined: on these voxels the label's 1.5 mm staircase is
+    // 2.3 in-plane voxels from a lattice at any spacing, so a refinement would only
+    // trade the lattice's edges for a few tenths of a voxel.
     let (m, rep) = mesh_label(
         &img,
         &MeshOptions {
             target_edge: Some(h),
             level_set,
+            surface_tolerance: None,
             ..MeshOptions::new(5)
         },
     )
@@ -787,6 +843,98 @@ fn sphere_on_anisotropic_voxels(level_set: LevelSetKind) {
         "{lattice_edges} of {interior} interior edges on the lattice"
     );
     assert!(q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8);
+}
+
+/// A ball of radius 10 voxels with a tilted rod 5 voxels across (thicker than the
+/// 4 mm edge, so not a thin part) reaching 12 voxels out of it, 1 mm voxels: the
+/// lattice at 4 mm cuts across the rod and leaves faces of the label more than 3
+/// voxels from the mesh; the local refinement (stuffed at 2 mm, coarsened back to
+/// 4 mm under the guard) brings every face within the 1.5-voxel tolerance, keeps the
+/// volume and the quality bounds, and costs no more tetrahedra than the lattice.
+#[test]
+fn local_refinement_brings_a_part_the_lattice_cut_across_within_the_tolerance() {
+    let n = 48usize;
+    let c = 23.5;
+    let d = Vec3::new(1.0, 0.6, 0.35).normalize();
+    let mut labels = vec![0i64; n * n * n];
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = Vec3::new(i as f64 - c, j as f64 - c, k as f64 - c);
+                let s = p.dot(&d);
+                let rod = s > 0.0 && s < 22.0 && p.norm_squared() - s * s <= 2.5f64.powi(2);
+                if p.norm() <= 10.0 || rod {
+                    labels[i + n * (j + n * k)] = 1;
+                }
+            }
+        }
+    }
+    let img = image::LabelImage {
+        dims: [n; 3],
+        labels,
+        linear: Matrix3::identity() * 1e-3,
+        origin: Vec3::zeros(),
+        source: "ball with a tilted rod".into(),
+    };
+    let run = |tol: Option<f64>| {
+        mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(4e-3),
+                surface_tolerance: tol,
+                ..MeshOptions::new(1)
+            },
+        )
+        .unwrap()
+    };
+    let (u, ur) = run(None);
+    let (m, r) = run(Some(1.5));
+    let q = quality::stats(&m);
+    eprintln!(
+        "uniform: {} tets {:?}\nrefined: {} tets {:?} {:?}\n{q:?}",
+        u.tets.len(),
+        ur.surface_distance,
+        m.tets.len(),
+        r.surface_distance,
+        r.refinement
+    );
+    assert!(ur.refinement.is_none());
+    assert!(
+        ur.surface_distance.label_to_mesh_max > 3.0,
+        "{:?}",
+        ur.surface_distance
+    );
+    let rf = r.refinement.as_ref().expect("refined");
+    assert!((rf.uniform_label_to_mesh_max - ur.surface_distance.label_to_mesh_max).abs() < 1e-9);
+    assert!(rf.coarsening.surface_collapses > 0);
+    // Within the tolerance by construction (each point's fan), and as measured.
+    assert!(
+        rf.coarsening.guarded_max_after <= 1.5e-3 * (1.0 + 1e-6),
+        "{rf:?}"
+    );
+    assert!(
+        r.surface_distance.label_to_mesh_max <= 1.5 + 1e-6,
+        "{:?}",
+        r.surface_distance
+    );
+    assert!(
+        r.surface_distance.mesh_to_label_max < 1.0,
+        "{:?}",
+        r.surface_distance
+    );
+    assert!(r.volume_error.abs() < 0.005, "{}", r.volume_error);
+    assert_eq!(q.inverted, 0);
+    assert_eq!(q.pinched_vertices, 0);
+    assert_eq!(
+        q.euler_characteristic, 2,
+        "one closed surface without handles"
+    );
+    assert!(
+        q.min_dihedral_deg >= 10.7 && q.max_dihedral_deg <= 164.8,
+        "{q:?}"
+    );
+    assert!(q.max_aspect_ratio <= 4.0, "{q:?}");
+    assert!(m.tets.len() <= u.tets.len());
 }
 
 /// A ball of radius 6 mm with a 1-voxel strand 6 mm long sticking out and a 1-voxel
@@ -872,8 +1020,11 @@ fn real_ct_lung_tumour_nrrd() {
     // 0.57 x 0.57 x 5 mm voxels: distances are counted in the smallest edge, so the
     // 5 mm slices' staircase alone is 4.4 of them; the voxel method's cubic blocks of
     // 4 x 4 x 4 voxels (2.3 x 2.3 x 20 mm) are checked for nothing but validity.
+    // (The local refinement gains a few hundredths of a voxel here: the mesh at half
+    // the edge still misses the slices' corners by 2.3 voxels. Its coarsening leaves
+    // 1,471 tetrahedra at 2 mm where the lattice has 2,275.)
     let q = check_real_within(&p, 1, &[Some(2.0), Some(1.0), Some(3.0)], 1.0, 1.5);
-    assert!(q.tets > 2000, "{q:?}");
+    assert!(q.tets > 1000, "{q:?}");
 }
 
 /// A hollow ball (label 4, outer radius 8 voxels, a cavity of radius 4 inside) and a

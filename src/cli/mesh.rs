@@ -14,6 +14,22 @@ pub enum Mesher {
     Voxels,
 }
 
+/// `mesh from-image --surface-tolerance`: a number of voxels, or none.
+#[derive(Clone, Copy, Debug)]
+pub struct Tolerance(Option<f64>);
+
+fn parse_tolerance(s: &str) -> Result<Tolerance, String> {
+    if s == "off" {
+        return Ok(Tolerance(None));
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Tolerance(Some(v))),
+        _ => Err(format!(
+            "expected a positive number of voxels or `off`, got `{s}`"
+        )),
+    }
+}
+
 /// `mesh from-image --thin-parts`.
 #[derive(Clone, Copy, clap::ValueEnum)]
 pub enum ThinPartsArg {
@@ -70,6 +86,10 @@ pub enum MeshCmd {
     /// `--sigma` voxels), takes the level that keeps the label's volume and fills it
     /// with a body-centred cubic lattice of the target edge, cut and warped to the
     /// boundary (isosurface stuffing: dihedral angles within 10.7 to 164.8 degrees).
+    /// Where that lattice leaves a face of the label farther than
+    /// `--surface-tolerance` from the mesh (a part it cut across), the label is
+    /// stuffed at half the edge and coarsened back to the target edge wherever the
+    /// surface stays within the tolerance: a mesh refined where the label needs it.
     /// `voxels` splits the (resampled) voxels into Kuhn tetrahedra and smooths them.
     ///
     /// Several labels (`--label 3,4`) are meshed as one: their union is stuffed, then
@@ -126,6 +146,13 @@ pub enum MeshCmd {
         /// ball of half the edge; their volume is always reported).
         #[arg(long, value_enum, default_value_t = ThinPartsArg::Keep)]
         thin_parts: ThinPartsArg,
+        /// Stuffing, one label: refine locally where the lattice at the target edge
+        /// leaves a face of the label (beyond its thin parts and gaps) farther than this
+        /// from the mesh, in voxels (the smallest voxel edge): the label is stuffed at
+        /// half the edge and coarsened back to the target edge wherever the surface
+        /// stays within this of the label both ways. `off`: never refine.
+        #[arg(long, value_name = "VOXELS|off", default_value = "1.5", value_parser = parse_tolerance)]
+        surface_tolerance: Tolerance,
         /// Voxels: Taubin smoothing iterations of the boundary.
         #[arg(long, default_value_t = 8)]
         smooth: u32,
@@ -270,6 +297,7 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
             level_set,
             iso,
             thin_parts,
+            surface_tolerance,
             smooth,
             units,
             out,
@@ -308,6 +336,7 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                     ThinPartsArg::Keep => mesher::ThinParts::Keep,
                     ThinPartsArg::Remove => mesher::ThinParts::Remove,
                 },
+                surface_tolerance: surface_tolerance.0,
             };
             let (m, rep) = mesher::mesh_label(&img, &opt)?;
             let t_mesh = t0.elapsed().as_secs_f64() - t_read;

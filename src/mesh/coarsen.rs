@@ -26,17 +26,75 @@
 //! region's volume are kept exactly. A tetrahedron keeps its region (an interior
 //! node's tetrahedra are all of one region). The free nodes are then moved by the
 //! compass search of [`crate::mesh::image::stuffing`] to improve the worst elements.
+//!
+//! ## The surface too, under a distance guard
+//! With a [`SurfaceGuard`] the surface is coarsened as well (local refinement from
+//! the other side: a mesh made at half the target edge keeps its fine elements only
+//! where coarser ones would stray from the boundary they stand for). A surface edge
+//! `(a, b)` may collapse, `b` onto `a` (a surface node never moves onto an interior
+//! one, and an interior edge between two surface nodes never collapses), when
+//!
+//! - the link conditions hold: the nodes joined to both `a` and `b` are those of the
+//!   tetrahedra around the edge, and on the surface exactly the two far corners of
+//!   the two surface triangles on it (else the collapse would pinch the surface or
+//!   close a tunnel);
+//! - every changed tetrahedron stays positive, within the aspect-ratio bound and with
+//!   its dihedral angles within [`MIN_DIHEDRAL`] to [`MAX_DIHEDRAL`] degrees (checked
+//!   for interior collapses too in this mode), and no surface triangle turns by more
+//!   than [`MAX_TURN`] degrees;
+//! - the new triangles' centroids and edge midpoints lie within the guard's tolerance
+//!   of the boundary (the guard's distance function), and every guarded point (the
+//!   label's boundary face centres) stays within its tolerance of the surface.
+//!
+//! The last check is kept cheap by ownership: each guarded point belongs to one
+//! surface node whose fan (its surface triangles) lies within the point's tolerance
+//! of it. A collapse moves `b`'s points to `a`; the points of `a` and of the nodes
+//! around it are checked against their new fans, and a point that `a`'s fan no longer
+//! covers goes to a neighbour whose fan does. So after any sequence of collapses every
+//! guarded point is within its tolerance of the surface: the label-to-mesh distance
+//! is bounded by construction, not measured afterwards. Each point's tolerance is the
+//! guard's, or its distance at the start where that is larger.
 
-use super::quality::aspect_ratio;
-use super::{tet_edges, tet_volume, Vec3};
+use super::quality::{aspect_ratio, dihedral_angles};
+use super::{tet_edges, tet_faces, tet_volume, Vec3};
 use serde::Serialize;
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashSet};
+use std::collections::BinaryHeap;
 
 /// An edge is collapsed when shorter than this fraction of the target edge.
 pub const COLLAPSE_BELOW: f64 = 0.8;
 /// No collapse leaves a tetrahedron above this aspect ratio.
 pub const MAX_ASPECT: f64 = 3.5;
+
+/// In guarded mode no collapse leaves a dihedral angle below this (degrees): Labelle
+/// and Shewchuk's bound for the stuffed mesh, with a margin.
+pub const MIN_DIHEDRAL: f64 = 12.0;
+/// Nor above this (degrees).
+pub const MAX_DIHEDRAL: f64 = 160.0;
+/// Nor turns a surface triangle by more than this (degrees).
+pub const MAX_TURN: f64 = 60.0;
+
+/// What the surface of a guarded coarsening must stay near (see the module docs).
+pub struct SurfaceGuard<'a> {
+    /// Points the surface must stay near (the centres of the label's boundary faces).
+    pub points: &'a [Vec3],
+    /// How far (m) each point may end up from the surface: this, or its distance at
+    /// the start where that is larger.
+    pub tolerance: f64,
+    /// Distance (m) from a point to the boundary the surface stands for; the new
+    /// triangles' centroids and edge midpoints are held within `tolerance` of it.
+    pub distance: &'a dyn Fn(&Vec3) -> f64,
+    /// The volume (m^3) to give the mesh back at the end ([`restore_volume`]), moves
+    /// that would take a point beyond its tolerance refused. `None`: as it comes.
+    pub volume: Option<f64>,
+}
+
+/// Which surface node each guarded point belongs to, and its tolerance.
+struct Owners<'a> {
+    guard: &'a SurfaceGuard<'a>,
+    owner: Vec<u32>,
+    tol: Vec<f64>,
+}
 
 /// What grading did.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -57,6 +115,17 @@ pub struct CoarsenReport {
     pub refused_quality: usize,
     /// Collapses refused for the link condition (both directions).
     pub refused_topology: usize,
+    /// Guarded mode: surface collapses made.
+    pub surface_collapses: usize,
+    /// Guarded mode: collapses refused because the surface would have strayed.
+    pub refused_distance: usize,
+    /// Guarded mode: the largest distance (m) of a guarded point from the surface at
+    /// the start and at the end (its fan's distance, an upper bound).
+    pub guarded_max_before: f64,
+    /// At the end.
+    pub guarded_max_after: f64,
+    /// Guarded mode: surface moves refused while the volume was restored.
+    pub restore_refused: usize,
 }
 
 #[derive(PartialEq)]
@@ -92,6 +161,22 @@ pub fn coarsen(
     h_max: f64,
     grading: f64,
 ) -> CoarsenReport {
+    coarsen_guarded(nodes, tets, regions, locked, h, h_max, grading, None)
+}
+
+/// [`coarsen`], and with `guard` the surface too (see the module docs): its target
+/// edge is `h`, the interior's grows from it.
+#[allow(clippy::too_many_arguments)]
+pub fn coarsen_guarded(
+    nodes: &mut Vec<Vec3>,
+    tets: &mut Vec<[u32; 4]>,
+    regions: &mut Vec<u32>,
+    locked: &[bool],
+    h: f64,
+    h_max: f64,
+    grading: f64,
+    guard: Option<&SurfaceGuard>,
+) -> CoarsenReport {
     let mut report = CoarsenReport {
         h,
         h_max,
@@ -99,16 +184,350 @@ pub fn coarsen(
         tets_before: tets.len(),
         ..Default::default()
     };
+    let mut owners = guard.map(|g| {
+        let o = Owners::new(g, nodes, tets);
+        report.guarded_max_before = o.worst(nodes, &surface_triangles(tets));
+        o
+    });
     let mut locked = locked.to_vec();
     for _ in 0..ROUNDS {
         let before = report.collapses;
-        locked = round(nodes, tets, regions, &locked, &mut report);
+        locked = round(nodes, tets, regions, &locked, owners.as_mut(), &mut report);
         if report.collapses == before {
             break;
         }
     }
+    if let Some(o) = &owners {
+        if let Some(v) = o.guard.volume {
+            report.restore_refused = restore_volume(nodes, tets, v, 6, Some(o));
+        }
+        report.guarded_max_after = o.worst(nodes, &surface_triangles(tets));
+    }
     report.tets_after = tets.len();
     report
+}
+
+/// The boundary faces of `tets`, each oriented as [`tet_faces`] gives it.
+fn surface_triangles(tets: &[[u32; 4]]) -> Vec<[u32; 3]> {
+    // Every face by its sorted corners, sorted: a face met once is on the boundary.
+    let mut faces: Vec<([u32; 3], [u32; 3])> = Vec::with_capacity(tets.len() * 4);
+    for t in tets {
+        for f in tet_faces(*t) {
+            let mut k = f;
+            k.sort_unstable();
+            faces.push((k, f));
+        }
+    }
+    faces.sort_unstable_by_key(|x| x.0);
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < faces.len() {
+        let mut j = i + 1;
+        while j < faces.len() && faces[j].0 == faces[i].0 {
+            j += 1;
+        }
+        if j == i + 1 {
+            out.push(faces[i].1);
+        }
+        i = j;
+    }
+    out.sort_unstable();
+    out
+}
+
+/// Distance from `p` to the triangle `(a, b, c)` (parry's point query; as solid,
+/// so a point on the triangle's plane inside it is at 0).
+pub fn point_triangle_distance(p: &Vec3, a: &Vec3, b: &Vec3, c: &Vec3) -> f64 {
+    use nalgebra::Point3;
+    use parry3d_f64::query::PointQuery;
+    parry3d_f64::shape::Triangle::new(Point3::from(*a), Point3::from(*b), Point3::from(*c))
+        .distance_to_local_point(&Point3::from(*p), true)
+}
+
+fn fan_distance(p: &Vec3, fan: &[[Vec3; 3]]) -> f64 {
+    fan.iter()
+        .map(|t| point_triangle_distance(p, &t[0], &t[1], &t[2]))
+        .fold(f64::INFINITY, f64::min)
+}
+
+impl<'a> Owners<'a> {
+    /// Each point goes to the surface node whose fan is nearest it (the nearest
+    /// corner of its nearest triangle; every triangle is in its corners' fans).
+    fn new(guard: &'a SurfaceGuard<'a>, nodes: &[Vec3], tets: &[[u32; 4]]) -> Owners<'a> {
+        use nalgebra::Point3;
+        use parry3d_f64::query::PointQueryWithLocation;
+        use parry3d_f64::shape::TriMesh;
+        let tris = surface_triangles(tets);
+        let pts: Vec<Point3<f64>> = nodes.iter().map(|p| Point3::from(*p)).collect();
+        let n = guard.points.len();
+        let (mut owner, mut tol) = (vec![0u32; n], vec![guard.tolerance; n]);
+        if let Ok(tm) = TriMesh::new(pts, tris.clone()) {
+            for (i, p) in guard.points.iter().enumerate() {
+                let (proj, (tri, _)) =
+                    tm.project_local_point_and_get_location(&Point3::from(*p), false);
+                let t = tris[tri as usize];
+                let q = proj.point.coords;
+                let v = *t
+                    .iter()
+                    .min_by(|&&u, &&w| {
+                        (nodes[u as usize] - q)
+                            .norm()
+                            .total_cmp(&(nodes[w as usize] - q).norm())
+                    })
+                    .unwrap_or(&t[0]);
+                owner[i] = v;
+                tol[i] = tol[i].max((p - q).norm() * (1.0 + 1e-9));
+            }
+        }
+        Owners { guard, owner, tol }
+    }
+
+    /// The largest distance of a point from its owner's fan.
+    fn worst(&self, nodes: &[Vec3], tris: &[[u32; 3]]) -> f64 {
+        let mut fans: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
+        for (t, tri) in tris.iter().enumerate() {
+            for &v in tri {
+                fans[v as usize].push(t as u32);
+            }
+        }
+        self.guard
+            .points
+            .iter()
+            .zip(&self.owner)
+            .map(|(p, &v)| {
+                let fan: Vec<[Vec3; 3]> = fans[v as usize]
+                    .iter()
+                    .map(|&t| tris[t as usize].map(|u| nodes[u as usize]))
+                    .collect();
+                fan_distance(p, &fan)
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+/// The surface's state within a round, in guarded mode.
+struct Surf {
+    on: Vec<bool>,
+    tris: Vec<[u32; 3]>,
+    alive: Vec<bool>,
+    star: Vec<Vec<u32>>,
+    /// The guarded points each surface node owns.
+    owned: Vec<Vec<u32>>,
+}
+
+impl Surf {
+    fn new(n: usize, tets: &[[u32; 4]], owners: &Owners) -> Surf {
+        let tris = surface_triangles(tets);
+        let mut on = vec![false; n];
+        let mut star = vec![Vec::new(); n];
+        for (t, tri) in tris.iter().enumerate() {
+            for &v in tri {
+                on[v as usize] = true;
+                star[v as usize].push(t as u32);
+            }
+        }
+        let mut owned = vec![Vec::new(); n];
+        for (i, &v) in owners.owner.iter().enumerate() {
+            owned[v as usize].push(i as u32);
+        }
+        Surf {
+            on,
+            alive: vec![true; tris.len()],
+            tris,
+            star,
+            owned,
+        }
+    }
+
+    /// The fan of `v` once `from` has moved onto `to` (the triangles on the edge gone).
+    fn fan_after(&self, nodes: &[Vec3], v: u32, from: u32, to: u32) -> Vec<[Vec3; 3]> {
+        let mut list: Vec<u32> = self.star[v as usize].clone();
+        if v == to {
+            list.extend(&self.star[from as usize]);
+        }
+        list.sort_unstable();
+        list.dedup();
+        list.iter()
+            .map(|&t| self.tris[t as usize])
+            .filter(|t| !(t.contains(&from) && t.contains(&to)))
+            .map(|t| t.map(|u| nodes[if u == from { to } else { u } as usize]))
+            .collect()
+    }
+
+    /// The surface nodes joined to `v` by a surface edge.
+    fn ring(&self, v: u32) -> Vec<u32> {
+        let mut r: Vec<u32> = self.star[v as usize]
+            .iter()
+            .flat_map(|&t| self.tris[t as usize])
+            .filter(|&u| u != v)
+            .collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    }
+}
+
+/// What a guarded surface collapse changes besides the tetrahedra: points that move
+/// to another owner.
+type Reassigned = Vec<(u32, u32)>;
+
+/// Checks the surface side of collapsing `from` onto `to` (both on the surface):
+/// link conditions, turning, the new triangles' distance and the guarded points'.
+/// Ok(the points that change owner), Err(true) for geometry, Err(false) for topology.
+fn surface_attempt(
+    nodes: &[Vec3],
+    star: &[Vec<u32>],
+    tets: &[[u32; 4]],
+    surf: &Surf,
+    owners: &Owners,
+    from: u32,
+    to: u32,
+) -> Result<Reassigned, bool> {
+    // The edge is on the surface, with two triangles on it.
+    let on_edge: Vec<u32> = surf.star[from as usize]
+        .iter()
+        .copied()
+        .filter(|&t| surf.tris[t as usize].contains(&to))
+        .collect();
+    if on_edge.len() != 2 {
+        return Err(false);
+    }
+    let mut apex: Vec<u32> = on_edge
+        .iter()
+        .flat_map(|&t| surf.tris[t as usize])
+        .filter(|&u| u != from && u != to)
+        .collect();
+    apex.sort_unstable();
+    // Surface link: the common surface neighbours are the two far corners.
+    let (rf, rt) = (surf.ring(from), surf.ring(to));
+    let common_s: Vec<u32> = rf
+        .iter()
+        .copied()
+        .filter(|u| rt.binary_search(u).is_ok())
+        .collect();
+    if common_s != apex {
+        return Err(false);
+    }
+    // Volume link: the common neighbours are those of the tetrahedra on the edge.
+    let nbrs = |v: u32| -> Vec<u32> {
+        let mut r: Vec<u32> = star[v as usize]
+            .iter()
+            .flat_map(|&t| tets[t as usize])
+            .filter(|&u| u != v)
+            .collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    };
+    let (nf, nt) = (nbrs(from), nbrs(to));
+    let mut on_edge_nodes: Vec<u32> = star[from as usize]
+        .iter()
+        .filter(|&&t| tets[t as usize].contains(&to))
+        .flat_map(|&t| tets[t as usize])
+        .collect();
+    on_edge_nodes.sort_unstable();
+    on_edge_nodes.dedup();
+    if nf
+        .iter()
+        .any(|u| *u != to && nt.binary_search(u).is_ok() && on_edge_nodes.binary_search(u).is_err())
+    {
+        return Err(false);
+    }
+    // No surface triangle made twice (two triangles folded onto each other).
+    let around_to: Vec<[u32; 3]> = surf.star[to as usize]
+        .iter()
+        .map(|&t| {
+            let mut k = surf.tris[t as usize];
+            k.sort_unstable();
+            k
+        })
+        .collect();
+    for &t in &surf.star[from as usize] {
+        let mut k = surf.tris[t as usize].map(|u| if u == from { to } else { u });
+        k.sort_unstable();
+        if k[0] != k[1] && k[1] != k[2] && around_to.contains(&k) {
+            return Err(false);
+        }
+    }
+    // Turning and distance of the new triangles.
+    let cos_turn = MAX_TURN.to_radians().cos();
+    let tol = owners.guard.tolerance;
+    for &t in &surf.star[from as usize] {
+        let old = surf.tris[t as usize];
+        if old.contains(&to) {
+            continue;
+        }
+        let p0 = old.map(|u| nodes[u as usize]);
+        let p1 = old.map(|u| nodes[if u == from { to } else { u } as usize]);
+        let n0 = (p0[1] - p0[0]).cross(&(p0[2] - p0[0]));
+        let n1 = (p1[1] - p1[0]).cross(&(p1[2] - p1[0]));
+        let (l0, l1) = (n0.norm(), n1.norm());
+        if l1 <= 0.0 || n0.dot(&n1) < cos_turn * l0 * l1 {
+            return Err(true);
+        }
+        let samples = [
+            (p1[0] + p1[1] + p1[2]) / 3.0,
+            (p1[0] + p1[1]) / 2.0,
+            (p1[1] + p1[2]) / 2.0,
+            (p1[2] + p1[0]) / 2.0,
+        ];
+        if samples.iter().any(|s| (owners.guard.distance)(s) > tol) {
+            return Err(true);
+        }
+    }
+    // The guarded points: those of `to` and `from` against the new fan of `to`, or a
+    // neighbour's; those of the nodes around `from` against their new fans.
+    let mut moved = Vec::new();
+    let ring_to: Vec<u32> = {
+        let mut r: Vec<u32> = rf
+            .iter()
+            .chain(&rt)
+            .copied()
+            .filter(|&u| u != from && u != to)
+            .collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    };
+    let fan_to = surf.fan_after(nodes, to, from, to);
+    let mut ring_fans: Vec<Option<Vec<[Vec3; 3]>>> = vec![None; ring_to.len()];
+    for &p in surf.owned[to as usize]
+        .iter()
+        .chain(&surf.owned[from as usize])
+    {
+        let q = &owners.guard.points[p as usize];
+        let tol_p = owners.tol[p as usize];
+        if fan_distance(q, &fan_to) <= tol_p {
+            if surf.owned[from as usize].contains(&p) {
+                moved.push((p, to));
+            }
+            continue;
+        }
+        let mut found = false;
+        for (k, &c) in ring_to.iter().enumerate() {
+            let fan = ring_fans[k].get_or_insert_with(|| surf.fan_after(nodes, c, from, to));
+            if fan_distance(q, fan) <= tol_p {
+                moved.push((p, c));
+                found = true;
+                break;
+            }
+        }
+        if !found {
+            return Err(true);
+        }
+    }
+    for (k, &c) in ring_to.iter().enumerate() {
+        if !rf.contains(&c) {
+            continue;
+        }
+        let fan = ring_fans[k].get_or_insert_with(|| surf.fan_after(nodes, c, from, to));
+        for &p in &surf.owned[c as usize] {
+            if fan_distance(&owners.guard.points[p as usize], fan) > owners.tol[p as usize] {
+                return Err(true);
+            }
+        }
+    }
+    Ok(moved)
 }
 
 /// One round: collapses, compaction, relaxation; returns the locked flags of the
@@ -118,6 +537,7 @@ fn round(
     tets: &mut Vec<[u32; 4]>,
     regions: &mut Vec<u32>,
     locked: &[bool],
+    mut owners: Option<&mut Owners>,
     report: &mut CoarsenReport,
 ) -> Vec<bool> {
     let (h, h_max, grading) = (report.h, report.h_max, report.grading);
@@ -128,7 +548,8 @@ fn round(
             star[v as usize].push(ti as u32);
         }
     }
-    // Distance to the locked nodes along the edges.
+    let mut surf = owners.as_deref().map(|o| Surf::new(n, tets, o));
+    // Distance to the locked nodes (and in guarded mode the surface) along the edges.
     let mut nbrs: Vec<Vec<u32>> = vec![Vec::new(); n];
     for t in tets.iter() {
         for [a, b] in tet_edges(*t) {
@@ -140,11 +561,12 @@ fn round(
         v.sort_unstable();
         v.dedup();
     }
+    let seed = |v: usize| locked[v] || surf.as_ref().is_some_and(|s| s.on[v]);
     let mut dist = vec![f64::INFINITY; n];
     let mut heap = BinaryHeap::new();
-    for v in 0..n {
-        if locked[v] {
-            dist[v] = 0.0;
+    for (v, d) in dist.iter_mut().enumerate() {
+        if seed(v) {
+            *d = 0.0;
             heap.push(Candidate(0.0, v as u32, 0));
         }
     }
@@ -167,6 +589,7 @@ fn round(
         (nodes[a as usize] - nodes[b as usize]).norm()
             / (0.5 * (size[a as usize] + size[b as usize]))
     };
+    let guarded = surf.is_some();
     let mut queue = BinaryHeap::new();
     for a in 0..n as u32 {
         for &b in &nbrs[a as usize] {
@@ -187,7 +610,8 @@ fn round(
                    from: u32,
                    to: u32|
      -> Result<Vec<(u32, [u32; 4])>, bool> {
-        let around_to: HashSet<[u32; 4]> = star[to as usize]
+        // A star holds a few dozen tetrahedra: a list is quicker than a hash set.
+        let around_to: Vec<[u32; 4]> = star[to as usize]
             .iter()
             .map(|&t| {
                 let mut k = tets[t as usize];
@@ -195,6 +619,23 @@ fn round(
                 k
             })
             .collect();
+        // No node may be left without a tetrahedron (one whose every tetrahedron is
+        // on the edge: a corner the collapse would cut off).
+        for &t in &star[from as usize] {
+            let old = tets[t as usize];
+            if old.contains(&to)
+                && old.iter().any(|&u| {
+                    u != from
+                        && u != to
+                        && star[u as usize].iter().all(|&s| {
+                            let k = tets[s as usize];
+                            k.contains(&from) && k.contains(&to)
+                        })
+                })
+            {
+                return Err(false);
+            }
+        }
         let mut out = Vec::new();
         for &t in &star[from as usize] {
             let old = tets[t as usize];
@@ -206,6 +647,13 @@ fn round(
             if tet_volume(&p[0], &p[1], &p[2], &p[3]) <= 0.0 || aspect_ratio(&p) > MAX_ASPECT {
                 return Err(true);
             }
+            if guarded
+                && dihedral_angles(&p)
+                    .iter()
+                    .any(|&a| !(MIN_DIHEDRAL..=MAX_DIHEDRAL).contains(&a))
+            {
+                return Err(true);
+            }
             let mut k = new;
             k.sort_unstable();
             if around_to.contains(&k) {
@@ -214,6 +662,31 @@ fn round(
             out.push((t, new));
         }
         Ok(out)
+    };
+    // With the surface: a surface node never moves onto an interior one, and a
+    // surface collapse passes the surface's own checks.
+    type Change = (Vec<(u32, [u32; 4])>, Option<Reassigned>);
+    let full_attempt = |nodes: &[Vec3],
+                        star: &[Vec<u32>],
+                        tets: &[[u32; 4]],
+                        surf: &Option<Surf>,
+                        owners: &Option<&mut Owners>,
+                        from: u32,
+                        to: u32|
+     -> Result<Change, bool> {
+        let (Some(s), Some(o)) = (surf, owners) else {
+            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
+        };
+        if !s.on[from as usize] {
+            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
+        }
+        if !s.on[to as usize] {
+            return Err(false);
+        }
+        // The tetrahedra first: the cheaper checks refuse most.
+        let changes = attempt(nodes, star, tets, from, to)?;
+        let moved = surface_attempt(nodes, star, tets, s, o, from, to)?;
+        Ok((changes, Some(moved)))
     };
     while let Some(Candidate(r, a, b)) = queue.pop() {
         if !alive[a as usize] || !alive[b as usize] {
@@ -227,14 +700,14 @@ fn round(
         {
             continue;
         }
-        let worst = |v: &[(u32, [u32; 4])]| {
-            v.iter()
+        let worst = |v: &Change| {
+            v.0.iter()
                 .map(|(_, t)| aspect_ratio(&t.map(|u| nodes[u as usize])))
                 .fold(1.0f64, f64::max)
         };
-        let ab = attempt(nodes, &star, tets, a, b);
-        let ba = attempt(nodes, &star, tets, b, a);
-        let (from, to, changes) = match (ab, ba) {
+        let ab = full_attempt(nodes, &star, tets, &surf, &owners, a, b);
+        let ba = full_attempt(nodes, &star, tets, &surf, &owners, b, a);
+        let (from, to, (changes, moved)) = match (ab, ba) {
             (Ok(x), Ok(y)) => {
                 if worst(&x) <= worst(&y) {
                     (a, b, x)
@@ -276,6 +749,37 @@ fn round(
         star[from as usize].clear();
         alive[from as usize] = false;
         report.collapses += 1;
+        if let (Some(s), Some(moved), Some(o)) = (surf.as_mut(), moved, owners.as_deref_mut()) {
+            report.surface_collapses += 1;
+            let fs = std::mem::take(&mut s.star[from as usize]);
+            for t in fs {
+                let tri = s.tris[t as usize];
+                if tri.contains(&to) {
+                    s.alive[t as usize] = false;
+                    for v in tri {
+                        if v != from {
+                            s.star[v as usize].retain(|&x| x != t);
+                        }
+                    }
+                } else {
+                    s.tris[t as usize] = tri.map(|u| if u == from { to } else { u });
+                    s.star[to as usize].push(t);
+                }
+            }
+            s.on[from as usize] = false;
+            let pts = std::mem::take(&mut s.owned[from as usize]);
+            s.owned[to as usize].extend(pts);
+            for (p, v) in moved {
+                if v != to {
+                    s.owned[to as usize].retain(|&x| x != p);
+                    s.owned[v as usize].push(p);
+                }
+                o.owner[p as usize] = v;
+            }
+            for &p in &s.owned[to as usize] {
+                o.owner[p as usize] = to;
+            }
+        }
         // New candidates around `to`.
         let mut around: Vec<u32> = star[to as usize]
             .iter()
@@ -292,6 +796,9 @@ fn round(
                 }
             }
         }
+    }
+    if surf.is_some() {
+        report.refused_distance = report.refused_quality;
     }
     // Compact.
     let mut map = vec![u32::MAX; n];
@@ -311,6 +818,11 @@ fn round(
             map[v as usize]
         }));
         new_regions.push(regions[ti]);
+    }
+    if let Some(o) = owners {
+        for v in &mut o.owner {
+            *v = map[*v as usize];
+        }
     }
     // Relax the free nodes.
     let h_relax = h;
@@ -332,4 +844,230 @@ fn round(
     *tets = new_tets;
     *regions = new_regions;
     new_locked
+}
+
+/// Moves the surface nodes along their area-weighted normals until the mesh has the
+/// `target` volume (at most `rounds` rounds, each by `(target - V) / A`), a node's move
+/// kept only if every tetrahedron around it stays positive, within [`MAX_ASPECT`] and
+/// with its dihedral angles within [`MIN_DIHEDRAL`] to [`MAX_DIHEDRAL`]. A guarded
+/// coarsening cuts the corners of the convex parts (the kept node is one of the
+/// edge's ends, on the boundary): this puts back what it took, spread over the
+/// surface. With `owners`, a move is refused too if it takes a point owned by the
+/// node or by a neighbour beyond its tolerance. Returns the moves refused.
+fn restore_volume(
+    nodes: &mut [Vec3],
+    tets: &[[u32; 4]],
+    target: f64,
+    rounds: usize,
+    owners: Option<&Owners>,
+) -> usize {
+    let volume = |nodes: &[Vec3]| -> f64 {
+        tets.iter()
+            .map(|t| {
+                let p = t.map(|v| nodes[v as usize]);
+                tet_volume(&p[0], &p[1], &p[2], &p[3])
+            })
+            .sum()
+    };
+    let tris = surface_triangles(tets);
+    let mut star: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
+    for (ti, t) in tets.iter().enumerate() {
+        for &v in t {
+            star[v as usize].push(ti as u32);
+        }
+    }
+    let mut on: Vec<u32> = tris.iter().flatten().copied().collect();
+    on.sort_unstable();
+    on.dedup();
+    // Each surface node's triangles, its surface neighbours and the points it owns.
+    let mut fan: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
+    for (t, tri) in tris.iter().enumerate() {
+        for &v in tri {
+            fan[v as usize].push(t as u32);
+        }
+    }
+    let mut owned: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
+    if let Some(o) = owners {
+        for (p, &v) in o.owner.iter().enumerate() {
+            owned[v as usize].push(p as u32);
+        }
+    }
+    let covered = |nodes: &[Vec3], v: usize| -> bool {
+        let Some(o) = owners else {
+            return true;
+        };
+        let mut around: Vec<u32> = fan[v].iter().flat_map(|&t| tris[t as usize]).collect();
+        around.sort_unstable();
+        around.dedup();
+        around.iter().all(|&u| {
+            let f: Vec<[Vec3; 3]> = fan[u as usize]
+                .iter()
+                .map(|&t| tris[t as usize].map(|w| nodes[w as usize]))
+                .collect();
+            owned[u as usize]
+                .iter()
+                .all(|&p| fan_distance(&o.guard.points[p as usize], &f) <= o.tol[p as usize])
+        })
+    };
+    let ok = |nodes: &[Vec3], v: usize| {
+        covered(nodes, v)
+            && star[v].iter().all(|&t| {
+                let p = tets[t as usize].map(|u| nodes[u as usize]);
+                tet_volume(&p[0], &p[1], &p[2], &p[3]) > 0.0
+                    && aspect_ratio(&p) <= MAX_ASPECT
+                    && dihedral_angles(&p)
+                        .iter()
+                        .all(|a| (MIN_DIHEDRAL..=MAX_DIHEDRAL).contains(a))
+            })
+    };
+    let mut refused = 0;
+    for _ in 0..rounds {
+        let dv = target - volume(nodes);
+        if dv.abs() <= 1e-4 * target.abs() {
+            break;
+        }
+        let mut normal = vec![Vec3::zeros(); nodes.len()];
+        let mut area = 0.0;
+        for f in &tris {
+            let [a, b, c] = f.map(|v| nodes[v as usize]);
+            let cr = (b - a).cross(&(c - a));
+            area += cr.norm() / 2.0;
+            for &v in f {
+                normal[v as usize] += cr / 6.0;
+            }
+        }
+        if area <= 0.0 {
+            break;
+        }
+        let delta = dv / area;
+        for &v in &on {
+            let vi = v as usize;
+            let l = normal[vi].norm();
+            if l <= 0.0 {
+                continue;
+            }
+            let old = nodes[vi];
+            nodes[vi] = old + normal[vi] / l * delta;
+            if !ok(nodes, vi) {
+                nodes[vi] = old;
+                refused += 1;
+            }
+        }
+    }
+    refused
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_point_triangle_distance_is_the_least_over_the_triangle() {
+        let (a, b, c) = (
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.5, 1.5, 0.0),
+        );
+        // Brute force over a fine barycentric grid, for points in every region.
+        let n = 400;
+        for p in [
+            Vec3::new(0.7, 0.4, 0.3),
+            Vec3::new(-1.0, -1.0, 0.2),
+            Vec3::new(3.0, -0.5, -0.1),
+            Vec3::new(0.5, 3.0, 0.0),
+            Vec3::new(1.0, -2.0, 0.5),
+            Vec3::new(1.6, 1.2, -0.4),
+            Vec3::new(-0.8, 1.0, 0.0),
+        ] {
+            let mut best = f64::INFINITY;
+            for i in 0..=n {
+                for j in 0..=n - i {
+                    let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+                    let q = a + (b - a) * u + (c - a) * v;
+                    best = best.min((p - q).norm());
+                }
+            }
+            let d = point_triangle_distance(&p, &a, &b, &c);
+            assert!(
+                d <= best + 1e-12 && d >= best - 1e-2,
+                "{p:?}: {d} against {best}"
+            );
+        }
+    }
+
+    /// A ball stuffed at a fine spacing, coarsened under a guard of points on the true
+    /// sphere: every point ends within the tolerance of its owner's fan (so of the
+    /// surface), the mesh stays valid with its quality bounds, and it is coarser.
+    #[test]
+    fn a_guarded_coarsening_keeps_every_point_within_its_tolerance() {
+        use crate::mesh::image::stuffing::stuff;
+        let r = 10.0;
+        let phi = |p: &Vec3| r - p.norm();
+        let h = 2.0;
+        let s = stuff(phi, Vec3::repeat(-12.0), Vec3::repeat(12.0), h / 2.0).unwrap();
+        let (mut nodes, mut tets) = (s.nodes, s.tets);
+        let before = tets.len();
+        // Points on the sphere, a golden spiral.
+        let points: Vec<Vec3> = (0..2000)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
+                let a = i as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+                let w = (1.0 - z * z).sqrt();
+                Vec3::new(w * a.cos(), w * a.sin(), z) * r
+            })
+            .collect();
+        let distance = |p: &Vec3| (p.norm() - r).abs();
+        let tol = 0.15;
+        let guard = SurfaceGuard {
+            points: &points,
+            tolerance: tol,
+            distance: &distance,
+            volume: Some(4.0 / 3.0 * std::f64::consts::PI * r.powi(3)),
+        };
+        let mut tags = vec![0; tets.len()];
+        let locked = vec![false; nodes.len()];
+        let rep = coarsen_guarded(
+            &mut nodes,
+            &mut tets,
+            &mut tags,
+            &locked,
+            h,
+            h,
+            0.5,
+            Some(&guard),
+        );
+        assert!(
+            rep.surface_collapses > 0 && tets.len() < before / 2,
+            "{rep:?}"
+        );
+        let bound = tol.max(rep.guarded_max_before) * (1.0 + 1e-9);
+        assert!(rep.guarded_max_after <= bound, "{rep:?}");
+        // Measured against the whole surface, not the fans.
+        let tris = surface_triangles(&tets);
+        for p in &points {
+            let d = tris
+                .iter()
+                .map(|t| {
+                    point_triangle_distance(
+                        p,
+                        &nodes[t[0] as usize],
+                        &nodes[t[1] as usize],
+                        &nodes[t[2] as usize],
+                    )
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(d <= bound, "{p:?} {d}");
+        }
+        let m = crate::mesh::TetMesh::new(nodes, tets, "coarsened ball").unwrap();
+        let q = crate::mesh::quality::stats(&m);
+        assert_eq!(q.inverted, 0);
+        assert_eq!(q.euler_characteristic, 2);
+        assert_eq!(q.pinched_vertices, 0);
+        assert!(
+            q.min_dihedral_deg >= MIN_DIHEDRAL - 1e-9 && q.max_aspect_ratio <= MAX_ASPECT + 1e-9,
+            "{q:?}"
+        );
+        let v = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        assert!((m.volume() / v - 1.0).abs() < 1e-3, "{}", m.volume() / v);
+    }
 }

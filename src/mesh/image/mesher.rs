@@ -16,7 +16,20 @@
 //! - **Stuffing** (the default): the smoothed indicator ([`super::levelset`]), made
 //!   to agree with the label at every voxel centre but those of thin parts and gaps
 //!   ([`LevelSetKind`]; one label), its level chosen so the mesh keeps the label's volume, meshed by isosurface stuffing
-//!   ([`super::stuffing`]) at the target edge.
+//!   ([`super::stuffing`]) at the target edge. **Local refinement** (one label,
+//!   [`MeshOptions::surface_tolerance`]): a lattice of spacing `h` loses parts up to
+//!   about `2 h` thick that it cuts across (a lattice node inside them is warped onto
+//!   the surface, or there is none), which are not thin by the opening. Where a face of
+//!   the label (beyond its thin parts and gaps) lies farther than the tolerance from
+//!   the stuffed mesh, the label is stuffed again at `h / 2`, which resolves them, and
+//!   coarsened back to `h` by edge collapses, the surface too, under a guard that
+//!   keeps every such face within the tolerance of the surface and the new surface
+//!   within it of the faces ([`crate::mesh::coarsen::SurfaceGuard`]); the volume the
+//!   collapses cut off convex parts is then put back along the normals under the same
+//!   guard. The fine elements stay only where coarse ones would stray: a mesh graded
+//!   by the label's own detail, usually with fewer tetrahedra than the lattice at `h`.
+//!   Skipped (a stage says so) when the mesh at `h / 2` would pass
+//!   [`MAX_REFINE_TETS`].
 //! - **Voxels**, the earlier mesher:
 //!   1. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
 //!      target edge over the smallest voxel edge, rounded) become one voxel when at
@@ -128,7 +141,20 @@ pub struct MeshOptions {
     /// Grade the mesh: the interior coarsened up to this edge (m), the boundary and
     /// interfaces kept at the target edge ([`crate::mesh::coarsen`]). `None`: uniform.
     pub max_edge: Option<f64>,
+    /// Stuffing, one label: where the lattice at the target edge leaves a face of the
+    /// label (beyond its thin parts and gaps) farther than this from the mesh (in
+    /// voxels, the smallest voxel edge), stuff at half the edge and coarsen back to the
+    /// target edge wherever the surface stays within this of the label
+    /// ([`crate::mesh::coarsen::SurfaceGuard`]): a mesh refined where the label needs it.
+    /// `None`: never.
+    pub surface_tolerance: Option<f64>,
 }
+
+/// The default [`MeshOptions::surface_tolerance`] (voxels): under the aim of two.
+pub const SURFACE_TOLERANCE: f64 = 1.5;
+/// The local refinement is skipped when the mesh at half the edge would have more
+/// tetrahedra than this (about eight times the uniform mesh's): a stage says so.
+pub const MAX_REFINE_TETS: usize = 3_000_000;
 
 /// Growth of the graded mesh's target edge per unit of distance from the boundary.
 pub const GRADING: f64 = 0.5;
@@ -155,8 +181,28 @@ impl MeshOptions {
             iso: None,
             thin_parts: ThinParts::Keep,
             max_edge: None,
+            surface_tolerance: Some(SURFACE_TOLERANCE),
         }
     }
+}
+
+/// What the local refinement did: why, and the guarded coarsening of the mesh made
+/// at half the target edge.
+#[derive(Debug, Clone, Serialize)]
+pub struct Refinement {
+    /// The uniform mesh's largest label-to-mesh distance (voxels, beyond the thin
+    /// parts and gaps) that called for it.
+    pub uniform_label_to_mesh_max: f64,
+    /// Its tetrahedra.
+    pub uniform_tets: usize,
+    /// The tolerance (voxels).
+    pub tolerance: f64,
+    /// The lattice spacing of the fine mesh (m).
+    pub fine_spacing: f64,
+    /// The fine lattice's figures (the level is the uniform mesh's).
+    pub fine_lattice: super::stuffing::StuffingReport,
+    /// The coarsening back to the target edge.
+    pub coarsening: crate::mesh::coarsen::CoarsenReport,
 }
 
 /// One stage of the pipeline: the volume it leaves and its time.
@@ -292,6 +338,10 @@ pub struct MeshingReport {
     /// The interior's grading (`max_edge`), when asked for.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grading: Option<crate::mesh::coarsen::CoarsenReport>,
+    /// The local refinement (`surface_tolerance`), when the lattice at the target
+    /// edge strayed from the label.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<Refinement>,
     /// The mesh's interfaces against the voxel faces between the labels, when several
     /// were meshed together.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -618,14 +668,24 @@ pub fn mesh_label(
             edge * 1e3
         ));
     }
-    let (mesh, voxels, stuffing) = match opt.method {
+    let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
+    let faces = label_faces(img, &fine, thin_kept, &gaps);
+    let refine = match (opt.surface_tolerance, opt.labels.len()) {
+        (Some(tol_vox), 1) => Some(Refine {
+            faces: &faces,
+            tol_vox,
+        }),
+        _ => None,
+    };
+    let (mesh, voxels, stuffing, refinement) = match opt.method {
         Method::Voxels => {
             let (m, r) = voxel_mesh(img, opt, &fine, target_volume, &mut stages)?;
-            (m, Some(r), None)
+            (m, Some(r), None, None)
         }
         Method::Stuffing => {
-            let (m, r) = stuffed_mesh(img, opt, mask, exempt, edge, kept, &mut stages)?;
-            (m, None, Some(r))
+            let (m, r, refinement) =
+                stuffed_mesh(img, opt, mask, exempt, edge, kept, refine, &mut stages)?;
+            (m, None, Some(r), refinement)
         }
     };
     // Regions: one label tags every tetrahedron; several are cut apart.
@@ -643,7 +703,7 @@ pub fn mesh_label(
         (m, regions, Some(cut))
     };
     let (mesh, grading) = match opt.max_edge {
-        Some(hm) if hm > edge => {
+        Some(hm) if hm > edge && refinement.is_none() => {
             let t = Instant::now();
             let locked = boundary_nodes(&mesh);
             let (mut nodes, mut tets, mut tags) = (mesh.nodes, mesh.tets, mesh.regions);
@@ -681,8 +741,7 @@ pub fn mesh_label(
     let interface_distance =
         (opt.labels.len() > 1).then(|| interface_distance(img, opt, &fine, &mesh));
     let t = Instant::now();
-    let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
-    let surface_distance = surface_distance(img, &fine, thin_kept, &gaps, &mesh);
+    let surface_distance = surface_distance(img, &faces, &mesh);
     let mesh_volume = mesh.volume();
     let report = MeshingReport {
         method: opt.method,
@@ -707,6 +766,7 @@ pub fn mesh_label(
         regions,
         region_cut,
         grading,
+        refinement,
         interface_distance,
     };
     tracing::debug!("surface distance in {:.2} s", t.elapsed().as_secs_f64());
@@ -1178,6 +1238,14 @@ fn voxel_mesh(
 /// at the `exempt` voxels, when given), meshed by a BCC lattice at the target edge; unless the level is given, it is chosen so the mesh's volume is the
 /// label's (a first guess from the sampled field, then secant steps on the mesh's own
 /// volume, within `[0.25, 0.75]`).
+/// What the local refinement needs: the label's faces and the tolerance (voxels).
+#[derive(Clone, Copy)]
+struct Refine<'a> {
+    faces: &'a LabelFaces,
+    tol_vox: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn stuffed_mesh(
     img: &LabelImage,
     opt: &MeshOptions,
@@ -1185,8 +1253,9 @@ fn stuffed_mesh(
     exempt: Option<&[bool]>,
     h: f64,
     kept: usize,
+    refine: Option<Refine>,
     stages: &mut Vec<Stage>,
-) -> Result<(TetMesh, StuffingSummary), ImageError> {
+) -> Result<(TetMesh, StuffingSummary, Option<Refinement>), ImageError> {
     let mut t = Instant::now();
     let label_volume = kept as f64 * img.voxel_volume();
     let sigma = opt.sigma;
@@ -1212,7 +1281,9 @@ fn stuffed_mesh(
     t = Instant::now();
     let (lo, hi) = ls.bounds(img);
     let name = mesh_name(img, opt);
-    let mut build = |iso: f64| -> Result<(TetMesh, super::stuffing::StuffingReport), ImageError> {
+    let mut build = |iso: f64,
+                     h: f64|
+     -> Result<(TetMesh, super::stuffing::StuffingReport), ImageError> {
         ls.iso = iso;
         let super::stuffing::Stuffed {
             nodes,
@@ -1231,7 +1302,7 @@ fn stuffed_mesh(
         }
         Ok((TetMesh::new(nodes, tets, &name)?, rep))
     };
-    let (mut mesh, mut rep) = build(first)?;
+    let (mut mesh, mut rep) = build(first, h)?;
     let mut iso = first;
     let mut passes = 1;
     if chosen {
@@ -1243,7 +1314,7 @@ fn stuffed_mesh(
         while best > 1e-3 && passes < 6 && x1 != x0 {
             // A probe that fails (a thin label emptied at a high level) ends the search
             // with the best mesh so far.
-            let Ok((m, r)) = build(x1) else {
+            let Ok((m, r)) = build(x1, h) else {
                 break;
             };
             passes += 1;
@@ -1271,38 +1342,103 @@ fn stuffed_mesh(
         volume_error: mesh.volume() / label_volume - 1.0,
         seconds: t.elapsed().as_secs_f64(),
     });
-    Ok((
-        mesh,
-        StuffingSummary {
-            sigma,
-            level_set: if exempt.is_some() {
-                LevelSetKind::Consistent
-            } else {
-                LevelSetKind::Gaussian
-            },
-            iso,
-            iso_chosen: chosen,
-            passes,
-            lattice: rep,
+    let summary = StuffingSummary {
+        sigma,
+        level_set: if exempt.is_some() {
+            LevelSetKind::Consistent
+        } else {
+            LevelSetKind::Gaussian
         },
-    ))
+        iso,
+        iso_chosen: chosen,
+        passes,
+        lattice: rep,
+    };
+    // Local refinement: the same level set and level at half the edge (one pass; the
+    // volume is put back after the coarsening), coarsened back under the guard.
+    let Some(Refine { faces, tol_vox }) = refine else {
+        return Ok((mesh, summary, None));
+    };
+    let d = surface_distance(img, faces, &mesh);
+    if d.label_to_mesh_max <= tol_vox {
+        return Ok((mesh, summary, None));
+    }
+    let estimate = 8 * mesh.tets.len();
+    if estimate > MAX_REFINE_TETS {
+        stages.push(Stage {
+            name: format!(
+                "not refined: a face of the label lies {:.2} voxels from the lattice at {:.3} mm, but half the edge would make about {estimate} tetrahedra (mesher::MAX_REFINE_TETS {MAX_REFINE_TETS}); a larger target edge, or --surface-tolerance off",
+                d.label_to_mesh_max,
+                h * 1e3
+            ),
+            volume: mesh.volume(),
+            volume_error: mesh.volume() / label_volume - 1.0,
+            seconds: 0.0,
+        });
+        return Ok((mesh, summary, None));
+    }
+    let t = Instant::now();
+    let (fine, fine_rep) = build(iso, h / 2.0)?;
+    let fine_tets = fine.tets.len();
+    stages.push(Stage {
+        name: format!(
+            "local refinement: a face of the label {:.2} voxels from the lattice, stuffed again at {:.3} mm (iso {iso:.4})",
+            d.label_to_mesh_max,
+            h * 0.5e3
+        ),
+        volume: fine.volume(),
+        volume_error: fine.volume() / label_volume - 1.0,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let t = Instant::now();
+    let (m, c) = refine_coarsen(img, opt, faces, fine, h, tol_vox, label_volume)?;
+    stages.push(Stage {
+        name: format!(
+            "coarsened back to {:.3} mm within {tol_vox} voxels of the label ({} collapses, {} on the surface, {fine_tets} -> {} tets)",
+            h * 1e3,
+            c.collapses,
+            c.surface_collapses,
+            c.tets_after
+        ),
+        volume: m.volume(),
+        volume_error: m.volume() / label_volume - 1.0,
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let refinement = Refinement {
+        uniform_label_to_mesh_max: d.label_to_mesh_max,
+        uniform_tets: mesh.tets.len(),
+        tolerance: tol_vox,
+        fine_spacing: h / 2.0,
+        fine_lattice: fine_rep,
+        coarsening: c,
+    };
+    Ok((m, summary, Some(refinement)))
 }
 
-/// [`SurfaceDistance`] between `mesh` and the boundary faces of the padded mask;
-/// the faces of `thin` voxels (kept parts thinner than the target edge) and the faces
-/// onto thin `gaps` count only in `label_to_mesh_max_with_thin`.
-fn surface_distance(
-    img: &LabelImage,
-    fine: &Grid,
-    thin: Option<&[bool]>,
-    gaps: &[bool],
-    mesh: &TetMesh,
-) -> SurfaceDistance {
-    use nalgebra::{Isometry3, Point3};
-    use parry3d_f64::query::PointQuery;
-    use parry3d_f64::shape::TriMesh;
-    let unit = img.min_spacing();
-    // Boundary faces of the label: between a kept voxel and one that is not.
+/// The label's boundary faces (between a kept voxel of the padded mask and one that
+/// is not): each face's centre, whether it belongs to a thin part or faces a thin
+/// gap, and the faces as a triangle mesh (two triangles each).
+struct LabelFaces {
+    centres: Vec<Vec3>,
+    in_thin: Vec<bool>,
+    /// `None` when there are no faces.
+    mesh: Option<parry3d_f64::shape::TriMesh>,
+}
+
+impl LabelFaces {
+    /// Distance (m) from `p` to the label's boundary.
+    fn distance(&self, p: &Vec3) -> f64 {
+        use parry3d_f64::query::PointQuery;
+        self.mesh.as_ref().map_or(f64::INFINITY, |m| {
+            m.distance_to_local_point(&nalgebra::Point3::from(*p), false)
+        })
+    }
+}
+
+/// [`LabelFaces`] of `fine`; the faces of `thin` voxels (kept parts thinner than the
+/// target edge) and the faces onto thin `gaps` are marked.
+fn label_faces(img: &LabelImage, fine: &Grid, thin: Option<&[bool]>, gaps: &[bool]) -> LabelFaces {
+    use nalgebra::Point3;
     let mut centres = Vec::new();
     let mut in_thin = Vec::new();
     let [nx, ny] = [img.dims[0], img.dims[1]];
@@ -1341,11 +1477,22 @@ fn surface_distance(
             }
         }
     }
+    LabelFaces {
+        centres,
+        in_thin,
+        mesh: parry3d_f64::shape::TriMesh::new(verts, tris).ok(),
+    }
+}
+
+/// [`SurfaceDistance`] between `mesh` and the label's boundary `faces`; the faces of
+/// thin parts and gaps count only in `label_to_mesh_max_with_thin`.
+fn surface_distance(img: &LabelImage, faces: &LabelFaces, mesh: &TetMesh) -> SurfaceDistance {
+    use nalgebra::{Isometry3, Point3};
+    use parry3d_f64::query::PointQuery;
+    use parry3d_f64::shape::TriMesh;
+    let unit = img.min_spacing();
     let surf: Vec<Point3<f64>> = mesh.nodes.iter().map(|p| Point3::from(*p)).collect();
-    let (Ok(mesh_tm), Ok(label_tm)) = (
-        TriMesh::new(surf, mesh.surface.clone()),
-        TriMesh::new(verts, tris),
-    ) else {
+    let (Ok(mesh_tm), Some(_)) = (TriMesh::new(surf, mesh.surface.clone()), &faces.mesh) else {
         return SurfaceDistance::default();
     };
     let id = Isometry3::identity();
@@ -1356,7 +1503,8 @@ fn surface_distance(
             d.iter().fold(0.0f64, |a, &b| a.max(b)) / unit,
         )
     };
-    let to_mesh: Vec<f64> = centres
+    let to_mesh: Vec<f64> = faces
+        .centres
         .iter()
         .map(|c| mesh_tm.distance_to_point(&id, &Point3::from(*c), false))
         .collect();
@@ -1364,7 +1512,7 @@ fn surface_distance(
     let (lm, lx) = stats(
         to_mesh
             .iter()
-            .zip(&in_thin)
+            .zip(&faces.in_thin)
             .filter(|(_, &t)| !t)
             .map(|(d, _)| *d)
             .collect(),
@@ -1372,7 +1520,7 @@ fn surface_distance(
     let (ml, mx) = stats(
         mesh.surface_nodes
             .iter()
-            .map(|&v| label_tm.distance_to_point(&id, &Point3::from(mesh.nodes[v as usize]), false))
+            .map(|&v| faces.distance(&mesh.nodes[v as usize]))
             .collect(),
     );
     SurfaceDistance {
@@ -1382,6 +1530,52 @@ fn surface_distance(
         mesh_to_label_mean: ml,
         mesh_to_label_max: mx,
     }
+}
+
+/// The local refinement's second half: `fine` (stuffed at half the target edge `h`)
+/// coarsened back to `h` at the surface (and up to `max_edge` inside, or `h`) wherever
+/// its surface stays within `tol_vox` voxels of the label's boundary, both ways: every
+/// face of the label beyond its thin parts and gaps within that of the surface, and
+/// the new triangles within it of the faces ([`crate::mesh::coarsen::SurfaceGuard`]).
+fn refine_coarsen(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    faces: &LabelFaces,
+    fine: TetMesh,
+    h: f64,
+    tol_vox: f64,
+    target_volume: f64,
+) -> Result<(TetMesh, crate::mesh::coarsen::CoarsenReport), ImageError> {
+    let points: Vec<Vec3> = faces
+        .centres
+        .iter()
+        .zip(&faces.in_thin)
+        .filter(|(_, &t)| !t)
+        .map(|(c, _)| *c)
+        .collect();
+    let distance = |p: &Vec3| faces.distance(p);
+    let guard = crate::mesh::coarsen::SurfaceGuard {
+        points: &points,
+        tolerance: tol_vox * img.min_spacing(),
+        distance: &distance,
+        volume: Some(target_volume),
+    };
+    let locked = vec![false; fine.nodes.len()];
+    let (mut nodes, mut tets) = (fine.nodes, fine.tets);
+    let mut tags = vec![0u32; tets.len()];
+    let h_max = opt.max_edge.unwrap_or(h).max(h);
+    let c = crate::mesh::coarsen::coarsen_guarded(
+        &mut nodes,
+        &mut tets,
+        &mut tags,
+        &locked,
+        h,
+        h_max,
+        GRADING,
+        Some(&guard),
+    );
+    let name = mesh_name(img, opt);
+    Ok((TetMesh::new(nodes, tets, &name)?, c))
 }
 
 /// Number of 6-connected components and the mask of the largest.

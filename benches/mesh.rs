@@ -3,10 +3,13 @@
 //!
 //! The label is an organ-like body (an ellipsoid of 100 x 60 x 45 mm semi-axes with a
 //! lobe bent off it) in a 256^3 image of 1 mm voxels (16.7 million voxels, 1.3 million
-//! in the label). Stuffing at a 9 mm target edge gives about 20,000 tetrahedra. The
-//! time covers every stage: label selection and components, thin parts and gaps,
-//! level set, the volume-keeping secant passes of stuffing, the quality pass and the
-//! surface distance. Run: `cargo bench --bench mesh`.
+//! in the label). Two runs of about 20,000 tetrahedra: the lattice alone at a 9 mm
+//! target edge (`surface_tolerance: None`), and the default, refined where the
+//! lattice strays more than 1.5 voxels from the label (at 9 voxels of edge the
+//! lattice's chords do), at 7.8 mm. The time covers every stage: label selection and
+//! components, thin parts and gaps, level set, the volume-keeping secant passes of
+//! stuffing, the quality pass, the refinement's stuffing at half the edge and its
+//! guarded coarsening, and the surface distance. Run: `cargo bench --bench mesh`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Matrix3;
@@ -44,25 +47,41 @@ fn organ() -> LabelImage {
 
 fn bench(c: &mut Criterion) {
     let img = organ();
-    let opt = MeshOptions {
-        target_edge: Some(9e-3),
-        ..MeshOptions::new(7)
-    };
-    let (m, rep) = mesh_label(&img, &opt).unwrap();
-    eprintln!(
-        "organ 256^3 at 9 mm: {} tetrahedra, volume {:+.3} % of the label's {} voxels",
-        m.tets.len(),
-        100.0 * rep.volume_error,
-        rep.label_voxels
-    );
-    for st in &rep.stages {
-        eprintln!("  {}: {:.3} s", st.name, st.seconds);
-    }
+    let runs = [
+        (
+            "organ_256_cubed_20k_tets",
+            MeshOptions {
+                target_edge: Some(9e-3),
+                surface_tolerance: None,
+                ..MeshOptions::new(7)
+            },
+        ),
+        (
+            "organ_256_cubed_20k_tets_refined",
+            MeshOptions {
+                target_edge: Some(7.8e-3),
+                ..MeshOptions::new(7)
+            },
+        ),
+    ];
     let mut g = c.benchmark_group("mesh_from_image");
     g.sample_size(10);
-    g.bench_function("organ_256_cubed_20k_tets", |b| {
-        b.iter(|| black_box(mesh_label(black_box(&img), &opt).unwrap().0.tets.len()))
-    });
+    for (name, opt) in &runs {
+        let (m, rep) = mesh_label(&img, opt).unwrap();
+        eprintln!(
+            "{name}: {} tetrahedra, volume {:+.3} % of the label's {} voxels, label to mesh max {:.2} voxels",
+            m.tets.len(),
+            100.0 * rep.volume_error,
+            rep.label_voxels,
+            rep.surface_distance.label_to_mesh_max
+        );
+        for st in &rep.stages {
+            eprintln!("  {}: {:.3} s", st.name, st.seconds);
+        }
+        g.bench_function(*name, |b| {
+            b.iter(|| black_box(mesh_label(black_box(&img), opt).unwrap().0.tets.len()))
+        });
+    }
     g.finish();
 }
 

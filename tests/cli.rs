@@ -246,6 +246,40 @@ fn mesh_from_image_cli() {
         e.contains("label 4 is absent") && e.contains("5 (392 voxels)"),
         "{e}"
     );
+    // --surface-tolerance: a number of voxels or `off`; anything else is refused.
+    for (tol, ok) in [
+        ("off", true),
+        ("2.5", true),
+        ("0", false),
+        ("nan", false),
+        ("far", false),
+    ] {
+        let o = palpate(&[
+            "mesh",
+            "from-image",
+            img.to_str().unwrap(),
+            "--label",
+            "5",
+            &format!("--surface-tolerance={tol}"),
+            "--json",
+            "--out",
+            mesh.to_str().unwrap(),
+        ]);
+        assert_eq!(
+            o.status.success(),
+            ok,
+            "{tol}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        if ok {
+            let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            // A box on the lattice's planes needs no refinement at either tolerance.
+            assert!(r["meshing"].get("refinement").is_none(), "{tol}");
+        } else {
+            let e = String::from_utf8_lossy(&o.stderr);
+            assert!(e.contains("--surface-tolerance") && e.contains(tol), "{e}");
+        }
+    }
 }
 
 #[test]

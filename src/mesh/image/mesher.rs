@@ -154,7 +154,7 @@ pub struct MeshOptions {
 pub const SURFACE_TOLERANCE: f64 = 1.5;
 /// The local refinement is skipped when the mesh at half the edge would have more
 /// tetrahedra than this (about eight times the uniform mesh's): a stage says so.
-pub const MAX_REFINE_TETS: usize = 3_000_000;
+pub const MAX_REFINE_TETS: usize = 4_000_000;
 
 /// Growth of the graded mesh's target edge per unit of distance from the boundary.
 pub const GRADING: f64 = 0.5;

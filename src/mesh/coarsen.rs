@@ -35,9 +35,12 @@
 //! one, and an interior edge between two surface nodes never collapses), when
 //!
 //! - the link conditions hold: the nodes joined to both `a` and `b` are those of the
-//!   tetrahedra around the edge, and on the surface exactly the two far corners of
-//!   the two surface triangles on it (else the collapse would pinch the surface or
-//!   close a tunnel);
+//!   tetrahedra around the edge, a face `(a, u, w)` beside a face `(b, u, w)` only
+//!   where the tetrahedron `(a, b, u, w)` is, and on the surface the common
+//!   neighbours are exactly the two far corners of the two surface triangles on the
+//!   edge (else the collapse would pinch the surface, close a tunnel or give a face
+//!   three tetrahedra); no node is left without a tetrahedron and no surface triangle
+//!   is made twice;
 //! - every changed tetrahedron stays positive, within the aspect-ratio bound and with
 //!   its dihedral angles within [`MIN_DIHEDRAL`] to [`MAX_DIHEDRAL`] degrees (checked
 //!   for interior collapses too in this mode), and no surface triangle turns by more
@@ -66,8 +69,9 @@ pub const COLLAPSE_BELOW: f64 = 0.8;
 /// No collapse leaves a tetrahedron above this aspect ratio.
 pub const MAX_ASPECT: f64 = 3.5;
 
-/// In guarded mode no collapse leaves a dihedral angle below this (degrees): Labelle
-/// and Shewchuk's bound for the stuffed mesh, with a margin.
+/// In guarded mode no collapse leaves a dihedral angle below this (degrees): above
+/// Labelle and Shewchuk's 10.7 for the stuffed mesh, so the relaxation after each
+/// round (which bounds the aspect ratio, not the angles) has room.
 pub const MIN_DIHEDRAL: f64 = 12.0;
 /// Nor above this (degrees).
 pub const MAX_DIHEDRAL: f64 = 160.0;
@@ -184,12 +188,18 @@ pub fn coarsen_guarded(
         tets_before: tets.len(),
         ..Default::default()
     };
-    let mut owners = guard.map(|g| {
-        let o = Owners::new(g, nodes, tets);
-        report.guarded_max_before = o.worst(nodes, &surface_triangles(tets));
-        o
-    });
+    let mut owners = guard.and_then(|g| Owners::new(g, nodes, tets));
     let mut locked = locked.to_vec();
+    match &owners {
+        Some(o) => report.guarded_max_before = o.worst(nodes, &surface_triangles(tets)),
+        // Nothing to guard against: the surface stays as it is.
+        None if guard.is_some() => {
+            for v in surface_triangles(tets).iter().flatten() {
+                locked[*v as usize] = true;
+            }
+        }
+        None => {}
+    }
     for _ in 0..ROUNDS {
         let before = report.collapses;
         locked = round(nodes, tets, regions, &locked, owners.as_mut(), &mut report);
@@ -253,7 +263,8 @@ fn fan_distance(p: &Vec3, fan: &[[Vec3; 3]]) -> f64 {
 impl<'a> Owners<'a> {
     /// Each point goes to the surface node whose fan is nearest it (the nearest
     /// corner of its nearest triangle; every triangle is in its corners' fans).
-    fn new(guard: &'a SurfaceGuard<'a>, nodes: &[Vec3], tets: &[[u32; 4]]) -> Owners<'a> {
+    /// `None` where there is no surface to own points (no tetrahedra).
+    fn new(guard: &'a SurfaceGuard<'a>, nodes: &[Vec3], tets: &[[u32; 4]]) -> Option<Owners<'a>> {
         use nalgebra::Point3;
         use parry3d_f64::query::PointQueryWithLocation;
         use parry3d_f64::shape::TriMesh;
@@ -261,7 +272,8 @@ impl<'a> Owners<'a> {
         let pts: Vec<Point3<f64>> = nodes.iter().map(|p| Point3::from(*p)).collect();
         let n = guard.points.len();
         let (mut owner, mut tol) = (vec![0u32; n], vec![guard.tolerance; n]);
-        if let Ok(tm) = TriMesh::new(pts, tris.clone()) {
+        let tm = TriMesh::new(pts, tris.clone()).ok()?;
+        {
             for (i, p) in guard.points.iter().enumerate() {
                 let (proj, (tri, _)) =
                     tm.project_local_point_and_get_location(&Point3::from(*p), false);
@@ -279,7 +291,7 @@ impl<'a> Owners<'a> {
                 tol[i] = tol[i].max((p - q).norm() * (1.0 + 1e-9));
             }
         }
-        Owners { guard, owner, tol }
+        Some(Owners { guard, owner, tol })
     }
 
     /// The largest distance of a point from its owner's fan.
@@ -367,13 +379,35 @@ impl Surf {
     }
 }
 
+/// Why a collapse was refused.
+#[derive(Clone, Copy)]
+enum Refused {
+    /// A tetrahedron's shape, or a triangle's turn.
+    Quality,
+    /// A link condition.
+    Topology,
+    /// The surface would stray from the boundary, or leave a guarded point.
+    Distance,
+}
+
+impl From<bool> for Refused {
+    /// [`round`]'s tetrahedron check: `true` for quality, `false` for topology.
+    fn from(quality: bool) -> Refused {
+        if quality {
+            Refused::Quality
+        } else {
+            Refused::Topology
+        }
+    }
+}
+
 /// What a guarded surface collapse changes besides the tetrahedra: points that move
 /// to another owner.
 type Reassigned = Vec<(u32, u32)>;
 
 /// Checks the surface side of collapsing `from` onto `to` (both on the surface):
 /// link conditions, turning, the new triangles' distance and the guarded points'.
-/// Ok(the points that change owner), Err(true) for geometry, Err(false) for topology.
+/// Ok(the points that change owner), or why not.
 fn surface_attempt(
     nodes: &[Vec3],
     star: &[Vec<u32>],
@@ -382,7 +416,7 @@ fn surface_attempt(
     owners: &Owners,
     from: u32,
     to: u32,
-) -> Result<Reassigned, bool> {
+) -> Result<Reassigned, Refused> {
     // The edge is on the surface, with two triangles on it.
     let on_edge: Vec<u32> = surf.star[from as usize]
         .iter()
@@ -390,7 +424,7 @@ fn surface_attempt(
         .filter(|&t| surf.tris[t as usize].contains(&to))
         .collect();
     if on_edge.len() != 2 {
-        return Err(false);
+        return Err(Refused::Topology);
     }
     let mut apex: Vec<u32> = on_edge
         .iter()
@@ -406,7 +440,7 @@ fn surface_attempt(
         .filter(|u| rt.binary_search(u).is_ok())
         .collect();
     if common_s != apex {
-        return Err(false);
+        return Err(Refused::Topology);
     }
     // Volume link: the common neighbours are those of the tetrahedra on the edge.
     let nbrs = |v: u32| -> Vec<u32> {
@@ -431,7 +465,47 @@ fn surface_attempt(
         .iter()
         .any(|u| *u != to && nt.binary_search(u).is_ok() && on_edge_nodes.binary_search(u).is_err())
     {
-        return Err(false);
+        return Err(Refused::Topology);
+    }
+    // And the edges: a triangle (from, u, w) and a triangle (to, u, w) only where the
+    // tetrahedron (from, to, u, w) is (else the collapse would give the face (to, u,
+    // w) a third tetrahedron).
+    let link_edges = |v: u32, other: u32| -> Vec<[u32; 2]> {
+        let mut r: Vec<[u32; 2]> = star[v as usize]
+            .iter()
+            .filter(|&&t| !tets[t as usize].contains(&other))
+            .flat_map(|&t| {
+                let k = tets[t as usize];
+                let rest: Vec<u32> = k.iter().copied().filter(|&u| u != v).collect();
+                [[rest[0], rest[1]], [rest[0], rest[2]], [rest[1], rest[2]]].map(|mut e| {
+                    e.sort_unstable();
+                    e
+                })
+            })
+            .collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    };
+    let (lf, lt) = (link_edges(from, to), link_edges(to, from));
+    let on_edge_pairs: Vec<[u32; 2]> = star[from as usize]
+        .iter()
+        .filter(|&&t| tets[t as usize].contains(&to))
+        .map(|&t| {
+            let mut e: Vec<u32> = tets[t as usize]
+                .iter()
+                .copied()
+                .filter(|&u| u != from && u != to)
+                .collect();
+            e.sort_unstable();
+            [e[0], e[1]]
+        })
+        .collect();
+    if lf
+        .iter()
+        .any(|e| lt.binary_search(e).is_ok() && !on_edge_pairs.contains(e))
+    {
+        return Err(Refused::Topology);
     }
     // No surface triangle made twice (two triangles folded onto each other).
     let around_to: Vec<[u32; 3]> = surf.star[to as usize]
@@ -446,7 +520,7 @@ fn surface_attempt(
         let mut k = surf.tris[t as usize].map(|u| if u == from { to } else { u });
         k.sort_unstable();
         if k[0] != k[1] && k[1] != k[2] && around_to.contains(&k) {
-            return Err(false);
+            return Err(Refused::Topology);
         }
     }
     // Turning and distance of the new triangles.
@@ -463,7 +537,7 @@ fn surface_attempt(
         let n1 = (p1[1] - p1[0]).cross(&(p1[2] - p1[0]));
         let (l0, l1) = (n0.norm(), n1.norm());
         if l1 <= 0.0 || n0.dot(&n1) < cos_turn * l0 * l1 {
-            return Err(true);
+            return Err(Refused::Quality);
         }
         let samples = [
             (p1[0] + p1[1] + p1[2]) / 3.0,
@@ -472,7 +546,7 @@ fn surface_attempt(
             (p1[2] + p1[0]) / 2.0,
         ];
         if samples.iter().any(|s| (owners.guard.distance)(s) > tol) {
-            return Err(true);
+            return Err(Refused::Distance);
         }
     }
     // The guarded points: those of `to` and `from` against the new fan of `to`, or a
@@ -513,7 +587,7 @@ fn surface_attempt(
             }
         }
         if !found {
-            return Err(true);
+            return Err(Refused::Distance);
         }
     }
     for (k, &c) in ring_to.iter().enumerate() {
@@ -523,7 +597,7 @@ fn surface_attempt(
         let fan = ring_fans[k].get_or_insert_with(|| surf.fan_after(nodes, c, from, to));
         for &p in &surf.owned[c as usize] {
             if fan_distance(&owners.guard.points[p as usize], fan) > owners.tol[p as usize] {
-                return Err(true);
+                return Err(Refused::Distance);
             }
         }
     }
@@ -673,18 +747,22 @@ fn round(
                         owners: &Option<&mut Owners>,
                         from: u32,
                         to: u32|
-     -> Result<Change, bool> {
+     -> Result<Change, Refused> {
         let (Some(s), Some(o)) = (surf, owners) else {
-            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
+            return attempt(nodes, star, tets, from, to)
+                .map(|c| (c, None))
+                .map_err(Refused::from);
         };
         if !s.on[from as usize] {
-            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
+            return attempt(nodes, star, tets, from, to)
+                .map(|c| (c, None))
+                .map_err(Refused::from);
         }
         if !s.on[to as usize] {
-            return Err(false);
+            return Err(Refused::Topology);
         }
         // The tetrahedra first: the cheaper checks refuse most.
-        let changes = attempt(nodes, star, tets, from, to)?;
+        let changes = attempt(nodes, star, tets, from, to).map_err(Refused::from)?;
         let moved = surface_attempt(nodes, star, tets, s, o, from, to)?;
         Ok((changes, Some(moved)))
     };
@@ -719,10 +797,10 @@ fn round(
             (Err(_), Ok(y)) => (b, a, y),
             (Err(q1), Err(q2)) => {
                 for q in [q1, q2] {
-                    if q {
-                        report.refused_quality += 1;
-                    } else {
-                        report.refused_topology += 1;
+                    match q {
+                        Refused::Quality => report.refused_quality += 1,
+                        Refused::Topology => report.refused_topology += 1,
+                        Refused::Distance => report.refused_distance += 1,
                     }
                 }
                 continue;
@@ -797,9 +875,6 @@ fn round(
             }
         }
     }
-    if surf.is_some() {
-        report.refused_distance = report.refused_quality;
-    }
     // Compact.
     let mut map = vec![u32::MAX; n];
     let mut new_nodes = Vec::new();
@@ -852,8 +927,10 @@ fn round(
 /// with its dihedral angles within [`MIN_DIHEDRAL`] to [`MAX_DIHEDRAL`]. A guarded
 /// coarsening cuts the corners of the convex parts (the kept node is one of the
 /// edge's ends, on the boundary): this puts back what it took, spread over the
-/// surface. With `owners`, a move is refused too if it takes a point owned by the
-/// node or by a neighbour beyond its tolerance. Returns the moves refused.
+/// surface. A move is refused too if it turns a triangle by more than [`MAX_TURN`];
+/// with `owners`, if it takes a point owned by the node or by a neighbour beyond its
+/// tolerance or a triangle's centroid or edge midpoint beyond the tolerance of the
+/// boundary (the whole guard of a collapse). Returns the moves refused.
 fn restore_volume(
     nodes: &mut [Vec3],
     tets: &[[u32; 4]],
@@ -909,8 +986,40 @@ fn restore_volume(
                 .all(|&p| fan_distance(&o.guard.points[p as usize], &f) <= o.tol[p as usize])
         })
     };
-    let ok = |nodes: &[Vec3], v: usize| {
-        covered(nodes, v)
+    // The triangles around a moved node: none turned by more than MAX_TURN from where
+    // it was, and (guarded) their centroids and edge midpoints near the boundary.
+    let cos_turn = MAX_TURN.to_radians().cos();
+    let triangles_ok = |nodes: &[Vec3], v: usize, was: Vec3| -> bool {
+        fan[v].iter().all(|&t| {
+            let tri = tris[t as usize];
+            let p1 = tri.map(|u| nodes[u as usize]);
+            let p0 = tri.map(|u| {
+                if u as usize == v {
+                    was
+                } else {
+                    nodes[u as usize]
+                }
+            });
+            let n0 = (p0[1] - p0[0]).cross(&(p0[2] - p0[0]));
+            let n1 = (p1[1] - p1[0]).cross(&(p1[2] - p1[0]));
+            if n0.dot(&n1) < cos_turn * n0.norm() * n1.norm() {
+                return false;
+            }
+            owners.is_none_or(|o| {
+                [
+                    (p1[0] + p1[1] + p1[2]) / 3.0,
+                    (p1[0] + p1[1]) / 2.0,
+                    (p1[1] + p1[2]) / 2.0,
+                    (p1[2] + p1[0]) / 2.0,
+                ]
+                .iter()
+                .all(|q| (o.guard.distance)(q) <= o.guard.tolerance)
+            })
+        })
+    };
+    let ok = |nodes: &[Vec3], v: usize, was: Vec3| {
+        triangles_ok(nodes, v, was)
+            && covered(nodes, v)
             && star[v].iter().all(|&t| {
                 let p = tets[t as usize].map(|u| nodes[u as usize]);
                 tet_volume(&p[0], &p[1], &p[2], &p[3]) > 0.0
@@ -948,7 +1057,7 @@ fn restore_volume(
             }
             let old = nodes[vi];
             nodes[vi] = old + normal[vi] / l * delta;
-            if !ok(nodes, vi) {
+            if !ok(nodes, vi, old) {
                 nodes[vi] = old;
                 refused += 1;
             }
@@ -993,6 +1102,31 @@ mod tests {
                 "{p:?}: {d} against {best}"
             );
         }
+    }
+
+    /// No tetrahedra, so no surface to own the points: nothing happens, no panic.
+    #[test]
+    fn a_guard_over_no_surface_changes_nothing() {
+        let points = [Vec3::zeros()];
+        let distance = |p: &Vec3| p.norm();
+        let guard = SurfaceGuard {
+            points: &points,
+            tolerance: 0.1,
+            distance: &distance,
+            volume: Some(1.0),
+        };
+        let (mut nodes, mut tets, mut tags) = (vec![Vec3::zeros()], Vec::new(), Vec::new());
+        let rep = coarsen_guarded(
+            &mut nodes,
+            &mut tets,
+            &mut tags,
+            &[false],
+            1.0,
+            1.0,
+            0.5,
+            Some(&guard),
+        );
+        assert_eq!((rep.collapses, rep.tets_after), (0, 0));
     }
 
     /// A ball stuffed at a fine spacing, coarsened under a guard of points on the true

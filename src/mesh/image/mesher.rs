@@ -1234,10 +1234,6 @@ fn voxel_mesh(
     Ok((mesh, report))
 }
 
-/// Stuffing: the smoothed indicator's level set (made consistent with the label but
-/// at the `exempt` voxels, when given), meshed by a BCC lattice at the target edge; unless the level is given, it is chosen so the mesh's volume is the
-/// label's (a first guess from the sampled field, then secant steps on the mesh's own
-/// volume, within `[0.25, 0.75]`).
 /// What the local refinement needs: the label's faces and the tolerance (voxels).
 #[derive(Clone, Copy)]
 struct Refine<'a> {
@@ -1245,6 +1241,11 @@ struct Refine<'a> {
     tol_vox: f64,
 }
 
+/// Stuffing: the smoothed indicator's level set (made consistent with the label but
+/// at the `exempt` voxels, when given), meshed by a BCC lattice at the target edge; unless the level is given, it is chosen so the mesh's volume is the
+/// label's (a first guess from the sampled field, then secant steps on the mesh's own
+/// volume, within `[0.25, 0.75]`). With `refine`, the local refinement follows
+/// where that mesh strays (the module docs); the mesh returned is then the refined one.
 #[allow(clippy::too_many_arguments)]
 fn stuffed_mesh(
     img: &LabelImage,
@@ -1378,7 +1379,23 @@ fn stuffed_mesh(
         return Ok((mesh, summary, None));
     }
     let t = Instant::now();
-    let (fine, fine_rep) = build(iso, h / 2.0)?;
+    let not_refined = |stages: &mut Vec<Stage>, mesh: &TetMesh, why: String| {
+        tracing::warn!("{why}");
+        stages.push(Stage {
+            name: format!("not refined: {why}"),
+            volume: mesh.volume(),
+            volume_error: mesh.volume() / label_volume - 1.0,
+            seconds: 0.0,
+        });
+    };
+    let (fine, fine_rep) = match build(iso, h / 2.0) {
+        Ok(x) => x,
+        Err(e) => {
+            let why = format!("stuffing at {:.3} mm failed: {e}", h * 0.5e3);
+            not_refined(stages, &mesh, why);
+            return Ok((mesh, summary, None));
+        }
+    };
     let fine_tets = fine.tets.len();
     stages.push(Stage {
         name: format!(
@@ -1391,7 +1408,14 @@ fn stuffed_mesh(
         seconds: t.elapsed().as_secs_f64(),
     });
     let t = Instant::now();
-    let (m, c) = refine_coarsen(img, opt, faces, fine, h, tol_vox, label_volume)?;
+    let (m, c) = match refine_coarsen(img, opt, faces, fine, h, tol_vox, label_volume) {
+        Ok(x) => x,
+        Err(e) => {
+            let why = format!("the coarsened mesh is not valid: {e}");
+            not_refined(stages, &mesh, why);
+            return Ok((mesh, summary, None));
+        }
+    };
     stages.push(Stage {
         name: format!(
             "coarsened back to {:.3} mm within {tol_vox} voxels of the label ({} collapses, {} on the surface, {fine_tets} -> {} tets)",

@@ -59,7 +59,7 @@
 //! guard's, or its distance at the start where that is larger.
 
 use super::quality::{aspect_ratio, dihedral_angles};
-use super::{tet_edges, tet_faces, tet_volume, Vec3};
+use super::{boundary_faces, incident, tet_edges, tet_volume, Vec3};
 use serde::Serialize;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
@@ -191,10 +191,10 @@ pub fn coarsen_guarded(
     let mut owners = guard.and_then(|g| Owners::new(g, nodes, tets));
     let mut locked = locked.to_vec();
     match &owners {
-        Some(o) => report.guarded_max_before = o.worst(nodes, &surface_triangles(tets)),
+        Some(o) => report.guarded_max_before = o.worst(nodes, &boundary_faces(tets)),
         // Nothing to guard against: the surface stays as it is.
         None if guard.is_some() => {
-            for v in surface_triangles(tets).iter().flatten() {
+            for v in boundary_faces(tets).iter().flatten() {
                 locked[*v as usize] = true;
             }
         }
@@ -211,38 +211,10 @@ pub fn coarsen_guarded(
         if let Some(v) = o.guard.volume {
             report.restore_refused = restore_volume(nodes, tets, v, 6, Some(o));
         }
-        report.guarded_max_after = o.worst(nodes, &surface_triangles(tets));
+        report.guarded_max_after = o.worst(nodes, &boundary_faces(tets));
     }
     report.tets_after = tets.len();
     report
-}
-
-/// The boundary faces of `tets`, each oriented as [`tet_faces`] gives it.
-fn surface_triangles(tets: &[[u32; 4]]) -> Vec<[u32; 3]> {
-    // Every face by its sorted corners, sorted: a face met once is on the boundary.
-    let mut faces: Vec<([u32; 3], [u32; 3])> = Vec::with_capacity(tets.len() * 4);
-    for t in tets {
-        for f in tet_faces(*t) {
-            let mut k = f;
-            k.sort_unstable();
-            faces.push((k, f));
-        }
-    }
-    faces.sort_unstable_by_key(|x| x.0);
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < faces.len() {
-        let mut j = i + 1;
-        while j < faces.len() && faces[j].0 == faces[i].0 {
-            j += 1;
-        }
-        if j == i + 1 {
-            out.push(faces[i].1);
-        }
-        i = j;
-    }
-    out.sort_unstable();
-    out
 }
 
 /// Distance from `p` to the triangle `(a, b, c)` (parry's point query; as solid,
@@ -260,6 +232,35 @@ fn fan_distance(p: &Vec3, fan: &[[Vec3; 3]]) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// A surface triangle whose corners moved from `was` to `now`: refused for quality
+/// if it is flat or turned by more than [`MAX_TURN`], for distance if its centroid or
+/// an edge midpoint lies beyond the guard's tolerance of the boundary.
+fn moved_triangle(
+    was: [Vec3; 3],
+    now: [Vec3; 3],
+    guard: Option<&SurfaceGuard>,
+) -> Result<(), Refused> {
+    let n0 = (was[1] - was[0]).cross(&(was[2] - was[0]));
+    let n1 = (now[1] - now[0]).cross(&(now[2] - now[0]));
+    let (l0, l1) = (n0.norm(), n1.norm());
+    if l1 <= 0.0 || n0.dot(&n1) < MAX_TURN.to_radians().cos() * l0 * l1 {
+        return Err(Refused::Quality);
+    }
+    let Some(g) = guard else {
+        return Ok(());
+    };
+    let samples = [
+        (now[0] + now[1] + now[2]) / 3.0,
+        (now[0] + now[1]) / 2.0,
+        (now[1] + now[2]) / 2.0,
+        (now[2] + now[0]) / 2.0,
+    ];
+    if samples.iter().any(|q| (g.distance)(q) > g.tolerance) {
+        return Err(Refused::Distance);
+    }
+    Ok(())
+}
+
 impl<'a> Owners<'a> {
     /// Each point goes to the surface node whose fan is nearest it (the nearest
     /// corner of its nearest triangle; every triangle is in its corners' fans).
@@ -268,40 +269,42 @@ impl<'a> Owners<'a> {
         use nalgebra::Point3;
         use parry3d_f64::query::PointQueryWithLocation;
         use parry3d_f64::shape::TriMesh;
-        let tris = surface_triangles(tets);
+        let tris = boundary_faces(tets);
         let pts: Vec<Point3<f64>> = nodes.iter().map(|p| Point3::from(*p)).collect();
         let n = guard.points.len();
         let (mut owner, mut tol) = (vec![0u32; n], vec![guard.tolerance; n]);
         let tm = TriMesh::new(pts, tris.clone()).ok()?;
-        {
-            for (i, p) in guard.points.iter().enumerate() {
-                let (proj, (tri, _)) =
-                    tm.project_local_point_and_get_location(&Point3::from(*p), false);
-                let t = tris[tri as usize];
-                let q = proj.point.coords;
-                let v = *t
-                    .iter()
-                    .min_by(|&&u, &&w| {
-                        (nodes[u as usize] - q)
-                            .norm()
-                            .total_cmp(&(nodes[w as usize] - q).norm())
-                    })
-                    .unwrap_or(&t[0]);
-                owner[i] = v;
-                tol[i] = tol[i].max((p - q).norm() * (1.0 + 1e-9));
-            }
+        for (i, p) in guard.points.iter().enumerate() {
+            let (proj, (tri, _)) =
+                tm.project_local_point_and_get_location(&Point3::from(*p), false);
+            let t = tris[tri as usize];
+            let q = proj.point.coords;
+            let v = *t
+                .iter()
+                .min_by(|&&u, &&w| {
+                    (nodes[u as usize] - q)
+                        .norm()
+                        .total_cmp(&(nodes[w as usize] - q).norm())
+                })
+                .unwrap_or(&t[0]);
+            owner[i] = v;
+            tol[i] = tol[i].max((p - q).norm() * (1.0 + 1e-9));
         }
         Some(Owners { guard, owner, tol })
     }
 
+    /// For each of `n` nodes, the points it owns.
+    fn by_node(&self, n: usize) -> Vec<Vec<u32>> {
+        let mut out = vec![Vec::new(); n];
+        for (p, &v) in self.owner.iter().enumerate() {
+            out[v as usize].push(p as u32);
+        }
+        out
+    }
+
     /// The largest distance of a point from its owner's fan.
     fn worst(&self, nodes: &[Vec3], tris: &[[u32; 3]]) -> f64 {
-        let mut fans: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
-        for (t, tri) in tris.iter().enumerate() {
-            for &v in tri {
-                fans[v as usize].push(t as u32);
-            }
-        }
+        let fans = incident(nodes.len(), tris);
         self.guard
             .points
             .iter()
@@ -329,25 +332,14 @@ struct Surf {
 
 impl Surf {
     fn new(n: usize, tets: &[[u32; 4]], owners: &Owners) -> Surf {
-        let tris = surface_triangles(tets);
-        let mut on = vec![false; n];
-        let mut star = vec![Vec::new(); n];
-        for (t, tri) in tris.iter().enumerate() {
-            for &v in tri {
-                on[v as usize] = true;
-                star[v as usize].push(t as u32);
-            }
-        }
-        let mut owned = vec![Vec::new(); n];
-        for (i, &v) in owners.owner.iter().enumerate() {
-            owned[v as usize].push(i as u32);
-        }
+        let tris = boundary_faces(tets);
+        let star = incident(n, &tris);
         Surf {
-            on,
+            on: star.iter().map(|s| !s.is_empty()).collect(),
             alive: vec![true; tris.len()],
             tris,
             star,
-            owned,
+            owned: owners.by_node(n),
         }
     }
 
@@ -388,17 +380,6 @@ enum Refused {
     Topology,
     /// The surface would stray from the boundary, or leave a guarded point.
     Distance,
-}
-
-impl From<bool> for Refused {
-    /// [`round`]'s tetrahedron check: `true` for quality, `false` for topology.
-    fn from(quality: bool) -> Refused {
-        if quality {
-            Refused::Quality
-        } else {
-            Refused::Topology
-        }
-    }
 }
 
 /// What a guarded surface collapse changes besides the tetrahedra: points that move
@@ -454,10 +435,27 @@ fn surface_attempt(
         r
     };
     let (nf, nt) = (nbrs(from), nbrs(to));
-    let mut on_edge_nodes: Vec<u32> = star[from as usize]
+    // The tetrahedra on the edge, by their two other corners.
+    let on_edge_pairs: Vec<[u32; 2]> = star[from as usize]
         .iter()
         .filter(|&&t| tets[t as usize].contains(&to))
-        .flat_map(|&t| tets[t as usize])
+        .map(|&t| {
+            let mut e = [0; 2];
+            let rest = tets[t as usize]
+                .into_iter()
+                .filter(|&u| u != from && u != to);
+            for (k, u) in rest.enumerate() {
+                e[k] = u;
+            }
+            e.sort_unstable();
+            e
+        })
+        .collect();
+    let mut on_edge_nodes: Vec<u32> = on_edge_pairs
+        .iter()
+        .flatten()
+        .copied()
+        .chain([from, to])
         .collect();
     on_edge_nodes.sort_unstable();
     on_edge_nodes.dedup();
@@ -488,19 +486,6 @@ fn surface_attempt(
         r
     };
     let (lf, lt) = (link_edges(from, to), link_edges(to, from));
-    let on_edge_pairs: Vec<[u32; 2]> = star[from as usize]
-        .iter()
-        .filter(|&&t| tets[t as usize].contains(&to))
-        .map(|&t| {
-            let mut e: Vec<u32> = tets[t as usize]
-                .iter()
-                .copied()
-                .filter(|&u| u != from && u != to)
-                .collect();
-            e.sort_unstable();
-            [e[0], e[1]]
-        })
-        .collect();
     if lf
         .iter()
         .any(|e| lt.binary_search(e).is_ok() && !on_edge_pairs.contains(e))
@@ -524,29 +509,14 @@ fn surface_attempt(
         }
     }
     // Turning and distance of the new triangles.
-    let cos_turn = MAX_TURN.to_radians().cos();
-    let tol = owners.guard.tolerance;
     for &t in &surf.star[from as usize] {
         let old = surf.tris[t as usize];
-        if old.contains(&to) {
-            continue;
-        }
-        let p0 = old.map(|u| nodes[u as usize]);
-        let p1 = old.map(|u| nodes[if u == from { to } else { u } as usize]);
-        let n0 = (p0[1] - p0[0]).cross(&(p0[2] - p0[0]));
-        let n1 = (p1[1] - p1[0]).cross(&(p1[2] - p1[0]));
-        let (l0, l1) = (n0.norm(), n1.norm());
-        if l1 <= 0.0 || n0.dot(&n1) < cos_turn * l0 * l1 {
-            return Err(Refused::Quality);
-        }
-        let samples = [
-            (p1[0] + p1[1] + p1[2]) / 3.0,
-            (p1[0] + p1[1]) / 2.0,
-            (p1[1] + p1[2]) / 2.0,
-            (p1[2] + p1[0]) / 2.0,
-        ];
-        if samples.iter().any(|s| (owners.guard.distance)(s) > tol) {
-            return Err(Refused::Distance);
+        if !old.contains(&to) {
+            moved_triangle(
+                old.map(|u| nodes[u as usize]),
+                old.map(|u| nodes[if u == from { to } else { u } as usize]),
+                Some(owners.guard),
+            )?;
         }
     }
     // The guarded points: those of `to` and `from` against the new fan of `to`, or a
@@ -616,12 +586,7 @@ fn round(
 ) -> Vec<bool> {
     let (h, h_max, grading) = (report.h, report.h_max, report.grading);
     let n = nodes.len();
-    let mut star: Vec<Vec<u32>> = vec![Vec::new(); n];
-    for (ti, t) in tets.iter().enumerate() {
-        for &v in t {
-            star[v as usize].push(ti as u32);
-        }
-    }
+    let mut star = incident(n, tets);
     let mut surf = owners.as_deref().map(|o| Surf::new(n, tets, o));
     // Distance to the locked nodes (and in guarded mode the surface) along the edges.
     let mut nbrs: Vec<Vec<u32>> = vec![Vec::new(); n];
@@ -677,13 +642,13 @@ fn round(
     }
     drop(nbrs);
     // The tetrahedra around `from` rewritten onto `to`, if the collapse is allowed:
-    // Ok(new tets), Err(true) for quality, Err(false) for topology.
+    // Ok(new tets), or why not.
     let attempt = |nodes: &[Vec3],
                    star: &[Vec<u32>],
                    tets: &[[u32; 4]],
                    from: u32,
                    to: u32|
-     -> Result<Vec<(u32, [u32; 4])>, bool> {
+     -> Result<Vec<(u32, [u32; 4])>, Refused> {
         // A star holds a few dozen tetrahedra: a list is quicker than a hash set.
         let around_to: Vec<[u32; 4]> = star[to as usize]
             .iter()
@@ -707,7 +672,7 @@ fn round(
                         })
                 })
             {
-                return Err(false);
+                return Err(Refused::Topology);
             }
         }
         let mut out = Vec::new();
@@ -719,19 +684,19 @@ fn round(
             let new = old.map(|v| if v == from { to } else { v });
             let p = new.map(|v| nodes[v as usize]);
             if tet_volume(&p[0], &p[1], &p[2], &p[3]) <= 0.0 || aspect_ratio(&p) > MAX_ASPECT {
-                return Err(true);
+                return Err(Refused::Quality);
             }
             if guarded
                 && dihedral_angles(&p)
                     .iter()
                     .any(|&a| !(MIN_DIHEDRAL..=MAX_DIHEDRAL).contains(&a))
             {
-                return Err(true);
+                return Err(Refused::Quality);
             }
             let mut k = new;
             k.sort_unstable();
             if around_to.contains(&k) {
-                return Err(false);
+                return Err(Refused::Topology);
             }
             out.push((t, new));
         }
@@ -749,20 +714,16 @@ fn round(
                         to: u32|
      -> Result<Change, Refused> {
         let (Some(s), Some(o)) = (surf, owners) else {
-            return attempt(nodes, star, tets, from, to)
-                .map(|c| (c, None))
-                .map_err(Refused::from);
+            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
         };
         if !s.on[from as usize] {
-            return attempt(nodes, star, tets, from, to)
-                .map(|c| (c, None))
-                .map_err(Refused::from);
+            return attempt(nodes, star, tets, from, to).map(|c| (c, None));
         }
         if !s.on[to as usize] {
             return Err(Refused::Topology);
         }
         // The tetrahedra first: the cheaper checks refuse most.
-        let changes = attempt(nodes, star, tets, from, to).map_err(Refused::from)?;
+        let changes = attempt(nodes, star, tets, from, to)?;
         let moved = surface_attempt(nodes, star, tets, s, o, from, to)?;
         Ok((changes, Some(moved)))
     };
@@ -946,29 +907,14 @@ fn restore_volume(
             })
             .sum()
     };
-    let tris = surface_triangles(tets);
-    let mut star: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
-    for (ti, t) in tets.iter().enumerate() {
-        for &v in t {
-            star[v as usize].push(ti as u32);
-        }
-    }
-    let mut on: Vec<u32> = tris.iter().flatten().copied().collect();
-    on.sort_unstable();
-    on.dedup();
-    // Each surface node's triangles, its surface neighbours and the points it owns.
-    let mut fan: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
-    for (t, tri) in tris.iter().enumerate() {
-        for &v in tri {
-            fan[v as usize].push(t as u32);
-        }
-    }
-    let mut owned: Vec<Vec<u32>> = vec![Vec::new(); nodes.len()];
-    if let Some(o) = owners {
-        for (p, &v) in o.owner.iter().enumerate() {
-            owned[v as usize].push(p as u32);
-        }
-    }
+    let tris = boundary_faces(tets);
+    let star = incident(nodes.len(), tets);
+    // Each surface node's triangles and the points it owns.
+    let fan = incident(nodes.len(), &tris);
+    let on: Vec<u32> = (0..nodes.len() as u32)
+        .filter(|&v| !fan[v as usize].is_empty())
+        .collect();
+    let owned = owners.map_or_else(|| vec![Vec::new(); nodes.len()], |o| o.by_node(nodes.len()));
     let covered = |nodes: &[Vec3], v: usize| -> bool {
         let Some(o) = owners else {
             return true;
@@ -988,33 +934,22 @@ fn restore_volume(
     };
     // The triangles around a moved node: none turned by more than MAX_TURN from where
     // it was, and (guarded) their centroids and edge midpoints near the boundary.
-    let cos_turn = MAX_TURN.to_radians().cos();
     let triangles_ok = |nodes: &[Vec3], v: usize, was: Vec3| -> bool {
         fan[v].iter().all(|&t| {
             let tri = tris[t as usize];
-            let p1 = tri.map(|u| nodes[u as usize]);
-            let p0 = tri.map(|u| {
+            let before = tri.map(|u| {
                 if u as usize == v {
                     was
                 } else {
                     nodes[u as usize]
                 }
             });
-            let n0 = (p0[1] - p0[0]).cross(&(p0[2] - p0[0]));
-            let n1 = (p1[1] - p1[0]).cross(&(p1[2] - p1[0]));
-            if n0.dot(&n1) < cos_turn * n0.norm() * n1.norm() {
-                return false;
-            }
-            owners.is_none_or(|o| {
-                [
-                    (p1[0] + p1[1] + p1[2]) / 3.0,
-                    (p1[0] + p1[1]) / 2.0,
-                    (p1[1] + p1[2]) / 2.0,
-                    (p1[2] + p1[0]) / 2.0,
-                ]
-                .iter()
-                .all(|q| (o.guard.distance)(q) <= o.guard.tolerance)
-            })
+            moved_triangle(
+                before,
+                tri.map(|u| nodes[u as usize]),
+                owners.map(|o| o.guard),
+            )
+            .is_ok()
         })
     };
     let ok = |nodes: &[Vec3], v: usize, was: Vec3| {
@@ -1177,7 +1112,7 @@ mod tests {
         let bound = tol.max(rep.guarded_max_before) * (1.0 + 1e-9);
         assert!(rep.guarded_max_after <= bound, "{rep:?}");
         // Measured against the whole surface, not the fans.
-        let tris = surface_triangles(&tets);
+        let tris = boundary_faces(&tets);
         for p in &points {
             let d = tris
                 .iter()

@@ -239,6 +239,48 @@ pub fn tet_faces(t: [u32; 4]) -> [[u32; 3]; 4] {
     [[a, c, b], [a, b, d], [a, d, c], [b, c, d]]
 }
 
+/// The boundary faces of `tets` (those of one tetrahedron only), each oriented as
+/// [`tet_faces`] gives it, in sorted order. [`TetMesh::new`] finds them too, with
+/// its check that no face has more than two tetrahedra.
+pub(crate) fn boundary_faces(tets: &[[u32; 4]]) -> Vec<[u32; 3]> {
+    // Every face by its sorted corners, sorted: a face met once is on the boundary.
+    let mut faces: Vec<([u32; 3], [u32; 3])> = Vec::with_capacity(tets.len() * 4);
+    for t in tets {
+        for f in tet_faces(*t) {
+            let mut k = f;
+            k.sort_unstable();
+            faces.push((k, f));
+        }
+    }
+    faces.sort_unstable_by_key(|x| x.0);
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < faces.len() {
+        let mut j = i + 1;
+        while j < faces.len() && faces[j].0 == faces[i].0 {
+            j += 1;
+        }
+        if j == i + 1 {
+            out.push(faces[i].1);
+        }
+        i = j;
+    }
+    out.sort_unstable();
+    out
+}
+
+/// For each of `n` nodes, the indices of the `items` (tetrahedra, triangles) it is a
+/// corner of, in order.
+pub(crate) fn incident<const K: usize>(n: usize, items: &[[u32; K]]) -> Vec<Vec<u32>> {
+    let mut out = vec![Vec::new(); n];
+    for (i, item) in items.iter().enumerate() {
+        for &v in item {
+            out[v as usize].push(i as u32);
+        }
+    }
+    out
+}
+
 /// The six edges of a tetrahedron, in a fixed order.
 #[inline]
 pub fn tet_edges(t: [u32; 4]) -> [[u32; 2]; 6] {

@@ -218,6 +218,18 @@ pub struct Stage {
     pub seconds: f64,
 }
 
+impl Stage {
+    /// A stage that leaves `volume` (m^3), its error against `reference`.
+    fn new(name: String, volume: f64, reference: f64, seconds: f64) -> Stage {
+        Stage {
+            name,
+            volume,
+            volume_error: volume / reference - 1.0,
+            seconds,
+        }
+    }
+}
+
 /// Distances between the mesh's surface and the label's voxel boundary (the faces
 /// between kept and other voxels), in units of the smallest voxel edge. A smooth
 /// surface through a staircase is a few tenths of a voxel from it on average.
@@ -712,18 +724,18 @@ pub fn mesh_label(
             );
             let name = mesh_name(img, opt);
             let m = TetMesh::new(nodes, tets, &name)?.with_regions(tags, &name)?;
-            stages.push(Stage {
-                name: format!(
+            stages.push(Stage::new(
+                format!(
                     "graded: interior up to {:.3} mm ({} collapses, {} -> {} tets)",
                     hm * 1e3,
                     g.collapses,
                     g.tets_before,
                     g.tets_after
                 ),
-                volume: m.volume(),
-                volume_error: m.volume() / target_volume - 1.0,
-                seconds: t.elapsed().as_secs_f64(),
-            });
+                m.volume(),
+                target_volume,
+                t.elapsed().as_secs_f64(),
+            ));
             (m, Some(g))
         }
         _ => (mesh, None),
@@ -962,18 +974,18 @@ fn cut_labels(
     for r in &mut regions {
         r.volume_error = r.mesh_volume / r.label_volume - 1.0;
     }
-    stages.push(Stage {
-        name: format!(
+    stages.push(Stage::new(
+        format!(
             "cut along the label interfaces ({} snapped, {} tets cut, {} junctions, {passes} pass{})",
             report.snapped,
             report.cut_tets,
             report.junction_tets,
             if passes == 1 { "" } else { "es" }
         ),
-        volume: mesh.volume(),
-        volume_error: mesh.volume() / volumes.iter().sum::<f64>() - 1.0,
-        seconds: t.elapsed().as_secs_f64(),
-    });
+        mesh.volume(),
+        volumes.iter().sum::<f64>(),
+        t.elapsed().as_secs_f64(),
+    ));
     Ok((mesh, regions, report))
 }
 
@@ -1266,8 +1278,8 @@ fn stuffed_mesh(
         Some(iso) => (iso, false),
         None => (ls.iso_for_count(kept).clamp(0.25, 0.75), true),
     };
-    stages.push(Stage {
-        name: format!(
+    stages.push(Stage::new(
+        format!(
             "level set (Gaussian sigma {sigma} voxels{}, sampled at iso {first:.4})",
             if exempt.is_some() {
                 ", consistent with the label"
@@ -1275,10 +1287,10 @@ fn stuffed_mesh(
                 ""
             }
         ),
-        volume: ls.sampled_volume(first),
-        volume_error: ls.sampled_volume(first) / label_volume - 1.0,
-        seconds: t.elapsed().as_secs_f64(),
-    });
+        ls.sampled_volume(first),
+        label_volume,
+        t.elapsed().as_secs_f64(),
+    ));
     t = Instant::now();
     let (lo, hi) = ls.bounds(img);
     let name = mesh_name(img, opt);
@@ -1333,16 +1345,16 @@ fn stuffed_mesh(
             (x0, e0, x1) = (x1, e1, x2);
         }
     }
-    stages.push(Stage {
-        name: format!(
+    stages.push(Stage::new(
+        format!(
             "isosurface stuffing (BCC lattice {:.3} mm, iso {iso:.4}, {passes} pass{})",
             h * 1e3,
             if passes == 1 { "" } else { "es" }
         ),
-        volume: mesh.volume(),
-        volume_error: mesh.volume() / label_volume - 1.0,
-        seconds: t.elapsed().as_secs_f64(),
-    });
+        mesh.volume(),
+        label_volume,
+        t.elapsed().as_secs_f64(),
+    ));
     let summary = StuffingSummary {
         sigma,
         level_set: if exempt.is_some() {
@@ -1364,70 +1376,68 @@ fn stuffed_mesh(
     if d.label_to_mesh_max <= tol_vox {
         return Ok((mesh, summary, None));
     }
+    // The lattice's mesh is kept, with a stage saying why.
+    let not_refined = |stages: &mut Vec<Stage>, mesh: &TetMesh, why: String| {
+        stages.push(Stage::new(
+            format!("not refined: {why}"),
+            mesh.volume(),
+            label_volume,
+            0.0,
+        ));
+    };
     let estimate = 8 * mesh.tets.len();
     if estimate > MAX_REFINE_TETS {
-        stages.push(Stage {
-            name: format!(
-                "not refined: a face of the label lies {:.2} voxels from the lattice at {:.3} mm, but half the edge would make about {estimate} tetrahedra (mesher::MAX_REFINE_TETS {MAX_REFINE_TETS}); a larger target edge, or --surface-tolerance off",
-                d.label_to_mesh_max,
-                h * 1e3
-            ),
-            volume: mesh.volume(),
-            volume_error: mesh.volume() / label_volume - 1.0,
-            seconds: 0.0,
-        });
+        let why = format!(
+            "a face of the label lies {:.2} voxels from the lattice at {:.3} mm, but half the edge would make about {estimate} tetrahedra (mesher::MAX_REFINE_TETS {MAX_REFINE_TETS}); a larger target edge, or --surface-tolerance off",
+            d.label_to_mesh_max,
+            h * 1e3
+        );
+        not_refined(stages, &mesh, why);
         return Ok((mesh, summary, None));
     }
     let t = Instant::now();
-    let not_refined = |stages: &mut Vec<Stage>, mesh: &TetMesh, why: String| {
-        tracing::warn!("{why}");
-        stages.push(Stage {
-            name: format!("not refined: {why}"),
-            volume: mesh.volume(),
-            volume_error: mesh.volume() / label_volume - 1.0,
-            seconds: 0.0,
-        });
-    };
     let (fine, fine_rep) = match build(iso, h / 2.0) {
         Ok(x) => x,
         Err(e) => {
             let why = format!("stuffing at {:.3} mm failed: {e}", h * 0.5e3);
+            tracing::warn!("{why}");
             not_refined(stages, &mesh, why);
             return Ok((mesh, summary, None));
         }
     };
     let fine_tets = fine.tets.len();
-    stages.push(Stage {
-        name: format!(
+    stages.push(Stage::new(
+        format!(
             "local refinement: a face of the label {:.2} voxels from the lattice, stuffed again at {:.3} mm (iso {iso:.4})",
             d.label_to_mesh_max,
             h * 0.5e3
         ),
-        volume: fine.volume(),
-        volume_error: fine.volume() / label_volume - 1.0,
-        seconds: t.elapsed().as_secs_f64(),
-    });
+        fine.volume(),
+        label_volume,
+        t.elapsed().as_secs_f64(),
+    ));
     let t = Instant::now();
     let (m, c) = match refine_coarsen(img, opt, faces, fine, h, tol_vox, label_volume) {
         Ok(x) => x,
         Err(e) => {
             let why = format!("the coarsened mesh is not valid: {e}");
+            tracing::warn!("{why}");
             not_refined(stages, &mesh, why);
             return Ok((mesh, summary, None));
         }
     };
-    stages.push(Stage {
-        name: format!(
+    stages.push(Stage::new(
+        format!(
             "coarsened back to {:.3} mm within {tol_vox} voxels of the label ({} collapses, {} on the surface, {fine_tets} -> {} tets)",
             h * 1e3,
             c.collapses,
             c.surface_collapses,
             c.tets_after
         ),
-        volume: m.volume(),
-        volume_error: m.volume() / label_volume - 1.0,
-        seconds: t.elapsed().as_secs_f64(),
-    });
+        m.volume(),
+        label_volume,
+        t.elapsed().as_secs_f64(),
+    ));
     let refinement = Refinement {
         uniform_label_to_mesh_max: d.label_to_mesh_max,
         uniform_tets: mesh.tets.len(),

@@ -629,20 +629,10 @@ fn prism(a: [u32; 3], b: [u32; 3]) -> [[u32; 4]; 3] {
 
 /// The edges of the boundary triangles, as `[low, high]`.
 fn surface_edges(tets: &[[u32; 4]]) -> std::collections::HashSet<[u32; 2]> {
-    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
-    for t in tets {
-        for f in tet_faces(*t) {
-            let mut key = f;
-            key.sort_unstable();
-            *faces.entry(key).or_insert(0) += 1;
-        }
-    }
     let mut out = std::collections::HashSet::new();
-    for (f, c) in faces {
-        if c == 1 {
-            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
-                out.insert([a.min(b), a.max(b)]);
-            }
+    for f in crate::mesh::boundary_faces(tets) {
+        for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[0], f[2])] {
+            out.insert([a.min(b), a.max(b)]);
         }
     }
     out

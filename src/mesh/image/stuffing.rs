@@ -33,7 +33,7 @@
 //! one edge or at one vertex only (a feature thinner than `h`), the tetrahedra on the
 //! smaller side are removed so the surface is a 2-manifold, and reported.
 
-use crate::mesh::{tet_faces, tet_volume, Vec3};
+use crate::mesh::{tet_volume, Vec3};
 use serde::Serialize;
 use std::collections::HashMap;
 
@@ -634,21 +634,9 @@ pub(crate) fn node_tets(n: usize, tets: &[[u32; 4]]) -> (Vec<usize>, Vec<u32>) {
 
 /// Which nodes lie on the boundary of the tetrahedra.
 pub(crate) fn surface_nodes(n: usize, tets: &[[u32; 4]]) -> Vec<bool> {
-    let mut faces: HashMap<[u32; 3], u32> = HashMap::with_capacity(tets.len() * 2);
-    for t in tets {
-        for f in tet_faces(*t) {
-            let mut key = f;
-            key.sort_unstable();
-            *faces.entry(key).or_insert(0) += 1;
-        }
-    }
     let mut out = vec![false; n];
-    for (f, &c) in &faces {
-        if c == 1 {
-            for &v in f {
-                out[v as usize] = true;
-            }
-        }
+    for v in crate::mesh::boundary_faces(tets).into_iter().flatten() {
+        out[v as usize] = true;
     }
     out
 }

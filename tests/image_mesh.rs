@@ -602,8 +602,11 @@ fn real_aal_atlas_nifti() {
 /// interface twice; each region's volume within 2 % of its voxels (it keeps them
 /// within 0.5 %), the interfaces within a voxel of the voxel faces between the labels
 /// on average both ways and every interface node within two, dihedral angles at
-/// least 10 degrees and aspect ratios at most 4 (the cut has no proven bound).
-fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
+/// least 10 degrees and aspect ratios at most 4 (the cut has no proven bound). With
+/// the local refinement (`tolerance`, voxels), also every voxel face between the
+/// labels beyond each label's thin parts within two voxels of the mesh's interfaces,
+/// and every face of the union beyond its thin parts within two of its surface.
+fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64], tolerance: Option<f64>) {
     let img = image::read(path, None).unwrap();
     for &edge in edges_mm {
         let t0 = std::time::Instant::now();
@@ -611,6 +614,7 @@ fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
             &img,
             &MeshOptions {
                 target_edge: Some(edge * 1e-3),
+                surface_tolerance: tolerance,
                 ..MeshOptions::labels(labels.to_vec())
             },
         )
@@ -700,6 +704,21 @@ fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
             "{d:?}"
         );
         assert!(d.mesh_to_label_max < 2.0, "{d:?}");
+        if tolerance.is_some() {
+            let s = &rep.surface_distance;
+            eprintln!(
+                "  refined: {}; interface label->mesh max {:.2} ({:.2} with the thin parts); surface label->mesh max {:.2}; thin {:?}",
+                rep.refinement.is_some(),
+                d.label_to_mesh_max,
+                d.label_to_mesh_max_with_thin,
+                s.label_to_mesh_max,
+                rep.regions.iter().map(|r| (r.label, format!("{:.1} mm^3", r.thin_volume * 1e9))).collect::<Vec<_>>()
+            );
+            assert!(d.label_to_mesh_max < 2.0, "{d:?}");
+            assert!(s.label_to_mesh_max < 2.0, "{s:?}");
+        } else {
+            assert!(rep.refinement.is_none());
+        }
     }
 }
 
@@ -708,11 +727,13 @@ fn check_regions(path: &Path, labels: &[i64], edges_mm: &[f64]) {
 fn real_aal_adjacent_labels_share_a_conforming_interface() {
     let p = real("PALPATE_AAL_NII");
     // Left superior (3) and middle (7) frontal gyri, which share 4,084 voxel faces,
-    // at 2 and 4 mm; and with the left supplementary motor area (23), where three
-    // meet, at 2 mm. (At 4 mm the three meet the aims but one: an interface node by
-    // the triple junction lies 2.1 voxels from the voxel faces between the labels.)
-    check_regions(&p, &[3, 7], &[2.0, 4.0]);
-    check_regions(&p, &[3, 7, 23], &[2.0]);
+    // at 2 and 4 mm, refined (the lattice alone leaves faces of the union 2.4 and 3.2
+    // voxels from the surface) and on the lattice alone; and with the left
+    // supplementary motor area (23), where three meet, refined at 2 and 4 mm.
+    let refined = Some(palpate::mesh::image::mesher::SURFACE_TOLERANCE);
+    check_regions(&p, &[3, 7], &[2.0, 4.0], refined);
+    check_regions(&p, &[3, 7], &[4.0], None);
+    check_regions(&p, &[3, 7, 23], &[2.0, 4.0], refined);
 }
 
 /// The bundled scene's label map (`launch_configs/meshes/liver_inclusion_label.nrrd`,
@@ -722,12 +743,17 @@ fn real_aal_adjacent_labels_share_a_conforming_interface() {
 fn bundled_inclusion_label_map_meshes_to_the_bundled_mesh() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs/meshes");
     let p = root.join("liver_inclusion_label.nrrd");
-    check_regions(&p, &[1, 2], &[3.0, 4.0]);
+    let refined = Some(palpate::mesh::image::mesher::SURFACE_TOLERANCE);
+    check_regions(&p, &[1, 2], &[3.0, 4.0], refined);
+    check_regions(&p, &[1, 2], &[4.0], None);
+    // The bundled mesh is the lattice's (its 19,950 regular tetrahedra, within 1.51
+    // voxels of the label, are what the scene's substeps were chosen for).
     let img = image::read(&p, None).unwrap();
     let (m, _) = mesh_label(
         &img,
         &MeshOptions {
             target_edge: Some(4e-3),
+            surface_tolerance: None,
             ..MeshOptions::labels(vec![1, 2])
         },
     )
@@ -1232,6 +1258,7 @@ fn grading_coarsens_the_interior_and_keeps_the_boundary() {
             &MeshOptions {
                 target_edge: Some(3e-3),
                 max_edge,
+                surface_tolerance: None,
                 ..MeshOptions::labels(vec![1, 2])
             },
         )

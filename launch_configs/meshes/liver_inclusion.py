@@ -10,7 +10,8 @@ The voxel centres are at (i + 0.5) mm from the image origin (-45, -30, -2) mm.
 Needs numpy. Then:
 
     palpate mesh from-image launch_configs/meshes/liver_inclusion_label.nrrd \
-      --label 1,2 --target-edge 4 --out launch_configs/meshes/liver_inclusion.msh
+      --label 1,2 --target-edge 4 --surface-tolerance off \
+      --out launch_configs/meshes/liver_inclusion.msh
 """
 import gzip
 import os

@@ -7,8 +7,11 @@
 # ball of radius 7 mm, label 2, centred at (10, 0, 14) mm, its top 4 mm under the
 # surface), meshed as two regions sharing a conforming interface:
 #   palpate mesh from-image launch_configs/meshes/liver_inclusion_label.nrrd \
-#     --label 1,2 --target-edge 4 --out launch_configs/meshes/liver_inclusion.msh
-# (4,273 nodes, 19,950 tetrahedra; each region's volume within 0.05 % of its voxels).
+#     --label 1,2 --target-edge 4 --surface-tolerance off \
+#     --out launch_configs/meshes/liver_inclusion.msh
+# (4,273 nodes, 19,950 tetrahedra; each region's volume within 0.05 % of its voxels;
+# the lattice alone, within 1.51 voxels of the label: its regular tetrahedra, dihedral
+# angles of at least 19.6 degrees, are what the substeps below were chosen for).
 # Every tetrahedron carries its label as its region (a Gmsh physical group), which
 # `material.regions` below refers to.
 # Material: liver-like tissue (E = 5 kPa, nu = 0.45, 1060 kg/m^3) and a tumour ten

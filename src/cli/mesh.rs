@@ -94,7 +94,8 @@ pub enum MeshCmd {
     ///
     /// Several labels (`--label 3,4`) are meshed as one: their union is stuffed, then
     /// cut along the interfaces between them, so adjacent organs share conforming
-    /// faces. Every tetrahedron is tagged with its label (Gmsh physical group, VTU
+    /// faces (when refined, cut at half the edge, the interfaces kept as cut while
+    /// the rest is coarsened, and each region's volume given back). Every tetrahedron is tagged with its label (Gmsh physical group, VTU
     /// `region` cell data), the tag a scene's `material.regions` refers to.
     FromImage {
         /// The label map.
@@ -412,10 +413,10 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                     outln!("  interfaces: {} nodes snapped ({} snaps refused), {} edges cut, {} tetrahedra cut, {} junctions of three or more labels; {} nodes moved by the improvement, worst aspect {:.2} -> {:.2}", c.snapped, c.snaps_refused, c.cut_edges, c.cut_tets, c.junction_tets, c.improved_nodes, c.worst_aspect_before, c.worst_aspect_after);
                 }
                 if let Some(d) = &rep.interface_distance {
-                    outln!("  interfaces to the voxel faces between the labels (voxels): label to mesh mean {:.2} max {:.2}, mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.mesh_to_label_mean, d.mesh_to_label_max);
+                    outln!("  interfaces to the voxel faces between the labels (voxels): label to mesh mean {:.2} max {:.2} beyond each label's thin parts ({:.2} with them), mesh to label mean {:.2} max {:.2}", d.label_to_mesh_mean, d.label_to_mesh_max, d.label_to_mesh_max_with_thin, d.mesh_to_label_mean, d.mesh_to_label_max);
                 }
                 for r in &rep.regions {
-                    outln!("  region {}: {} tetrahedra, {:.4e} m^3 ({:+.2} % of its voxels kept, {:.4e} m^3)", r.label, r.tets, r.mesh_volume, 100.0 * r.volume_error, r.label_volume);
+                    outln!("  region {}: {} tetrahedra, {:.4e} m^3 ({:+.2} % of its voxels kept, {:.4e} m^3; {:.4e} m^3 of it in parts thinner than the edge)", r.label, r.tets, r.mesh_volume, 100.0 * r.volume_error, r.label_volume, r.thin_volume);
                 }
                 for r in &q.regions {
                     if let Some(e) = &r.not_manifold {

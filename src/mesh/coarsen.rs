@@ -57,6 +57,14 @@
 //! guarded point is within its tolerance of the surface: the label-to-mesh distance
 //! is bounded by construction, not measured afterwards. Each point's tolerance is the
 //! guard's, or its distance at the start where that is larger.
+//!
+//! In this mode a free node may also move onto a locked one (the nodes of the
+//! interfaces between regions, which the caller locks): the free node's tetrahedra
+//! are all of one region, so no other region's tetrahedra or nodes change, and every
+//! interface (a boundary of the regions left alone) stays exactly as it was. The
+//! volume is given back per region when the guard says so
+//! ([`SurfaceGuard::region_volumes`]): each region's free surface nodes move by its
+//! own `(V_r - V) / A_r`.
 
 use super::quality::{aspect_ratio, dihedral_angles};
 use super::{boundary_faces, incident, tet_edges, tet_volume, Vec3};
@@ -91,6 +99,10 @@ pub struct SurfaceGuard<'a> {
     /// The volume (m^3) to give the mesh back at the end ([`restore_volume`]), moves
     /// that would take a point beyond its tolerance refused. `None`: as it comes.
     pub volume: Option<f64>,
+    /// With regions: each region's volume (m^3) to give back instead, by moving the
+    /// surface nodes of that region alone (those not locked have tetrahedra of one
+    /// region only). Empty: the whole mesh's `volume`.
+    pub region_volumes: &'a [(u32, f64)],
 }
 
 /// Which surface node each guarded point belongs to, and its tolerance.
@@ -130,6 +142,16 @@ pub struct CoarsenReport {
     pub guarded_max_after: f64,
     /// Guarded mode: surface moves refused while the volume was restored.
     pub restore_refused: usize,
+}
+
+impl CoarsenReport {
+    fn count(&mut self, why: Refused) {
+        match why {
+            Refused::Quality => self.refused_quality += 1,
+            Refused::Topology => self.refused_topology += 1,
+            Refused::Distance => self.refused_distance += 1,
+        }
+    }
 }
 
 #[derive(PartialEq)]
@@ -209,7 +231,12 @@ pub fn coarsen_guarded(
     }
     if let Some(o) = &owners {
         if let Some(v) = o.guard.volume {
-            report.restore_refused = restore_volume(nodes, tets, v, 6, Some(o));
+            let targets = if o.guard.region_volumes.is_empty() {
+                Targets::Whole(v)
+            } else {
+                Targets::Regions(regions, o.guard.region_volumes)
+            };
+            report.restore_refused = restore_volume(nodes, tets, &locked, targets, 6, Some(o));
         }
         report.guarded_max_after = o.worst(nodes, &boundary_faces(tets));
     }
@@ -629,10 +656,21 @@ fn round(
             / (0.5 * (size[a as usize] + size[b as usize]))
     };
     let guarded = surf.is_some();
+    // An edge may collapse when one end may move: in guarded mode a free node may
+    // move onto a locked one (an interface's: the free node's tetrahedra are all of
+    // one region, so every other region, and so every interface, stays as it is);
+    // grading keeps the layer next to the boundary as it is.
+    let candidate = |a: u32, b: u32| {
+        if guarded {
+            !locked[a as usize] || !locked[b as usize]
+        } else {
+            !locked[a as usize] && !locked[b as usize]
+        }
+    };
     let mut queue = BinaryHeap::new();
     for a in 0..n as u32 {
         for &b in &nbrs[a as usize] {
-            if a < b && !locked[a as usize] && !locked[b as usize] {
+            if a < b && candidate(a, b) {
                 let r = ratio(nodes, a, b);
                 if r < COLLAPSE_BELOW {
                     queue.push(Candidate(r, a, b));
@@ -744,8 +782,28 @@ fn round(
                 .map(|(_, t)| aspect_ratio(&t.map(|u| nodes[u as usize])))
                 .fold(1.0f64, f64::max)
         };
-        let ab = full_attempt(nodes, &star, tets, &surf, &owners, a, b);
-        let ba = full_attempt(nodes, &star, tets, &surf, &owners, b, a);
+        let ab =
+            (!locked[a as usize]).then(|| full_attempt(nodes, &star, tets, &surf, &owners, a, b));
+        let ba =
+            (!locked[b as usize]).then(|| full_attempt(nodes, &star, tets, &surf, &owners, b, a));
+        let (ab, ba) = match (ab, ba) {
+            (Some(x), Some(y)) => (x, y),
+            (Some(x), None) => match x {
+                Ok(x) => (Ok(x), Err(Refused::Topology)),
+                Err(q) => {
+                    report.count(q);
+                    continue;
+                }
+            },
+            (None, Some(y)) => match y {
+                Ok(y) => (Err(Refused::Topology), Ok(y)),
+                Err(q) => {
+                    report.count(q);
+                    continue;
+                }
+            },
+            (None, None) => continue,
+        };
         let (from, to, (changes, moved)) = match (ab, ba) {
             (Ok(x), Ok(y)) => {
                 if worst(&x) <= worst(&y) {
@@ -757,13 +815,8 @@ fn round(
             (Ok(x), Err(_)) => (a, b, x),
             (Err(_), Ok(y)) => (b, a, y),
             (Err(q1), Err(q2)) => {
-                for q in [q1, q2] {
-                    match q {
-                        Refused::Quality => report.refused_quality += 1,
-                        Refused::Topology => report.refused_topology += 1,
-                        Refused::Distance => report.refused_distance += 1,
-                    }
-                }
+                report.count(q1);
+                report.count(q2);
                 continue;
             }
         };
@@ -828,7 +881,7 @@ fn round(
         around.sort_unstable();
         around.dedup();
         for u in around {
-            if !locked[u as usize] && !locked[to as usize] {
+            if candidate(to, u) {
                 let r = ratio(nodes, to, u);
                 if r < COLLAPSE_BELOW {
                     queue.push(Candidate(r, to.min(u), to.max(u)));
@@ -882,6 +935,14 @@ fn round(
     new_locked
 }
 
+/// The volume [`restore_volume`] gives back.
+enum Targets<'a> {
+    /// The whole mesh's.
+    Whole(f64),
+    /// Each region's (the tetrahedra's tags, and `(tag, volume)`).
+    Regions(&'a [u32], &'a [(u32, f64)]),
+}
+
 /// Moves the surface nodes along their area-weighted normals until the mesh has the
 /// `target` volume (at most `rounds` rounds, each by `(target - V) / A`), a node's move
 /// kept only if every tetrahedron around it stays positive, within [`MAX_ASPECT`] and
@@ -891,11 +952,13 @@ fn round(
 /// surface. A move is refused too if it turns a triangle by more than [`MAX_TURN`];
 /// with `owners`, if it takes a point owned by the node or by a neighbour beyond its
 /// tolerance or a triangle's centroid or edge midpoint beyond the tolerance of the
-/// boundary (the whole guard of a collapse). Returns the moves refused.
+/// boundary (the whole guard of a collapse). `locked` nodes (the interfaces between
+/// regions where they meet the surface) stay. Returns the moves refused.
 fn restore_volume(
     nodes: &mut [Vec3],
     tets: &[[u32; 4]],
-    target: f64,
+    locked: &[bool],
+    targets: Targets,
     rounds: usize,
     owners: Option<&Owners>,
 ) -> usize {
@@ -912,7 +975,7 @@ fn restore_volume(
     // Each surface node's triangles and the points it owns.
     let fan = incident(nodes.len(), &tris);
     let on: Vec<u32> = (0..nodes.len() as u32)
-        .filter(|&v| !fan[v as usize].is_empty())
+        .filter(|&v| !fan[v as usize].is_empty() && !locked[v as usize])
         .collect();
     let owned = owners.map_or_else(|| vec![Vec::new(); nodes.len()], |o| o.by_node(nodes.len()));
     let covered = |nodes: &[Vec3], v: usize| -> bool {
@@ -965,6 +1028,67 @@ fn restore_volume(
             })
     };
     let mut refused = 0;
+    if let Targets::Regions(regions, volumes) = targets {
+        // Each region by itself: a free surface node moves with its region's
+        // `(V_r target - V_r) / A_r`, `A_r` the sum of its nodes' normal lengths (their
+        // share of the area).
+        let region_of: Vec<Option<usize>> = (0..nodes.len())
+            .map(|v| {
+                star[v].first().and_then(|&t| {
+                    let tag = regions[t as usize];
+                    volumes.iter().position(|r| r.0 == tag)
+                })
+            })
+            .collect();
+        for _ in 0..rounds {
+            let mut vol = vec![0.0; volumes.len()];
+            for (t, &tag) in tets.iter().zip(regions) {
+                if let Some(k) = volumes.iter().position(|r| r.0 == tag) {
+                    let p = t.map(|v| nodes[v as usize]);
+                    vol[k] += tet_volume(&p[0], &p[1], &p[2], &p[3]);
+                }
+            }
+            if vol
+                .iter()
+                .zip(volumes)
+                .all(|(v, r)| (r.1 - v).abs() <= 1e-4 * r.1.abs())
+            {
+                break;
+            }
+            let mut normal = vec![Vec3::zeros(); nodes.len()];
+            for f in &tris {
+                let [a, b, c] = f.map(|v| nodes[v as usize]);
+                let cr = (b - a).cross(&(c - a));
+                for &v in f {
+                    normal[v as usize] += cr / 6.0;
+                }
+            }
+            let mut area = vec![0.0; volumes.len()];
+            for &v in &on {
+                if let Some(k) = region_of[v as usize] {
+                    area[k] += normal[v as usize].norm();
+                }
+            }
+            for &v in &on {
+                let vi = v as usize;
+                let Some(k) = region_of[vi] else { continue };
+                let l = normal[vi].norm();
+                if l <= 0.0 || area[k] <= 0.0 {
+                    continue;
+                }
+                let old = nodes[vi];
+                nodes[vi] = old + normal[vi] / l * ((volumes[k].1 - vol[k]) / area[k]);
+                if !ok(nodes, vi, old) {
+                    nodes[vi] = old;
+                    refused += 1;
+                }
+            }
+        }
+        return refused;
+    }
+    let Targets::Whole(target) = targets else {
+        return refused;
+    };
     for _ in 0..rounds {
         let dv = target - volume(nodes);
         if dv.abs() <= 1e-4 * target.abs() {
@@ -1045,6 +1169,7 @@ mod tests {
         let points = [Vec3::zeros()];
         let distance = |p: &Vec3| p.norm();
         let guard = SurfaceGuard {
+            region_volumes: &[],
             points: &points,
             tolerance: 0.1,
             distance: &distance,
@@ -1067,6 +1192,147 @@ mod tests {
     /// A ball stuffed at a fine spacing, coarsened under a guard of points on the true
     /// sphere: every point ends within the tolerance of its owner's fan (so of the
     /// surface), the mesh stays valid with its quality bounds, and it is coarser.
+    /// `n` points on the sphere of radius `r` about the origin, a golden spiral.
+    fn sphere_points(r: f64, n: usize) -> Vec<Vec3> {
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let a = i as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+                let w = (1.0 - z * z).sqrt();
+                Vec3::new(w * a.cos(), w * a.sin(), z) * r
+            })
+            .collect()
+    }
+
+    /// Two regions (the ball's tetrahedra split by the sign of their centroid's x,
+    /// a staircase interface): with the interface's nodes locked, the guarded
+    /// coarsening leaves every interface triangle where it was, moves free nodes onto
+    /// locked ones, keeps each tetrahedron's region, and gives each region its own
+    /// volume back.
+    #[test]
+    fn a_guarded_coarsening_keeps_the_interfaces_and_each_region_volume() {
+        use crate::mesh::image::stuffing::stuff;
+        let r = 10.0;
+        let h = 2.0;
+        let s = stuff(
+            |p: &Vec3| r - p.norm(),
+            Vec3::repeat(-12.0),
+            Vec3::repeat(12.0),
+            h / 2.0,
+        )
+        .unwrap();
+        let (mut nodes, mut tets) = (s.nodes, s.tets);
+        let mut tags: Vec<u32> = tets
+            .iter()
+            .map(|t| {
+                let c: Vec3 = t.iter().map(|&v| nodes[v as usize]).sum::<Vec3>() / 4.0;
+                if c.x < 0.0 {
+                    1
+                } else {
+                    2
+                }
+            })
+            .collect();
+        let interface = |nodes: &[Vec3], tets: &[[u32; 4]], tags: &[u32]| {
+            let mut faces: std::collections::HashMap<[u32; 3], Vec<u32>> = Default::default();
+            for (t, &g) in tets.iter().zip(tags) {
+                for f in [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]] {
+                    let mut k = f.map(|i| t[i]);
+                    k.sort_unstable();
+                    faces.entry(k).or_default().push(g);
+                }
+            }
+            let mut out: Vec<[[u64; 3]; 3]> = faces
+                .into_iter()
+                .filter(|(_, g)| g.len() == 2 && g[0] != g[1])
+                .map(|(f, _)| {
+                    let mut p = f.map(|v| nodes[v as usize].map(|x| x.to_bits()).into());
+                    p.sort_unstable();
+                    p
+                })
+                .collect();
+            out.sort_unstable();
+            out
+        };
+        let before = interface(&nodes, &tets, &tags);
+        assert!(before.len() > 100);
+        let mut first = vec![u32::MAX; nodes.len()];
+        let mut locked = vec![false; nodes.len()];
+        for (t, &g) in tets.iter().zip(&tags) {
+            for &v in t {
+                if first[v as usize] == u32::MAX {
+                    first[v as usize] = g;
+                } else if first[v as usize] != g {
+                    locked[v as usize] = true;
+                }
+            }
+        }
+        let volume_of = |nodes: &[Vec3], tets: &[[u32; 4]], tags: &[u32], g: u32| -> f64 {
+            tets.iter()
+                .zip(tags)
+                .filter(|(_, &t)| t == g)
+                .map(|(t, _)| {
+                    let p = t.map(|v| nodes[v as usize]);
+                    tet_volume(&p[0], &p[1], &p[2], &p[3])
+                })
+                .sum()
+        };
+        let half = 2.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        let targets = [(1, half), (2, half)];
+        let (v1, v2) = (
+            volume_of(&nodes, &tets, &tags, 1),
+            volume_of(&nodes, &tets, &tags, 2),
+        );
+        let points = sphere_points(r, 2000);
+        let distance = |p: &Vec3| (p.norm() - r).abs();
+        let guard = SurfaceGuard {
+            region_volumes: &targets,
+            points: &points,
+            tolerance: 0.15,
+            distance: &distance,
+            volume: Some(2.0 * half),
+        };
+        let n_before = tets.len();
+        let rep = coarsen_guarded(
+            &mut nodes,
+            &mut tets,
+            &mut tags,
+            &locked,
+            h,
+            h,
+            0.5,
+            Some(&guard),
+        );
+        assert!(tets.len() < n_before / 2, "{rep:?}");
+        let after = interface(&nodes, &tets, &tags);
+        let kept = after
+            .iter()
+            .filter(|t| before.binary_search(t).is_ok())
+            .count();
+        assert!(
+            after == before,
+            "the interface changed: {} triangles, {} of them as before, against {}",
+            after.len(),
+            kept,
+            before.len()
+        );
+        for (g, v0) in [(1, v1), (2, v2)] {
+            let v = volume_of(&nodes, &tets, &tags, g);
+            assert!(
+                (v / half - 1.0).abs() < 1e-3,
+                "region {g}: {v} (was {v0}, aim {half})"
+            );
+        }
+        let m = crate::mesh::TetMesh::new(nodes, tets, "two halves")
+            .unwrap()
+            .with_regions(tags, "two halves")
+            .unwrap();
+        let q = crate::mesh::quality::stats(&m);
+        assert_eq!(q.inverted, 0);
+        assert_eq!(q.pinched_vertices, 0);
+        assert!(q.regions.iter().all(|r| r.not_manifold.is_none()), "{q:?}");
+    }
+
     #[test]
     fn a_guarded_coarsening_keeps_every_point_within_its_tolerance() {
         use crate::mesh::image::stuffing::stuff;
@@ -1076,18 +1342,11 @@ mod tests {
         let s = stuff(phi, Vec3::repeat(-12.0), Vec3::repeat(12.0), h / 2.0).unwrap();
         let (mut nodes, mut tets) = (s.nodes, s.tets);
         let before = tets.len();
-        // Points on the sphere, a golden spiral.
-        let points: Vec<Vec3> = (0..2000)
-            .map(|i| {
-                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 2000.0;
-                let a = i as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
-                let w = (1.0 - z * z).sqrt();
-                Vec3::new(w * a.cos(), w * a.sin(), z) * r
-            })
-            .collect();
+        let points = sphere_points(r, 2000);
         let distance = |p: &Vec3| (p.norm() - r).abs();
         let tol = 0.15;
         let guard = SurfaceGuard {
+            region_volumes: &[],
             points: &points,
             tolerance: tol,
             distance: &distance,

@@ -16,8 +16,8 @@
 //! - **Stuffing** (the default): the smoothed indicator ([`super::levelset`]), made
 //!   to agree with the label at every voxel centre but those of thin parts and gaps
 //!   ([`LevelSetKind`]; one label), its level chosen so the mesh keeps the label's volume, meshed by isosurface stuffing
-//!   ([`super::stuffing`]) at the target edge. **Local refinement** (one label,
-//!   [`MeshOptions::surface_tolerance`]): a lattice of spacing `h` loses parts up to
+//!   ([`super::stuffing`]) at the target edge. **Local refinement**
+//!   ([`MeshOptions::surface_tolerance`]): a lattice of spacing `h` loses parts up to
 //!   about `2 h` thick that it cuts across (a lattice node inside them is warped onto
 //!   the surface, or there is none), which are not thin by the opening. Where a face of
 //!   the label (beyond its thin parts and gaps) lies farther than the tolerance from
@@ -29,7 +29,10 @@
 //!   guard. The fine elements stay only where coarse ones would stray: a mesh graded
 //!   by the label's own detail, usually with fewer tetrahedra than the lattice at `h`.
 //!   Skipped (a stage says so) when the mesh at `h / 2` would pass
-//!   [`MAX_REFINE_TETS`].
+//!   [`MAX_REFINE_TETS`]. Several labels: their union is stuffed and, when refined,
+//!   cut along the interfaces at `h / 2` ([`super::regions`]) before the coarsening,
+//!   which keeps the interfaces' nodes where the cut put them (a free node may move
+//!   onto one) and gives each region its own volume back.
 //! - **Voxels**, the earlier mesher:
 //!   1. **Resample** to the target edge length: blocks of `f x f x f` voxels (`f` the
 //!      target edge over the smallest voxel edge, rounded) become one voxel when at
@@ -292,6 +295,12 @@ pub struct RegionReport {
     pub mesh_volume: f64,
     /// `mesh_volume / label_volume - 1`.
     pub volume_error: f64,
+    /// Volume (m^3) of its voxels in parts of it thinner than the target edge (what
+    /// an opening of the label alone by a ball of half the edge removes: fingers into
+    /// a neighbour, islands of a few voxels), which the mesh does not follow; kept in
+    /// `label_volume`. Their faces are left out of the interface's label-to-mesh
+    /// distance.
+    pub thin_volume: f64,
 }
 
 /// What the mesher did.
@@ -365,10 +374,14 @@ pub struct MeshingReport {
 /// edge.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct InterfaceDistance {
-    /// Voxel interface faces (their centres) to the mesh's interfaces: mean.
+    /// Voxel interface faces (their centres) to the mesh's interfaces: mean, leaving
+    /// out the faces of a voxel in a part of its label thinner than the target edge
+    /// ([`RegionReport::thin_volume`]).
     pub label_to_mesh_mean: f64,
     /// And max.
     pub label_to_mesh_max: f64,
+    /// Largest over all voxel interface faces, thin parts included.
+    pub label_to_mesh_max_with_thin: f64,
     /// Mesh interface nodes to the voxel interface faces: mean. Nodes also on the
     /// outer surface are left out: where an interface meets the outer surface the
     /// voxel faces between the labels end at the voxels' staircase, and those nodes'
@@ -682,26 +695,31 @@ pub fn mesh_label(
     }
     let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
     let faces = label_faces(img, &fine, thin_kept, &gaps);
-    let refine = match (opt.surface_tolerance, opt.labels.len()) {
-        (Some(tol_vox), 1) => Some(Refine {
-            faces: &faces,
-            tol_vox,
-        }),
-        _ => None,
+    let refine = opt.surface_tolerance.map(|tol_vox| Refine {
+        faces: &faces,
+        tol_vox,
+    });
+    // Several labels: the union's mesh cut along the interfaces, at the lattice's
+    // edge or, when refined, at half of it before the coarsening.
+    let cut_at = |m: TetMesh, h: f64, iso: f64, stages: &mut Vec<Stage>| {
+        cut_labels(img, opt, &fine, m, h, iso, true, stages)
     };
-    let (mesh, voxels, stuffing, refinement) = match opt.method {
+    let cut: Option<&CutFn> = (opt.labels.len() > 1).then_some(&cut_at);
+    let (mesh, voxels, stuffing, refinement, refined_cut) = match opt.method {
         Method::Voxels => {
             let (m, r) = voxel_mesh(img, opt, &fine, target_volume, &mut stages)?;
-            (m, Some(r), None, None)
+            (m, Some(r), None, None, None)
         }
         Method::Stuffing => {
-            let (m, r, refinement) =
-                stuffed_mesh(img, opt, mask, exempt, edge, kept, refine, &mut stages)?;
-            (m, None, Some(r), refinement)
+            let s = stuffed_mesh(img, opt, mask, exempt, edge, kept, refine, cut, &mut stages)?;
+            (s.mesh, None, Some(s.summary), s.refinement, s.cut)
         }
     };
     // Regions: one label tags every tetrahedron; several are cut apart.
-    let (mesh, regions, region_cut) = if opt.labels.len() == 1 {
+    let (mesh, regions, region_cut) = if let Some((mut regions, cut)) = refined_cut {
+        recount_regions(&mut regions, &mesh);
+        (mesh, regions, Some(cut))
+    } else if opt.labels.len() == 1 {
         let n = mesh.tets.len();
         let name = mesh_name(img, opt);
         (
@@ -711,7 +729,7 @@ pub fn mesh_label(
         )
     } else {
         let iso = stuffing.as_ref().map_or(0.5, |s| s.iso);
-        let (m, regions, cut) = cut_labels(img, opt, &fine, mesh, edge, iso, &mut stages)?;
+        let (m, regions, cut) = cut_labels(img, opt, &fine, mesh, edge, iso, false, &mut stages)?;
         (m, regions, Some(cut))
     };
     let (mesh, grading) = match opt.max_edge {
@@ -742,16 +760,10 @@ pub fn mesh_label(
     };
     let mut regions = regions;
     if grading.is_some() {
-        let counts = mesh.region_counts();
-        for r in &mut regions {
-            r.tets = counts
-                .iter()
-                .find(|c| c.0 as i64 == r.label)
-                .map_or(0, |c| c.1);
-        }
+        recount_regions(&mut regions, &mesh);
     }
-    let interface_distance =
-        (opt.labels.len() > 1).then(|| interface_distance(img, opt, &fine, &mesh));
+    let interface_distance = (opt.labels.len() > 1)
+        .then(|| interface_distance(img, opt, &fine, &mesh, edge, &mut regions));
     let t = Instant::now();
     let surface_distance = surface_distance(img, &faces, &mesh);
     let mesh_volume = mesh.volume();
@@ -785,6 +797,25 @@ pub fn mesh_label(
     Ok((mesh, report))
 }
 
+/// Each region's tetrahedra, volume and volume error counted again on `mesh` (after
+/// grading or the refinement's coarsening).
+fn recount_regions(regions: &mut [RegionReport], mesh: &TetMesh) {
+    for r in regions.iter_mut() {
+        r.tets = 0;
+        r.mesh_volume = 0.0;
+    }
+    for (tet, &tag) in mesh.tets.iter().zip(&mesh.regions) {
+        if let Some(r) = regions.iter_mut().find(|r| r.label == tag as i64) {
+            let p = tet.map(|v| mesh.nodes[v as usize]);
+            r.tets += 1;
+            r.mesh_volume += tet_volume(&p[0], &p[1], &p[2], &p[3]);
+        }
+    }
+    for r in regions.iter_mut() {
+        r.volume_error = r.mesh_volume / r.label_volume - 1.0;
+    }
+}
+
 /// The nodes grading must not move: the surface's and those of the interfaces
 /// between regions.
 fn boundary_nodes(m: &TetMesh) -> Vec<bool> {
@@ -808,6 +839,10 @@ fn mesh_name(img: &LabelImage, opt: &MeshOptions) -> String {
 /// Several labels: the stuffed union `mesh` cut along the interfaces between them
 /// ([`super::regions`]), each label's indicator smoothed as the union's was, and the
 /// per-label volumes against their voxels kept in `fine`.
+/// `own_volumes`: each region aims at its label's volume (the refinement, whose
+/// coarsening gives the regions with an outer surface theirs back and leaves the
+/// enclosed ones as cut); else at its share of the union mesh's volume.
+#[allow(clippy::too_many_arguments)]
 fn cut_labels(
     img: &LabelImage,
     opt: &MeshOptions,
@@ -815,6 +850,7 @@ fn cut_labels(
     mesh: TetMesh,
     h: f64,
     iso: f64,
+    own_volumes: bool,
     stages: &mut Vec<Stage>,
 ) -> Result<(TetMesh, Vec<RegionReport>, super::regions::RegionCutReport), ImageError> {
     let t = Instant::now();
@@ -856,7 +892,11 @@ fn cut_labels(
     let name = mesh_name(img, opt);
     // The regions share the union mesh's volume (its surface is fixed): each aims at
     // its label's share of it.
-    let share = mesh.volume() / volumes.iter().sum::<f64>();
+    let share = if own_volumes {
+        1.0
+    } else {
+        mesh.volume() / volumes.iter().sum::<f64>()
+    };
     let euler = mesh.surface_euler_characteristic();
     // One cut with the labels' indicators weighted by `exp(bias)`: the mesh and each
     // region's volume error against its share.
@@ -960,6 +1000,7 @@ fn cut_labels(
             tets: 0,
             mesh_volume: 0.0,
             volume_error: 0.0,
+            thin_volume: 0.0,
         })
         .collect();
     for (tet, &k) in mesh.tets.iter().zip(&cut.region) {
@@ -1011,12 +1052,15 @@ fn voxel_face(
 }
 
 /// [`InterfaceDistance`] between the mesh's interfaces and the voxel faces between two
-/// different labels of `opt.labels` (both voxels kept in `fine`).
+/// different labels of `opt.labels` (both voxels kept in `fine`); each region's
+/// [`RegionReport::thin_volume`] at the target edge `edge`.
 fn interface_distance(
     img: &LabelImage,
     opt: &MeshOptions,
     fine: &Grid,
     mesh: &TetMesh,
+    edge: f64,
+    regions: &mut [RegionReport],
 ) -> InterfaceDistance {
     use nalgebra::{Isometry3, Point3};
     use parry3d_f64::query::PointQuery;
@@ -1027,7 +1071,29 @@ fn interface_distance(
         let l = img.at(i, j, k);
         (fine.v[fine.idx(i + 1, j + 1, k + 1)] && opt.labels.contains(&l)).then_some(l)
     };
+    // Each label's parts thinner than the edge, by the opening the union's use.
+    let mut thin = vec![false; nx * ny * nz];
+    for r in regions.iter_mut() {
+        let mut mask = vec![false; nx * ny * nz];
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    mask[i + nx * (j + ny * k)] = label(i, j, k) == Some(r.label);
+                }
+            }
+        }
+        let parts = super::morphology::thin_parts(&mask, img.dims, img.spacing(), edge / 2.0).parts;
+        let mut n = 0usize;
+        for (t, p) in thin.iter_mut().zip(&parts) {
+            if *p {
+                *t = true;
+                n += 1;
+            }
+        }
+        r.thin_volume = n as f64 * img.voxel_volume();
+    }
     let (mut centres, mut verts, mut tris) = (Vec::new(), Vec::new(), Vec::new());
+    let mut in_thin = Vec::new();
     for k in 0..nz {
         for j in 0..ny {
             for i in 0..nx {
@@ -1045,6 +1111,8 @@ fn interface_distance(
                     let mut c = [i as f64, j as f64, k as f64];
                     c[axis] += 0.5;
                     centres.push(Point3::from(img.world(c[0], c[1], c[2])));
+                    in_thin
+                        .push(thin[i + nx * (j + ny * k)] || thin[q[0] + nx * (q[1] + ny * q[2])]);
                     voxel_face(img, c, axis, &mut verts, &mut tris);
                 }
             }
@@ -1069,10 +1137,17 @@ fn interface_distance(
         }
         (sum / n.max(1) as f64 / unit, max / unit)
     };
+    let to_mesh: Vec<f64> = centres
+        .iter()
+        .map(|c| mesh_tm.distance_to_point(&id, c, false))
+        .collect();
+    let (_, with_thin) = stats(&mut to_mesh.iter().copied());
     let (lm, lx) = stats(
-        &mut centres
+        &mut to_mesh
             .iter()
-            .map(|c| mesh_tm.distance_to_point(&id, c, false)),
+            .zip(&in_thin)
+            .filter(|(_, &t)| !t)
+            .map(|(d, _)| *d),
     );
     let (ml, mx) =
         stats(&mut on.iter().map(|&v| {
@@ -1081,6 +1156,7 @@ fn interface_distance(
     InterfaceDistance {
         label_to_mesh_mean: lm,
         label_to_mesh_max: lx,
+        label_to_mesh_max_with_thin: with_thin,
         mesh_to_label_mean: ml,
         mesh_to_label_max: mx,
     }
@@ -1267,8 +1343,9 @@ fn stuffed_mesh(
     h: f64,
     kept: usize,
     refine: Option<Refine>,
+    cut: Option<&CutFn>,
     stages: &mut Vec<Stage>,
-) -> Result<(TetMesh, StuffingSummary, Option<Refinement>), ImageError> {
+) -> Result<Stuffed, ImageError> {
     let mut t = Instant::now();
     let label_volume = kept as f64 * img.voxel_volume();
     let sigma = opt.sigma;
@@ -1369,12 +1446,18 @@ fn stuffed_mesh(
     };
     // Local refinement: the same level set and level at half the edge (one pass; the
     // volume is put back after the coarsening), coarsened back under the guard.
+    let lattice = |mesh: TetMesh, summary: StuffingSummary| Stuffed {
+        mesh,
+        summary,
+        refinement: None,
+        cut: None,
+    };
     let Some(Refine { faces, tol_vox }) = refine else {
-        return Ok((mesh, summary, None));
+        return Ok(lattice(mesh, summary));
     };
     let d = surface_distance(img, faces, &mesh);
     if d.label_to_mesh_max <= tol_vox {
-        return Ok((mesh, summary, None));
+        return Ok(lattice(mesh, summary));
     }
     // The lattice's mesh is kept, with a stage saying why.
     let not_refined = |stages: &mut Vec<Stage>, mesh: &TetMesh, why: String| {
@@ -1393,7 +1476,7 @@ fn stuffed_mesh(
             h * 1e3
         );
         not_refined(stages, &mesh, why);
-        return Ok((mesh, summary, None));
+        return Ok(lattice(mesh, summary));
     }
     let t = Instant::now();
     let (fine, fine_rep) = match build(iso, h / 2.0) {
@@ -1402,7 +1485,7 @@ fn stuffed_mesh(
             let why = format!("stuffing at {:.3} mm failed: {e}", h * 0.5e3);
             tracing::warn!("{why}");
             not_refined(stages, &mesh, why);
-            return Ok((mesh, summary, None));
+            return Ok(lattice(mesh, summary));
         }
     };
     let fine_tets = fine.tets.len();
@@ -1416,14 +1499,37 @@ fn stuffed_mesh(
         label_volume,
         t.elapsed().as_secs_f64(),
     ));
+    // Several labels are cut apart at half the edge, and the coarsening keeps their
+    // interfaces.
+    let (fine, regions) = match cut {
+        None => (fine, None),
+        Some(cut) => match cut(fine, h / 2.0, iso, stages) {
+            Ok((m, regions, report)) => (m, Some((regions, report))),
+            Err(e) => {
+                let why = format!("the cut at {:.3} mm failed: {e}", h * 0.5e3);
+                tracing::warn!("{why}");
+                not_refined(stages, &mesh, why);
+                return Ok(lattice(mesh, summary));
+            }
+        },
+    };
     let t = Instant::now();
-    let (m, c) = match refine_coarsen(img, opt, faces, fine, h, tol_vox, label_volume) {
+    let regions_cut = regions.as_ref().map(|r| &r.0[..]);
+    let (m, c) = match refine_coarsen(
+        img,
+        opt,
+        Refine { faces, tol_vox },
+        fine,
+        h,
+        label_volume,
+        regions_cut,
+    ) {
         Ok(x) => x,
         Err(e) => {
             let why = format!("the coarsened mesh is not valid: {e}");
             tracing::warn!("{why}");
             not_refined(stages, &mesh, why);
-            return Ok((mesh, summary, None));
+            return Ok(lattice(mesh, summary));
         }
     };
     stages.push(Stage::new(
@@ -1446,7 +1552,32 @@ fn stuffed_mesh(
         fine_lattice: fine_rep,
         coarsening: c,
     };
-    Ok((m, summary, Some(refinement)))
+    Ok(Stuffed {
+        mesh: m,
+        summary,
+        refinement: Some(refinement),
+        cut: regions,
+    })
+}
+
+/// The cut of several labels' union mesh along their interfaces ([`cut_labels`]):
+/// `(mesh, edge, iso, stages)` to the regions' mesh and reports.
+type CutFn<'a> = dyn Fn(
+        TetMesh,
+        f64,
+        f64,
+        &mut Vec<Stage>,
+    ) -> Result<(TetMesh, Vec<RegionReport>, super::regions::RegionCutReport), ImageError>
+    + 'a;
+
+/// What [`stuffed_mesh`] made.
+struct Stuffed {
+    mesh: TetMesh,
+    summary: StuffingSummary,
+    refinement: Option<Refinement>,
+    /// Several labels, refined: the regions, cut at half the edge before the
+    /// coarsening (their volumes as cut; the caller counts them again).
+    cut: Option<(Vec<RegionReport>, super::regions::RegionCutReport)>,
 }
 
 /// The label's boundary faces (between a kept voxel of the padded mask and one that
@@ -1571,15 +1702,25 @@ fn surface_distance(img: &LabelImage, faces: &LabelFaces, mesh: &TetMesh) -> Sur
 /// its surface stays within `tol_vox` voxels of the label's boundary, both ways: every
 /// face of the label beyond its thin parts and gaps within that of the surface, and
 /// the new triangles within it of the faces ([`crate::mesh::coarsen::SurfaceGuard`]).
+/// When `fine` has regions (several labels, cut at half the edge), the nodes of their
+/// interfaces are locked: the interfaces keep the fine cut, and each tetrahedron its
+/// region.
 fn refine_coarsen(
     img: &LabelImage,
     opt: &MeshOptions,
-    faces: &LabelFaces,
+    Refine { faces, tol_vox }: Refine,
     fine: TetMesh,
     h: f64,
-    tol_vox: f64,
     target_volume: f64,
+    regions_cut: Option<&[RegionReport]>,
 ) -> Result<(TetMesh, crate::mesh::coarsen::CoarsenReport), ImageError> {
+    // Each region's share of the target volume, by its voxels.
+    let region_volumes: Vec<(u32, f64)> = regions_cut.map_or_else(Vec::new, |rs| {
+        let sum: f64 = rs.iter().map(|r| r.label_volume).sum();
+        rs.iter()
+            .map(|r| (r.label as u32, r.label_volume * target_volume / sum))
+            .collect()
+    });
     let points: Vec<Vec3> = faces
         .centres
         .iter()
@@ -1593,10 +1734,31 @@ fn refine_coarsen(
         tolerance: tol_vox * img.min_spacing(),
         distance: &distance,
         volume: Some(target_volume),
+        region_volumes: &region_volumes,
     };
-    let locked = vec![false; fine.nodes.len()];
+    // The interfaces between regions stay as cut: their nodes are those with
+    // tetrahedra of two regions or more.
+    let mut locked = vec![false; fine.nodes.len()];
+    let regions = !fine.regions.is_empty();
+    if regions {
+        let mut first = vec![u32::MAX; fine.nodes.len()];
+        for (t, &r) in fine.tets.iter().zip(&fine.regions) {
+            for &v in t {
+                let f = &mut first[v as usize];
+                if *f == u32::MAX {
+                    *f = r;
+                } else if *f != r {
+                    locked[v as usize] = true;
+                }
+            }
+        }
+    }
+    let mut tags = if regions {
+        fine.regions
+    } else {
+        vec![0u32; fine.tets.len()]
+    };
     let (mut nodes, mut tets) = (fine.nodes, fine.tets);
-    let mut tags = vec![0u32; tets.len()];
     let h_max = opt.max_edge.unwrap_or(h).max(h);
     let c = crate::mesh::coarsen::coarsen_guarded(
         &mut nodes,
@@ -1609,7 +1771,13 @@ fn refine_coarsen(
         Some(&guard),
     );
     let name = mesh_name(img, opt);
-    Ok((TetMesh::new(nodes, tets, &name)?, c))
+    let m = TetMesh::new(nodes, tets, &name)?;
+    let m = if regions {
+        m.with_regions(tags, &name)?
+    } else {
+        m
+    };
+    Ok((m, c))
 }
 
 /// Number of 6-connected components and the mask of the largest.

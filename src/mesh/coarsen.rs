@@ -738,6 +738,43 @@ fn round(
             }
             out.push((t, new));
         }
+        // No face through `to` may end with three tetrahedra: the new ones' faces
+        // through `to`, counted with those of the tetrahedra around `to` that stay
+        // (the edge link condition: a face (to, u, v) outside the star of `from`
+        // where the cone from `to` makes one too).
+        let mut faces: Vec<([u32; 3], u8)> = Vec::new();
+        let mut add = |t: [u32; 4]| {
+            for skip in 0..4 {
+                if t[skip] == to {
+                    continue;
+                }
+                let mut f = [0u32; 3];
+                let mut j = 0;
+                for (i, &v) in t.iter().enumerate() {
+                    if i != skip {
+                        f[j] = v;
+                        j += 1;
+                    }
+                }
+                f.sort_unstable();
+                match faces.iter_mut().find(|(g, _)| *g == f) {
+                    Some((_, c)) => *c += 1,
+                    None => faces.push((f, 1)),
+                }
+            }
+        };
+        for &t in &star[to as usize] {
+            let k = tets[t as usize];
+            if !k.contains(&from) {
+                add(k);
+            }
+        }
+        for (_, new) in &out {
+            add(*new);
+        }
+        if faces.iter().any(|(_, c)| *c > 2) {
+            return Err(Refused::Topology);
+        }
         Ok(out)
     };
     // With the surface: a surface node never moves onto an interior one, and a

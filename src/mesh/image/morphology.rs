@@ -12,6 +12,16 @@
 //! spacing of each, so anisotropic voxels are measured in millimetres, not in voxels.
 //! The work is done on the mask's bounding box with a margin of two voxels, whatever
 //! `r`: the background beyond it counts as open space.
+//!
+//! A ball smaller than a voxel (`r` below every voxel edge) is not seen by distances
+//! between voxel centres: every centre of the mask is at least a voxel from the
+//! background, so the erosion keeps everything, and a strand one voxel across would
+//! never be thin at a target edge of 1.5 voxels. There the ball's place is a voxel
+//! corner: a ball of diameter `2 r` fits in a block of 2 voxels along each axis whose
+//! edge is shorter than `2 r` (1 along the others), and the opening is the union of
+//! the blocks inside the mask; a voxel is thin when no such block lies within one
+//! voxel of it (the 26 neighbours: the staircase's corners stay, as above). Where
+//! `2 r` is at most every voxel edge, nothing is thin: every part is a voxel across.
 
 /// Squared distances (in the units of `spacing`) from every sample to the nearest
 /// sample with `feature` set; `f64::INFINITY` where there is none.
@@ -164,8 +174,53 @@ pub fn thin_parts(mask: &[bool], dims: [usize; 3], spacing: [f64; 3], radius: f6
             .map(|(&d, &x)| x && d > grow2)
             .collect()
     };
-    let thin_fg = open(&m, &background, false);
-    let thin_bg = open(&background, &m, true);
+    // A ball smaller than every voxel: blocks of voxels in its place (module docs).
+    let blocks = spacing.iter().all(|&s| radius < s);
+    let b = spacing.map(|s| if 2.0 * radius > s { 2 } else { 1 });
+    let open_blocks = |side: &[bool]| -> Vec<bool> {
+        if b == [1, 1, 1] {
+            return vec![false; side.len()];
+        }
+        let mut kept = vec![false; side.len()];
+        for k in 0..=n[2] - b[2] {
+            for j in 0..=n[1] - b[1] {
+                for i in 0..=n[0] - b[0] {
+                    let cells = (0..b[2]).flat_map(|dk| {
+                        (0..b[1])
+                            .flat_map(move |dj| (0..b[0]).map(move |di| [i + di, j + dj, k + dk]))
+                    });
+                    if cells.clone().all(|c| side[at(c)]) {
+                        for c in cells {
+                            kept[at(c)] = true;
+                        }
+                    }
+                }
+            }
+        }
+        let mut near = kept.clone();
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                for i in 0..n[0] {
+                    if !kept[at([i, j, k])] {
+                        continue;
+                    }
+                    for dk in k.saturating_sub(1)..=(k + 1).min(n[2] - 1) {
+                        for dj in j.saturating_sub(1)..=(j + 1).min(n[1] - 1) {
+                            for di in i.saturating_sub(1)..=(i + 1).min(n[0] - 1) {
+                                near[at([di, dj, dk])] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        side.iter().zip(&near).map(|(&x, &k)| x && !k).collect()
+    };
+    let (thin_fg, thin_bg) = if blocks {
+        (open_blocks(&m), open_blocks(&background))
+    } else {
+        (open(&m, &background, false), open(&background, &m, true))
+    };
     for k in 0..n[2] {
         for j in 0..n[1] {
             for i in 0..n[0] {
@@ -233,6 +288,46 @@ mod tests {
         }
         let removed = thin.iter().filter(|&&t| t).count();
         assert!((4..=6).contains(&removed), "{removed}");
+    }
+
+    /// A ball smaller than a voxel (radius 0.75 of 1 mm voxels, a target edge of 1.5
+    /// mm): a strand one voxel across is thin but for its root, a strand two voxels
+    /// across is not, nor the block; a crack one voxel wide is a thin gap. With a
+    /// radius of half a voxel nothing is thin.
+    #[test]
+    fn a_ball_smaller_than_a_voxel_finds_one_voxel_strands() {
+        let dims = [24, 20, 20];
+        let id = |i: usize, j: usize, k: usize| i + 24 * (j + 20 * k);
+        let mut mask = vec![false; 24 * 20 * 20];
+        for k in 2..12 {
+            for j in 5..15 {
+                for i in 3..13 {
+                    mask[id(i, j, k)] = true;
+                }
+            }
+        }
+        // A crack one voxel wide, cut in from the side.
+        for k in 2..12 {
+            for i in 3..8 {
+                mask[id(i, 9, k)] = false;
+            }
+        }
+        for k in 12..18 {
+            mask[id(5, 12, k)] = true;
+            for (i, j) in [(10, 6), (11, 6), (10, 7), (11, 7)] {
+                mask[id(i, j, k)] = true;
+            }
+        }
+        let t = thin_parts(&mask, dims, [1.0; 3], 0.75);
+        for k in 13..18 {
+            assert!(t.parts[id(5, 12, k)], "{k}");
+            assert!(!t.parts[id(10, 6, k)], "{k}");
+        }
+        assert_eq!(t.parts.iter().filter(|&&p| p).count(), 5);
+        assert!(t.gaps[id(5, 9, 6)]);
+        assert!(!t.gaps[id(1, 1, 1)] && !t.gaps[id(20, 10, 10)]);
+        let half = thin_parts(&mask, dims, [1.0; 3], 0.5);
+        assert!(!half.parts.iter().any(|&p| p) && !half.gaps.iter().any(|&g| g));
     }
 
     #[test]

@@ -147,11 +147,12 @@ pub enum MeshCmd {
         /// ball of half the edge; their volume is always reported).
         #[arg(long, value_enum, default_value_t = ThinPartsArg::Keep)]
         thin_parts: ThinPartsArg,
-        /// Stuffing, one label: refine locally where the lattice at the target edge
+        /// Stuffing: refine locally where the lattice at the target edge
         /// leaves a face of the label (beyond its thin parts and gaps) farther than this
         /// from the mesh, in voxels (the smallest voxel edge): the label is stuffed at
         /// half the edge and coarsened back to the target edge wherever the surface
-        /// stays within this of the label both ways. `off`: never refine.
+        /// stays within this of the label both ways (several labels: their union, cut
+        /// along the interfaces at half the edge). `off`: never refine.
         #[arg(long, value_name = "VOXELS|off", default_value = "1.5", value_parser = parse_tolerance)]
         surface_tolerance: Tolerance,
         /// Voxels: Taubin smoothing iterations of the boundary.

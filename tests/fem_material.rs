@@ -98,8 +98,17 @@ proptest! {
             let sum: Vec3 = f.iter().sum();
             let torque: Vec3 = sim.state.x.iter().zip(&f).map(|(x, f)| x.cross(f)).sum();
             prop_assert!(sum.norm() <= 1e-10 * fmax, "{model:?}: net force {sum}");
-            // Up to the polar decomposition's tolerance (1e-7) for corotated.
-            prop_assert!(torque.norm() <= 1e-7 * fmax * 0.03, "{model:?}: net torque {torque}");
+            // Up to the polar decomposition's tolerance (1e-7) for corotated; for
+            // Neo-Hookean, up to the f32 lane kernel's rounding of each force (its
+            // epsilon of the largest) at each node's lever arm (a CI run's random state
+            // had 2.2e-9 N m, over the corotated bound).
+            let bound = match model {
+                FemModel::Corotated => 1e-7 * fmax * 0.03,
+                FemModel::NeoHookean => {
+                    f32::EPSILON as f64 * fmax * sim.state.x.iter().map(|x| x.norm()).sum::<f64>()
+                }
+            };
+            prop_assert!(torque.norm() <= bound, "{model:?}: net torque {torque}, bound {bound:e}");
         }
     }
 }

@@ -797,8 +797,23 @@ pub fn mesh_label(
     Ok((mesh, report))
 }
 
-/// Each region's tetrahedra, volume and volume error counted again on `mesh` (after
-/// grading or the refinement's coarsening).
+/// The voxels of label `l` kept in `fine` (after the component choices), unpadded.
+fn kept_label_mask(img: &LabelImage, fine: &Grid, l: i64) -> Vec<bool> {
+    let [nx, ny, nz] = img.dims;
+    let mut mask = vec![false; nx * ny * nz];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                mask[i + nx * (j + ny * k)] =
+                    fine.v[fine.idx(i + 1, j + 1, k + 1)] && img.at(i, j, k) == l;
+            }
+        }
+    }
+    mask
+}
+
+/// Each region's tetrahedra, volume and volume error counted on `mesh` (after the
+/// cut, grading or the refinement's coarsening).
 fn recount_regions(regions: &mut [RegionReport], mesh: &TetMesh) {
     for r in regions.iter_mut() {
         r.tets = 0;
@@ -859,16 +874,7 @@ fn cut_labels(
     let mut union = vec![false; nx * ny * nz];
     let mut volumes = Vec::with_capacity(opt.labels.len());
     for &l in &opt.labels {
-        let mut mask = vec![false; nx * ny * nz];
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    if fine.v[fine.idx(i + 1, j + 1, k + 1)] && img.at(i, j, k) == l {
-                        mask[i + nx * (j + ny * k)] = true;
-                    }
-                }
-            }
-        }
+        let mask = kept_label_mask(img, fine, l);
         volumes.push(mask.iter().filter(|&&m| m).count() as f64 * img.voxel_volume());
         for (u, m) in union.iter_mut().zip(&mask) {
             *u |= *m;
@@ -1003,18 +1009,11 @@ fn cut_labels(
             thin_volume: 0.0,
         })
         .collect();
-    for (tet, &k) in mesh.tets.iter().zip(&cut.region) {
-        let p = tet.map(|v| mesh.nodes[v as usize]);
-        regions[k].tets += 1;
-        regions[k].mesh_volume += tet_volume(&p[0], &p[1], &p[2], &p[3]);
-    }
+    recount_regions(&mut regions, &mesh);
     let _ = err;
     let mut report = cut.report;
     report.bias = bias;
     report.passes = passes;
-    for r in &mut regions {
-        r.volume_error = r.mesh_volume / r.label_volume - 1.0;
-    }
     stages.push(Stage::new(
         format!(
             "cut along the label interfaces ({} snapped, {} tets cut, {} junctions, {passes} pass{})",
@@ -1074,14 +1073,7 @@ fn interface_distance(
     // Each label's parts thinner than the edge, by the opening the union's use.
     let mut thin = vec![false; nx * ny * nz];
     for r in regions.iter_mut() {
-        let mut mask = vec![false; nx * ny * nz];
-        for k in 0..nz {
-            for j in 0..ny {
-                for i in 0..nx {
-                    mask[i + nx * (j + ny * k)] = label(i, j, k) == Some(r.label);
-                }
-            }
-        }
+        let mask = kept_label_mask(img, fine, r.label);
         let parts = super::morphology::thin_parts(&mask, img.dims, img.spacing(), edge / 2.0).parts;
         let mut n = 0usize;
         for (t, p) in thin.iter_mut().zip(&parts) {

@@ -7,11 +7,48 @@
 //! loopback interface: one keeps a writer on a topic, the other makes a reader on it
 //! and drops it, twelve times; the first must then know the topic from no more
 //! sources than it had with one reader.
+//!
+//! And the server's memory does not grow with participants that come and go (fixes
+//! 4 and 5): discovery's topic caches keep announcements only until they are taken
+//! and a little while after (they used to keep up to 4,096 per topic, taken or not),
+//! and its readers forget an instance once it is disposed and taken (they used to
+//! keep every participant, reader and writer ever seen). The live heap of the process
+//! is counted by a global allocator while visitors come and go for half a minute.
 
 use ros2_client::dds::rustdds::{
     DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder, Topic, TopicKind,
 };
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicIsize, Ordering};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+struct Counting;
+
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+/// One process-wide heap, and one domain's traffic: the tests run one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE.fetch_sub(layout.size() as isize, Ordering::Relaxed);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        LIVE.fetch_add(
+            new_size as isize - layout.size() as isize,
+            Ordering::Relaxed,
+        );
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 const TOPIC: &str = "palpate_discovery_db_probe";
 
@@ -57,6 +94,7 @@ fn wait(what: &str, ok: impl Fn() -> bool) {
 
 #[test]
 fn a_reader_that_comes_and_goes_leaves_no_topic_entry_behind() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // A domain of its own (the tests of other binaries run one at a time).
     let domain = 150 + (std::process::id() % 80) as u16;
     let qos: QosPolicies = QosPolicyBuilder::new().build();
@@ -96,4 +134,74 @@ fn a_reader_that_comes_and_goes_leaves_no_topic_entry_behind() {
     );
     // The reader's entry goes with it: only the sources that stay are left.
     assert!(sources(&server) < with_one, "{} sources", sources(&server));
+}
+
+/// The least live heap over half a second (the DDS threads' buffers in flight come
+/// and go; what stays is the floor).
+fn heap_floor() -> isize {
+    (0..25)
+        .map(|_| {
+            std::thread::sleep(Duration::from_millis(20));
+            LIVE.load(Ordering::Relaxed)
+        })
+        .min()
+        .unwrap()
+}
+
+#[test]
+fn participants_that_come_and_go_leave_the_heap_flat() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let domain = 150 + ((std::process::id() + 40) % 80) as u16;
+    let qos: QosPolicies = QosPolicyBuilder::new().build();
+    let server = participant(domain);
+    let topic = probe_topic(&server, &qos);
+    let publisher = server.create_publisher(&qos).unwrap();
+    let _writer = publisher
+        .create_datawriter_no_key_cdr::<u32>(&topic, None)
+        .unwrap();
+    // Visitors for 14 s (longer than the discovery caches' 10 s), the heap's floor,
+    // visitors for 20 s more, the floor again.
+    let t0 = Instant::now();
+    let (mut visits, mut at_mid, mut lingering) = (0usize, None, 0usize);
+    while t0.elapsed() < Duration::from_secs(34) {
+        if at_mid.is_none() && t0.elapsed() > Duration::from_secs(14) {
+            at_mid = Some((visits, heap_floor()));
+        }
+        let visitor = participant(domain);
+        let vtopic = probe_topic(&visitor, &qos);
+        let subscriber = visitor.create_subscriber(&qos).unwrap();
+        let reader = subscriber
+            .create_datareader_no_key_cdr::<u32>(&vtopic, None)
+            .unwrap();
+        wait("the server to see the reader", || {
+            has_remote_reader(&server)
+        });
+        drop((reader, subscriber, vtopic, visitor));
+        // A visitor's disposal can be lost on a loaded machine (it leaves at once);
+        // the server then keeps it until its lease ends. Such a visitor is counted,
+        // not waited for.
+        let t = Instant::now();
+        while has_remote_reader(&server) && t.elapsed() < Duration::from_secs(3) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if has_remote_reader(&server) {
+            lingering += 1;
+        }
+        visits += 1;
+    }
+    let (mid_visits, mid) = at_mid.unwrap();
+    let end = heap_floor();
+    let n = (visits - mid_visits) as isize;
+    assert!(n >= 10, "only {n} visits in 20 s");
+    let per_visit = (end - mid) / n;
+    eprintln!(
+        "{n} visits: live heap {mid} -> {end} bytes, {per_visit} bytes a visit \
+         ({lingering} of {visits} visitors not yet forgotten 3 s after they left)"
+    );
+    // Without the fixes 14 to 16 KB a visit; with them 18 bytes to 1.9 KB, in two
+    // modes from run to run (vendor/README.md, fix 5).
+    assert!(
+        per_visit < 4_000,
+        "the heap grew by {per_visit} bytes a visit ({mid} -> {end} over {n} visits)"
+    );
 }

@@ -15,7 +15,7 @@ What it does for `--seconds`, once every probe's first wrench has come back:
 - a service client (its own participant) calls `pause` true, then false half a
   second later, every 5 s, and `reset` every 30 s, once each as rclpy would;
 - a subscriber comes and goes: every 10 s a new participant reads `mesh/state` and
-  `coupling` for 4 s, then leaves;
+  `coupling` for 4 s, then leaves (`--visit-period`, `--visit-length`);
 - once a second a line goes to `--samples` (JSON): the server's RSS and peak RSS
   (from /proc/PID/status), the last diagnostics it published (deadline misses, stalls,
   drops, ...), and this side's counts.
@@ -53,6 +53,8 @@ ap.add_argument("--samples", required=True)
 ap.add_argument("--summary", required=True)
 ap.add_argument("--no-services", action="store_true", help="leave the service calls out (to tell costs apart)")
 ap.add_argument("--no-visits", action="store_true", help="leave the coming-and-going subscriber out")
+ap.add_argument("--visit-period", type=float, default=10.0, help="seconds between the subscriber's visits (10; less, to see a cost a visit sooner)")
+ap.add_argument("--visit-length", type=float, default=4.0, help="seconds each visit reads (4; under --visit-period)")
 args = ap.parse_args()
 ns = args.namespace.strip("/")
 best_effort = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
@@ -146,7 +148,7 @@ def comes_and_goes():
     start, n = time.time(), 0
     while not stop.is_set():
         n += 1
-        stop.wait(max(0.0, start + 10.0 * n - 6.0 - time.time()))
+        stop.wait(max(0.0, start + args.visit_period * n - (args.visit_period - args.visit_length) - time.time()))
         if stop.is_set():
             break
         dp = DomainParticipant(args.domain)
@@ -156,7 +158,7 @@ def comes_and_goes():
             subscriber["active"] = 1
         got_s = got_c = 0
         t = time.time()
-        while time.time() - t < 4.0 and not stop.is_set():
+        while time.time() - t < args.visit_length and not stop.is_set():
             got_s += len(rs.take(N=100))
             got_c += len(rc.take(N=100))
             time.sleep(0.05)

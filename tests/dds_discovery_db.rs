@@ -16,36 +16,19 @@
 //! is counted by a global allocator while visitors come and go for half a minute.
 
 use ros2_client::dds::rustdds::{
-    DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder, Topic, TopicKind,
+    no_key, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder, Topic,
+    TopicKind,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicIsize, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-struct Counting;
+mod common;
 
-static LIVE: AtomicIsize = AtomicIsize::new(0);
+use common::counting::{Counting, LIVE};
+
 /// One process-wide heap, and one domain's traffic: the tests run one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        LIVE.fetch_add(layout.size() as isize, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        LIVE.fetch_sub(layout.size() as isize, Ordering::Relaxed);
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        LIVE.fetch_add(
-            new_size as isize - layout.size() as isize,
-            Ordering::Relaxed,
-        );
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -63,6 +46,22 @@ fn participant(domain: u16) -> DomainParticipant {
 fn probe_topic(p: &DomainParticipant, qos: &QosPolicies) -> Topic {
     p.create_topic(TOPIC.into(), "palpate::Probe".into(), qos, TopicKind::NoKey)
         .unwrap()
+}
+
+/// The server's side: a participant with a writer on `TOPIC`, which keeps the topic
+/// (and its entry in the discovery database) for as long as it lives.
+fn server_with_writer(
+    domain: u16,
+    qos: &QosPolicies,
+) -> (DomainParticipant, no_key::DataWriterCdr<u32>) {
+    let server = participant(domain);
+    let topic = probe_topic(&server, qos);
+    let writer = server
+        .create_publisher(qos)
+        .unwrap()
+        .create_datawriter_no_key_cdr::<u32>(&topic, None)
+        .unwrap();
+    (server, writer)
 }
 
 /// The number of sources the participant knows `TOPIC` from.
@@ -98,12 +97,7 @@ fn a_reader_that_comes_and_goes_leaves_no_topic_entry_behind() {
     // A domain of its own (the tests of other binaries run one at a time).
     let domain = 150 + (std::process::id() % 80) as u16;
     let qos: QosPolicies = QosPolicyBuilder::new().build();
-    let server = participant(domain);
-    let topic = probe_topic(&server, &qos);
-    let publisher = server.create_publisher(&qos).unwrap();
-    let _writer = publisher
-        .create_datawriter_no_key_cdr::<u32>(&topic, None)
-        .unwrap();
+    let (server, _writer) = server_with_writer(domain, &qos);
     let visitor = participant(domain);
     let vtopic = probe_topic(&visitor, &qos);
     let subscriber = visitor.create_subscriber(&qos).unwrap();
@@ -153,12 +147,7 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = 150 + ((std::process::id() + 40) % 80) as u16;
     let qos: QosPolicies = QosPolicyBuilder::new().build();
-    let server = participant(domain);
-    let topic = probe_topic(&server, &qos);
-    let publisher = server.create_publisher(&qos).unwrap();
-    let _writer = publisher
-        .create_datawriter_no_key_cdr::<u32>(&topic, None)
-        .unwrap();
+    let (server, _writer) = server_with_writer(domain, &qos);
     // Visitors for 14 s (longer than the discovery caches' 10 s), the heap's floor,
     // visitors for 20 s more, the floor again.
     let t0 = Instant::now();

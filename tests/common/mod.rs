@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod counting;
+
 use palpate::contact::ContactWorld;
 use palpate::mesh::generate::{blob, box_grid, CellSplit};
 use palpate::mesh::{TetMesh, Vec3};

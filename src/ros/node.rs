@@ -92,7 +92,7 @@
 //! `--lan` flag); `ROS_DOMAIN_ID` sets the domain.
 
 use super::security::Enclave;
-use super::serve_loop::{run_loop, Bell, LoopIo};
+use super::serve_loop::{run_loop, Bell, LoopIo, MeshBacklog};
 use super::stats::Histogram;
 use crate::contact::pose::validate_pose;
 use crate::haptic::local::{Answerer, LocalModel};
@@ -523,6 +523,11 @@ async fn ask_loop(
         message: message.unwrap_or_else(|| "the loop did not answer".into()),
     }
 }
+
+/// The outputs (wrenches, mesh states, diagnostics) that may wait for the
+/// publisher thread; beyond it the loop drops them, counted in `outputs_dropped`.
+/// Mesh states have their own, smaller bound (`MeshBacklog`).
+pub(super) const OUT_QUEUE: usize = 1024;
 
 pub(super) enum Out {
     /// A tool's wrench and when the loop handed it over.
@@ -1010,7 +1015,9 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
         });
     }
     // Publisher thread.
-    let (tx, rx) = sync_channel::<Out>(1024);
+    let (tx, rx) = sync_channel::<Out>(OUT_QUEUE);
+    let mesh_backlog = MeshBacklog::new(MeshBacklog::MAX);
+    let published = mesh_backlog.clone();
     let publisher = std::thread::Builder::new()
         .name("palpate-publish".into())
         .spawn(move || {
@@ -1036,6 +1043,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                         if let (Some(p), Some(c)) = (&outputs.coupling, m.coupling) {
                             let _ = p.publish(c);
                         }
+                        published.release();
                     }
                     Out::Diagnostics(d) => {
                         let _ = outputs.diagnostics.publish(d);
@@ -1113,6 +1121,7 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
                 live,
                 bell,
                 dds_security,
+                mesh_backlog,
             };
             run_loop(session, io, duration, stop2, mesh_every, rate)
         })?;

@@ -64,7 +64,7 @@ use crate::msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time};
 use crate::record::{wall_ns, Payload, Recorder, Topic};
 use crate::session::{Event, Session};
 use nalgebra::Vector3;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::TrySendError;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -88,6 +88,52 @@ pub(super) struct LoopIo {
     pub bell: Option<Arc<Bell>>,
     /// The DDS Security enclave's folder, or `off` (for the diagnostics).
     pub dds_security: String,
+    /// The mesh states handed to the publisher and not yet published.
+    pub mesh_backlog: MeshBacklog,
+}
+
+/// A bound on the mesh states waiting for the publisher, beside the channel's
+/// bound on outputs (`node::OUT_QUEUE`). A mesh state carries the whole deformed
+/// geometry (its message, the marker's triangles, the contacts): the largest output
+/// by far, and superseded by the next. When DDS publishes slower than the mesh
+/// rate (a reliable subscriber that does not keep up, the process stopped and
+/// continued), the loop drops a state beyond this many waiting (counted in
+/// `outputs_dropped`) instead of queuing up to the channel's bound of them, which
+/// for a 20,000-vertex organ would be about a gigabyte.
+#[derive(Debug, Clone)]
+pub(super) struct MeshBacklog {
+    waiting: Arc<AtomicUsize>,
+    max: usize,
+}
+
+impl MeshBacklog {
+    /// Mesh states that may wait: a few, so that a publisher a frame late
+    /// loses none.
+    pub const MAX: usize = 4;
+
+    pub fn new(max: usize) -> MeshBacklog {
+        MeshBacklog {
+            waiting: Arc::new(AtomicUsize::new(0)),
+            max,
+        }
+    }
+
+    /// The loop, before handing a state over: false when `max` already wait.
+    fn reserve(&self) -> bool {
+        self.waiting
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < self.max).then_some(n + 1)
+            })
+            .is_ok()
+    }
+
+    /// One state fewer waits: the publisher has published it, or the loop's
+    /// hand-off failed.
+    pub fn release(&self) {
+        let _ = self
+            .waiting
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| n.checked_sub(1));
+    }
 }
 
 /// Rung by the input tasks at each valid pose they hand the loop, so that the loop
@@ -617,8 +663,13 @@ impl Loop {
             tf,
             coupling,
         });
-        if let Err(TrySendError::Full(_)) = io.tx.try_send(Out::Mesh(b)) {
+        if !io.mesh_backlog.reserve() {
             st.outputs_dropped += 1;
+        } else if let Err(e) = io.tx.try_send(Out::Mesh(b)) {
+            io.mesh_backlog.release();
+            if let TrySendError::Full(_) = e {
+                st.outputs_dropped += 1;
+            }
         }
     }
 
@@ -917,6 +968,7 @@ mod tests {
             live: None,
             bell: None,
             dds_security: "off".into(),
+            mesh_backlog: MeshBacklog::new(usize::MAX),
         };
         let (mesh_every, rate) = (10, 100.0);
         let st = run_loop(
@@ -964,6 +1016,55 @@ mod tests {
             "the diagnostics every 100 ticks"
         );
         assert_eq!(st.outputs_dropped, 0);
+    }
+
+    /// A publisher that takes nothing (DDS stalled): the loop leaves
+    /// `MeshBacklog`'s few mesh states waiting and drops the later ones, counted,
+    /// while the small outputs go on filling the channel; a state published
+    /// makes room for the next one.
+    #[test]
+    fn mesh_states_wait_for_a_stalled_publisher_up_to_their_bound() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let sc = crate::scene::load(root.join("launch_configs/scenes/box_rig.yaml"))
+            .expect("box_rig loads");
+        let s = Session::new(sc);
+        let (tx, rx) = sync_channel(100_000);
+        let (_ctx, commands) = channel();
+        let (_ptx, params) = channel();
+        let backlog = MeshBacklog::new(2);
+        let io = LoopIo {
+            slots: vec![Some(Arc::new(Mutex::new(Slot::default())))],
+            tx,
+            commands,
+            params,
+            recorder: None,
+            models: None,
+            haptic_tools: vec![false],
+            live: None,
+            bell: None,
+            dds_security: "off".into(),
+            mesh_backlog: backlog.clone(),
+        };
+        let (mesh_every, rate) = (10, 100.0);
+        let st = run_loop(
+            s,
+            io,
+            Some(0.5),
+            Arc::new(AtomicBool::new(false)),
+            mesh_every,
+            rate,
+        );
+        let meshes = rx.try_iter().filter(|o| matches!(o, Out::Mesh(_))).count() as u64;
+        assert!(st.ticks >= 300, "ran for 0.5 s: {} ticks", st.ticks);
+        assert_eq!(meshes, 2, "two states waited, the bound");
+        assert_eq!(
+            st.outputs_dropped,
+            st.ticks / mesh_every - 2,
+            "every later state dropped, and counted; no wrench dropped"
+        );
+        assert!(!backlog.reserve(), "both places still taken");
+        backlog.release();
+        assert!(backlog.reserve(), "a state published makes room for one");
     }
 
     /// With a bell (`--step-on-pose`): a pose rung before the tick's window opens

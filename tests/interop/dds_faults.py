@@ -12,7 +12,11 @@ While a steady Cyclone DDS rig streams poses at 1 kHz pressing box_rig's ball:
 4. service clients that never take their replies (one whose reply reader is never
    read, one with none), a client whose requests are truncated (4 bytes where the
    request header alone takes 16: undecodable, dropped unanswered and counted),
-   then a well-behaved client calling pause and resume.
+   then a well-behaved client calling pause and resume;
+5. the server's process stopped for 0.1 s and continued, five times (SIGSTOP, SIGCONT: Ctrl-Z
+   and `fg`, a debugger attaching, a system suspend), which ends DDS's waits with
+   EINTR: the unpatched RustDDS left its event loops there, and the server ran on
+   deaf (`vendor/README.md`, fix 10).
 Checks, as counts (no timing is asserted): the loop kept its rate (at most 1 % of
 its ticks missed for its own work, the VM's stalls told apart; at least 90 % of its
 ticks run), the steady rig's wrenches kept coming through all of it, the server's
@@ -23,6 +27,7 @@ well-behaved client was answered. Prints the numbers.
 import json
 from dataclasses import dataclass, field
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -46,7 +51,7 @@ from cyclonedds.util import duration  # noqa: E402
 import palpate_bin  # noqa: E402
 
 BIN = palpate_bin.find()
-DURATION = 40.0
+DURATION = 45.0
 TRUNCATED = 50
 stats_path = os.path.join(tempfile.mkdtemp(), "stats.json")
 server = subprocess.Popen([BIN, "serve", "--scene", os.path.join(ROOT, "launch_configs/scenes/box_rig.yaml"), "--duration", str(DURATION), "--stats", stats_path], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -215,6 +220,25 @@ for data in (True, False):
 check(answers == [True, True], f"after 400 replies never taken and {TRUNCATED} truncated requests, a client's pause and resume are answered ({answers})")
 check(rss4 - rss3 < 20.0, f"the server's memory after them: {rss3:.1f} -> {rss4:.1f} MB")
 deaf.clear()
+# 5. Stopped and continued: the wrenches still come, and a service is answered.
+#    Five times, so that each of DDS's threads is caught in its wait at least once;
+#    then a new peer must still be discovered (RustDDS's discovery thread alive).
+for _ in range(5):
+    os.kill(server.pid, signal.SIGSTOP)
+    time.sleep(0.1)
+    os.kill(server.pid, signal.SIGCONT)
+    stream(0.2)
+got_cont = stream(1.0)
+resp = client.call(rt.SetBool_Request(data=False), seconds=8)
+late = DomainParticipant(0)
+late_r = DataReader(late, Topic(late, "rt/palpate/tool/probe/wrench", rt.WrenchStamped), qos=be)
+t0, late_got = time.time(), 0
+while time.time() - t0 < 5 and not late_got:
+    stream(0.05)
+    late_got = len(late_r.take(N=100))
+check(got_cont > 500, f"after the server was stopped 5 times for 0.1 s and continued, the steady rig's wrenches come ({got_cont} in 1 s)")
+check(bool(resp and resp.success), "after the stops and continues, a service call is answered")
+check(late_got > 0, f"after them a new peer is discovered and gets wrenches ({late_got} within {time.time() - t0:.1f} s)")
 server.wait(timeout=DURATION + 20)
 stats = json.load(open(stats_path))
 print(json.dumps({x: stats[x] for x in ("ticks", "achieved_rate", "deadline_misses", "deadline_misses_stalled", "stalls", "poses_received", "poses_undecodable", "poses_oversized", "dds_oversized_samples", "service_requests", "service_requests_undecodable")}))

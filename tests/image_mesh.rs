@@ -734,6 +734,68 @@ fn real_aal_adjacent_labels_share_a_conforming_interface() {
     check_regions(&p, &[3, 7], &[2.0, 4.0], refined);
     check_regions(&p, &[3, 7], &[4.0], None);
     check_regions(&p, &[3, 7, 23], &[2.0, 4.0], refined);
+    // With `--thin-parts remove`, each gyrus's fingers into the other go to the other
+    // (3+7 at 4 mm, kept: 6.24 voxels from the interface at the worst).
+    aal_thin_parts_given_to_the_neighbour(&p);
+}
+
+/// AAL 3+7 at 4 mm, `--thin-parts remove`: voxels change hands both ways, the union
+/// keeps its volume, each region its voxels after the move, and the interface's
+/// worst face, thin parts included, is within 3 voxels (6.24 with them kept).
+fn aal_thin_parts_given_to_the_neighbour(p: &Path) {
+    use palpate::mesh::image::mesher::ThinParts;
+    let img = image::read(p, None).expect("the atlas reads");
+    let run = |thin_parts| {
+        mesh_label(
+            &img,
+            &MeshOptions {
+                target_edge: Some(4e-3),
+                thin_parts,
+                ..MeshOptions::labels(vec![3, 7])
+            },
+        )
+        .expect("AAL 3+7 meshes")
+    };
+    let (_, keep) = run(ThinParts::Keep);
+    let (mesh, remove) = run(ThinParts::Remove);
+    let moves: Vec<(i64, i64, usize)> = remove
+        .thin_reassigned
+        .iter()
+        .map(|m| (m.from, m.to, m.voxels))
+        .collect();
+    eprintln!("AAL 3+7 at 4 mm, thin parts given away: {moves:?}");
+    assert!(
+        moves.iter().any(|m| m.0 == 3 && m.1 == 7 && m.2 > 100),
+        "{moves:?}"
+    );
+    assert!(
+        moves.iter().any(|m| m.0 == 7 && m.1 == 3 && m.2 > 10),
+        "{moves:?}"
+    );
+    assert_eq!(remove.label_volume, keep.label_volume);
+    assert!(remove.volume_error.abs() < 0.001, "{}", remove.volume_error);
+    for r in &remove.regions {
+        assert!(
+            r.volume_error.abs() < 0.001,
+            "region {}: {}",
+            r.label,
+            r.volume_error
+        );
+    }
+    let (k, r) = (
+        keep.interface_distance.expect("an interface"),
+        remove.interface_distance.expect("an interface"),
+    );
+    assert!(k.label_to_mesh_max_with_thin > 5.0, "{k:?}");
+    assert!(
+        r.label_to_mesh_max_with_thin < 3.0 && r.label_to_mesh_max < 2.0,
+        "{r:?}"
+    );
+    let q = quality::stats(&mesh);
+    assert!(
+        q.min_dihedral_deg >= 10.0 && q.max_aspect_ratio <= 4.0 && q.inverted == 0,
+        "{q:?}"
+    );
 }
 
 /// The bundled scene's label map (`launch_configs/meshes/liver_inclusion_label.nrrd`,
@@ -967,11 +1029,42 @@ fn local_refinement_brings_a_part_the_lattice_cut_across_within_the_tolerance() 
 /// cavity inside, 0.5 mm voxels, target edge 1.5 mm: the strand is reported as a thin
 /// part (kept by default, removed on request with the rest's volume kept), the cavity
 /// as a thin gap, and the distances beyond them stay within the aims.
+/// An `n`^3 label map of 0.5 mm voxels at the origin.
+fn cube_of_half_mm_voxels(n: usize, labels: Vec<i64>, source: &str) -> image::LabelImage {
+    image::LabelImage {
+        dims: [n; 3],
+        labels,
+        linear: Matrix3::identity() * 0.5e-3,
+        origin: Vec3::zeros(),
+        source: source.into(),
+    }
+}
+
+/// `mesh_label` at a target edge of 1.5 mm (3 voxels of 0.5 mm) with `thin_parts`.
+fn at_one_and_a_half_mm(
+    img: &image::LabelImage,
+    opt: MeshOptions,
+    thin_parts: palpate::mesh::image::mesher::ThinParts,
+) -> (
+    palpate::mesh::TetMesh,
+    palpate::mesh::image::mesher::MeshingReport,
+) {
+    mesh_label(
+        img,
+        &MeshOptions {
+            target_edge: Some(1.5e-3),
+            thin_parts,
+            ..opt
+        },
+    )
+    .expect("the label map meshes")
+}
+
 #[test]
 fn thin_parts_and_gaps_are_reported_and_removed_on_request() {
     use palpate::mesh::image::mesher::ThinParts;
     let n = 40usize;
-    let sp = 0.5e-3;
+    let sp: f64 = 0.5e-3;
     let c = Vec3::repeat(9.75e-3);
     let mut labels = vec![0i64; n * n * n];
     let id = |i: usize, j: usize, k: usize| i + n * (j + n * k);
@@ -990,25 +1083,8 @@ fn thin_parts_and_gaps_are_reported_and_removed_on_request() {
         labels[id(i, 19, 19)] = 2;
     }
     labels[id(19, 19, 19)] = 0;
-    let img = image::LabelImage {
-        dims: [n; 3],
-        labels,
-        linear: Matrix3::identity() * sp,
-        origin: Vec3::zeros(),
-        source: "ball with a strand".into(),
-    };
-    let run = |thin_parts| {
-        mesh_label(
-            &img,
-            &MeshOptions {
-                target_edge: Some(1.5e-3),
-                thin_parts,
-                ..MeshOptions::new(2)
-            },
-        )
-        .unwrap()
-        .1
-    };
+    let img = cube_of_half_mm_voxels(n, labels, "ball with a strand");
+    let run = |thin_parts| at_one_and_a_half_mm(&img, MeshOptions::new(2), thin_parts).1;
     let voxel = sp.powi(3);
     let keep = run(ThinParts::Keep);
     let remove = run(ThinParts::Remove);
@@ -1058,6 +1134,93 @@ fn real_ct_lung_tumour_nrrd() {
 /// cavity (its volume reported, the mesh then has the full ball's volume and one
 /// surface), `--min-component` leaves the cube out (its volume reported), and several
 /// labels with `--fill-holes` are refused.
+/// Two labels side by side, label 1 with a one-voxel finger 7 voxels into label 2:
+/// the union is a solid block, so nothing of it is thin, but the finger is thin in
+/// label 1. Kept, the interface cannot follow it (its faces far from the mesh's
+/// interface); with `--thin-parts remove` it is given to label 2 (not removed, which
+/// would leave a hole in the union): the union's volume is the same, each region
+/// aims at its voxels after the move, and the interface is within 2 voxels with
+/// nothing left out.
+#[test]
+fn a_finger_of_one_label_into_another_goes_to_the_neighbour_on_request() {
+    use palpate::mesh::image::mesher::{ThinMove, ThinParts};
+    let n = 40usize;
+    let sp: f64 = 0.5e-3;
+    let mut labels = vec![0i64; n * n * n];
+    let id = |i: usize, j: usize, k: usize| i + n * (j + n * k);
+    for k in 4..36 {
+        for j in 4..36 {
+            for i in 4..36 {
+                labels[id(i, j, k)] = if i < 20 { 1 } else { 2 };
+            }
+        }
+    }
+    for i in 20..27 {
+        labels[id(i, 19, 19)] = 1;
+    }
+    let img = cube_of_half_mm_voxels(n, labels, "two blocks, a finger of one into the other");
+    let run = |thin_parts| at_one_and_a_half_mm(&img, MeshOptions::labels(vec![1, 2]), thin_parts);
+    let voxel = sp.powi(3);
+    let (keep_mesh, keep) = run(ThinParts::Keep);
+    let (remove_mesh, remove) = run(ThinParts::Remove);
+    eprintln!("keep: {keep:?}\nremove: {remove:?}");
+    let region = |r: &image::mesher::MeshingReport, l: i64| {
+        r.regions
+            .iter()
+            .find(|x| x.label == l)
+            .cloned()
+            .expect("the region")
+    };
+    // Kept: the finger is label 1's thin part, and the interface misses it.
+    let finger = region(&keep, 1).thin_volume;
+    assert!(
+        finger >= 5.0 * voxel && finger <= 7.0 * voxel + 1e-15,
+        "{finger}"
+    );
+    assert!(keep.thin_reassigned.is_empty());
+    let ki = keep.interface_distance.clone().expect("an interface");
+    assert!(ki.label_to_mesh_max_with_thin > 3.0, "{ki:?}");
+    // Given to label 2: exactly the thin voxels, and nothing else changes hands.
+    let voxels = (finger / voxel).round() as usize;
+    assert_eq!(
+        remove.thin_reassigned,
+        vec![ThinMove {
+            from: 1,
+            to: 2,
+            voxels,
+            volume: voxels as f64 * voxel
+        }]
+    );
+    assert_eq!(
+        remove.label_volume, keep.label_volume,
+        "the union keeps its volume"
+    );
+    assert!(
+        (region(&remove, 1).label_volume - (region(&keep, 1).label_volume - finger)).abs() < 1e-14
+    );
+    assert!(
+        (region(&remove, 2).label_volume - (region(&keep, 2).label_volume + finger)).abs() < 1e-14
+    );
+    for (m, r) in [(&keep_mesh, &keep), (&remove_mesh, &remove)] {
+        assert!(r.volume_error.abs() < 0.005, "{}", r.volume_error);
+        for x in &r.regions {
+            assert!(
+                x.volume_error.abs() < 0.01,
+                "region {}: {}",
+                x.label,
+                x.volume_error
+            );
+        }
+        let q = quality::stats(m);
+        assert!(q.min_dihedral_deg >= 10.0 && q.inverted == 0, "{q:?}");
+    }
+    let ri = remove.interface_distance.clone().expect("an interface");
+    assert!(
+        ri.label_to_mesh_max_with_thin < 2.0 && region(&remove, 1).thin_volume == 0.0,
+        "{ri:?}"
+    );
+}
+
 #[test]
 fn holes_are_filled_and_small_components_left_out_by_option() {
     let n = 26;

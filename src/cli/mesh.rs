@@ -35,7 +35,9 @@ fn parse_tolerance(s: &str) -> Result<Tolerance, String> {
 pub enum ThinPartsArg {
     /// Mesh them as well as the target edge allows.
     Keep,
-    /// Remove them before meshing and keep the volume of the rest.
+    /// Remove them before meshing and keep the volume of the rest. Several labels:
+    /// also each label's own thin parts inside the union (a finger of one into its
+    /// neighbour), given to the neighbouring label, so the union keeps its shape.
     Remove,
 }
 

@@ -303,6 +303,20 @@ pub struct RegionReport {
     pub thin_volume: f64,
 }
 
+/// Voxels of one label's thin parts given to a neighbouring label
+/// ([`MeshingReport::thin_reassigned`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ThinMove {
+    /// The label the voxels had.
+    pub from: i64,
+    /// The label they were given.
+    pub to: i64,
+    /// How many.
+    pub voxels: usize,
+    /// Their volume (m^3).
+    pub volume: f64,
+}
+
 /// What the mesher did.
 #[derive(Debug, Clone, Serialize)]
 pub struct MeshingReport {
@@ -328,6 +342,12 @@ pub struct MeshingReport {
     pub thin_volume: f64,
     /// Whether those parts were removed before meshing (`ThinParts::Remove`).
     pub thin_removed: bool,
+    /// Several labels, `ThinParts::Remove`: the voxels of each label's own thin parts
+    /// that lay inside the union (a finger of one organ into its neighbour, where the
+    /// union is not thin), given to the neighbouring label ([`reassign_thin_parts`]):
+    /// from which label to which, and how much (m^3). The union keeps its shape and
+    /// volume; each region aims at its voxels after the move.
+    pub thin_reassigned: Vec<ThinMove>,
     /// Volume (m^3) of the background gaps, cracks and cavities thinner than the target
     /// edge (what an opening of the background removes): the lattice closes them.
     pub thin_gap_volume: f64,
@@ -693,6 +713,33 @@ pub fn mesh_label(
             edge * 1e3
         ));
     }
+    // 1d. Several labels, --thin-parts remove: each label's own thin parts where the
+    // union is not thin go to the neighbouring label.
+    let relabelled;
+    let (img, thin_reassigned) = if opt.thin_parts == ThinParts::Remove && opt.labels.len() > 1 {
+        let t = Instant::now();
+        let (im, moves) = reassign_thin_parts(img, opt, &fine, edge);
+        if !moves.is_empty() {
+            stages.push(Stage {
+                name: format!(
+                    "each label's parts thinner than {:.3} mm given to its neighbour ({})",
+                    edge * 1e3,
+                    moves
+                        .iter()
+                        .map(|m| format!("{} -> {}: {:.3} mm^3", m.from, m.to, m.volume * 1e9))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                volume: target_volume,
+                volume_error: 0.0,
+                seconds: t.elapsed().as_secs_f64(),
+            });
+        }
+        relabelled = im;
+        (&relabelled, moves)
+    } else {
+        (img, Vec::new())
+    };
     let thin_kept = if thin_removed { None } else { Some(&thin[..]) };
     let faces = label_faces(img, &fine, thin_kept, &gaps);
     let refine = opt.surface_tolerance.map(|tol_vox| Refine {
@@ -778,6 +825,7 @@ pub fn mesh_label(
         holes_filled,
         thin_volume,
         thin_removed,
+        thin_reassigned,
         thin_gap_volume,
         mesh_volume,
         volume_error: mesh_volume / target_volume - 1.0,
@@ -795,6 +843,131 @@ pub fn mesh_label(
     };
     tracing::debug!("surface distance in {:.2} s", t.elapsed().as_secs_f64());
     Ok((mesh, report))
+}
+
+/// At most this many rounds of [`reassign_thin_parts`].
+const THIN_REASSIGN_ROUNDS: usize = 8;
+
+/// Several labels, [`ThinParts::Remove`]: each label's parts thinner than `edge`
+/// (an opening of that label alone by a ball of half the edge, as
+/// [`RegionReport::thin_volume`] finds them) that lie inside the union, which is not
+/// thin there (the union's own thin parts are already out of `fine`): a finger of
+/// one organ into its neighbour, an island of one inside the other, a one-voxel
+/// layer of one over the other. Removing them would leave a hole in the union, so
+/// they are given to the neighbouring label instead: in passes (each on the labels
+/// as the last pass left them, so the order of the voxels does not matter), a thin
+/// voxel with face neighbours of other selected labels takes the label most of
+/// them have (a tie: the smaller label), and a strand is taken from its sides
+/// inwards. A thin voxel with no other label anywhere near (none reached it) keeps
+/// its label. Then again on the new labels (a voxel moves once at most), for up to
+/// [`THIN_REASSIGN_ROUNDS`] rounds. Returns the image relabelled and what moved, per pair of labels.
+fn reassign_thin_parts(
+    img: &LabelImage,
+    opt: &MeshOptions,
+    fine: &Grid,
+    edge: f64,
+) -> (LabelImage, Vec<ThinMove>) {
+    let [nx, ny, nz] = img.dims;
+    let mut out = img.clone();
+    let kept = |v: usize| {
+        let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+        fine.v[fine.idx(i + 1, j + 1, k + 1)]
+    };
+    let mut moved: Vec<ThinMove> = Vec::new();
+    // A voxel moves once at most, so the rounds end; each round looks for thin
+    // parts again, on the labels as the last one left them (a finger given away can
+    // leave a thin neck behind).
+    let mut frozen = vec![false; nx * ny * nz];
+    let mut is_pending = vec![false; nx * ny * nz];
+    for _round in 0..THIN_REASSIGN_ROUNDS {
+        // Thin voxels not yet given away, with the label they had.
+        let mut pending: Vec<(usize, i64)> = Vec::new();
+        for &l in &opt.labels {
+            let mask = kept_label_mask(&out, fine, l);
+            let parts =
+                super::morphology::thin_parts(&mask, img.dims, img.spacing(), edge / 2.0).parts;
+            pending.extend(
+                parts
+                    .iter()
+                    .enumerate()
+                    .filter(|&(v, &p)| p && !frozen[v])
+                    .map(|(v, _)| (v, l)),
+            );
+        }
+        for &(v, _) in &pending {
+            is_pending[v] = true;
+        }
+        let before = moved.iter().map(|m| m.voxels).sum::<usize>();
+        loop {
+            let mut give = Vec::new();
+            for &(v, l) in &pending {
+                let (i, j, k) = (v % nx, (v / nx) % ny, v / (nx * ny));
+                let mut counts: Vec<(i64, usize)> = Vec::new();
+                let mut look = |w: usize| {
+                    let m = out.labels[w];
+                    if m != l && !is_pending[w] && opt.labels.contains(&m) && kept(w) {
+                        match counts.iter_mut().find(|(x, _)| *x == m) {
+                            Some(c) => c.1 += 1,
+                            None => counts.push((m, 1)),
+                        }
+                    }
+                };
+                if i > 0 {
+                    look(v - 1);
+                }
+                if i + 1 < nx {
+                    look(v + 1);
+                }
+                if j > 0 {
+                    look(v - nx);
+                }
+                if j + 1 < ny {
+                    look(v + nx);
+                }
+                if k > 0 {
+                    look(v - nx * ny);
+                }
+                if k + 1 < nz {
+                    look(v + nx * ny);
+                }
+                if let Some(&(to, _)) = counts
+                    .iter()
+                    .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+                {
+                    give.push((v, l, to));
+                }
+            }
+            if give.is_empty() {
+                break;
+            }
+            for &(v, from, to) in &give {
+                out.labels[v] = to;
+                is_pending[v] = false;
+                frozen[v] = true;
+                match moved.iter_mut().find(|m| m.from == from && m.to == to) {
+                    Some(m) => m.voxels += 1,
+                    None => moved.push(ThinMove {
+                        from,
+                        to,
+                        voxels: 1,
+                        volume: 0.0,
+                    }),
+                }
+            }
+            pending.retain(|&(v, _)| is_pending[v]);
+        }
+        for &(v, _) in &pending {
+            is_pending[v] = false;
+        }
+        if moved.iter().map(|m| m.voxels).sum::<usize>() == before {
+            break;
+        }
+    }
+    for m in &mut moved {
+        m.volume = m.voxels as f64 * img.voxel_volume();
+    }
+    moved.sort_by_key(|m| (m.from, m.to));
+    (out, moved)
 }
 
 /// The voxels of label `l` kept in `fine` (after the component choices), unpadded.

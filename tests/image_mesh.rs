@@ -772,7 +772,13 @@ fn aal_thin_parts_given_to_the_neighbour(p: &Path) {
         moves.iter().any(|m| m.0 == 7 && m.1 == 3 && m.2 > 10),
         "{moves:?}"
     );
-    assert_eq!(remove.label_volume, keep.label_volume);
+    let union = |r: &palpate::mesh::image::mesher::MeshingReport| {
+        r.regions.iter().map(|x| x.label_volume).sum::<f64>()
+    };
+    assert!(
+        (union(&remove) - union(&keep)).abs() < 1e-12 * union(&keep),
+        "the union keeps its voxels"
+    );
     assert!(remove.volume_error.abs() < 0.001, "{}", remove.volume_error);
     for r in &remove.regions {
         assert!(
@@ -1025,10 +1031,6 @@ fn local_refinement_brings_a_part_the_lattice_cut_across_within_the_tolerance() 
     assert!(m.tets.len() <= u.tets.len());
 }
 
-/// A ball of radius 6 mm with a 1-voxel strand 6 mm long sticking out and a 1-voxel
-/// cavity inside, 0.5 mm voxels, target edge 1.5 mm: the strand is reported as a thin
-/// part (kept by default, removed on request with the rest's volume kept), the cavity
-/// as a thin gap, and the distances beyond them stay within the aims.
 /// An `n`^3 label map of 0.5 mm voxels at the origin.
 fn cube_of_half_mm_voxels(n: usize, labels: Vec<i64>, source: &str) -> image::LabelImage {
     image::LabelImage {
@@ -1060,6 +1062,10 @@ fn at_one_and_a_half_mm(
     .expect("the label map meshes")
 }
 
+/// A ball of radius 6 mm with a 1-voxel strand 6 mm long sticking out and a 1-voxel
+/// cavity inside, 0.5 mm voxels, target edge 1.5 mm: the strand is reported as a thin
+/// part (kept by default, removed on request with the rest's volume kept), the cavity
+/// as a thin gap, and the distances beyond them stay within the aims.
 #[test]
 fn thin_parts_and_gaps_are_reported_and_removed_on_request() {
     use palpate::mesh::image::mesher::ThinParts;
@@ -1129,18 +1135,14 @@ fn real_ct_lung_tumour_nrrd() {
     assert!(q.tets > 1000, "{q:?}");
 }
 
-/// A hollow ball (label 4, outer radius 8 voxels, a cavity of radius 4 inside) and a
-/// small separate cube of 3 x 3 x 3 voxels, 1 mm voxels: `--fill-holes` fills the
-/// cavity (its volume reported, the mesh then has the full ball's volume and one
-/// surface), `--min-component` leaves the cube out (its volume reported), and several
-/// labels with `--fill-holes` are refused.
 /// Two labels side by side, label 1 with a one-voxel finger 7 voxels into label 2:
 /// the union is a solid block, so nothing of it is thin, but the finger is thin in
 /// label 1. Kept, the interface cannot follow it (its faces far from the mesh's
 /// interface); with `--thin-parts remove` it is given to label 2 (not removed, which
-/// would leave a hole in the union): the union's volume is the same, each region
-/// aims at its voxels after the move, and the interface is within 2 voxels with
-/// nothing left out.
+/// would leave a hole in the union): the union's voxels are the same, each region
+/// aims at its voxels after the move, and the interface (measured against the labels
+/// after the move, where the finger is label 2's) is within 2 voxels with nothing
+/// left out.
 #[test]
 fn a_finger_of_one_label_into_another_goes_to_the_neighbour_on_request() {
     use palpate::mesh::image::mesher::{ThinMove, ThinParts};
@@ -1191,9 +1193,11 @@ fn a_finger_of_one_label_into_another_goes_to_the_neighbour_on_request() {
             volume: voxels as f64 * voxel
         }]
     );
-    assert_eq!(
-        remove.label_volume, keep.label_volume,
-        "the union keeps its volume"
+    let union =
+        |r: &image::mesher::MeshingReport| r.regions.iter().map(|x| x.label_volume).sum::<f64>();
+    assert!(
+        (union(&remove) - union(&keep)).abs() < 1e-14,
+        "the union keeps its voxels"
     );
     assert!(
         (region(&remove, 1).label_volume - (region(&keep, 1).label_volume - finger)).abs() < 1e-14
@@ -1214,6 +1218,32 @@ fn a_finger_of_one_label_into_another_goes_to_the_neighbour_on_request() {
         let q = quality::stats(m);
         assert!(q.min_dihedral_deg >= 10.0 && q.inverted == 0, "{q:?}");
     }
+    // A label that is a one-voxel strand inside the other and nothing else would be
+    // given away whole: refused, by name, before any meshing.
+    let mut strand = vec![0i64; n * n * n];
+    for k in 4..36 {
+        for j in 4..36 {
+            for i in 4..36 {
+                strand[id(i, j, k)] = if j == 19 && k == 19 && (10..30).contains(&i) {
+                    2
+                } else {
+                    1
+                };
+            }
+        }
+    }
+    let img2 = cube_of_half_mm_voxels(n, strand, "a block with a strand of another label");
+    let e = mesh_label(
+        &img2,
+        &MeshOptions {
+            target_edge: Some(1.5e-3),
+            thin_parts: ThinParts::Remove,
+            ..MeshOptions::labels(vec![1, 2])
+        },
+    )
+    .expect_err("label 2 is thin everywhere")
+    .to_string();
+    assert!(e.contains("label 2 is thinner than the target edge"), "{e}");
     let ri = remove.interface_distance.clone().expect("an interface");
     assert!(
         ri.label_to_mesh_max_with_thin < 2.0 && region(&remove, 1).thin_volume == 0.0,
@@ -1221,6 +1251,11 @@ fn a_finger_of_one_label_into_another_goes_to_the_neighbour_on_request() {
     );
 }
 
+/// A hollow ball (label 4, outer radius 8 voxels, a cavity of radius 4 inside) and a
+/// small separate cube of 3 x 3 x 3 voxels, 1 mm voxels: `--fill-holes` fills the
+/// cavity (its volume reported, the mesh then has the full ball's volume and one
+/// surface), `--min-component` leaves the cube out (its volume reported), and several
+/// labels with `--fill-holes` are refused.
 #[test]
 fn holes_are_filled_and_small_components_left_out_by_option() {
     let n = 26;

@@ -382,6 +382,8 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
                     100.0 * rep.thin_volume / rep.label_volume,
                     if rep.thin_removed {
                         "removed"
+                    } else if !rep.thin_reassigned.is_empty() {
+                        "none removed (each label's own given to its neighbour, above)"
                     } else {
                         "kept (--thin-parts remove removes them)"
                     }

@@ -525,8 +525,9 @@ async fn ask_loop(
 }
 
 /// The outputs (wrenches, mesh states, diagnostics) that may wait for the
-/// publisher thread; beyond it the loop drops them, counted in `outputs_dropped`.
-/// Mesh states have their own, smaller bound (`MeshBacklog`).
+/// publisher thread; beyond it the loop drops them (wrenches and mesh states
+/// counted in `outputs_dropped`, a second's diagnostics not counted). Mesh states
+/// have their own, smaller bound (`MeshBacklog`).
 pub(super) const OUT_QUEUE: usize = 1024;
 
 pub(super) enum Out {

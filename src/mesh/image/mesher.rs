@@ -106,7 +106,9 @@ pub enum ThinParts {
     #[default]
     Keep,
     /// Remove them (an opening by a ball of half the target edge) before meshing, and
-    /// keep the volume of what is left.
+    /// keep the volume of what is left. Several labels: also each label's own thin
+    /// parts inside the union, given to the neighbouring label
+    /// ([`MeshingReport::thin_reassigned`]).
     Remove,
 }
 
@@ -346,7 +348,10 @@ pub struct MeshingReport {
     /// that lay inside the union (a finger of one organ into its neighbour, where the
     /// union is not thin), given to the neighbouring label ([`reassign_thin_parts`]):
     /// from which label to which, and how much (m^3). The union keeps its shape and
-    /// volume; each region aims at its voxels after the move.
+    /// volume; each region aims at its voxels after the move, and the interfaces'
+    /// distances ([`InterfaceDistance`]) and each region's `thin_volume` are measured
+    /// against the labels after the move (a finger given away now belongs to the
+    /// neighbour; against the labels as read it is as far from the mesh as if kept).
     pub thin_reassigned: Vec<ThinMove>,
     /// Volume (m^3) of the background gaps, cracks and cavities thinner than the target
     /// edge (what an opening of the background removes): the lattice closes them.
@@ -734,6 +739,16 @@ pub fn mesh_label(
                 volume_error: 0.0,
                 seconds: t.elapsed().as_secs_f64(),
             });
+        }
+        if let Some(&l) = opt
+            .labels
+            .iter()
+            .find(|&&l| !kept_label_mask(&im, &fine, l).contains(&true))
+        {
+            return refuse(format!(
+                "label {l} is thinner than the target edge {:.3} mm everywhere: --thin-parts remove would give all of it to its neighbours; choose a smaller target edge or --thin-parts keep",
+                edge * 1e3
+            ));
         }
         relabelled = im;
         (&relabelled, moves)

@@ -775,9 +775,17 @@ fn aal_thin_parts_given_to_the_neighbour(p: &Path) {
     let union = |r: &palpate::mesh::image::mesher::MeshingReport| {
         r.regions.iter().map(|x| x.label_volume).sum::<f64>()
     };
+    // The same voxels but the union's own thin parts, which remove takes out.
+    let union_thin = if remove.thin_removed {
+        remove.thin_volume
+    } else {
+        0.0
+    };
     assert!(
-        (union(&remove) - union(&keep)).abs() < 1e-12 * union(&keep),
-        "the union keeps its voxels"
+        (union(&remove) - (union(&keep) - union_thin)).abs() < 1e-12 * union(&keep),
+        "the union keeps its voxels but its own thin parts: {} and {} - {union_thin}",
+        union(&remove),
+        union(&keep)
     );
     assert!(remove.volume_error.abs() < 0.001, "{}", remove.volume_error);
     for r in &remove.regions {

@@ -911,6 +911,44 @@ mod tests {
     use std::sync::mpsc::{channel, sync_channel};
     use std::sync::Mutex;
 
+    /// `box_rig`'s session (one tool) and the loop's inputs and outputs as the node
+    /// wires them, without DDS: the tool's `slot`, the command and parameter
+    /// senders, and the receiver of what the loop hands the publisher.
+    #[allow(clippy::type_complexity)]
+    fn box_rig_loop(
+        slot: Arc<Mutex<Slot>>,
+        mesh_backlog: MeshBacklog,
+    ) -> (
+        Session,
+        LoopIo,
+        std::sync::mpsc::Sender<Command>,
+        std::sync::mpsc::Sender<super::super::params::SetRequest>,
+        std::sync::mpsc::Receiver<Out>,
+    ) {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let sc = crate::scene::load(root.join("launch_configs/scenes/box_rig.yaml"))
+            .expect("box_rig loads");
+        let s = Session::new(sc);
+        assert_eq!(s.names.len(), 1, "box_rig has one tool");
+        let (tx, rx) = sync_channel(100_000);
+        let (ctx, commands) = channel();
+        let (ptx, params) = channel();
+        let io = LoopIo {
+            slots: vec![Some(slot)],
+            tx,
+            commands,
+            params,
+            recorder: None,
+            models: None,
+            haptic_tools: vec![false],
+            live: None,
+            bell: None,
+            dds_security: "off".into(),
+            mesh_backlog,
+        };
+        (s, io, ctx, ptx, rx)
+    }
+
     /// On `box_rig` (one streamed, coupled probe): a pose left in the probe's slot
     /// comes back as its wrench with the pose's stamp, a reset from the services
     /// is applied and answered at the first tick, the mesh goes out every
@@ -918,11 +956,6 @@ mod tests {
     /// follows for the scene's `pose_timeout` (0.5 s) the probe is retracted, once.
     #[test]
     fn the_phases_take_a_pose_and_a_reset_and_put_out_wrenches_meshes_and_diagnostics() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let sc = crate::scene::load(root.join("launch_configs/scenes/box_rig.yaml"))
-            .expect("box_rig loads");
-        let s = Session::new(sc);
-        assert_eq!(s.names.len(), 1, "box_rig has one tool");
         let slot = Arc::new(Mutex::new(Slot::default()));
         let stamp = Time {
             sec: 42,
@@ -952,24 +985,9 @@ mod tests {
             sl.received_at = Some(Instant::now());
             sl.invalid = 2;
         }
-        let (tx, rx) = sync_channel(100_000);
-        let (ctx, commands) = channel();
-        let (_ptx, params) = channel();
+        let (s, io, ctx, _ptx, rx) = box_rig_loop(slot, MeshBacklog::new(usize::MAX));
         let (ack, answer) = tokio::sync::oneshot::channel();
         ctx.send(Command::Reset(ack)).expect("the command queue");
-        let io = LoopIo {
-            slots: vec![Some(slot)],
-            tx,
-            commands,
-            params,
-            recorder: None,
-            models: None,
-            haptic_tools: vec![false],
-            live: None,
-            bell: None,
-            dds_security: "off".into(),
-            mesh_backlog: MeshBacklog::new(usize::MAX),
-        };
         let (mesh_every, rate) = (10, 100.0);
         let st = run_loop(
             s,
@@ -1024,27 +1042,9 @@ mod tests {
     /// makes room for the next one.
     #[test]
     fn mesh_states_wait_for_a_stalled_publisher_up_to_their_bound() {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let sc = crate::scene::load(root.join("launch_configs/scenes/box_rig.yaml"))
-            .expect("box_rig loads");
-        let s = Session::new(sc);
-        let (tx, rx) = sync_channel(100_000);
-        let (_ctx, commands) = channel();
-        let (_ptx, params) = channel();
         let backlog = MeshBacklog::new(2);
-        let io = LoopIo {
-            slots: vec![Some(Arc::new(Mutex::new(Slot::default())))],
-            tx,
-            commands,
-            params,
-            recorder: None,
-            models: None,
-            haptic_tools: vec![false],
-            live: None,
-            bell: None,
-            dds_security: "off".into(),
-            mesh_backlog: backlog.clone(),
-        };
+        let slot = Arc::new(Mutex::new(Slot::default()));
+        let (s, io, _ctx, _ptx, rx) = box_rig_loop(slot, backlog.clone());
         let (mesh_every, rate) = (10, 100.0);
         let st = run_loop(
             s,

@@ -33,6 +33,16 @@ macro_rules! outln {
 /// The commands, one file each.
 mod cli;
 
+/// jemalloc serves every allocation of the binary. Under glibc's malloc a server
+/// that runs for hours (RustDDS's event loop sending large, fragmented mesh states
+/// to a reliable reader that comes and goes) grew its resident size by about 13 %
+/// an hour with its heap in use flat: freed memory fragments the per-thread arenas
+/// and `malloc_trim` cannot hand it back. jemalloc's size classes and its
+/// time-decayed purging keep the resident size with the heap (README, "Soak").
+/// The library does not choose the allocator, so its tests can count theirs.
+#[global_allocator]
+static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 #[derive(Parser)]
 #[command(
     name = "palpate",

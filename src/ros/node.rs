@@ -387,24 +387,45 @@ pub(super) fn unreadable_requests() -> u64 {
     REQUESTS_UNDECODABLE.load(std::sync::atomic::Ordering::Relaxed)
 }
 
-/// The heap in use as the allocator counted it at the last [`trim_heap`] (bytes;
-/// 0 where it cannot tell).
+/// The heap in use as the allocators counted it at the last [`trim_heap`] (bytes;
+/// 0 where they cannot tell).
 static HEAP_IN_USE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
-/// Returns the allocator's free pages to the system (glibc's `malloc_trim`, which
-/// since 2.8 also releases free pages inside each arena), then notes the bytes in
-/// use (`mallinfo2`, all arenas); nothing elsewhere. The resident size of a
-/// process that frees from one thread what another allocated climbs towards a
-/// plateau as its arenas fragment; the bytes in use are what it holds, the figure
-/// a leak would move ([`heap_in_use`]).
+/// Hands the allocators' free pages back to the system and notes the bytes in use;
+/// nothing elsewhere. Two allocators serve the process: jemalloc, the `palpate`
+/// binary's global allocator (Rust's allocations), and the C library's malloc
+/// (zstd's and OpenSSL's). jemalloc purges the unused dirty pages of all its arenas
+/// (`arena.<all>.purge`; between trims its own decay does the same within 10 s) and
+/// counts `stats.allocated`; glibc's `malloc_trim` (since 2.8 it also releases free
+/// pages inside each arena) and `mallinfo2` do the same for the C side. In a
+/// process whose global allocator is not jemalloc (the library's tests) jemalloc
+/// counts nothing and the report is glibc's. The bytes in use are what the process
+/// holds, the figure a leak would move ([`heap_in_use`]); the resident size is what
+/// fragmentation moves.
 pub fn trim_heap() {
+    let mut in_use = 0u64;
+    // SAFETY: `mallctl` with no old and no new value runs the void control
+    // `arena.<MALLCTL_ARENAS_ALL>.purge`; the name is NUL-terminated.
+    unsafe {
+        tikv_jemalloc_sys::mallctl(
+            c"arena.4096.purge".as_ptr(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            0,
+        );
+    }
+    if tikv_jemalloc_ctl::epoch::advance().is_ok() {
+        in_use += tikv_jemalloc_ctl::stats::allocated::read().unwrap_or(0) as u64;
+    }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: both only walk the allocator's own lists.
     unsafe {
         libc::malloc_trim(0);
         let m = libc::mallinfo2();
-        HEAP_IN_USE.store((m.uordblks + m.hblkhd) as u64, Ordering::Relaxed);
+        in_use += (m.uordblks + m.hblkhd) as u64;
     }
+    HEAP_IN_USE.store(in_use, Ordering::Relaxed);
 }
 
 /// The heap in use at the last [`trim_heap`] (every 10 s while serving; bytes,

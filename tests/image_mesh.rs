@@ -338,14 +338,28 @@ fn bad_images_give_clear_errors() {
         e.contains("more than the limit") && e.contains("larger target edge"),
         "{e}"
     );
+    // The 2 mm slab of label 1 at a lattice of 19 mm.
     let e = refused(MeshOptions {
-        target_edge: Some(1.0),
-        ..MeshOptions::new(3)
+        target_edge: Some(0.019),
+        ..MeshOptions::new(1)
     });
     assert!(
         e.contains("leaves no tetrahedron") && e.contains("smaller target edge"),
         "{e}"
     );
+    // Longer than the 20 mm image (an edge of 1e308 m overflowed the lattice to a
+    // degenerate tetrahedron of infinite volume).
+    for edge in [1.0, 1e308] {
+        let e = refused(MeshOptions {
+            target_edge: Some(edge),
+            ..MeshOptions::new(3)
+        });
+        assert!(
+            e.contains("is longer than the image (20.000 mm on its longest side)")
+                && e.contains("smaller target edge"),
+            "{e}"
+        );
+    }
     // Truncated data.
     let cut = write(dir, "cut.nrrd", &nrrd(hdr, "raw", &labels()[..1000]));
     let e = image::read(&cut, None).unwrap_err().to_string();

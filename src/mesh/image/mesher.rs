@@ -502,6 +502,19 @@ pub fn mesh_label(
         if !(e.is_finite() && e > 0.0) {
             return refuse(format!("target edge {e} m is not a positive length"));
         }
+        // Longer than the image no tetrahedron of it fits the label; far longer, the
+        // lattice's coordinates would overflow to infinity.
+        let sp = img.spacing();
+        let side = (0..3)
+            .map(|a| img.dims[a] as f64 * sp[a])
+            .fold(0.0, f64::max);
+        if e > side {
+            return refuse(format!(
+                "target edge {:.4e} mm is longer than the image ({:.3} mm on its longest side): no tetrahedron of it fits; a smaller target edge",
+                e * 1e3,
+                side * 1e3
+            ));
+        }
     }
     if !(0.0..=MAX_SIGMA).contains(&opt.sigma) {
         return refuse(format!(

@@ -14,10 +14,13 @@
 //! and its readers forget an instance once it is disposed and taken (they used to
 //! keep every participant, reader and writer ever seen). The live heap of the process
 //! is counted by a global allocator while visitors come and go for half a minute.
+//!
+//! And a reader that matches a reliable writer late costs nothing per sample the
+//! writer wrote before it (fix 12).
 
 use ros2_client::dds::rustdds::{
-    no_key, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder, Topic,
-    TopicKind,
+    no_key, policy, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
+    Topic, TopicKind,
 };
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
@@ -25,7 +28,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-use common::counting::{Counting, LIVE};
+use common::counting::{Counting, LIVE, PEAK};
 
 /// One process-wide heap, and one domain's traffic: the tests run one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -192,5 +195,77 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     assert!(
         per_visit < 4_000,
         "the heap grew by {per_visit} bytes a visit ({mid} -> {end} over {n} visits)"
+    );
+}
+
+/// A Volatile reader that matches a reliable writer late is told with one GAP that
+/// the writer's earlier samples are not for it (vendor/README.md, fix 12). RustDDS
+/// kept a set of every sequence number the writer had ever written for it, and
+/// cloned the set for each repair round: a subscriber visiting a server that had
+/// published for an hour (the soak's mesh states and coupling) raised its memory by
+/// megabytes, more each visit (docs/bench/soak60_jemalloc_rss). The writer here has
+/// written 300,000 samples; the peak heap while the reader matches and gets the
+/// samples written after it must stay far under the set's 3 MB, and the reader must
+/// get them (the GAP lets it deliver).
+#[test]
+fn a_reader_that_matches_late_costs_nothing_per_earlier_sample() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let domain = 150 + ((std::process::id() + 20) % 80) as u16;
+    let qos: QosPolicies = QosPolicyBuilder::new()
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2_client::dds::rustdds::Duration::ZERO,
+        })
+        .durability(policy::Durability::Volatile)
+        .history(policy::History::KeepLast { depth: 1 })
+        .build();
+    let (_server, writer) = server_with_writer(domain, &qos);
+    const EARLIER: u32 = 300_000;
+    // The writer's queue to its event loop is bounded: a write it refuses waits a
+    // millisecond and goes again (20 s at most).
+    let t0 = Instant::now();
+    for i in 0..EARLIER {
+        while writer.write(i, None).is_err() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "sample {i} not taken in 20 s"
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    let visitor = participant(domain);
+    let vtopic = probe_topic(&visitor, &qos);
+    let subscriber = visitor.create_subscriber(&qos).unwrap();
+    // The participants' discovery settles first; then only the match is counted.
+    std::thread::sleep(Duration::from_secs(2));
+    let base = heap_floor();
+    PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
+    let mut reader = subscriber
+        .create_datareader_no_key_cdr::<u32>(&vtopic, None)
+        .unwrap();
+    let t0 = Instant::now();
+    let mut got = None;
+    let mut next = EARLIER;
+    while got.is_none() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the late reader got none of the samples written after it in 20 s"
+        );
+        writer.write(next, None).unwrap();
+        next += 1;
+        std::thread::sleep(Duration::from_millis(10));
+        while let Ok(Some(s)) = reader.take_next_sample() {
+            got = Some(*s.value());
+        }
+    }
+    let peak = PEAK.load(Ordering::Relaxed) as isize - base;
+    eprintln!(
+        "late reader: got sample {} after {:.2} s; the heap's peak {peak} bytes over its floor",
+        got.unwrap(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(got.unwrap() >= EARLIER, "{got:?}: an earlier sample");
+    assert!(
+        peak < 1 << 20,
+        "the match raised the heap by {peak} bytes at its peak"
     );
 }

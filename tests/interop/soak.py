@@ -9,9 +9,10 @@ memory (no timing is asserted):
   30 s to 60 s) grew by at most 5 % (the recording's chunk index, which the MCAP
   writer used to keep in memory at about 1.1 KB a chunk, 10 chunks a second, is
   spilled to a file: vendor/README.md), and its resident size (medians without the
-  visiting subscriber, the same windows) by at most 15 %: the resident size climbs
-  towards a plateau as the allocator's arenas fragment, which two minutes do not
-  reach; the hour-long bench is where the 1 % is measured;
+  visiting subscriber, the same windows) by at most 5 % (+0.49 % in CI with
+  jemalloc, the binary's allocator; glibc's arenas fragmented and climbed towards
+  a plateau, and the bound was 15 %); the hour-long bench is where the 1 % is
+  measured;
 - every input the recorder queued is in the file, and the replay reruns the session
   and matches every output bit for bit, reading the file as it goes: the bench's
   peak resident size after it is under half the recording's size;
@@ -61,7 +62,7 @@ chunks = len(summary.chunk_indexes)
 check(chunks > 0 and chunks == summary.statistics.chunk_count, f"the recording's index: {chunks} chunk indexes, {summary.statistics.chunk_count} chunks")
 grown = r["heap_mb_end"] - r["heap_mb_baseline"]
 check(grown <= 0.05 * r["heap_mb_baseline"], f"memory held: heap in use at least {r['heap_mb_baseline']:.2f} MB after start-up, {r['heap_mb_end']:.2f} MB at the end ({r['heap_growth_pct']:+.2f} %); allowed 5 %")
-check(r["rss_growth_pct"] <= 15.0, f"resident memory: {r['rss_mb_baseline']:.2f} MB after start-up, {r['rss_mb_end']:.2f} MB at the end ({r['rss_growth_pct']:+.2f} %; peak {r['rss_mb_peak_after']:.1f} MB)")
+check(r["rss_growth_pct"] <= 5.0, f"resident memory: {r['rss_mb_baseline']:.2f} MB after start-up, {r['rss_mb_end']:.2f} MB at the end ({r['rss_growth_pct']:+.2f} %; peak {r['rss_mb_peak_after']:.1f} MB)")
 check(r["inputs_lost"] == 0 and r["inputs_queued"] > 0, f"no input lost: {r['inputs_queued']} queued, {r['inputs_recorded']} in the file")
 check(r["replay_divergence"] is None and r["replay_compared"] > 0 and r["replay_ticks"] >= 0.9 * r["ticks"], f"the replay verifies: {r['replay_ticks']} ticks, {r['replay_compared']} outputs compared ({r['replay_divergence']})")
 check(0 < r["replay_hwm_mb"] < 0.5 * r["recording_bytes"] / 2**20, f"the replay reads as it goes: the bench's peak RSS {r['replay_hwm_mb']:.0f} MB, the recording {r['recording_bytes'] / 2**20:.0f} MB")

@@ -257,7 +257,7 @@ fn a_reader_that_matches_late_costs_nothing_per_earlier_sample() {
             got = Some(*s.value());
         }
     }
-    let peak = PEAK.load(Ordering::Relaxed) as isize - base;
+    let peak = PEAK.load(Ordering::Relaxed) - base;
     eprintln!(
         "late reader: got sample {} after {:.2} s; the heap's peak {peak} bytes over its floor",
         got.unwrap(),

@@ -19,9 +19,10 @@
 //! writer wrote before it (fix 12).
 
 use ros2_client::dds::rustdds::{
-    no_key, policy, DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
-    Topic, TopicKind,
+    no_key, policy, DomainParticipant, DomainParticipantBuilder, DomainParticipantStatusEvent,
+    QosPolicies, QosPolicyBuilder, RTPSEntity, StatusEvented, Topic, TopicKind, GUID,
 };
+use std::collections::BTreeSet;
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -151,13 +152,28 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     let domain = 150 + ((std::process::id() + 40) % 80) as u16;
     let qos: QosPolicies = QosPolicyBuilder::new().build();
     let (server, _writer) = server_with_writer(domain, &qos);
+    // The server's status events are taken as they come, as ros2-client's spinner
+    // does (a channel nobody reads fills up to its bound and would count here as
+    // growth); the readers reported lost are noted.
+    let status = server.status_listener();
+    let mut lost: BTreeSet<GUID> = BTreeSet::new();
+    let drain = |lost: &mut BTreeSet<GUID>| {
+        while let Some(e) = status.try_recv_status() {
+            if let DomainParticipantStatusEvent::ReaderLost { guid, .. } = e {
+                lost.insert(guid);
+            }
+        }
+    };
+    let mut visitor_readers: Vec<GUID> = Vec::new();
     // Visitors for 14 s (longer than the discovery caches' 10 s), the heap's floor,
     // visitors for 20 s more, the floor again.
     let t0 = Instant::now();
     let (mut visits, mut at_mid, mut lingering) = (0usize, None, 0usize);
     while t0.elapsed() < Duration::from_secs(34) {
+        drain(&mut lost);
         if at_mid.is_none() && t0.elapsed() > Duration::from_secs(14) {
             at_mid = Some((visits, heap_floor()));
+            drain(&mut lost);
         }
         let visitor = participant(domain);
         let vtopic = probe_topic(&visitor, &qos);
@@ -168,6 +184,7 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
         wait("the server to see the reader", || {
             has_remote_reader(&server)
         });
+        visitor_readers.push(reader.guid());
         drop((reader, subscriber, vtopic, visitor));
         // A visitor's disposal can be lost on a loaded machine (it leaves at once);
         // the server then keeps it until its lease ends. Such a visitor is counted,
@@ -182,7 +199,24 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
         visits += 1;
     }
     let (mid_visits, mid) = at_mid.unwrap();
+    drain(&mut lost);
     let end = heap_floor();
+    // Every visitor's reader is reported lost to the status listeners (ros2-client
+    // keeps its subscription counts by these), whether its own disposal was handled
+    // or only its participant's (fix 13), once the lingering ones' leases end.
+    let t = Instant::now();
+    while visitor_readers.iter().any(|g| !lost.contains(g)) && t.elapsed() < Duration::from_secs(70)
+    {
+        std::thread::sleep(Duration::from_millis(100));
+        drain(&mut lost);
+    }
+    let unreported = visitor_readers.iter().filter(|g| !lost.contains(g)).count();
+    assert_eq!(
+        unreported,
+        0,
+        "{unreported} of {} visitors' readers never reported lost",
+        visitor_readers.len()
+    );
     let n = (visits - mid_visits) as isize;
     assert!(n >= 10, "only {n} visits in 20 s");
     let per_visit = (end - mid) / n;

@@ -390,6 +390,19 @@ pub(super) fn unreadable_requests() -> u64 {
 /// The heap in use as the allocators counted it at the last [`trim_heap`] (bytes;
 /// 0 where they cannot tell).
 static HEAP_IN_USE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+/// Remote DDS participants lost by timeout whose endpoints discovery keeps, at the
+/// last sample (every 10 s while serving).
+static LOST_PEERS_KEPT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// The DDS participants lost by timeout whose readers and writers discovery still
+/// keeps (for a minute, vendor/README.md fix 13), at the last sample.
+pub(super) fn lost_peers_kept() -> u64 {
+    LOST_PEERS_KEPT.load(Ordering::Relaxed)
+}
+
+/// jemalloc's active and resident bytes at the last [`trim_heap`] (0: not jemalloc).
+static HEAP_ACTIVE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+static HEAP_RESIDENT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Hands the allocators' free pages back to the system and notes the bytes in use;
 /// nothing elsewhere. Two allocators serve the process: jemalloc, the `palpate`
@@ -416,7 +429,13 @@ pub fn trim_heap() {
         );
     }
     if tikv_jemalloc_ctl::epoch::advance().is_ok() {
-        in_use += tikv_jemalloc_ctl::stats::allocated::read().unwrap_or(0) as u64;
+        use tikv_jemalloc_ctl::stats;
+        in_use += stats::allocated::read().unwrap_or(0) as u64;
+        HEAP_ACTIVE.store(stats::active::read().unwrap_or(0) as u64, Ordering::Relaxed);
+        HEAP_RESIDENT.store(
+            stats::resident::read().unwrap_or(0) as u64,
+            Ordering::Relaxed,
+        );
     }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: both only walk the allocator's own lists.
@@ -434,6 +453,21 @@ pub fn heap_in_use() -> Option<u64> {
     match HEAP_IN_USE.load(Ordering::Relaxed) {
         0 => None,
         n => Some(n),
+    }
+}
+
+/// jemalloc's own view at the last [`trim_heap`] (bytes), where it is the global
+/// allocator: `active`, the pages of its slabs and large allocations in use (their
+/// excess over its share of [`heap_in_use`] is memory lost to fragmentation inside
+/// slabs), and `resident`, every page it has resident (with its metadata and dirty
+/// pages not yet purged).
+pub fn jemalloc_pages() -> Option<(u64, u64)> {
+    match (
+        HEAP_ACTIVE.load(Ordering::Relaxed),
+        HEAP_RESIDENT.load(Ordering::Relaxed),
+    ) {
+        (0, _) | (_, 0) => None,
+        (a, r) => Some((a, r)),
     }
 }
 
@@ -1020,11 +1054,19 @@ pub fn serve(opt: &ServeOptions) -> anyhow::Result<LoopStats> {
     // queues (the recording's output backlog, the publisher's) fill and drain,
     // and the allocator would otherwise keep each peak for the rest of the session,
     // so that the process's memory would track its worst moment, not its needs.
-    rt.spawn(async {
+    // With it, how many lost DDS peers discovery still keeps (bounded by
+    // RustDDS's retention, vendor/README.md fix 13), read here and not by the loop,
+    // which must not wait on discovery's lock.
+    let participant = context.domain_participant();
+    rt.spawn(async move {
         let mut every = tokio::time::interval(std::time::Duration::from_secs(10));
         loop {
             every.tick().await;
             let _ = tokio::task::spawn_blocking(trim_heap).await;
+            let p = participant.clone();
+            if let Ok(n) = tokio::task::spawn_blocking(move || p.lost_participants_kept()).await {
+                LOST_PEERS_KEPT.store(n as u64, Ordering::Relaxed);
+            }
         }
     });
     let stop = Arc::new(AtomicBool::new(false));

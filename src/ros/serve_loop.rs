@@ -735,11 +735,25 @@ impl Loop {
                 super::node::unreadable_requests().to_string(),
             ),
             kv("dds_security", self.io.dds_security.clone()),
+            kv(
+                "dds_lost_peers_kept",
+                super::node::lost_peers_kept().to_string(),
+            ),
         ];
         if let Some(b) = super::node::heap_in_use() {
             values.push(kv(
                 "heap_in_use_mib",
                 format!("{:.3}", b as f64 / 1048576.0),
+            ));
+        }
+        if let Some((active, resident)) = super::node::jemalloc_pages() {
+            values.push(kv(
+                "heap_active_mib",
+                format!("{:.3}", active as f64 / 1048576.0),
+            ));
+            values.push(kv(
+                "heap_resident_mib",
+                format!("{:.3}", resident as f64 / 1048576.0),
             ));
         }
         // Each coupled tool: how far the simulated tool is from the device,

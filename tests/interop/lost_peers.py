@@ -21,6 +21,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -131,8 +132,6 @@ try:
         def got(p=p, line=line):
             line[0] = p.stdout.readline().strip()
             return True
-
-        import threading
 
         t = threading.Thread(target=got)
         t.start()

@@ -9,11 +9,13 @@
 //! sources than it had with one reader.
 //!
 //! And the server's memory does not grow with participants that come and go (fixes
-//! 4 and 5): discovery's topic caches keep announcements only until they are taken
-//! and a little while after (they used to keep up to 4,096 per topic, taken or not),
-//! and its readers forget an instance once it is disposed and taken (they used to
-//! keep every participant, reader and writer ever seen). The live heap of the process
-//! is counted by a global allocator while visitors come and go for half a minute.
+//! 4, 5 and 14): discovery's topic caches keep announcements only until they are
+//! taken and a little while after (they used to keep up to 4,096 per topic, taken or
+//! not), and its readers forget an instance and its key once it is disposed and taken
+//! (they used to keep every participant, reader and writer ever seen, and the key of
+//! every endpoint ever disposed of). A global allocator keeps the allocations made
+//! while visitors come and go for 20 s, and counts those still live after 20 s more
+//! of visitors.
 //!
 //! And a reader that matches a reliable writer late costs nothing per sample the
 //! writer wrote before it (fix 12).
@@ -22,14 +24,14 @@ use ros2_client::dds::rustdds::{
     no_key, policy, DomainParticipant, DomainParticipantBuilder, DomainParticipantStatusEvent,
     QosPolicies, QosPolicyBuilder, RTPSEntity, StatusEvented, Topic, TopicKind, GUID,
 };
-use std::collections::BTreeSet;
+use std::collections::HashSet;
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 mod common;
 
-use common::counting::{Counting, LIVE, PEAK};
+use common::counting::{self, Counting, LIVE, PEAK};
 
 /// One process-wide heap, and one domain's traffic: the tests run one at a time.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -81,6 +83,13 @@ fn has_remote_reader(p: &DomainParticipant) -> bool {
     p.discovered_readers()
         .iter()
         .any(|r| r.subscription_topic_data.topic_name() == TOPIC)
+}
+
+/// Whether the participant knows the remote reader `guid`.
+fn knows_reader(p: &DomainParticipant, guid: GUID) -> bool {
+    p.discovered_readers()
+        .iter()
+        .any(|r| r.reader_proxy.remote_reader_guid == guid)
 }
 
 /// Waits up to 20 s (bounded) for `ok`.
@@ -156,23 +165,35 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
     // does (a channel nobody reads fills up to its bound and would count here as
     // growth); the readers reported lost are noted.
     let status = server.status_listener();
-    let mut lost: BTreeSet<GUID> = BTreeSet::new();
-    let drain = |lost: &mut BTreeSet<GUID>| {
+    // The test's own lists are made large enough up front, so that they allocate
+    // nothing in the window below (a few visits a second, each reporting a few
+    // readers lost).
+    let mut lost: HashSet<GUID> = HashSet::with_capacity(1 << 15);
+    let drain = |lost: &mut HashSet<GUID>| {
         while let Some(e) = status.try_recv_status() {
             if let DomainParticipantStatusEvent::ReaderLost { guid, .. } = e {
                 lost.insert(guid);
             }
         }
     };
-    let mut visitor_readers: Vec<GUID> = Vec::new();
-    // Visitors for 14 s (longer than the discovery caches' 10 s), the heap's floor,
-    // visitors for 20 s more, the floor again.
+    let mut visitor_readers: Vec<GUID> = Vec::with_capacity(1 << 12);
+    // Visitors for 14 s (longer than the discovery caches' 10 s) to warm up; then
+    // for 20 s with the allocations made kept, and the heap's floor before and
+    // after; then for 20 s more, so that what was in flight at the window's end
+    // has gone, before the allocations of the window still live are counted.
     let t0 = Instant::now();
-    let (mut visits, mut at_mid, mut lingering) = (0usize, None, 0usize);
-    while t0.elapsed() < Duration::from_secs(34) {
+    let (mut visits, mut at_open, mut at_close) = (0usize, None, None);
+    let (mut lingering, mut lingering_in_window) = (0usize, 0usize);
+    while t0.elapsed() < Duration::from_secs(54) {
         drain(&mut lost);
-        if at_mid.is_none() && t0.elapsed() > Duration::from_secs(14) {
-            at_mid = Some((visits, heap_floor()));
+        if at_open.is_none() && t0.elapsed() > Duration::from_secs(14) {
+            at_open = Some((visits, heap_floor()));
+            drain(&mut lost);
+            counting::open_window();
+        }
+        if at_open.is_some() && at_close.is_none() && t0.elapsed() > Duration::from_secs(34) {
+            counting::close_window();
+            at_close = Some((visits, heap_floor()));
             drain(&mut lost);
         }
         let visitor = participant(domain);
@@ -181,26 +202,32 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
         let reader = subscriber
             .create_datareader_no_key_cdr::<u32>(&vtopic, None)
             .unwrap();
+        // This visitor's reader (an earlier visitor's may linger, below).
+        let guid = reader.guid();
         wait("the server to see the reader", || {
-            has_remote_reader(&server)
+            knows_reader(&server, guid)
         });
-        visitor_readers.push(reader.guid());
+        visitor_readers.push(guid);
         drop((reader, subscriber, vtopic, visitor));
         // A visitor's disposal can be lost on a loaded machine (it leaves at once);
-        // the server then keeps it until its lease ends. Such a visitor is counted,
-        // not waited for.
+        // the server then keeps it until its lease ends (and a minute in its
+        // attic, fix 13). Such a visitor is counted, not waited for.
         let t = Instant::now();
-        while has_remote_reader(&server) && t.elapsed() < Duration::from_secs(3) {
+        while knows_reader(&server, guid) && t.elapsed() < Duration::from_secs(3) {
             std::thread::sleep(Duration::from_millis(20));
         }
-        if has_remote_reader(&server) {
+        if knows_reader(&server, guid) {
             lingering += 1;
+            if at_open.is_some() && at_close.is_none() {
+                lingering_in_window += 1;
+            }
         }
         visits += 1;
     }
-    let (mid_visits, mid) = at_mid.unwrap();
     drain(&mut lost);
-    let end = heap_floor();
+    let (survived, blocks) = counting::survivors();
+    let ((open_visits, open_floor), (close_visits, close_floor)) =
+        (at_open.unwrap(), at_close.unwrap());
     // Every visitor's reader is reported lost to the status listeners (ros2-client
     // keeps its subscription counts by these), whether its own disposal was handled
     // or only its participant's (fix 13), once the lingering ones' leases end.
@@ -217,18 +244,24 @@ fn participants_that_come_and_go_leave_the_heap_flat() {
         "{unreported} of {} visitors' readers never reported lost",
         visitor_readers.len()
     );
-    let n = (visits - mid_visits) as isize;
+    let n = close_visits - open_visits;
     assert!(n >= 10, "only {n} visits in 20 s");
-    let per_visit = (end - mid) / n;
+    let per_visit = survived / n;
     eprintln!(
-        "{n} visits: live heap {mid} -> {end} bytes, {per_visit} bytes a visit \
-         ({lingering} of {visits} visitors not yet forgotten 3 s after they left)"
+        "{n} visits in the window: {survived} bytes in {blocks} blocks allocated then and \
+         live 20 s later, {per_visit} bytes a visit; live heap's floor {open_floor} -> \
+         {close_floor} bytes over the window ({lingering_in_window} visitors in the \
+         window and {lingering} of {visits} in all not yet forgotten 3 s after they left)"
     );
-    // Without the fixes 14 to 16 KB a visit; with them 18 bytes to 1.9 KB, in two
-    // modes from run to run (vendor/README.md, fix 5).
+    // Without fixes 4 and 5, 14 to 16 KB a visit (the floors' difference); without
+    // fix 14, 1.3 KB (the keys of every endpoint disposed of, kept by discovery's
+    // readers); with it about 60 bytes. A visitor whose disposal was lost is kept
+    // until its lease ends and a minute after: up to 16 KB each is allowed for.
+    let bound = 400 * n + 16_384 * lingering_in_window;
     assert!(
-        per_visit < 4_000,
-        "the heap grew by {per_visit} bytes a visit ({mid} -> {end} over {n} visits)"
+        survived < bound,
+        "{survived} bytes allocated while {n} visitors came and went are still live \
+         ({per_visit} a visit; bound {bound})"
     );
 }
 

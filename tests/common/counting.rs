@@ -8,10 +8,10 @@
 //! ```
 //!
 //! It can also keep the allocations made in a window of time ([`open_window`],
-//! [`close_window`]) and tell which of them are still live later ([`survivors`]):
-//! memory a process keeps for good shows there, while the buffers in flight at
-//! any one moment, which blur a comparison of the live heap at two times, were
-//! either allocated outside the window or have been freed since.
+//! [`close_window`]) and tell, once, which of them are still live later
+//! ([`survivors`]): memory a process keeps for good shows there, while the buffers
+//! in flight at any one moment, which blur a comparison of the live heap at two
+//! times, were either allocated outside the window or have been freed since.
 //!
 //! One heap per process: the tests of such a binary run one at a time.
 
@@ -81,10 +81,16 @@ pub fn close_window() {
     IN_WINDOW.store(false, Ordering::SeqCst);
 }
 
-/// The allocations made in the window and still live: (bytes, count).
+/// The allocations made in the window and still live: (bytes, count). This ends
+/// the window: from then on a free no longer looks it up.
 pub fn survivors() -> (usize, usize) {
+    IN_WINDOW.store(false, Ordering::SeqCst);
+    KEEPING.store(false, Ordering::SeqCst);
     let mut out = (0, 0);
-    with_window(|w| out = (w.values().sum(), w.len()));
+    with_window(|w| {
+        out = (w.values().sum(), w.len());
+        *w = HashMap::new();
+    });
     out
 }
 
